@@ -1,0 +1,125 @@
+"""The evaluation protocol of the seed-000 code, streamed so memory stays flat.
+
+Test grid ``offset + k * step`` in x and y, ``draws`` noise/phase draws per point, hard
+placement. RMSE = sqrt(mean squared error over points and draws); Max Error =
+sqrt(mean over blocks of ``block`` draws of: mean over points of the max squared error in
+the block). Mean / median / P75 / P90 of the Euclidean error come from a fixed-bin histogram
+(no per-sample storage), the error map is the per-point RMSE."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from beaconlib.geometry import crossing_lattice
+from beaconlib.maps import FloorPlan
+from beaconlib.propagation import RFModel
+
+Predictor = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    step: float = 0.004
+    offset: float = 0.001
+    draws: int = 100
+    block: int = 20
+    chunk_samples: int = 65_536  # points x draws per forward pass
+
+    @classmethod
+    def preset(cls, name: str) -> EvalConfig:
+        if name == "paper":
+            return cls()
+        if name == "quick":
+            return cls(step=0.01, offset=0.005, draws=20, block=20)
+        if name == "smoke":
+            return cls(step=0.05, offset=0.025, draws=4, block=2)
+        raise ValueError(f"unknown evaluation preset {name!r}")
+
+
+@dataclass
+class EvalResult:
+    metrics: dict[str, float]
+    error_map: np.ndarray  # (ny, nx) per-point RMSE
+    xs: np.ndarray
+    ys: np.ndarray
+
+    def error_map_dict(self) -> dict:
+        return {"x": self.xs.tolist(), "y": self.ys.tolist(), "values": self.error_map.tolist(), "metric": "rmse"}
+
+
+def evaluation_grid(plan: FloorPlan, config: EvalConfig):
+    lattice = crossing_lattice(plan, config.step, config.offset)
+    return lattice.xs, lattice.ys, lattice.points
+
+
+@torch.no_grad()
+def evaluate(
+    plan: FloorPlan,
+    rf: RFModel,
+    positions: np.ndarray,
+    assignment: torch.Tensor,
+    predict: Predictor,
+    config: EvalConfig,
+    generator: torch.Generator,
+    device: str | torch.device = "cpu",
+) -> EvalResult:
+    """Evaluate ``predict`` on beacons at ``positions`` (B, 2) with (B, C) ``assignment``."""
+    lattice = crossing_lattice(plan, config.step, config.offset, sites=positions)
+    points = lattice.points.to(device)
+    sites = torch.as_tensor(np.array(positions), dtype=torch.float32, device=device)
+    assignment = assignment.to(device)
+    num_points = len(points)
+    draws = config.draws
+    block = max(1, min(config.block, draws))
+    num_blocks = math.ceil(draws / block)
+    sq_sum = torch.zeros(num_points, dtype=torch.float64, device=device)
+    block_max = torch.zeros((num_blocks, num_points), dtype=torch.float64, device=device)
+    diag = math.hypot(plan.width, plan.height)
+    bins = 20_000
+    hist = torch.zeros(bins, dtype=torch.float64, device=device)
+    err_sum = 0.0
+    points_per_chunk = max(1, config.chunk_samples // block)
+    for start in range(0, num_points, points_per_chunk):
+        idx = slice(start, start + points_per_chunk)
+        pts = points[idx]
+        amps = rf.amplitudes_from(pts, sites, lattice.counts[idx].to(device))
+        for b in range(num_blocks):
+            reps = min(block, draws - b * block)
+            powers = rf.powers(amps.repeat(reps, 1), assignment, generator)
+            pred = predict(powers).double()
+            sq = ((pred - pts.double().repeat(reps, 1)) ** 2).sum(-1).view(reps, -1)
+            sq_sum[idx] += sq.sum(0)
+            block_max[b, idx] = sq.amax(0)
+            err = sq.sqrt().flatten()
+            err_sum += float(err.sum())
+            hist += torch.histc(err.clamp(max=diag), bins=bins, min=0.0, max=diag)
+    total = num_points * draws
+    per_point = (sq_sum / draws).sqrt()
+    cdf = hist.cumsum(0) / hist.sum()
+    width = diag / bins
+
+    def percentile(q):
+        return float((torch.searchsorted(cdf, torch.tensor(q, dtype=cdf.dtype, device=device)) + 0.5) * width)
+
+    metrics = {
+        "rmse": float((sq_sum.sum() / total).sqrt()),
+        "max_error": float(block_max.mean(1).mean().sqrt()),
+        "mean_error": err_sum / total,
+        "median_error": percentile(0.5),
+        "p75_error": percentile(0.75),
+        "p90_error": percentile(0.90),
+        "num_beacons": len(positions),
+        "eval_points": num_points,
+        "eval_draws": draws,
+    }
+    return EvalResult(
+        metrics=metrics,
+        error_map=per_point.view(len(lattice.ys), len(lattice.xs)).cpu().numpy(),
+        xs=lattice.xs,
+        ys=lattice.ys,
+    )

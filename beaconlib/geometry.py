@@ -1,0 +1,168 @@
+"""Wall crossings between receivers and beacon sites (the NBP convention).
+
+A wall counts when the segment receiver -> site *properly* intersects it: the two
+endpoints of each segment lie strictly on opposite sides of the other's line, with a
+tolerance of 1e-4 on the orientation tests. Counting is vectorised in torch and chunked
+over points so memory stays bounded whatever the batch.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from beaconlib.maps import FloorPlan
+
+CROSSING_TOL = 1e-4
+_CHUNK_ELEMENTS = 8_000_000  # (points x sites x walls) per chunk: ~100 MB of temporaries
+
+
+def _orient(ax, ay, bx, by, cx, cy):
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+def count_crossings(
+    points: torch.Tensor, sites: torch.Tensor, walls: torch.Tensor, tol: float = CROSSING_TOL
+) -> torch.Tensor:
+    """Walls crossed by each receiver->site segment: (N, 2), (L, 2), (W, 4) -> (N, L) int16."""
+    points = torch.as_tensor(points, dtype=torch.float64)
+    sites = torch.as_tensor(np.array(sites), dtype=torch.float64, device=points.device)
+    walls = torch.as_tensor(np.array(walls), dtype=torch.float64, device=points.device)
+    n, num_sites, num_walls = len(points), len(sites), len(walls)
+    out = torch.zeros((n, num_sites), dtype=torch.int16, device=points.device)
+    if num_walls == 0 or n == 0:
+        return out
+    wx1, wy1, wx2, wy2 = (walls[:, i].view(1, 1, -1) for i in range(4))
+    sx, sy = sites[:, 0].view(1, -1, 1), sites[:, 1].view(1, -1, 1)
+    # The site's side of each wall does not depend on the receiver: compute once.
+    d_site = _orient(wx1, wy1, wx2, wy2, sx, sy)  # (1, L, W)
+    step = max(1, _CHUNK_ELEMENTS // max(1, num_sites * num_walls))
+    for start in range(0, n, step):
+        p = points[start : start + step]
+        px, py = p[:, 0].view(-1, 1, 1), p[:, 1].view(-1, 1, 1)
+        d_recv = _orient(wx1, wy1, wx2, wy2, px, py)
+        e1 = _orient(px, py, sx, sy, wx1, wy1)
+        e2 = _orient(px, py, sx, sy, wx2, wy2)
+        opposite_wall = ((d_recv > tol) & (d_site < -tol)) | ((d_recv < -tol) & (d_site > tol))
+        opposite_seg = ((e1 > tol) & (e2 < -tol)) | ((e1 < -tol) & (e2 > tol))
+        out[start : start + step] = (opposite_wall & opposite_seg).sum(-1, dtype=torch.int16)
+    return out
+
+
+def _half_plane_bounds(a, b, c, sign, y, tol):
+    """Row-wise x-bounds of {sign * (a x + b y + c) > tol} for rows at heights ``y``.
+
+    a, b, c, sign: (..., 1); y: (R,). Returns (lo, hi) of shape (..., R) (strict bounds)."""
+    big = torch.tensor(float("inf"), dtype=torch.float64)
+    coef = sign * a
+    rhs = tol - sign * (b * y + c)
+    safe = torch.where(coef == 0, torch.ones_like(coef), coef)
+    bound = rhs / safe
+    lo = torch.where(coef > 0, bound, -big)
+    hi = torch.where(coef < 0, bound, big)
+    # a horizontal condition holds on the whole row or nowhere on it
+    never = (coef == 0) & (rhs >= 0)
+    lo = torch.where(never, big, lo)
+    return lo, hi
+
+
+def lattice_crossings(
+    plan: FloorPlan, x0: float, y0: float, step: float, nx: int, ny: int,
+    sites: np.ndarray | None = None, tol: float = CROSSING_TOL, site_chunk: int = 32,
+) -> torch.Tensor:
+    """Exact crossing counts for every point of a regular lattice, (ny * nx, L) int8.
+
+    Point index ``iy * nx + ix`` at ``(x0 + ix step, y0 + iy step)``. Each wall's "shadow"
+    seen from a site is an intersection of half-planes (beyond the wall, inside the wedge
+    through its endpoints), hence one x-interval per lattice row: the count is a
+    difference array over rows, O(sites x walls x rows) instead of O(sites x walls x points).
+    """
+    walls = torch.as_tensor(np.array(plan.walls), dtype=torch.float64)
+    sites_all = torch.as_tensor(
+        np.array(plan.sites if sites is None else sites, dtype=np.float64).reshape(-1, 2)
+    )
+    num_sites = len(sites_all)
+    ys = y0 + step * torch.arange(ny, dtype=torch.float64)
+    counts = torch.zeros((num_sites, ny, nx), dtype=torch.int16)
+    if len(walls) == 0:
+        return counts.reshape(num_sites, -1).T.to(torch.int8).contiguous()
+    x1, y1, x2, y2 = (walls[:, i].view(1, -1, 1) for i in range(4))
+    # orient(p1, p2, v) = a v_x + b v_y + c
+    wa, wb = -(y2 - y1), (x2 - x1)
+    wc = -(x2 - x1) * y1 + (y2 - y1) * x1
+    for start in range(0, num_sites, site_chunk):
+        sites = sites_all[start : start + site_chunk]
+        sx, sy = sites[:, 0].view(-1, 1, 1), sites[:, 1].view(-1, 1, 1)
+        d_site = wa * sx + wb * sy + wc  # (S, W, 1)
+        wall_sign = torch.where(d_site > tol, -1.0, 1.0).to(torch.float64)
+        valid = d_site.abs() > tol
+        wlo, whi = _half_plane_bounds(wa, wb, wc, wall_sign, ys, tol)
+        # orient(v, s, p) = (s_y - p_y) v_x + (p_x - s_x) v_y + (s_x p_y - s_y p_x)
+        e = [(sy - py, px - sx, sx * py - sy * px) for px, py in ((x1, y1), (x2, y2))]
+        diff = torch.zeros((len(sites), ny, nx + 1), dtype=torch.int16)
+        for s1, s2 in ((1.0, -1.0), (-1.0, 1.0)):
+            lo1, hi1 = _half_plane_bounds(*e[0], torch.tensor(s1, dtype=torch.float64), ys, tol)
+            lo2, hi2 = _half_plane_bounds(*e[1], torch.tensor(s2, dtype=torch.float64), ys, tol)
+            lo = torch.maximum(torch.maximum(wlo, lo1), lo2)
+            hi = torch.minimum(torch.minimum(whi, hi1), hi2)
+            jmin = torch.floor((lo - x0) / step).clamp(-1, nx) + 1
+            jmax = torch.ceil((hi - x0) / step).clamp(-1, nx + 1) - 1
+            jmin = jmin.clamp(0, nx)
+            jmax = jmax.clamp(-1, nx - 1)
+            hit = (jmin <= jmax) & valid  # (S, W, R)
+            s_idx, _, r_idx = torch.nonzero(hit, as_tuple=True)
+            flat = diff.view(-1)
+            base = (s_idx * ny + r_idx) * (nx + 1)
+            ones = torch.ones(len(base), dtype=torch.int16)
+            flat.index_add_(0, base + jmin[hit].long(), ones)
+            flat.index_add_(0, base + jmax[hit].long() + 1, -ones)
+        counts[start : start + len(sites)] = diff.cumsum(-1, dtype=torch.int16)[..., :nx]
+    return counts.reshape(num_sites, -1).T.clamp(max=127).to(torch.int8).contiguous()
+
+
+class CrossingLattice:
+    """Exact crossing counts cached on a regular receiver lattice of one map.
+
+    Training draws receiver locations from this lattice (cell centres, ``step`` apart), so
+    the per-batch geometry is a gather instead of an (N x L x W) intersection test.
+    ``step`` = 0.004 gives 250 x 175 points and 27 MB of int8 counts on a 1.0 x 0.7 map.
+    """
+
+    def __init__(
+        self, plan: FloorPlan, step: float = 0.004, offset: float | None = None,
+        sites: np.ndarray | None = None,
+    ):
+        started = time.perf_counter()
+        self.step = step
+        x0 = y0 = step / 2 if offset is None else offset
+        self.nx = int(np.floor((plan.width - x0) / step + 1e-9)) + 1
+        self.ny = int(np.floor((plan.height - y0) / step + 1e-9)) + 1
+        xs = x0 + step * np.arange(self.nx)
+        ys = y0 + step * np.arange(self.ny)
+        self.xs, self.ys = xs, ys
+        gx, gy = np.meshgrid(xs, ys)
+        self.points = torch.tensor(np.stack([gx.ravel(), gy.ravel()], 1), dtype=torch.float32)
+        self.counts = lattice_crossings(plan, x0, y0, step, self.nx, self.ny, sites=sites)
+        self.setup_seconds = time.perf_counter() - started
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def sample(self, n: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        idx = torch.randint(len(self.points), (n,), generator=generator)
+        return self.points[idx], self.counts[idx]
+
+
+def crossing_lattice(
+    plan: FloorPlan, step: float = 0.004, offset: float | None = None,
+    sites: np.ndarray | None = None,
+) -> CrossingLattice:
+    """The lattice of ``plan`` for ``step``/``offset`` (and beacon ``sites``, default the
+    candidate sites), built once and kept on the plan."""
+    site_key = None if sites is None else np.asarray(sites, dtype=np.float64).tobytes()
+    key = ("lattice", round(step, 9), None if offset is None else round(offset, 9), site_key)
+    if key not in plan._cache:
+        plan._cache[key] = CrossingLattice(plan, step, offset, sites)
+    return plan._cache[key]

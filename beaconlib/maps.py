@@ -1,0 +1,266 @@
+"""Floor plans: walls, bounds and candidate beacon sites.
+
+Formats: the NBP text format (line 1 ``width height``, line 2 ``nx ny`` candidate grid,
+then one wall ``x1 y1 x2 y2`` per line, coordinates divided by 1000 as the reference code
+does) and JSON (``{"name", "width", "height", "walls": [[x1,y1,x2,y2], ...],
+"sites": {"nx": 25, "ny": 25} | [[x, y], ...]}``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from beaconlib.errors import BeaconLabError
+
+BUILTIN_MAPS = ("map1", "map2", "map3")
+MAX_WALLS = 10_000
+MAX_SITES = 10_000
+MAX_EXTENT = 1e6
+NBP_SCALE = 1.0 / 1000.0
+
+
+def grid_sites(width: float, height: float, nx: int, ny: int) -> np.ndarray:
+    """Interior grid of the reference code: ``linspace(0, w, nx+2)[1:-1]`` x likewise,
+    index ``iy * nx + ix``."""
+    xs = np.linspace(0.0, width, nx + 2)[1:-1]
+    ys = np.linspace(0.0, height, ny + 2)[1:-1]
+    gx, gy = np.meshgrid(xs, ys)  # (ny, nx): row iy, column ix
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class FloorPlan:
+    """A validated floor plan. ``walls`` is (W, 4), ``sites`` is (L, 2), in map units."""
+
+    name: str
+    width: float
+    height: float
+    walls: np.ndarray
+    sites: np.ndarray
+    site_grid: tuple[int, int] | None = None
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        walls = np.asarray(self.walls, dtype=np.float64).reshape(-1, 4)
+        sites = np.asarray(self.sites, dtype=np.float64).reshape(-1, 2)
+        object.__setattr__(self, "walls", walls)
+        object.__setattr__(self, "sites", sites)
+        _validate(self)
+        walls.setflags(write=False)
+        sites.setflags(write=False)
+
+    @property
+    def num_sites(self) -> int:
+        return len(self.sites)
+
+    def to_dict(self) -> dict:
+        sites: dict | list
+        if self.site_grid is not None:
+            sites = {"nx": self.site_grid[0], "ny": self.site_grid[1]}
+        else:
+            sites = self.sites.tolist()
+        return {
+            "name": self.name,
+            "width": self.width,
+            "height": self.height,
+            "walls": self.walls.tolist(),
+            "sites": sites,
+        }
+
+    def save_json(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+
+    def snap(self, points: np.ndarray) -> np.ndarray:
+        """Index of the nearest candidate site for each point."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        d2 = ((points[:, None, :] - self.sites[None, :, :]) ** 2).sum(-1)
+        return d2.argmin(axis=1)
+
+
+def _validate(plan: FloorPlan) -> None:
+    for name, value in (("width", plan.width), ("height", plan.height)):
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise BeaconLabError(name, "must be a finite number")
+        if value <= 0 or value > MAX_EXTENT:
+            raise BeaconLabError(name, f"must be in (0, {MAX_EXTENT:g}], got {value}")
+    walls, sites = plan.walls, plan.sites
+    if len(walls) > MAX_WALLS:
+        raise BeaconLabError("walls", f"at most {MAX_WALLS} walls, got {len(walls)}")
+    if not np.isfinite(walls).all():
+        bad = int(np.argwhere(~np.isfinite(walls))[0][0])
+        raise BeaconLabError(f"walls.{bad}", "coordinates must be finite numbers")
+    tol = 1e-9 * max(plan.width, plan.height)
+    outside = (
+        (walls[:, [0, 2]] < -tol).any(1)
+        | (walls[:, [0, 2]] > plan.width + tol).any(1)
+        | (walls[:, [1, 3]] < -tol).any(1)
+        | (walls[:, [1, 3]] > plan.height + tol).any(1)
+    )
+    if outside.any():
+        bad = int(np.argmax(outside))
+        raise BeaconLabError(f"walls.{bad}", f"wall {walls[bad].tolist()} lies outside the map bounds")
+    length = np.hypot(walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1])
+    if (length <= tol).any():
+        bad = int(np.argmax(length <= tol))
+        raise BeaconLabError(f"walls.{bad}", "wall has zero length")
+    if len(sites) == 0:
+        raise BeaconLabError("sites", "the map needs at least one candidate beacon site")
+    if len(sites) > MAX_SITES:
+        raise BeaconLabError("sites", f"at most {MAX_SITES} sites, got {len(sites)}")
+    if not np.isfinite(sites).all():
+        bad = int(np.argwhere(~np.isfinite(sites))[0][0])
+        raise BeaconLabError(f"sites.{bad}", "coordinates must be finite numbers")
+    out = (
+        (sites[:, 0] < -tol)
+        | (sites[:, 0] > plan.width + tol)
+        | (sites[:, 1] < -tol)
+        | (sites[:, 1] > plan.height + tol)
+    )
+    if out.any():
+        bad = int(np.argmax(out))
+        raise BeaconLabError(f"sites.{bad}", f"site {sites[bad].tolist()} lies outside the map")
+
+
+def _number(token: str, where: str) -> float:
+    try:
+        value = float(token)
+    except ValueError:
+        raise BeaconLabError(where, f"not a number: {token!r}") from None
+    if not math.isfinite(value):
+        raise BeaconLabError(where, f"must be finite, got {token!r}")
+    return value
+
+
+def parse_nbp(text: str, name: str = "map", scale: float = NBP_SCALE) -> FloorPlan:
+    """Parse the NBP text format (coordinates multiplied by ``scale``)."""
+    lines = [ln.split() for ln in text.splitlines() if ln.strip()]
+    if len(lines) < 2:
+        raise BeaconLabError("text", "NBP map needs a size line and a site-grid line")
+    if len(lines[0]) != 2:
+        raise BeaconLabError("line 1", "expected 'width height'")
+    if len(lines[1]) != 2:
+        raise BeaconLabError("line 2", "expected 'nx ny' (candidate site grid)")
+    width, height = (_number(t, "line 1") * scale for t in lines[0])
+    try:
+        nx, ny = (int(t) for t in lines[1])
+    except ValueError:
+        raise BeaconLabError("line 2", "site grid must be two integers") from None
+    _check_grid(nx, ny, "line 2")
+    if len(lines) - 2 > MAX_WALLS:
+        raise BeaconLabError("walls", f"at most {MAX_WALLS} walls, got {len(lines) - 2}")
+    walls = []
+    for i, toks in enumerate(lines[2:], start=3):
+        if len(toks) != 4:
+            raise BeaconLabError(f"line {i}", "a wall needs four numbers 'x1 y1 x2 y2'")
+        walls.append([_number(t, f"line {i}") * scale for t in toks])
+    return FloorPlan(
+        name=name,
+        width=width,
+        height=height,
+        walls=np.array(walls, dtype=np.float64).reshape(-1, 4),
+        sites=grid_sites(width, height, nx, ny),
+        site_grid=(nx, ny),
+    )
+
+
+def _check_grid(nx, ny, where: str) -> None:
+    for axis, n in (("nx", nx), ("ny", ny)):
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise BeaconLabError(f"{where}.{axis}" if where else axis, "must be a positive integer")
+    if nx * ny > MAX_SITES:
+        raise BeaconLabError(where or "sites", f"at most {MAX_SITES} sites, got {nx * ny}")
+
+
+def from_dict(data: dict) -> FloorPlan:
+    """Build a plan from the JSON format."""
+    if not isinstance(data, dict):
+        raise BeaconLabError("", "map JSON must be an object")
+    unknown = set(data) - {"name", "width", "height", "walls", "sites"}
+    if unknown:
+        raise BeaconLabError(sorted(unknown)[0], "unknown field")
+    for key in ("width", "height", "walls", "sites"):
+        if key not in data:
+            raise BeaconLabError(key, "field required")
+    width, height = data["width"], data["height"]
+    for key, value in (("width", width), ("height", height)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise BeaconLabError(key, "must be a number")
+    walls = data["walls"]
+    if not isinstance(walls, list):
+        raise BeaconLabError("walls", "must be a list of [x1, y1, x2, y2]")
+    if len(walls) > MAX_WALLS:
+        raise BeaconLabError("walls", f"at most {MAX_WALLS} walls, got {len(walls)}")
+    for i, w in enumerate(walls):
+        if not isinstance(w, list) or len(w) != 4 or not all(_is_number(v) for v in w):
+            raise BeaconLabError(f"walls.{i}", "must be four numbers [x1, y1, x2, y2]")
+    sites_spec = data["sites"]
+    grid = None
+    if isinstance(sites_spec, dict):
+        extra = set(sites_spec) - {"nx", "ny"}
+        if extra or not {"nx", "ny"} <= set(sites_spec):
+            raise BeaconLabError("sites", "grid form is {'nx': int, 'ny': int}")
+        nx, ny = sites_spec["nx"], sites_spec["ny"]
+        _check_grid(nx, ny, "sites")
+        sites = grid_sites(float(width), float(height), nx, ny)
+        grid = (nx, ny)
+    elif isinstance(sites_spec, list):
+        if len(sites_spec) > MAX_SITES:
+            raise BeaconLabError("sites", f"at most {MAX_SITES} sites, got {len(sites_spec)}")
+        for i, s in enumerate(sites_spec):
+            if not isinstance(s, list) or len(s) != 2 or not all(_is_number(v) for v in s):
+                raise BeaconLabError(f"sites.{i}", "must be two numbers [x, y]")
+        sites = np.array(sites_spec, dtype=np.float64).reshape(-1, 2)
+    else:
+        raise BeaconLabError("sites", "must be {'nx', 'ny'} or a list of [x, y]")
+    name = data.get("name", "map")
+    if not isinstance(name, str) or not name or len(name) > 200:
+        raise BeaconLabError("name", "must be a non-empty string of at most 200 characters")
+    return FloorPlan(
+        name=name,
+        width=float(width),
+        height=float(height),
+        walls=np.array(walls, dtype=np.float64).reshape(-1, 4),
+        sites=sites,
+        site_grid=grid,
+    )
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def load_map(name_or_path: str | Path) -> FloorPlan:
+    """A built-in map (``map1``, ``map2``, ``map3``) or a ``.json`` / NBP ``.txt`` file."""
+    key = str(name_or_path)
+    if key in BUILTIN_MAPS:
+        return _builtin(key)
+    path = Path(key)
+    if not path.is_file():
+        raise BeaconLabError(
+            "map", f"{key!r} is neither a built-in map ({', '.join(BUILTIN_MAPS)}) nor a file"
+        )
+    text = path.read_text()
+    if path.suffix.lower() == ".json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise BeaconLabError("map", f"{path}: invalid JSON ({exc.msg})") from None
+        data.setdefault("name", path.stem)
+        return from_dict(data)
+    return parse_nbp(text, name=path.stem)
+
+
+_BUILTIN_CACHE: dict[str, FloorPlan] = {}
+
+
+def _builtin(name: str) -> FloorPlan:
+    if name not in _BUILTIN_CACHE:
+        text = resources.files("beaconlib.data").joinpath(f"{name}.txt").read_text()
+        _BUILTIN_CACHE[name] = parse_nbp(text, name=name)
+    return _BUILTIN_CACHE[name]

@@ -1,0 +1,284 @@
+"""Experiment specs: the pydantic models shared by the service and the worker.
+
+A spec names a ``kind`` (``localization``, ``beacon-selection``, ``network-localization``)
+and its sections. Presets fill every field the user leaves out, so a validated spec is
+the normalised, fully explicit form that is stored and run. Unknown fields are rejected
+and every error names its field path."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Fraction = Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
+PresetName = Literal["smoke", "quick", "paper"]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+def _apply_preset(data: Any, presets: dict[str, dict], default: str) -> Any:
+    """Fill the fields a user left out from the named preset (explicit values win)."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        return data
+    name = data.get("preset", default)
+    if name not in presets:
+        return data  # the Literal on ``preset`` reports the error with its path
+    return {**presets[name], **{k: v for k, v in data.items() if v is not None}, "preset": name}
+
+
+class PropagationSpec(_Strict):
+    preset: Literal["standard", "thin-walls", "high-noise"] = "standard"
+    p0: PositiveFloat | None = None
+    zeta: NonNegFloat | None = None
+    beta: Annotated[float, Field(gt=0, le=1)] | None = None
+    noise_std: NonNegFloat | None = None
+    saturation: PositiveFloat | None = None
+    dmin: PositiveFloat | None = None
+
+    def overrides(self) -> dict[str, float]:
+        return {k: v for k, v in self.model_dump(exclude={"preset"}).items() if v is not None}
+
+
+class BeaconSpec(_Strict):
+    x: float
+    y: float
+    channel: Annotated[int, Field(ge=0, le=255)]
+
+
+class RegularizerSpec(_Strict):
+    lambda0: NonNegFloat = 0.2
+    eta: Fraction = 0.25
+    decay_fraction: PositiveFloat = 0.1
+    floor: NonNegFloat = 0.0
+
+
+class PlacementSpec(_Strict):
+    kind: Literal["learned", "fixed"] = "learned"
+    layout: str | None = Field(None, description="fixed: nbp:<name>, grid, perimeter or random")
+    beacons: Annotated[list[BeaconSpec], Field(max_length=10_000)] | None = None
+    count: Annotated[int, Field(ge=1, le=10_000)] | None = None
+    snap: bool = False
+    relaxation: Literal["softmax-anneal", "gumbel-softmax", "straight-through"] = "softmax-anneal"
+    budget: Annotated[int, Field(ge=1, le=10_000)] | None = None
+    init_std: NonNegFloat = 1e-3
+    init_none_bias: float = 0.0
+    regularizer: RegularizerSpec = RegularizerSpec()
+
+    @model_validator(mode="after")
+    def _fixed_needs_layout(self):
+        if self.kind == "fixed" and self.layout is None and self.beacons is None:
+            raise ValueError("a fixed placement needs 'layout' or 'beacons'")
+        return self
+
+
+class KnnSpec(_Strict):
+    ks: Annotated[list[Annotated[int, Field(ge=1, le=1000)]], Field(min_length=1)] = [1, 5, 10, 20]
+    fingerprint_step: Annotated[float, Field(gt=0.0005, le=0.5)] = 0.01
+    fingerprint_draws: Annotated[int, Field(ge=1, le=100)] = 1
+    validation_draws: Annotated[int, Field(ge=1, le=100)] = 2
+
+
+class SvmSpec(_Strict):
+    discs_per_side: Annotated[int, Field(ge=1, le=40)] = 10
+    radius: PositiveFloat | None = Field(None, description="disc radius; default 1.5 x disc spacing")
+    C: PositiveFloat = 10.0
+    gamma: PositiveFloat | Literal["scale"] = "scale"
+    samples: Annotated[int, Field(ge=10, le=200_000)] = 4000
+
+
+class RangingSpec(_Strict):
+    samples: Annotated[int, Field(ge=10, le=200_000)] = 4000
+
+
+class InferenceSpec(_Strict):
+    kind: Literal["learned", "knn", "kernel-svm", "ranging"] = "learned"
+    width: Annotated[int, Field(ge=4, le=8192)] | None = None
+    blocks: Annotated[int, Field(ge=1, le=32)] | None = None
+    input_transform: Literal["none", "log", "sqrt"] | None = None
+    knn: KnnSpec = KnnSpec()
+    svm: SvmSpec = SvmSpec()
+    ranging: RangingSpec = RangingSpec()
+
+    @model_validator(mode="after")
+    def _width_groups(self):
+        if self.width is not None and self.width % 4:
+            raise ValueError("width must be a multiple of 4 (max-out groups of 4)")
+        return self
+
+
+TRAINING_PRESETS: dict[str, dict] = {
+    # a few seconds: tests and demos
+    "smoke": dict(iterations=300, batch_size=128, lr=0.01, momentum=0.9, clip=1.0,
+                  placement_optimizer="adam", placement_lr=0.05, alpha_max=126.0,
+                  alpha_power=2.0, hard_fraction=0.9, lattice_step=0.01, log_every=10,
+                  snapshot_every=50, checkpoint_every=100),
+    # the CPU default: minutes on two cores (see README, "quick preset")
+    "quick": dict(iterations=20_000, batch_size=256, lr=0.01, momentum=0.9, clip=1.0,
+                  placement_optimizer="adam", placement_lr=0.01, alpha_max=126.0,
+                  alpha_power=2.0, hard_fraction=0.9, lattice_step=0.004, log_every=100,
+                  snapshot_every=1000, checkpoint_every=2000),
+    # exactly the authors' code (NOTES.md)
+    "paper": dict(iterations=1_000_000, batch_size=1000, lr=0.01, momentum=0.9, clip=1.0,
+                  placement_optimizer="sgd", placement_lr=0.01, alpha_max=126.0,
+                  alpha_power=2.0, hard_fraction=0.9, lattice_step=0.004, log_every=1000,
+                  snapshot_every=10_000, checkpoint_every=50_000),
+}
+LOCALIZER_PRESETS = {
+    "smoke": dict(width=64, blocks=2, input_transform="none"),
+    "quick": dict(width=256, blocks=6, input_transform="none"),
+    "paper": dict(width=1024, blocks=6, input_transform="none"),
+}
+
+
+class TrainingSpec(_Strict):
+    preset: PresetName = "quick"
+    iterations: Annotated[int, Field(ge=1, le=10_000_000)]
+    batch_size: Annotated[int, Field(ge=2, le=100_000)]
+    lr: PositiveFloat
+    momentum: Annotated[float, Field(ge=0, lt=1)]
+    clip: PositiveFloat
+    placement_optimizer: Literal["sgd", "adam"]
+    placement_lr: PositiveFloat
+    alpha_max: Annotated[float, Field(ge=1, le=1e6)]
+    alpha_power: PositiveFloat
+    hard_fraction: Annotated[float, Field(ge=0, le=1)]
+    lattice_step: Annotated[float, Field(ge=0.001, le=0.1)]
+    log_every: Annotated[int, Field(ge=1)]
+    snapshot_every: Annotated[int, Field(ge=0)]
+    checkpoint_every: Annotated[int, Field(ge=0)]
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+
+    @model_validator(mode="before")
+    @classmethod
+    def _preset(cls, data):
+        return _apply_preset(data, TRAINING_PRESETS, "quick")
+
+
+EVALUATION_PRESETS = {
+    "smoke": dict(step=0.05, offset=0.025, draws=4, block=2),
+    "quick": dict(step=0.01, offset=0.005, draws=20, block=20),
+    "paper": dict(step=0.004, offset=0.001, draws=100, block=20),
+}
+
+
+class EvaluationSpec(_Strict):
+    preset: PresetName = "quick"
+    step: Annotated[float, Field(ge=0.001, le=0.5)]
+    offset: NonNegFloat
+    draws: Annotated[int, Field(ge=1, le=1000)]
+    block: Annotated[int, Field(ge=1, le=1000)]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _preset(cls, data):
+        return _apply_preset(data, EVALUATION_PRESETS, "quick")
+
+
+class SelectionSpec(_Strict):
+    """Seed 002: CRLB-based beacon selection."""
+
+    study: Literal["fig3", "floorplan"] = "fig3"
+    algorithms: list[Literal["global-crlb", "global-nearest", "local-nearest", "local-crlb"]] = [
+        "global-crlb", "global-nearest", "local-nearest", "local-crlb"]
+    nodes: Annotated[int, Field(ge=4, le=1000)] = 41
+    r_tx: PositiveFloat = 100.0
+    trials: Annotated[int, Field(ge=1, le=1_000_000)] = 10_000
+    c_min: Annotated[int, Field(ge=3, le=100)] = 3
+    c_max: Annotated[int, Field(ge=3, le=100)] | None = None
+    path_loss_exponent: PositiveFloat = 2.3
+    sigma_db: PositiveFloat = 3.92
+    c: Annotated[int, Field(ge=3, le=100)] = 3
+    grid_step: Annotated[float, Field(ge=0.005, le=0.5)] = 0.02
+
+
+class NetworkSpec(_Strict):
+    """Seed 003: kernel-based network localization (simulation or a real signal matrix)."""
+
+    field_size: PositiveFloat = 1.0
+    base_sensors: Annotated[int, Field(ge=4, le=2000)] = 25
+    unknown_per_side: Annotated[int, Field(ge=2, le=100)] = 20
+    signal: Literal["gaussian", "polynomial"] = "gaussian"
+    sigma: PositiveFloat = 0.5
+    tau: NonNegFloat = 0.2
+    poly_degree: Annotated[int, Field(ge=1, le=10)] = 2
+    discs_per_side: Annotated[int, Field(ge=1, le=40)] = 10
+    radius: PositiveFloat | None = None
+    C: PositiveFloat = 10.0
+    gamma: PositiveFloat = 1.0
+    delta: NonNegFloat = 1.0
+    signal_csv: str | None = Field(None, description="real signal matrix (m+n x m+n) CSV")
+    base_positions_csv: str | None = Field(None, description="CSV of x,y for the n base sensors")
+
+
+class ExperimentSpec(_Strict):
+    kind: Literal["localization", "beacon-selection", "network-localization"] = "localization"
+    name: Annotated[str, Field(min_length=1, max_length=200)] = "experiment"
+    preset: PresetName | None = Field(None, description="default for training/evaluation presets")
+    map: Annotated[str, Field(min_length=1, max_length=500)] = "map1"
+    channels: Annotated[int, Field(ge=1, le=64)] = 8
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    propagation: PropagationSpec = PropagationSpec()
+    placement: PlacementSpec = PlacementSpec()
+    inference: InferenceSpec = InferenceSpec()
+    training: TrainingSpec = Field(default_factory=lambda: TrainingSpec.model_validate({}))
+    evaluation: EvaluationSpec = Field(default_factory=lambda: EvaluationSpec.model_validate({}))
+    selection: SelectionSpec = SelectionSpec()
+    network: NetworkSpec = NetworkSpec()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _top_preset(cls, data):
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        preset = data.get("preset")
+        if preset in TRAINING_PRESETS:
+            for section in ("training", "evaluation"):
+                value = data.get(section) or {}
+                if isinstance(value, dict):
+                    data[section] = {"preset": preset, **value}
+        training = data.get("training") or {}
+        tp = training.get("preset", "quick") if isinstance(training, dict) else "quick"
+        inference = data.get("inference") or {}
+        if isinstance(inference, dict) and tp in LOCALIZER_PRESETS:
+            data["inference"] = {**LOCALIZER_PRESETS[tp], **{k: v for k, v in inference.items() if v is not None}}
+        return data
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        p, inf = self.placement, self.inference
+        if self.kind == "localization":
+            if inf.kind != "learned" and p.kind != "fixed":
+                raise ValueError(f"inference.kind {inf.kind!r} needs placement.kind 'fixed'")
+            if p.beacons is not None:
+                for i, b in enumerate(p.beacons):
+                    if b.channel >= self.channels:
+                        raise ValueError(f"placement.beacons.{i}.channel must be < channels ({self.channels})")
+            if p.budget is not None and p.kind != "learned":
+                raise ValueError("placement.budget applies to learned placements only")
+        return self
+
+
+def parse_spec(data: Any) -> ExperimentSpec:
+    """Validate a spec dict (raises pydantic.ValidationError with field paths)."""
+    return ExperimentSpec.model_validate(data)
+
+
+def spec_json_schema() -> dict:
+    return ExperimentSpec.model_json_schema()
+
+
+def format_validation_error(exc) -> str:
+    """One line per error: ``field.path: message``."""
+    lines = []
+    for err in exc.errors():
+        path = ".".join(str(p) for p in err["loc"]) or "spec"
+        lines.append(f"{path}: {err['msg']}")
+    return "\n".join(lines)

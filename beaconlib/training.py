@@ -1,0 +1,208 @@
+"""One training loop for learned placement + learned localizer and for a fixed placement
+with a learned localizer.
+
+Callbacks: ``callback(kind, iteration, payload)`` with kind ``"metrics"`` (every
+``log_every``), ``"snapshot"`` (placement, every ``snapshot_every``) or ``"checkpoint"``
+(state dict, every ``checkpoint_every``); returning True cancels the run. The state dict
+holds models, optimisers, the random generator and the history, so a resumed run is
+bit-identical to an uninterrupted one with the same seed."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from beaconlib.geometry import crossing_lattice
+from beaconlib.layouts import Placement
+from beaconlib.localizer import Localizer
+from beaconlib.maps import FloorPlan
+from beaconlib.placement import BeaconLayer, expected_beacon_fraction
+from beaconlib.propagation import RFModel
+from beaconlib.schedules import Schedule
+
+Callback = Callable[[str, int, dict], bool | None]
+
+
+@dataclass
+class TrainConfig:
+    iterations: int
+    batch_size: int = 1000
+    lr: float = 0.01
+    momentum: float = 0.9
+    clip: float = 1.0
+    placement_optimizer: str = "sgd"  # or "adam"
+    placement_lr: float = 0.01
+    lattice_step: float = 0.004
+    log_every: int = 100
+    snapshot_every: int = 1000
+    checkpoint_every: int = 0
+    schedule: Schedule = field(default_factory=lambda: Schedule(iterations=1))
+
+
+def resolve_device(requested: str | None) -> torch.device:
+    if requested in (None, "auto"):
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if requested == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' requested but no CUDA device is available")
+    return torch.device(requested)
+
+
+class Trainer:
+    def __init__(
+        self,
+        plan: FloorPlan,
+        rf: RFModel,
+        localizer: Localizer,
+        config: TrainConfig,
+        *,
+        beacon_layer: BeaconLayer | None = None,
+        fixed: Placement | None = None,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+    ):
+        if (beacon_layer is None) == (fixed is None):
+            raise ValueError("give exactly one of beacon_layer (learned) or fixed (placement)")
+        self.plan, self.rf, self.config = plan, rf, config
+        self.device = torch.device(device)
+        self.localizer = localizer.to(self.device)
+        self.layer = beacon_layer.to(self.device) if beacon_layer is not None else None
+        self.fixed = fixed
+        sites = plan.sites if fixed is None else fixed.positions
+        lattice = crossing_lattice(plan, config.lattice_step, sites=None if fixed is None else sites)
+        self.lattice_points = lattice.points.to(self.device)
+        self.lattice_counts = lattice.counts.to(self.device)
+        self.sites = torch.as_tensor(np.array(sites), dtype=torch.float32, device=self.device)
+        self.fixed_assignment = None if fixed is None else fixed.assignment().to(self.device)
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        self.optimizer = torch.optim.SGD(localizer.parameters(), lr=config.lr, momentum=config.momentum)
+        self.placement_optimizer = None
+        if self.layer is not None:
+            if config.placement_optimizer == "adam":
+                self.placement_optimizer = torch.optim.Adam(self.layer.parameters(), lr=config.placement_lr)
+            else:
+                self.placement_optimizer = torch.optim.SGD(
+                    self.layer.parameters(), lr=config.placement_lr, momentum=config.momentum
+                )
+        self.iteration = 0
+        self.history: dict[str, list[float]] = {}
+        self.train_seconds = 0.0
+
+    # -- one step -----------------------------------------------------------------------
+    def _sample(self, n: int):
+        idx = torch.randint(len(self.lattice_points), (n,), generator=self.generator, device=self.device)
+        return self.lattice_points[idx], self.lattice_counts[idx]
+
+    def step(self) -> dict[str, float]:
+        t, sched = self.iteration, self.config.schedule
+        alpha, hard, lam = sched.alpha(t), sched.hard(t), sched.lam(t)
+        self.localizer.train()
+        points, counts = self._sample(self.config.batch_size)
+        amps = self.rf.amplitudes_from(points, self.sites, counts)
+        if self.layer is not None:
+            assignment, probs = self.layer(alpha, hard, self.generator)
+            reg = lam * expected_beacon_fraction(probs)
+        else:
+            assignment, reg = self.fixed_assignment, torch.zeros((), device=self.device)
+        powers = self.rf.powers(amps, assignment, self.generator)
+        mse = ((self.localizer(powers) - points) ** 2).sum(-1).mean()
+        loss = mse + reg
+        self.optimizer.zero_grad(set_to_none=True)
+        if self.placement_optimizer is not None:
+            self.placement_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        params = list(self.localizer.parameters())
+        if self.layer is not None:
+            params += list(self.layer.parameters())
+        nn.utils.clip_grad_value_(params, self.config.clip)
+        self.optimizer.step()
+        # After the hard switch the placement is frozen and the localizer fine-tunes to it.
+        if self.placement_optimizer is not None and not hard:
+            self.placement_optimizer.step()
+        self.iteration += 1
+        return {"loss": float(loss.detach()), "mse": float(mse.detach()), "alpha": alpha, "lambda": lam if self.layer is not None else 0.0}
+
+    # -- the loop -----------------------------------------------------------------------
+    def num_beacons(self) -> int:
+        return len(self.fixed) if self.layer is None else len(self.layer.beacon_sites())
+
+    def placement(self) -> Placement:
+        if self.layer is None:
+            return self.fixed
+        hard = self.layer.hard_assignment().cpu()
+        idx = torch.nonzero(hard[:, 0] == 0).flatten().numpy()
+        channel = hard[idx, 1:].argmax(-1).numpy()
+        return Placement(self.plan.sites[idx].copy(), channel, self.layer.channels)
+
+    def _record(self, name: str, value: float) -> None:
+        self.history.setdefault(name, []).append(float(value))
+
+    def run(self, callback: Callback | None = None) -> bool:
+        """Train to the end; returns False when a callback cancelled the run."""
+        cfg = self.config
+        window: list[float] = []
+        while self.iteration < cfg.iterations:
+            started = time.perf_counter()
+            info = self.step()
+            self.train_seconds += time.perf_counter() - started
+            window.append(info["mse"])
+            t = self.iteration
+            cancel = False
+            if t % cfg.log_every == 0 or t == cfg.iterations:
+                metrics = {
+                    "loss": info["loss"],
+                    "mse": float(np.mean(window)),
+                    "alpha": info["alpha"],
+                    "lambda": info["lambda"],
+                    "beacons": float(self.num_beacons()),
+                }
+                if self.layer is not None:
+                    metrics["entropy"] = self.layer.mean_entropy(info["alpha"])
+                window = []
+                self._record("iteration", t)
+                for key, value in metrics.items():
+                    self._record(key, value)
+                if callback:
+                    cancel = bool(callback("metrics", t, metrics)) or cancel
+            if callback and cfg.snapshot_every and (t % cfg.snapshot_every == 0 or t == cfg.iterations):
+                cancel = bool(callback("snapshot", t, self.placement().to_dict())) or cancel
+            if callback and cfg.checkpoint_every and t % cfg.checkpoint_every == 0 and t < cfg.iterations:
+                cancel = bool(callback("checkpoint", t, self.state_dict())) or cancel
+            if cancel:
+                return False
+        return True
+
+    # -- checkpoints --------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        state = {
+            "iteration": self.iteration,
+            "localizer": self.localizer.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "history": {k: list(v) for k, v in self.history.items()},
+            "train_seconds": self.train_seconds,
+            "config": asdict(self.config),
+        }
+        if self.layer is not None:
+            state["layer"] = self.layer.state_dict()
+            state["placement_optimizer"] = self.placement_optimizer.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self.iteration = int(state["iteration"])
+        self.localizer.load_state_dict(state["localizer"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"].cpu() if hasattr(state["generator"], "cpu") else state["generator"])
+        self.history = {k: list(v) for k, v in state["history"].items()}
+        self.train_seconds = float(state.get("train_seconds", 0.0))
+        if self.layer is not None:
+            self.layer.load_state_dict(state["layer"])
+            self.placement_optimizer.load_state_dict(state["placement_optimizer"])
+
+    def predictor(self):
+        self.localizer.eval()
+        return lambda powers: self.localizer(powers)
