@@ -191,27 +191,47 @@ class SelectionSpec(_Strict):
     r_tx: PositiveFloat = 100.0
     trials: Annotated[int, Field(ge=1, le=1_000_000)] = 10_000
     c_min: Annotated[int, Field(ge=3, le=100)] = 3
-    c_max: Annotated[int, Field(ge=3, le=100)] | None = None
+    c_max: Annotated[int, Field(ge=3, le=100)] | None = Field(
+        None, description="largest subset size (default: beacons_in_range)")
+    beacons_in_range: Annotated[int, Field(ge=3, le=20)] | None = Field(
+        14, description="condition each deployment on this many beacons in range (paper: m_b = 14); "
+        "null keeps whatever falls in range")
     path_loss_exponent: PositiveFloat = 2.3
     sigma_db: PositiveFloat = 3.92
     c: Annotated[int, Field(ge=3, le=100)] = 3
     grid_step: Annotated[float, Field(ge=0.005, le=0.5)] = 0.02
+    candidates: Annotated[int, Field(ge=3, le=20)] = 12
+
+    @model_validator(mode="after")
+    def _c_range(self):
+        if self.c_max is not None and self.c_max < self.c_min:
+            raise ValueError("c_max must be >= c_min")
+        if self.beacons_in_range is not None and self.beacons_in_range >= self.nodes:
+            raise ValueError("beacons_in_range must be < nodes")
+        if self.c_max is not None and self.c_max < self.c_min:
+            raise ValueError("c_max must be >= c_min")
+        if self.c > self.candidates:
+            raise ValueError("c must be <= candidates")
+        return self
 
 
 class NetworkSpec(_Strict):
     """Seed 003: kernel-based network localization (simulation or a real signal matrix)."""
 
-    field_size: PositiveFloat = 1.0
+    study: Literal["fine", "coarse"] = "fine"
+    field_size: PositiveFloat = 10.0
     base_sensors: Annotated[int, Field(ge=4, le=2000)] = 25
     unknown_per_side: Annotated[int, Field(ge=2, le=100)] = 20
     signal: Literal["gaussian", "polynomial"] = "gaussian"
-    sigma: PositiveFloat = 0.5
+    sigma: PositiveFloat = 2.0
     tau: NonNegFloat = 0.2
+    kernel: Literal["first-tier", "second-tier", "third-tier"] = "third-tier"
+    region_radius: PositiveFloat = 2.0
     poly_degree: Annotated[int, Field(ge=1, le=10)] = 2
     discs_per_side: Annotated[int, Field(ge=1, le=40)] = 10
     radius: PositiveFloat | None = None
     C: PositiveFloat = 10.0
-    gamma: PositiveFloat = 1.0
+    gamma: PositiveFloat | None = Field(None, description="third-tier Gaussian width; default 1/median sq. distance")
     delta: NonNegFloat = 1.0
     signal_csv: str | None = Field(None, description="real signal matrix (m+n x m+n) CSV")
     base_positions_csv: str | None = Field(None, description="CSV of x,y for the n base sensors")

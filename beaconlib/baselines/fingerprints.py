@@ -1,0 +1,37 @@
+"""Fingerprint samples (channel powers at known positions) drawn from the RF model."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from beaconlib.geometry import count_crossings, crossing_lattice
+from beaconlib.layouts import Placement
+from beaconlib.maps import FloorPlan
+from beaconlib.propagation import RFModel
+
+
+def grid_fingerprints(
+    plan: FloorPlan, rf: RFModel, placement: Placement, step: float, draws: int,
+    generator: torch.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Powers on a dense grid (cell centres ``step`` apart), ``draws`` noisy draws each:
+    returns features (P * draws, C) and positions (P * draws, 2)."""
+    lattice = crossing_lattice(plan, step, sites=placement.positions)
+    sites = torch.as_tensor(placement.positions, dtype=torch.float32)
+    amps = rf.amplitudes_from(lattice.points, sites, lattice.counts).repeat(draws, 1)
+    powers = rf.powers(amps, placement.assignment(), generator)
+    return powers.numpy(), lattice.points.repeat(draws, 1).numpy()
+
+
+def random_fingerprints(
+    plan: FloorPlan, rf: RFModel, placement: Placement, count: int, generator: torch.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Powers at ``count`` uniformly random positions (exact crossings, one draw each)."""
+    u = torch.rand((count, 2), generator=generator, dtype=torch.float64)
+    points = u * torch.tensor([plan.width, plan.height], dtype=torch.float64)
+    sites = torch.as_tensor(placement.positions, dtype=torch.float64)
+    counts = count_crossings(points, sites, plan.walls)
+    amps = rf.amplitudes_from(points.float(), sites.float(), counts)
+    powers = rf.powers(amps, placement.assignment(), generator)
+    return powers.numpy(), points.float().numpy()

@@ -1,0 +1,41 @@
+"""kNN fingerprinting (seed 000 Sec. IV-B) with scikit-learn's neighbour search."""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.neighbors import KNeighborsRegressor
+
+
+class KnnLocalizer:
+    """Position = mean position of the k nearest fingerprints in power space."""
+
+    def __init__(self, k: int = 5, algorithm: str = "auto"):
+        self.k = k
+        self.algorithm = algorithm
+
+    def fit(self, features: np.ndarray, positions: np.ndarray) -> KnnLocalizer:
+        self.model_ = KNeighborsRegressor(n_neighbors=min(self.k, len(features)), algorithm=self.algorithm)
+        self.model_.fit(features, positions)
+        return self
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        return self.model_.predict(features)
+
+
+def select_k(
+    ks: list[int], train: tuple[np.ndarray, np.ndarray], validation: tuple[np.ndarray, np.ndarray]
+) -> tuple[int, dict[int, float]]:
+    """RMSE on the validation draw for every k (one neighbour query for the largest k);
+    returns the best k and the table."""
+    features, positions = train
+    kmax = min(max(ks), len(features))
+    search = KNeighborsRegressor(n_neighbors=kmax).fit(features, positions)
+    _, idx = search.kneighbors(validation[0], n_neighbors=kmax)
+    neighbour_pos = positions[idx]  # (V, kmax, 2)
+    table = {}
+    for k in sorted(set(ks)):
+        kk = min(k, kmax)
+        pred = neighbour_pos[:, :kk].mean(1)
+        table[k] = float(np.sqrt(((pred - validation[1]) ** 2).sum(-1).mean()))
+    best = min(table, key=table.get)
+    return best, table

@@ -1,0 +1,135 @@
+"""Kind ``beacon-selection``: the seed-002 Fig. 3 study, and CRLB maps on a floor plan."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from beaconlib.crlb import crlb_map, crlb_subsets, pair_terms, rss_constant
+from beaconlib.maps import FloorPlan
+from beaconlib.selection import best_subset, best_subsets, selection_orders
+
+
+def fig3_study(
+    *, nodes: int, r_tx: float, trials: int, c_min: int, c_max: int | None, algorithms, a: float,
+    seed: int, beacons_in_range: int | None = 14, callback=None,
+) -> dict:
+    """M nodes (one unknown + M-1 beacons) in a 3 r_tx square, the unknown in the middle
+    sector; per c, the mean CRLB of each algorithm over trials with at least c beacons in
+    range, normalised by the mean optimum (global-crlb). With ``beacons_in_range`` set,
+    deployments are redrawn until exactly that many beacons are in range (the paper's
+    m_b = 14), which keeps the exhaustive optimum tractable."""
+    rng = np.random.default_rng(seed)
+    if c_max is None:
+        c_max = beacons_in_range if beacons_in_range is not None else 14
+    cs = list(range(c_min, c_max + 1))
+    sums = {alg: np.zeros(len(cs)) for alg in algorithms}
+    optimum = np.zeros(len(cs))
+    counts = np.zeros(len(cs), dtype=np.int64)
+    in_range = []
+    for trial in range(trials):
+        while True:
+            beacons = rng.uniform(0, 3 * r_tx, size=(nodes - 1, 2))
+            unknown = rng.uniform(r_tx, 2 * r_tx, size=2)
+            near = beacons[np.linalg.norm(beacons - unknown, axis=1) <= r_tx]
+            if beacons_in_range is None or len(near) == beacons_in_range:
+                break
+        in_range.append(len(near))
+        if len(near) < c_min:
+            continue
+        v, w = pair_terms(unknown, near)
+        orders = selection_orders(unknown, near, r_tx, a, rng, algorithms, limit=c_max)
+        optimal = best_subsets(v, w, cs, a)
+        for j, c in enumerate(cs):
+            if c > len(near):
+                break
+            best = optimal[c]
+            optimum[j] += best
+            counts[j] += 1
+            for alg in algorithms:
+                if alg == "global-crlb":
+                    sums[alg][j] += best
+                else:
+                    sums[alg][j] += crlb_subsets(v, w, orders[alg][:c][None], a)[0]
+        if callback and (trial + 1) % max(1, trials // 20) == 0:
+            callback("metrics", trial + 1, {"trials_done": float(trial + 1)})
+    valid = counts > 0
+    curve = {"c": [c for c, ok in zip(cs, valid, strict=True) if ok]}
+    for alg in algorithms:
+        curve[alg] = [float(s / o) for s, o, ok in zip(sums[alg], optimum, valid, strict=True) if ok]
+    curve["trials_per_c"] = [int(n) for n in counts[valid]]
+    return {"curve": curve, "mean_beacons_in_range": float(np.mean(in_range))}
+
+
+def floorplan_study(plan: FloorPlan, placement, *, algorithms, c: int, candidates: int,
+                    grid_step: float, r_tx: float, a: float, seed: int) -> dict:
+    """sqrt(CRLB) over the map with all beacons, and with each algorithm's c beacons chosen
+    among the ``candidates`` nearest (the beacons "in range" of each grid point)."""
+    rng = np.random.default_rng(seed)
+    xs = np.arange(grid_step / 2, plan.width, grid_step)
+    ys = np.arange(grid_step / 2, plan.height, grid_step)
+    beacons = placement.positions
+    full = crlb_map(beacons, xs, ys, a)
+    maps = {alg: np.empty((len(ys), len(xs))) for alg in algorithms}
+    k = min(candidates, len(beacons))
+    c = min(c, k)
+    for iy, y in enumerate(ys):
+        for ix, x in enumerate(xs):
+            unknown = np.array([x, y])
+            d = np.linalg.norm(beacons - unknown, axis=1)
+            near = beacons[np.argsort(d)[:k]]
+            near = near + 1e-9 * (np.linalg.norm(near - unknown, axis=1) == 0)[:, None]
+            v, w = pair_terms(unknown, near)
+            orders = selection_orders(unknown, near, r_tx, a, rng, algorithms, limit=c)
+            for alg in algorithms:
+                if alg == "global-crlb":
+                    value = best_subset(v, w, c, a)[1]
+                else:
+                    value = crlb_subsets(v, w, orders[alg][:c][None], a)[0]
+                maps[alg][iy, ix] = np.sqrt(value)
+    return {"xs": xs, "ys": ys, "full": full, "maps": maps}
+
+
+def _finite_mean(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if len(x) else float("inf")
+
+
+def run_selection(spec, plan: FloorPlan | None, *, callback=None) -> dict:
+    sel = spec.selection
+    a = rss_constant(sel.path_loss_exponent, sel.sigma_db)
+    algorithms = list(dict.fromkeys(sel.algorithms))
+    started = time.perf_counter()
+    if sel.study == "fig3":
+        out = fig3_study(
+            nodes=sel.nodes, r_tx=sel.r_tx, trials=sel.trials, c_min=sel.c_min, c_max=sel.c_max,
+            algorithms=algorithms, a=a, seed=spec.seed, beacons_in_range=sel.beacons_in_range,
+            callback=callback,
+        )
+        curve = out["curve"]
+        metrics = {"mean_beacons_in_range": out["mean_beacons_in_range"], "trials": sel.trials}
+        for alg in algorithms:
+            if curve[alg]:
+                metrics[f"{alg}_mean_ratio"] = float(np.mean(curve[alg]))
+        return {"metrics": metrics, "curve": curve, "placement": None, "error_map": None,
+                "history": {}, "timing": {"study_seconds": time.perf_counter() - started}}
+    from beaconlib.localization import fixed_placement
+
+    placement = fixed_placement(spec, plan)
+    r_tx = min(sel.r_tx, float(np.hypot(plan.width, plan.height)))
+    out = floorplan_study(plan, placement, algorithms=algorithms, c=sel.c, candidates=sel.candidates,
+                          grid_step=sel.grid_step, r_tx=r_tx, a=a, seed=spec.seed)
+    metrics = {"mean_sqrt_crlb_all": _finite_mean(out["full"]), "num_beacons": len(placement)}
+    for alg, m in out["maps"].items():
+        metrics[f"mean_sqrt_crlb_{alg}"] = _finite_mean(m)
+    grid = {"x": out["xs"].tolist(), "y": out["ys"].tolist()}
+    return {
+        "metrics": metrics,
+        "placement": placement.to_dict(),
+        "error_map": {**grid, "values": out["full"].tolist(), "metric": "sqrt_crlb"},
+        "crlb_maps": {alg: {**grid, "values": m.tolist(), "metric": "sqrt_crlb", "c": sel.c}
+                      for alg, m in out["maps"].items()},
+        "history": {},
+        "timing": {"study_seconds": time.perf_counter() - started},
+    }
