@@ -30,7 +30,8 @@ def crlb_closed_form(unknown: np.ndarray, beacons: np.ndarray, a: float | None =
             if dij == 0:
                 continue
             # distance from the unknown to the line through beacons i and j
-            cross = abs(np.cross(beacons[j] - beacons[i], unknown - beacons[i]))
+            e, f = beacons[j] - beacons[i], unknown - beacons[i]
+            cross = abs(e[0] * f[1] - e[1] * f[0])
             d_perp = cross / dij
             den += (d_perp * dij / (d[i] ** 2 * d[j] ** 2)) ** 2
     return float(num / den / a) if den > 0 else math.inf

@@ -19,6 +19,13 @@ CROSSING_TOL = 1e-4
 _CHUNK_ELEMENTS = 8_000_000  # (points x sites x walls) per chunk: ~100 MB of temporaries
 
 
+def as_tensor64(x) -> torch.Tensor:
+    """A float64 tensor copy of an array, list or tensor (read-only numpy arrays included)."""
+    if isinstance(x, torch.Tensor):
+        return x.to(torch.float64)
+    return torch.tensor(np.array(x, dtype=np.float64))
+
+
 def _orient(ax, ay, bx, by, cx, cy):
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
@@ -27,9 +34,9 @@ def count_crossings(
     points: torch.Tensor, sites: torch.Tensor, walls: torch.Tensor, tol: float = CROSSING_TOL
 ) -> torch.Tensor:
     """Walls crossed by each receiver->site segment: (N, 2), (L, 2), (W, 4) -> (N, L) int16."""
-    points = torch.as_tensor(points, dtype=torch.float64)
-    sites = torch.as_tensor(np.array(sites), dtype=torch.float64, device=points.device)
-    walls = torch.as_tensor(np.array(walls), dtype=torch.float64, device=points.device)
+    points = as_tensor64(points)
+    sites = as_tensor64(sites).to(points.device)
+    walls = as_tensor64(walls).to(points.device)
     n, num_sites, num_walls = len(points), len(sites), len(walls)
     out = torch.zeros((n, num_sites), dtype=torch.int16, device=points.device)
     if num_walls == 0 or n == 0:

@@ -82,6 +82,7 @@ def run_localization(spec, plan, *, callback=None, resume=None, device=None) -> 
         raise Cancelled(trainer.state_dict())
     placement = trainer.placement()
     started = time.perf_counter()
+    trainer.recalibrate_batchnorm(spec.training.bn_recalibration)
     evaluated = evaluate(
         plan, trainer.rf, placement.positions, placement.assignment(), trainer.predictor(),
         eval_config(spec), torch.Generator(device=dev).manual_seed(spec.seed + EVAL_SEED_OFFSET), device=dev,

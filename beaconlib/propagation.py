@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, replace
 import torch
 
 from beaconlib.errors import BeaconLabError
-from beaconlib.geometry import count_crossings
+from beaconlib.geometry import as_tensor64, count_crossings
 from beaconlib.maps import FloorPlan
 
 PRESETS: dict[str, dict[str, float]] = {
@@ -72,8 +72,8 @@ class RFModel:
 
     def amplitudes(self, plan: FloorPlan, points: torch.Tensor, sites: torch.Tensor | None = None) -> torch.Tensor:
         """(N, L) amplitudes at ``points`` for every candidate site (or the given ``sites``)."""
-        points = torch.as_tensor(points, dtype=torch.float64)
-        site_t = torch.as_tensor(plan.sites if sites is None else sites, dtype=torch.float64)
+        points = as_tensor64(points)
+        site_t = as_tensor64(plan.sites if sites is None else sites)
         crossings = count_crossings(points, site_t, plan.walls)
         return self.amplitudes_from(points, site_t, crossings)
 

@@ -118,17 +118,17 @@ TRAINING_PRESETS: dict[str, dict] = {
     "smoke": dict(iterations=300, batch_size=128, lr=0.01, momentum=0.9, clip=1.0,
                   placement_optimizer="adam", placement_lr=0.05, alpha_max=126.0,
                   alpha_power=2.0, hard_fraction=0.9, lattice_step=0.01, log_every=10,
-                  snapshot_every=50, checkpoint_every=100),
+                  snapshot_every=50, checkpoint_every=100, bn_recalibration=50),
     # the CPU default: minutes on two cores (see README, "quick preset")
     "quick": dict(iterations=20_000, batch_size=256, lr=0.01, momentum=0.9, clip=1.0,
                   placement_optimizer="adam", placement_lr=0.01, alpha_max=126.0,
                   alpha_power=2.0, hard_fraction=0.9, lattice_step=0.004, log_every=100,
-                  snapshot_every=1000, checkpoint_every=2000),
+                  snapshot_every=1000, checkpoint_every=2000, bn_recalibration=100),
     # exactly the authors' code (NOTES.md)
     "paper": dict(iterations=1_000_000, batch_size=1000, lr=0.01, momentum=0.9, clip=1.0,
                   placement_optimizer="sgd", placement_lr=0.01, alpha_max=126.0,
                   alpha_power=2.0, hard_fraction=0.9, lattice_step=0.004, log_every=1000,
-                  snapshot_every=10_000, checkpoint_every=50_000),
+                  snapshot_every=10_000, checkpoint_every=50_000, bn_recalibration=0),
 }
 LOCALIZER_PRESETS = {
     "smoke": dict(width=64, blocks=2, input_transform="none"),
@@ -153,6 +153,8 @@ class TrainingSpec(_Strict):
     log_every: Annotated[int, Field(ge=1)]
     snapshot_every: Annotated[int, Field(ge=0)]
     checkpoint_every: Annotated[int, Field(ge=0)]
+    bn_recalibration: Annotated[int, Field(ge=0, le=10_000)] = Field(
+        description="batches to re-estimate BN statistics before evaluation (0: running averages, as the paper)")
     device: Literal["auto", "cpu", "cuda"] = "auto"
 
     @model_validator(mode="before")

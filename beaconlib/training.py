@@ -203,6 +203,30 @@ class Trainer:
             self.layer.load_state_dict(state["layer"])
             self.placement_optimizer.load_state_dict(state["placement_optimizer"])
 
+    @torch.no_grad()
+    def recalibrate_batchnorm(self, batches: int) -> None:
+        """Re-estimate BN statistics as exact averages over ``batches`` fresh batches of the
+        final hard placement; short runs otherwise evaluate with running averages that
+        still remember the first iterations (decay 0.99)."""
+        if batches <= 0:
+            return
+        norms = [m for m in self.localizer.modules() if isinstance(m, nn.BatchNorm1d)]
+        saved = [m.momentum for m in norms]
+        for m in norms:
+            m.reset_running_stats()
+            m.momentum = None  # cumulative average
+        self.localizer.train()
+        if self.layer is not None:
+            assignment = self.layer.hard_assignment()[:, 1:]
+        else:
+            assignment = self.fixed_assignment
+        for _ in range(batches):
+            points, counts = self._sample(self.config.batch_size)
+            amps = self.rf.amplitudes_from(points, self.sites, counts)
+            self.localizer(self.rf.powers(amps, assignment, self.generator))
+        for m, momentum in zip(norms, saved, strict=True):
+            m.momentum = momentum
+
     def predictor(self):
         self.localizer.eval()
         return lambda powers: self.localizer(powers)

@@ -1,0 +1,105 @@
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from beaconlib.crlb import (
+    crlb_closed_form,
+    crlb_fisher,
+    crlb_map,
+    crlb_subsets,
+    pair_terms,
+    rss_constant,
+)
+from beaconlib.experiments import run_experiment
+from beaconlib.selection import best_subset, best_subsets, local_crlb_order, local_nearest_order
+from beaconlib.specs import parse_spec
+
+
+def test_rss_constant():
+    assert rss_constant() == pytest.approx((23.0 / (3.92 * math.log(10))) ** 2)
+
+
+def test_closed_form_equals_fisher_equals_finite_differences():
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        beacons = rng.uniform(-50, 50, (5, 2))
+        unknown = rng.uniform(-10, 10, 2)
+        closed, fisher = crlb_closed_form(unknown, beacons), crlb_fisher(unknown, beacons)
+        # brute force: numerical Jacobian of the mean RSS (dB) of the log-normal model
+        n_p, sigma = 2.3, 3.92
+
+        def mean_rss(p, beacons=beacons, n_p=n_p):
+            return -10 * n_p * np.log10(np.linalg.norm(beacons - p, axis=1))
+
+        h = 1e-6
+        J = np.stack([(mean_rss(unknown + h * e) - mean_rss(unknown - h * e)) / (2 * h) for e in np.eye(2)], 1)
+        brute = np.trace(np.linalg.inv(J.T @ J / sigma**2))
+        assert closed == pytest.approx(fisher, rel=1e-9)
+        assert brute == pytest.approx(fisher, rel=1e-5)
+
+
+def test_vectorised_subsets_match_the_closed_form():
+    rng = np.random.default_rng(1)
+    beacons, unknown = rng.uniform(0, 100, (6, 2)), np.array([50.0, 50.0])
+    v, w = pair_terms(unknown, beacons)
+    subsets = np.array(list(itertools.combinations(range(6), 3)))
+    values = crlb_subsets(v, w, subsets, rss_constant())
+    for s, val in zip(subsets, values, strict=True):
+        assert val == pytest.approx(crlb_closed_form(unknown, beacons[s]), rel=1e-9)
+
+
+def test_global_crlb_equals_exhaustive_search():
+    rng = np.random.default_rng(2)
+    a = rss_constant()
+    for n in (7, 12, 18):
+        beacons, unknown = rng.uniform(0, 100, (n, 2)), rng.uniform(40, 60, 2)
+        v, w = pair_terms(unknown, beacons)
+        fast = best_subsets(v, w, range(3, 6), a)
+        for c in range(3, 6):
+            brute = min(crlb_closed_form(unknown, beacons[list(s)], a) for s in itertools.combinations(range(n), c))
+            assert fast[c] == pytest.approx(brute, rel=1e-9)
+            assert best_subset(v, w, c, a)[1] == pytest.approx(brute, rel=1e-9)
+
+
+def test_local_orders_are_permutations_and_seeded():
+    rng = np.random.default_rng(3)
+    beacons, unknown = rng.uniform(0, 100, (10, 2)), np.array([50.0, 50.0])
+    d = np.linalg.norm(beacons - unknown, axis=1)
+    v, w = pair_terms(unknown, beacons)
+    a = local_crlb_order(d, beacons, v, w, 100.0, rss_constant(), np.random.default_rng(7))
+    b = local_crlb_order(d, beacons, v, w, 100.0, rss_constant(), np.random.default_rng(7))
+    assert sorted(a.tolist()) == list(range(10)) and a.tolist() == b.tolist()
+    # beacons with d >= r_tx never respond on their own: they come last
+    far = np.where(d >= 100.0)[0]
+    order = local_nearest_order(d, 100.0, np.random.default_rng(1))
+    assert set(order[len(order) - len(far):].tolist()) == set(far.tolist())
+
+
+def test_fig3_study_from_a_spec():
+    spec = parse_spec({"kind": "beacon-selection", "selection": {"trials": 40, "c_max": 6}})
+    result = run_experiment(spec)
+    curve = result["curve"]
+    assert curve["c"] == [3, 4, 5, 6]
+    assert curve["global-crlb"] == [1.0] * 4
+    for alg in ("global-nearest", "local-nearest", "local-crlb"):
+        assert all(r >= 1.0 - 1e-12 for r in curve[alg])
+    assert result["metrics"]["mean_beacons_in_range"] == 14
+    again = run_experiment(spec)
+    assert again["curve"] == curve
+
+
+def test_crlb_map_on_a_floor_plan():
+    spec = parse_spec({"kind": "beacon-selection", "placement": {"kind": "fixed", "layout": "grid", "count": 9},
+                       "selection": {"study": "floorplan", "grid_step": 0.1, "candidates": 6, "c": 3}})
+    result = run_experiment(spec)
+    full = np.array(result["error_map"]["values"])
+    assert full.shape == (7, 10) and np.isfinite(full).all()
+    optimum = np.array(result["crlb_maps"]["global-crlb"]["values"])
+    for alg, m in result["crlb_maps"].items():
+        assert (np.array(m["values"]) >= optimum - 1e-12).all(), alg
+    assert (full <= optimum + 1e-12).all()  # all beacons bound below any subset of 3
+    beacons = np.array([[b["x"], b["y"]] for b in result["placement"]["beacons"]])
+    ref = crlb_map(beacons, np.array(result["error_map"]["x"]), np.array(result["error_map"]["y"]))
+    assert np.allclose(ref, full)

@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+import torch
+
+from beaconlib.geometry import count_crossings, crossing_lattice
+from beaconlib.maps import from_dict, load_map
+
+
+def box_plan(walls, sites):
+    return from_dict({"name": "t", "width": 1, "height": 1, "walls": walls, "sites": sites})
+
+
+def test_hand_drawn_crossings():
+    walls = [[0.5, 0.0, 0.5, 1.0], [0.0, 0.5, 1.0, 0.5], [0.7, 0.1, 0.9, 0.1]]
+    sites = torch.tensor([[0.9, 0.9], [0.1, 0.1]], dtype=torch.float64)
+    points = torch.tensor(
+        [[0.1, 0.1], [0.9, 0.1], [0.9, 0.8], [0.8, 0.05]], dtype=torch.float64
+    )
+    counts = count_crossings(points, sites, torch.tensor(walls, dtype=torch.float64))
+    # (0.1,0.1)->(0.9,0.9) crosses both long walls; ->itself none
+    assert counts[0].tolist() == [2, 0]
+    # (0.9,0.1)->(0.9,0.9) crosses the horizontal wall only (the short wall ends at x=0.9: touching)
+    assert counts[1].tolist() == [1, 1]
+    assert counts[2].tolist() == [0, 2]
+    # (0.8,0.05) -> (0.9,0.9) crosses the short wall at y=0.1 and the horizontal one
+    assert counts[3, 0] == 2
+
+
+def test_touching_an_endpoint_is_not_a_crossing():
+    walls = torch.tensor([[0.5, 0.5, 0.5, 1.0]], dtype=torch.float64)
+    counts = count_crossings(torch.tensor([[0.0, 0.5]]), torch.tensor([[1.0, 0.5]]), walls)
+    assert counts.item() == 0
+
+
+@pytest.mark.parametrize("name", ["map1", "map2"])
+def test_lattice_counts_equal_direct_counts(name):
+    plan = load_map(name)
+    lattice = crossing_lattice(plan, step=0.01)
+    gen = torch.Generator().manual_seed(1)
+    idx = torch.randint(len(lattice), (200,), generator=gen)
+    gx, gy = np.meshgrid(lattice.xs, lattice.ys)
+    exact_points = torch.tensor(np.stack([gx.ravel(), gy.ravel()], 1))[idx]
+    direct = count_crossings(exact_points, plan.sites, plan.walls)
+    assert torch.equal(direct, lattice.counts[idx].short())
+    assert lattice.counts.max() > 3  # the maps do have walls in the way
+
+
+def test_lattice_for_arbitrary_beacons_and_is_cached():
+    plan = box_plan([[0.5, 0.0, 0.5, 1.0]], {"nx": 2, "ny": 2})
+    beacons = np.array([[0.25, 0.5], [0.75, 0.5]])
+    lattice = crossing_lattice(plan, step=0.1, sites=beacons)
+    left = lattice.points[:, 0] < 0.5
+    assert (lattice.counts[left, 0] == 0).all() and (lattice.counts[left, 1] == 1).all()
+    assert crossing_lattice(plan, step=0.1, sites=beacons) is lattice

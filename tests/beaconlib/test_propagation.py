@@ -1,0 +1,80 @@
+import math
+
+import pytest
+import torch
+
+from beaconlib.errors import BeaconLabError
+from beaconlib.maps import from_dict
+from beaconlib.propagation import PRESETS, RFModel
+
+
+@pytest.fixture
+def wall_plan():
+    return from_dict({"name": "w", "width": 1, "height": 1, "walls": [[0.5, 0, 0.5, 1], [0.6, 0, 0.6, 1]],
+                      "sites": [[0.2, 0.5], [0.8, 0.5]]})
+
+
+def test_presets_match_the_reference_constants():
+    assert PRESETS["standard"]["beta"] == pytest.approx(math.exp(-1))
+    assert PRESETS["thin-walls"]["beta"] == pytest.approx(math.exp(-0.2))
+    assert PRESETS["high-noise"]["noise_std"] == 0.05
+    assert RFModel("standard", noise_std=0.02).noise_std == 0.02
+
+
+def test_single_beacon_power_without_noise(wall_plan):
+    rf = RFModel("standard", noise_std=0.0)
+    points = torch.tensor([[0.9, 0.5], [0.2, 0.9]], dtype=torch.float64)
+    amps = rf.amplitudes(wall_plan, points)
+    assignment = torch.tensor([[1.0]])
+    power = rf.powers(amps[:, :1], assignment, torch.Generator().manual_seed(0))
+    d = torch.tensor([0.7, 0.4])
+    expected = 6.25e-4 * d ** -2.0 * torch.tensor([math.exp(-1) ** 2, 1.0])
+    assert torch.allclose(power[:, 0], expected.float(), rtol=1e-5)
+
+
+def test_dmin_and_saturation():
+    plan = from_dict({"name": "o", "width": 1, "height": 1, "walls": [], "sites": [[0.5, 0.5]]})
+    rf = RFModel("standard", noise_std=0.0)
+    amps = rf.amplitudes(plan, torch.tensor([[0.5, 0.5]]))
+    assert amps.item() == pytest.approx(math.sqrt(6.25e-4 / 0.001**2), rel=1e-5)
+    assert rf.powers(amps, torch.ones(1, 1)).item() == 1.0  # saturated
+
+
+def test_same_channel_interference_averages_to_the_sum_of_powers(wall_plan):
+    rf = RFModel("standard", noise_std=0.0)
+    point = torch.tensor([[0.4, 0.5]])
+    amps = rf.amplitudes(wall_plan, point).repeat(20000, 1)
+    gen = torch.Generator().manual_seed(3)
+    power = rf.powers(amps, torch.ones(2, 1), gen)
+    expected = (amps[0] ** 2).sum()
+    assert power.mean().item() == pytest.approx(expected.item(), rel=0.03)
+    assert power.std() > 0.1 * expected  # phases do interfere
+
+
+def test_soft_equals_hard_for_one_hot(wall_plan):
+    rf = RFModel("standard")
+    amps = rf.amplitudes(wall_plan, torch.rand(50, 2, dtype=torch.float64))
+    one_hot = torch.tensor([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    soft = one_hot.clone().requires_grad_(True)
+    hard_power = rf.powers(amps, one_hot, torch.Generator().manual_seed(5))
+    soft_power = rf.powers(amps, soft, torch.Generator().manual_seed(5))
+    assert torch.equal(hard_power, soft_power.detach())
+    soft_power.sum().backward()
+    assert soft.grad is not None and soft.grad.abs().sum() > 0  # differentiable in the assignment
+
+
+def test_reproducible_with_a_generator(wall_plan):
+    rf = RFModel("high-noise")
+    amps = rf.amplitudes(wall_plan, torch.rand(10, 2, dtype=torch.float64))
+    a = rf.powers(amps, torch.eye(2), torch.Generator().manual_seed(9))
+    b = rf.powers(amps, torch.eye(2), torch.Generator().manual_seed(9))
+    assert torch.equal(a, b)
+
+
+def test_bad_overrides():
+    with pytest.raises(BeaconLabError, match="propagation.gain"):
+        RFModel("standard", gain=1.0)
+    with pytest.raises(BeaconLabError, match="propagation.preset"):
+        RFModel("underwater")
+    with pytest.raises(BeaconLabError, match="propagation.p0"):
+        RFModel("standard", p0=-1.0)

@@ -1,0 +1,117 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+from pydantic import ValidationError
+
+from beaconlib.evaluation import EvalConfig, evaluate
+from beaconlib.experiments import Cancelled, run_experiment
+from beaconlib.layouts import make_placement
+from beaconlib.localization import build_trainer
+from beaconlib.maps import load_map
+from beaconlib.propagation import RFModel
+from beaconlib.specs import format_validation_error, parse_spec, spec_json_schema
+
+TINY = {"preset": "smoke", "training": {"iterations": 120, "log_every": 10, "checkpoint_every": 60}}
+
+
+def test_tiny_learned_run_lowers_the_loss():
+    spec = parse_spec(TINY)
+    result = run_experiment(spec)
+    mse = result["history"]["mse"]
+    assert np.mean(mse[-3:]) < 0.5 * np.mean(mse[:2])
+    assert result["metrics"]["rmse"] < 0.35  # better than guessing the centre (about 0.35)
+    assert result["metrics"]["num_beacons"] == len(result["placement"]["beacons"]) > 0
+    assert len(result["error_map"]["values"]) == len(result["error_map"]["y"])
+
+
+def test_checkpoint_resume_is_exact():
+    spec = parse_spec(TINY)
+    plan = load_map(spec.map)
+    full = build_trainer(spec, plan, torch.device("cpu"))
+    full.run()
+    saved = {}
+
+    def stop_at_checkpoint(kind, it, payload):
+        if kind == "checkpoint":
+            saved["state"] = payload
+            return True
+
+    first = build_trainer(spec, plan, torch.device("cpu"))
+    assert first.run(stop_at_checkpoint) is False
+    resumed = build_trainer(spec, plan, torch.device("cpu"))
+    resumed.load_state_dict(saved["state"])
+    assert resumed.iteration == 60
+    resumed.run()
+    for a, b in zip(full.localizer.state_dict().values(), resumed.localizer.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    assert torch.equal(full.layer.logits, resumed.layer.logits)
+    assert full.history == resumed.history
+
+
+def test_cancel_raises_with_state():
+    spec = parse_spec(TINY)
+    with pytest.raises(Cancelled) as info:
+        run_experiment(spec, callback=lambda kind, it, p: kind == "metrics" and it >= 30)
+    assert info.value.state["iteration"] == 30
+
+
+def test_fixed_placement_with_learned_localizer():
+    spec = parse_spec({**TINY, "placement": {"kind": "fixed", "layout": "nbp:beacon6"}})
+    result = run_experiment(spec)
+    assert result["metrics"]["num_beacons"] == 40
+    assert result["history"]["beacons"][-1] == 40
+
+
+def test_evaluation_of_a_constant_predictor_is_the_rms_distance():
+    plan = load_map("map1")
+    placement = make_placement(plan, layout="grid", channels=2, count=4)
+    config = EvalConfig(step=0.05, offset=0.025, draws=3, block=1)
+    centre = torch.tensor([0.5, 0.35])
+    result = evaluate(plan, RFModel(), placement.positions, placement.assignment(),
+                      lambda p: centre.expand(len(p), 2), config, torch.Generator().manual_seed(0))
+    xs, ys = np.meshgrid(result.xs, result.ys)
+    d2 = (xs - 0.5) ** 2 + (ys - 0.35) ** 2
+    assert result.metrics["rmse"] == pytest.approx(math.sqrt(d2.mean()), rel=1e-6)
+    assert result.metrics["max_error"] == pytest.approx(math.sqrt(d2.mean()), rel=1e-6)
+    assert np.allclose(result.error_map, np.sqrt(d2))
+    assert result.metrics["median_error"] == pytest.approx(np.quantile(np.sqrt(d2), 0.5, method="inverted_cdf"), abs=2e-4)
+    assert result.metrics["p90_error"] == pytest.approx(np.quantile(np.sqrt(d2), 0.9, method="inverted_cdf"), abs=2e-4)
+
+
+def test_spec_presets_and_normalisation():
+    quick = parse_spec({})
+    assert quick.training.iterations == 20_000 and quick.inference.width == 256
+    paper = parse_spec({"preset": "paper"})
+    assert paper.training.iterations == 1_000_000 and paper.training.batch_size == 1000
+    assert paper.training.placement_optimizer == "sgd" and paper.inference.width == 1024
+    assert paper.evaluation.draws == 100 and paper.evaluation.step == 0.004
+    override = parse_spec({"preset": "paper", "training": {"iterations": 10}})
+    assert override.training.iterations == 10 and override.training.batch_size == 1000
+    again = parse_spec(override.model_dump(mode="json"))
+    assert again == override
+
+
+@pytest.mark.parametrize(
+    "data,path",
+    [
+        ({"channels": 0}, "channels"),
+        ({"training": {"lr": -1}}, "training.lr"),
+        ({"placement": {"kind": "fixed"}}, "placement"),
+        ({"inference": {"kind": "knn"}}, "spec"),
+        ({"inference": {"width": 30}}, "inference"),
+        ({"propagation": {"preset": "space"}}, "propagation.preset"),
+        ({"surprise": 1}, "surprise"),
+        ({"placement": {"kind": "fixed", "beacons": [{"x": 0.1, "y": 0.1, "channel": 9}]}}, "spec"),
+    ],
+)
+def test_spec_errors_name_the_field(data, path):
+    with pytest.raises(ValidationError) as info:
+        parse_spec(data)
+    assert format_validation_error(info.value).split(":")[0].startswith(path)
+
+
+def test_json_schema_exports():
+    schema = spec_json_schema()
+    assert "kind" in schema["properties"] and "TrainingSpec" in schema["$defs"]
