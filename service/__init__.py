@@ -1,0 +1,1 @@
+"""Beacon Lab service: REST API, database, job queue and artifact store."""

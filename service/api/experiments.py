@@ -1,0 +1,79 @@
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Header, HTTPException, Query, Response
+from sqlalchemy import func, select
+
+from service import crud, queue
+from service.api.deps import SessionDep, SettingsDep
+from service.api.views import run_summary
+from service.auth import ReadAccess, SubmitAccess
+from service.clock import aware
+from service.models import Experiment, Job, MapRecord, Run
+from service.schemas import ExperimentIn, ExperimentOut, Page
+
+router = APIRouter(prefix="/api/v1/experiments", tags=["experiments"])
+
+
+def _out(session, experiment: Experiment) -> ExperimentOut:
+    rows = session.execute(
+        select(Run, Job, MapRecord.name).join(Job, Job.run_id == Run.id)
+        .join(MapRecord, MapRecord.id == Run.map_id).where(Run.experiment_id == experiment.id).order_by(Run.id)
+    ).all()
+    return ExperimentOut(id=experiment.id, name=experiment.name, priority=experiment.priority,
+                         spec=experiment.spec, sweep=experiment.sweep, created_at=aware(experiment.created_at),
+                         runs=[run_summary(*row) for row in rows])
+
+
+@router.post("", status_code=201, response_model=ExperimentOut,
+             responses={200: {"description": "replayed (same Idempotency-Key and body)"}, 409: {}})
+def submit(body: ExperimentIn, session: SessionDep, settings: SettingsDep, response: Response, _: SubmitAccess,
+           idempotency_key: Annotated[str | None, Header(max_length=200)] = None):
+    try:
+        experiment, created = crud.submit_experiment(
+            session, body=body.model_dump(mode="json"), idempotency_key=idempotency_key,
+            max_attempts=settings.max_attempts,
+        )
+    except crud.SpecInvalid as exc:
+        raise HTTPException(422, exc.errors) from None
+    except crud.Conflict as exc:
+        raise HTTPException(409, str(exc)) from None
+    if not created:
+        response.status_code = 200
+    return _out(session, experiment)
+
+
+@router.get("", response_model=Page)
+def list_experiments(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 50,
+                     offset: Annotated[int, Query(ge=0)] = 0):
+    total = session.scalar(select(func.count()).select_from(Experiment))
+    rows = session.scalars(select(Experiment).order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()
+    items = [{"id": e.id, "name": e.name, "priority": e.priority, "created_at": aware(e.created_at),
+              "runs": session.scalar(select(func.count()).select_from(Run).where(Run.experiment_id == e.id))}
+             for e in rows]
+    return Page(items=items, total=total, offset=offset, limit=limit,
+                next_offset=offset + limit if offset + limit < total else None)
+
+
+def _get(session, experiment_id: int) -> Experiment:
+    experiment = session.get(Experiment, experiment_id)
+    if experiment is None:
+        raise HTTPException(404, f"experiment {experiment_id} not found")
+    return experiment
+
+
+@router.get("/{experiment_id}", response_model=ExperimentOut)
+def get_experiment(experiment_id: int, session: SessionDep, _: ReadAccess):
+    return _out(session, _get(session, experiment_id))
+
+
+@router.post("/{experiment_id}/cancel", response_model=ExperimentOut)
+def cancel_experiment(experiment_id: int, session: SessionDep, _: SubmitAccess):
+    experiment = _get(session, experiment_id)
+    jobs = session.scalars(select(Job).join(Run, Run.id == Job.run_id).where(Run.experiment_id == experiment.id)
+                           .with_for_update()).all()
+    for job in jobs:
+        queue.cancel(job)
+    session.flush()
+    return _out(session, experiment)

@@ -1,0 +1,81 @@
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, File, HTTPException, Query, Response, UploadFile
+
+from beaconlib.errors import BeaconLabError
+from beaconlib.maps import from_dict, parse_nbp
+from service import crud
+from service.api.deps import SessionDep
+from service.api.views import map_out, map_summary
+from service.auth import ReadAccess, SubmitAccess
+from service.models import MapRecord
+from service.schemas import MapIn, MapOut, MapSummary, Page
+
+router = APIRouter(prefix="/api/v1/maps", tags=["maps"])
+
+
+def _invalid(exc: BeaconLabError, prefix: list[str]) -> HTTPException:
+    loc = [*prefix, *[p for p in exc.field.replace(" ", "_").split(".") if p]]
+    return HTTPException(422, [{"loc": loc, "msg": exc.message, "type": "value_error"}])
+
+
+@router.post("", status_code=201, response_model=MapOut)
+def create_map(body: MapIn, session: SessionDep, _: SubmitAccess):
+    try:
+        plan = from_dict(body.model_dump())
+    except BeaconLabError as exc:
+        raise _invalid(exc, ["body"]) from None
+    return map_out(_create(session, plan))
+
+
+@router.post("/upload", status_code=201, response_model=MapOut, summary="Create a map from an NBP text file")
+async def upload_map(session: SessionDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
+                     name: Annotated[str, Query(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")]):
+    data = await file.read(5 * 1024 * 1024 + 1)
+    if len(data) > 5 * 1024 * 1024:
+        raise HTTPException(413, "map file larger than 5 MB")
+    try:
+        plan = parse_nbp(data.decode("utf-8", errors="replace"), name=name)
+    except BeaconLabError as exc:
+        raise _invalid(exc, ["body", "file"]) from None
+    return map_out(_create(session, plan))
+
+
+def _create(session, plan) -> MapRecord:
+    try:
+        return crud.create_map(session, plan=plan)
+    except crud.Conflict as exc:
+        raise HTTPException(409, str(exc)) from None
+
+
+@router.get("", response_model=Page)
+def list_maps(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 100,
+              offset: Annotated[int, Query(ge=0)] = 0):
+    from sqlalchemy import func, select
+
+    total = session.scalar(select(func.count()).select_from(MapRecord))
+    rows = session.scalars(select(MapRecord).order_by(MapRecord.id).limit(limit).offset(offset)).all()
+    items: list[MapSummary] = [map_summary(r) for r in rows]
+    return Page(items=items, total=total, offset=offset, limit=limit,
+                next_offset=offset + limit if offset + limit < total else None)
+
+
+@router.get("/{ref}", response_model=MapOut)
+def get_map(ref: str, session: SessionDep, _: ReadAccess):
+    try:
+        return map_out(crud.resolve_map(session, ref=ref))
+    except crud.NotFound as exc:
+        raise HTTPException(404, str(exc)) from None
+
+
+@router.delete("/{ref}", status_code=204)
+def delete_map(ref: str, session: SessionDep, _: SubmitAccess):
+    try:
+        crud.delete_map(session, ref=ref)
+    except crud.NotFound as exc:
+        raise HTTPException(404, str(exc)) from None
+    except crud.Conflict as exc:
+        raise HTTPException(409, str(exc)) from None
+    return Response(status_code=204)

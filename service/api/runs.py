@@ -1,0 +1,125 @@
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, HTTPException, Query, Response
+from fastapi.responses import FileResponse
+from sqlalchemy import select
+
+from service import crud, queue
+from service.api.deps import SessionDep, StoreDep
+from service.api.views import run_out, run_summary
+from service.artifacts import ArtifactError, validate_name
+from service.auth import ReadAccess, SubmitAccess
+from service.clock import aware
+from service.models import JOB_STATES, Artifact, Job, MapRecord
+from service.render import error_map_png
+from service.schemas import ArtifactOut, Page, RunOut
+
+router = APIRouter(prefix="/api/v1/runs", tags=["runs"])
+OrderBy = Literal["metrics.rmse", "-metrics.rmse", "metrics.max_error", "-metrics.max_error",
+                  "metrics.num_beacons", "-metrics.num_beacons", "created_at", "-created_at", "id", "-id"]
+
+
+def _run(session, run_id: int):
+    try:
+        return crud.get_run(session, run_id=run_id)
+    except crud.NotFound as exc:
+        raise HTTPException(404, str(exc)) from None
+
+
+@router.get("", response_model=Page)
+def list_runs(
+    session: SessionDep, _: ReadAccess,
+    experiment_id: int | None = None, map: str | None = None, kind: str | None = None,
+    method: str | None = None, state: Literal[JOB_STATES] | None = None,  # type: ignore[valid-type]
+    channels: Annotated[int | None, Query(ge=1, le=64)] = None, propagation: str | None = None,
+    order_by: OrderBy = "id", limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+):
+    filters = {"experiment_id": experiment_id, "map": map, "kind": kind, "method": method, "state": state,
+               "channels": channels, "propagation": propagation}
+    try:
+        rows, total = crud.list_runs(session, filters=filters, order_by=order_by, limit=limit, offset=offset)
+    except crud.NotFound as exc:
+        raise HTTPException(404, str(exc)) from None
+    return Page(items=[run_summary(*row) for row in rows], total=total, offset=offset, limit=limit,
+                next_offset=offset + limit if offset + limit < total else None)
+
+
+@router.get("/{run_id}", response_model=RunOut)
+def get_run(run_id: int, session: SessionDep, _: ReadAccess):
+    return run_out(*_run(session, run_id))
+
+
+@router.get("/{run_id}/placement")
+def get_placement(run_id: int, session: SessionDep, _: ReadAccess):
+    run, _job, _name = _run(session, run_id)
+    if run.placement is None:
+        raise HTTPException(404, "this run has no placement (yet)")
+    return run.placement
+
+
+@router.get("/{run_id}/error-map", responses={200: {"content": {"image/png": {}}}})
+def get_error_map(run_id: int, session: SessionDep, _: ReadAccess, format: Literal["json", "png"] = "json"):
+    run, _job, _name = _run(session, run_id)
+    if run.error_map is None:
+        raise HTTPException(404, "this run has no error map (yet)")
+    if format == "json":
+        return run.error_map
+    record = session.get(MapRecord, run.map_id)
+    png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement)
+    return Response(png, media_type="image/png")
+
+
+@router.get("/{run_id}/history")
+def get_history(run_id: int, session: SessionDep, _: ReadAccess,
+                name: Annotated[list[str] | None, Query(max_length=50)] = None,
+                max_points: Annotated[int, Query(ge=2, le=100_000)] = 1000):
+    _run(session, run_id)
+    return crud.history(session, run_id=run_id, names=name, max_points=max_points)
+
+
+@router.get("/{run_id}/artifacts", response_model=list[ArtifactOut])
+def list_artifacts(run_id: int, session: SessionDep, _: ReadAccess):
+    _run(session, run_id)
+    return [ArtifactOut(name=a.name, size=a.size, sha256=a.sha256, content_type=a.content_type,
+                        created_at=aware(a.created_at)) for a in crud.artifacts_of(session, run_id=run_id)]
+
+
+@router.get("/{run_id}/artifacts/{name}")
+def download_artifact(run_id: int, name: str, session: SessionDep, store: StoreDep, _: ReadAccess):
+    try:
+        validate_name(name)
+    except ArtifactError as exc:
+        raise HTTPException(422, [{"loc": ["path", "name"], "msg": str(exc), "type": "value_error"}]) from None
+    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
+    if artifact is None:
+        raise HTTPException(404, f"run {run_id} has no artifact {name!r}")
+    return FileResponse(store.path(artifact.sha256), media_type=artifact.content_type, filename=name)
+
+
+def _job_for_update(session, run_id: int) -> Job:
+    job = session.scalar(select(Job).where(Job.run_id == run_id).with_for_update())
+    if job is None:
+        raise HTTPException(404, f"run {run_id} not found")
+    return job
+
+
+@router.post("/{run_id}/cancel", response_model=RunOut)
+def cancel_run(run_id: int, session: SessionDep, _: SubmitAccess):
+    job = _job_for_update(session, run_id)
+    if job.state in ("succeeded", "failed", "cancelled"):
+        raise HTTPException(409, f"run {run_id} is already {job.state}")
+    queue.cancel(job)
+    session.flush()
+    return run_out(*_run(session, run_id))
+
+
+@router.post("/{run_id}/retry", response_model=RunOut)
+def retry_run(run_id: int, session: SessionDep, _: SubmitAccess):
+    job = _job_for_update(session, run_id)
+    if not queue.retry(job):
+        raise HTTPException(409, f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")
+    session.flush()
+    return run_out(*_run(session, run_id))

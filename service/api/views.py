@@ -1,0 +1,32 @@
+"""Row -> response model conversions shared by the routers."""
+
+from service.clock import aware
+from service.models import Job, MapRecord, Run
+from service.schemas import MapOut, MapSummary, RunOut, RunSummary
+
+
+def map_summary(r: MapRecord) -> MapSummary:
+    return MapSummary(id=r.id, name=r.name, width=r.width, height=r.height, num_walls=len(r.walls),
+                      num_sites=len(r.sites), builtin=r.builtin, created_at=aware(r.created_at))
+
+
+def map_out(r: MapRecord) -> MapOut:
+    return MapOut(**map_summary(r).model_dump(), walls=r.walls, sites=r.sites)
+
+
+def run_summary(run: Run, job: Job, map_name: str) -> RunSummary:
+    return RunSummary(
+        id=run.id, experiment_id=run.experiment_id, map=map_name, kind=run.kind, method=run.method,
+        propagation=run.propagation, channels=run.channels, state=job.state, attempts=job.attempts,
+        progress=job.progress, rmse=run.rmse, max_error=run.max_error, num_beacons=run.num_beacons,
+        sweep_point=run.sweep_point, created_at=aware(run.created_at),
+    )
+
+
+def run_out(run: Run, job: Job, map_name: str) -> RunOut:
+    return RunOut(
+        **run_summary(run, job, map_name).model_dump(), spec=run.spec, metrics=run.metrics,
+        worker=job.lease_owner, error=job.error, cancel_requested=job.cancel_requested,
+        started_at=aware(job.started_at), finished_at=aware(job.finished_at),
+        lease_expires_at=aware(job.lease_expires_at),
+    )

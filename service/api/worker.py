@@ -1,0 +1,144 @@
+"""The worker protocol: claim, heartbeat, artifact upload, complete, fail, release."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Header, HTTPException, Request, Response
+from sqlalchemy import select
+
+from service import crud, queue
+from service.api.deps import SessionDep, SettingsDep, StoreDep
+from service.artifacts import ArtifactError, content_type, validate_name
+from service.auth import WorkerAccess
+from service.clock import aware
+from service.models import Artifact, Job, MapRecord, Run
+from service.schemas import (
+    ArtifactOut,
+    ClaimIn,
+    ClaimOut,
+    CompleteIn,
+    FailIn,
+    HeartbeatIn,
+    HeartbeatOut,
+    WorkerIn,
+)
+
+router = APIRouter(prefix="/api/v1/worker", tags=["worker"])
+CHECKPOINT = "checkpoint.pt"
+
+
+def _lost(exc: queue.LeaseLost) -> HTTPException:
+    return HTTPException(409, str(exc))
+
+
+@router.post("/claim", response_model=ClaimOut, responses={204: {"description": "no job available"}})
+def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, _: WorkerAccess):
+    job = queue.claim(session, worker_id=body.worker_id, capabilities=body.capabilities,
+                      lease_seconds=settings.lease_seconds)
+    if job is None:
+        return Response(status_code=204)
+    run = session.get(Run, job.run_id)
+    record = session.get(MapRecord, run.map_id)
+    has_checkpoint = session.scalar(select(Artifact.id).where(Artifact.run_id == run.id, Artifact.name == CHECKPOINT))
+    return ClaimOut(job_id=job.id, run_id=run.id, attempt=job.attempts, spec=run.spec, map=crud.map_payload(record),
+                    lease_expires_at=aware(job.lease_expires_at), lease_seconds=settings.lease_seconds,
+                    checkpoint=CHECKPOINT if has_checkpoint else None)
+
+
+@router.post("/jobs/{job_id}/heartbeat", response_model=HeartbeatOut)
+def heartbeat(job_id: int, body: HeartbeatIn, session: SessionDep, settings: SettingsDep, _: WorkerAccess):
+    try:
+        job = queue.heartbeat(session, job_id=job_id, worker_id=body.worker_id, progress=body.progress,
+                              lease_seconds=settings.lease_seconds)
+    except queue.LeaseLost as exc:
+        raise _lost(exc) from None
+    crud.add_metrics(session, run_id=job.run_id, points=[m.model_dump() for m in body.metrics])
+    return HeartbeatOut(cancel_requested=job.cancel_requested, lease_expires_at=aware(job.lease_expires_at))
+
+
+@router.put("/jobs/{job_id}/artifacts/{name}", response_model=ArtifactOut, status_code=201)
+async def upload_artifact(
+    job_id: int, name: str, request: Request, _: WorkerAccess,
+    worker_id: Annotated[str, Header(alias="X-Worker-Id")],
+    checksum: Annotated[str | None, Header(alias="X-Checksum-Sha256")] = None,
+):
+    app = request.app
+    try:
+        validate_name(name)
+    except ArtifactError as exc:
+        raise HTTPException(422, [{"loc": ["path", "name"], "msg": str(exc), "type": "value_error"}]) from None
+    with app.state.db.session() as session:  # check the lease before reading the body
+        try:
+            run_id = queue.held_job(session, job_id, worker_id).run_id
+        except queue.LeaseLost as exc:
+            raise _lost(exc) from None
+    length = request.headers.get("content-length")
+    limit = app.state.settings.max_artifact_bytes
+    if length and length.isdigit() and int(length) > limit:
+        raise HTTPException(413, f"artifact larger than the limit of {limit} bytes")
+    store = app.state.store
+    try:
+        sha, size = await store.save_stream(request.stream(), limit, checksum)
+    except ArtifactError as exc:
+        raise HTTPException(413 if "limit" in str(exc) else 422, str(exc)) from None
+    with app.state.db.session() as session:
+        try:
+            queue.held_job(session, job_id, worker_id)
+        except queue.LeaseLost as exc:
+            raise _lost(exc) from None
+        artifact = crud.put_artifact(session, run_id=run_id, name=name, sha256=sha, size=size,
+                                     content_type=content_type(name))
+        return ArtifactOut(name=artifact.name, size=artifact.size, sha256=artifact.sha256,
+                           content_type=artifact.content_type, created_at=aware(artifact.created_at))
+
+
+@router.get("/jobs/{job_id}/checkpoint")
+def download_checkpoint(job_id: int, session: SessionDep, store: StoreDep, _: WorkerAccess,
+                        worker_id: Annotated[str, Header(alias="X-Worker-Id")]):
+    from fastapi.responses import FileResponse
+
+    try:
+        run_id = queue.held_job(session, job_id, worker_id).run_id
+    except queue.LeaseLost as exc:
+        raise _lost(exc) from None
+    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == CHECKPOINT))
+    if artifact is None:
+        raise HTTPException(404, "no checkpoint for this job")
+    return FileResponse(store.path(artifact.sha256), media_type="application/octet-stream")
+
+
+@router.post("/jobs/{job_id}/complete", status_code=204)
+def complete(job_id: int, body: CompleteIn, session: SessionDep, _: WorkerAccess):
+    try:
+        job = queue.finish(session, job_id=job_id, worker_id=body.worker_id, state="succeeded")
+    except queue.LeaseLost as exc:
+        raise _lost(exc) from None
+    crud.store_result(session, run=session.get(Run, job.run_id), result=body.result)
+    return Response(status_code=204)
+
+
+@router.post("/jobs/{job_id}/fail", status_code=204)
+def fail(job_id: int, body: FailIn, session: SessionDep, _: WorkerAccess):
+    try:
+        queue.fail(session, job_id=job_id, worker_id=body.worker_id, error=body.error, retryable=body.retryable)
+    except queue.LeaseLost as exc:
+        raise _lost(exc) from None
+    return Response(status_code=204)
+
+
+@router.post("/jobs/{job_id}/release", status_code=204)
+def release(job_id: int, body: WorkerIn, session: SessionDep, _: WorkerAccess):
+    try:
+        queue.release(session, job_id=job_id, worker_id=body.worker_id)
+    except queue.LeaseLost as exc:
+        raise _lost(exc) from None
+    return Response(status_code=204)
+
+
+@router.get("/jobs/{job_id}", include_in_schema=False)
+def job_state(job_id: int, session: SessionDep, _: WorkerAccess):
+    job = session.get(Job, job_id)
+    if job is None:
+        raise HTTPException(404, "no such job")
+    return {"state": job.state, "attempts": job.attempts}

@@ -1,0 +1,75 @@
+"""The FastAPI application."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+
+from service import queue
+from service.api import experiments, maps, misc, runs, worker
+from service.artifacts import ArtifactStore
+from service.db import Database
+from service.migrate import upgrade
+from service.settings import Settings, get_settings
+
+log = logging.getLogger("beacon.service")
+
+
+async def _expire_leases(app: FastAPI) -> None:
+    """Expired leases go back to the queue even when no worker is claiming."""
+    while True:
+        await asyncio.sleep(app.state.settings.expiry_check_seconds)
+        try:
+            await asyncio.to_thread(_expire_once, app.state.db)
+        except Exception:  # a transient database error must not stop the loop
+            log.exception("lease expiry check failed")
+
+
+def _expire_once(db: Database) -> None:
+    with db.session() as session:
+        queue.requeue_expired(session)
+
+
+def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        if migrate:
+            await asyncio.to_thread(upgrade, settings.database_url)
+        task = asyncio.create_task(_expire_leases(app))
+        try:
+            yield
+        finally:
+            task.cancel()
+            app.state.db.dispose()
+
+    app = FastAPI(title="Beacon Lab", version="0.1.0", lifespan=lifespan,
+                  description="Experiment tracking and job queue for beacon placement and localization.")
+    app.state.settings = settings
+    app.state.db = Database(settings.database_url)
+    app.state.store = ArtifactStore(settings.artifact_dir)
+    app.state.token_hashes = settings.token_hashes()
+    if not settings.tokens and not settings.anonymous_read:
+        log.warning("no BEACON_TOKENS configured: every authenticated endpoint will refuse requests")
+
+    @app.middleware("http")
+    async def limit_body(request: Request, call_next):
+        if "/artifacts/" not in request.url.path:
+            length = request.headers.get("content-length")
+            if length and length.isdigit() and int(length) > settings.max_body_bytes:
+                return JSONResponse({"detail": f"request body larger than {settings.max_body_bytes} bytes"}, 413)
+        return await call_next(request)
+
+    @app.exception_handler(Exception)
+    async def internal_error(request: Request, exc: Exception):
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return JSONResponse({"detail": "internal server error"}, status_code=500)
+
+    for router in (misc.router, maps.router, experiments.router, runs.router, worker.router):
+        app.include_router(router)
+    return app

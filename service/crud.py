@@ -1,0 +1,303 @@
+"""Small data-access functions with keyword-only arguments; routers stay thin."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any
+
+from pydantic import ValidationError
+from sqlalchemy import func, select
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.orm import Session
+
+from beaconlib.maps import BUILTIN_MAPS, FloorPlan, from_dict
+from beaconlib.specs import ExperimentSpec, parse_spec
+from service import sweeps
+from service.clock import now
+from service.models import Artifact, Experiment, Job, MapRecord, MetricPoint, Run
+
+
+class NotFound(LookupError):
+    pass
+
+
+class Conflict(Exception):
+    pass
+
+
+class SpecInvalid(ValueError):
+    """Validation failures as FastAPI-style error entries (``loc`` is the field path)."""
+
+    def __init__(self, errors: list[dict]):
+        super().__init__("invalid spec")
+        self.errors = errors
+
+
+# -- maps -----------------------------------------------------------------------------------
+def plan_of(record: MapRecord) -> FloorPlan:
+    sites = {"nx": record.site_grid[0], "ny": record.site_grid[1]} if record.site_grid else record.sites
+    return from_dict({"name": record.name, "width": record.width, "height": record.height,
+                      "walls": record.walls, "sites": sites})
+
+
+def map_payload(record: MapRecord) -> dict:
+    """The JSON map format, as a worker needs it."""
+    sites = {"nx": record.site_grid[0], "ny": record.site_grid[1]} if record.site_grid else record.sites
+    return {"name": record.name, "width": record.width, "height": record.height,
+            "walls": record.walls, "sites": sites}
+
+
+def create_map(session: Session, *, plan: FloorPlan) -> MapRecord:
+    if session.scalar(select(MapRecord.id).where(MapRecord.name == plan.name)) is not None:
+        raise Conflict(f"a map named {plan.name!r} exists")
+    record = MapRecord(
+        name=plan.name, width=plan.width, height=plan.height, walls=plan.walls.tolist(),
+        sites=plan.sites.tolist(), site_grid=list(plan.site_grid) if plan.site_grid else None,
+        builtin=False, created_at=now(),
+    )
+    session.add(record)
+    session.flush()
+    return record
+
+
+def resolve_map(session: Session, *, ref: str) -> MapRecord:
+    query = select(MapRecord).where(MapRecord.name == ref)
+    if ref.isdigit():
+        query = select(MapRecord).where((MapRecord.id == int(ref)) | (MapRecord.name == ref))
+    record = session.scalars(query).first()
+    if record is None:
+        raise NotFound(f"map {ref!r} not found")
+    return record
+
+
+def delete_map(session: Session, *, ref: str) -> None:
+    record = resolve_map(session, ref=ref)
+    if record.builtin:
+        raise Conflict("built-in maps cannot be deleted")
+    if session.scalar(select(Run.id).where(Run.map_id == record.id).limit(1)) is not None:
+        raise Conflict("the map is used by runs")
+    session.delete(record)
+
+
+# -- experiments ----------------------------------------------------------------------------
+def method_of(spec: ExperimentSpec) -> str:
+    if spec.kind == "beacon-selection":
+        return f"selection:{spec.selection.study}"
+    if spec.kind == "network-localization":
+        return f"network:{spec.network.kernel}"
+    p = spec.placement
+    if p.kind == "learned":
+        placement = "learned" if p.relaxation == "softmax-anneal" else f"learned[{p.relaxation}]"
+        if p.budget:
+            placement += f"(k={p.budget})"
+    elif p.beacons is not None:
+        placement = "explicit"
+    else:
+        placement = p.layout if p.count is None else f"{p.layout}({p.count})"
+    return f"{placement}/{spec.inference.kind}"
+
+
+def _validate(spec_dict: dict, prefix: tuple) -> ExperimentSpec:
+    try:
+        return parse_spec(spec_dict)
+    except ValidationError as exc:
+        raise SpecInvalid([
+            {"loc": [*prefix, *err["loc"]], "msg": err["msg"], "type": err["type"]} for err in exc.errors()
+        ]) from None
+
+
+def submit_experiment(session: Session, *, body: dict, idempotency_key: str | None, max_attempts: int):
+    """Create an experiment with one run (and job) per sweep point; returns (experiment, created)."""
+    digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+    if idempotency_key:
+        existing = session.scalar(select(Experiment).where(Experiment.idempotency_key == idempotency_key))
+        if existing is not None:
+            if existing.body_sha256 != digest:
+                raise Conflict("Idempotency-Key reused with a different body")
+            return existing, False
+    base = _validate(body["spec"], ("body", "spec"))
+    try:
+        points = sweeps.expand(body["spec"], body.get("sweep"))
+    except sweeps.SweepError as exc:
+        raise SpecInvalid([{"loc": ["body", *exc.path.split(".")], "msg": str(exc), "type": "value_error"}]) from None
+    specs = []
+    for point, spec_dict in points:
+        prefix = ("body", "sweep", *next(iter(point), "spec").split(".")) if point else ("body", "spec")
+        spec = _validate(spec_dict, prefix)
+        if spec.kind != "network-localization" or spec.network.signal_csv is None:
+            pass
+        else:
+            raise SpecInvalid([{"loc": ["body", "spec", "network", "signal_csv"],
+                                "msg": "file paths are for local runs; the service cannot read them",
+                                "type": "value_error"}])
+        try:
+            record = resolve_map(session, ref=spec.map)
+        except NotFound:
+            raise SpecInvalid([{"loc": [*prefix[:2], "map"] if not point else list(prefix),
+                                "msg": f"unknown map {spec.map!r}: use a built-in ({', '.join(BUILTIN_MAPS)}) "
+                                       "or a stored map's name or id", "type": "value_error"}]) from None
+        specs.append((point, spec, record))
+    t = now()
+    experiment = Experiment(
+        name=base.name, submitted=body, spec=base.model_dump(mode="json"), sweep=body.get("sweep"),
+        priority=body.get("priority", 0), idempotency_key=idempotency_key, body_sha256=digest, created_at=t,
+    )
+    session.add(experiment)
+    session.flush()
+    for point, spec, record in specs:
+        run = Run(
+            experiment_id=experiment.id, map_id=record.id, sweep_point=point,
+            spec=spec.model_dump(mode="json"), kind=spec.kind, method=method_of(spec),
+            propagation=spec.propagation.preset, channels=spec.channels, created_at=t,
+        )
+        session.add(run)
+        session.flush()
+        requires = "cuda" if spec.training.device == "cuda" else None
+        session.add(Job(run_id=run.id, state="queued", priority=experiment.priority, attempts=0,
+                        max_attempts=max_attempts, requires=requires, progress=0.0, created_at=t))
+    session.flush()
+    return experiment, True
+
+
+# -- runs -----------------------------------------------------------------------------------
+ORDERABLE = {"metrics.rmse": Run.rmse, "metrics.max_error": Run.max_error,
+             "metrics.num_beacons": Run.num_beacons, "created_at": Run.created_at, "id": Run.id}
+
+
+def list_runs(session: Session, *, filters: dict[str, Any], order_by: str, limit: int, offset: int):
+    query = select(Run, Job, MapRecord.name).join(Job, Job.run_id == Run.id).join(MapRecord, MapRecord.id == Run.map_id)
+    conditions = []
+    if filters.get("experiment_id") is not None:
+        conditions.append(Run.experiment_id == filters["experiment_id"])
+    if filters.get("map"):
+        record = resolve_map(session, ref=filters["map"])
+        conditions.append(Run.map_id == record.id)
+    for key, column in (("kind", Run.kind), ("method", Run.method), ("state", Job.state),
+                        ("channels", Run.channels), ("propagation", Run.propagation)):
+        if filters.get(key) is not None:
+            conditions.append(column == filters[key])
+    query = query.where(*conditions)
+    descending = order_by.startswith("-")
+    column = ORDERABLE[order_by.lstrip("-")]
+    order = [column.desc() if descending else column.asc(), Run.id]
+    if order_by.lstrip("-").startswith("metrics."):
+        order.insert(0, column.is_(None))  # runs without the metric last, on both databases
+    total = session.scalar(select(func.count()).select_from(Run).join(Job, Job.run_id == Run.id).where(*conditions))
+    rows = session.execute(query.order_by(*order).limit(limit).offset(offset)).all()
+    return rows, total
+
+
+def get_run(session: Session, *, run_id: int) -> tuple[Run, Job, str]:
+    row = session.execute(
+        select(Run, Job, MapRecord.name).join(Job, Job.run_id == Run.id)
+        .join(MapRecord, MapRecord.id == Run.map_id).where(Run.id == run_id)
+    ).first()
+    if row is None:
+        raise NotFound(f"run {run_id} not found")
+    return row
+
+
+def store_result(session: Session, *, run: Run, result: dict) -> None:
+    metrics = result.get("metrics") or {}
+    run.metrics = metrics
+    run.rmse = _number(metrics.get("rmse"))
+    run.max_error = _number(metrics.get("max_error"))
+    nb = metrics.get("num_beacons")
+    run.num_beacons = int(nb) if isinstance(nb, (int, float)) else None
+    run.placement = result.get("placement")
+    run.error_map = result.get("error_map")
+    history = result.get("history") or {}
+    iterations = history.get("iteration")
+    if iterations:
+        points = [
+            {"name": name, "iteration": int(it), "value": float(v)}
+            for name, values in history.items() if name != "iteration" and isinstance(values, list)
+            and len(values) == len(iterations)
+            for it, v in zip(iterations, values, strict=True) if _number(v) is not None
+        ]
+        add_metrics(session, run_id=run.id, points=points)
+
+
+def _number(value) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    value = float(value)
+    return value if value == value and abs(value) != float("inf") else None
+
+
+def add_metrics(session: Session, *, run_id: int, points: list[dict]) -> None:
+    """Insert metric points; a point already stored (a retried heartbeat, a resumed run)
+    is kept as it was."""
+    rows = [{"run_id": run_id, **p} for p in points if _number(p["value"]) is not None]
+    if not rows:
+        return
+    dialect = session.get_bind().dialect.name
+    insert = postgresql.insert if dialect == "postgresql" else sqlite.insert
+    for start in range(0, len(rows), 5000):
+        stmt = insert(MetricPoint).values(rows[start : start + 5000])
+        session.execute(stmt.on_conflict_do_nothing(index_elements=["run_id", "name", "iteration"]))
+
+
+def history(session: Session, *, run_id: int, names: list[str] | None, max_points: int) -> dict:
+    base = select(
+        MetricPoint.name, MetricPoint.iteration, MetricPoint.value,
+        func.row_number().over(partition_by=MetricPoint.name, order_by=MetricPoint.iteration).label("rn"),
+        func.count().over(partition_by=MetricPoint.name).label("cnt"),
+    ).where(MetricPoint.run_id == run_id)
+    if names:
+        base = base.where(MetricPoint.name.in_(names))
+    sub = base.subquery()
+    step = (sub.c.cnt + max_points - 1) / max_points
+    query = select(sub.c.name, sub.c.iteration, sub.c.value).where(
+        ((sub.c.rn - 1) % func.greatest(step, 1) == 0) | (sub.c.rn == sub.c.cnt)
+        if session.get_bind().dialect.name == "postgresql"
+        else ((sub.c.rn - 1) % func.max(step, 1) == 0) | (sub.c.rn == sub.c.cnt)
+    ).order_by(sub.c.name, sub.c.iteration)
+    out: dict[str, dict[str, list]] = {}
+    for name, iteration, value in session.execute(query):
+        series = out.setdefault(name, {"iteration": [], "value": []})
+        series["iteration"].append(iteration)
+        series["value"].append(value)
+    return out
+
+
+def artifacts_of(session: Session, *, run_id: int) -> list[Artifact]:
+    return list(session.scalars(select(Artifact).where(Artifact.run_id == run_id).order_by(Artifact.name)))
+
+
+def put_artifact(session: Session, *, run_id: int, name: str, sha256: str, size: int, content_type: str) -> Artifact:
+    existing = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
+    if existing is None:
+        existing = Artifact(run_id=run_id, name=name, sha256=sha256, size=size, content_type=content_type, created_at=now())
+        session.add(existing)
+    else:
+        existing.sha256, existing.size, existing.created_at = sha256, size, now()
+    session.flush()
+    return existing
+
+
+def leaderboard(session: Session, *, map_ref: str | None, propagation: str | None, channels: int | None):
+    best = (
+        select(Run.map_id, Run.propagation, Run.channels, Run.method, func.min(Run.rmse).label("best"))
+        .join(Job, Job.run_id == Run.id)
+        .where(Job.state == "succeeded", Run.rmse.is_not(None), Run.kind == "localization")
+    )
+    if map_ref:
+        best = best.where(Run.map_id == resolve_map(session, ref=map_ref).id)
+    if propagation:
+        best = best.where(Run.propagation == propagation)
+    if channels:
+        best = best.where(Run.channels == channels)
+    best = best.group_by(Run.map_id, Run.propagation, Run.channels, Run.method).subquery()
+    query = (
+        select(MapRecord.name, Run.propagation, Run.channels, Run.method, func.min(Run.id), Run.rmse,
+               func.min(Run.max_error), func.min(Run.num_beacons))
+        .join(best, (best.c.map_id == Run.map_id) & (best.c.propagation == Run.propagation)
+              & (best.c.channels == Run.channels) & (best.c.method == Run.method) & (best.c.best == Run.rmse))
+        .join(MapRecord, MapRecord.id == Run.map_id)
+        .join(Job, Job.run_id == Run.id).where(Job.state == "succeeded")
+        .group_by(MapRecord.name, Run.propagation, Run.channels, Run.method, Run.rmse)
+        .order_by(MapRecord.name, Run.propagation, Run.channels, Run.rmse)
+    )
+    return session.execute(query).all()

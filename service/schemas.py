@@ -1,0 +1,156 @@
+"""Typed request and response bodies of the REST API."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class MapIn(_Body):
+    name: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")]
+    width: float
+    height: float
+    walls: list[list[float]]
+    sites: dict[str, int] | list[list[float]]
+
+
+class MapSummary(BaseModel):
+    id: int
+    name: str
+    width: float
+    height: float
+    num_walls: int
+    num_sites: int
+    builtin: bool
+    created_at: datetime
+
+
+class MapOut(MapSummary):
+    walls: list[list[float]]
+    sites: list[list[float]]
+
+
+class ExperimentIn(_Body):
+    spec: dict[str, Any]
+    sweep: dict[str, Annotated[list[Any], Field(min_length=1, max_length=1000)]] | None = None
+    priority: Annotated[int, Field(ge=-1000, le=1000)] = 0
+
+
+class RunSummary(BaseModel):
+    id: int
+    experiment_id: int
+    map: str
+    kind: str
+    method: str
+    propagation: str
+    channels: int
+    state: str
+    attempts: int
+    progress: float
+    rmse: float | None
+    max_error: float | None
+    num_beacons: int | None
+    sweep_point: dict[str, Any]
+    created_at: datetime
+
+
+class RunOut(RunSummary):
+    spec: dict[str, Any]
+    metrics: dict[str, Any] | None
+    worker: str | None
+    error: str | None
+    cancel_requested: bool
+    started_at: datetime | None
+    finished_at: datetime | None
+    lease_expires_at: datetime | None
+
+
+class ExperimentOut(BaseModel):
+    id: int
+    name: str
+    priority: int
+    spec: dict[str, Any]
+    sweep: dict[str, Any] | None
+    created_at: datetime
+    runs: list[RunSummary]
+
+
+class Page(BaseModel):
+    items: list[Any]
+    total: int
+    offset: int
+    limit: int
+    next_offset: int | None
+
+
+class ClaimIn(_Body):
+    worker_id: Annotated[str, Field(min_length=1, max_length=200)]
+    capabilities: list[Annotated[str, Field(max_length=40)]] = []
+
+
+class ClaimOut(BaseModel):
+    job_id: int
+    run_id: int
+    attempt: int
+    spec: dict[str, Any]
+    map: dict[str, Any]
+    lease_expires_at: datetime
+    lease_seconds: float
+    checkpoint: str | None  # artifact name to resume from
+
+
+class MetricIn(_Body):
+    name: Annotated[str, Field(min_length=1, max_length=100)]
+    iteration: Annotated[int, Field(ge=0)]
+    value: float
+
+
+class HeartbeatIn(_Body):
+    worker_id: str
+    progress: Annotated[float, Field(ge=0, le=1)] | None = None
+    metrics: Annotated[list[MetricIn], Field(max_length=100_000)] = []
+
+
+class HeartbeatOut(BaseModel):
+    cancel_requested: bool
+    lease_expires_at: datetime
+
+
+class CompleteIn(_Body):
+    worker_id: str
+    result: dict[str, Any]
+
+
+class FailIn(_Body):
+    worker_id: str
+    error: Annotated[str, Field(max_length=20_000)]
+    retryable: bool = True
+
+
+class WorkerIn(_Body):
+    worker_id: str
+
+
+class ArtifactOut(BaseModel):
+    name: str
+    size: int
+    sha256: str
+    content_type: str
+    created_at: datetime
+
+
+class LeaderboardRow(BaseModel):
+    map: str
+    propagation: str
+    channels: int
+    method: str
+    run_id: int
+    rmse: float
+    max_error: float | None
+    num_beacons: int | None

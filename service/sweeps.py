@@ -1,0 +1,51 @@
+"""Sweep expansion: a mapping of dotted spec paths to value lists -> the cartesian product."""
+
+from __future__ import annotations
+
+import copy
+import itertools
+from typing import Any
+
+MAX_SWEEP_POINTS = 1000
+
+
+class SweepError(ValueError):
+    def __init__(self, path: str, message: str):
+        super().__init__(message)
+        self.path = path
+
+
+def set_path(spec: dict, dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    node = spec
+    for key in keys[:-1]:
+        child = node.get(key)
+        if child is None:
+            child = node[key] = {}
+        if not isinstance(child, dict):
+            raise SweepError(f"sweep.{dotted}", f"{key!r} is not a section of the spec")
+        node = child
+    node[keys[-1]] = value
+
+
+def expand(spec: dict, sweep: dict[str, list] | None) -> list[tuple[dict, dict]]:
+    """[(point, spec_with_point_applied)], one per combination (one point when no sweep)."""
+    if not sweep:
+        return [({}, copy.deepcopy(spec))]
+    keys = list(sweep)
+    for key in keys:
+        if not key or any(not part for part in key.split(".")):
+            raise SweepError(f"sweep.{key}", "must be a dotted spec path such as training.lr")
+    total = 1
+    for key in keys:
+        total *= len(sweep[key])
+    if total > MAX_SWEEP_POINTS:
+        raise SweepError("sweep", f"{total} points; at most {MAX_SWEEP_POINTS}")
+    out = []
+    for values in itertools.product(*(sweep[k] for k in keys)):
+        point = dict(zip(keys, values, strict=True))
+        s = copy.deepcopy(spec)
+        for key, value in point.items():
+            set_path(s, key, value)
+        out.append((point, s))
+    return out

@@ -1,0 +1,67 @@
+"""Start the real service as a uvicorn subprocess for process-level tests."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+
+import httpx
+
+TOKENS = {"sub-token": ["submit"], "wrk-token": ["worker"], "adm-token": ["admin"]}
+SUBMIT = {"Authorization": "Bearer sub-token"}
+WORKER = {"Authorization": "Bearer wrk-token"}
+ADMIN = {"Authorization": "Bearer adm-token"}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def service_env(database_url: str, artifact_dir, **extra) -> dict:
+    env = dict(os.environ)
+    env.update({
+        "BEACON_DATABASE_URL": database_url,
+        "BEACON_ARTIFACT_DIR": str(artifact_dir),
+        "BEACON_TOKENS": json.dumps(TOKENS),
+        **{k: str(v) for k, v in extra.items()},
+    })
+    return env
+
+
+@contextmanager
+def running_service(database_url: str, artifact_dir, port: int | None = None, **extra):
+    port = port or free_port()
+    env = service_env(database_url, artifact_dir, BEACON_PORT=port, **extra)
+    proc = subprocess.Popen([sys.executable, "-m", "service", "serve"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        wait_healthy(url, proc)
+        yield url, proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def wait_healthy(url: str, proc=None, timeout: float = 60) -> None:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError("service exited: " + proc.stderr.read().decode()[-2000:])
+        try:
+            if httpx.get(url + "/healthz", timeout=2).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise TimeoutError("service did not become healthy")
