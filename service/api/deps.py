@@ -3,7 +3,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Request
 from sqlalchemy.orm import Session
 
 from service.artifacts import ArtifactStore
@@ -26,3 +26,6 @@ def get_store(request: Request) -> ArtifactStore:
 SessionDep = Annotated[Session, Depends(get_session)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[ArtifactStore, Depends(get_store)]
+
+# ids fit a 32-bit signed integer on every database
+DbId = Annotated[int, Path(ge=1, le=2**31 - 1)]

@@ -6,7 +6,7 @@ from fastapi import APIRouter, Header, HTTPException, Query, Response
 from sqlalchemy import func, select
 
 from service import crud, queue
-from service.api.deps import SessionDep, SettingsDep
+from service.api.deps import DbId, SessionDep, SettingsDep
 from service.api.views import run_summary
 from service.auth import ReadAccess, SubmitAccess
 from service.clock import aware
@@ -64,12 +64,12 @@ def _get(session, experiment_id: int) -> Experiment:
 
 
 @router.get("/{experiment_id}", response_model=ExperimentOut)
-def get_experiment(experiment_id: int, session: SessionDep, _: ReadAccess):
+def get_experiment(experiment_id: DbId, session: SessionDep, _: ReadAccess):
     return _out(session, _get(session, experiment_id))
 
 
 @router.post("/{experiment_id}/cancel", response_model=ExperimentOut)
-def cancel_experiment(experiment_id: int, session: SessionDep, _: SubmitAccess):
+def cancel_experiment(experiment_id: DbId, session: SessionDep, _: SubmitAccess):
     experiment = _get(session, experiment_id)
     jobs = session.scalars(select(Job).join(Run, Run.id == Job.run_id).where(Run.experiment_id == experiment.id)
                            .with_for_update()).all()

@@ -7,7 +7,7 @@ from fastapi.responses import FileResponse
 from sqlalchemy import select
 
 from service import crud, queue
-from service.api.deps import SessionDep, StoreDep
+from service.api.deps import DbId, SessionDep, StoreDep
 from service.api.views import run_out, run_summary
 from service.artifacts import ArtifactError, validate_name
 from service.auth import ReadAccess, SubmitAccess
@@ -31,7 +31,7 @@ def _run(session, run_id: int):
 @router.get("", response_model=Page)
 def list_runs(
     session: SessionDep, _: ReadAccess,
-    experiment_id: int | None = None, map: str | None = None, kind: str | None = None,
+    experiment_id: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None, map: str | None = None, kind: str | None = None,
     method: str | None = None, state: Literal[JOB_STATES] | None = None,  # type: ignore[valid-type]
     channels: Annotated[int | None, Query(ge=1, le=64)] = None, propagation: str | None = None,
     order_by: OrderBy = "id", limit: Annotated[int, Query(ge=1, le=500)] = 50,
@@ -48,12 +48,12 @@ def list_runs(
 
 
 @router.get("/{run_id}", response_model=RunOut)
-def get_run(run_id: int, session: SessionDep, _: ReadAccess):
+def get_run(run_id: DbId, session: SessionDep, _: ReadAccess):
     return run_out(*_run(session, run_id))
 
 
 @router.get("/{run_id}/placement")
-def get_placement(run_id: int, session: SessionDep, _: ReadAccess):
+def get_placement(run_id: DbId, session: SessionDep, _: ReadAccess):
     run, _job, _name = _run(session, run_id)
     if run.placement is None:
         raise HTTPException(404, "this run has no placement (yet)")
@@ -61,7 +61,7 @@ def get_placement(run_id: int, session: SessionDep, _: ReadAccess):
 
 
 @router.get("/{run_id}/error-map", responses={200: {"content": {"image/png": {}}}})
-def get_error_map(run_id: int, session: SessionDep, _: ReadAccess, format: Literal["json", "png"] = "json"):
+def get_error_map(run_id: DbId, session: SessionDep, _: ReadAccess, format: Literal["json", "png"] = "json"):
     run, _job, _name = _run(session, run_id)
     if run.error_map is None:
         raise HTTPException(404, "this run has no error map (yet)")
@@ -73,7 +73,7 @@ def get_error_map(run_id: int, session: SessionDep, _: ReadAccess, format: Liter
 
 
 @router.get("/{run_id}/history")
-def get_history(run_id: int, session: SessionDep, _: ReadAccess,
+def get_history(run_id: DbId, session: SessionDep, _: ReadAccess,
                 name: Annotated[list[str] | None, Query(max_length=50)] = None,
                 max_points: Annotated[int, Query(ge=2, le=100_000)] = 1000):
     _run(session, run_id)
@@ -81,14 +81,14 @@ def get_history(run_id: int, session: SessionDep, _: ReadAccess,
 
 
 @router.get("/{run_id}/artifacts", response_model=list[ArtifactOut])
-def list_artifacts(run_id: int, session: SessionDep, _: ReadAccess):
+def list_artifacts(run_id: DbId, session: SessionDep, _: ReadAccess):
     _run(session, run_id)
     return [ArtifactOut(name=a.name, size=a.size, sha256=a.sha256, content_type=a.content_type,
                         created_at=aware(a.created_at)) for a in crud.artifacts_of(session, run_id=run_id)]
 
 
 @router.get("/{run_id}/artifacts/{name}")
-def download_artifact(run_id: int, name: str, session: SessionDep, store: StoreDep, _: ReadAccess):
+def download_artifact(run_id: DbId, name: str, session: SessionDep, store: StoreDep, _: ReadAccess):
     try:
         validate_name(name)
     except ArtifactError as exc:
@@ -107,7 +107,7 @@ def _job_for_update(session, run_id: int) -> Job:
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut)
-def cancel_run(run_id: int, session: SessionDep, _: SubmitAccess):
+def cancel_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     job = _job_for_update(session, run_id)
     if job.state in ("succeeded", "failed", "cancelled"):
         raise HTTPException(409, f"run {run_id} is already {job.state}")
@@ -117,7 +117,7 @@ def cancel_run(run_id: int, session: SessionDep, _: SubmitAccess):
 
 
 @router.post("/{run_id}/retry", response_model=RunOut)
-def retry_run(run_id: int, session: SessionDep, _: SubmitAccess):
+def retry_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     job = _job_for_update(session, run_id)
     if not queue.retry(job):
         raise HTTPException(409, f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Header, HTTPException, Request, Response
 from sqlalchemy import select
 
 from service import crud, queue
-from service.api.deps import SessionDep, SettingsDep, StoreDep
+from service.api.deps import DbId, SessionDep, SettingsDep, StoreDep
 from service.artifacts import ArtifactError, content_type, validate_name
 from service.auth import WorkerAccess
 from service.clock import aware
@@ -47,7 +47,7 @@ def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, _: WorkerAc
 
 
 @router.post("/jobs/{job_id}/heartbeat", response_model=HeartbeatOut)
-def heartbeat(job_id: int, body: HeartbeatIn, session: SessionDep, settings: SettingsDep, _: WorkerAccess):
+def heartbeat(job_id: DbId, body: HeartbeatIn, session: SessionDep, settings: SettingsDep, _: WorkerAccess):
     try:
         job = queue.heartbeat(session, job_id=job_id, worker_id=body.worker_id, progress=body.progress,
                               lease_seconds=settings.lease_seconds)
@@ -59,7 +59,7 @@ def heartbeat(job_id: int, body: HeartbeatIn, session: SessionDep, settings: Set
 
 @router.put("/jobs/{job_id}/artifacts/{name}", response_model=ArtifactOut, status_code=201)
 async def upload_artifact(
-    job_id: int, name: str, request: Request, _: WorkerAccess,
+    job_id: DbId, name: str, request: Request, _: WorkerAccess,
     worker_id: Annotated[str, Header(alias="X-Worker-Id")],
     checksum: Annotated[str | None, Header(alias="X-Checksum-Sha256")] = None,
 ):
@@ -94,7 +94,7 @@ async def upload_artifact(
 
 
 @router.get("/jobs/{job_id}/checkpoint")
-def download_checkpoint(job_id: int, session: SessionDep, store: StoreDep, _: WorkerAccess,
+def download_checkpoint(job_id: DbId, session: SessionDep, store: StoreDep, _: WorkerAccess,
                         worker_id: Annotated[str, Header(alias="X-Worker-Id")]):
     from fastapi.responses import FileResponse
 
@@ -109,7 +109,7 @@ def download_checkpoint(job_id: int, session: SessionDep, store: StoreDep, _: Wo
 
 
 @router.post("/jobs/{job_id}/complete", status_code=204)
-def complete(job_id: int, body: CompleteIn, session: SessionDep, _: WorkerAccess):
+def complete(job_id: DbId, body: CompleteIn, session: SessionDep, _: WorkerAccess):
     try:
         job = queue.finish(session, job_id=job_id, worker_id=body.worker_id, state="succeeded")
     except queue.LeaseLost as exc:
@@ -119,7 +119,7 @@ def complete(job_id: int, body: CompleteIn, session: SessionDep, _: WorkerAccess
 
 
 @router.post("/jobs/{job_id}/fail", status_code=204)
-def fail(job_id: int, body: FailIn, session: SessionDep, _: WorkerAccess):
+def fail(job_id: DbId, body: FailIn, session: SessionDep, _: WorkerAccess):
     try:
         queue.fail(session, job_id=job_id, worker_id=body.worker_id, error=body.error, retryable=body.retryable)
     except queue.LeaseLost as exc:
@@ -128,7 +128,7 @@ def fail(job_id: int, body: FailIn, session: SessionDep, _: WorkerAccess):
 
 
 @router.post("/jobs/{job_id}/release", status_code=204)
-def release(job_id: int, body: WorkerIn, session: SessionDep, _: WorkerAccess):
+def release(job_id: DbId, body: WorkerIn, session: SessionDep, _: WorkerAccess):
     try:
         queue.release(session, job_id=job_id, worker_id=body.worker_id)
     except queue.LeaseLost as exc:
@@ -137,7 +137,7 @@ def release(job_id: int, body: WorkerIn, session: SessionDep, _: WorkerAccess):
 
 
 @router.get("/jobs/{job_id}", include_in_schema=False)
-def job_state(job_id: int, session: SessionDep, _: WorkerAccess):
+def job_state(job_id: DbId, session: SessionDep, _: WorkerAccess):
     job = session.get(Job, job_id)
     if job is None:
         raise HTTPException(404, "no such job")

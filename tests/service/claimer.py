@@ -1,0 +1,23 @@
+"""A claiming process for queue tests: claim until the queue is empty, complete each job,
+print the claimed job ids as JSON."""
+
+import json
+import sys
+
+import httpx
+
+url, worker_id = sys.argv[1], sys.argv[2]
+headers = {"Authorization": "Bearer wrk-token"}
+claimed = []
+with httpx.Client(base_url=url, headers=headers, timeout=60) as client:
+    while True:
+        res = client.post("/api/v1/worker/claim", json={"worker_id": worker_id})
+        if res.status_code == 204:
+            break
+        res.raise_for_status()
+        job = res.json()
+        claimed.append(job["job_id"])
+        done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete",
+                           json={"worker_id": worker_id, "result": {"metrics": {"rmse": 0.1}}})
+        done.raise_for_status()
+print(json.dumps(claimed))
