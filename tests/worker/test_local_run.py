@@ -1,0 +1,97 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import rerun.chunk as rrc
+
+from worker.results import ResultDocument
+
+
+def entity_rows(path: Path) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for chunk in rrc.RrdReader(str(path)).store().stream():
+        counts[chunk.entity_path] = counts.get(chunk.entity_path, 0) + chunk.num_rows
+    return counts
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "worker", *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def learned_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("learned")
+    spec = tmp / "spec.yaml"
+    spec.write_text("name: smoke-learned\npreset: smoke\ntraining:\n  iterations: 200\n  log_every: 10\n")
+    res = run_cli("run", str(spec), "--out", str(tmp / "out"))
+    assert res.returncode == 0, res.stderr
+    return tmp / "out", res
+
+
+def test_local_run_writes_result_and_prints_table(learned_run):
+    out, res = learned_run
+    doc = json.loads((out / "result.json").read_text())
+    ResultDocument.model_validate(doc)
+    assert doc["kind"] == "localization" and doc["spec"]["name"] == "smoke-learned"
+    assert set(doc["environment"]) == {"versions", "device", "seed"}
+    assert len(doc["history"]["iteration"]) == 20 and "rmse" in res.stdout
+    assert "recording.rrd" in res.stdout
+
+
+def test_recording_reads_back_with_entities_and_rows(learned_run):
+    out, _ = learned_run
+    path = out / "recording.rrd"
+    verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(path)],
+                            capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stderr
+    rows = entity_rows(path)
+    # 20 logged points + one static SeriesLines style row per series
+    assert rows["/metrics/loss"] == 21 and rows["/metrics/beacons"] == 21 and rows["/metrics/alpha"] == 21
+    assert rows["/map/walls"] == 1 and rows["/map/sites"] == 1
+    assert rows["/map/beacons"] == 200 // 50  # one placement snapshot every 50 iterations
+    assert "/map/error_map" in rows
+
+
+def test_baseline_and_study_recordings(tmp_path):
+    knn = tmp_path / "knn.json"
+    knn.write_text(json.dumps({"preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon6"},
+                               "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.04}}}))
+    assert run_cli("run", str(knn), "--out", str(tmp_path / "knn"), "-q").returncode == 0
+    rows = entity_rows(tmp_path / "knn" / "recording.rrd")
+    assert rows["/curves/knn/validation_rmse"] == 4 + 1 and rows["/map/beacons"] == 1
+    sel = tmp_path / "sel.json"
+    sel.write_text(json.dumps({"kind": "beacon-selection", "selection": {"trials": 20, "c_max": 5}}))
+    assert run_cli("run", str(sel), "--out", str(tmp_path / "sel"), "-q").returncode == 0
+    rows = entity_rows(tmp_path / "sel" / "recording.rrd")
+    assert rows["/curves/local-crlb"] == 3 + 1 and rows["/curves/global-crlb"] == 3 + 1
+    doc = json.loads((tmp_path / "sel" / "result.json").read_text())
+    assert doc["curve"]["c"] == [3, 4, 5]
+
+
+@pytest.mark.parametrize("content,needle", [
+    ('{"preset": "smoke", "channels": 0}', "channels:"),
+    ('{"preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon77"}}', "placement.layout"),
+    ("{broken", "not valid JSON"),
+])
+def test_cli_errors_are_messages_not_tracebacks(tmp_path, content, needle):
+    spec = tmp_path / "spec.json"
+    spec.write_text(content)
+    res = run_cli("run", str(spec), "--out", str(tmp_path / "o"))
+    assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr
+
+
+def test_resume_from_checkpoint_matches_uninterrupted(tmp_path):
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps({"preset": "smoke", "training": {"iterations": 120, "checkpoint_every": 60}}))
+    full = run_cli("run", str(spec), "--out", str(tmp_path / "full"), "-q")
+    assert full.returncode == 0, full.stderr
+    # the run left its last checkpoint (iteration 60); resuming from it reproduces the result
+    resumed = run_cli("run", str(spec), "--out", str(tmp_path / "resumed"), "-q",
+                      "--resume", str(tmp_path / "full" / "checkpoint.pt"))
+    assert resumed.returncode == 0, resumed.stderr
+    a = json.loads((tmp_path / "full" / "result.json").read_text())
+    b = json.loads((tmp_path / "resumed" / "result.json").read_text())
+    assert a["metrics"] == b["metrics"] and a["placement"] == b["placement"]
+    assert a["history"] == b["history"]
