@@ -31,9 +31,9 @@ def create_map(body: MapIn, session: SessionDep, _: SubmitAccess):
 
 
 @router.post("/upload", status_code=201, response_model=MapOut, summary="Create a map from an NBP text file")
-async def upload_map(session: SessionDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
+def upload_map(session: SessionDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
                      name: Annotated[str, Query(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")]):
-    data = await file.read(5 * 1024 * 1024 + 1)
+    data = file.file.read(5 * 1024 * 1024 + 1)  # sync endpoint: runs in the thread pool
     if len(data) > 5 * 1024 * 1024:
         raise HTTPException(413, "map file larger than 5 MB")
     try:

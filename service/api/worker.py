@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, HTTPException, Request, Response
 from sqlalchemy import select
+from starlette.concurrency import run_in_threadpool
 
 from service import crud, queue
 from service.api.deps import DbId, SessionDep, SettingsDep, StoreDep
@@ -68,25 +69,33 @@ async def upload_artifact(
         validate_name(name)
     except ArtifactError as exc:
         raise HTTPException(422, [{"loc": ["path", "name"], "msg": str(exc), "type": "value_error"}]) from None
-    with app.state.db.session() as session:  # check the lease before reading the body
-        try:
-            run_id = queue.held_job(session, job_id, worker_id).run_id
-        except queue.LeaseLost as exc:
-            raise _lost(exc) from None
+    # database work runs in the thread pool: a blocked event loop would stall every request
+    try:
+        run_id = await run_in_threadpool(_held_run_id, app.state.db, job_id, worker_id)
+    except queue.LeaseLost as exc:
+        raise _lost(exc) from None
     length = request.headers.get("content-length")
     limit = app.state.settings.max_artifact_bytes
     if length and length.isdigit() and int(length) > limit:
         raise HTTPException(413, f"artifact larger than the limit of {limit} bytes")
-    store = app.state.store
     try:
-        sha, size = await store.save_stream(request.stream(), limit, checksum)
+        sha, size = await app.state.store.save_stream(request.stream(), limit, checksum)
     except ArtifactError as exc:
         raise HTTPException(413 if "limit" in str(exc) else 422, str(exc)) from None
-    with app.state.db.session() as session:
-        try:
-            queue.held_job(session, job_id, worker_id)
-        except queue.LeaseLost as exc:
-            raise _lost(exc) from None
+    try:
+        return await run_in_threadpool(_record_artifact, app.state.db, job_id, worker_id, run_id, name, sha, size)
+    except queue.LeaseLost as exc:
+        raise _lost(exc) from None
+
+
+def _held_run_id(db, job_id: int, worker_id: str) -> int:
+    with db.session() as session:
+        return queue.held_job(session, job_id, worker_id).run_id
+
+
+def _record_artifact(db, job_id, worker_id, run_id, name, sha, size) -> ArtifactOut:
+    with db.session() as session:
+        queue.held_job(session, job_id, worker_id)
         artifact = crud.put_artifact(session, run_id=run_id, name=name, sha256=sha, size=size,
                                      content_type=content_type(name))
         return ArtifactOut(name=artifact.name, size=artifact.size, sha256=artifact.sha256,

@@ -1,0 +1,151 @@
+"""Real service + real worker processes: serving, kill -9 recovery, SIGTERM drain, service restart."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+
+import httpx
+import pytest
+
+from tests.service.helpers import SUBMIT, free_port, running_service, service_env, wait_healthy
+
+# fixed placement + a small localizer: a few hundred iterations per second on 2 cores
+LONG_SPEC = {"name": "recoverable", "preset": "smoke", "placement": {"kind": "fixed", "layout": "grid", "count": 12},
+             "training": {"iterations": 3000, "checkpoint_every": 300, "log_every": 50, "snapshot_every": 500}}
+SHORT_SPEC = {"name": "short", "preset": "smoke", "training": {"iterations": 100}}
+
+
+@pytest.fixture
+def sqlite_url(tmp_path):
+    return f"sqlite:///{tmp_path / 'svc.db'}"
+
+
+def start_worker(url: str, tmp_path, name: str, *extra: str) -> subprocess.Popen:
+    env = dict(os.environ, BEACON_TOKEN="wrk-token")
+    return subprocess.Popen([sys.executable, "-m", "worker", "serve", "--api", url, "--worker-id", name,
+                             "--work-dir", str(tmp_path / name), "--heartbeat", "0.5", *extra],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def submit(url: str, spec: dict) -> int:
+    res = httpx.post(url + "/api/v1/experiments", json={"spec": spec}, headers=SUBMIT, timeout=30)
+    res.raise_for_status()
+    return res.json()["runs"][0]["id"]
+
+
+def get_run(url: str, run_id: int) -> dict:
+    return httpx.get(f"{url}/api/v1/runs/{run_id}", headers=SUBMIT, timeout=30).json()
+
+
+def wait_for(predicate, timeout: float, what: str):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.2)
+    raise TimeoutError(what)
+
+
+def has_checkpoint(url: str, run_id: int) -> bool:
+    arts = httpx.get(f"{url}/api/v1/runs/{run_id}/artifacts", headers=SUBMIT, timeout=30).json()
+    return any(a["name"] == "checkpoint.pt" for a in arts)
+
+
+def full_history_is_intact(url: str, run_id: int, total: int, every: int) -> None:
+    hist = httpx.get(f"{url}/api/v1/runs/{run_id}/history?name=mse&max_points=100000", headers=SUBMIT).json()
+    assert hist["mse"]["iteration"] == list(range(every, total + 1, every))  # nothing lost, nothing twice
+
+
+def test_serve_once_runs_a_job_to_its_artifacts(sqlite_url, tmp_path):
+    with running_service(sqlite_url, tmp_path / "art") as (url, _):
+        run_id = submit(url, SHORT_SPEC)
+        worker = start_worker(url, tmp_path, "w-once", "--once")
+        assert worker.wait(180) == 0, worker.stderr.read().decode()
+        run = get_run(url, run_id)
+        assert run["state"] == "succeeded" and run["attempts"] == 1 and run["rmse"] > 0
+        names = {a["name"] for a in httpx.get(f"{url}/api/v1/runs/{run_id}/artifacts", headers=SUBMIT).json()}
+        assert {"recording.rrd", "result.json"} <= names
+        doc = httpx.get(f"{url}/api/v1/runs/{run_id}/artifacts/result.json", headers=SUBMIT).json()
+        assert doc["metrics"]["rmse"] == run["rmse"]
+        full_history_is_intact(url, run_id, 100, 10)
+
+
+def test_kill9_mid_training_resumes_from_the_checkpoint(sqlite_url, tmp_path):
+    from beaconlib.experiments import run_experiment
+    from beaconlib.specs import parse_spec
+
+    with running_service(sqlite_url, tmp_path / "art", BEACON_LEASE_SECONDS=3,
+                         BEACON_EXPIRY_CHECK_SECONDS=0.5) as (url, _):
+        run_id = submit(url, LONG_SPEC)
+        first = start_worker(url, tmp_path, "w-doomed")
+        wait_for(lambda: has_checkpoint(url, run_id), 240, "a first checkpoint")
+        first.send_signal(signal.SIGKILL)
+        first.wait(10)
+        second = start_worker(url, tmp_path, "w-rescue")
+        try:
+            run = wait_for(lambda: (r := get_run(url, run_id))["state"] in ("succeeded", "failed") and r, 300,
+                           "the run to finish")
+        finally:
+            second.terminate()
+            second.wait(30)
+        assert run["state"] == "succeeded" and run["attempts"] == 2
+        full_history_is_intact(url, run_id, 3000, 50)
+        expected = run_experiment(parse_spec(LONG_SPEC))["metrics"]
+        assert run["metrics"]["rmse"] == pytest.approx(expected["rmse"], rel=1e-9)
+        assert run["metrics"]["max_error"] == pytest.approx(expected["max_error"], rel=1e-9)
+
+
+def test_sigterm_drains_checkpoints_and_hands_back(sqlite_url, tmp_path):
+    with running_service(sqlite_url, tmp_path / "art") as (url, _):
+        run_id = submit(url, LONG_SPEC)
+        worker = start_worker(url, tmp_path, "w-drain", "--grace", "0")
+        wait_for(lambda: get_run(url, run_id)["progress"] > 0.05, 240, "progress")
+        worker.send_signal(signal.SIGTERM)
+        assert worker.wait(60) == 0, worker.stderr.read().decode()
+        run = get_run(url, run_id)
+        assert run["state"] == "queued" and has_checkpoint(url, run_id)
+        finisher = start_worker(url, tmp_path, "w-finish", "--once")
+        assert finisher.wait(300) == 0, finisher.stderr.read().decode()
+        run = get_run(url, run_id)
+        assert run["state"] == "succeeded"
+        full_history_is_intact(url, run_id, 3000, 50)
+
+
+def test_worker_survives_a_service_restart(sqlite_url, tmp_path):
+    port = free_port()
+    env = service_env(sqlite_url, tmp_path / "art", BEACON_PORT=port, BEACON_LEASE_SECONDS=30)
+
+    @contextmanager
+    def service():
+        proc = subprocess.Popen([sys.executable, "-m", "service", "serve"], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        try:
+            wait_healthy(url, proc)
+            yield proc
+        finally:
+            proc.terminate()
+            proc.wait(20)
+
+    url = f"http://127.0.0.1:{port}"
+    with service():
+        run_id = submit(url, LONG_SPEC)
+        worker = start_worker(url, tmp_path, "w-patient")
+        wait_for(lambda: get_run(url, run_id)["progress"] > 0.1, 240, "progress")
+    time.sleep(2)  # the service is down; the worker keeps training and retries its heartbeats
+    try:
+        with service():
+            run = wait_for(lambda: (r := get_run(url, run_id))["state"] in ("succeeded", "failed") and r, 300,
+                           "the run to finish")
+            assert run["state"] == "succeeded" and run["attempts"] == 1
+            full_history_is_intact(url, run_id, 3000, 50)
+    finally:
+        worker.terminate()
+        worker.wait(30)
+    assert json.loads(json.dumps(run))["rmse"] > 0
