@@ -43,8 +43,10 @@ def requeue_expired(session: Session) -> int:
     return failed + requeued
 
 
-def claim(session: Session, *, worker_id: str, capabilities: list[str], lease_seconds: float) -> Job | None:
-    requeue_expired(session)
+def claim(session: Session, *, worker_id: str, capabilities: list[str], lease_seconds: float,
+          check_expired: bool = True) -> Job | None:
+    if check_expired:
+        requeue_expired(session)
     allowed = or_(Job.requires.is_(None), Job.requires.in_(capabilities or ["-"]))
     query = (
         select(Job)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Annotated
 
 from fastapi import APIRouter, Header, HTTPException, Request, Response
@@ -34,9 +35,15 @@ def _lost(exc: queue.LeaseLost) -> HTTPException:
 
 
 @router.post("/claim", response_model=ClaimOut, responses={204: {"description": "no job available"}})
-def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, _: WorkerAccess):
+def claim(body: ClaimIn, request: Request, session: SessionDep, settings: SettingsDep, _: WorkerAccess):
+    # expired leases are swept at most once per expiry interval by claims (and by the
+    # service's own periodic task), not by every claim: three UPDATEs per claim cost throughput
+    state = request.app.state
+    due = time.monotonic() - getattr(state, "last_claim_sweep", 0.0) >= settings.expiry_check_seconds
+    if due:
+        state.last_claim_sweep = time.monotonic()
     job = queue.claim(session, worker_id=body.worker_id, capabilities=body.capabilities,
-                      lease_seconds=settings.lease_seconds)
+                      lease_seconds=settings.lease_seconds, check_expired=due)
     if job is None:
         return Response(status_code=204)
     run = session.get(Run, job.run_id)

@@ -1,0 +1,83 @@
+"""Claims per second through the real API with 4 and 16 concurrent claiming processes, on
+SQLite and PostgreSQL; double claims are counted (must be zero).
+
+Usage: python benchmarks/queue_claims.py [--jobs 2000] [--postgres URL]"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+
+import _common  # noqa: F401
+from _common import report
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+from tests.conftest import postgres_available, reset_postgres  # noqa: E402
+from tests.service.helpers import SUBMIT, running_service  # noqa: E402
+
+CLAIMER = """
+import json, sys, time, httpx
+url, wid = sys.argv[1], sys.argv[2]
+ids = []
+with httpx.Client(base_url=url, headers={"Authorization": "Bearer wrk-token"}, timeout=60) as c:
+    while True:
+        r = c.post("/api/v1/worker/claim", json={"worker_id": wid})
+        if r.status_code == 204:
+            break
+        ids.append(r.json()["job_id"])
+print(json.dumps(ids))
+"""
+
+
+def fill(url: str, jobs: int) -> None:
+    per = 1000
+    for start in range(0, jobs, per):
+        n = min(per, jobs - start)
+        body = {"spec": {"preset": "smoke"}, "sweep": {"seed": list(range(start, start + n))}}
+        httpx.post(url + "/api/v1/experiments", json=body, headers=SUBMIT, timeout=600).raise_for_status()
+
+
+def bench(database_url: str, label: str, jobs: int, claimers: int) -> None:
+    with tempfile.TemporaryDirectory() as tmp, running_service(database_url, Path(tmp) / "art") as (url, _):
+        fill(url, jobs)
+        procs = [subprocess.Popen([sys.executable, "-c", CLAIMER, url, f"c{i}"], stdout=subprocess.PIPE)
+                 for i in range(claimers)]
+        started = time.perf_counter()
+        claimed = []
+        for p in procs:
+            out, _ = p.communicate()
+            claimed += json.loads(out)
+        seconds = time.perf_counter() - started
+        doubles = len(claimed) - len(set(claimed))
+        target = 500 if label == "sqlite" else 2000
+        report(f"queue_claims_{label}_{claimers}", jobs=jobs, claimed=len(claimed), double_claims=doubles,
+               lost=jobs - len(set(claimed)), claims_per_s=len(claimed) / seconds, target=target,
+               ratio_to_target=len(claimed) / seconds / target)
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--jobs", type=int, default=2000)
+    parser.add_argument("--postgres", default="postgresql+psycopg://postgres@127.0.0.1:5432/test")
+    args = parser.parse_args()
+    for claimers in (4, 16):
+        with tempfile.TemporaryDirectory() as tmp:
+            bench(f"sqlite:///{tmp}/q.db", "sqlite", args.jobs, claimers)
+    if postgres_available():
+        for claimers in (4, 16):
+            reset_postgres(args.postgres)
+            bench(args.postgres, "postgres", args.jobs, claimers)
+    else:
+        print("[queue_claims_postgres] skipped: PostgreSQL unreachable")
+
+
+if __name__ == "__main__":
+    main()
