@@ -20,6 +20,7 @@ from beaconlib.maps import FloorPlan
 from beaconlib.propagation import RFModel
 
 Predictor = Callable[[torch.Tensor], torch.Tensor]
+EVAL_SEED_OFFSET = 1_000_003  # evaluation draws never reuse the training stream
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,15 @@ class EvalConfig:
         if name == "smoke":
             return cls(step=0.05, offset=0.025, draws=4, block=2)
         raise ValueError(f"unknown evaluation preset {name!r}")
+
+    @classmethod
+    def from_spec(cls, spec) -> EvalConfig:
+        e = spec.evaluation
+        return cls(step=e.step, offset=e.offset, draws=e.draws, block=e.block)
+
+
+def eval_generator(seed: int, device: str | torch.device = "cpu") -> torch.Generator:
+    return torch.Generator(device=device).manual_seed(seed + EVAL_SEED_OFFSET)
 
 
 @dataclass

@@ -6,7 +6,7 @@ import time
 
 import torch
 
-from beaconlib.evaluation import EvalConfig, evaluate
+from beaconlib.evaluation import EvalConfig, eval_generator, evaluate
 from beaconlib.layouts import make_placement
 from beaconlib.localizer import Localizer
 from beaconlib.maps import FloorPlan
@@ -16,16 +16,9 @@ from beaconlib.schedules import Schedule
 from beaconlib.specs import ExperimentSpec
 from beaconlib.training import TrainConfig, Trainer, resolve_device
 
-EVAL_SEED_OFFSET = 1_000_003  # evaluation draws never reuse the training stream
-
 
 def rf_model(spec: ExperimentSpec) -> RFModel:
     return RFModel(spec.propagation.preset, **spec.propagation.overrides())
-
-
-def eval_config(spec: ExperimentSpec) -> EvalConfig:
-    e = spec.evaluation
-    return EvalConfig(step=e.step, offset=e.offset, draws=e.draws, block=e.block)
 
 
 def build_trainer(spec: ExperimentSpec, plan: FloorPlan, device: torch.device) -> Trainer:
@@ -85,7 +78,7 @@ def run_localization(spec, plan, *, callback=None, resume=None, device=None) -> 
     trainer.recalibrate_batchnorm(spec.training.bn_recalibration)
     evaluated = evaluate(
         plan, trainer.rf, placement.positions, placement.assignment(), trainer.predictor(),
-        eval_config(spec), torch.Generator(device=dev).manual_seed(spec.seed + EVAL_SEED_OFFSET), device=dev,
+        EvalConfig.from_spec(spec), eval_generator(spec.seed, dev), device=dev,
     )
     eval_seconds = time.perf_counter() - started
     history = dict(trainer.history)

@@ -18,6 +18,8 @@ from beaconlib.errors import BeaconLabError
 from beaconlib.geometry import as_tensor64, count_crossings
 from beaconlib.maps import FloorPlan
 
+_CHUNK_ELEMENTS = 4_000_000
+
 PRESETS: dict[str, dict[str, float]] = {
     "standard": dict(p0=6.25e-4, zeta=2.0, beta=math.exp(-1.0), noise_std=0.01, saturation=1.0, dmin=0.001),
     "thin-walls": dict(p0=6.25e-4, zeta=2.0, beta=math.exp(-0.2), noise_std=0.01, saturation=1.0, dmin=0.001),
@@ -86,6 +88,16 @@ class RFModel:
         Phases are drawn per (sample, beacon, channel) and noise per (sample, channel), from
         ``generator``; with a one-hot assignment only each beacon's own channel phase matters,
         which is the hard model exactly."""
+        n, num_sites = amplitudes.shape
+        channels = assignment.shape[1]
+        # (sample, site, channel) temporaries are chunked over samples so memory stays flat
+        # whatever the batch (a 544-beacon evaluation batch would otherwise need GBs)
+        step = max(1, _CHUNK_ELEMENTS // max(1, num_sites * channels))
+        if step >= n:
+            return self._powers(amplitudes, assignment, generator)
+        return torch.cat([self._powers(amplitudes[i : i + step], assignment, generator) for i in range(0, n, step)])
+
+    def _powers(self, amplitudes, assignment, generator):
         n, num_sites = amplitudes.shape
         channels = assignment.shape[1]
         device = amplitudes.device

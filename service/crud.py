@@ -125,9 +125,7 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
     for point, spec_dict in points:
         prefix = ("body", "sweep", *next(iter(point), "spec").split(".")) if point else ("body", "spec")
         spec = _validate(spec_dict, prefix)
-        if spec.kind != "network-localization" or spec.network.signal_csv is None:
-            pass
-        else:
+        if spec.network.signal_csv is not None or spec.network.base_positions_csv is not None:
             raise SpecInvalid([{"loc": ["body", "spec", "network", "signal_csv"],
                                 "msg": "file paths are for local runs; the service cannot read them",
                                 "type": "value_error"}])

@@ -11,12 +11,10 @@ from beaconlib.baselines.discs import DiscLocalizer
 from beaconlib.baselines.fingerprints import grid_fingerprints, random_fingerprints
 from beaconlib.baselines.knn import KnnLocalizer, select_k
 from beaconlib.baselines.ranging import RangingLocalizer, check_one_beacon_per_channel
-from beaconlib.evaluation import EvalConfig, evaluate
+from beaconlib.evaluation import EvalConfig, eval_generator, evaluate
 from beaconlib.layouts import Placement
 from beaconlib.maps import FloorPlan
 from beaconlib.propagation import RFModel
-
-EVAL_SEED_OFFSET = 1_000_003
 
 
 def _numpy_predictor(fn, transform=None):
@@ -68,13 +66,9 @@ def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, ca
     else:  # pragma: no cover
         raise ValueError(inf.kind)
     fit_seconds = time.perf_counter() - started
-    e = spec.evaluation
     started = time.perf_counter()
-    evaluated = evaluate(
-        plan, rf, placement.positions, placement.assignment(), predict,
-        EvalConfig(step=e.step, offset=e.offset, draws=e.draws, block=e.block),
-        torch.Generator().manual_seed(spec.seed + EVAL_SEED_OFFSET),
-    )
+    evaluated = evaluate(plan, rf, placement.positions, placement.assignment(), predict,
+                         EvalConfig.from_spec(spec), eval_generator(spec.seed))
     return {
         "metrics": {**evaluated.metrics, **extras},
         "placement": placement.to_dict(),

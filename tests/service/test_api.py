@@ -207,3 +207,11 @@ def test_errors_do_not_leak_tracebacks(client):
     assert res.status_code == 422 and "Traceback" not in res.text
     huge = client.post("/api/v1/experiments", content=b"x" * 100, headers={**SUBMIT, "Content-Length": str(10**9)})
     assert huge.status_code == 413
+
+
+def test_service_refuses_local_file_paths_in_specs(client):
+    spec = {"kind": "network-localization", "network": {"signal_csv": "/etc/passwd", "base_positions_csv": "/x"}}
+    res = submit(client, {"spec": spec})
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"][-1] == "signal_csv"
+    by_path = submit(client, {"spec": {**SMOKE, "map": "/etc/hosts"}})
+    assert by_path.status_code == 422 and by_path.json()["detail"][0]["loc"] == ["body", "spec", "map"]
