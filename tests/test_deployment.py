@@ -9,7 +9,7 @@ from service.settings import Settings
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_compose_names_services_and_environment():
+def test_compose_names_services_and_environment(monkeypatch):
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     services = compose["services"]
     assert {"postgres", "service", "worker"} <= set(services)
@@ -17,7 +17,10 @@ def test_compose_names_services_and_environment():
     service_env = services["service"]["environment"]
     assert set(service_env) <= fields, set(service_env) - fields
     assert service_env["BEACON_DATABASE_URL"].startswith("postgresql+psycopg://")
-    settings = Settings(**{k[len("BEACON_"):].lower(): v for k, v in service_env.items()})
+    for key, value in service_env.items():
+        monkeypatch.setenv(key, str(value))
+    settings = Settings()  # parsed exactly as the service parses its environment
+    assert settings.database_url == service_env["BEACON_DATABASE_URL"]
     assert any("worker" in scopes for scopes in settings.tokens.values())
     worker_env = services["worker"]["environment"]
     # the worker CLI reads exactly these variables (typer envvar options)

@@ -4,6 +4,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, HTTPException, Query, Response
 from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 
 from service import crud, queue
 from service.api.deps import DbId, SessionDep, SettingsDep
@@ -32,9 +33,11 @@ def submit(body: ExperimentIn, session: SessionDep, settings: SettingsDep, respo
            idempotency_key: Annotated[str | None, Header(max_length=200)] = None):
     try:
         experiment, created = crud.submit_experiment(
-            session, body=body.model_dump(mode="json"), idempotency_key=idempotency_key,
+            session, body=body.model_dump(mode="json"), idempotency_key=idempotency_key or None,
             max_attempts=settings.max_attempts,
         )
+    except IntegrityError:  # a concurrent submission with the same key won the race
+        raise HTTPException(409, "a submission with this Idempotency-Key is in progress; retry") from None
     except crud.SpecInvalid as exc:
         raise HTTPException(422, exc.errors) from None
     except crud.Conflict as exc:
