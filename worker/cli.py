@@ -157,6 +157,7 @@ def submit(
     priority: int = typer.Option(0),
     wait: bool = typer.Option(False, help="follow progress to the end and print the run table"),
     poll: float = typer.Option(2.0),
+    retry_seconds: float = typer.Option(30.0, help="keep retrying an unreachable service this long"),
 ):
     """Submit a spec to the service (a convenience client over REST)."""
     try:
@@ -169,9 +170,10 @@ def submit(
             fail(f"--sweep {item!r}: expected PATH=V1,V2")
         key, values = item.split("=", 1)
         sweeps[key] = [_parse_value(v) for v in values.split(",")]
-    client = ServiceClient(api, token, retry_seconds=30)
+    client = ServiceClient(api, token, retry_seconds=retry_seconds)
     try:
-        res = client.http.post("/api/v1/experiments", json={"spec": data, "sweep": sweeps or None, "priority": priority})
+        res = client.send("POST", "/api/v1/experiments", json={"spec": data, "sweep": sweeps or None,
+                                                                "priority": priority})
         if res.status_code == 422:
             details = res.json()["detail"]
             lines = [f"{'.'.join(str(p) for p in d['loc'][1:])}: {d['msg']}" for d in details] if isinstance(details, list) else [str(details)]
@@ -187,12 +189,10 @@ def submit(
         out.print(metrics_table(f"experiment {experiment['id']}", [_run_row(r) for r in experiment["runs"]]))
         if wait and any(r["state"] != "succeeded" for r in experiment["runs"]):
             raise typer.Exit(1)
+    except AuthRefused as exc:
+        fail(str(exc), 3)
     except (ServiceError, OSError) as exc:
         fail(str(exc), 1)
-    except Exception as exc:  # httpx transport errors on the first request
-        if type(exc).__module__.startswith("httpx"):
-            fail(f"service at {api} unreachable: {exc}", 1)
-        raise
     finally:
         client.close()
 

@@ -32,13 +32,14 @@ class ServiceClient:
     def close(self) -> None:
         self.http.close()
 
-    def request(self, method: str, path: str, **kwargs) -> httpx.Response:
+    def send(self, method: str, path: str, **kwargs) -> httpx.Response:
+        """One request, retried on connection failures and 5xx; any other answer is returned."""
         delay, deadline = 0.25, time.monotonic() + self.retry_seconds
         while True:
             try:
                 res = self.http.request(method, path, **kwargs)
                 if res.status_code < 500:
-                    break
+                    return res
                 problem = f"HTTP {res.status_code}"
             except httpx.TransportError as exc:
                 problem = f"{type(exc).__name__}: {exc}"
@@ -47,6 +48,9 @@ class ServiceClient:
                                    f"{self.retry_seconds:.0f} s")
             time.sleep(delay)
             delay = min(delay * 2, 5.0)
+
+    def request(self, method: str, path: str, **kwargs) -> httpx.Response:
+        res = self.send(method, path, **kwargs)
         if res.status_code in (401, 403):
             raise AuthRefused(f"the service refused the token ({res.status_code}: {_detail(res)})")
         if res.status_code == 409 and "/worker/jobs/" in path:

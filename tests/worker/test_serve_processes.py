@@ -149,3 +149,29 @@ def test_worker_survives_a_service_restart(sqlite_url, tmp_path):
         worker.terminate()
         worker.wait(30)
     assert json.loads(json.dumps(run))["rmse"] > 0
+
+
+def test_submit_cli_waits_and_explains_errors(sqlite_url, tmp_path):
+    def cli(*args):
+        return subprocess.run([sys.executable, "-m", "worker", "submit", *args], capture_output=True, text=True,
+                              timeout=300)
+
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps(SHORT_SPEC))
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({**SHORT_SPEC, "channels": 0}))
+    down = cli(str(spec), "--api", f"http://127.0.0.1:{free_port()}", "--token", "sub-token", "--retry-seconds", "1")
+    assert down.returncode == 1 and "unreachable" in down.stderr and "Traceback" not in down.stderr
+    with running_service(sqlite_url, tmp_path / "art") as (url, _):
+        refused = cli(str(spec), "--api", url, "--token", "wrk-token")
+        assert refused.returncode == 3 and "refused" in refused.stderr
+        invalid = cli(str(bad), "--api", url, "--token", "sub-token")
+        assert invalid.returncode == 2 and "spec.channels" in invalid.stderr
+        worker = start_worker(url, tmp_path, "w-cli")
+        try:
+            done = cli(str(spec), "--api", url, "--token", "sub-token", "--sweep", "seed=1,2", "--wait", "--poll", "0.5")
+        finally:
+            worker.terminate()
+            worker.wait(30)
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.count("succeeded") == 2 and "2 run(s) queued" in done.stdout
