@@ -52,3 +52,24 @@ def test_lattice_for_arbitrary_beacons_and_is_cached():
     left = lattice.points[:, 0] < 0.5
     assert (lattice.counts[left, 0] == 0).all() and (lattice.counts[left, 1] == 1).all()
     assert crossing_lattice(plan, step=0.1, sites=beacons) is lattice
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+coord = st.floats(0.0, 1.0, allow_nan=False).map(lambda v: round(v, 3))
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(walls=st.lists(st.tuples(coord, coord, coord, coord).filter(lambda w: abs(w[0] - w[2]) + abs(w[1] - w[3]) > 0.01),
+                      min_size=1, max_size=8),
+       sites=st.lists(st.tuples(coord, coord), min_size=1, max_size=5))
+def test_lattice_agrees_with_the_direct_test_on_random_plans(walls, sites):
+    plan = from_dict({"name": "h", "width": 1, "height": 1, "walls": [list(w) for w in walls],
+                      "sites": [list(s) for s in sites]})
+    lattice = crossing_lattice(plan, step=0.0437)  # off-grid step: no lattice point on a wall coordinate
+    gx, gy = np.meshgrid(lattice.xs, lattice.ys)
+    pts = torch.tensor(np.stack([gx.ravel(), gy.ravel()], 1))
+    direct = count_crossings(pts, plan.sites, plan.walls)
+    mismatch = (direct != lattice.counts.short()).float().mean().item()
+    assert mismatch == 0.0
