@@ -109,10 +109,11 @@ def local_crlb_order(
         if len(heard) == 0:
             return base[waiting]
         # incremental CRLB: numerator sum v, denominator sum of pair terms
+        rows = w[heard]  # (H, n)
         num_h = v[heard].sum()
-        den_h = 0.5 * w[np.ix_(heard, heard)].sum()
+        den_h = 0.5 * rows[:, heard].sum()
         num_i = num_h + v[waiting]
-        den_i = den_h + w[np.ix_(waiting, heard)].sum(1)
+        den_i = den_h + rows[:, waiting].sum(0)
         with np.errstate(divide="ignore", invalid="ignore"):
             with_i = np.where(den_i > 0, num_i / (a * den_i), np.inf)
         if len(heard) == 1:
@@ -136,12 +137,12 @@ def _tdma(n: int, rng: np.random.Generator, probability, limit: int | None = Non
     for _ in range(MAX_TDMA_CYCLES):
         if len(order) >= limit or len(waiting) == 0:
             break
-        p = probability(waiting, order)
-        responders = waiting[rng.random(len(waiting)) < p]
+        answered = rng.random(len(waiting)) < probability(waiting, order)
+        responders = waiting[answered]
         rng.shuffle(responders)
-        order.extend(int(i) for i in responders)
-        waiting = waiting[~np.isin(waiting, responders)]
-    order.extend(int(i) for i in waiting)  # never answered: appended in index order
+        order.extend(responders.tolist())
+        waiting = waiting[~answered]
+    order.extend(waiting.tolist())  # never answered: appended in index order
     return np.array(order, dtype=np.int64)
 
 

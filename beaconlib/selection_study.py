@@ -39,7 +39,8 @@ def fig3_study(
         if len(near) < c_min:
             continue
         v, w = pair_terms(unknown, near)
-        orders = selection_orders(unknown, near, r_tx, a, rng, algorithms, limit=c_max)
+        # the full set needs no order: the last responder is whoever is left
+        orders = selection_orders(unknown, near, r_tx, a, rng, algorithms, limit=min(c_max, len(near) - 1))
         optimal = best_subsets(v, w, cs, a)
         for j, c in enumerate(cs):
             if c > len(near):

@@ -9,7 +9,8 @@ from sklearn.neighbors import KNeighborsRegressor
 class KnnLocalizer:
     """Position = mean position of the k nearest fingerprints in power space."""
 
-    def __init__(self, k: int = 5, algorithm: str = "auto"):
+    # brute force beats the trees on these few-dimensional, few-thousand-entry databases
+    def __init__(self, k: int = 5, algorithm: str = "brute"):
         self.k = k
         self.algorithm = algorithm
 
@@ -29,7 +30,7 @@ def select_k(
     returns the best k and the table."""
     features, positions = train
     kmax = min(max(ks), len(features))
-    search = KNeighborsRegressor(n_neighbors=kmax).fit(features, positions)
+    search = KNeighborsRegressor(n_neighbors=kmax, algorithm="brute").fit(features, positions)
     _, idx = search.kneighbors(validation[0], n_neighbors=kmax)
     neighbour_pos = positions[idx]  # (V, kmax, 2)
     table = {}
