@@ -15,6 +15,10 @@ from beaconlib.errors import BeaconLabError
 from beaconlib.maps import FloorPlan
 
 GENERATORS = ("grid", "perimeter", "random")
+# one RGB colour per channel, shared by the PNG renderer and the Rerun recordings
+CHANNEL_COLOURS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
+                   (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212),
+                   (0, 128, 128), (220, 190, 255), (170, 110, 40), (255, 250, 200), (128, 0, 0), (170, 255, 195)]
 
 
 @dataclass(frozen=True, eq=False)

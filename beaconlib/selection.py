@@ -55,12 +55,9 @@ def best_subsets(v: np.ndarray, w: np.ndarray, cs, a: float) -> dict[int, float]
     n = len(v)
     cs = [c for c in cs if c <= n]
     if n > MAX_MASK_BEACONS:
-        return {c: _min_crlb(_subset_bits(n, combinations(n, c)), v, w, a) for c in cs}
+        return {c: float(_mask_crlbs(_subset_bits(n, combinations(n, c)), v, w, a).min()) for c in cs}
     bits, size = _all_masks(n)
-    num = bits @ v
-    den = 0.5 * ((bits @ w) * bits).sum(1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        value = np.where(den > 0, num / (a * den), np.inf)
+    value = _mask_crlbs(bits, v, w, a)
     return {c: float(value[size == c].min()) for c in cs}
 
 
@@ -77,13 +74,12 @@ def _subset_bits(n: int, subsets: np.ndarray) -> np.ndarray:
     return bits
 
 
-def _min_crlb(bits: np.ndarray, v: np.ndarray, w: np.ndarray, a: float) -> float:
-    """Smallest CRLB over the subsets given as rows of a 0/1 matrix (matmuls, no gathers)."""
+def _mask_crlbs(bits: np.ndarray, v: np.ndarray, w: np.ndarray, a: float) -> np.ndarray:
+    """CRLB of every subset given as a row of a 0/1 matrix (matmuls, no gathers)."""
     num = bits @ v
     den = 0.5 * ((bits @ w) * bits).sum(1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        value = np.where(den > 0, num / (a * den), np.inf)
-    return float(value.min())
+        return np.where(den > 0, num / (a * den), np.inf)
 
 
 def nearest_order(d: np.ndarray) -> np.ndarray:

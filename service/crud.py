@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
-from beaconlib.maps import BUILTIN_MAPS, FloorPlan, from_dict
+from beaconlib.maps import BUILTIN_MAPS, FloorPlan
 from beaconlib.specs import ExperimentSpec, parse_spec
 from service import sweeps
 from service.clock import now
@@ -35,12 +35,6 @@ class SpecInvalid(ValueError):
 
 
 # -- maps -----------------------------------------------------------------------------------
-def plan_of(record: MapRecord) -> FloorPlan:
-    sites = {"nx": record.site_grid[0], "ny": record.site_grid[1]} if record.site_grid else record.sites
-    return from_dict({"name": record.name, "width": record.width, "height": record.height,
-                      "walls": record.walls, "sites": sites})
-
-
 def map_payload(record: MapRecord) -> dict:
     """The JSON map format, as a worker needs it."""
     sites = {"nx": record.site_grid[0], "ny": record.site_grid[1]} if record.site_grid else record.sites

@@ -18,11 +18,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from beaconlib.layouts import CHANNEL_COLOURS
 from beaconlib.maps import FloorPlan
-
-CHANNEL_COLOURS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
-                   (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212),
-                   (0, 128, 128), (220, 190, 255), (170, 110, 40), (255, 250, 200), (128, 0, 0), (170, 255, 195)]
 
 
 def _flip(plan_height: float, xy: np.ndarray) -> np.ndarray:
