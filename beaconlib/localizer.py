@@ -19,13 +19,14 @@ class _Block(nn.Module):
             nn.ReLU(),
             nn.Linear(width, width),
             nn.BatchNorm1d(width, eps=1e-4, momentum=0.01, affine=False),
-            nn.ReLU(),
         )
         self.group = group
 
     def forward(self, x):
+        # max(relu(y)) == relu(max(y)) (relu is monotone), so the last ReLU runs on the
+        # 4x smaller max-out output; the gradient is the same (zeros get none either way)
         y = self.layers(x)
-        return y.view(len(y), -1, self.group).amax(-1)
+        return torch.relu(y.view(len(y), -1, self.group).max(-1).values)
 
 
 class Localizer(nn.Module):

@@ -19,6 +19,7 @@ from beaconlib.geometry import as_tensor64, count_crossings
 from beaconlib.maps import FloorPlan
 
 _CHUNK_ELEMENTS = 4_000_000
+PHASE_MODELS = ("per-beacon", "per-channel")
 
 PRESETS: dict[str, dict[str, float]] = {
     "standard": dict(p0=6.25e-4, zeta=2.0, beta=math.exp(-1.0), noise_std=0.01, saturation=1.0, dmin=0.001),
@@ -81,29 +82,57 @@ class RFModel:
 
     # -- powers -----------------------------------------------------------------------
     def powers(
-        self, amplitudes: torch.Tensor, assignment: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        amplitudes: torch.Tensor,
+        assignment: torch.Tensor,
+        generator: torch.Generator | None = None,
+        phases: str = "per-beacon",
     ) -> torch.Tensor:
         """Channel powers (N, C) for amplitudes (N, L) and an (L, C) assignment.
 
-        Phases are drawn per (sample, beacon, channel) and noise per (sample, channel), from
-        ``generator``; with a one-hot assignment only each beacon's own channel phase matters,
-        which is the hard model exactly."""
+        ``phases="per-beacon"``: one phase per (sample, beacon), shared by the channels a
+        soft assignment spreads the beacon over; the field is then two (N, L) @ (L, C)
+        matmuls. With a one-hot assignment this is the hard model exactly.
+        ``phases="per-channel"``: an independent phase per (sample, beacon, channel), as the
+        reference code draws them in the soft case (the ``paper`` preset); one-hot
+        assignments give the same distribution, at C times the random draws.
+        Noise is drawn per (sample, channel); everything from ``generator``."""
+        if phases not in PHASE_MODELS:
+            raise ValueError(f"unknown phase model {phases!r}; one of {PHASE_MODELS}")
         n, num_sites = amplitudes.shape
-        channels = assignment.shape[1]
-        # (sample, site, channel) temporaries are chunked over samples so memory stays flat
-        # whatever the batch (a 544-beacon evaluation batch would otherwise need GBs)
-        step = max(1, _CHUNK_ELEMENTS // max(1, num_sites * channels))
+        per_sample = num_sites * (assignment.shape[1] if phases == "per-channel" else 2)
+        # temporaries are chunked over samples so memory stays flat whatever the batch
+        # (a 544-beacon evaluation batch would otherwise need GBs)
+        step = max(1, _CHUNK_ELEMENTS // max(1, per_sample))
+        field = self._field_per_channel if phases == "per-channel" else self._field_per_beacon
         if step >= n:
-            return self._powers(amplitudes, assignment, generator)
-        return torch.cat([self._powers(amplitudes[i : i + step], assignment, generator) for i in range(0, n, step)])
+            return self._detect(*field(amplitudes, assignment, generator), generator)
+        parts = [field(amplitudes[i : i + step], assignment, generator) for i in range(0, n, step)]
+        in_phase = torch.cat([p[0] for p in parts])
+        quadrature = torch.cat([p[1] for p in parts])
+        return self._detect(in_phase, quadrature, generator)
 
-    def _powers(self, amplitudes, assignment, generator):
+    def _detect(self, in_phase, quadrature, generator):
+        noise = torch.randn((2, *in_phase.shape), generator=generator, device=in_phase.device) * self.noise_std
+        return ((in_phase + noise[0]).square() + (quadrature + noise[1]).square()).clamp(max=self.saturation)
+
+    @staticmethod
+    def _field_per_beacon(amplitudes, assignment, generator):
+        n = len(amplitudes)
+        phase = torch.rand(amplitudes.shape, generator=generator, device=amplitudes.device).mul_(2 * math.pi)
+        phasors = torch.cat([torch.cos(phase).mul_(amplitudes), torch.sin(phase).mul_(amplitudes)])
+        field = phasors @ assignment  # (2N, C); the gradient to the assignment is one matmul too
+        return field[:n], field[n:]
+
+    @staticmethod
+    def _field_per_channel(amplitudes, assignment, generator):
+        # (C, N, L) layout: per channel a matrix-vector product, so neither direction
+        # materialises the (N, L, C) weighted amplitudes
         n, num_sites = amplitudes.shape
         channels = assignment.shape[1]
-        device = amplitudes.device
-        phase = torch.rand((n, num_sites, channels), generator=generator, device=device) * (2 * math.pi)
-        noise = torch.randn((2, n, channels), generator=generator, device=device) * self.noise_std
-        weighted = amplitudes.unsqueeze(-1) * assignment.unsqueeze(0)  # (N, L, C)
-        in_phase = (weighted * torch.cos(phase)).sum(1) + noise[0]
-        quadrature = (weighted * torch.sin(phase)).sum(1) + noise[1]
-        return (in_phase.square() + quadrature.square()).clamp(max=self.saturation)
+        phase = torch.rand((channels, n, num_sites), generator=generator, device=amplitudes.device)
+        phase.mul_(2 * math.pi)
+        weights = assignment.t().unsqueeze(-1)  # (C, L, 1)
+        in_phase = torch.bmm(torch.cos(phase).mul_(amplitudes), weights).squeeze(-1).t()
+        quadrature = torch.bmm(torch.sin(phase).mul_(amplitudes), weights).squeeze(-1).t()
+        return in_phase, quadrature

@@ -117,17 +117,17 @@ TRAINING_PRESETS: dict[str, dict] = {
     # a few seconds: tests and demos
     "smoke": dict(iterations=300, batch_size=128, lr=0.01, momentum=0.9, clip=1.0,
                   placement_optimizer="adam", placement_lr=0.05, alpha_max=126.0,
-                  alpha_power=2.0, hard_fraction=0.9, lattice_step=0.01, log_every=10,
+                  alpha_power=2.0, hard_fraction=0.9, phases="per-beacon", lattice_step=0.01, log_every=10,
                   snapshot_every=50, checkpoint_every=100, bn_recalibration=50),
     # the CPU default: minutes on two cores (see README, "quick preset")
     "quick": dict(iterations=20_000, batch_size=256, lr=0.01, momentum=0.9, clip=1.0,
                   placement_optimizer="adam", placement_lr=0.01, alpha_max=126.0,
-                  alpha_power=2.0, hard_fraction=0.9, lattice_step=0.004, log_every=100,
+                  alpha_power=2.0, hard_fraction=0.9, phases="per-beacon", lattice_step=0.004, log_every=100,
                   snapshot_every=1000, checkpoint_every=2000, bn_recalibration=100),
     # exactly the authors' code (NOTES.md)
     "paper": dict(iterations=1_000_000, batch_size=1000, lr=0.01, momentum=0.9, clip=1.0,
                   placement_optimizer="sgd", placement_lr=0.01, alpha_max=126.0,
-                  alpha_power=2.0, hard_fraction=0.9, lattice_step=0.004, log_every=1000,
+                  alpha_power=2.0, hard_fraction=0.9, phases="per-channel", lattice_step=0.004, log_every=1000,
                   snapshot_every=10_000, checkpoint_every=50_000, bn_recalibration=0),
 }
 LOCALIZER_PRESETS = {
@@ -149,6 +149,9 @@ class TrainingSpec(_Strict):
     alpha_max: Annotated[float, Field(ge=1, le=1e6)]
     alpha_power: PositiveFloat
     hard_fraction: Annotated[float, Field(ge=0, le=1)]
+    phases: Literal["per-beacon", "per-channel"] = Field(
+        description="soft-assignment phases: one per beacon shared across channels (fast), or one per "
+        "beacon and channel (the reference code); identical once the assignment is hard")
     lattice_step: Annotated[float, Field(ge=0.001, le=0.1)]
     log_every: Annotated[int, Field(ge=1)]
     snapshot_every: Annotated[int, Field(ge=0)]

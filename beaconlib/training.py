@@ -37,6 +37,7 @@ class TrainConfig:
     clip: float = 1.0
     placement_optimizer: str = "sgd"  # or "adam"
     placement_lr: float = 0.01
+    phases: str = "per-beacon"
     lattice_step: float = 0.004
     log_every: int = 100
     snapshot_every: int = 1000
@@ -97,18 +98,22 @@ class Trainer:
         idx = torch.randint(len(self.lattice_points), (n,), generator=self.generator, device=self.device)
         return self.lattice_points[idx], self.lattice_counts[idx]
 
+    def _simulate(self, assignment: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A fresh batch: (positions, channel powers under ``assignment``)."""
+        points, counts = self._sample(self.config.batch_size)
+        amps = self.rf.amplitudes_from(points, self.sites, counts)
+        return points, self.rf.powers(amps, assignment, self.generator, self.config.phases)
+
     def step(self) -> dict[str, float]:
         t, sched = self.iteration, self.config.schedule
         alpha, hard, lam = sched.alpha(t), sched.hard(t), sched.lam(t)
         self.localizer.train()
-        points, counts = self._sample(self.config.batch_size)
-        amps = self.rf.amplitudes_from(points, self.sites, counts)
         if self.layer is not None:
             assignment, probs = self.layer(alpha, hard, self.generator)
             reg = lam * expected_beacon_fraction(probs)
         else:
             assignment, reg = self.fixed_assignment, torch.zeros((), device=self.device)
-        powers = self.rf.powers(amps, assignment, self.generator)
+        points, powers = self._simulate(assignment)
         mse = ((self.localizer(powers) - points) ** 2).sum(-1).mean()
         loss = mse + reg
         self.optimizer.zero_grad(set_to_none=True)
@@ -221,9 +226,7 @@ class Trainer:
         else:
             assignment = self.fixed_assignment
         for _ in range(batches):
-            points, counts = self._sample(self.config.batch_size)
-            amps = self.rf.amplitudes_from(points, self.sites, counts)
-            self.localizer(self.rf.powers(amps, assignment, self.generator))
+            self.localizer(self._simulate(assignment)[1])
         for m, momentum in zip(norms, saved, strict=True):
             m.momentum = momentum
 

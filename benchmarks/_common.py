@@ -14,20 +14,32 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def matmul_gflops(n: int = 1024, seconds: float = 2.0, device: str = "cpu") -> float:
+def matmul_gflops(n: int = 1024, device: str = "cpu") -> float:
+    """fp32 (n x n) @ (n x n) GFLOP/s, the best of several timings (see best_seconds)."""
     import torch
 
     a = torch.randn(n, n, device=device)
     b = torch.randn(n, n, device=device)
-    for _ in range(3):
+
+    def product():
         a @ b
-    count, started = 0, time.perf_counter()
-    while time.perf_counter() - started < seconds:
-        a @ b
-        count += 1
-    if device == "cuda":
-        torch.cuda.synchronize()
-    return 2 * n**3 * count / (time.perf_counter() - started) / 1e9
+        if device == "cuda":
+            torch.cuda.synchronize()
+
+    return 2 * n**3 / best_seconds(product, calls=20, repeats=10) / 1e9
+
+
+def best_seconds(fn, calls: int, repeats: int = 5) -> float:
+    """Seconds per call of ``fn``: the best of ``repeats`` timings of ``calls`` calls.
+    The machine is shared, so the best repeat is the figure least disturbed by neighbours."""
+    fn()
+    best = float("inf")
+    for _ in range(repeats):
+        started = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        best = min(best, (time.perf_counter() - started) / calls)
+    return best
 
 
 def report(name: str, **figures) -> None:

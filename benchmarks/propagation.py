@@ -8,7 +8,7 @@ import time
 import torch
 
 import _common  # noqa: F401
-from _common import report
+from _common import best_seconds, report
 from beaconlib.geometry import CrossingLattice
 from beaconlib.localization import build_trainer
 from beaconlib.maps import load_map
@@ -21,24 +21,24 @@ def main():
         lattice = CrossingLattice(plan, step=0.004)
         report(f"geometry_setup_{name}", walls=len(plan.walls), lattice_points=len(lattice),
                seconds=lattice.setup_seconds, cache_mb=lattice.counts.numel() / 2**20)
-    for preset, steps in (("paper", 5), ("quick", 50)):
+    for preset, steps in (("paper", 10), ("quick", 100)):
         spec = parse_spec({"preset": preset, "training": {"iterations": 10**6}})
         tr = build_trainer(spec, load_map("map1"), torch.device("cpu"))
-        tr.step()
-        started = time.perf_counter()
-        for _ in range(steps):
-            tr.step()
-        step = (time.perf_counter() - started) / steps
+        step = best_seconds(tr.step, steps)
         assignment, _ = tr.layer(2.0, False)
-        assignment = assignment.detach()
-        started = time.perf_counter()
-        for _ in range(steps):
-            points, counts = tr._sample(spec.training.batch_size)
-            amps = tr.rf.amplitudes_from(points, tr.sites, counts)
-            tr.rf.powers(amps, assignment, tr.generator)
-        sim = (time.perf_counter() - started) / steps
-        report(f"propagation_{preset}", batch=spec.training.batch_size, step_ms=step * 1e3, simulation_ms=sim * 1e3,
-               fraction_of_step=sim / step)
+        assignment = assignment.detach().requires_grad_(True)
+        for phases in ("per-beacon", "per-channel"):
+            tr.config.phases = phases
+
+            def simulate():
+                # the batch the step draws, and the backward of the powers to the assignment
+                _, powers = tr._simulate(assignment)
+                powers.sum().backward()
+
+            sim = best_seconds(simulate, steps)
+            default = " (preset default)" if phases == spec.training.phases else ""
+            report(f"propagation_{preset}_{phases}{default}", batch=spec.training.batch_size,
+                   step_ms=step * 1e3, simulation_ms=sim * 1e3, fraction_of_step=sim / step)
 
 
 if __name__ == "__main__":

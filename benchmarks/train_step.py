@@ -6,12 +6,11 @@ Usage: python benchmarks/train_step.py [--device cuda] [--steps N]"""
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch
 
 import _common  # noqa: F401  (sys.path)
-from _common import matmul_gflops, report
+from _common import best_seconds, matmul_gflops, report
 from beaconlib.localization import build_trainer
 from beaconlib.maps import load_map
 from beaconlib.specs import parse_spec
@@ -22,14 +21,13 @@ def measure(preset: str, device: str, steps: int) -> tuple[float, float]:
     trainer = build_trainer(spec, load_map("map1"), torch.device(device))
     for _ in range(3):
         trainer.step()
-    if device == "cuda":
-        torch.cuda.synchronize()
-    started = time.perf_counter()
-    for _ in range(steps):
+
+    def step():
         trainer.step()
-    if device == "cuda":
-        torch.cuda.synchronize()
-    seconds = (time.perf_counter() - started) / steps
+        if device == "cuda":
+            torch.cuda.synchronize()
+
+    seconds = best_seconds(step, steps)
     # forward + backward of the MLP ~ 3x the forward multiply-adds
     flops = 3 * trainer.localizer.flops_per_sample() * spec.training.batch_size
     return 1.0 / seconds, flops / seconds / 1e9
@@ -42,7 +40,7 @@ def main():
     args = parser.parse_args()
     peak = matmul_gflops(device=args.device)
     report("matmul_fp32", device=args.device, gflops=peak, threads=torch.get_num_threads())
-    for preset, steps in (("paper", args.steps or 10), ("quick", args.steps or 100)):
+    for preset, steps in (("paper", args.steps or 5), ("quick", args.steps or 50)):
         its, gflops = measure(preset, args.device, steps)
         report(f"train_step_{preset}", iterations_per_s=its, gflops=gflops, ratio_to_matmul_peak=gflops / peak,
                hours_for_1e6_iterations=1e6 / its / 3600)

@@ -5,7 +5,7 @@ import torch
 
 from beaconlib.errors import BeaconLabError
 from beaconlib.maps import from_dict
-from beaconlib.propagation import PRESETS, RFModel
+from beaconlib.propagation import PHASE_MODELS, PRESETS, RFModel
 
 
 @pytest.fixture
@@ -51,13 +51,14 @@ def test_same_channel_interference_averages_to_the_sum_of_powers(wall_plan):
     assert power.std() > 0.1 * expected  # phases do interfere
 
 
-def test_soft_equals_hard_for_one_hot(wall_plan):
+@pytest.mark.parametrize("phases", PHASE_MODELS)
+def test_soft_equals_hard_for_one_hot(wall_plan, phases):
     rf = RFModel("standard")
     amps = rf.amplitudes(wall_plan, torch.rand(50, 2, dtype=torch.float64))
     one_hot = torch.tensor([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
     soft = one_hot.clone().requires_grad_(True)
-    hard_power = rf.powers(amps, one_hot, torch.Generator().manual_seed(5))
-    soft_power = rf.powers(amps, soft, torch.Generator().manual_seed(5))
+    hard_power = rf.powers(amps, one_hot, torch.Generator().manual_seed(5), phases)
+    soft_power = rf.powers(amps, soft, torch.Generator().manual_seed(5), phases)
     assert torch.equal(hard_power, soft_power.detach())
     soft_power.sum().backward()
     assert soft.grad is not None and soft.grad.abs().sum() > 0  # differentiable in the assignment
@@ -78,3 +79,37 @@ def test_bad_overrides():
         RFModel("underwater")
     with pytest.raises(BeaconLabError, match="propagation.p0"):
         RFModel("standard", p0=-1.0)
+
+
+def test_phase_models_agree_in_distribution(wall_plan):
+    """Both phase models give every channel the same power distribution: for a one-hot
+    assignment they are the same model, and for a soft one the channel marginals match
+    (only the correlation across channels differs)."""
+    rf = RFModel("standard", noise_std=0.0)
+    amps = rf.amplitudes(wall_plan, torch.tensor([[0.4, 0.5]])).repeat(40000, 1)
+    soft = torch.tensor([[0.7, 0.3], [0.4, 0.6]])
+    expected = (amps[0, :, None] ** 2 * soft**2).sum(0)  # E|sum_l w_l a_l e^(i phi_l)|^2
+    for phases in PHASE_MODELS:
+        power = rf.powers(amps, soft, torch.Generator().manual_seed(1), phases)
+        assert torch.allclose(power.mean(0), expected.float(), rtol=0.03), phases
+    shared = rf.powers(amps, soft, torch.Generator().manual_seed(2), "per-beacon")
+    independent = rf.powers(amps, soft, torch.Generator().manual_seed(2), "per-channel")
+    # shared phases correlate the two channels; independent ones do not
+    assert torch.corrcoef(shared.T)[0, 1] > 0.3
+    assert abs(torch.corrcoef(independent.T)[0, 1]) < 0.05
+
+
+def test_chunked_powers_match_one_piece(wall_plan, monkeypatch):
+    import beaconlib.propagation as propagation
+
+    rf = RFModel("standard")
+    amps = rf.amplitudes(wall_plan, torch.rand(300, 2, dtype=torch.float64))
+    whole = rf.powers(amps, torch.eye(2), torch.Generator().manual_seed(4))
+    monkeypatch.setattr(propagation, "_CHUNK_ELEMENTS", 100)  # 25 samples per chunk
+    chunked = rf.powers(amps, torch.eye(2), torch.Generator().manual_seed(4))
+    assert torch.equal(whole, chunked)
+
+
+def test_unknown_phase_model(wall_plan):
+    with pytest.raises(ValueError, match="phase model"):
+        RFModel().powers(torch.ones(1, 2), torch.eye(2), phases="per-sample")
