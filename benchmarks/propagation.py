@@ -3,8 +3,6 @@ time (exact crossing lattice) of map1..3."""
 
 from __future__ import annotations
 
-import time
-
 import torch
 
 import _common  # noqa: F401
@@ -13,6 +11,12 @@ from beaconlib.geometry import CrossingLattice
 from beaconlib.localization import build_trainer
 from beaconlib.maps import load_map
 from beaconlib.specs import parse_spec
+
+
+def _simulate_with_backward(trainer, assignment):
+    """The batch a step draws, and the backward of its powers to the assignment."""
+    _, powers = trainer._simulate(assignment)
+    powers.sum().backward()
 
 
 def main():
@@ -30,12 +34,7 @@ def main():
         for phases in ("per-beacon", "per-channel"):
             tr.config.phases = phases
 
-            def simulate():
-                # the batch the step draws, and the backward of the powers to the assignment
-                _, powers = tr._simulate(assignment)
-                powers.sum().backward()
-
-            sim = best_seconds(simulate, steps)
+            sim = best_seconds(lambda tr=tr, a=assignment: _simulate_with_backward(tr, a), steps)
             default = " (preset default)" if phases == spec.training.phases else ""
             report(f"propagation_{preset}_{phases}{default}", batch=spec.training.batch_size,
                    step_ms=step * 1e3, simulation_ms=sim * 1e3, fraction_of_step=sim / step)
