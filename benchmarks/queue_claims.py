@@ -23,16 +23,24 @@ sys.path.insert(0, str(ROOT))
 from tests.conftest import postgres_available, reset_postgres  # noqa: E402
 from tests.service.helpers import SUBMIT, running_service  # noqa: E402
 
+# The load generator is the standard library's keep-alive HTTP client: it measures the
+# service, and leaves the 2 cores to it rather than to client-side request machinery.
 CLAIMER = """
-import json, sys, time, httpx
-url, wid = sys.argv[1], sys.argv[2]
+import http.client, json, sys, urllib.parse
+url, wid = urllib.parse.urlsplit(sys.argv[1]), sys.argv[2]
+conn = http.client.HTTPConnection(url.hostname, url.port, timeout=60)
+body = json.dumps({"worker_id": wid})
+headers = {"Authorization": "Bearer wrk-token", "Content-Type": "application/json"}
 ids = []
-with httpx.Client(base_url=url, headers={"Authorization": "Bearer wrk-token"}, timeout=60) as c:
-    while True:
-        r = c.post("/api/v1/worker/claim", json={"worker_id": wid})
-        if r.status_code == 204:
-            break
-        ids.append(r.json()["job_id"])
+while True:
+    conn.request("POST", "/api/v1/worker/claim", body, headers)
+    res = conn.getresponse()
+    data = res.read()
+    if res.status == 204:
+        break
+    if res.status != 200:
+        raise SystemExit(f"claim answered {res.status}: {data[:200]!r}")
+    ids.append(json.loads(data)["job_id"])
 print(json.dumps(ids))
 """
 
@@ -45,8 +53,9 @@ def fill(url: str, jobs: int) -> None:
         httpx.post(url + "/api/v1/experiments", json=body, headers=SUBMIT, timeout=600).raise_for_status()
 
 
-def bench(database_url: str, label: str, jobs: int, claimers: int) -> None:
-    with tempfile.TemporaryDirectory() as tmp, running_service(database_url, Path(tmp) / "art") as (url, _):
+def bench(database_url: str, label: str, jobs: int, claimers: int, workers: int) -> None:
+    with tempfile.TemporaryDirectory() as tmp, running_service(database_url, Path(tmp) / "art",
+                                                               BEACON_WORKERS=workers) as (url, _):
         fill(url, jobs)
         procs = [subprocess.Popen([sys.executable, "-c", CLAIMER, url, f"c{i}"], stdout=subprocess.PIPE)
                  for i in range(claimers)]
@@ -58,7 +67,7 @@ def bench(database_url: str, label: str, jobs: int, claimers: int) -> None:
         seconds = time.perf_counter() - started
         doubles = len(claimed) - len(set(claimed))
         target = 500 if label == "sqlite" else 2000
-        report(f"queue_claims_{label}_{claimers}", jobs=jobs, claimed=len(claimed), double_claims=doubles,
+        report(f"queue_claims_{label}_{claimers}", server_processes=workers, jobs=jobs, claimed=len(claimed), double_claims=doubles,
                lost=jobs - len(set(claimed)), claims_per_s=len(claimed) / seconds, target=target,
                ratio_to_target=len(claimed) / seconds / target)
 
@@ -67,14 +76,15 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--jobs", type=int, default=2000)
     parser.add_argument("--postgres", default="postgresql+psycopg://postgres@127.0.0.1:5432/test")
+    parser.add_argument("--workers", type=int, default=1, help="service processes (BEACON_WORKERS)")
     args = parser.parse_args()
     for claimers in (4, 16):
         with tempfile.TemporaryDirectory() as tmp:
-            bench(f"sqlite:///{tmp}/q.db", "sqlite", args.jobs, claimers)
+            bench(f"sqlite:///{tmp}/q.db", "sqlite", args.jobs, claimers, args.workers)
     if postgres_available():
         for claimers in (4, 16):
             reset_postgres(args.postgres)
-            bench(args.postgres, "postgres", args.jobs, claimers)
+            bench(args.postgres, "postgres", args.jobs, claimers, args.workers)
     else:
         print("[queue_claims_postgres] skipped: PostgreSQL unreachable")
 

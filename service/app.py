@@ -34,6 +34,22 @@ def _expire_once(db: Database) -> None:
         queue.requeue_expired(session)
 
 
+class BodyLimit:
+    """Refuses request bodies over ``max_bytes`` by their Content-Length (artifact uploads
+    have their own, streamed limit). Plain ASGI: it sits on every request, including claims."""
+
+    def __init__(self, app, max_bytes: int):
+        self.app, self.max_bytes = app, max_bytes
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] == "http" and "/artifacts/" not in scope["path"]:
+            for key, value in scope["headers"]:
+                if key == b"content-length" and value.isdigit() and int(value) > self.max_bytes:
+                    response = JSONResponse({"detail": f"request body larger than {self.max_bytes} bytes"}, 413)
+                    return await response(scope, receive, send)
+        return await self.app(scope, receive, send)
+
+
 def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
     settings = settings or get_settings()
 
@@ -57,13 +73,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     if not settings.tokens and not settings.anonymous_read:
         log.warning("no BEACON_TOKENS configured: every authenticated endpoint will refuse requests")
 
-    @app.middleware("http")
-    async def limit_body(request: Request, call_next):
-        if "/artifacts/" not in request.url.path:
-            length = request.headers.get("content-length")
-            if length and length.isdigit() and int(length) > settings.max_body_bytes:
-                return JSONResponse({"detail": f"request body larger than {settings.max_body_bytes} bytes"}, 413)
-        return await call_next(request)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
 
     @app.exception_handler(Exception)
     async def internal_error(request: Request, exc: Exception):
@@ -73,3 +83,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     for router in (misc.router, maps.router, experiments.router, runs.router, worker.router):
         app.include_router(router)
     return app
+
+
+def create_served_app() -> FastAPI:
+    """The app one of several server processes runs: ``beacon-service serve`` migrated first."""
+    return create_app(get_settings(), migrate=False)

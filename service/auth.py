@@ -25,9 +25,10 @@ def _scopes_for(request: Request, credentials: HTTPAuthorizationCredentials | No
 
 def require(scope: str):
     """Dependency: the caller holds ``scope`` (or admin). ``read`` also passes for submit,
-    worker, or anyone when anonymous reads are on."""
+    worker, or anyone when anonymous reads are on. Async because it does no I/O (a sync
+    dependency would cost a thread-pool hop on every request)."""
 
-    def check(request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]):
+    async def check(request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]):
         scopes = _scopes_for(request, credentials)
         if "admin" in scopes or scope in scopes:
             return scopes

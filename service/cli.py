@@ -12,12 +12,20 @@ cli = typer.Typer(add_completion=False, help="Beacon Lab service (REST API, queu
 
 @cli.command()
 def serve(host: str = typer.Option(None, help="default: BEACON_HOST"),
-          port: int = typer.Option(None, help="default: BEACON_PORT")):
+          port: int = typer.Option(None, help="default: BEACON_PORT"),
+          workers: int = typer.Option(None, min=1, help="server processes; default: BEACON_WORKERS")):
     """Migrate the database and serve the API with uvicorn."""
     from service.app import create_app
+    from service.migrate import upgrade
 
     settings = get_settings()
-    uvicorn.run(create_app(settings), host=host or settings.host, port=port or settings.port, log_level="warning")
+    host, port, workers = host or settings.host, port or settings.port, workers or settings.workers
+    if workers == 1:
+        uvicorn.run(create_app(settings), host=host, port=port, log_level="warning")
+        return
+    upgrade(settings.database_url)  # once, before the processes start
+    uvicorn.run("service.app:create_served_app", factory=True, workers=workers, host=host, port=port,
+                log_level="warning")
 
 
 @cli.command()

@@ -30,7 +30,10 @@ def make_engine(url: str) -> Engine:
             conn.exec_driver_sql("BEGIN IMMEDIATE")
 
         return engine
-    return create_engine(url, pool_size=20, max_overflow=20, pool_pre_ping=True)
+    # no pre-ping: it is a round trip on every checkout (every request). A connection the
+    # server dropped fails one request, SQLAlchemy then invalidates the pool, and workers
+    # retry 5xx answers.
+    return create_engine(url, pool_size=20, max_overflow=20, pool_recycle=1800)
 
 
 def is_postgres(engine: Engine) -> bool:

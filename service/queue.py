@@ -7,9 +7,10 @@ from a periodic task, so nothing needs a manual sweep."""
 
 from __future__ import annotations
 
-from datetime import timedelta
+from dataclasses import dataclass
+from datetime import datetime, timedelta
 
-from sqlalchemy import and_, or_, select, update
+from sqlalchemy import and_, bindparam, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from service.clock import now
@@ -43,30 +44,54 @@ def requeue_expired(session: Session) -> int:
     return failed + requeued
 
 
-def claim(session: Session, *, worker_id: str, capabilities: list[str], lease_seconds: float,
-          check_expired: bool = True) -> Job | None:
-    if check_expired:
-        requeue_expired(session)
-    allowed = or_(Job.requires.is_(None), Job.requires.in_(capabilities or ["-"]))
-    query = (
-        select(Job)
-        .where(Job.state == "queued", allowed)
-        .order_by(Job.priority.desc(), Job.id)
+@dataclass(frozen=True)
+class Claimed:
+    job_id: int
+    run_id: int
+    attempt: int
+    lease_expires_at: datetime
+
+
+def _claim_statement():
+    # built once: a cached statement skips SQLAlchemy's per-call construction and cache-key
+    # work, and it runs on the Core connection, not through the ORM's bulk-update path
+    jobs = Job.__table__
+    best = (
+        select(jobs.c.id)
+        .where(jobs.c.state == "queued",
+               or_(jobs.c.requires.is_(None), jobs.c.requires.in_(bindparam("capabilities", expanding=True))))
+        .order_by(jobs.c.priority.desc(), jobs.c.id)
         .limit(1)
         .with_for_update(skip_locked=True)
+        .scalar_subquery()
     )
-    job = session.execute(query).scalar_one_or_none()
-    if job is None:
-        return None
+    return (
+        update(jobs)
+        .where(jobs.c.id == best, jobs.c.state == "queued")
+        .values(state="running", attempts=jobs.c.attempts + 1, lease_owner=bindparam("owner"),
+                lease_expires_at=bindparam("expires"), error=None,
+                started_at=func.coalesce(jobs.c.started_at, bindparam("now", type_=jobs.c.started_at.type)))
+        .returning(jobs.c.id, jobs.c.run_id, jobs.c.attempts)
+    )
+
+
+_CLAIM = _claim_statement()
+
+
+def claim(session: Session, *, worker_id: str, capabilities: list[str], lease_seconds: float,
+          check_expired: bool = True) -> Claimed | None:
+    """Take the best queued job: one ``UPDATE ... WHERE id = (SELECT ... FOR UPDATE SKIP
+    LOCKED) RETURNING`` statement, so a claim is a single round trip on either database."""
+    if check_expired:
+        requeue_expired(session)
     t = now()
-    job.state = "running"
-    job.attempts += 1
-    job.lease_owner = worker_id
-    job.lease_expires_at = t + timedelta(seconds=lease_seconds)
-    job.started_at = job.started_at or t
-    job.error = None
-    session.flush()
-    return job
+    expires = t + timedelta(seconds=lease_seconds)
+    row = session.connection().execute(
+        _CLAIM, {"capabilities": capabilities or ["-"], "owner": worker_id, "expires": expires, "now": t}
+    ).one_or_none()
+    if row is None:
+        return None
+    return Claimed(job_id=row.id, run_id=row.run_id, attempt=row.attempts, lease_expires_at=expires)
 
 
 def held_job(session: Session, job_id: int, worker_id: str) -> Job:

@@ -99,10 +99,17 @@ class ClaimOut(BaseModel):
     run_id: int
     attempt: int
     spec: dict[str, Any]
-    map: dict[str, Any]
+    map_id: int
+    map_version: str  # with map_id, the cache key of the map (GET /api/v1/worker/maps/{map_id})
     lease_expires_at: datetime
     lease_seconds: float
     checkpoint: str | None  # artifact name to resume from
+
+
+class WorkerMapOut(BaseModel):
+    map_id: int
+    map_version: str
+    map: dict[str, Any]
 
 
 class MetricIn(_Body):

@@ -19,6 +19,7 @@ class Settings(BaseSettings):
     artifact_dir: Path = Path("./artifacts")
     host: str = "127.0.0.1"
     port: int = 8000
+    workers: int = Field(1, ge=1, le=64)  # uvicorn server processes sharing the port
     # token -> scopes, e.g. BEACON_TOKENS='{"s3cret": ["submit"], "w0rker": ["worker"]}'
     tokens: dict[str, list[str]] = Field(default_factory=dict)
     anonymous_read: bool = False

@@ -28,6 +28,7 @@ class ServiceClient:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self.http = httpx.Client(base_url=api.rstrip("/"), headers=headers, timeout=timeout)
         self.retry_seconds = retry_seconds
+        self._maps: dict[tuple[int, str], dict] = {}
 
     def close(self) -> None:
         self.http.close()
@@ -61,8 +62,22 @@ class ServiceClient:
 
     # -- worker protocol ------------------------------------------------------------------
     def claim(self, worker_id: str, capabilities: list[str]) -> dict | None:
+        """The next job, with its map resolved under ``"map"`` (fetched once per map version)."""
         res = self.request("POST", "/api/v1/worker/claim", json={"worker_id": worker_id, "capabilities": capabilities})
-        return None if res.status_code == 204 else res.json()
+        if res.status_code == 204:
+            return None
+        job = res.json()
+        job["map"] = self.map(job["map_id"], job["map_version"])
+        return job
+
+    def map(self, map_id: int, version: str) -> dict:
+        key = (map_id, version)
+        if key not in self._maps:
+            body = self.request("GET", f"/api/v1/worker/maps/{map_id}").json()
+            if body["map_version"] != version:
+                raise ServiceError(f"map {map_id} changed since the claim (version {body['map_version']})")
+            self._maps[key] = body["map"]
+        return self._maps[key]
 
     def heartbeat(self, job_id: int, worker_id: str, progress: float | None, metrics: list[dict]) -> dict:
         return self.request("POST", f"/api/v1/worker/jobs/{job_id}/heartbeat",

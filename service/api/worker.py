@@ -6,7 +6,8 @@ import time
 from typing import Annotated
 
 from fastapi import APIRouter, Header, HTTPException, Request, Response
-from sqlalchemy import select
+from fastapi.responses import JSONResponse
+from sqlalchemy import bindparam, select
 from starlette.concurrency import run_in_threadpool
 
 from service import crud, queue
@@ -24,6 +25,7 @@ from service.schemas import (
     HeartbeatIn,
     HeartbeatOut,
     WorkerIn,
+    WorkerMapOut,
 )
 
 router = APIRouter(prefix="/api/v1/worker", tags=["worker"])
@@ -34,24 +36,54 @@ def _lost(exc: queue.LeaseLost) -> HTTPException:
     return HTTPException(409, str(exc))
 
 
+def _claim_details_statement():
+    checkpoint = (select(Artifact.id).where(Artifact.run_id == Run.id, Artifact.name == CHECKPOINT)
+                  .exists().label("has_checkpoint"))
+    return (select(Run.spec, Run.map_id, MapRecord.created_at, checkpoint)
+            .join(MapRecord, MapRecord.id == Run.map_id).where(Run.id == bindparam("run_id")))
+
+
+_CLAIM_DETAILS = _claim_details_statement()
+
+
 @router.post("/claim", response_model=ClaimOut, responses={204: {"description": "no job available"}})
-def claim(body: ClaimIn, request: Request, session: SessionDep, settings: SettingsDep, _: WorkerAccess):
-    # expired leases are swept at most once per expiry interval by claims (and by the
-    # service's own periodic task), not by every claim: three UPDATEs per claim cost throughput
+def claim(body: ClaimIn, request: Request, _: WorkerAccess):
+    # the queue's hot path: one thread-pool hop (the session is opened here, not by a
+    # generator dependency), two statements, the map by reference (workers cache it by id
+    # and version), and the reply serialised directly rather than re-validated
     state = request.app.state
+    settings = state.settings
+    # expired leases are swept at most once per expiry interval by claims (and by the
+    # service's own periodic task), not by every claim
     due = time.monotonic() - getattr(state, "last_claim_sweep", 0.0) >= settings.expiry_check_seconds
     if due:
         state.last_claim_sweep = time.monotonic()
-    job = queue.claim(session, worker_id=body.worker_id, capabilities=body.capabilities,
-                      lease_seconds=settings.lease_seconds, check_expired=due)
-    if job is None:
-        return Response(status_code=204)
-    run = session.get(Run, job.run_id)
-    record = session.get(MapRecord, run.map_id)
-    has_checkpoint = session.scalar(select(Artifact.id).where(Artifact.run_id == run.id, Artifact.name == CHECKPOINT))
-    return ClaimOut(job_id=job.id, run_id=run.id, attempt=job.attempts, spec=run.spec, map=crud.map_payload(record),
-                    lease_expires_at=aware(job.lease_expires_at), lease_seconds=settings.lease_seconds,
-                    checkpoint=CHECKPOINT if has_checkpoint else None)
+    with state.db.session() as session:
+        job = queue.claim(session, worker_id=body.worker_id, capabilities=body.capabilities,
+                          lease_seconds=settings.lease_seconds, check_expired=due)
+        if job is None:
+            return Response(status_code=204)
+        run = session.connection().execute(_CLAIM_DETAILS, {"run_id": job.run_id}).one()
+    return JSONResponse({
+        "job_id": job.job_id, "run_id": job.run_id, "attempt": job.attempt, "spec": run.spec,
+        "map_id": run.map_id, "map_version": map_version(run.created_at),
+        "lease_expires_at": aware(job.lease_expires_at).isoformat(), "lease_seconds": settings.lease_seconds,
+        "checkpoint": CHECKPOINT if run.has_checkpoint else None,
+    })
+
+
+@router.get("/maps/{map_id}", response_model=WorkerMapOut)
+def worker_map(map_id: DbId, session: SessionDep, _: WorkerAccess):
+    """A claimed job's map in the JSON map format, with the version the claim named."""
+    record = session.get(MapRecord, map_id)
+    if record is None:
+        raise HTTPException(404, "no such map")
+    return WorkerMapOut(map_id=record.id, map_version=map_version(record.created_at), map=crud.map_payload(record))
+
+
+def map_version(created_at) -> str:
+    # maps are immutable; an id reused after a delete comes with a new creation time
+    return aware(created_at).isoformat()
 
 
 @router.post("/jobs/{job_id}/heartbeat", response_model=HeartbeatOut)

@@ -81,7 +81,12 @@ def test_worker_protocol_lifecycle(client):
     exp = submit(client, {"spec": SMOKE}).json()
     run_id = exp["runs"][0]["id"]
     job = claim(client).json()
-    assert job["run_id"] == run_id and job["attempt"] == 1 and job["map"]["name"] == "map1"
+    assert job["run_id"] == run_id and job["attempt"] == 1
+    plan = client.get(f"/api/v1/worker/maps/{job['map_id']}", headers=WORKER).json()
+    assert plan["map_version"] == job["map_version"] and plan["map"]["name"] == "map1"
+    assert len(plan["map"]["walls"]) == 89
+    assert client.get(f"/api/v1/worker/maps/{job['map_id']}", headers=SUBMIT).status_code == 403
+    assert client.get("/api/v1/worker/maps/99999", headers=WORKER).status_code == 404
     assert claim(client, "w2").status_code == 204
     hb = client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=WORKER, json={
         "worker_id": "w1", "progress": 0.5,

@@ -1,4 +1,4 @@
-"""Several real processes claim from one queue served by a real uvicorn process."""
+"""Several real processes claim from one queue served by real uvicorn processes."""
 
 import json
 import subprocess
@@ -6,14 +6,17 @@ import sys
 from pathlib import Path
 
 import httpx
+import pytest
 
 from tests.service.helpers import SUBMIT, running_service
 
 CLAIMER = str(Path(__file__).with_name("claimer.py"))
 
 
-def test_every_job_claimed_exactly_once(database_url, tmp_path):
-    with running_service(database_url, tmp_path / "art") as (url, _proc):
+@pytest.mark.parametrize("server_processes", [1, 2])
+def test_every_job_claimed_exactly_once(database_url, tmp_path, server_processes):
+    """Four claiming processes against one or two server processes (BEACON_WORKERS)."""
+    with running_service(database_url, tmp_path / "art", BEACON_WORKERS=server_processes) as (url, _proc):
         body = {"spec": {"preset": "smoke"}, "sweep": {"seed": list(range(60))}}
         exp = httpx.post(url + "/api/v1/experiments", json=body, headers=SUBMIT, timeout=60).json()
         expected = len(exp["runs"])
