@@ -95,6 +95,13 @@ def local_crlb_order(
     d: np.ndarray, beacons: np.ndarray, v: np.ndarray, w: np.ndarray, r_tx: float, a: float,
     rng: np.random.Generator, limit: int | None = None,
 ) -> np.ndarray:
+    return _tdma(len(d), rng, local_crlb_probability(d, beacons, v, w, r_tx, a), limit)
+
+
+def local_crlb_probability(d: np.ndarray, beacons: np.ndarray, v: np.ndarray, w: np.ndarray, r_tx: float,
+                           a: float):
+    """``probability(waiting, heard)``: each waiting beacon's chance to answer in the next
+    TDMA cycle, given the beacons heard so far (Table 2 of seed 002)."""
     pair = np.linalg.norm(beacons[:, None] - beacons[None], axis=-1)
     np.fill_diagonal(pair, np.inf)
     # circle rule: no other beacon within distance d_i around beacon i -> respond at once
@@ -121,7 +128,7 @@ def local_crlb_order(
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(with_i > 0, np.abs(1.0 - without / with_i), 1.0)
 
-    return _tdma(len(d), rng, probability, limit)
+    return probability
 
 
 def _tdma(n: int, rng: np.random.Generator, probability, limit: int | None = None) -> np.ndarray:

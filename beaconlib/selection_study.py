@@ -8,18 +8,20 @@ import numpy as np
 
 from beaconlib.crlb import crlb_map, crlb_subsets, pair_terms, rss_constant
 from beaconlib.maps import FloorPlan
-from beaconlib.selection import best_subset, best_subsets, selection_orders
+from beaconlib.selection import best_subset, selection_orders
+from beaconlib.selection_batch import batch_best_subsets, batch_orders, prefix_crlbs
 
 
 def fig3_study(
     *, nodes: int, r_tx: float, trials: int, c_min: int, c_max: int | None, algorithms, a: float,
-    seed: int, beacons_in_range: int | None = 14, callback=None,
+    seed: int, beacons_in_range: int | None = 14, callback=None, batch: int = 2000,
 ) -> dict:
     """M nodes (one unknown + M-1 beacons) in a 3 r_tx square, the unknown in the middle
     sector; per c, the mean CRLB of each algorithm over trials with at least c beacons in
     range, normalised by the mean optimum (global-crlb). With ``beacons_in_range`` set,
     deployments are redrawn until exactly that many beacons are in range (the paper's
-    m_b = 14), which keeps the exhaustive optimum tractable."""
+    m_b = 14), which keeps the exhaustive optimum tractable. Trials run in batches of
+    equal beacon count (``beaconlib.selection_batch``)."""
     rng = np.random.default_rng(seed)
     if c_max is None:
         c_max = beacons_in_range if beacons_in_range is not None else 14
@@ -27,40 +29,57 @@ def fig3_study(
     sums = {alg: np.zeros(len(cs)) for alg in algorithms}
     optimum = np.zeros(len(cs))
     counts = np.zeros(len(cs), dtype=np.int64)
-    in_range = []
-    for trial in range(trials):
-        while True:
-            beacons = rng.uniform(0, 3 * r_tx, size=(nodes - 1, 2))
-            unknown = rng.uniform(r_tx, 2 * r_tx, size=2)
-            near = beacons[np.linalg.norm(beacons - unknown, axis=1) <= r_tx]
-            if beacons_in_range is None or len(near) == beacons_in_range:
-                break
-        in_range.append(len(near))
-        if len(near) < c_min:
-            continue
-        v, w = pair_terms(unknown, near)
-        # the full set needs no order: the last responder is whoever is left
-        orders = selection_orders(unknown, near, r_tx, a, rng, algorithms, limit=min(c_max, len(near) - 1))
-        optimal = best_subsets(v, w, cs, a)
-        for j, c in enumerate(cs):
-            if c > len(near):
-                break
-            best = optimal[c]
-            optimum[j] += best
-            counts[j] += 1
-            for alg in algorithms:
-                if alg == "global-crlb":
-                    sums[alg][j] += best
-                else:
-                    sums[alg][j] += crlb_subsets(v, w, orders[alg][:c][None], a)[0]
-        if callback and (trial + 1) % max(1, trials // 20) == 0:
-            callback("metrics", trial + 1, {"trials_done": float(trial + 1)})
+    in_range: list[int] = []
+    done = 0
+    while done < trials:
+        unknowns, deployments = _deployments(rng, min(batch, trials - done), nodes, r_tx, beacons_in_range)
+        for n in sorted(set(len(b) for b in deployments)):
+            group = [k for k, b in enumerate(deployments) if len(b) == n]
+            in_range += [n] * len(group)
+            if n < c_min:
+                continue
+            unknown, near = unknowns[group], np.stack([deployments[k] for k in group])
+            v, w = pair_terms(unknown[:, None], near)
+            # the full set needs no order: the last responder is whoever is left
+            orders = batch_orders(unknown, near, v, w, r_tx, a, rng, algorithms, limit=min(c_max, n - 1))
+            prefix = {alg: prefix_crlbs(v, w, order, a) for alg, order in orders.items()}
+            optimal = batch_best_subsets(v, w, [c for c in cs if c <= n], a)
+            for j, c in enumerate(cs):
+                if c > n:
+                    break
+                optimum[j] += optimal[c].sum()
+                counts[j] += len(group)
+                for alg in algorithms:
+                    best = optimal[c] if alg == "global-crlb" else prefix[alg][:, c - 1]
+                    sums[alg][j] += best.sum()
+        done += len(deployments)
+        if callback:
+            callback("metrics", done, {"trials_done": float(done)})
     valid = counts > 0
     curve = {"c": [c for c, ok in zip(cs, valid, strict=True) if ok]}
     for alg in algorithms:
         curve[alg] = [float(s / o) for s, o, ok in zip(sums[alg], optimum, valid, strict=True) if ok]
     curve["trials_per_c"] = [int(n) for n in counts[valid]]
     return {"curve": curve, "mean_beacons_in_range": float(np.mean(in_range))}
+
+
+def _deployments(rng, count: int, nodes: int, r_tx: float, beacons_in_range: int | None):
+    """``count`` deployments: unknowns (count, 2) and each one's beacons in range. Drawn in
+    vectorised rounds; with ``beacons_in_range`` only deployments with exactly that many
+    in range are kept (rejection sampling, as redrawing one at a time)."""
+    unknowns, near = [], []
+    while len(near) < count:
+        draw = max(64, 2 * (count - len(near)))
+        beacons = rng.uniform(0, 3 * r_tx, size=(draw, nodes - 1, 2))
+        unknown = rng.uniform(r_tx, 2 * r_tx, size=(draw, 2))
+        inside = np.linalg.norm(beacons - unknown[:, None], axis=-1) <= r_tx
+        for k in range(draw):
+            if beacons_in_range is None or inside[k].sum() == beacons_in_range:
+                unknowns.append(unknown[k])
+                near.append(beacons[k][inside[k]])
+                if len(near) == count:
+                    break
+    return np.array(unknowns), near
 
 
 def floorplan_study(plan: FloorPlan, placement, *, algorithms, c: int, candidates: int,

@@ -1,0 +1,124 @@
+"""The seed-002 selection algorithms over a batch of trials at once (same beacon count n).
+
+Equivalent to ``beaconlib.selection`` trial by trial (same rules, same probabilities; the
+random streams differ), but every TDMA cycle, every prefix CRLB and the exhaustive optimum
+are array operations over all trials, which is what makes the 10,000-trial Fig. 3 study
+take seconds."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+
+from beaconlib.selection import MAX_TDMA_CYCLES
+
+
+def batch_orders(unknown: np.ndarray, beacons: np.ndarray, v: np.ndarray, w: np.ndarray, r_tx: float,
+                 a: float, rng: np.random.Generator, algorithms, limit: int | None = None) -> dict[str, np.ndarray]:
+    """(T, n) response orders of the non-exhaustive algorithms for unknowns (T, 2) and
+    beacons (T, n, 2); ``v``, ``w`` are their pair terms (T, n) and (T, n, n)."""
+    d = np.linalg.norm(beacons - unknown[:, None], axis=-1)
+    out = {}
+    if "global-nearest" in algorithms:
+        out["global-nearest"] = np.argsort(d, axis=1, kind="stable")
+    if "local-nearest" in algorithms:
+        p = np.clip(1.0 - d / r_tx, 0.0, 1.0)
+        out["local-nearest"] = _tdma(d.shape, rng, lambda rows, heard, count: p[rows], limit)
+    if "local-crlb" in algorithms:
+        out["local-crlb"] = _tdma(d.shape, rng, local_crlb_probability(d, beacons, v, w, r_tx, a), limit)
+    return out
+
+
+def local_crlb_probability(d, beacons, v, w, r_tx, a):
+    """Batched ``selection.local_crlb_probability``: ``probability(rows, heard, count)``
+    for the trials ``rows`` with heard masks (len(rows), n) and their counts."""
+    pair = np.linalg.norm(beacons[:, :, None] - beacons[:, None], axis=-1)
+    n = d.shape[1]
+    pair[:, np.arange(n), np.arange(n)] = np.inf
+    circle = (pair >= d[:, :, None]).all(2)  # no other beacon within d_i of beacon i
+    base = np.where(circle, 1.0, np.clip(1.0 - d / r_tx, 0.0, 1.0))
+
+    def probability(rows: np.ndarray, heard: np.ndarray, count: np.ndarray) -> np.ndarray:
+        v_, w_, base_ = v[rows], w[rows], base[rows]
+        h = heard.astype(np.float64)
+        num_h = (h * v_).sum(1)
+        towards = np.einsum("ti,tij->tj", h, w_)  # sum over heard beacons of w[heard, j]
+        den_h = 0.5 * (towards * h).sum(1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            with_i = np.where(den_h[:, None] + towards > 0,
+                              (num_h[:, None] + v_) / (a * (den_h[:, None] + towards)), np.inf)
+            without = np.where(den_h > 0, num_h / (a * den_h), np.inf)
+            gain = np.where(with_i > 0, np.abs(1.0 - without[:, None] / with_i), 1.0)
+        gain = np.where(np.isfinite(without)[:, None], gain, 1.0)
+        # line 14: after one response, a beacon whose bound would stay above r_tx waits
+        after_one = np.where(np.sqrt(with_i) > r_tx, 0.0, base_)
+        return np.select([count[:, None] == 0, count[:, None] == 1], [base_, after_one], gain)
+
+    return probability
+
+
+def _tdma(shape, rng, probability, limit):
+    """TDMA cycles of every trial at once. A responder's rank is its cycle plus a uniform
+    slot, so sorting ranks orders responses by cycle and randomly within one; beacons that
+    never answer follow in index order. A trial stops once ``limit`` beacons answered."""
+    trials, n = shape
+    limit = n if limit is None else min(limit, n)
+    heard = np.zeros(shape, dtype=bool)
+    count = np.zeros(trials, dtype=np.int64)
+    rank = np.full(shape, np.inf)
+    active = np.arange(trials)
+    for cycle in range(MAX_TDMA_CYCLES):
+        # only trials still waiting take part: a few slow ones (beacons near the edge of
+        # range answer rarely) must not keep the whole batch cycling
+        active = active[(count[active] < limit) & ~heard[active].all(1)]
+        if len(active) == 0:
+            break
+        was = heard[active]
+        answered = (rng.random((len(active), n)) < probability(active, was, count[active])) & ~was
+        rank[active] = np.where(answered, cycle + rng.random((len(active), n)), rank[active])
+        heard[active] = was | answered
+        count[active] += answered.sum(1)
+    rank = np.where(heard, rank, MAX_TDMA_CYCLES + 1 + np.arange(n) / n)
+    return np.argsort(rank, axis=1, kind="stable")
+
+
+def prefix_crlbs(v: np.ndarray, w: np.ndarray, orders: np.ndarray, a: float) -> np.ndarray:
+    """(T, n): column c-1 is the CRLB of the first c beacons of each trial's order."""
+    num = np.cumsum(np.take_along_axis(v, orders, 1), 1)
+    ordered = np.take_along_axis(np.take_along_axis(w, orders[:, :, None], 1), orders[:, None, :], 2)
+    den = 0.5 * np.diagonal(ordered.cumsum(1).cumsum(2), axis1=1, axis2=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den > 0, num / (a * den), np.inf)
+
+
+@cache
+def _masks_by_size(n: int):
+    masks = np.arange(1, 1 << n, dtype=np.int64)
+    bits = ((masks[:, None] >> np.arange(n)) & 1).astype(np.float64)
+    size = bits.sum(1).astype(np.int64)
+    order = np.argsort(size, kind="stable")
+    bits, size = bits[order], size[order]
+    i, j = np.triu_indices(n, 1)
+    pairs = bits[:, i] * bits[:, j]  # which pairs each subset holds
+    bounds = {c: (int(np.searchsorted(size, c)), int(np.searchsorted(size, c, side="right")))
+              for c in range(1, n + 1)}
+    return bits, pairs, (i, j), bounds
+
+
+def batch_best_subsets(v: np.ndarray, w: np.ndarray, cs, a: float, chunk: int = 512) -> dict[int, np.ndarray]:
+    """Exact minimum CRLB over all subsets of each size in ``cs``, per trial: (T,) each.
+    All 2^n subsets at once: numerators and pair sums are two matrix products."""
+    trials, n = v.shape
+    bits, pairs, (i, j), bounds = _masks_by_size(n)
+    cs = [c for c in cs if c <= n]
+    out = {c: np.empty(trials) for c in cs}
+    for s in range(0, trials, chunk):
+        num = bits @ v[s : s + chunk].T  # (subsets, T)
+        den = pairs @ w[s : s + chunk, i, j].T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            value = np.where(den > 0, num / (a * den), np.inf)
+        for c in cs:
+            lo, hi = bounds[c]
+            out[c][s : s + chunk] = value[lo:hi].min(0)
+    return out
