@@ -34,8 +34,8 @@ def build_trainer(spec: ExperimentSpec, plan: FloorPlan, device: torch.device) -
     )
     config = TrainConfig(
         iterations=t.iterations, batch_size=t.batch_size, lr=t.lr, momentum=t.momentum,
-        clip=t.clip, placement_optimizer=t.placement_optimizer, placement_lr=t.placement_lr, phases=t.phases,
-        lattice_step=t.lattice_step, log_every=t.log_every, snapshot_every=t.snapshot_every,
+        clip=t.clip, placement_optimizer=t.placement_optimizer, placement_lr=t.placement_lr,
+        phases=t.phases, compile=t.compile, lattice_step=t.lattice_step, log_every=t.log_every, snapshot_every=t.snapshot_every,
         checkpoint_every=t.checkpoint_every, schedule=schedule,
     )
     if p.kind == "learned":

@@ -159,6 +159,8 @@ class TrainingSpec(_Strict):
     bn_recalibration: Annotated[int, Field(ge=0, le=10_000)] = Field(
         description="batches to re-estimate BN statistics before evaluation (0: running averages, as the paper)")
     device: Literal["auto", "cpu", "cuda"] = "auto"
+    compile: bool = Field(False, description="torch.compile the localizer's training forward (a one-off "
+                          "compile of tens of seconds; faster steps; falls back to eager if it fails)")
 
     @model_validator(mode="before")
     @classmethod

@@ -38,6 +38,7 @@ class TrainConfig:
     placement_optimizer: str = "sgd"  # or "adam"
     placement_lr: float = 0.01
     phases: str = "per-beacon"
+    compile: bool = False
     lattice_step: float = 0.004
     log_every: int = 100
     snapshot_every: int = 1000
@@ -51,6 +52,15 @@ def resolve_device(requested: str | None) -> torch.device:
     if requested == "cuda" and not torch.cuda.is_available():
         raise ValueError("device 'cuda' requested but no CUDA device is available")
     return torch.device(requested)
+
+
+def _compiled(module: nn.Module):
+    """``torch.compile`` with a fall-back to eager execution wherever compilation fails
+    (e.g. no C++ compiler on the machine): a slower run, never a failed one."""
+    import torch._dynamo
+
+    torch._dynamo.config.suppress_errors = True
+    return torch.compile(module, dynamic=False)
 
 
 class Trainer:
@@ -89,6 +99,9 @@ class Trainer:
                 self.placement_optimizer = torch.optim.SGD(
                     self.layer.parameters(), lr=config.placement_lr, momentum=config.momentum
                 )
+        # the training forward may be compiled (fused BN / ReLU / max-out); evaluation and
+        # checkpoints use the module itself, which shares the parameters
+        self._train_forward = _compiled(self.localizer) if config.compile else self.localizer
         self.iteration = 0
         self.history: dict[str, list[float]] = {}
         self.train_seconds = 0.0
@@ -114,7 +127,7 @@ class Trainer:
         else:
             assignment, reg = self.fixed_assignment, torch.zeros((), device=self.device)
         points, powers = self._simulate(assignment)
-        mse = ((self.localizer(powers) - points) ** 2).sum(-1).mean()
+        mse = ((self._train_forward(powers) - points) ** 2).sum(-1).mean()
         loss = mse + reg
         self.optimizer.zero_grad(set_to_none=True)
         if self.placement_optimizer is not None:

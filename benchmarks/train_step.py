@@ -16,8 +16,9 @@ from beaconlib.maps import load_map
 from beaconlib.specs import parse_spec
 
 
-def measure(preset: str, device: str, steps: int) -> tuple[float, float]:
-    spec = parse_spec({"preset": preset, "placement": {"kind": "learned"}, "training": {"iterations": 10**6}})
+def measure(preset: str, device: str, steps: int, compiled: bool = False) -> tuple[float, float]:
+    spec = parse_spec({"preset": preset, "placement": {"kind": "learned"},
+                       "training": {"iterations": 10**6, "compile": compiled}})
     trainer = build_trainer(spec, load_map("map1"), torch.device(device))
     for _ in range(3):
         trainer.step()
@@ -41,9 +42,10 @@ def main():
     peak = matmul_gflops(device=args.device)
     report("matmul_fp32", device=args.device, gflops=peak, threads=torch.get_num_threads())
     for preset, steps in (("paper", args.steps or 5), ("quick", args.steps or 50)):
-        its, gflops = measure(preset, args.device, steps)
-        report(f"train_step_{preset}", iterations_per_s=its, gflops=gflops, ratio_to_matmul_peak=gflops / peak,
-               hours_for_1e6_iterations=1e6 / its / 3600)
+        for compiled in (False, True):
+            its, gflops = measure(preset, args.device, steps, compiled)
+            report(f"train_step_{preset}" + ("_compiled" if compiled else ""), iterations_per_s=its,
+                   gflops=gflops, ratio_to_matmul_peak=gflops / peak, hours_for_1e6_iterations=1e6 / its / 3600)
 
 
 if __name__ == "__main__":

@@ -115,3 +115,24 @@ def test_spec_errors_name_the_field(data, path):
 def test_json_schema_exports():
     schema = spec_json_schema()
     assert "kind" in schema["properties"] and "TrainingSpec" in schema["$defs"]
+
+
+def test_compiled_training_forward_matches_eager():
+    """``training.compile`` changes how the forward runs, not what it computes: a few steps
+    from the same seed end with nearly the same weights (fused kernels round differently).
+    A fixed placement: Adam's first steps on near-zero logit gradients are sign-like, so a
+    learned placement would amplify rounding differences into different trajectories."""
+    spec = {"preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon9"}, "training": {"iterations": 20}}
+    plan = load_map("map1")
+    eager = build_trainer(parse_spec(spec), plan, torch.device("cpu"))
+    compiled = build_trainer(parse_spec({**spec, "training": {"iterations": 20, "compile": True}}), plan,
+                             torch.device("cpu"))
+    assert compiled._train_forward is not compiled.localizer
+    for _ in range(5):
+        a, b = eager.step(), compiled.step()
+        assert b["mse"] == pytest.approx(a["mse"], rel=1e-4)
+    for x, y in zip(eager.localizer.parameters(), compiled.localizer.parameters(), strict=True):
+        assert torch.allclose(x, y, atol=1e-5)
+    from torch._dynamo.utils import counters
+
+    assert counters["stats"]["unique_graphs"] >= 1  # it did compile, not fall back
