@@ -120,10 +120,10 @@ TRAINING_PRESETS: dict[str, dict] = {
                   alpha_power=2.0, hard_fraction=0.9, phases="per-beacon", lattice_step=0.01, log_every=10,
                   snapshot_every=50, checkpoint_every=100, bn_recalibration=50),
     # the CPU default: minutes on two cores (see README, "quick preset")
-    "quick": dict(iterations=20_000, batch_size=256, lr=0.01, momentum=0.9, clip=1.0,
+    "quick": dict(iterations=40_000, batch_size=256, lr=0.01, momentum=0.9, clip=1.0,
                   placement_optimizer="adam", placement_lr=0.01, alpha_max=126.0,
-                  alpha_power=2.0, hard_fraction=0.9, phases="per-beacon", lattice_step=0.004, log_every=100,
-                  snapshot_every=1000, checkpoint_every=2000, bn_recalibration=100),
+                  alpha_power=2.0, hard_fraction=0.9, phases="per-beacon", lattice_step=0.004, log_every=200,
+                  snapshot_every=2000, checkpoint_every=4000, bn_recalibration=100, compile=True),
     # exactly the authors' code (NOTES.md)
     "paper": dict(iterations=1_000_000, batch_size=1000, lr=0.01, momentum=0.9, clip=1.0,
                   placement_optimizer="sgd", placement_lr=0.01, alpha_max=126.0,

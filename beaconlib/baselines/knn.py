@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+from sklearn import config_context
 from sklearn.neighbors import KNeighborsRegressor
+
+# scikit-learn's brute-force search works through the query x database distance matrix in
+# blocks of this many MiB (its default is 1 GiB, which dominated a quick run's memory)
+WORKING_MEMORY_MB = 128
 
 
 class KnnLocalizer:
@@ -20,7 +25,8 @@ class KnnLocalizer:
         return self
 
     def predict(self, features: np.ndarray) -> np.ndarray:
-        return self.model_.predict(features)
+        with config_context(working_memory=WORKING_MEMORY_MB):
+            return self.model_.predict(features)
 
 
 def select_k(
@@ -31,7 +37,8 @@ def select_k(
     features, positions = train
     kmax = min(max(ks), len(features))
     search = KNeighborsRegressor(n_neighbors=kmax, algorithm="brute").fit(features, positions)
-    _, idx = search.kneighbors(validation[0], n_neighbors=kmax)
+    with config_context(working_memory=WORKING_MEMORY_MB):
+        _, idx = search.kneighbors(validation[0], n_neighbors=kmax)
     neighbour_pos = positions[idx]  # (V, kmax, 2)
     table = {}
     for k in sorted(set(ks)):

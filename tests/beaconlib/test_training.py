@@ -82,10 +82,12 @@ def test_evaluation_of_a_constant_predictor_is_the_rms_distance():
 
 def test_spec_presets_and_normalisation():
     quick = parse_spec({})
-    assert quick.training.iterations == 20_000 and quick.inference.width == 256
+    assert quick.training.iterations == 40_000 and quick.inference.width == 256
+    assert quick.training.compile and quick.training.phases == "per-beacon"
     paper = parse_spec({"preset": "paper"})
     assert paper.training.iterations == 1_000_000 and paper.training.batch_size == 1000
     assert paper.training.placement_optimizer == "sgd" and paper.inference.width == 1024
+    assert paper.training.phases == "per-channel" and not paper.training.compile
     assert paper.evaluation.draws == 100 and paper.evaluation.step == 0.004
     override = parse_spec({"preset": "paper", "training": {"iterations": 10}})
     assert override.training.iterations == 10 and override.training.batch_size == 1000
