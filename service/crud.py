@@ -9,7 +9,7 @@ from typing import Any
 from pydantic import ValidationError
 from sqlalchemy import func, select
 from sqlalchemy.dialects import postgresql, sqlite
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer
 
 from beaconlib.maps import BUILTIN_MAPS, FloorPlan
 from beaconlib.specs import ExperimentSpec, parse_spec
@@ -176,7 +176,9 @@ def list_runs(session: Session, *, filters: dict[str, Any], order_by: str, limit
     if order_by.lstrip("-").startswith("metrics."):
         order.insert(0, column.is_(None))  # runs without the metric last, on both databases
     total = session.scalar(select(func.count()).select_from(Run).join(Job, Job.run_id == Run.id).where(*conditions))
-    rows = session.execute(query.order_by(*order).limit(limit).offset(offset)).all()
+    # a listing shows summaries: the JSON columns (spec, metrics, placement, error map) stay unread
+    summary_only = defer(Run.spec), defer(Run.metrics), defer(Run.placement), defer(Run.error_map)
+    rows = session.execute(query.options(*summary_only).order_by(*order).limit(limit).offset(offset)).all()
     return rows, total
 
 
