@@ -4,7 +4,9 @@
 ``(n1 + sum_l I_l^c sqrt(P_l) cos phi) ^ 2 + (n2 + sum_l I_l^c sqrt(P_l) sin phi) ^ 2``,
 saturated at ``saturation``. ``I`` is a one-hot assignment (hard) or the softmax
 probabilities (soft, for training): one code path serves both, so a one-hot soft
-assignment gives exactly the hard powers for the same random draws.
+assignment gives exactly the hard powers for the same random draws. The phases phi are
+drawn per beacon (shared by the channels a soft assignment spreads it over) or per beacon
+and channel (the reference code's soft model); see ``RFModel.powers``.
 """
 
 from __future__ import annotations
