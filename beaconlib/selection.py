@@ -50,22 +50,15 @@ MAX_MASK_BEACONS = 16
 def best_subsets(v: np.ndarray, w: np.ndarray, cs, a: float) -> dict[int, float]:
     """Exact minimum CRLB for every subset size in ``cs`` (sizes above n are skipped).
 
-    Up to MAX_MASK_BEACONS beacons, one pass over all 2^n subsets as a bit matrix (two
-    small matmuls); above, an exhaustive search per size."""
+    Up to MAX_MASK_BEACONS beacons, one pass over all 2^n subsets (the batched search on a
+    batch of one); above, an exhaustive search per size."""
     n = len(v)
     cs = [c for c in cs if c <= n]
     if n > MAX_MASK_BEACONS:
         return {c: float(_mask_crlbs(_subset_bits(n, combinations(n, c)), v, w, a).min()) for c in cs}
-    bits, size = _all_masks(n)
-    value = _mask_crlbs(bits, v, w, a)
-    return {c: float(value[size == c].min()) for c in cs}
+    from beaconlib.selection_batch import batch_best_subsets  # it builds on this module
 
-
-@cache
-def _all_masks(n: int) -> tuple[np.ndarray, np.ndarray]:
-    masks = np.arange(1 << n, dtype=np.int64)
-    bits = ((masks[:, None] >> np.arange(n)) & 1).astype(np.float64)
-    return bits, bits.sum(1).astype(np.int64)
+    return {c: float(value[0]) for c, value in batch_best_subsets(v[None], w[None], cs, a).items()}
 
 
 def _subset_bits(n: int, subsets: np.ndarray) -> np.ndarray:

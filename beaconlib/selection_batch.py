@@ -11,7 +11,7 @@ from functools import cache
 
 import numpy as np
 
-from beaconlib.selection import MAX_TDMA_CYCLES
+from beaconlib.selection import MAX_MASK_BEACONS, MAX_TDMA_CYCLES, best_subsets
 
 
 def batch_orders(unknown: np.ndarray, beacons: np.ndarray, v: np.ndarray, w: np.ndarray, r_tx: float,
@@ -108,8 +108,12 @@ def _masks_by_size(n: int):
 
 def batch_best_subsets(v: np.ndarray, w: np.ndarray, cs, a: float, chunk: int = 512) -> dict[int, np.ndarray]:
     """Exact minimum CRLB over all subsets of each size in ``cs``, per trial: (T,) each.
-    All 2^n subsets at once: numerators and pair sums are two matrix products."""
+    All 2^n subsets at once: numerators and pair sums are two matrix products. Above
+    MAX_MASK_BEACONS the 2^n table would not fit: trial by trial, size by size."""
     trials, n = v.shape
+    if n > MAX_MASK_BEACONS:
+        per_trial = [best_subsets(v[t], w[t], cs, a) for t in range(trials)]
+        return {c: np.array([values[c] for values in per_trial]) for c in cs if c <= n}
     bits, pairs, (i, j), bounds = _masks_by_size(n)
     cs = [c for c in cs if c <= n]
     out = {c: np.empty(trials) for c in cs}

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from beaconlib.crlb import crlb_subsets, pair_terms, rss_constant
-from beaconlib.selection import best_subsets, selection_orders
+from beaconlib.selection import best_subset, selection_orders
 from beaconlib.selection_batch import batch_best_subsets, batch_orders, prefix_crlbs
 
 A = rss_constant()
@@ -20,14 +20,16 @@ def deployments(trials, n, seed=0):
     return unknown, beacons, v, w
 
 
-@pytest.mark.parametrize("n", [6, 11])
-def test_batched_optimum_equals_the_exact_search(n):
-    _, _, v, w = deployments(30, n)
-    batched = batch_best_subsets(v, w, range(3, n + 1), A, chunk=7)
-    for t in range(30):
-        exact = best_subsets(v[t], w[t], range(3, n + 1), A)
-        for c, value in exact.items():
-            assert batched[c][t] == pytest.approx(value, rel=1e-9)
+@pytest.mark.parametrize("n,trials", [(6, 30), (11, 30), (18, 3)])
+def test_batched_optimum_equals_the_exact_search(n, trials):
+    """Against the per-size exhaustive search over combinations; 18 beacons is past the
+    2^n table (MAX_MASK_BEACONS) and takes the per-trial path."""
+    _, _, v, w = deployments(trials, n)
+    sizes = range(3, n + 1) if n <= 11 else range(3, 6)
+    batched = batch_best_subsets(v, w, sizes, A, chunk=7)
+    for t in range(trials):
+        for c in sizes:
+            assert batched[c][t] == pytest.approx(best_subset(v[t], w[t], c, A)[1], rel=1e-9)
 
 
 def test_prefix_crlbs_equal_the_subset_crlbs():
