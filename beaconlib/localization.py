@@ -30,7 +30,7 @@ def build_trainer(spec: ExperimentSpec, plan: FloorPlan, device: torch.device) -
     schedule = Schedule(
         iterations=t.iterations, alpha_max=t.alpha_max, alpha_power=t.alpha_power,
         hard_fraction=t.hard_fraction, lambda0=reg.lambda0, eta=reg.eta,
-        decay_fraction=reg.decay_fraction, lambda_floor=reg.floor,
+        decay_fraction=reg.decay_fraction, lambda_floor=reg.floor, lr_decay_start=t.lr_decay_start,
     )
     config = TrainConfig(
         iterations=t.iterations, batch_size=t.batch_size, lr=t.lr, momentum=t.momentum,

@@ -21,6 +21,7 @@ from beaconlib.geometry import as_tensor64, count_crossings
 from beaconlib.maps import FloorPlan
 
 _CHUNK_ELEMENTS = 4_000_000
+_PHASE_STEP = 2 * math.pi / 32768
 PHASE_MODELS = ("per-beacon", "per-channel")
 
 PRESETS: dict[str, dict[str, float]] = {
@@ -104,8 +105,9 @@ class RFModel:
         n, num_sites = amplitudes.shape
         per_sample = num_sites * (assignment.shape[1] if phases == "per-channel" else 2)
         # temporaries are chunked over samples so memory stays flat whatever the batch
-        # (a 544-beacon evaluation batch would otherwise need GBs)
-        step = max(1, _CHUNK_ELEMENTS // max(1, per_sample))
+        # (a 544-beacon evaluation batch would otherwise need GBs); a multiple of 4 samples,
+        # so chunks consume whole random words and draw exactly what one piece would
+        step = max(4, _CHUNK_ELEMENTS // max(1, per_sample) // 4 * 4)
         field = self._field_per_channel if phases == "per-channel" else self._field_per_beacon
         if step >= n:
             return self._detect(*field(amplitudes, assignment, generator), generator)
@@ -121,7 +123,7 @@ class RFModel:
     @staticmethod
     def _field_per_beacon(amplitudes, assignment, generator):
         n = len(amplitudes)
-        phase = torch.rand(amplitudes.shape, generator=generator, device=amplitudes.device).mul_(2 * math.pi)
+        phase = uniform_phases(amplitudes.shape, generator, amplitudes.device)
         phasors = torch.cat([torch.cos(phase).mul_(amplitudes), torch.sin(phase).mul_(amplitudes)])
         field = phasors @ assignment  # (2N, C); the gradient to the assignment is one matmul too
         return field[:n], field[n:]
@@ -132,9 +134,22 @@ class RFModel:
         # materialises the (N, L, C) weighted amplitudes
         n, num_sites = amplitudes.shape
         channels = assignment.shape[1]
-        phase = torch.rand((channels, n, num_sites), generator=generator, device=amplitudes.device)
-        phase.mul_(2 * math.pi)
+        phase = uniform_phases((channels, n, num_sites), generator, amplitudes.device)
         weights = assignment.t().unsqueeze(-1)  # (C, L, 1)
         in_phase = torch.bmm(torch.cos(phase).mul_(amplitudes), weights).squeeze(-1).t()
         quadrature = torch.bmm(torch.sin(phase).mul_(amplitudes), weights).squeeze(-1).t()
         return in_phase, quadrature
+
+
+def uniform_phases(shape, generator: torch.Generator | None, device=None) -> torch.Tensor:
+    """Independent uniform phases, four from each 64-bit random word.
+
+    The phases are the bulk of the simulation's random numbers, and torch's CPU generator
+    costs about as much per 64-bit word as per float, so slicing each word into four 16-bit
+    integers quarters the generator calls. An int16 ``k`` maps to ``k * 2 pi / 32768``: the
+    three low slices (full 16 bits) cover two turns, the top slice (15 bits: random_ leaves
+    the sign bit clear) one turn, so every phase is uniform on 32,768 equally spaced angles
+    (a resolution of 2e-4 rad); the mean phasor is exactly zero, as for continuous phases."""
+    count = math.prod(shape)
+    words = torch.empty((count + 3) // 4, dtype=torch.int64, device=device).random_(generator=generator)
+    return words.view(torch.int16)[:count].view(shape).float().mul_(_PHASE_STEP)

@@ -158,6 +158,9 @@ class TrainingSpec(_Strict):
     checkpoint_every: Annotated[int, Field(ge=0)]
     bn_recalibration: Annotated[int, Field(ge=0, le=10_000)] = Field(
         description="batches to re-estimate BN statistics before evaluation (0: running averages, as the paper)")
+    lr_decay_start: Annotated[float, Field(ge=0, lt=1)] | None = Field(
+        None, description="fraction of the run after which the localizer's learning rate follows a "
+        "cosine to 0 (null: constant, as the paper)")
     device: Literal["auto", "cpu", "cuda"] = "auto"
     compile: bool = Field(False, description="torch.compile the localizer's training forward (a one-off "
                           "compile of tens of seconds; faster steps; falls back to eager if it fails)")

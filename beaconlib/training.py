@@ -26,6 +26,7 @@ from beaconlib.propagation import RFModel
 from beaconlib.schedules import Schedule
 
 Callback = Callable[[str, int, dict], bool | None]
+_TABLE_CHUNK_ELEMENTS = 4_000_000
 
 
 @dataclass
@@ -86,8 +87,8 @@ class Trainer:
         sites = plan.sites if fixed is None else fixed.positions
         lattice = crossing_lattice(plan, config.lattice_step, sites=None if fixed is None else sites)
         self.lattice_points = lattice.points.to(self.device)
-        self.lattice_counts = lattice.counts.to(self.device)
         self.sites = torch.as_tensor(np.array(sites), dtype=torch.float32, device=self.device)
+        self.lattice_amplitudes = self._amplitude_table(lattice.counts)
         self.fixed_assignment = None if fixed is None else fixed.assignment().to(self.device)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         self.optimizer = torch.optim.SGD(localizer.parameters(), lr=config.lr, momentum=config.momentum)
@@ -106,20 +107,29 @@ class Trainer:
         self.history: dict[str, list[float]] = {}
         self.train_seconds = 0.0
 
-    # -- one step -----------------------------------------------------------------------
-    def _sample(self, n: int):
-        idx = torch.randint(len(self.lattice_points), (n,), generator=self.generator, device=self.device)
-        return self.lattice_points[idx], self.lattice_counts[idx]
+    def _amplitude_table(self, counts: torch.Tensor) -> torch.Tensor:
+        """sqrt(P_l) for every (lattice point, site), computed once: a batch is then a row
+        gather instead of distances, logs and exps (float32, 4x the int8 crossing cache:
+        108 MB on map1)."""
+        rows = max(1, _TABLE_CHUNK_ELEMENTS // max(1, len(self.sites)))
+        return torch.cat([
+            self.rf.amplitudes_from(self.lattice_points[i : i + rows], self.sites, counts[i : i + rows].to(self.device))
+            for i in range(0, len(self.lattice_points), rows)
+        ])
 
+    # -- one step -----------------------------------------------------------------------
     def _simulate(self, assignment: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """A fresh batch: (positions, channel powers under ``assignment``)."""
-        points, counts = self._sample(self.config.batch_size)
-        amps = self.rf.amplitudes_from(points, self.sites, counts)
-        return points, self.rf.powers(amps, assignment, self.generator, self.config.phases)
+        n = self.config.batch_size
+        idx = torch.randint(len(self.lattice_points), (n,), generator=self.generator, device=self.device)
+        amps = self.lattice_amplitudes[idx]
+        return self.lattice_points[idx], self.rf.powers(amps, assignment, self.generator, self.config.phases)
 
     def step(self) -> dict[str, float]:
         t, sched = self.iteration, self.config.schedule
         alpha, hard, lam = sched.alpha(t), sched.hard(t), sched.lam(t)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.config.lr * sched.lr_factor(t)
         self.localizer.train()
         if self.layer is not None:
             assignment, probs = self.layer(alpha, hard, self.generator)

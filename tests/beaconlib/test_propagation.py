@@ -5,7 +5,7 @@ import torch
 
 from beaconlib.errors import BeaconLabError
 from beaconlib.maps import from_dict
-from beaconlib.propagation import PHASE_MODELS, PRESETS, RFModel
+from beaconlib.propagation import PHASE_MODELS, PRESETS, RFModel, uniform_phases
 
 
 @pytest.fixture
@@ -113,3 +113,18 @@ def test_chunked_powers_match_one_piece(wall_plan, monkeypatch):
 def test_unknown_phase_model(wall_plan):
     with pytest.raises(ValueError, match="phase model"):
         RFModel().powers(torch.ones(1, 2), torch.eye(2), phases="per-sample")
+
+
+def test_sliced_phases_are_uniform_in_every_slice_and_reproducible():
+    phases = uniform_phases((250_001,), torch.Generator().manual_seed(5))
+    assert phases.shape == (250_001,)
+    assert torch.equal(phases, uniform_phases((250_001,), torch.Generator().manual_seed(5)))
+    turns = torch.remainder(phases[:250_000].view(-1, 4), 2 * math.pi)
+    for slot in range(4):  # each 16-bit slice of a word, the top one (15 bits) included
+        share = torch.histc(turns[:, slot], bins=8, min=0, max=2 * math.pi) / len(turns)
+        assert torch.allclose(share, torch.full((8,), 1 / 8), atol=0.006), slot
+    phasor = torch.polar(torch.ones_like(phases), phases)
+    assert abs(phasor.mean()) < 0.01
+    assert (phasor.real**2).mean() == pytest.approx(0.5, abs=0.005)
+    # consecutive phases are independent (no structure within a word)
+    assert abs(torch.corrcoef(torch.cos(turns[:, :2]).T)[0, 1]) < 0.01

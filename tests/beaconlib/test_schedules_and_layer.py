@@ -28,6 +28,16 @@ def test_schedules_scale_with_the_run_length():
         assert long.lam(int(frac * 1e6)) == pytest.approx(short.lam(int(frac * 1000)))
 
 
+def test_learning_rate_is_constant_unless_a_cosine_tail_is_asked_for():
+    assert {Schedule(iterations=1000).lr_factor(t) for t in (0, 500, 999, 1000)} == {1.0}
+    s = Schedule(iterations=1000, lr_decay_start=0.8)
+    assert s.lr_factor(0) == s.lr_factor(800) == 1.0
+    assert s.lr_factor(900) == pytest.approx(0.5)
+    assert s.lr_factor(1000) == pytest.approx(0.0, abs=1e-12)
+    tail = [s.lr_factor(t) for t in range(800, 1001, 10)]
+    assert all(a > b for a, b in zip(tail, tail[1:], strict=False))
+
+
 def test_softmax_layer_and_hard_argmax():
     layer = BeaconLayer(5, 3, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():

@@ -26,6 +26,17 @@ def test_tiny_learned_run_lowers_the_loss():
     assert len(result["error_map"]["values"]) == len(result["error_map"]["y"])
 
 
+@pytest.mark.parametrize("placement", [{"kind": "learned"}, {"kind": "fixed", "layout": "nbp:beacon9"}])
+def test_amplitude_table_equals_the_direct_model(placement):
+    spec = parse_spec({**TINY, "placement": placement})
+    plan = load_map(spec.map)
+    trainer = build_trainer(spec, plan, torch.device("cpu"))
+    idx = torch.randint(len(trainer.lattice_points), (50,), generator=torch.Generator().manual_seed(3))
+    direct = trainer.rf.amplitudes(plan, trainer.lattice_points[idx].double(), trainer.sites.double())
+    assert trainer.lattice_amplitudes.shape == (len(trainer.lattice_points), len(trainer.sites))
+    assert torch.allclose(trainer.lattice_amplitudes[idx], direct.float(), rtol=1e-4)
+
+
 def test_checkpoint_resume_is_exact():
     spec = parse_spec(TINY)
     plan = load_map(spec.map)
