@@ -1,5 +1,7 @@
 """Claims per second through the real API with 4 and 16 concurrent claiming processes, on
-SQLite and PostgreSQL; double claims are counted (must be zero).
+SQLite and PostgreSQL; double claims are counted (must be zero). Beside each figure, the
+same clients' rate against ``GET /healthz`` (HTTP, auth-free routing, a session and one
+``SELECT 1``): the ceiling of any endpoint that touches the database on this machine.
 
 Usage: python benchmarks/queue_claims.py [--jobs 2000] [--postgres URL]"""
 
@@ -43,6 +45,26 @@ while True:
     ids.append(json.loads(data)["job_id"])
 print(json.dumps(ids))
 """
+PINGER = """
+import http.client, sys, urllib.parse
+url, count = urllib.parse.urlsplit(sys.argv[1]), int(sys.argv[2])
+conn = http.client.HTTPConnection(url.hostname, url.port, timeout=60)
+for _ in range(count):
+    conn.request("GET", "/healthz")
+    res = conn.getresponse()
+    res.read()
+    if res.status != 200:
+        raise SystemExit(f"healthz answered {res.status}")
+"""
+
+
+def healthz_rate(url: str, clients: int, requests: int) -> float:
+    per_client = max(1, requests // clients)
+    started = time.perf_counter()
+    procs = [subprocess.Popen([sys.executable, "-c", PINGER, url, str(per_client)]) for _ in range(clients)]
+    if any(p.wait() for p in procs):
+        raise SystemExit("a healthz client failed")
+    return per_client * clients / (time.perf_counter() - started)
 
 
 def fill(url: str, jobs: int) -> None:
@@ -66,10 +88,12 @@ def bench(database_url: str, label: str, jobs: int, claimers: int, workers: int)
             claimed += json.loads(out)
         seconds = time.perf_counter() - started
         doubles = len(claimed) - len(set(claimed))
+        ceiling = healthz_rate(url, claimers, jobs)
         target = 500 if label == "sqlite" else 2000
         report(f"queue_claims_{label}_{claimers}", server_processes=workers, jobs=jobs, claimed=len(claimed), double_claims=doubles,
                lost=jobs - len(set(claimed)), claims_per_s=len(claimed) / seconds, target=target,
-               ratio_to_target=len(claimed) / seconds / target)
+               ratio_to_target=len(claimed) / seconds / target, healthz_per_s=ceiling,
+               claims_per_healthz=len(claimed) / seconds / ceiling)
 
 
 def main():

@@ -37,6 +37,19 @@ def test_amplitude_table_equals_the_direct_model(placement):
     assert torch.allclose(trainer.lattice_amplitudes[idx], direct.float(), rtol=1e-4)
 
 
+def test_localizer_learning_rate_follows_the_schedule():
+    spec = parse_spec({**TINY, "training": {**TINY["training"], "iterations": 40, "lr_decay_start": 0.5}})
+    trainer = build_trainer(spec, load_map(spec.map), torch.device("cpu"))
+    rates = []
+    for _ in range(40):
+        trainer.step()
+        rates.append(trainer.optimizer.param_groups[0]["lr"])
+    assert rates[:21] == [spec.training.lr] * 21
+    assert rates[30] == pytest.approx(spec.training.lr * 0.5)
+    assert all(a > b for a, b in zip(rates[20:], rates[21:], strict=False))
+    assert parse_spec({"preset": "paper"}).training.lr_decay_start is None  # the paper: constant
+
+
 def test_checkpoint_resume_is_exact():
     spec = parse_spec(TINY)
     plan = load_map(spec.map)
