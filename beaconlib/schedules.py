@@ -1,8 +1,8 @@
 """Annealing schedules, all expressed as fractions of the run so they scale to any length.
 
 The ``paper`` values reproduce the authors' code: alpha_t = 1 + 125 (t/T)^2, hard argmax
-from 0.9 T on, lambda_t = 0.2 * eta^(t / 0.1 T) and a
-constant learning rate."""
+from 0.9 T on, lambda_t = 0.2 * eta^(t / 0.1 T),
+and a constant learning rate."""
 
 from __future__ import annotations
 

@@ -110,7 +110,7 @@ class Trainer:
     def _amplitude_table(self, counts: torch.Tensor) -> torch.Tensor:
         """sqrt(P_l) for every (lattice point, site), computed once: a batch is then a row
         gather instead of distances, logs and exps (float32, 4x the int8 crossing cache:
-        108 MB on map1)."""
+        104 MB on each built-in map)."""
         rows = max(1, _TABLE_CHUNK_ELEMENTS // max(1, len(self.sites)))
         return torch.cat([
             self.rf.amplitudes_from(self.lattice_points[i : i + rows], self.sites, counts[i : i + rows].to(self.device))
