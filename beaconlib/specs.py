@@ -22,15 +22,16 @@ class _Strict(BaseModel):
 
 
 def _apply_preset(data: Any, presets: dict[str, dict], default: str) -> Any:
-    """Fill the fields a user left out from the named preset (explicit values win)."""
+    """Fill the fields a user left out from the named preset (explicit values win, an
+    explicit null included: ``lr_decay_start: null`` is a constant rate, not "the preset's")."""
     if data is None:
         data = {}
     if not isinstance(data, dict):
         return data
-    name = data.get("preset", default)
+    name = data.get("preset") or default
     if name not in presets:
         return data  # the Literal on ``preset`` reports the error with its path
-    return {**presets[name], **{k: v for k, v in data.items() if v is not None}, "preset": name}
+    return {**presets[name], **{k: v for k, v in data.items() if k != "preset"}, "preset": name}
 
 
 class PropagationSpec(_Strict):
@@ -120,10 +121,10 @@ TRAINING_PRESETS: dict[str, dict] = {
                   alpha_power=2.0, hard_fraction=0.9, phases="per-beacon", lattice_step=0.01, log_every=10,
                   snapshot_every=50, checkpoint_every=100, bn_recalibration=50),
     # the CPU default: minutes on two cores (see README, "quick preset")
-    "quick": dict(iterations=40_000, batch_size=256, lr=0.01, momentum=0.9, clip=1.0,
+    "quick": dict(iterations=40_000, batch_size=256, lr=0.02, momentum=0.9, clip=1.0,
                   placement_optimizer="adam", placement_lr=0.01, alpha_max=126.0,
-                  alpha_power=2.0, hard_fraction=0.9, phases="per-beacon", lattice_step=0.004, log_every=200,
-                  snapshot_every=2000, checkpoint_every=4000, bn_recalibration=100, compile=True),
+                  alpha_power=2.0, hard_fraction=0.8, lr_decay_start=0.8, phases="per-beacon", lattice_step=0.004,
+                  log_every=200, snapshot_every=2000, checkpoint_every=4000, bn_recalibration=100, compile=True),
     # exactly the authors' code (NOTES.md)
     "paper": dict(iterations=1_000_000, batch_size=1000, lr=0.01, momentum=0.9, clip=1.0,
                   placement_optimizer="sgd", placement_lr=0.01, alpha_max=126.0,
@@ -134,6 +135,14 @@ LOCALIZER_PRESETS = {
     "smoke": dict(width=64, blocks=2, input_transform="none"),
     "quick": dict(width=256, blocks=6, input_transform="none"),
     "paper": dict(width=1024, blocks=6, input_transform="none"),
+}
+# The regulariser's decay, lambda_t = lambda0 eta^(t / (decay_fraction T)): the paper's 0.1 T,
+# and a faster 0.06 T at the quick budget, where 0.1 T leaves ~20 beacons on map2 that a
+# 40k-iteration localizer cannot make the most of (README, "The quick preset")
+REGULARIZER_PRESETS = {
+    "smoke": dict(decay_fraction=0.1),
+    "quick": dict(decay_fraction=0.06),
+    "paper": dict(decay_fraction=0.1),
 }
 
 
@@ -218,8 +227,6 @@ class SelectionSpec(_Strict):
             raise ValueError("c_max must be >= c_min")
         if self.beacons_in_range is not None and self.beacons_in_range >= self.nodes:
             raise ValueError("beacons_in_range must be < nodes")
-        if self.c_max is not None and self.c_max < self.c_min:
-            raise ValueError("c_max must be >= c_min")
         if self.c > self.candidates:
             raise ValueError("c must be <= candidates")
         return self
@@ -279,6 +286,11 @@ class ExperimentSpec(_Strict):
         inference = data.get("inference") or {}
         if isinstance(inference, dict) and tp in LOCALIZER_PRESETS:
             data["inference"] = {**LOCALIZER_PRESETS[tp], **{k: v for k, v in inference.items() if v is not None}}
+        placement = data.get("placement") or {}
+        if isinstance(placement, dict) and tp in REGULARIZER_PRESETS:
+            regularizer = placement.get("regularizer") or {}
+            if isinstance(regularizer, dict):
+                data["placement"] = {**placement, "regularizer": {**REGULARIZER_PRESETS[tp], **regularizer}}
         return data
 
     @model_validator(mode="after")
