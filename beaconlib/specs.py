@@ -28,7 +28,7 @@ def _apply_preset(data: Any, presets: dict[str, dict], default: str) -> Any:
         data = {}
     if not isinstance(data, dict):
         return data
-    name = data.get("preset") or default
+    name = data.get("preset", default)
     if name not in presets:
         return data  # the Literal on ``preset`` reports the error with its path
     return {**presets[name], **{k: v for k, v in data.items() if k != "preset"}, "preset": name}
