@@ -7,12 +7,15 @@ import math
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from beaconlib.errors import BeaconLabError
 from beaconlib.maps import FloorPlan
+
+if TYPE_CHECKING:
+    import torch
 
 GENERATORS = ("grid", "perimeter", "random")
 # one RGB colour per channel, shared by the PNG renderer and the Rerun recordings
@@ -34,6 +37,8 @@ class Placement:
 
     def assignment(self) -> torch.Tensor:
         """(B, C) one-hot channel assignment."""
+        import torch  # here: the service reads layouts and never needs torch (~250 MB, 2 s)
+
         return torch.nn.functional.one_hot(torch.as_tensor(self.channel, dtype=torch.long), self.channels).float()
 
     def to_dict(self) -> dict:

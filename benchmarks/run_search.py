@@ -55,8 +55,11 @@ def populate(url: str, runs: int) -> None:
             s.execute(insert(Run), run_rows)
             s.execute(insert(Job), job_rows)
             s.execute(insert(MetricPoint), metric_rows)
+    # PostgreSQL: planner statistics as autovacuum would soon leave them (committed: those
+    # gathered in a rolled-back transaction are thrown away). SQLite: the service refreshes
+    # its own at start (Database.refresh_statistics).
     if url.startswith("postgresql"):
-        with db.engine.connect() as conn:
+        with db.engine.begin() as conn:
             conn.exec_driver_sql("ANALYZE")
     db.dispose()
 

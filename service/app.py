@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
+import time
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
@@ -19,14 +21,20 @@ from service.settings import Settings, get_settings
 log = logging.getLogger("beacon.service")
 
 
-async def _expire_leases(app: FastAPI) -> None:
-    """Expired leases go back to the queue even when no worker is claiming."""
+async def _maintain(app: FastAPI) -> None:
+    """Expired leases go back to the queue even when no worker is claiming; SQLite's planner
+    statistics are refreshed now and then."""
+    settings, db = app.state.settings, app.state.db
+    analysed = time.monotonic()
     while True:
-        await asyncio.sleep(app.state.settings.expiry_check_seconds)
+        await asyncio.sleep(settings.expiry_check_seconds)
         try:
-            await asyncio.to_thread(_expire_once, app.state.db)
+            await asyncio.to_thread(_expire_once, db)
+            if time.monotonic() - analysed >= settings.statistics_refresh_seconds:
+                analysed = time.monotonic()
+                await asyncio.to_thread(db.refresh_statistics)
         except Exception:  # a transient database error must not stop the loop
-            log.exception("lease expiry check failed")
+            log.exception("queue maintenance failed")
 
 
 def _expire_once(db: Database) -> None:
@@ -57,7 +65,12 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     async def lifespan(app: FastAPI):
         if migrate:
             await asyncio.to_thread(upgrade, settings.database_url)
-        task = asyncio.create_task(_expire_leases(app))
+        await asyncio.to_thread(app.state.db.refresh_statistics)
+        # what is loaded by now (modules, the app, pydantic schemas) lives as long as the
+        # process: out of the collector's sight, a full collection no longer walks it and
+        # stalls a request for tens of milliseconds
+        gc.freeze()
+        task = asyncio.create_task(_maintain(app))
         try:
             yield
         finally:

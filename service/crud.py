@@ -158,7 +158,10 @@ ORDERABLE = {"metrics.rmse": Run.rmse, "metrics.max_error": Run.max_error,
 
 
 def list_runs(session: Session, *, filters: dict[str, Any], order_by: str, limit: int, offset: int):
-    query = select(Run, Job, MapRecord.name).join(Job, Job.run_id == Run.id).join(MapRecord, MapRecord.id == Run.map_id)
+    # the map's name as a correlated subquery, evaluated for the page's rows only: a join
+    # would let the planner loop over maps first and lose the metric index's order
+    map_name = select(MapRecord.name).where(MapRecord.id == Run.map_id).scalar_subquery()
+    query = select(Run, Job, map_name).join(Job, Job.run_id == Run.id)
     conditions = []
     if filters.get("experiment_id") is not None:
         conditions.append(Run.experiment_id == filters["experiment_id"])
@@ -170,16 +173,30 @@ def list_runs(session: Session, *, filters: dict[str, Any], order_by: str, limit
         if filters.get(key) is not None:
             conditions.append(column == filters[key])
     query = query.where(*conditions)
-    descending = order_by.startswith("-")
-    column = ORDERABLE[order_by.lstrip("-")]
-    order = [column.desc() if descending else column.asc(), Run.id]
-    if order_by.lstrip("-").startswith("metrics."):
-        order.insert(0, column.is_(None))  # runs without the metric last, on both databases
-    total = session.scalar(select(func.count()).select_from(Run).join(Job, Job.run_id == Run.id).where(*conditions))
+    descending = order_by.lstrip("-") != order_by
+    name = order_by.lstrip("-")
+    column = ORDERABLE[name]
+    # ties go by id in the sort's direction, so an (x, id) index serves the whole order
+    order = [column.desc(), Run.id.desc()] if descending else [column.asc(), Run.id.asc()]
+    counted = select(func.count()).select_from(Run).join(Job, Job.run_id == Run.id)
+    total = session.scalar(counted.where(*conditions))
     # a listing shows summaries: the JSON columns (spec, metrics, placement, error map) stay unread
-    summary_only = defer(Run.spec), defer(Run.metrics), defer(Run.placement), defer(Run.error_map)
-    rows = session.execute(query.options(*summary_only).order_by(*order).limit(limit).offset(offset)).all()
-    return rows, total
+    query = query.options(defer(Run.spec), defer(Run.metrics), defer(Run.placement), defer(Run.error_map))
+    if not name.startswith("metrics."):
+        return session.execute(query.order_by(*order).limit(limit).offset(offset)).all(), total
+    # Runs without the metric come last on both databases. Two queries instead of one
+    # "ORDER BY x IS NULL, x": that expression has no index, so every matching run would be
+    # sorted for each page; this way the first page reads the index in order.
+    measured = session.execute(query.where(column.is_not(None)).order_by(*order).limit(limit).offset(offset)).all()
+    if len(measured) == limit:
+        return measured, total
+    if measured or offset == 0:
+        skip = 0
+    else:  # the page starts past the measured runs
+        skip = offset - session.scalar(counted.where(*conditions, column.is_not(None)))
+    unmeasured = session.execute(query.where(column.is_(None)).order_by(order[1])
+                                 .limit(limit - len(measured)).offset(max(skip, 0))).all()
+    return measured + unmeasured, total
 
 
 def get_run(session: Session, *, run_id: int) -> tuple[Run, Job, str]:

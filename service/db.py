@@ -51,5 +51,15 @@ class Database:
         with self.sessions() as session, session.begin():
             yield session
 
+    def refresh_statistics(self) -> None:
+        """SQLite: a sampled ANALYZE (``analysis_limit``: milliseconds, not a full scan).
+        Without statistics the planner may drive a metric-ordered listing from the jobs
+        table and sort every match. PostgreSQL: autovacuum's job, nothing to do here."""
+        if is_postgres(self.engine):
+            return
+        with self.engine.begin() as conn:
+            conn.exec_driver_sql("PRAGMA analysis_limit=1000")
+            conn.exec_driver_sql("ANALYZE")
+
     def dispose(self) -> None:
         self.engine.dispose()

@@ -79,7 +79,10 @@ class Run(Base):
     job: Mapped[Job] = relationship(back_populates="run", uselist=False)
     __table_args__ = (
         CheckConstraint("channels >= 1", name="ck_runs_channels"),
-        Index("ix_runs_map_rmse", "map_id", "rmse"),
+        # listings ordered by a metric walk these in order (the id breaks ties), so a first
+        # page reads 50 index entries, not every matching run
+        Index("ix_runs_map_rmse", "map_id", "rmse", "id"),
+        Index("ix_runs_rmse", "rmse", "id"),
         Index("ix_runs_experiment", "experiment_id"),
         Index("ix_runs_leaderboard", "map_id", "propagation", "channels", "method", "rmse"),
     )
@@ -115,6 +118,7 @@ class Job(Base):
         ),
         Index("ix_jobs_claim", "state", "priority", "id"),
         Index("ix_jobs_lease", "state", "lease_expires_at"),
+        Index("ix_jobs_run_state", "run_id", "state"),  # covers the state filter of run listings
     )
 
 

@@ -28,6 +28,9 @@ class Settings(BaseSettings):
     max_body_bytes: int = 10 * 1024 * 1024
     max_artifact_bytes: int = 1024 * 1024 * 1024
     expiry_check_seconds: float = 2.0
+    # SQLite keeps no planner statistics by itself (PostgreSQL's autovacuum does): the
+    # service refreshes them at start and this often, so listings keep their index plans
+    statistics_refresh_seconds: float = Field(600.0, gt=0)
 
     def token_hashes(self) -> dict[str, frozenset[str]]:
         """Tokens are kept only as SHA-256 digests once read."""

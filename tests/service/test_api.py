@@ -201,6 +201,38 @@ def test_run_filters_ordering_and_leaderboard(client):
     assert client.get("/api/v1/runs?order_by=metrics.bogus", headers=SUBMIT).status_code == 422
 
 
+def test_metric_ordering_pages_through_runs_without_the_metric_last(client):
+    exp = submit(client, {"spec": SMOKE, "sweep": {"seed": list(range(7))}}).json()
+    rmses = [0.3, 0.1, 0.2, 0.1, 0.25]  # a tie, broken by id
+    done = {}
+    for rmse in rmses:
+        job = claim(client).json()
+        done[job["run_id"]] = rmse
+        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=WORKER,
+                    json={"worker_id": "w1", "result": {"metrics": {"rmse": rmse}}})
+    pending = sorted(r["id"] for r in exp["runs"] if r["id"] not in done)
+    assert len(pending) == 2
+
+    def paged(order_by, limit):
+        ids, offset = [], 0
+        while offset is not None:
+            page = client.get(f"/api/v1/runs?experiment_id={exp['id']}&order_by={order_by}&limit={limit}"
+                              f"&offset={offset}", headers=SUBMIT).json()
+            assert page["total"] == 7
+            ids += [r["id"] for r in page["items"]]
+            offset = page["next_offset"]
+        return ids
+
+    ascending = sorted(done, key=lambda i: (done[i], i)) + pending
+    descending = sorted(done, key=lambda i: (-done[i], -i)) + pending[::-1]
+    for limit in (1, 2, 3, 5, 50):
+        assert paged("metrics.rmse", limit) == ascending, limit
+        assert paged("-metrics.rmse", limit) == descending, limit
+    # a page that starts past every measured run
+    tail = client.get(f"/api/v1/runs?experiment_id={exp['id']}&order_by=metrics.rmse&offset=6", headers=SUBMIT).json()
+    assert [r["id"] for r in tail["items"]] == pending[1:]
+
+
 def test_capabilities_route_cuda_jobs(client):
     submit(client, {"spec": {**SMOKE, "training": {"device": "cuda"}}})
     assert claim(client, caps=[]).status_code == 204

@@ -1,0 +1,81 @@
+"""Run listings ordered by a metric read an index in order instead of sorting every match:
+the query plans, on both databases, over a few thousand runs."""
+
+import random
+from datetime import UTC, datetime
+
+import pytest
+from sqlalchemy import event, insert
+
+from service import crud
+from service.db import Database
+from service.migrate import upgrade
+from service.models import Experiment, Job, Run
+
+RUNS = 3000
+
+
+@pytest.fixture
+def populated(database_url):
+    upgrade(database_url)
+    db = Database(database_url)
+    rng, now = random.Random(0), datetime.now(UTC)
+    with db.session() as s:
+        s.execute(insert(Experiment), [{"id": 1, "name": "bulk", "submitted": {}, "spec": {}, "priority": 0,
+                                        "body_sha256": "0", "created_at": now}])
+        runs, jobs = [], []
+        for i in range(1, RUNS + 1):
+            state = rng.choice(["succeeded"] * 7 + ["failed", "queued", "cancelled"])
+            rmse = rng.uniform(0.03, 0.3) if state == "succeeded" else None
+            runs.append({"id": i, "experiment_id": 1, "map_id": rng.choice([1, 2, 3]), "sweep_point": {}, "spec": {},
+                         "kind": "localization", "method": "learned/learned", "propagation": "standard",
+                         "channels": 8, "rmse": rmse, "created_at": now})
+            jobs.append({"id": i, "run_id": i, "state": state, "priority": 0, "attempts": 1, "max_attempts": 3,
+                         "cancel_requested": False, "progress": 1.0, "created_at": now})
+        s.execute(insert(Run), runs)
+        s.execute(insert(Job), jobs)
+    if db.engine.dialect.name == "postgresql":
+        with db.engine.begin() as conn:
+            conn.exec_driver_sql("ANALYZE")  # autovacuum's part
+    db.refresh_statistics()  # the service's part on SQLite
+    yield db
+    db.dispose()
+
+
+def listing_plans(db: Database, **filters) -> tuple[list, list[str]]:
+    statements = []
+
+    @event.listens_for(db.engine, "before_cursor_execute")
+    def keep(conn, cursor, statement, parameters, context, executemany):
+        if statement.lstrip().startswith("SELECT runs.id"):
+            statements.append((statement, parameters))
+
+    with db.session() as s:
+        rows, _ = crud.list_runs(s, filters=filters, order_by="metrics.rmse", limit=50, offset=0)
+    event.remove(db.engine, "before_cursor_execute", keep)
+    plans = []
+    postgres = db.engine.dialect.name == "postgresql"
+    with db.engine.connect() as conn:
+        for statement, parameters in statements:
+            explain = ("EXPLAIN " if postgres else "EXPLAIN QUERY PLAN ") + statement
+            plans.append("\n".join(str(r[-1]) for r in conn.exec_driver_sql(explain, parameters)))
+    return rows, plans
+
+
+def test_a_first_page_by_rmse_walks_the_index(populated):
+    for filters in ({"map": "map1", "state": "succeeded"}, {}):
+        rows, plans = listing_plans(populated, **filters)
+        rmses = [run.rmse for run, _job, _map in rows]
+        assert len(rows) == 50 and rmses == sorted(rmses) and None not in rmses
+        assert len(plans) == 1, plans  # a full page of measured runs: one query
+        # SQLite: no temporary sort; PostgreSQL: no full Sort node above the scan
+        assert "TEMP B-TREE" not in plans[0] and "\nSort" not in "\n" + plans[0].replace(" ", ""), plans[0]
+        assert "ix_runs_map_rmse" in plans[0] or "ix_runs_rmse" in plans[0], plans[0]
+
+
+def test_sqlite_statistics_are_refreshed(database_url, populated):
+    if not database_url.startswith("sqlite"):
+        pytest.skip("PostgreSQL's statistics are autovacuum's")
+    with populated.engine.connect() as conn:
+        tables = {r[0] for r in conn.exec_driver_sql("SELECT tbl FROM sqlite_stat1")}
+    assert {"runs", "jobs"} <= tables
