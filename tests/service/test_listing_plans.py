@@ -15,8 +15,7 @@ from service.models import Experiment, Job, Run
 RUNS = 3000
 
 
-@pytest.fixture
-def populated(database_url):
+def populate(database_url: str) -> Database:
     upgrade(database_url)
     db = Database(database_url)
     rng, now = random.Random(0), datetime.now(UTC)
@@ -38,6 +37,12 @@ def populated(database_url):
         with db.engine.begin() as conn:
             conn.exec_driver_sql("ANALYZE")  # autovacuum's part
     db.refresh_statistics()  # the service's part on SQLite
+    return db
+
+
+@pytest.fixture
+def populated(database_url):
+    db = populate(database_url)
     yield db
     db.dispose()
 
@@ -73,9 +78,16 @@ def test_a_first_page_by_rmse_walks_the_index(populated):
         assert "ix_runs_map_rmse" in plans[0] or "ix_runs_rmse" in plans[0], plans[0]
 
 
-def test_sqlite_statistics_are_refreshed(database_url, populated):
-    if not database_url.startswith("sqlite"):
-        pytest.skip("PostgreSQL's statistics are autovacuum's")
-    with populated.engine.connect() as conn:
+def test_the_service_refreshes_sqlite_statistics_at_start(tmp_path):
+    from tests.service.conftest import make_client
+
+    url = f"sqlite:///{tmp_path / 'stats.db'}"  # PostgreSQL's are autovacuum's
+    db = populate(url)
+    with db.engine.begin() as conn:
+        conn.exec_driver_sql("DELETE FROM sqlite_stat1")
+    with make_client(url, tmp_path) as client:
+        assert client.get("/healthz").status_code == 200
+    with db.engine.connect() as conn:
         tables = {r[0] for r in conn.exec_driver_sql("SELECT tbl FROM sqlite_stat1")}
+    db.dispose()
     assert {"runs", "jobs"} <= tables
