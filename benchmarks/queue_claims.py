@@ -3,12 +3,13 @@ SQLite and PostgreSQL; double claims are counted (must be zero). Beside each fig
 same clients' rate against ``GET /healthz`` (HTTP, auth-free routing, a session and one
 ``SELECT 1``): the ceiling of any endpoint that touches the database on this machine.
 
-Usage: python benchmarks/queue_claims.py [--jobs 2000] [--postgres URL]"""
+Usage: python benchmarks/queue_claims.py [--jobs 2000] [--postgres URL] [--workers 1,2]"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -100,17 +101,19 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--jobs", type=int, default=2000)
     parser.add_argument("--postgres", default="postgresql+psycopg://postgres@127.0.0.1:5432/test")
-    parser.add_argument("--workers", type=int, default=1, help="service processes (BEACON_WORKERS)")
+    parser.add_argument("--workers", default=f"1,{os.cpu_count() or 1}",
+                        help="service process counts to measure (BEACON_WORKERS), comma-separated")
     args = parser.parse_args()
-    for claimers in (4, 16):
-        with tempfile.TemporaryDirectory() as tmp:
-            bench(f"sqlite:///{tmp}/q.db", "sqlite", args.jobs, claimers, args.workers)
-    if postgres_available():
+    for workers in sorted({int(w) for w in args.workers.split(",")}):
         for claimers in (4, 16):
-            reset_postgres(args.postgres)
-            bench(args.postgres, "postgres", args.jobs, claimers, args.workers)
-    else:
-        print("[queue_claims_postgres] skipped: PostgreSQL unreachable")
+            with tempfile.TemporaryDirectory() as tmp:
+                bench(f"sqlite:///{tmp}/q.db", "sqlite", args.jobs, claimers, workers)
+        if postgres_available():
+            for claimers in (4, 16):
+                reset_postgres(args.postgres)
+                bench(args.postgres, "postgres", args.jobs, claimers, workers)
+        else:
+            print("[queue_claims_postgres] skipped: PostgreSQL unreachable")
 
 
 if __name__ == "__main__":

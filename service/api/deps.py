@@ -3,7 +3,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Path, Request
+from fastapi import Depends, Path, Query, Request
 from sqlalchemy.orm import Session
 
 from service.artifacts import ArtifactStore
@@ -30,3 +30,5 @@ StoreDep = Annotated[ArtifactStore, Depends(get_store)]
 
 # ids fit a 32-bit signed integer on every database
 DbId = Annotated[int, Path(ge=1, le=2**31 - 1)]
+# a page offset the databases can bind (SQLite integers are 64-bit; nobody pages that far)
+Offset = Annotated[int, Query(ge=0, le=10_000_000)]

@@ -7,7 +7,7 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 
 from service import crud, queue
-from service.api.deps import DbId, SessionDep, SettingsDep
+from service.api.deps import DbId, Offset, SessionDep, SettingsDep
 from service.api.views import run_summary
 from service.auth import ReadAccess, SubmitAccess
 from service.clock import aware
@@ -49,7 +49,7 @@ def submit(body: ExperimentIn, session: SessionDep, settings: SettingsDep, respo
 
 @router.get("", response_model=Page)
 def list_experiments(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 50,
-                     offset: Annotated[int, Query(ge=0)] = 0):
+                     offset: Offset = 0):
     total = session.scalar(select(func.count()).select_from(Experiment))
     rows = session.scalars(select(Experiment).order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()
     items = [{"id": e.id, "name": e.name, "priority": e.priority, "created_at": aware(e.created_at),

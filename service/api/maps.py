@@ -7,7 +7,7 @@ from fastapi import APIRouter, File, HTTPException, Query, Response, UploadFile
 from beaconlib.errors import BeaconLabError
 from beaconlib.maps import from_dict, parse_nbp
 from service import crud
-from service.api.deps import SessionDep
+from service.api.deps import Offset, SessionDep
 from service.api.views import map_out, map_summary
 from service.auth import ReadAccess, SubmitAccess
 from service.models import MapRecord
@@ -52,7 +52,7 @@ def _create(session, plan) -> MapRecord:
 
 @router.get("", response_model=Page)
 def list_maps(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 100,
-              offset: Annotated[int, Query(ge=0)] = 0):
+              offset: Offset = 0):
     from sqlalchemy import func, select
 
     total = session.scalar(select(func.count()).select_from(MapRecord))

@@ -7,7 +7,7 @@ from fastapi.responses import FileResponse
 from sqlalchemy import select
 
 from service import crud, queue
-from service.api.deps import DbId, SessionDep, StoreDep
+from service.api.deps import DbId, Offset, SessionDep, StoreDep
 from service.api.views import run_out, run_summary
 from service.artifacts import ArtifactError, validate_name
 from service.auth import ReadAccess, SubmitAccess
@@ -35,7 +35,7 @@ def list_runs(
     method: str | None = None, state: Literal[JOB_STATES] | None = None,  # type: ignore[valid-type]
     channels: Annotated[int | None, Query(ge=1, le=64)] = None, propagation: str | None = None,
     order_by: OrderBy = "id", limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+    offset: Offset = 0,
 ):
     filters = {"experiment_id": experiment_id, "map": map, "kind": kind, "method": method, "state": state,
                "channels": channels, "propagation": propagation}

@@ -1,5 +1,7 @@
 import hashlib
 
+import pytest
+
 from tests.service.helpers import ADMIN, SUBMIT, WORKER
 
 SMOKE = {"preset": "smoke", "name": "t"}
@@ -252,3 +254,9 @@ def test_service_refuses_local_file_paths_in_specs(client):
     assert res.status_code == 422 and res.json()["detail"][0]["loc"][-1] == "signal_csv"
     by_path = submit(client, {"spec": {**SMOKE, "map": "/etc/hosts"}})
     assert by_path.status_code == 422 and by_path.json()["detail"][0]["loc"] == ["body", "spec", "map"]
+
+
+@pytest.mark.parametrize("path", ["/api/v1/maps", "/api/v1/experiments", "/api/v1/runs"])
+def test_an_offset_past_any_database_integer_is_a_422(client, path):
+    res = client.get(f"{path}?offset={2**63}", headers=SUBMIT)  # found by schemathesis: was a 500
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["query", "offset"]

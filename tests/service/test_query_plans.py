@@ -1,13 +1,14 @@
-"""Run listings ordered by a metric read an index in order instead of sorting every match:
-the query plans, on both databases, over a few thousand runs."""
+"""The hot queries read an index in order instead of sorting every match: run listings
+ordered by a metric and the queue's claim. Query plans on both databases, over a few
+thousand runs."""
 
 import random
 from datetime import UTC, datetime
 
 import pytest
-from sqlalchemy import event, insert
+from sqlalchemy import event, insert, update
 
-from service import crud
+from service import crud, queue
 from service.db import Database
 from service.migrate import upgrade
 from service.models import Experiment, Job, Run
@@ -47,24 +48,41 @@ def populated(database_url):
     db.dispose()
 
 
-def listing_plans(db: Database, **filters) -> tuple[list, list[str]]:
+def plans_of(db: Database, work, prefix: str) -> list[str]:
+    """The plans of the statements starting with ``prefix`` that ``work(session)`` runs."""
     statements = []
 
     @event.listens_for(db.engine, "before_cursor_execute")
     def keep(conn, cursor, statement, parameters, context, executemany):
-        if statement.lstrip().startswith("SELECT runs.id"):
+        if statement.lstrip().startswith(prefix):
             statements.append((statement, parameters))
 
     with db.session() as s:
-        rows, _ = crud.list_runs(s, filters=filters, order_by="metrics.rmse", limit=50, offset=0)
+        work(s)
     event.remove(db.engine, "before_cursor_execute", keep)
-    plans = []
     postgres = db.engine.dialect.name == "postgresql"
+    plans = []
     with db.engine.connect() as conn:
         for statement, parameters in statements:
             explain = ("EXPLAIN " if postgres else "EXPLAIN QUERY PLAN ") + statement
             plans.append("\n".join(str(r[-1]) for r in conn.exec_driver_sql(explain, parameters)))
-    return rows, plans
+    return plans
+
+
+def sorts(plan: str) -> bool:
+    """SQLite: a temporary B-tree for ORDER BY; PostgreSQL: a Sort node."""
+    return "TEMP B-TREE" in plan or any(line.strip().lstrip("->").strip().startswith("Sort")
+                                        for line in plan.splitlines())
+
+
+def listing_plans(db: Database, **filters) -> tuple[list, list[str]]:
+    found = {}
+
+    def listing(s):
+        found["rows"] = crud.list_runs(s, filters=filters, order_by="metrics.rmse", limit=50, offset=0)[0]
+
+    plans = plans_of(db, listing, "SELECT runs.id")
+    return found["rows"], plans
 
 
 def test_a_first_page_by_rmse_walks_the_index(populated):
@@ -73,9 +91,18 @@ def test_a_first_page_by_rmse_walks_the_index(populated):
         rmses = [run.rmse for run, _job, _map in rows]
         assert len(rows) == 50 and rmses == sorted(rmses) and None not in rmses
         assert len(plans) == 1, plans  # a full page of measured runs: one query
-        # SQLite: no temporary sort; PostgreSQL: no full Sort node above the scan
-        assert "TEMP B-TREE" not in plans[0] and "\nSort" not in "\n" + plans[0].replace(" ", ""), plans[0]
+        assert not sorts(plans[0]), plans[0]
         assert "ix_runs_map_rmse" in plans[0] or "ix_runs_rmse" in plans[0], plans[0]
+
+
+def test_a_claim_reads_the_first_queued_job_off_the_index(populated):
+    with populated.session() as s:  # a queue of a thousand, two priorities
+        s.execute(update(Job).where(Job.id <= 1000).values(state="queued", priority=Job.id % 2))
+    claimed = []
+    plans = plans_of(populated, lambda s: claimed.append(
+        queue.claim(s, worker_id="w", capabilities=[], lease_seconds=60, check_expired=False)), "UPDATE jobs")
+    assert claimed[0].job_id == 1  # the lowest id of the higher priority
+    assert len(plans) == 1 and "ix_jobs_claim" in plans[0] and not sorts(plans[0]), plans
 
 
 def test_the_service_refreshes_sqlite_statistics_at_start(tmp_path):
