@@ -57,7 +57,8 @@ def create_map(session: Session, *, plan: FloorPlan) -> MapRecord:
 
 def resolve_map(session: Session, *, ref: str) -> MapRecord:
     query = select(MapRecord).where(MapRecord.name == ref)
-    if ref.isdigit():
+    # an id is ASCII digits within a 32-bit key ("²".isdigit() is True; int() refuses it)
+    if ref.isascii() and ref.isdigit() and int(ref) <= 2**31 - 1:
         query = select(MapRecord).where((MapRecord.id == int(ref)) | (MapRecord.name == ref))
     record = session.scalars(query).first()
     if record is None:

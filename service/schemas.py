@@ -114,7 +114,7 @@ class WorkerMapOut(BaseModel):
 
 class MetricIn(_Body):
     name: Annotated[str, Field(min_length=1, max_length=100)]
-    iteration: Annotated[int, Field(ge=0)]
+    iteration: Annotated[int, Field(ge=0, le=2**63 - 1)]  # a BIGINT on both databases
     value: float
 
 

@@ -260,3 +260,9 @@ def test_service_refuses_local_file_paths_in_specs(client):
 def test_an_offset_past_any_database_integer_is_a_422(client, path):
     res = client.get(f"{path}?offset={2**63}", headers=SUBMIT)  # found by schemathesis: was a 500
     assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["query", "offset"]
+
+
+@pytest.mark.parametrize("ref", ["%C2%B2", str(2**70)])
+def test_a_map_reference_that_is_no_id_is_a_404(client, ref):
+    res = client.get(f"/api/v1/maps/{ref}", headers=SUBMIT)  # found by schemathesis: "²" was a 500
+    assert res.status_code == 404

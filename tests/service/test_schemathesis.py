@@ -1,5 +1,7 @@
 """Property-based fuzzing of the whole OpenAPI surface: no input yields a 5xx."""
 
+import os
+
 import schemathesis
 from hypothesis import HealthCheck, settings
 
@@ -21,7 +23,10 @@ schema = schemathesis.openapi.from_asgi("/openapi.json", app)
 
 
 @schema.parametrize()
-@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck))
+# Random inputs locally (each run explores new ones); in CI the same inputs every run, so a
+# red CI always means a change broke something, not that the fuzzer got lucky
+@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck),
+          derandomize=os.environ.get("CI") == "true")
 def test_no_server_errors(case):
     from service.migrate import upgrade
 
