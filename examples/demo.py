@@ -103,6 +103,11 @@ def main() -> int:
                           f"{dest.with_suffix('.png').relative_to(ROOT)})")
         console.print(f"\nleaderboard: {url}/api/v1/leaderboard (while running); demo wall time "
                       f"{time.time() - started:.0f} s")
+        if ITERATIONS < 40_000:
+            # say so, or a first-time user reads the short run as the method's result
+            console.print(f"[dim]{ITERATIONS} iterations is a shortened run: the learned placement is still "
+                          "selecting (hundreds of beacons); at the quick preset's 40,000 it keeps ~50 and "
+                          "beats nbp:beacon9 (make reproduce; README, 'Measured so far').[/]")
         return 0 if all(r["state"] == "succeeded" for r in runs) else 1
     finally:
         for proc in (worker, service):
