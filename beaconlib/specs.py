@@ -81,8 +81,11 @@ class PlacementSpec(_Strict):
 
 class KnnSpec(_Strict):
     ks: Annotated[list[Annotated[int, Field(ge=1, le=1000)]], Field(min_length=1)] = [1, 5, 10, 20]
-    fingerprint_step: Annotated[float, Field(gt=0.0005, le=0.5)] = 0.01
-    fingerprint_draws: Annotated[int, Field(ge=1, le=100)] = 1
+    # the paper's "dense grid": ~110k points x 8 noisy draws. kNN error falls with the
+    # database size (map2, nbp:beacon14: 10k fingerprints 0.111, 160k 0.087, 890k 0.080;
+    # the paper 0.078); a k-d tree searches it in seconds (README, "The kNN baseline")
+    fingerprint_step: Annotated[float, Field(gt=0.0005, le=0.5)] = 0.003
+    fingerprint_draws: Annotated[int, Field(ge=1, le=100)] = 8
     validation_draws: Annotated[int, Field(ge=1, le=100)] = 2
 
 

@@ -16,11 +16,14 @@ def grid_fingerprints(
     generator: torch.Generator,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Powers on a dense grid (cell centres ``step`` apart), ``draws`` noisy draws each:
-    returns features (P * draws, C) and positions (P * draws, 2)."""
+    returns features (P * draws, C) and positions (P * draws, 2). The (P, beacons)
+    amplitudes are computed once and each draw is simulated from them in turn, so memory
+    does not grow with ``draws`` (the default database is 8 draws of ~110k points)."""
     lattice = crossing_lattice(plan, step, sites=placement.positions)
     sites = torch.as_tensor(placement.positions, dtype=torch.float32)
-    amps = rf.amplitudes_from(lattice.points, sites, lattice.counts).repeat(draws, 1)
-    powers = rf.powers(amps, placement.assignment(), generator)
+    amps = rf.amplitudes_from(lattice.points, sites, lattice.counts)
+    assignment = placement.assignment()
+    powers = torch.cat([rf.powers(amps, assignment, generator) for _ in range(draws)])
     return powers.numpy(), lattice.points.repeat(draws, 1).numpy()
 
 

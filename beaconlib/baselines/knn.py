@@ -9,18 +9,25 @@ from sklearn.neighbors import KNeighborsRegressor
 # scikit-learn's brute-force search works through the query x database distance matrix in
 # blocks of this many MiB (its default is 1 GiB, which dominated a quick run's memory)
 WORKING_MEMORY_MB = 128
+# brute force beats a k-d tree on a few thousand fingerprints; the default database (160k
+# fingerprints in 8 dimensions) is searched faster by the tree. Both are exact.
+TREE_ABOVE = 20_000
+
+
+def search_algorithm(database_size: int) -> str:
+    return "kd_tree" if database_size > TREE_ABOVE else "brute"
 
 
 class KnnLocalizer:
     """Position = mean position of the k nearest fingerprints in power space."""
 
-    # brute force beats the trees on these few-dimensional, few-thousand-entry databases
-    def __init__(self, k: int = 5, algorithm: str = "brute"):
+    def __init__(self, k: int = 5, algorithm: str | None = None):
         self.k = k
         self.algorithm = algorithm
 
     def fit(self, features: np.ndarray, positions: np.ndarray) -> KnnLocalizer:
-        self.model_ = KNeighborsRegressor(n_neighbors=min(self.k, len(features)), algorithm=self.algorithm)
+        algorithm = self.algorithm or search_algorithm(len(features))
+        self.model_ = KNeighborsRegressor(n_neighbors=min(self.k, len(features)), algorithm=algorithm)
         self.model_.fit(features, positions)
         return self
 
@@ -36,7 +43,7 @@ def select_k(
     returns the best k and the table."""
     features, positions = train
     kmax = min(max(ks), len(features))
-    search = KNeighborsRegressor(n_neighbors=kmax, algorithm="brute").fit(features, positions)
+    search = KNeighborsRegressor(n_neighbors=kmax, algorithm=search_algorithm(len(features))).fit(features, positions)
     with config_context(working_memory=WORKING_MEMORY_MB):
         _, idx = search.kneighbors(validation[0], n_neighbors=kmax)
     neighbour_pos = positions[idx]  # (V, kmax, 2)
