@@ -29,6 +29,31 @@ def test_select_k_picks_the_lowest_validation_rmse():
     assert best == min(table, key=table.get) and table[1] > table[best]
 
 
+def test_large_databases_use_a_tree_with_the_same_answers():
+    rng = np.random.default_rng(0)
+    features, positions = rng.random((30_000, 8)) ** 3, rng.random((30_000, 2))
+    queries = rng.random((500, 8)) ** 3
+    tree = KnnLocalizer(k=10).fit(features, positions)
+    assert tree.model_._fit_method == "kd_tree"  # above 20k fingerprints
+    brute = KnnLocalizer(k=10, algorithm="brute").fit(features, positions)
+    np.testing.assert_allclose(tree.predict(queries), brute.predict(queries), atol=1e-12)
+
+
+def test_grid_fingerprints_draw_each_point_independently():
+    import torch
+
+    from beaconlib.baselines.fingerprints import grid_fingerprints
+    from beaconlib.propagation import RFModel
+
+    plan = load_map("map1")
+    placement = make_placement(plan, layout="nbp:beacon6", channels=8)
+    features, positions = grid_fingerprints(plan, RFModel(), placement, 0.05, 3, torch.Generator().manual_seed(0))
+    points = len(positions) // 3
+    assert features.shape == (3 * points, 8) and len(positions) == 3 * points
+    np.testing.assert_array_equal(positions[:points], positions[2 * points:])  # the same grid, three draws
+    assert not np.allclose(features[:points], features[points:2 * points])  # fresh phases and noise
+
+
 def test_multilateration_recovers_a_position_from_exact_distances():
     beacons = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.7], [1.0, 0.7]])
     truth = np.array([[0.3, 0.2], [0.8, 0.6], [0.5, 0.35]])
