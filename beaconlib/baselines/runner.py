@@ -11,6 +11,7 @@ from beaconlib.baselines.discs import DiscLocalizer
 from beaconlib.baselines.fingerprints import grid_fingerprints, random_fingerprints
 from beaconlib.baselines.knn import KnnLocalizer, select_k
 from beaconlib.baselines.ranging import RangingLocalizer, check_one_beacon_per_channel
+from beaconlib.errors import BeaconLabError
 from beaconlib.evaluation import EvalConfig, eval_generator, evaluate
 from beaconlib.layouts import Placement
 from beaconlib.maps import FloorPlan
@@ -31,6 +32,17 @@ def log_powers(x: np.ndarray) -> np.ndarray:
     return np.log(x + 1e-6)
 
 
+# ~25M fingerprints x 8 channels is ~1 GB of features, before the search tree
+MAX_FINGERPRINTS = 25_000_000
+
+
+def _check_database_size(plan: FloorPlan, step: float, draws: int) -> None:
+    count = plan.width * plan.height / step**2 * draws
+    if count > MAX_FINGERPRINTS:
+        raise BeaconLabError("inference.knn", f"fingerprint_step {step} x fingerprint_draws {draws} gives "
+                             f"~{count:,.0f} fingerprints on this map; at most {MAX_FINGERPRINTS:,}")
+
+
 def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, callback=None) -> dict:
     inf = spec.inference
     gen = torch.Generator().manual_seed(spec.seed)
@@ -38,6 +50,7 @@ def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, ca
     extras: dict[str, float] = {}
     started = time.perf_counter()
     if inf.kind == "knn":
+        _check_database_size(plan, inf.knn.fingerprint_step, inf.knn.fingerprint_draws)
         train = grid_fingerprints(plan, rf, placement, inf.knn.fingerprint_step, inf.knn.fingerprint_draws, gen)
         validation = grid_fingerprints(plan, rf, placement, inf.knn.fingerprint_step * 1.37, inf.knn.validation_draws, gen)
         best_k, table = select_k(inf.knn.ks, train, validation)

@@ -111,3 +111,11 @@ def test_every_baseline_runs_from_a_spec(inference):
     assert {"mean_error", "median_error", "p75_error", "p90_error", "max_error"} <= set(m)
     if inference["kind"] == "knn":
         assert m["best_k"] in (1, 5, 10, 20) and result["history"]["k"] == [1, 5, 10, 20]
+
+
+def test_a_fingerprint_database_too_large_is_refused_by_name():
+    spec = parse_spec({"preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon6"},
+                       "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.0006, "fingerprint_draws": 100}}})
+    with pytest.raises(BeaconLabError, match="inference.knn") as info:
+        run_experiment(spec)
+    assert "fingerprints" in str(info.value)
