@@ -15,7 +15,7 @@ from beaconlib.maps import BUILTIN_MAPS, FloorPlan
 from beaconlib.specs import ExperimentSpec, parse_spec
 from service import sweeps
 from service.clock import now
-from service.models import Artifact, Experiment, Job, MapRecord, MetricPoint, Run
+from service.models import MAX_ID, Artifact, Experiment, Job, MapRecord, MetricPoint, Run
 
 
 class NotFound(LookupError):
@@ -57,8 +57,8 @@ def create_map(session: Session, *, plan: FloorPlan) -> MapRecord:
 
 def resolve_map(session: Session, *, ref: str) -> MapRecord:
     query = select(MapRecord).where(MapRecord.name == ref)
-    # an id is ASCII digits within a 32-bit key ("²".isdigit() is True; int() refuses it)
-    if ref.isascii() and ref.isdigit() and int(ref) <= 2**31 - 1:
+    # an id is ASCII digits within the key range ("²".isdigit() is True; int() refuses it)
+    if ref.isascii() and ref.isdigit() and int(ref) <= MAX_ID:
         query = select(MapRecord).where((MapRecord.id == int(ref)) | (MapRecord.name == ref))
     record = session.scalars(query).first()
     if record is None:
@@ -174,8 +174,8 @@ def list_runs(session: Session, *, filters: dict[str, Any], order_by: str, limit
         if filters.get(key) is not None:
             conditions.append(column == filters[key])
     query = query.where(*conditions)
-    descending = order_by.lstrip("-") != order_by
     name = order_by.lstrip("-")
+    descending = order_by.startswith("-")
     column = ORDERABLE[name]
     # ties go by id in the sort's direction, so an (x, id) index serves the whole order
     order = [column.desc(), Run.id.desc()] if descending else [column.asc(), Run.id.asc()]

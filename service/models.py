@@ -25,6 +25,10 @@ JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 FINAL_STATES = ("succeeded", "failed", "cancelled")
 
 
+# ids are INTEGER keys: they fit a 32-bit signed integer on every database
+MAX_ID = 2**31 - 1
+
+
 class Base(DeclarativeBase):
     pass
 

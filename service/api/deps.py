@@ -7,6 +7,7 @@ from fastapi import Depends, Path, Query, Request
 from sqlalchemy.orm import Session
 
 from service.artifacts import ArtifactStore
+from service.models import MAX_ID
 from service.settings import Settings
 
 
@@ -28,7 +29,6 @@ SessionDep = Annotated[Session, Depends(get_session)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[ArtifactStore, Depends(get_store)]
 
-# ids fit a 32-bit signed integer on every database
-DbId = Annotated[int, Path(ge=1, le=2**31 - 1)]
+DbId = Annotated[int, Path(ge=1, le=MAX_ID)]
 # a page offset the databases can bind (SQLite integers are 64-bit; nobody pages that far)
 Offset = Annotated[int, Query(ge=0, le=10_000_000)]

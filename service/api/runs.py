@@ -12,7 +12,7 @@ from service.api.views import run_out, run_summary
 from service.artifacts import ArtifactError, validate_name
 from service.auth import ReadAccess, SubmitAccess
 from service.clock import aware
-from service.models import JOB_STATES, Artifact, Job, MapRecord
+from service.models import JOB_STATES, MAX_ID, Artifact, Job, MapRecord
 from service.render import error_map_png
 from service.schemas import ArtifactOut, Page, RunOut
 
@@ -31,7 +31,7 @@ def _run(session, run_id: int):
 @router.get("", response_model=Page)
 def list_runs(
     session: SessionDep, _: ReadAccess,
-    experiment_id: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None, map: str | None = None, kind: str | None = None,
+    experiment_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None, map: str | None = None, kind: str | None = None,
     method: str | None = None, state: Literal[JOB_STATES] | None = None,  # type: ignore[valid-type]
     channels: Annotated[int | None, Query(ge=1, le=64)] = None, propagation: str | None = None,
     order_by: OrderBy = "id", limit: Annotated[int, Query(ge=1, le=500)] = 50,
