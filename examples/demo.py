@@ -21,6 +21,8 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
+from beaconlib.specs import TRAINING_PRESETS
+
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "demo-out"
 ITERATIONS = int(os.environ.get("DEMO_ITERATIONS", "6000"))
@@ -103,10 +105,11 @@ def main() -> int:
                           f"{dest.with_suffix('.png').relative_to(ROOT)})")
         console.print(f"\nleaderboard: {url}/api/v1/leaderboard (while running); demo wall time "
                       f"{time.time() - started:.0f} s")
-        if ITERATIONS < 40_000:
+        full = TRAINING_PRESETS["quick"]["iterations"]
+        if ITERATIONS < full:
             # say so, or a first-time user reads the short run as the method's result
             console.print(f"[dim]{ITERATIONS} iterations is a shortened run: the learned placement is still "
-                          "selecting (hundreds of beacons); at the quick preset's 40,000 it keeps ~50 and "
+                          f"selecting (hundreds of beacons); at the quick preset's {full:,} it keeps ~50 and "
                           "beats nbp:beacon9 (make reproduce; README, 'Measured so far').[/]")
         return 0 if all(r["state"] == "succeeded" for r in runs) else 1
     finally:
