@@ -36,11 +36,18 @@ def log_powers(x: np.ndarray) -> np.ndarray:
 MAX_FINGERPRINTS = 25_000_000
 
 
-def _check_database_size(plan: FloorPlan, step: float, draws: int) -> None:
-    count = plan.width * plan.height / step**2 * draws
-    if count > MAX_FINGERPRINTS:
-        raise BeaconLabError("inference.knn", f"fingerprint_step {step} x fingerprint_draws {draws} gives "
-                             f"~{count:,.0f} fingerprints on this map; at most {MAX_FINGERPRINTS:,}")
+# the validation grid is offset from the training grid (no validation point is a fingerprint)
+VALIDATION_STEP_FACTOR = 1.37
+
+
+def _check_database_sizes(plan: FloorPlan, knn) -> None:
+    """The training and the validation grids, before either is simulated."""
+    for step, draws, name in ((knn.fingerprint_step, knn.fingerprint_draws, "fingerprint_draws"),
+                              (knn.fingerprint_step * VALIDATION_STEP_FACTOR, knn.validation_draws, "validation_draws")):
+        count = plan.width * plan.height / step**2 * draws
+        if count > MAX_FINGERPRINTS:
+            raise BeaconLabError("inference.knn", f"fingerprint_step {knn.fingerprint_step} x {name} {draws} gives "
+                                 f"~{count:,.0f} fingerprints on this map; at most {MAX_FINGERPRINTS:,}")
 
 
 def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, callback=None) -> dict:
@@ -50,9 +57,10 @@ def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, ca
     extras: dict[str, float] = {}
     started = time.perf_counter()
     if inf.kind == "knn":
-        _check_database_size(plan, inf.knn.fingerprint_step, inf.knn.fingerprint_draws)
+        _check_database_sizes(plan, inf.knn)
         train = grid_fingerprints(plan, rf, placement, inf.knn.fingerprint_step, inf.knn.fingerprint_draws, gen)
-        validation = grid_fingerprints(plan, rf, placement, inf.knn.fingerprint_step * 1.37, inf.knn.validation_draws, gen)
+        validation = grid_fingerprints(plan, rf, placement, inf.knn.fingerprint_step * VALIDATION_STEP_FACTOR,
+                                       inf.knn.validation_draws, gen)
         best_k, table = select_k(inf.knn.ks, train, validation)
         history = {"k": list(table), "validation_rmse": list(table.values())}
         if callback:

@@ -113,9 +113,11 @@ def test_every_baseline_runs_from_a_spec(inference):
         assert m["best_k"] in (1, 5, 10, 20) and result["history"]["k"] == [1, 5, 10, 20]
 
 
-def test_a_fingerprint_database_too_large_is_refused_by_name():
+@pytest.mark.parametrize("knn,too_many", [({"fingerprint_step": 0.0006, "fingerprint_draws": 100}, "fingerprint_draws"),
+                                           ({"fingerprint_step": 0.001, "validation_draws": 100}, "validation_draws")])
+def test_a_fingerprint_database_too_large_is_refused_by_name(knn, too_many):
     spec = parse_spec({"preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon6"},
-                       "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.0006, "fingerprint_draws": 100}}})
+                       "inference": {"kind": "knn", "knn": knn}})
     with pytest.raises(BeaconLabError, match="inference.knn") as info:
         run_experiment(spec)
-    assert "fingerprints" in str(info.value)
+    assert "fingerprints" in str(info.value) and too_many in str(info.value)
