@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from beaconlib import interrupt
+
 PATH_LOSS_EXPONENT = 2.3
 SIGMA_DB = 3.92
 
@@ -76,6 +78,7 @@ def crlb_map(
     pts = np.stack([gx.ravel(), gy.ravel()], 1)
     out = np.empty(len(pts))
     for s in range(0, len(pts), chunk):
+        interrupt.check()
         diff = beacons[None] - pts[s : s + chunk, None]
         d2 = np.maximum((diff**2).sum(-1), 1e-12)
         f = a * np.einsum("nbi,nbj,nb->nij", diff, diff, 1.0 / d2**2)

@@ -8,3 +8,12 @@ class BeaconLabError(ValueError):
         self.field = field
         self.message = message
         super().__init__(f"{field}: {message}" if field else message)
+
+
+class Cancelled(Exception):
+    """A run was asked to stop (a callback or ``beaconlib.interrupt``); ``state`` is the
+    last training state to resume from, if any."""
+
+    def __init__(self, state: dict | None = None):
+        super().__init__("cancelled")
+        self.state = state

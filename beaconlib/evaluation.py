@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from beaconlib import interrupt
 from beaconlib.geometry import crossing_lattice
 from beaconlib.maps import FloorPlan
 from beaconlib.propagation import RFModel
@@ -99,6 +100,7 @@ def evaluate(
         pts = points[idx]
         amps = rf.amplitudes_from(pts, sites, lattice.counts[idx].to(device))
         for b in range(num_blocks):
+            interrupt.check()
             reps = min(block, draws - b * block)
             powers = rf.powers(amps.repeat(reps, 1), assignment, generator)
             pred = predict(powers).double()

@@ -14,18 +14,17 @@ import sklearn
 import torch
 
 import beaconlib
+from beaconlib.errors import Cancelled
+from beaconlib.localization import run_localization
 from beaconlib.maps import FloorPlan, load_map
+from beaconlib.network import run_network
+from beaconlib.runnable import check_runnable, needs_map
+from beaconlib.selection_study import run_selection
 from beaconlib.specs import ExperimentSpec
 
+__all__ = ["Callback", "Cancelled", "environment", "run_experiment"]
+
 Callback = Callable[[str, int, dict], bool | None]
-
-
-class Cancelled(Exception):
-    """A callback asked the run to stop; ``state`` is the last training state, if any."""
-
-    def __init__(self, state: dict | None = None):
-        super().__init__("cancelled")
-        self.state = state
 
 
 def environment(device: str, seed: int) -> dict:
@@ -53,19 +52,14 @@ def run_experiment(
     """Run ``spec``; ``plan`` overrides ``spec.map`` (e.g. a map fetched from the service),
     ``resume`` is a training state from a checkpoint callback."""
     started = time.perf_counter()
+    if plan is None and needs_map(spec):
+        plan = load_map(spec.map)
+    check_runnable(spec, plan)  # the service's check at submit: refused here too, before any work
     if spec.kind == "localization":
-        from beaconlib.localization import run_localization
-
-        plan = plan if plan is not None else load_map(spec.map)
         result = run_localization(spec, plan, callback=callback, resume=resume, device=device)
     elif spec.kind == "beacon-selection":
-        from beaconlib.selection_study import run_selection
-
-        plan = plan if plan is not None or spec.selection.study != "floorplan" else load_map(spec.map)
         result = run_selection(spec, plan, callback=callback)
     elif spec.kind == "network-localization":
-        from beaconlib.network import run_network
-
         result = run_network(spec, callback=callback)
     else:  # pragma: no cover - the Literal rejects this first
         raise ValueError(f"unknown kind {spec.kind!r}")

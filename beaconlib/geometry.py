@@ -3,7 +3,8 @@
 A wall counts when the segment receiver -> site *properly* intersects it: the two
 endpoints of each segment lie strictly on opposite sides of the other's line, with a
 tolerance of 1e-4 on the orientation tests. Counting is vectorised in torch and chunked
-over points so memory stays bounded whatever the batch.
+over points, sites and walls (integer counts: chunking changes no result) so memory stays
+bounded whatever the batch, and ``beaconlib.interrupt.check()`` runs between chunks.
 """
 
 from __future__ import annotations
@@ -13,10 +14,12 @@ import time
 import numpy as np
 import torch
 
-from beaconlib.maps import FloorPlan
+from beaconlib import interrupt
+from beaconlib.maps import FloorPlan, lattice_shape
 
 CROSSING_TOL = 1e-4
 _CHUNK_ELEMENTS = 8_000_000  # (points x sites x walls) per chunk: ~100 MB of temporaries
+_LATTICE_CHUNK_ELEMENTS = 2_000_000  # (sites x walls x rows) per chunk of the lattice build
 
 
 def as_tensor64(x) -> torch.Tensor:
@@ -41,21 +44,36 @@ def count_crossings(
     out = torch.zeros((n, num_sites), dtype=torch.int16, device=points.device)
     if num_walls == 0 or n == 0:
         return out
-    wx1, wy1, wx2, wy2 = (walls[:, i].view(1, 1, -1) for i in range(4))
-    sx, sy = sites[:, 0].view(1, -1, 1), sites[:, 1].view(1, -1, 1)
-    # The site's side of each wall does not depend on the receiver: compute once.
-    d_site = _orient(wx1, wy1, wx2, wy2, sx, sy)  # (1, L, W)
-    step = max(1, _CHUNK_ELEMENTS // max(1, num_sites * num_walls))
+    # blocks of sites x walls of at most _CHUNK_ELEMENTS; on any map of usual size one
+    # block holds them all and only the points are chunked
+    wall_step = min(num_walls, _CHUNK_ELEMENTS)
+    site_step = min(num_sites, max(1, _CHUNK_ELEMENTS // wall_step))
+    step = max(1, _CHUNK_ELEMENTS // (site_step * wall_step))
+    blocks = [(s, w) for s in range(0, num_sites, site_step) for w in range(0, num_walls, wall_step)]
+    # The site's side of each wall does not depend on the receiver: with one block, compute once.
+    single = _orient_site(sites, walls) if len(blocks) == 1 else None
     for start in range(0, n, step):
         p = points[start : start + step]
         px, py = p[:, 0].view(-1, 1, 1), p[:, 1].view(-1, 1, 1)
-        d_recv = _orient(wx1, wy1, wx2, wy2, px, py)
-        e1 = _orient(px, py, sx, sy, wx1, wy1)
-        e2 = _orient(px, py, sx, sy, wx2, wy2)
-        opposite_wall = ((d_recv > tol) & (d_site < -tol)) | ((d_recv < -tol) & (d_site > tol))
-        opposite_seg = ((e1 > tol) & (e2 < -tol)) | ((e1 < -tol) & (e2 > tol))
-        out[start : start + step] = (opposite_wall & opposite_seg).sum(-1, dtype=torch.int16)
+        for s0, w0 in blocks:
+            interrupt.check()
+            site, wall = sites[s0 : s0 + site_step], walls[w0 : w0 + wall_step]
+            d_site = single if single is not None else _orient_site(site, wall)  # (1, S, W)
+            wx1, wy1, wx2, wy2 = (wall[:, i].view(1, 1, -1) for i in range(4))
+            sx, sy = site[:, 0].view(1, -1, 1), site[:, 1].view(1, -1, 1)
+            d_recv = _orient(wx1, wy1, wx2, wy2, px, py)
+            e1 = _orient(px, py, sx, sy, wx1, wy1)
+            e2 = _orient(px, py, sx, sy, wx2, wy2)
+            opposite_wall = ((d_recv > tol) & (d_site < -tol)) | ((d_recv < -tol) & (d_site > tol))
+            opposite_seg = ((e1 > tol) & (e2 < -tol)) | ((e1 < -tol) & (e2 > tol))
+            out[start : start + step, s0 : s0 + site_step] += (opposite_wall & opposite_seg).sum(-1, dtype=torch.int16)
     return out
+
+
+def _orient_site(sites: torch.Tensor, walls: torch.Tensor) -> torch.Tensor:
+    """Orientation of each site against each wall's line: (1, S, W)."""
+    wx1, wy1, wx2, wy2 = (walls[:, i].view(1, 1, -1) for i in range(4))
+    return _orient(wx1, wy1, wx2, wy2, sites[:, 0].view(1, -1, 1), sites[:, 1].view(1, -1, 1))
 
 
 def _half_plane_bounds(a, b, c, sign, y, tol):
@@ -95,37 +113,46 @@ def lattice_crossings(
     counts = torch.zeros((num_sites, ny, nx), dtype=torch.int16)
     if len(walls) == 0:
         return counts.reshape(num_sites, -1).T.to(torch.int8).contiguous()
-    x1, y1, x2, y2 = (walls[:, i].view(1, -1, 1) for i in range(4))
+    x1_all, y1_all, x2_all, y2_all = (walls[:, i].view(1, -1, 1) for i in range(4))
     # orient(p1, p2, v) = a v_x + b v_y + c
-    wa, wb = -(y2 - y1), (x2 - x1)
-    wc = -(x2 - x1) * y1 + (y2 - y1) * x1
+    wa_all, wb_all = -(y2_all - y1_all), (x2_all - x1_all)
+    wc_all = -(x2_all - x1_all) * y1_all + (y2_all - y1_all) * x1_all
     for start in range(0, num_sites, site_chunk):
         sites = sites_all[start : start + site_chunk]
         sx, sy = sites[:, 0].view(-1, 1, 1), sites[:, 1].view(-1, 1, 1)
-        d_site = wa * sx + wb * sy + wc  # (S, W, 1)
-        wall_sign = torch.where(d_site > tol, -1.0, 1.0).to(torch.float64)
-        valid = d_site.abs() > tol
-        wlo, whi = _half_plane_bounds(wa, wb, wc, wall_sign, ys, tol)
-        # orient(v, s, p) = (s_y - p_y) v_x + (p_x - s_x) v_y + (s_x p_y - s_y p_x)
-        e = [(sy - py, px - sx, sx * py - sy * px) for px, py in ((x1, y1), (x2, y2))]
         diff = torch.zeros((len(sites), ny, nx + 1), dtype=torch.int16)
-        for s1, s2 in ((1.0, -1.0), (-1.0, 1.0)):
-            lo1, hi1 = _half_plane_bounds(*e[0], torch.tensor(s1, dtype=torch.float64), ys, tol)
-            lo2, hi2 = _half_plane_bounds(*e[1], torch.tensor(s2, dtype=torch.float64), ys, tol)
-            lo = torch.maximum(torch.maximum(wlo, lo1), lo2)
-            hi = torch.minimum(torch.minimum(whi, hi1), hi2)
-            jmin = torch.floor((lo - x0) / step).clamp(-1, nx) + 1
-            jmax = torch.ceil((hi - x0) / step).clamp(-1, nx + 1) - 1
-            jmin = jmin.clamp(0, nx)
-            jmax = jmax.clamp(-1, nx - 1)
-            hit = (jmin <= jmax) & valid  # (S, W, R)
-            s_idx, _, r_idx = torch.nonzero(hit, as_tuple=True)
-            flat = diff.view(-1)
-            base = (s_idx * ny + r_idx) * (nx + 1)
-            ones = torch.ones(len(base), dtype=torch.int16)
-            flat.index_add_(0, base + jmin[hit].long(), ones)
-            flat.index_add_(0, base + jmax[hit].long() + 1, -ones)
+        flat = diff.view(-1)
+        # walls in chunks so that (sites x walls x rows) temporaries stay bounded; the
+        # difference array takes integer increments, so the chunking changes nothing
+        wall_step = max(1, _LATTICE_CHUNK_ELEMENTS // max(1, len(sites) * ny))
+        for w0 in range(0, len(walls), wall_step):
+            interrupt.check()
+            w1 = w0 + wall_step
+            x1, y1, x2, y2 = x1_all[:, w0:w1], y1_all[:, w0:w1], x2_all[:, w0:w1], y2_all[:, w0:w1]
+            wa, wb, wc = wa_all[:, w0:w1], wb_all[:, w0:w1], wc_all[:, w0:w1]
+            d_site = wa * sx + wb * sy + wc  # (S, W, 1)
+            wall_sign = torch.where(d_site > tol, -1.0, 1.0).to(torch.float64)
+            valid = d_site.abs() > tol
+            wlo, whi = _half_plane_bounds(wa, wb, wc, wall_sign, ys, tol)
+            # orient(v, s, p) = (s_y - p_y) v_x + (p_x - s_x) v_y + (s_x p_y - s_y p_x)
+            e = [(sy - py, px - sx, sx * py - sy * px) for px, py in ((x1, y1), (x2, y2))]
+            for s1, s2 in ((1.0, -1.0), (-1.0, 1.0)):
+                lo1, hi1 = _half_plane_bounds(*e[0], torch.tensor(s1, dtype=torch.float64), ys, tol)
+                lo2, hi2 = _half_plane_bounds(*e[1], torch.tensor(s2, dtype=torch.float64), ys, tol)
+                lo = torch.maximum(torch.maximum(wlo, lo1), lo2)
+                hi = torch.minimum(torch.minimum(whi, hi1), hi2)
+                jmin = torch.floor((lo - x0) / step).clamp(-1, nx) + 1
+                jmax = torch.ceil((hi - x0) / step).clamp(-1, nx + 1) - 1
+                jmin = jmin.clamp(0, nx)
+                jmax = jmax.clamp(-1, nx - 1)
+                hit = (jmin <= jmax) & valid  # (S, W, R)
+                s_idx, _, r_idx = torch.nonzero(hit, as_tuple=True)
+                base = (s_idx * ny + r_idx) * (nx + 1)
+                ones = torch.ones(len(base), dtype=torch.int16)
+                flat.index_add_(0, base + jmin[hit].long(), ones)
+                flat.index_add_(0, base + jmax[hit].long() + 1, -ones)
         counts[start : start + len(sites)] = diff.cumsum(-1, dtype=torch.int16)[..., :nx]
+    interrupt.check()
     return counts.reshape(num_sites, -1).T.clamp(max=127).to(torch.int8).contiguous()
 
 
@@ -144,8 +171,7 @@ class CrossingLattice:
         started = time.perf_counter()
         self.step = step
         x0 = y0 = step / 2 if offset is None else offset
-        self.nx = int(np.floor((plan.width - x0) / step + 1e-9)) + 1
-        self.ny = int(np.floor((plan.height - y0) / step + 1e-9)) + 1
+        self.nx, self.ny = lattice_shape(plan.width, plan.height, step, offset)
         xs = x0 + step * np.arange(self.nx)
         ys = y0 + step * np.arange(self.ny)
         self.xs, self.ys = xs, ys

@@ -6,15 +6,19 @@ import time
 
 import torch
 
+from beaconlib.baselines.runner import run_baseline
+from beaconlib.errors import Cancelled
 from beaconlib.evaluation import EvalConfig, eval_generator, evaluate
-from beaconlib.layouts import make_placement
 from beaconlib.localizer import Localizer
 from beaconlib.maps import FloorPlan
 from beaconlib.placement import BeaconLayer
 from beaconlib.propagation import RFModel
+from beaconlib.runnable import fixed_placement
 from beaconlib.schedules import Schedule
 from beaconlib.specs import ExperimentSpec
 from beaconlib.training import TrainConfig, Trainer, resolve_device
+
+__all__ = ["build_trainer", "fixed_placement", "rf_model", "run_localization"]
 
 
 def rf_model(spec: ExperimentSpec) -> RFModel:
@@ -48,22 +52,9 @@ def build_trainer(spec: ExperimentSpec, plan: FloorPlan, device: torch.device) -
     return Trainer(plan, rf_model(spec), localizer, config, fixed=fixed, seed=spec.seed, device=device)
 
 
-def fixed_placement(spec: ExperimentSpec, plan: FloorPlan):
-    p = spec.placement
-    beacons = None if p.beacons is None else [b.model_dump() for b in p.beacons]
-    return make_placement(
-        plan, layout=p.layout, channels=spec.channels, beacons=beacons, count=p.count,
-        snap=p.snap, seed=spec.seed,
-    )
-
-
 def run_localization(spec, plan, *, callback=None, resume=None, device=None) -> dict:
-    from beaconlib.experiments import Cancelled
-
     dev = resolve_device(device or spec.training.device)
     if spec.inference.kind != "learned":
-        from beaconlib.baselines.runner import run_baseline
-
         result = run_baseline(spec, plan, fixed_placement(spec, plan), rf_model(spec), callback=callback)
         result["_device"] = "cpu"
         return result
@@ -75,11 +66,14 @@ def run_localization(spec, plan, *, callback=None, resume=None, device=None) -> 
         raise Cancelled(trainer.state_dict())
     placement = trainer.placement()
     started = time.perf_counter()
-    trainer.recalibrate_batchnorm(spec.training.bn_recalibration)
-    evaluated = evaluate(
-        plan, trainer.rf, placement.positions, placement.assignment(), trainer.predictor(),
-        EvalConfig.from_spec(spec), eval_generator(spec.seed, dev), device=dev,
-    )
+    try:
+        trainer.recalibrate_batchnorm(spec.training.bn_recalibration)
+        evaluated = evaluate(
+            plan, trainer.rf, placement.positions, placement.assignment(), trainer.predictor(),
+            EvalConfig.from_spec(spec), eval_generator(spec.seed, dev), device=dev,
+        )
+    except Cancelled as stop:  # stopped in the evaluation: resume from the trained state
+        raise Cancelled(stop.state if stop.state is not None else trainer.state_dict()) from None
     eval_seconds = time.perf_counter() - started
     history = dict(trainer.history)
     return {

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from beaconlib import interrupt
 from beaconlib.errors import BeaconLabError
 
 BUILTIN_MAPS = ("map1", "map2", "map3")
@@ -23,6 +24,7 @@ MAX_WALLS = 10_000
 MAX_SITES = 10_000
 MAX_EXTENT = 1e6
 NBP_SCALE = 1.0 / 1000.0
+_SNAP_CHUNK_ELEMENTS = 4_000_000  # (points x sites) per chunk of the nearest-site search
 
 
 def grid_sites(width: float, height: float, nx: int, ny: int) -> np.ndarray:
@@ -79,8 +81,25 @@ class FloorPlan:
     def snap(self, points: np.ndarray) -> np.ndarray:
         """Index of the nearest candidate site for each point."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        d2 = ((points[:, None, :] - self.sites[None, :, :]) ** 2).sum(-1)
-        return d2.argmin(axis=1)
+        rows = max(1, _SNAP_CHUNK_ELEMENTS // self.num_sites)
+        out = np.empty(len(points), dtype=np.int64)
+        for start in range(0, len(points), rows):  # rows are independent: chunks change nothing
+            interrupt.check()
+            d2 = ((points[start : start + rows, None, :] - self.sites[None, :, :]) ** 2).sum(-1)
+            out[start : start + rows] = d2.argmin(axis=1)
+        return out
+
+
+def lattice_shape(width: float, height: float, step: float, offset: float | None = None) -> tuple[int, int]:
+    """(nx, ny) of the regular lattice ``offset + k * step`` (default offset step / 2) that
+    fits in a width x height map: the receiver grids of training, evaluation and kNN."""
+    x0 = step / 2 if offset is None else offset
+
+    def count(extent: float) -> int:
+        span = (extent - x0) / step
+        return int(np.floor(span + 1e-9)) + 1 if span > -1 else 0  # (a huge offset: none, no overflow)
+
+    return count(width), count(height)
 
 
 def _validate(plan: FloorPlan) -> None:

@@ -16,63 +16,65 @@ from pathlib import Path
 import numpy as np
 from sklearn.svm import SVC
 
+from beaconlib import interrupt
 from beaconlib.baselines.discs import DiscLocalizer
 from beaconlib.errors import BeaconLabError
+from beaconlib.sensors import H1, H2, in_region, perturbed_grid, region_centre, unit_grid
 
-H1 = np.array([[2.0, -1.0], [-1.0, 1.0]])
-H2 = np.array([[2.0, 1.0], [1.0, 1.0]])
-
-
-def perturbed_grid(n: int, size: float, rng: np.random.Generator) -> np.ndarray:
-    side = int(round(np.sqrt(n)))
-    if side * side != n:
-        raise BeaconLabError("network.base_sensors", "must be a perfect square (grid layout)")
-    g = (np.arange(side) + 0.5) * size / side
-    gx, gy = np.meshgrid(g, g)
-    pts = np.stack([gx.ravel(), gy.ravel()], 1)
-    return pts + rng.normal(0.0, size / (2 * np.sqrt(n)), size=pts.shape)
+__all__ = ["H1", "H2", "error_stats", "fine_localization", "in_region", "perturbed_grid", "run_network",
+           "signal_matrix", "tier_kernels", "unit_grid"]
+_ROW_ELEMENTS = 2_000_000  # elementwise passes over (m + n)^2 matrices go in row chunks
 
 
-def unit_grid(per_side: int, size: float) -> np.ndarray:
-    g = (np.arange(per_side) + 0.5) * size / per_side
-    gx, gy = np.meshgrid(g, g)
-    return np.stack([gx.ravel(), gy.ravel()], 1)
+def _rows(n: int):
+    """Row slices of an n x n matrix for elementwise passes (checking for a stop between)."""
+    step = max(1, _ROW_ELEMENTS // max(1, n))
+    for start in range(0, n, step):
+        interrupt.check()
+        yield slice(start, start + step)
 
 
 def signal_matrix(positions: np.ndarray, model: str, sigma: float, tau: float, rng, degree: int = 2):
-    d2 = ((positions[:, None] - positions[None]) ** 2).sum(-1)
-    if model == "gaussian":
-        clean = np.exp(-d2 / sigma)
-    else:
-        with np.errstate(divide="ignore"):
-            clean = np.where(d2 > 0, np.sqrt(d2) ** (-sigma), 0.0)
-        clean = np.minimum(clean, 1e3)
+    n = len(positions)
+    clean = np.empty((n, n))
+    for rows in _rows(n):  # elementwise: the chunks give the one-piece matrix
+        d2 = ((positions[rows, None] - positions[None]) ** 2).sum(-1)
+        if model == "gaussian":
+            clean[rows] = np.exp(-d2 / sigma)
+        else:
+            with np.errstate(divide="ignore"):
+                clean[rows] = np.minimum(np.where(d2 > 0, np.sqrt(d2) ** (-sigma), 0.0), 1e3)
+    if model != "gaussian":
         np.fill_diagonal(clean, clean[np.isfinite(clean)].max())
+    interrupt.check()
     return clean + rng.normal(0.0, tau, size=clean.shape) if tau > 0 else clean
 
 
 def tier_kernels(S: np.ndarray, kind: str, delta: float = 1.0, gamma: float | None = None) -> np.ndarray:
     """The (m + n) x (m + n) kernel matrix of the chosen tier (all PSD)."""
+    # the eigendecomposition and the matrix products are single LAPACK / BLAS calls (a
+    # chunked product would not be bit-identical): stops are checked between them
+    interrupt.check()
     if kind == "first-tier":
         K = (S + S.T) / 2 + delta * np.eye(len(S))
         # (S+S^T)/2 + delta I is PSD only for large enough delta; clip the spectrum so
         # the SVM sees a valid Gram matrix whatever delta was given
         vals, vecs = np.linalg.eigh(K)
+        interrupt.check()
         return (vecs * np.maximum(vals, 0)) @ vecs.T
     linear = S @ S.T  # rows of S are feature vectors: signals to all sensors
+    interrupt.check()
     if kind == "second-tier":
         return linear
-    sq = np.diag(linear)[:, None] + np.diag(linear)[None] - 2 * linear
-    sq = np.maximum(sq, 0)
+    diag = np.diag(linear)
+    sq = np.empty_like(linear)
+    for rows in _rows(len(linear)):
+        sq[rows] = np.maximum(diag[rows, None] + diag[None] - 2 * linear[rows], 0)
     if gamma is None:
         gamma = 1.0 / max(np.median(sq[sq > 0]), 1e-12)
-    return np.exp(-gamma * sq)
-
-
-def in_region(points: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
-    """Sec. 5.1's region: inside both ellipses (x - v)^T H (x - v) <= R."""
-    d = points - centre
-    return (np.einsum("ni,ij,nj->n", d, H1, d) <= radius) & (np.einsum("ni,ij,nj->n", d, H2, d) <= radius)
+    for rows in _rows(len(sq)):
+        sq[rows] = np.exp(-gamma * sq[rows])
+    return sq
 
 
 def error_stats(est: np.ndarray, truth: np.ndarray) -> dict[str, float]:
@@ -121,22 +123,9 @@ def run_network(spec, *, callback=None) -> dict:
         base = perturbed_grid(net.base_sensors, net.field_size, rng)
         truth = unit_grid(net.unknown_per_side, net.field_size)
         S = signal_matrix(np.vstack([base, truth]), net.signal, net.sigma, net.tau, rng, net.poly_degree)
-    n = len(base)
     if net.study == "coarse":
-        centre = np.full(2, net.field_size / 2)
-        K = tier_kernels(S, net.kernel, net.delta, net.gamma)
-        labels = in_region(base, centre, net.region_radius)
-        if labels.all() or not labels.any():
-            raise BeaconLabError("network.region_radius", "the region holds all or none of the base sensors")
-        svm = SVC(C=net.C, kernel="precomputed").fit(K[:n, :n], labels.astype(int))
-        predicted = svm.predict(K[n:, :n]).astype(bool)
-        inside = in_region(truth, centre, net.region_radius)
-        wrong = int((predicted != inside).sum())
-        metrics = {"misclassified": wrong, "test_error": wrong / max(int(inside.sum()), 1),
-                   "failure_rate": wrong / len(truth), "support_vectors": int(len(svm.support_))}
-        return {"metrics": metrics, "placement": None, "error_map": None, "history": {},
-                "estimates": {"true": truth.tolist(), "inside_predicted": predicted.tolist()},
-                "timing": {"study_seconds": time.perf_counter() - started}}
+        return _coarse(net, S, base, truth, started)
+    n = len(base)
     est, model = fine_localization(S, base, net.kernel, discs_per_side=net.discs_per_side,
                                    radius=net.radius, C=net.C, delta=net.delta, gamma=net.gamma)
     metrics = {"num_base_sensors": n, "num_unknown": len(est), "discs": len(model.centres_),
@@ -144,6 +133,35 @@ def run_network(spec, *, callback=None) -> dict:
     estimates = {"estimated": est.tolist(), "base": base.tolist()}
     if truth is not None:
         metrics.update(error_stats(est, truth))
+        estimates["true"] = truth.tolist()
+    return {"metrics": metrics, "placement": None, "error_map": None, "history": {},
+            "estimates": estimates, "timing": {"study_seconds": time.perf_counter() - started}}
+
+
+def _coarse(net, S: np.ndarray, base: np.ndarray, truth: np.ndarray | None, started: float) -> dict:
+    """Sec. 5.1: which unknown sensors lie in the region. The region is centred on the
+    simulated field, or for a measured signal matrix on the base sensors' bounding box.
+    Errors against the truth where it is known (simulations); for measured data, which has
+    no truth for the unknown sensors, what was predicted and the base sensors' training error."""
+    n = len(base)
+    centre = region_centre(net.field_size, None if truth is not None else base)
+    K = tier_kernels(S, net.kernel, net.delta, net.gamma)
+    labels = in_region(base, centre, net.region_radius)
+    if labels.all() or not labels.any():
+        raise BeaconLabError("network.region_radius", "the region holds all or none of the base sensors")
+    svm = SVC(C=net.C, kernel="precomputed").fit(K[:n, :n], labels.astype(int))
+    interrupt.check()
+    predicted = svm.predict(K[n:, :n]).astype(bool)
+    trained = svm.predict(K[:n, :n]).astype(bool)
+    metrics = {"num_base_sensors": n, "num_unknown": len(predicted), "predicted_inside": int(predicted.sum()),
+               "training_error": float((trained != labels).mean()), "support_vectors": int(len(svm.support_)),
+               "region_centre_x": float(centre[0]), "region_centre_y": float(centre[1])}
+    estimates = {"inside_predicted": predicted.tolist(), "base": base.tolist()}
+    if truth is not None:
+        inside = in_region(truth, centre, net.region_radius)
+        wrong = int((predicted != inside).sum())
+        metrics.update({"misclassified": wrong, "test_error": wrong / max(int(inside.sum()), 1),
+                        "failure_rate": wrong / len(truth)})
         estimates["true"] = truth.tolist()
     return {"metrics": metrics, "placement": None, "error_map": None, "history": {},
             "estimates": estimates, "timing": {"study_seconds": time.perf_counter() - started}}

@@ -16,11 +16,14 @@ from dataclasses import asdict, dataclass, replace
 
 import torch
 
+from beaconlib import interrupt
 from beaconlib.errors import BeaconLabError
 from beaconlib.geometry import as_tensor64, count_crossings
 from beaconlib.maps import FloorPlan
 
 _CHUNK_ELEMENTS = 4_000_000
+_TABLE_CHUNK_ELEMENTS = 4_000_000  # (points x sites) per chunk of an amplitude table
+_MIN_TABLE_ROWS = 64  # rows per chunk at least (see RFModel.amplitude_table)
 _PHASE_STEP = 2 * math.pi / 32768
 PHASE_MODELS = ("per-beacon", "per-channel")
 
@@ -76,6 +79,27 @@ class RFModel:
         )
         return torch.exp(0.5 * log_power)
 
+    def amplitude_table(
+        self, points: torch.Tensor, sites: torch.Tensor, crossings: torch.Tensor, device=None,
+    ) -> torch.Tensor:
+        """``amplitudes_from`` over many points, in row chunks with ``interrupt.check()``
+        between them; ``crossings`` move to ``device`` chunk by chunk. The table is the
+        one-piece result bit for bit: every chunk has more than 25 rows (``torch.cdist``
+        takes its matrix-product path for the chunk whenever it does for the whole)."""
+        rows = max(_MIN_TABLE_ROWS, _TABLE_CHUNK_ELEMENTS // max(1, len(sites)))
+        starts = list(range(0, len(points), rows))
+        if len(starts) > 1 and len(points) - starts[-1] < _MIN_TABLE_ROWS:
+            starts.pop()  # a short last chunk joins the one before
+        bounds = [*starts[1:], len(points)]
+        parts = []
+        for start, stop in zip(starts, bounds, strict=True):
+            interrupt.check()
+            counts = crossings[start:stop]
+            parts.append(self.amplitudes_from(points[start:stop], sites, counts if device is None else counts.to(device)))
+        if not parts:
+            return self.amplitudes_from(points, sites, crossings if device is None else crossings.to(device))
+        return torch.cat(parts)
+
     def amplitudes(self, plan: FloorPlan, points: torch.Tensor, sites: torch.Tensor | None = None) -> torch.Tensor:
         """(N, L) amplitudes at ``points`` for every candidate site (or the given ``sites``)."""
         points = as_tensor64(points)
@@ -111,7 +135,10 @@ class RFModel:
         field = self._field_per_channel if phases == "per-channel" else self._field_per_beacon
         if step >= n:
             return self._detect(*field(amplitudes, assignment, generator), generator)
-        parts = [field(amplitudes[i : i + step], assignment, generator) for i in range(0, n, step)]
+        parts = []
+        for i in range(0, n, step):
+            interrupt.check()
+            parts.append(field(amplitudes[i : i + step], assignment, generator))
         in_phase = torch.cat([p[0] for p in parts])
         quadrature = torch.cat([p[1] for p in parts])
         return self._detect(in_phase, quadrature, generator)

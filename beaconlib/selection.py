@@ -17,6 +17,7 @@ from functools import cache
 
 import numpy as np
 
+from beaconlib import interrupt
 from beaconlib.crlb import crlb_subsets, pair_terms
 
 ALGORITHMS = ("global-crlb", "global-nearest", "local-nearest", "local-crlb")
@@ -55,10 +56,48 @@ def best_subsets(v: np.ndarray, w: np.ndarray, cs, a: float) -> dict[int, float]
     n = len(v)
     cs = [c for c in cs if c <= n]
     if n > MAX_MASK_BEACONS:
-        return {c: float(_mask_crlbs(_subset_bits(n, combinations(n, c)), v, w, a).min()) for c in cs}
-    from beaconlib.selection_batch import batch_best_subsets  # it builds on this module
+        out = {}
+        for c in cs:
+            interrupt.check()
+            out[c] = float(_mask_crlbs(_subset_bits(n, combinations(n, c)), v, w, a).min())
+        return out
+    return {c: float(value[0]) for c, value in mask_best_subsets(v[None], w[None], cs, a).items()}
 
-    return {c: float(value[0]) for c, value in batch_best_subsets(v[None], w[None], cs, a).items()}
+
+@cache
+def _masks_by_size(n: int):
+    masks = np.arange(1, 1 << n, dtype=np.int64)
+    bits = ((masks[:, None] >> np.arange(n)) & 1).astype(np.float64)
+    size = bits.sum(1).astype(np.int64)
+    order = np.argsort(size, kind="stable")
+    bits, size = bits[order], size[order]
+    i, j = np.triu_indices(n, 1)
+    pairs = bits[:, i] * bits[:, j]  # which pairs each subset holds
+    bounds = {c: (int(np.searchsorted(size, c)), int(np.searchsorted(size, c, side="right")))
+              for c in range(1, n + 1)}
+    return bits, pairs, (i, j), bounds
+
+
+def mask_best_subsets(v: np.ndarray, w: np.ndarray, cs, a: float, chunk: int = 512) -> dict[int, np.ndarray]:
+    """Exact minimum CRLB over all subsets of each size in ``cs`` for a batch of trials
+    (v (T, n), w (T, n, n), n <= MAX_MASK_BEACONS): all 2^n subsets at once, numerators and
+    pair sums are two matrix products. Returns (T,) per size."""
+    trials, n = v.shape
+    if n > MAX_MASK_BEACONS:
+        raise ValueError(f"at most {MAX_MASK_BEACONS} beacons for the 2^n table, got {n}")
+    bits, pairs, (i, j), bounds = _masks_by_size(n)
+    cs = [c for c in cs if c <= n]
+    out = {c: np.empty(trials) for c in cs}
+    for s in range(0, trials, chunk):
+        interrupt.check()
+        num = bits @ v[s : s + chunk].T  # (subsets, T)
+        den = pairs @ w[s : s + chunk, i, j].T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            value = np.where(den > 0, num / (a * den), np.inf)
+        for c in cs:
+            lo, hi = bounds[c]
+            out[c][s : s + chunk] = value[lo:hi].min(0)
+    return out
 
 
 def _subset_bits(n: int, subsets: np.ndarray) -> np.ndarray:
@@ -131,6 +170,7 @@ def _tdma(n: int, rng: np.random.Generator, probability, limit: int | None = Non
     order: list[int] = []
     waiting = np.arange(n)
     for _ in range(MAX_TDMA_CYCLES):
+        interrupt.check()
         if len(order) >= limit or len(waiting) == 0:
             break
         answered = rng.random(len(waiting)) < probability(waiting, order)

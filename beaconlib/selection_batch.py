@@ -7,11 +7,10 @@ take seconds."""
 
 from __future__ import annotations
 
-from functools import cache
-
 import numpy as np
 
-from beaconlib.selection import MAX_MASK_BEACONS, MAX_TDMA_CYCLES, best_subsets
+from beaconlib import interrupt
+from beaconlib.selection import MAX_MASK_BEACONS, MAX_TDMA_CYCLES, best_subsets, mask_best_subsets
 
 
 def batch_orders(unknown: np.ndarray, beacons: np.ndarray, v: np.ndarray, w: np.ndarray, r_tx: float,
@@ -69,6 +68,7 @@ def _tdma(shape, rng, probability, limit):
     rank = np.full(shape, np.inf)
     active = np.arange(trials)
     for cycle in range(MAX_TDMA_CYCLES):
+        interrupt.check()
         # only trials still waiting take part: a few slow ones (beacons near the edge of
         # range answer rarely) must not keep the whole batch cycling
         active = active[(count[active] < limit) & ~heard[active].all(1)]
@@ -92,37 +92,15 @@ def prefix_crlbs(v: np.ndarray, w: np.ndarray, orders: np.ndarray, a: float) -> 
         return np.where(den > 0, num / (a * den), np.inf)
 
 
-@cache
-def _masks_by_size(n: int):
-    masks = np.arange(1, 1 << n, dtype=np.int64)
-    bits = ((masks[:, None] >> np.arange(n)) & 1).astype(np.float64)
-    size = bits.sum(1).astype(np.int64)
-    order = np.argsort(size, kind="stable")
-    bits, size = bits[order], size[order]
-    i, j = np.triu_indices(n, 1)
-    pairs = bits[:, i] * bits[:, j]  # which pairs each subset holds
-    bounds = {c: (int(np.searchsorted(size, c)), int(np.searchsorted(size, c, side="right")))
-              for c in range(1, n + 1)}
-    return bits, pairs, (i, j), bounds
-
-
 def batch_best_subsets(v: np.ndarray, w: np.ndarray, cs, a: float, chunk: int = 512) -> dict[int, np.ndarray]:
     """Exact minimum CRLB over all subsets of each size in ``cs``, per trial: (T,) each.
-    All 2^n subsets at once: numerators and pair sums are two matrix products. Above
-    MAX_MASK_BEACONS the 2^n table would not fit: trial by trial, size by size."""
+    All 2^n subsets at once (``selection.mask_best_subsets``). Above MAX_MASK_BEACONS the
+    2^n table would not fit: trial by trial, size by size."""
     trials, n = v.shape
     if n > MAX_MASK_BEACONS:
-        per_trial = [best_subsets(v[t], w[t], cs, a) for t in range(trials)]
+        per_trial = []
+        for t in range(trials):
+            interrupt.check()
+            per_trial.append(best_subsets(v[t], w[t], cs, a))
         return {c: np.array([values[c] for values in per_trial]) for c in cs if c <= n}
-    bits, pairs, (i, j), bounds = _masks_by_size(n)
-    cs = [c for c in cs if c <= n]
-    out = {c: np.empty(trials) for c in cs}
-    for s in range(0, trials, chunk):
-        num = bits @ v[s : s + chunk].T  # (subsets, T)
-        den = pairs @ w[s : s + chunk, i, j].T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            value = np.where(den > 0, num / (a * den), np.inf)
-        for c in cs:
-            lo, hi = bounds[c]
-            out[c][s : s + chunk] = value[lo:hi].min(0)
-    return out
+    return mask_best_subsets(v, w, cs, a, chunk)

@@ -6,8 +6,10 @@ import time
 
 import numpy as np
 
+from beaconlib import interrupt
 from beaconlib.crlb import crlb_map, crlb_subsets, pair_terms, rss_constant
 from beaconlib.maps import FloorPlan
+from beaconlib.runnable import fixed_placement
 from beaconlib.selection import best_subset, selection_orders
 from beaconlib.selection_batch import batch_best_subsets, batch_orders, prefix_crlbs
 
@@ -32,8 +34,10 @@ def fig3_study(
     in_range: list[int] = []
     done = 0
     while done < trials:
+        interrupt.check()
         unknowns, deployments = _deployments(rng, min(batch, trials - done), nodes, r_tx, beacons_in_range)
         for n in sorted(set(len(b) for b in deployments)):
+            interrupt.check()
             group = [k for k, b in enumerate(deployments) if len(b) == n]
             in_range += [n] * len(group)
             if n < c_min:
@@ -69,6 +73,7 @@ def _deployments(rng, count: int, nodes: int, r_tx: float, beacons_in_range: int
     in range are kept (rejection sampling, as redrawing one at a time)."""
     unknowns, near = [], []
     while len(near) < count:
+        interrupt.check()
         draw = max(64, 2 * (count - len(near)))
         beacons = rng.uniform(0, 3 * r_tx, size=(draw, nodes - 1, 2))
         unknown = rng.uniform(r_tx, 2 * r_tx, size=(draw, 2))
@@ -96,6 +101,7 @@ def floorplan_study(plan: FloorPlan, placement, *, algorithms, c: int, candidate
     c = min(c, k)
     for iy, y in enumerate(ys):
         for ix, x in enumerate(xs):
+            interrupt.check()
             unknown = np.array([x, y])
             d = np.linalg.norm(beacons - unknown, axis=1)
             near = beacons[np.argsort(d)[:k]]
@@ -134,8 +140,6 @@ def run_selection(spec, plan: FloorPlan | None, *, callback=None) -> dict:
                 metrics[f"{alg}_mean_ratio"] = float(np.mean(curve[alg]))
         return {"metrics": metrics, "curve": curve, "placement": None, "error_map": None,
                 "history": {}, "timing": {"study_seconds": time.perf_counter() - started}}
-    from beaconlib.localization import fixed_placement
-
     placement = fixed_placement(spec, plan)
     r_tx = min(sel.r_tx, float(np.hypot(plan.width, plan.height)))
     out = floorplan_study(plan, placement, algorithms=algorithms, c=sel.c, candidates=sel.candidates,

@@ -15,10 +15,18 @@ PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Fraction = Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
 PresetName = Literal["smoke", "quick", "paper"]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+FilePath = Annotated[str, Field(min_length=1, max_length=1000)]
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+def _known(name: Any, presets: dict[str, dict]) -> bool:
+    """``name`` is one of ``presets`` (a list or dict given as a preset is not: it is left
+    for the ``preset`` field's own validation to refuse with its path, not a TypeError)."""
+    return isinstance(name, str) and name in presets
 
 
 def _apply_preset(data: Any, presets: dict[str, dict], default: str) -> Any:
@@ -29,7 +37,7 @@ def _apply_preset(data: Any, presets: dict[str, dict], default: str) -> Any:
     if not isinstance(data, dict):
         return data
     name = data.get("preset", default)
-    if name not in presets:
+    if not _known(name, presets):
         return data  # the Literal on ``preset`` reports the error with its path
     return {**presets[name], **{k: v for k, v in data.items() if k != "preset"}, "preset": name}
 
@@ -38,7 +46,7 @@ class PropagationSpec(_Strict):
     preset: Literal["standard", "thin-walls", "high-noise"] = "standard"
     p0: PositiveFloat | None = None
     zeta: NonNegFloat | None = None
-    beta: Annotated[float, Field(gt=0, le=1)] | None = None
+    beta: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None = None
     noise_std: NonNegFloat | None = None
     saturation: PositiveFloat | None = None
     dmin: PositiveFloat | None = None
@@ -48,8 +56,8 @@ class PropagationSpec(_Strict):
 
 
 class BeaconSpec(_Strict):
-    x: float
-    y: float
+    x: Finite
+    y: Finite
     channel: Annotated[int, Field(ge=0, le=255)]
 
 
@@ -62,14 +70,15 @@ class RegularizerSpec(_Strict):
 
 class PlacementSpec(_Strict):
     kind: Literal["learned", "fixed"] = "learned"
-    layout: str | None = Field(None, description="fixed: nbp:<name>, grid, perimeter or random")
+    layout: Annotated[str, Field(min_length=1, max_length=100)] | None = Field(
+        None, description="fixed: nbp:<name>, grid, perimeter or random")
     beacons: Annotated[list[BeaconSpec], Field(max_length=10_000)] | None = None
     count: Annotated[int, Field(ge=1, le=10_000)] | None = None
     snap: bool = False
     relaxation: Literal["softmax-anneal", "gumbel-softmax", "straight-through"] = "softmax-anneal"
     budget: Annotated[int, Field(ge=1, le=10_000)] | None = None
     init_std: NonNegFloat = 1e-3
-    init_none_bias: float = 0.0
+    init_none_bias: Finite = 0.0
     regularizer: RegularizerSpec = RegularizerSpec()
 
     @model_validator(mode="after")
@@ -80,11 +89,11 @@ class PlacementSpec(_Strict):
 
 
 class KnnSpec(_Strict):
-    ks: Annotated[list[Annotated[int, Field(ge=1, le=1000)]], Field(min_length=1)] = [1, 5, 10, 20]
+    ks: Annotated[list[Annotated[int, Field(ge=1, le=1000)]], Field(min_length=1, max_length=1000)] = [1, 5, 10, 20]
     # the paper's "dense grid": ~110k points x 8 noisy draws. kNN error falls with the
     # database size (map2, nbp:beacon14: 10k fingerprints 0.111, 160k 0.087, 890k 0.080;
     # the paper 0.078); a k-d tree searches it in seconds (README, "The kNN baseline")
-    fingerprint_step: Annotated[float, Field(gt=0.0005, le=0.5)] = 0.003
+    fingerprint_step: Annotated[float, Field(gt=0.0005, le=0.5, allow_inf_nan=False)] = 0.003
     fingerprint_draws: Annotated[int, Field(ge=1, le=100)] = 8
     validation_draws: Annotated[int, Field(ge=1, le=100)] = 2
 
@@ -154,23 +163,23 @@ class TrainingSpec(_Strict):
     iterations: Annotated[int, Field(ge=1, le=10_000_000)]
     batch_size: Annotated[int, Field(ge=2, le=100_000)]
     lr: PositiveFloat
-    momentum: Annotated[float, Field(ge=0, lt=1)]
+    momentum: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)]
     clip: PositiveFloat
     placement_optimizer: Literal["sgd", "adam"]
     placement_lr: PositiveFloat
-    alpha_max: Annotated[float, Field(ge=1, le=1e6)]
+    alpha_max: Annotated[float, Field(ge=1, le=1e6, allow_inf_nan=False)]
     alpha_power: PositiveFloat
-    hard_fraction: Annotated[float, Field(ge=0, le=1)]
+    hard_fraction: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
     phases: Literal["per-beacon", "per-channel"] = Field(
         description="soft-assignment phases: one per beacon shared across channels (fast), or one per "
         "beacon and channel (the reference code); identical once the assignment is hard")
-    lattice_step: Annotated[float, Field(ge=0.001, le=0.1)]
+    lattice_step: Annotated[float, Field(ge=0.001, le=0.1, allow_inf_nan=False)]
     log_every: Annotated[int, Field(ge=1)]
     snapshot_every: Annotated[int, Field(ge=0)]
     checkpoint_every: Annotated[int, Field(ge=0)]
     bn_recalibration: Annotated[int, Field(ge=0, le=10_000)] = Field(
         description="batches to re-estimate BN statistics before evaluation (0: running averages, as the paper)")
-    lr_decay_start: Annotated[float, Field(ge=0, lt=1)] | None = Field(
+    lr_decay_start: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] | None = Field(
         None, description="fraction of the run after which the localizer's learning rate follows a "
         "cosine to 0 (null: constant, as the paper)")
     device: Literal["auto", "cpu", "cuda"] = "auto"
@@ -192,7 +201,7 @@ EVALUATION_PRESETS = {
 
 class EvaluationSpec(_Strict):
     preset: PresetName = "quick"
-    step: Annotated[float, Field(ge=0.001, le=0.5)]
+    step: Annotated[float, Field(ge=0.001, le=0.5, allow_inf_nan=False)]
     offset: NonNegFloat
     draws: Annotated[int, Field(ge=1, le=1000)]
     block: Annotated[int, Field(ge=1, le=1000)]
@@ -221,7 +230,7 @@ class SelectionSpec(_Strict):
     path_loss_exponent: PositiveFloat = 2.3
     sigma_db: PositiveFloat = 3.92
     c: Annotated[int, Field(ge=3, le=100)] = 3
-    grid_step: Annotated[float, Field(ge=0.005, le=0.5)] = 0.02
+    grid_step: Annotated[float, Field(ge=0.005, le=0.5, allow_inf_nan=False)] = 0.02
     candidates: Annotated[int, Field(ge=3, le=20)] = 12
 
     @model_validator(mode="after")
@@ -253,8 +262,8 @@ class NetworkSpec(_Strict):
     C: PositiveFloat = 10.0
     gamma: PositiveFloat | None = Field(None, description="third-tier Gaussian width; default 1/median sq. distance")
     delta: NonNegFloat = 1.0
-    signal_csv: str | None = Field(None, description="real signal matrix (m+n x m+n) CSV")
-    base_positions_csv: str | None = Field(None, description="CSV of x,y for the n base sensors")
+    signal_csv: FilePath | None = Field(None, description="real signal matrix (m+n x m+n) CSV")
+    base_positions_csv: FilePath | None = Field(None, description="CSV of x,y for the n base sensors")
 
 
 class ExperimentSpec(_Strict):
@@ -279,7 +288,7 @@ class ExperimentSpec(_Strict):
             return data
         data = dict(data)
         preset = data.get("preset")
-        if preset in TRAINING_PRESETS:
+        if _known(preset, TRAINING_PRESETS):
             for section in ("training", "evaluation"):
                 value = data.get(section) or {}
                 if isinstance(value, dict):
@@ -287,10 +296,10 @@ class ExperimentSpec(_Strict):
         training = data.get("training") or {}
         tp = training.get("preset", "quick") if isinstance(training, dict) else "quick"
         inference = data.get("inference") or {}
-        if isinstance(inference, dict) and tp in LOCALIZER_PRESETS:
+        if isinstance(inference, dict) and _known(tp, LOCALIZER_PRESETS):
             data["inference"] = {**LOCALIZER_PRESETS[tp], **{k: v for k, v in inference.items() if v is not None}}
         placement = data.get("placement") or {}
-        if isinstance(placement, dict) and tp in REGULARIZER_PRESETS:
+        if isinstance(placement, dict) and _known(tp, REGULARIZER_PRESETS):
             regularizer = placement.get("regularizer") or {}
             if isinstance(regularizer, dict):
                 data["placement"] = {**placement, "regularizer": {**REGULARIZER_PRESETS[tp], **regularizer}}

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from beaconlib import interrupt
 from beaconlib.geometry import crossing_lattice
 from beaconlib.layouts import Placement
 from beaconlib.localizer import Localizer
@@ -26,7 +27,6 @@ from beaconlib.propagation import RFModel
 from beaconlib.schedules import Schedule
 
 Callback = Callable[[str, int, dict], bool | None]
-_TABLE_CHUNK_ELEMENTS = 4_000_000
 
 
 @dataclass
@@ -111,11 +111,7 @@ class Trainer:
         """sqrt(P_l) for every (lattice point, site), computed once: a batch is then a row
         gather instead of distances, logs and exps (float32, 4x the int8 crossing cache:
         104 MB on each built-in map)."""
-        rows = max(1, _TABLE_CHUNK_ELEMENTS // max(1, len(self.sites)))
-        return torch.cat([
-            self.rf.amplitudes_from(self.lattice_points[i : i + rows], self.sites, counts[i : i + rows].to(self.device))
-            for i in range(0, len(self.lattice_points), rows)
-        ])
+        return self.rf.amplitude_table(self.lattice_points, self.sites, counts, device=self.device)
 
     # -- one step -----------------------------------------------------------------------
     def _simulate(self, assignment: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -172,10 +168,14 @@ class Trainer:
         self.history.setdefault(name, []).append(float(value))
 
     def run(self, callback: Callback | None = None) -> bool:
-        """Train to the end; returns False when a callback cancelled the run."""
+        """Train to the end; returns False when a callback cancelled the run or a
+        ``beaconlib.interrupt.stop_when`` predicate asked to stop (the state is then the
+        one after the last whole step, to resume from)."""
         cfg = self.config
         window: list[float] = []
         while self.iteration < cfg.iterations:
+            if interrupt.stop_requested():
+                return False
             started = time.perf_counter()
             info = self.step()
             self.train_seconds += time.perf_counter() - started
@@ -193,7 +193,7 @@ class Trainer:
                 if self.layer is not None:
                     metrics["entropy"] = self.layer.mean_entropy(info["alpha"])
                 window = []
-                self._record("iteration", t)
+                self.history.setdefault("iteration", []).append(int(t))
                 for key, value in metrics.items():
                     self._record(key, value)
                 if callback:
@@ -251,6 +251,7 @@ class Trainer:
         else:
             assignment = self.fixed_assignment
         for _ in range(batches):
+            interrupt.check()
             self.localizer(self._simulate(assignment)[1])
         for m, momentum in zip(norms, saved, strict=True):
             m.momentum = momentum

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from sklearn.svm import SVC
 
+from beaconlib import interrupt
+
 
 def disc_centres(positions: np.ndarray, per_side: int) -> np.ndarray:
     lo, hi = positions.min(0), positions.max(0)
@@ -41,6 +43,7 @@ class DiscLocalizer:
         self.radius_ = self.radius if self.radius is not None else 1.5 * spacing
         self.models_ = []
         for centre in self.centres_:
+            interrupt.check()
             inside = np.hypot(*(positions - centre).T) <= self.radius_
             if inside.all() or not inside.any():
                 self.models_.append(bool(inside.all()))  # constant answer
@@ -54,6 +57,7 @@ class DiscLocalizer:
         """(N, k^2) decision values, positive = inside the disc."""
         out = np.empty((len(X), len(self.models_)))
         for j, model in enumerate(self.models_):
+            interrupt.check()
             if isinstance(model, bool):
                 out[:, j] = 1.0 if model else -1.0
             else:

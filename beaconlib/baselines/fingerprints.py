@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from beaconlib import interrupt
 from beaconlib.geometry import count_crossings, crossing_lattice
 from beaconlib.layouts import Placement
 from beaconlib.maps import FloorPlan
@@ -21,9 +22,13 @@ def grid_fingerprints(
     does not grow with ``draws`` (the default database is 8 draws of ~110k points)."""
     lattice = crossing_lattice(plan, step, sites=placement.positions)
     sites = torch.as_tensor(placement.positions, dtype=torch.float32)
-    amps = rf.amplitudes_from(lattice.points, sites, lattice.counts)
+    amps = rf.amplitude_table(lattice.points, sites, lattice.counts)
     assignment = placement.assignment()
-    powers = torch.cat([rf.powers(amps, assignment, generator) for _ in range(draws)])
+    parts = []
+    for _ in range(draws):
+        interrupt.check()
+        parts.append(rf.powers(amps, assignment, generator))
+    powers = torch.cat(parts)
     return powers.numpy(), lattice.points.repeat(draws, 1).numpy()
 
 
@@ -35,6 +40,6 @@ def random_fingerprints(
     points = u * torch.tensor([plan.width, plan.height], dtype=torch.float64)
     sites = torch.as_tensor(placement.positions, dtype=torch.float64)
     counts = count_crossings(points, sites, plan.walls)
-    amps = rf.amplitudes_from(points.float(), sites.float(), counts)
+    amps = rf.amplitude_table(points.float(), sites.float(), counts)
     powers = rf.powers(amps, placement.assignment(), generator)
     return powers.numpy(), points.float().numpy()

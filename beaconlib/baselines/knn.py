@@ -6,12 +6,17 @@ import numpy as np
 from sklearn import config_context
 from sklearn.neighbors import KNeighborsRegressor
 
+from beaconlib import interrupt
+
 # scikit-learn's brute-force search works through the query x database distance matrix in
 # blocks of this many MiB (its default is 1 GiB, which dominated a quick run's memory)
 WORKING_MEMORY_MB = 128
 # brute force beats a k-d tree on a few thousand fingerprints; the default database (~890k
 # fingerprints in 8 dimensions) is searched far faster by the tree. Both are exact.
 TREE_ABOVE = 20_000
+# queries go in chunks (each query's answer is independent of the others), with a stop
+# check between chunks
+QUERY_CHUNK = 16_384
 
 
 def search_algorithm(database_size: int) -> str:
@@ -32,8 +37,12 @@ class KnnLocalizer:
         return self
 
     def predict(self, features: np.ndarray) -> np.ndarray:
+        parts = []
         with config_context(working_memory=WORKING_MEMORY_MB):
-            return self.model_.predict(features)
+            for start in range(0, len(features), QUERY_CHUNK):
+                interrupt.check()
+                parts.append(self.model_.predict(features[start : start + QUERY_CHUNK]))
+        return np.concatenate(parts) if parts else self.model_.predict(features)
 
 
 def select_k(
@@ -44,8 +53,13 @@ def select_k(
     features, positions = train
     kmax = min(max(ks), len(features))
     search = KNeighborsRegressor(n_neighbors=kmax, algorithm=search_algorithm(len(features))).fit(features, positions)
+    interrupt.check()
+    parts = []
     with config_context(working_memory=WORKING_MEMORY_MB):
-        _, idx = search.kneighbors(validation[0], n_neighbors=kmax)
+        for start in range(0, len(validation[0]), QUERY_CHUNK):
+            interrupt.check()
+            parts.append(search.kneighbors(validation[0][start : start + QUERY_CHUNK], n_neighbors=kmax)[1])
+    idx = np.concatenate(parts) if parts else np.zeros((0, kmax), dtype=np.int64)
     neighbour_pos = positions[idx]  # (V, kmax, 2)
     table = {}
     for k in sorted(set(ks)):

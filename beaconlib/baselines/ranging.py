@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from beaconlib import interrupt
 from beaconlib.errors import BeaconLabError
 from beaconlib.layouts import Placement
 
@@ -33,6 +34,7 @@ def multilaterate(
     damping = np.full(len(p), 1e-3)
     cost = _cost(p, beacons, distances)
     for _ in range(iterations):
+        interrupt.check()
         diff = p[:, None, :] - beacons[None]  # (N, B, 2)
         rng = np.maximum(np.linalg.norm(diff, axis=-1), 1e-9)
         r = rng - distances
@@ -71,6 +73,7 @@ class RangingLocalizer:
         log_p = np.log(np.maximum(powers, 1e-12))
         self.coef_ = np.empty((len(self.beacons), 2))
         for b in range(len(self.beacons)):
+            interrupt.check()
             A = np.stack([np.ones(len(d)), log_d[:, b]], 1)
             self.coef_[b] = np.linalg.lstsq(A, log_p[:, b], rcond=None)[0]
         return self

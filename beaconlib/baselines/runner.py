@@ -11,11 +11,13 @@ from beaconlib.baselines.discs import DiscLocalizer
 from beaconlib.baselines.fingerprints import grid_fingerprints, random_fingerprints
 from beaconlib.baselines.knn import KnnLocalizer, select_k
 from beaconlib.baselines.ranging import RangingLocalizer, check_one_beacon_per_channel
-from beaconlib.errors import BeaconLabError
 from beaconlib.evaluation import EvalConfig, eval_generator, evaluate
 from beaconlib.layouts import Placement
 from beaconlib.maps import FloorPlan
 from beaconlib.propagation import RFModel
+from beaconlib.runnable import MAX_FINGERPRINTS, VALIDATION_STEP_FACTOR, check_database_sizes
+
+__all__ = ["MAX_FINGERPRINTS", "VALIDATION_STEP_FACTOR", "log_powers", "run_baseline"]
 
 
 def _numpy_predictor(fn, transform=None):
@@ -32,24 +34,6 @@ def log_powers(x: np.ndarray) -> np.ndarray:
     return np.log(x + 1e-6)
 
 
-# ~25M fingerprints x 8 channels is ~1 GB of features, before the search tree
-MAX_FINGERPRINTS = 25_000_000
-
-
-# the validation grid is offset from the training grid (no validation point is a fingerprint)
-VALIDATION_STEP_FACTOR = 1.37
-
-
-def _check_database_sizes(plan: FloorPlan, knn) -> None:
-    """The training and the validation grids, before either is simulated."""
-    for step, draws, name in ((knn.fingerprint_step, knn.fingerprint_draws, "fingerprint_draws"),
-                              (knn.fingerprint_step * VALIDATION_STEP_FACTOR, knn.validation_draws, "validation_draws")):
-        count = plan.width * plan.height / step**2 * draws
-        if count > MAX_FINGERPRINTS:
-            raise BeaconLabError("inference.knn", f"fingerprint_step {knn.fingerprint_step} x {name} {draws} gives "
-                                 f"~{count:,.0f} fingerprints on this map; at most {MAX_FINGERPRINTS:,}")
-
-
 def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, callback=None) -> dict:
     inf = spec.inference
     gen = torch.Generator().manual_seed(spec.seed)
@@ -57,7 +41,7 @@ def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, ca
     extras: dict[str, float] = {}
     started = time.perf_counter()
     if inf.kind == "knn":
-        _check_database_sizes(plan, inf.knn)
+        check_database_sizes(plan, inf.knn)
         train = grid_fingerprints(plan, rf, placement, inf.knn.fingerprint_step, inf.knn.fingerprint_draws, gen)
         validation = grid_fingerprints(plan, rf, placement, inf.knn.fingerprint_step * VALIDATION_STEP_FACTOR,
                                        inf.knn.validation_draws, gen)

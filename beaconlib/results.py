@@ -1,0 +1,274 @@
+"""The run result contract: what ``run_experiment`` returns (once JSON-cleaned), what a
+worker writes to ``result.json`` and sends to the service on completion.
+
+``validate_result(doc)`` parses a result document strictly: no unknown fields, numbers
+finite (non-finite values are written as null where a value may be missing), error
+metrics non-negative, the history's ``iteration`` column strictly increasing integers
+and every other series as long as it, grids of ``len(y) x len(x)`` values, and every
+size bounded. Errors are ``pydantic.ValidationError`` naming the field path. Depends on
+pydantic only (the service validates results without importing torch)."""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictFloat,
+    StrictInt,
+    StrictStr,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import InitErrorDetails, PydanticCustomError
+
+from beaconlib.specs import ExperimentSpec
+
+MAX_HISTORY_POINTS = 1_000_000  # per series (history, curve)
+MAX_SERIES = 1000  # series per history / curve, metrics and timings per document
+MAX_GRID_SIDE = 1000  # error maps and CRLB maps: at most 1000 x 1000 values
+MAX_ESTIMATES = 1_000_000  # positions per estimates list
+MAX_BEACONS = 10_000  # beacons of a placement (the map's site limit)
+MAX_CHANNELS = 256
+MAX_ITERATION = 2**62
+MAX_INT = 2**53  # integers in metrics: exactly representable as doubles
+MAX_NAME = 200  # metric, series, timing and map names
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Name = Annotated[StrictStr, Field(min_length=1, max_length=MAX_NAME)]
+Short = Annotated[StrictStr, Field(max_length=MAX_NAME)]
+NonNegFinite = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+_ERROR_METRIC = re.compile(r"(^|_)(rmse|mse|error)(_|$)")
+
+
+def is_error_metric(name: str) -> bool:
+    """rmse, max_error, mean_error, final_mse, validation_rmse_k5, ...: never negative."""
+    return bool(_ERROR_METRIC.search(name))
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+
+def _fail(loc: tuple, message: str, value: Any):
+    """A ValidationError at ``loc`` (relative to the field being validated)."""
+    raise ValidationError.from_exception_data("ResultDocument", [InitErrorDetails(
+        type=PydanticCustomError("invalid_result", message), loc=loc, input=value)])
+
+
+def _finite_number(value: Any, loc: tuple, allow_none: bool = True) -> float | int | None:
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        _fail(loc, f"must be a number{' or null' if allow_none else ''}, got {type(value).__name__}", value)
+    if isinstance(value, float) and not (value == value and abs(value) != float("inf")):
+        _fail(loc, "must be a finite number", value)
+    if isinstance(value, int) and abs(value) > MAX_INT:
+        _fail(loc, "integer out of range (|x| <= 2**53)", value)
+    return value
+
+
+def _number_list(values: Any, loc: tuple, max_length: int) -> list:
+    if not isinstance(values, list):
+        _fail(loc, "must be a list of numbers", values)
+    if len(values) > max_length:
+        _fail(loc, f"at most {max_length:,} values, got {len(values):,}", len(values))
+    return [_finite_number(v, (*loc, i)) for i, v in enumerate(values)]
+
+
+def _check_names(data: dict) -> None:
+    if len(data) > MAX_SERIES:
+        _fail((), f"at most {MAX_SERIES} entries, got {len(data)}", len(data))
+    for key in data:
+        if not isinstance(key, str) or not 1 <= len(key) <= MAX_NAME:
+            _fail((str(key)[:MAX_NAME],), f"names are 1..{MAX_NAME} characters", key)
+
+
+class BeaconOut(_Strict):
+    x: Finite
+    y: Finite
+    channel: Annotated[StrictInt, Field(ge=0, lt=MAX_CHANNELS)]
+
+
+class PlacementOut(_Strict):
+    channels: Annotated[StrictInt, Field(ge=1, le=MAX_CHANNELS)]
+    beacons: Annotated[list[BeaconOut], Field(max_length=MAX_BEACONS)]
+
+    @model_validator(mode="after")
+    def _channels(self):
+        for i, b in enumerate(self.beacons):
+            if b.channel >= self.channels:
+                raise ValueError(f"beacons.{i}.channel must be < channels ({self.channels})")
+        return self
+
+
+class GridOut(_Strict):
+    """Values on a regular grid: ``values[iy][ix]`` at (x[ix], y[iy]); null where undefined."""
+
+    x: Annotated[list[Finite], Field(min_length=1, max_length=MAX_GRID_SIDE)]
+    y: Annotated[list[Finite], Field(min_length=1, max_length=MAX_GRID_SIDE)]
+    values: Annotated[list[Annotated[list[NonNegFinite | None], Field(max_length=MAX_GRID_SIDE)]],
+                      Field(max_length=MAX_GRID_SIDE)]
+    metric: Name
+
+    @model_validator(mode="after")
+    def _shape(self):
+        if len(self.values) != len(self.y):
+            raise ValueError(f"values must have len(y) = {len(self.y)} rows, got {len(self.values)}")
+        for i, row in enumerate(self.values):
+            if len(row) != len(self.x):
+                raise ValueError(f"values.{i} must have len(x) = {len(self.x)} values, got {len(row)}")
+        return self
+
+
+class CrlbMapOut(GridOut):
+    c: Annotated[StrictInt, Field(ge=1, le=10_000)]
+
+
+Point = Annotated[list[Finite], Field(min_length=2, max_length=2)]  # [x, y]
+
+
+class EstimatesOut(_Strict):
+    """network-localization: positions of the unknown sensors (true, estimated), the base
+    sensors, and the coarse study's per-unknown answer (inside the region or not)."""
+
+    true: Annotated[list[Point], Field(max_length=MAX_ESTIMATES)] | None = None
+    estimated: Annotated[list[Point], Field(max_length=MAX_ESTIMATES)] | None = None
+    base: Annotated[list[Point], Field(max_length=MAX_ESTIMATES)] | None = None
+    inside_predicted: Annotated[list[StrictBool], Field(max_length=MAX_ESTIMATES)] | None = None
+
+
+Scalar = Short | StrictBool | StrictInt | Annotated[StrictFloat, Field(allow_inf_nan=False)] | None
+
+
+class EnvironmentOut(_Strict):
+    """Versions, device and seed of the run; the worker adds how it ran (e.g. ``threads``,
+    ``omp_dynamic``): further entries are short scalars."""
+
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False, strict=True)
+    __pydantic_extra__: dict[str, Scalar]
+    versions: Annotated[dict[Name, Short], Field(max_length=100)]
+    device: Short
+    seed: Annotated[StrictInt, Field(ge=0, le=2**31 - 1)]
+    threads: Annotated[StrictInt, Field(ge=1, le=65_536)] | None = None
+
+    @model_validator(mode="after")
+    def _few_extras(self):
+        extra = self.__pydantic_extra__ or {}
+        if len(extra) > 100 or any(len(k) > MAX_NAME for k in extra):
+            raise ValueError(f"at most 100 further entries, names of at most {MAX_NAME} characters")
+        return self
+
+
+class ResultDocument(BaseModel):
+    """What every run writes to ``result.json`` and a worker sends on completion."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    kind: Literal["localization", "beacon-selection", "network-localization"]
+    spec: dict[str, Any] = Field(description="the normalised ExperimentSpec that ran")
+    metrics: dict[str, Any] = Field(description="name -> finite number or null; error metrics >= 0; "
+                                    "num_beacons an integer in [0, 2**31 - 1]")
+    placement: PlacementOut | None = None
+    error_map: GridOut | None = None
+    crlb_maps: Annotated[dict[Name, CrlbMapOut], Field(max_length=16)] | None = None
+    history: dict[str, list[Any]] = Field(description="series of equal length; 'iteration' strictly "
+                                          "increasing integers in [0, 2**62]")
+    curve: dict[str, list[Any]] | None = Field(None, description="series of equal length")
+    estimates: EstimatesOut | None = None
+    timing: Annotated[dict[Name, Annotated[NonNegFinite, Field(strict=True)]], Field(max_length=100)]
+    environment: EnvironmentOut
+
+    @field_validator("spec")
+    @classmethod
+    def _spec(cls, value: dict) -> dict:
+        ExperimentSpec.model_validate(value)  # errors carry the path under spec
+        return value
+
+    @field_validator("metrics")
+    @classmethod
+    def _metrics(cls, value: dict) -> dict:
+        _check_names(value)
+        for name, v in value.items():
+            v = _finite_number(v, (name,))
+            if name == "num_beacons":
+                if v is not None and not (isinstance(v, int) and 0 <= v <= 2**31 - 1):
+                    _fail((name,), "must be an integer in [0, 2**31 - 1]", v)
+            elif v is not None and v < 0 and is_error_metric(name):
+                _fail((name,), "an error metric cannot be negative", v)
+        return value
+
+    @field_validator("history", "curve")
+    @classmethod
+    def _series(cls, value: dict | None) -> dict | None:
+        if value is None:
+            return None
+        _check_names(value)
+        length, first = None, None
+        out = {}
+        for name, values in value.items():
+            values = _iterations(values) if name == "iteration" else _number_list(values, (name,), MAX_HISTORY_POINTS)
+            if length is not None and len(values) != length:
+                _fail((name,), f"{len(values)} values where {first!r} has {length}", len(values))
+            length, first = (len(values), name) if length is None else (length, first)
+            out[name] = values
+        return out
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.spec.get("kind") != self.kind:
+            _fail(("kind",), f"differs from spec.kind {self.spec.get('kind')!r}", self.kind)
+        return self
+
+
+def _iterations(values: Any) -> list[int]:
+    """Strictly increasing integers in [0, 2**62]; integral floats (10.0) are integers."""
+    loc = ("iteration",)
+    if not isinstance(values, list):
+        _fail(loc, "must be a list of integers", values)
+    if len(values) > MAX_HISTORY_POINTS:
+        _fail(loc, f"at most {MAX_HISTORY_POINTS:,} values, got {len(values):,}", len(values))
+    out: list[int] = []
+    for i, v in enumerate(values):
+        if isinstance(v, float) and v.is_integer() and abs(v) <= MAX_ITERATION:
+            v = int(v)
+        if isinstance(v, bool) or not isinstance(v, int):
+            _fail((*loc, i), "must be an integer", v)
+        if not 0 <= v <= MAX_ITERATION:
+            _fail((*loc, i), "must be in [0, 2**62]", v)
+        if out and v <= out[-1]:
+            _fail((*loc, i), f"must be greater than the iteration before it ({out[-1]})", v)
+        out.append(v)
+    return out
+
+
+def clean(value):
+    """JSON-safe: non-finite floats become null, numpy scalars plain numbers."""
+    if isinstance(value, dict):
+        return {str(k): clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def result_document(result: dict) -> dict:
+    """The JSON document of a ``run_experiment`` result: private ``_`` keys dropped, cleaned."""
+    return clean({k: v for k, v in result.items() if not k.startswith("_")})
+
+
+def validate_result(doc: dict) -> ResultDocument:
+    """Parse a result document (raises ``pydantic.ValidationError`` with field paths)."""
+    return ResultDocument.model_validate(doc)
+
+
+def result_json_schema() -> dict:
+    return ResultDocument.model_json_schema()
