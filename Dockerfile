@@ -2,12 +2,11 @@
 FROM python:3.11-slim
 WORKDIR /app
 RUN pip install --no-cache-dir torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
-COPY pyproject.toml README.md alembic.ini ./
+COPY pyproject.toml README.md ./
 COPY beaconlib beaconlib
 COPY service service
 COPY worker worker
-COPY migrations migrations
-RUN pip install --no-cache-dir -e .
+RUN pip install --no-cache-dir .
 ENV BEACON_HOST=0.0.0.0
 EXPOSE 8000
 CMD ["beacon-service", "serve"]

@@ -23,7 +23,7 @@ from _common import report
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-from tests.conftest import postgres_available, reset_postgres  # noqa: E402
+from tests.conftest import postgres_available, scratch_database  # noqa: E402
 from tests.service.helpers import SUBMIT, running_service  # noqa: E402
 
 # The load generator is the standard library's keep-alive HTTP client: it measures the
@@ -100,7 +100,7 @@ def bench(database_url: str, label: str, jobs: int, claimers: int, workers: int)
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--jobs", type=int, default=2000)
-    parser.add_argument("--postgres", default="postgresql+psycopg://postgres@127.0.0.1:5432/test")
+    parser.add_argument("--postgres", default=None, help="a database to empty and use (default: a scratch one)")
     parser.add_argument("--workers", default=f"1,{os.cpu_count() or 1}",
                         help="service process counts to measure (BEACON_WORKERS), comma-separated")
     args = parser.parse_args()
@@ -110,8 +110,8 @@ def main():
                 bench(f"sqlite:///{tmp}/q.db", "sqlite", args.jobs, claimers, workers)
         if postgres_available():
             for claimers in (4, 16):
-                reset_postgres(args.postgres)
-                bench(args.postgres, "postgres", args.jobs, claimers, workers)
+                with scratch_database("beacon_bench") as url:
+                    bench(args.postgres or url, "postgres", args.jobs, claimers, workers)
         else:
             print("[queue_claims_postgres] skipped: PostgreSQL unreachable")
 

@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT))
 from service.db import Database  # noqa: E402
 from service.migrate import upgrade  # noqa: E402
 from service.models import Experiment, Job, MetricPoint, Run  # noqa: E402
-from tests.conftest import postgres_available, reset_postgres  # noqa: E402
+from tests.conftest import postgres_available, scratch_database  # noqa: E402
 from tests.service.helpers import SUBMIT, running_service  # noqa: E402
 
 STATES = ["succeeded"] * 7 + ["failed", "queued", "cancelled"]
@@ -95,13 +95,13 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=100_000)
     parser.add_argument("--requests", type=int, default=200)
-    parser.add_argument("--postgres", default="postgresql+psycopg://postgres@127.0.0.1:5432/test")
+    parser.add_argument("--postgres", default=None, help="a database to empty and use (default: a scratch one)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         bench(f"sqlite:///{tmp}/runs.db", "sqlite", args.runs, args.requests)
     if postgres_available():
-        reset_postgres(args.postgres)
-        bench(args.postgres, "postgres", args.runs, args.requests)
+        with scratch_database("beacon_bench") as url:
+            bench(args.postgres or url, "postgres", args.runs, args.requests)
     else:
         print("[run_search_postgres] skipped: PostgreSQL unreachable")
 

@@ -9,13 +9,19 @@ import time
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import DataError, IntegrityError, StatementError
+from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 
-from service import queue
+from service import crud, queue
 from service.api import experiments, maps, misc, runs, worker
-from service.artifacts import ArtifactStore
+from service.artifacts import ArtifactStore, StoreUnavailable
+from service.auth import Authenticate
 from service.db import Database
+from service.edge import BodyDeadline, RejectNul, validation_error
 from service.migrate import upgrade
+from service.render import PngCache
 from service.settings import Settings, get_settings
 
 log = logging.getLogger("beacon.service")
@@ -25,7 +31,7 @@ async def _maintain(app: FastAPI) -> None:
     """Expired leases go back to the queue even when no worker is claiming; SQLite's planner
     statistics are refreshed now and then."""
     settings, db = app.state.settings, app.state.db
-    analysed = time.monotonic()
+    analysed = collected = time.monotonic()
     while True:
         await asyncio.sleep(settings.expiry_check_seconds)
         try:
@@ -33,6 +39,9 @@ async def _maintain(app: FastAPI) -> None:
             if time.monotonic() - analysed >= settings.statistics_refresh_seconds:
                 analysed = time.monotonic()
                 await asyncio.to_thread(db.refresh_statistics)
+            if time.monotonic() - collected >= settings.artifact_gc_seconds:
+                collected = time.monotonic()
+                await asyncio.to_thread(collect_artifacts, db, app.state.store, settings.artifact_gc_grace_seconds)
         except Exception:  # a transient database error must not stop the loop
             log.exception("queue maintenance failed")
 
@@ -42,20 +51,32 @@ def _expire_once(db: Database) -> None:
         queue.requeue_expired(session)
 
 
-class BodyLimit:
-    """Refuses request bodies over ``max_bytes`` by their Content-Length (artifact uploads
-    have their own, streamed limit). Plain ASGI: it sits on every request, including claims."""
+def collect_artifacts(db: Database, store: ArtifactStore, grace_seconds: float) -> int:
+    """Delete artifact files no row references (an overwritten checkpoint's old bytes)."""
 
-    def __init__(self, app, max_bytes: int):
-        self.app, self.max_bytes = app, max_bytes
+    def referenced() -> set[str]:
+        with db.session() as session:
+            return crud.referenced_digests(session)
+
+    return store.collect(referenced, grace_seconds)
+
+
+class BodyLimit:
+    """Caps request bodies on the bytes actually read, chunked ones included (Starlette's
+    limiter counts what the app receives): ``max_bytes`` in general, ``max_artifact_bytes``
+    for artifact uploads."""
+
+    def __init__(self, app, max_bytes: int, max_artifact_bytes: int):
+        self.small = RequestBodyLimitMiddleware(app, max_body_size=max_bytes)
+        self.large = RequestBodyLimitMiddleware(app, max_body_size=max_artifact_bytes)
 
     async def __call__(self, scope, receive, send):
-        if scope["type"] == "http" and "/artifacts/" not in scope["path"]:
-            for key, value in scope["headers"]:
-                if key == b"content-length" and value.isdigit() and int(value) > self.max_bytes:
-                    response = JSONResponse({"detail": f"request body larger than {self.max_bytes} bytes"}, 413)
-                    return await response(scope, receive, send)
-        return await self.app(scope, receive, send)
+        large = scope["type"] == "http" and "/artifacts/" in scope["path"]
+        return await (self.large if large else self.small)(scope, receive, send)
+
+
+def _problem(status: int, detail: str) -> JSONResponse:
+    return JSONResponse({"detail": detail}, status_code=status)
 
 
 def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
@@ -78,18 +99,43 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             app.state.db.dispose()
 
     app = FastAPI(title="Beacon Lab", version="0.1.0", lifespan=lifespan,
+                  generate_unique_id_function=lambda route: route.name,  # operation ids the links name
                   description="Experiment tracking and job queue for beacon placement and localization.")
     app.state.settings = settings
     app.state.db = Database(settings.database_url)
     app.state.store = ArtifactStore(settings.artifact_dir)
-    app.state.token_hashes = settings.token_hashes()
+    app.state.pictures = PngCache()
     if not settings.tokens and not settings.anonymous_read:
         log.warning("no BEACON_TOKENS configured: every authenticated endpoint will refuse requests")
 
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    # outermost last: who is asking (before any body byte is read), then the body's deadlines
+    # and size, then NUL bytes in the path or query
+    app.add_middleware(RejectNul)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, max_artifact_bytes=settings.max_artifact_bytes)
+    app.add_middleware(BodyDeadline, idle=settings.body_idle_seconds, deadline=settings.body_deadline_seconds)
+    app.add_middleware(Authenticate, token_hashes=settings.token_hashes(), anonymous_read=settings.anonymous_read)
+    app.add_exception_handler(RequestValidationError, validation_error)
+
+    # A write is acknowledged only once committed (the session commits before the response,
+    # see deps.get_session); a commit the database refuses is answered here, never as a 2xx.
+    @app.exception_handler(IntegrityError)
+    async def integrity_error(request: Request, exc: IntegrityError):
+        log.warning("constraint refused on %s %s: %s", request.method, request.url.path, exc.orig)
+        return _problem(409, "the request conflicts with stored data (a constraint refused it)")
+
+    @app.exception_handler(DataError)
+    async def data_error(request: Request, exc: DataError):
+        return _problem(422, "a value does not fit its column (out of range or not storable)")
+
+    @app.exception_handler(StoreUnavailable)
+    async def store_unavailable(request: Request, exc: StoreUnavailable):
+        log.error("artifact store: %s", exc)
+        return _problem(503, str(exc))
 
     @app.exception_handler(Exception)
     async def internal_error(request: Request, exc: Exception):
+        if isinstance(exc, StatementError) and isinstance(exc.orig, (OverflowError, ValueError)):
+            return _problem(422, "a value does not fit its column (out of range or not storable)")
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return JSONResponse({"detail": "internal server error"}, status_code=500)
 

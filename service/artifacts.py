@@ -1,4 +1,7 @@
-"""Content-addressed artifact files: ``<dir>/<sha[:2]>/<sha>``; names are validated."""
+"""Content-addressed artifact files: ``<dir>/<sha[:2]>/<sha>``; names are validated.
+
+Checkpoints and tracebacks are private: only an admin token (or the worker holding the
+job's lease, for the checkpoint) may read them; they are never listed to anonymous readers."""
 
 from __future__ import annotations
 
@@ -6,22 +9,37 @@ import hashlib
 import os
 import re
 import tempfile
-from collections.abc import AsyncIterator
+import time
+from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
+DIGEST_RE = re.compile(r"[0-9a-f]{64}")
 CONTENT_TYPES = {".json": "application/json", ".rrd": "application/vnd.rerun.rrd",
-                 ".png": "image/png", ".pt": "application/octet-stream"}
+                 ".png": "image/png", ".pt": "application/octet-stream", ".txt": "text/plain; charset=utf-8"}
+CHECKPOINT, TRACEBACK = "checkpoint.pt", "traceback.txt"
+PRIVATE = frozenset({CHECKPOINT, TRACEBACK})
+UPLOAD_PREFIX = ".upload-"
 
 
 class ArtifactError(ValueError):
-    pass
+    """The upload itself is wrong (a 4xx): a bad name, a bad or mismatching checksum."""
+
+
+class StoreUnavailable(OSError):
+    """The store cannot be written (a 5xx: not the client's fault)."""
 
 
 def validate_name(name: str) -> str:
     if not NAME_RE.match(name) or ".." in name:
         raise ArtifactError("artifact name must be 1-200 of [A-Za-z0-9._-], no path separators or '..'")
     return name
+
+
+def validate_checksum(checksum: str | None) -> str:
+    if checksum is None or not DIGEST_RE.fullmatch(checksum.lower()):
+        raise ArtifactError("X-Checksum-Sha256 is required: the hex SHA-256 of the body (64 characters)")
+    return checksum.lower()
 
 
 def content_type(name: str) -> str:
@@ -34,31 +52,83 @@ class ArtifactStore:
         self.root.mkdir(parents=True, exist_ok=True)
 
     def path(self, sha256: str) -> Path:
-        if not re.fullmatch(r"[0-9a-f]{64}", sha256):
+        if not DIGEST_RE.fullmatch(sha256):
             raise ArtifactError("bad digest")
         return self.root / sha256[:2] / sha256
 
-    async def save_stream(self, chunks: AsyncIterator[bytes], max_bytes: int,
-                          expected_sha256: str | None = None) -> tuple[str, int]:
-        """Stream to a temporary file, enforcing the size cap and the checksum, then move
-        it into place (atomic: a failed upload leaves nothing behind)."""
+    async def save_stream(self, chunks: AsyncIterator[bytes], expected_sha256: str) -> tuple[str, int]:
+        """Stream to a temporary file, then move it into place once its SHA-256 matches the
+        declared one (atomic: a failed upload leaves nothing behind). The size cap is the
+        body limit's, on the bytes read."""
         digest, size = hashlib.sha256(), 0
-        fd, tmp = tempfile.mkstemp(dir=self.root, prefix=".upload-")
         try:
-            with os.fdopen(fd, "wb") as out:
-                async for chunk in chunks:
-                    size += len(chunk)
-                    if size > max_bytes:
-                        raise ArtifactError(f"artifact larger than the limit of {max_bytes} bytes")
-                    digest.update(chunk)
-                    out.write(chunk)
+            fd, tmp = tempfile.mkstemp(dir=self.root, prefix=UPLOAD_PREFIX)
+        except OSError as exc:
+            raise StoreUnavailable(f"artifact store not writable: {exc.strerror}") from None
+        try:
+            try:
+                with os.fdopen(fd, "wb") as out:
+                    async for chunk in chunks:
+                        size += len(chunk)
+                        digest.update(chunk)
+                        out.write(chunk)
+            except OSError as exc:
+                raise StoreUnavailable(f"artifact store not writable: {exc.strerror}") from None
             sha = digest.hexdigest()
-            if expected_sha256 is not None and expected_sha256.lower() != sha:
+            if expected_sha256 != sha:
                 raise ArtifactError("checksum mismatch: the upload does not match X-Checksum-Sha256")
             final = self.path(sha)
-            final.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(tmp, final)
+            try:
+                final.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(tmp, final)
+            except OSError as exc:
+                raise StoreUnavailable(f"artifact store not writable: {exc.strerror}") from None
             return sha, size
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
+
+    def save_bytes(self, data: bytes) -> tuple[str, int]:
+        sha = hashlib.sha256(data).hexdigest()
+        final = self.path(sha)
+        try:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=self.root, prefix=UPLOAD_PREFIX)
+            with os.fdopen(fd, "wb") as out:
+                out.write(data)
+            os.replace(tmp, final)
+        except OSError as exc:
+            raise StoreUnavailable(f"artifact store not writable: {exc.strerror}") from None
+        return sha, len(data)
+
+    def collect(self, referenced: Callable[[], set[str]], grace_seconds: float) -> int:
+        """Delete files (and abandoned temporary uploads) older than ``grace_seconds`` that no
+        row references. The candidates are listed first and ``referenced()`` asked after, so
+        a file's row had the whole grace period to be committed: an upload in flight (its
+        file is written before its row) is never taken. Returns how many were deleted."""
+        cutoff, deleted = time.time() - grace_seconds, 0
+        candidates = [p for p in self.root.glob("*/*") if DIGEST_RE.fullmatch(p.name) and _older(p, cutoff)]
+        keep = referenced() if candidates else set()
+        for path in candidates:
+            if path.name not in keep:
+                deleted += _unlink_if_older(path, cutoff)
+        for path in self.root.glob(UPLOAD_PREFIX + "*"):
+            deleted += _unlink_if_older(path, time.time() - max(grace_seconds, 86_400.0))
+        return deleted
+
+
+def _older(path: Path, cutoff: float) -> bool:
+    try:
+        return path.stat().st_mtime <= cutoff
+    except FileNotFoundError:
+        return False
+
+
+def _unlink_if_older(path: Path, cutoff: float) -> int:
+    try:
+        if path.stat().st_mtime <= cutoff:
+            path.unlink()
+            return 1
+    except FileNotFoundError:
+        pass
+    return 0

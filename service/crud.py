@@ -7,11 +7,12 @@ import json
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import func, select
-from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy import Integer, func, literal, select, text
 from sqlalchemy.orm import Session, defer
 
-from beaconlib.maps import BUILTIN_MAPS, FloorPlan
+from beaconlib.errors import BeaconLabError
+from beaconlib.maps import BUILTIN_MAPS, FloorPlan, from_dict
+from beaconlib.runnable import check_runnable
 from beaconlib.specs import ExperimentSpec, parse_spec
 from service import sweeps
 from service.clock import now
@@ -40,6 +41,10 @@ def map_payload(record: MapRecord) -> dict:
     sites = {"nx": record.site_grid[0], "ny": record.site_grid[1]} if record.site_grid else record.sites
     return {"name": record.name, "width": record.width, "height": record.height,
             "walls": record.walls, "sites": sites}
+
+
+def plan_of(record: MapRecord) -> FloorPlan:
+    return from_dict(map_payload(record))
 
 
 def create_map(session: Session, *, plan: FloorPlan) -> MapRecord:
@@ -102,8 +107,18 @@ def _validate(spec_dict: dict, prefix: tuple) -> ExperimentSpec:
         ]) from None
 
 
+def scoped_key(token_digest: str | None, idempotency_key: str | None) -> str | None:
+    """Idempotency keys belong to the token that used them: another token sending the same
+    key makes a new experiment, never sees the first token's. Stored as a digest of both."""
+    if not idempotency_key:
+        return None
+    return hashlib.sha256(f"{token_digest or '-'}\n{idempotency_key}".encode()).hexdigest()
+
+
 def submit_experiment(session: Session, *, body: dict, idempotency_key: str | None, max_attempts: int):
-    """Create an experiment with one run (and job) per sweep point; returns (experiment, created)."""
+    """Create an experiment with one run (and job) per sweep point; returns (experiment, created).
+    Every run's spec is checked to be runnable here (the checks a worker would make), so a
+    spec that could only fail later is a 422 now."""
     digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
     if idempotency_key:
         existing = session.scalar(select(Experiment).where(Experiment.idempotency_key == idempotency_key))
@@ -116,7 +131,7 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
         points = sweeps.expand(body["spec"], body.get("sweep"))
     except sweeps.SweepError as exc:
         raise SpecInvalid([{"loc": ["body", *exc.path.split(".")], "msg": str(exc), "type": "value_error"}]) from None
-    specs = []
+    specs, plans = [], {}
     for point, spec_dict in points:
         prefix = ("body", "sweep", *next(iter(point), "spec").split(".")) if point else ("body", "spec")
         spec = _validate(spec_dict, prefix)
@@ -130,6 +145,13 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
             raise SpecInvalid([{"loc": [*prefix[:2], "map"] if not point else list(prefix),
                                 "msg": f"unknown map {spec.map!r}: use a built-in ({', '.join(BUILTIN_MAPS)}) "
                                        "or a stored map's name or id", "type": "value_error"}]) from None
+        try:
+            if record.id not in plans:
+                plans[record.id] = plan_of(record)
+            check_runnable(spec, plans[record.id])
+        except BeaconLabError as exc:
+            loc = [*prefix[:2], *exc.field.split(".")] if not point else list(prefix)
+            raise SpecInvalid([{"loc": loc, "msg": exc.message, "type": "value_error"}]) from None
         specs.append((point, spec, record))
     t = now()
     experiment = Experiment(
@@ -211,21 +233,22 @@ def get_run(session: Session, *, run_id: int) -> tuple[Run, Job, str]:
 
 
 def store_result(session: Session, *, run: Run, result: dict) -> None:
+    """Store a result document already validated against the result schema
+    (``beaconlib.results.validate_result``): finite metrics, increasing iterations."""
     metrics = result.get("metrics") or {}
     run.metrics = metrics
     run.rmse = _number(metrics.get("rmse"))
     run.max_error = _number(metrics.get("max_error"))
     nb = metrics.get("num_beacons")
-    run.num_beacons = int(nb) if isinstance(nb, (int, float)) else None
+    run.num_beacons = nb if isinstance(nb, int) and not isinstance(nb, bool) else None
     run.placement = result.get("placement")
     run.error_map = result.get("error_map")
     history = result.get("history") or {}
     iterations = history.get("iteration")
     if iterations:
         points = [
-            {"name": name, "iteration": int(it), "value": float(v)}
-            for name, values in history.items() if name != "iteration" and isinstance(values, list)
-            and len(values) == len(iterations)
+            {"name": name, "iteration": it, "value": v}
+            for name, values in history.items() if name != "iteration"
             for it, v in zip(iterations, values, strict=True) if _number(v) is not None
         ]
         add_metrics(session, run_id=run.id, points=points)
@@ -239,16 +262,34 @@ def _number(value) -> float | None:
 
 
 def add_metrics(session: Session, *, run_id: int, points: list[dict]) -> None:
-    """Insert metric points; a point already stored (a retried heartbeat, a resumed run)
-    is kept as it was."""
-    rows = [{"run_id": run_id, **p} for p in points if _number(p["value"]) is not None]
+    """Insert metric points in one statement whatever their number (PostgreSQL: three arrays
+    through ``unnest``; SQLite: one JSON array through ``json_each``); a point already stored
+    (a retried heartbeat, a resumed run) is kept as it was."""
+    rows = [(p["name"], p["iteration"], p["value"]) for p in points if _number(p["value"]) is not None]
     if not rows:
         return
-    dialect = session.get_bind().dialect.name
-    insert = postgresql.insert if dialect == "postgresql" else sqlite.insert
-    for start in range(0, len(rows), 5000):
-        stmt = insert(MetricPoint).values(rows[start : start + 5000])
-        session.execute(stmt.on_conflict_do_nothing(index_elements=["run_id", "name", "iteration"]))
+    if session.get_bind().dialect.name == "postgresql":
+        names, iterations, values = (list(column) for column in zip(*rows, strict=True))
+        params = {"run_id": run_id, "names": names, "iterations": iterations, "values": values}
+        session.execute(_INSERT_METRICS_PG, params)
+    else:
+        session.execute(_INSERT_METRICS_SQLITE, {"run_id": run_id, "rows": json.dumps(rows)})
+
+
+_INSERT_METRICS_PG = text(
+    "INSERT INTO metric_points (run_id, name, iteration, value) "
+    "SELECT :run_id, t.n, t.i, t.v FROM unnest(CAST(:names AS text[]), CAST(:iterations AS bigint[]), "
+    "CAST(:values AS double precision[])) AS t(n, i, v) "
+    "ON CONFLICT (run_id, name, iteration) DO NOTHING")
+_INSERT_METRICS_SQLITE = text(
+    "INSERT INTO metric_points (run_id, name, iteration, value) "
+    "SELECT :run_id, json_extract(j.value, '$[0]'), json_extract(j.value, '$[1]'), json_extract(j.value, '$[2]') "
+    "FROM json_each(:rows) AS j WHERE true "  # "WHERE true": SQLite's upsert-after-SELECT rule
+    "ON CONFLICT (run_id, name, iteration) DO NOTHING")
+
+
+def referenced_digests(session: Session) -> set[str]:
+    return set(session.scalars(select(Artifact.sha256).distinct()))
 
 
 def history(session: Session, *, run_id: int, names: list[str] | None, max_points: int) -> dict:
@@ -260,7 +301,10 @@ def history(session: Session, *, run_id: int, names: list[str] | None, max_point
     if names:
         base = base.where(MetricPoint.name.in_(names))
     sub = base.subquery()
-    step = (sub.c.cnt + max_points - 1) / max_points
+    # "//": integer division on both databases ("/" is true division in SQLAlchemy 2, NUMERIC on
+    # PostgreSQL, which then kept only the first and last points of a series)
+    mp = literal(max_points, Integer)
+    step = (sub.c.cnt + mp - 1) // mp
     query = select(sub.c.name, sub.c.iteration, sub.c.value).where(
         ((sub.c.rn - 1) % func.greatest(step, 1) == 0) | (sub.c.rn == sub.c.cnt)
         if session.get_bind().dialect.name == "postgresql"

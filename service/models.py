@@ -101,7 +101,9 @@ class Job(Base):
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     max_attempts: Mapped[int] = mapped_column(Integer, default=3)
     requires: Mapped[str | None] = mapped_column(String(40), nullable=True)  # e.g. "cuda"
-    lease_owner: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    lease_owner: Mapped[str | None] = mapped_column(String(200), nullable=True)  # a label, not a proof
+    # the proof: SHA-256 of the random lease token the claim handed out (new for each attempt)
+    lease_token_sha256: Mapped[str | None] = mapped_column(String(64), nullable=True)
     lease_expires_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
     progress: Mapped[float] = mapped_column(Float, default=0.0)
@@ -120,6 +122,7 @@ class Job(Base):
             "(state = 'running') = (lease_owner IS NOT NULL AND lease_expires_at IS NOT NULL)",
             name="ck_jobs_lease_iff_running",
         ),
+        CheckConstraint("(state = 'running') = (lease_token_sha256 IS NOT NULL)", name="ck_jobs_token_iff_running"),
         Index("ix_jobs_lease", "state", "lease_expires_at"),
         Index("ix_jobs_run_state", "run_id", "state"),  # covers the state filter of run listings
     )

@@ -7,6 +7,9 @@ from a periodic task, so nothing needs a manual sweep."""
 
 from __future__ import annotations
 
+import hashlib
+import hmac
+import secrets
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
@@ -18,7 +21,20 @@ from service.models import Job
 
 
 class LeaseLost(Exception):
-    """The job is no longer held by this worker (expired, reassigned or finished)."""
+    """The lease token does not hold the job (expired, reassigned, finished, or never this
+    caller's)."""
+
+
+def new_lease_token() -> tuple[str, str]:
+    """(token, its SHA-256): 256 random bits. Only the digest is stored; the token goes to
+    the claiming worker alone, so holding it is what proves a lease (the worker id is a
+    label anyone reading runs can see)."""
+    token = secrets.token_urlsafe(32)
+    return token, token_digest(token)
+
+
+def token_digest(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
 
 
 def requeue_expired(session: Session) -> int:
@@ -27,13 +43,13 @@ def requeue_expired(session: Session) -> int:
     failed = session.execute(
         update(Job)
         .where(expired, Job.attempts >= Job.max_attempts)
-        .values(state="failed", lease_owner=None, lease_expires_at=None, finished_at=t,
+        .values(state="failed", lease_owner=None, lease_expires_at=None, lease_token_sha256=None, finished_at=t,
                 error="lease expired after the last attempt")
     ).rowcount
     requeued = session.execute(
         update(Job)
         .where(expired, Job.attempts < Job.max_attempts)
-        .values(state="queued", lease_owner=None, lease_expires_at=None,
+        .values(state="queued", lease_owner=None, lease_expires_at=None, lease_token_sha256=None,
                 error="lease expired; requeued")
     ).rowcount
     # a cancel requested while running is honoured once its worker is gone
@@ -50,6 +66,7 @@ class Claimed:
     run_id: int
     attempt: int
     lease_expires_at: datetime
+    lease_token: str
 
 
 def _claim_statement():
@@ -69,7 +86,7 @@ def _claim_statement():
         update(jobs)
         .where(jobs.c.id == best, jobs.c.state == "queued")
         .values(state="running", attempts=jobs.c.attempts + 1, lease_owner=bindparam("owner"),
-                lease_expires_at=bindparam("expires"), error=None,
+                lease_token_sha256=bindparam("token_sha256"), lease_expires_at=bindparam("expires"), error=None,
                 started_at=func.coalesce(jobs.c.started_at, bindparam("now", type_=jobs.c.started_at.type)))
         .returning(jobs.c.id, jobs.c.run_id, jobs.c.attempts)
     )
@@ -86,61 +103,75 @@ def claim(session: Session, *, worker_id: str, capabilities: list[str], lease_se
         requeue_expired(session)
     t = now()
     expires = t + timedelta(seconds=lease_seconds)
+    token, digest = new_lease_token()
     row = session.connection().execute(
-        _CLAIM, {"capabilities": capabilities or ["-"], "owner": worker_id, "expires": expires, "now": t}
+        _CLAIM, {"capabilities": capabilities or ["-"], "owner": worker_id, "expires": expires, "now": t,
+                 "token_sha256": digest}
     ).one_or_none()
     if row is None:
         return None
-    return Claimed(job_id=row.id, run_id=row.run_id, attempt=row.attempts, lease_expires_at=expires)
+    return Claimed(job_id=row.id, run_id=row.run_id, attempt=row.attempts, lease_expires_at=expires,
+                   lease_token=token)
 
 
-def held_job(session: Session, job_id: int, worker_id: str) -> Job:
+def held_job(session: Session, job_id: int, lease_token: str | None) -> Job:
+    """The job, locked, if ``lease_token`` holds its current lease; else ``LeaseLost``."""
     job = session.execute(select(Job).where(Job.id == job_id).with_for_update()).scalar_one_or_none()
-    if job is None or job.state != "running" or job.lease_owner != worker_id:
-        raise LeaseLost(f"job {job_id} is not held by worker {worker_id!r}")
+    held = (job is not None and job.state == "running" and job.lease_token_sha256 is not None
+            and lease_token is not None and hmac.compare_digest(job.lease_token_sha256, token_digest(lease_token)))
+    if not held:
+        raise LeaseLost(f"job {job_id} is not held by this lease token")
     return job
 
 
-def heartbeat(session: Session, *, job_id: int, worker_id: str, progress: float | None, lease_seconds: float) -> Job:
-    job = held_job(session, job_id, worker_id)
+def heartbeat(session: Session, *, job_id: int, lease_token: str | None, progress: float | None,
+              lease_seconds: float) -> Job:
+    job = held_job(session, job_id, lease_token)
     job.lease_expires_at = now() + timedelta(seconds=lease_seconds)
     if progress is not None:
         job.progress = min(max(progress, 0.0), 1.0)
     return job
 
 
-def finish(session: Session, *, job_id: int, worker_id: str, state: str, error: str | None = None) -> Job:
-    job = held_job(session, job_id, worker_id)
+def finish(session: Session, *, job_id: int, lease_token: str | None, state: str,
+           error: str | None = None) -> Job:
+    job = held_job(session, job_id, lease_token)
     _close(job, state, error)
     if state == "succeeded":
         job.progress = 1.0
     return job
 
 
-def fail(session: Session, *, job_id: int, worker_id: str, error: str, retryable: bool) -> Job:
-    job = held_job(session, job_id, worker_id)
+def fail(session: Session, *, job_id: int, lease_token: str | None, error: str, retryable: bool) -> Job:
+    job = held_job(session, job_id, lease_token)
     if retryable and job.attempts < job.max_attempts and not job.cancel_requested:
-        job.state, job.lease_owner, job.lease_expires_at, job.error = "queued", None, None, error
+        _unlease(job)
+        job.state, job.error = "queued", error
     else:
         _close(job, "cancelled" if job.cancel_requested else "failed", error)
     return job
 
 
-def release(session: Session, *, job_id: int, worker_id: str) -> Job:
+def release(session: Session, *, job_id: int, lease_token: str | None) -> Job:
     """The worker hands the job back (e.g. on SIGTERM): queued again, this claim not counted
     against the attempts limit."""
-    job = held_job(session, job_id, worker_id)
+    job = held_job(session, job_id, lease_token)
     if job.cancel_requested:
         _close(job, "cancelled", None)
         return job
-    job.state, job.lease_owner, job.lease_expires_at = "queued", None, None
+    _unlease(job)
+    job.state = "queued"
     job.attempts = max(job.attempts - 1, 0)
     return job
 
 
+def _unlease(job: Job) -> None:
+    job.lease_owner, job.lease_expires_at, job.lease_token_sha256 = None, None, None
+
+
 def _close(job: Job, state: str, error: str | None) -> None:
-    job.state, job.lease_owner, job.lease_expires_at = state, None, None
-    job.finished_at, job.error = now(), error
+    _unlease(job)
+    job.state, job.finished_at, job.error = state, now(), error
 
 
 def cancel(job: Job) -> None:

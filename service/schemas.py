@@ -89,9 +89,13 @@ class Page(BaseModel):
     next_offset: int | None
 
 
+WorkerId = Annotated[str, Field(min_length=1, max_length=200, description="a label shown on runs; not a proof")]
+OneLine = Annotated[str, Field(min_length=1, max_length=1000, pattern=r"^[^\r\n]*$")]
+
+
 class ClaimIn(_Body):
-    worker_id: Annotated[str, Field(min_length=1, max_length=200)]
-    capabilities: list[Annotated[str, Field(max_length=40)]] = []
+    worker_id: WorkerId
+    capabilities: Annotated[list[Annotated[str, Field(max_length=40)]], Field(max_length=20)] = []
 
 
 class ClaimOut(BaseModel):
@@ -103,7 +107,10 @@ class ClaimOut(BaseModel):
     map_version: str  # with map_id, the cache key of the map (GET /api/v1/worker/maps/{map_id})
     lease_expires_at: datetime
     lease_seconds: float
+    # the lease's proof, new for each attempt: send it as X-Lease-Token on every call for this job
+    lease_token: str
     checkpoint: str | None  # artifact name to resume from
+    checkpoint_sha256: str | None  # what the downloaded checkpoint must hash to
 
 
 class WorkerMapOut(BaseModel):
@@ -119,9 +126,10 @@ class MetricIn(_Body):
 
 
 class HeartbeatIn(_Body):
-    worker_id: str
+    worker_id: WorkerId | None = None
     progress: Annotated[float, Field(ge=0, le=1)] | None = None
-    metrics: Annotated[list[MetricIn], Field(max_length=100_000)] = []
+    # capped by the service's max_heartbeat_points (413 above)
+    metrics: list[MetricIn] = []
 
 
 class HeartbeatOut(BaseModel):
@@ -130,18 +138,20 @@ class HeartbeatOut(BaseModel):
 
 
 class CompleteIn(_Body):
-    worker_id: str
-    result: dict[str, Any]
+    worker_id: WorkerId | None = None
+    result: dict[str, Any]  # validated against the result.json schema (beaconlib.results)
 
 
 class FailIn(_Body):
-    worker_id: str
-    error: Annotated[str, Field(max_length=20_000)]
+    worker_id: WorkerId | None = None
+    error: OneLine  # shown to every reader of the run
     retryable: bool = True
+    # kept as the run's ``traceback.txt``, an artifact only admin tokens can read
+    traceback: Annotated[str, Field(max_length=100_000)] | None = None
 
 
 class WorkerIn(_Body):
-    worker_id: str
+    worker_id: WorkerId | None = None
 
 
 class ArtifactOut(BaseModel):

@@ -3,13 +3,19 @@
 from __future__ import annotations
 
 import hashlib
+import re
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 SCOPES = ("submit", "worker", "admin")
+DIGEST = re.compile(r"^sha256:[0-9a-f]{64}$")
+
+
+def token_digest(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
 
 
 class Settings(BaseSettings):
@@ -20,21 +26,43 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     workers: int = Field(1, ge=1, le=64)  # uvicorn server processes sharing the port
-    # token -> scopes, e.g. BEACON_TOKENS='{"s3cret": ["submit"], "w0rker": ["worker"]}'
-    tokens: dict[str, list[str]] = Field(default_factory=dict)
+    # token -> scopes, e.g. BEACON_TOKENS='{"s3cret": ["submit"], "w0rker": ["worker"]}'; a key
+    # may be given as its digest, "sha256:<hex>", so the plaintext need not be configured at all.
+    # Once read, only digests are kept (the validator below): nothing in the process holds a token.
+    tokens: dict[str, frozenset[str]] = Field(default_factory=dict)
     anonymous_read: bool = False
-    lease_seconds: float = 60.0
-    max_attempts: int = 3
-    max_body_bytes: int = 10 * 1024 * 1024
-    max_artifact_bytes: int = 1024 * 1024 * 1024
-    expiry_check_seconds: float = 2.0
+    lease_seconds: float = Field(60.0, gt=0)
+    max_attempts: int = Field(3, ge=1)
+    max_body_bytes: int = Field(10 * 1024 * 1024, ge=1)
+    max_artifact_bytes: int = Field(1024 * 1024 * 1024, ge=1)
+    max_heartbeat_points: int = Field(10_000, ge=1)
+    # a request body that sends nothing for this long is cut (408); a whole non-artifact body
+    # must arrive within the deadline
+    body_idle_seconds: float = Field(30.0, gt=0)
+    body_deadline_seconds: float = Field(120.0, gt=0)
+    expiry_check_seconds: float = Field(2.0, gt=0)
     # SQLite keeps no planner statistics by itself (PostgreSQL's autovacuum does): the
     # service refreshes them at start and this often, so listings keep their index plans
     statistics_refresh_seconds: float = Field(600.0, gt=0)
+    # artifact files no row references (overwritten checkpoints) are deleted this often, once
+    # older than the grace period (an upload in flight has written its file but not its row)
+    artifact_gc_seconds: float = Field(300.0, gt=0)
+    artifact_gc_grace_seconds: float = Field(600.0, ge=0)
+
+    @field_validator("tokens", mode="after")
+    @classmethod
+    def _digests_only(cls, tokens: dict[str, frozenset[str]]) -> dict[str, frozenset[str]]:
+        out = {}
+        for key, scopes in tokens.items():
+            unknown = set(scopes) - set(SCOPES)
+            if unknown:
+                raise ValueError(f"unknown scope(s) {sorted(unknown)}; scopes are {', '.join(SCOPES)}")
+            out[key if DIGEST.match(key) else "sha256:" + token_digest(key)] = frozenset(scopes)
+        return out
 
     def token_hashes(self) -> dict[str, frozenset[str]]:
-        """Tokens are kept only as SHA-256 digests once read."""
-        return {hashlib.sha256(t.encode()).hexdigest(): frozenset(s) for t, s in self.tokens.items()}
+        """Token digest (hex) -> scopes."""
+        return {key.removeprefix("sha256:"): scopes for key, scopes in self.tokens.items()}
 
 
 @lru_cache

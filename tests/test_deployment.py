@@ -4,7 +4,7 @@ from pathlib import Path
 
 import yaml
 
-from service.settings import Settings
+from service.settings import Settings, token_digest
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -31,7 +31,9 @@ def test_compose_names_services_and_environment(monkeypatch):
     serve = get_command(cli).commands["serve"]
     envvars = {p.envvar for p in serve.params if p.envvar}
     assert set(worker_env) <= envvars
-    assert worker_env["BEACON_TOKEN"] in settings.tokens
+    # only the token's digest is held once the settings are read
+    assert "sha256:" + token_digest(worker_env["BEACON_TOKEN"]) in settings.tokens
+    assert worker_env["BEACON_TOKEN"] not in repr(settings)
     assert "artifacts" in compose["volumes"]
     assert (ROOT / "Dockerfile").read_text().count("torch==2.13.0") == 1
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Path, Query, Request
+from fastapi import Depends, Header, Path, Query, Request
 from sqlalchemy.orm import Session
 
 from service.artifacts import ArtifactStore
@@ -12,6 +12,9 @@ from service.settings import Settings
 
 
 def get_session(request: Request) -> Iterator[Session]:
+    """One transaction per request, committed when the endpoint returns and before the
+    response is sent (``scope="function"``): a 2xx means the write is durable and visible to
+    the next request on any connection; a commit that fails becomes the error response."""
     with request.app.state.db.session() as session:
         yield session
 
@@ -25,10 +28,14 @@ async def get_store(request: Request) -> ArtifactStore:
     return request.app.state.store
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[ArtifactStore, Depends(get_store)]
+# the proof of a lease: the token the claim returned (the worker id is only a label)
+LeaseToken = Annotated[str, Header(alias="X-Lease-Token", min_length=1, max_length=200)]
 
 DbId = Annotated[int, Path(ge=1, le=MAX_ID)]
 # a page offset the databases can bind (SQLite integers are 64-bit; nobody pages that far)
 Offset = Annotated[int, Query(ge=0, le=10_000_000)]
+# free-text filters: a name or label is at most 200 characters in every column
+Text = Annotated[str | None, Query(max_length=200)]

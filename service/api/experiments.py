@@ -2,19 +2,21 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Header, HTTPException, Query, Response
+from fastapi import APIRouter, Header, HTTPException, Query, Request, Response
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 
 from service import crud, queue
+from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, SettingsDep
 from service.api.views import run_summary
-from service.auth import ReadAccess, SubmitAccess
+from service.auth import ReadAccess, SubmitAccess, token_of
 from service.clock import aware
+from service.edge import StrictRoute
 from service.models import Experiment, Job, MapRecord, Run
 from service.schemas import ExperimentIn, ExperimentOut, Page
 
-router = APIRouter(prefix="/api/v1/experiments", tags=["experiments"])
+router = APIRouter(prefix="/api/v1/experiments", tags=["experiments"], route_class=StrictRoute)
 
 
 def _out(session, experiment: Experiment) -> ExperimentOut:
@@ -28,12 +30,17 @@ def _out(session, experiment: Experiment) -> ExperimentOut:
 
 
 @router.post("", status_code=201, response_model=ExperimentOut,
-             responses={200: {"description": "replayed (same Idempotency-Key and body)"}, 409: {}})
-def submit(body: ExperimentIn, session: SessionDep, settings: SettingsDep, response: Response, _: SubmitAccess,
-           idempotency_key: Annotated[str | None, Header(max_length=200)] = None):
+             responses={**links.EXPERIMENT, 200: {"description": "replayed (same Idempotency-Key and body)"},
+                        409: {}})
+def submit(body: ExperimentIn, request: Request, session: SessionDep, settings: SettingsDep, response: Response,
+           _: SubmitAccess, idempotency_key: Annotated[str | None, Header(max_length=200)] = None):
+    """Queue one run per sweep point. Each spec is validated and checked runnable (layouts,
+    map, database sizes) before anything is stored; the 201 comes after the commit. A repeated
+    ``Idempotency-Key`` from the same token with the same body replays (200)."""
     try:
         experiment, created = crud.submit_experiment(
-            session, body=body.model_dump(mode="json"), idempotency_key=idempotency_key or None,
+            session, body=body.model_dump(mode="json"),
+            idempotency_key=crud.scoped_key(token_of(request), idempotency_key),
             max_attempts=settings.max_attempts,
         )
     except IntegrityError:  # a concurrent submission with the same key won the race

@@ -3,17 +3,20 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, File, HTTPException, Query, Response, UploadFile
+from sqlalchemy import func, select
 
 from beaconlib.errors import BeaconLabError
 from beaconlib.maps import from_dict, parse_nbp
 from service import crud
+from service.api import links
 from service.api.deps import Offset, SessionDep
 from service.api.views import map_out, map_summary
 from service.auth import ReadAccess, SubmitAccess
+from service.edge import StrictRoute
 from service.models import MapRecord
 from service.schemas import MapIn, MapOut, MapSummary, Page
 
-router = APIRouter(prefix="/api/v1/maps", tags=["maps"])
+router = APIRouter(prefix="/api/v1/maps", tags=["maps"], route_class=StrictRoute)
 
 
 def _invalid(exc: BeaconLabError, prefix: list[str]) -> HTTPException:
@@ -21,7 +24,7 @@ def _invalid(exc: BeaconLabError, prefix: list[str]) -> HTTPException:
     return HTTPException(422, [{"loc": loc, "msg": exc.message, "type": "value_error"}])
 
 
-@router.post("", status_code=201, response_model=MapOut)
+@router.post("", status_code=201, response_model=MapOut, responses=links.MAP)
 def create_map(body: MapIn, session: SessionDep, _: SubmitAccess):
     try:
         plan = from_dict(body.model_dump())
@@ -53,8 +56,6 @@ def _create(session, plan) -> MapRecord:
 @router.get("", response_model=Page)
 def list_maps(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 100,
               offset: Offset = 0):
-    from sqlalchemy import func, select
-
     total = session.scalar(select(func.count()).select_from(MapRecord))
     rows = session.scalars(select(MapRecord).order_by(MapRecord.id).limit(limit).offset(offset)).all()
     items: list[MapSummary] = [map_summary(r) for r in rows]

@@ -7,11 +7,12 @@ from sqlalchemy import text
 
 from beaconlib.specs import spec_json_schema
 from service import crud
-from service.api.deps import SessionDep
+from service.api.deps import SessionDep, Text
 from service.auth import ReadAccess
+from service.edge import StrictRoute
 from service.schemas import LeaderboardRow
 
-router = APIRouter(tags=["misc"])
+router = APIRouter(tags=["misc"], route_class=StrictRoute)
 
 
 @router.get("/healthz")
@@ -26,7 +27,7 @@ def experiment_schema():
 
 
 @router.get("/api/v1/leaderboard", response_model=list[LeaderboardRow])
-def leaderboard(session: SessionDep, _: ReadAccess, map: str | None = None, propagation: str | None = None,
+def leaderboard(session: SessionDep, _: ReadAccess, map: Text = None, propagation: Text = None,
                 channels: Annotated[int | None, Query(ge=1, le=64)] = None):
     try:
         rows = crud.leaderboard(session, map_ref=map, propagation=propagation, channels=channels)

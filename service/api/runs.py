@@ -2,21 +2,28 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, HTTPException, Query, Response
+from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse
 from sqlalchemy import select
 
 from service import crud, queue
-from service.api.deps import DbId, Offset, SessionDep, StoreDep
+from service.api import links
+from service.api.deps import DbId, Offset, SessionDep, StoreDep, Text
 from service.api.views import run_out, run_summary
-from service.artifacts import ArtifactError, validate_name
+from service.artifacts import PRIVATE, ArtifactError, validate_name
 from service.auth import ReadAccess, SubmitAccess
 from service.clock import aware
+from service.edge import StrictRoute
 from service.models import JOB_STATES, MAX_ID, Artifact, Job, MapRecord
-from service.render import error_map_png
+from service.render import RenderError, error_map_png
 from service.schemas import ArtifactOut, Page, RunOut
 
-router = APIRouter(prefix="/api/v1/runs", tags=["runs"])
+router = APIRouter(prefix="/api/v1/runs", tags=["runs"], route_class=StrictRoute)
+
+
+def _trusted(scopes: frozenset) -> bool:
+    """Submit and admin tokens see who ran a job; anonymous readers do not."""
+    return bool(scopes & {"submit", "admin"})
 OrderBy = Literal["metrics.rmse", "-metrics.rmse", "metrics.max_error", "-metrics.max_error",
                   "metrics.num_beacons", "-metrics.num_beacons", "created_at", "-created_at", "id", "-id"]
 
@@ -31,9 +38,9 @@ def _run(session, run_id: int):
 @router.get("", response_model=Page)
 def list_runs(
     session: SessionDep, _: ReadAccess,
-    experiment_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None, map: str | None = None, kind: str | None = None,
-    method: str | None = None, state: Literal[JOB_STATES] | None = None,  # type: ignore[valid-type]
-    channels: Annotated[int | None, Query(ge=1, le=64)] = None, propagation: str | None = None,
+    experiment_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None, map: Text = None, kind: Text = None,
+    method: Text = None, state: Literal[JOB_STATES] | None = None,  # type: ignore[valid-type]
+    channels: Annotated[int | None, Query(ge=1, le=64)] = None, propagation: Text = None,
     order_by: OrderBy = "id", limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Offset = 0,
 ):
@@ -47,9 +54,9 @@ def list_runs(
                 next_offset=offset + limit if offset + limit < total else None)
 
 
-@router.get("/{run_id}", response_model=RunOut)
-def get_run(run_id: DbId, session: SessionDep, _: ReadAccess):
-    return run_out(*_run(session, run_id))
+@router.get("/{run_id}", response_model=RunOut, responses=links.RUN)
+def get_run(run_id: DbId, session: SessionDep, scopes: ReadAccess):
+    return run_out(*_run(session, run_id), show_worker=_trusted(scopes))
 
 
 @router.get("/{run_id}/placement")
@@ -61,38 +68,52 @@ def get_placement(run_id: DbId, session: SessionDep, _: ReadAccess):
 
 
 @router.get("/{run_id}/error-map", responses={200: {"content": {"image/png": {}}}})
-def get_error_map(run_id: DbId, session: SessionDep, _: ReadAccess, format: Literal["json", "png"] = "json"):
+def get_error_map(run_id: DbId, request: Request, session: SessionDep, _: ReadAccess,
+                  format: Literal["json", "png"] = "json"):
     run, _job, _name = _run(session, run_id)
     if run.error_map is None:
         raise HTTPException(404, "this run has no error map (yet)")
     if format == "json":
         return run.error_map
-    record = session.get(MapRecord, run.map_id)
-    png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement)
+    pictures = request.app.state.pictures  # drawn once per run and finish, capped in pixels
+    key = (run.id, str(_job.finished_at), run.map_id)
+    png = pictures.get(key)
+    if png is None:
+        record = session.get(MapRecord, run.map_id)
+        try:
+            png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement)
+        except RenderError as exc:
+            raise HTTPException(409, f"run {run_id}: {exc}") from None
+        pictures.put(key, png)
     return Response(png, media_type="image/png")
 
 
 @router.get("/{run_id}/history")
 def get_history(run_id: DbId, session: SessionDep, _: ReadAccess,
-                name: Annotated[list[str] | None, Query(max_length=50)] = None,
+                name: Annotated[list[Annotated[str, Query(max_length=100)]] | None, Query(max_length=50)] = None,
                 max_points: Annotated[int, Query(ge=2, le=100_000)] = 1000):
     _run(session, run_id)
     return crud.history(session, run_id=run_id, names=name, max_points=max_points)
 
 
 @router.get("/{run_id}/artifacts", response_model=list[ArtifactOut])
-def list_artifacts(run_id: DbId, session: SessionDep, _: ReadAccess):
+def list_artifacts(run_id: DbId, session: SessionDep, scopes: ReadAccess):
+    """The run's files; checkpoints and tracebacks are listed to submit and admin tokens only."""
     _run(session, run_id)
     return [ArtifactOut(name=a.name, size=a.size, sha256=a.sha256, content_type=a.content_type,
-                        created_at=aware(a.created_at)) for a in crud.artifacts_of(session, run_id=run_id)]
+                        created_at=aware(a.created_at)) for a in crud.artifacts_of(session, run_id=run_id)
+            if a.name not in PRIVATE or _trusted(scopes)]
 
 
 @router.get("/{run_id}/artifacts/{name}")
-def download_artifact(run_id: DbId, name: str, session: SessionDep, store: StoreDep, _: ReadAccess):
+def download_artifact(run_id: DbId, name: str, session: SessionDep, store: StoreDep, scopes: ReadAccess):
+    """Download a file of the run. ``checkpoint.pt`` and ``traceback.txt`` need an admin token."""
     try:
         validate_name(name)
     except ArtifactError as exc:
         raise HTTPException(422, [{"loc": ["path", "name"], "msg": str(exc), "type": "value_error"}]) from None
+    if name in PRIVATE and "admin" not in scopes:
+        raise HTTPException(403, f"{name} is private: only an admin token may read it")
     artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
     if artifact is None:
         raise HTTPException(404, f"run {run_id} has no artifact {name!r}")
@@ -113,7 +134,7 @@ def cancel_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
         raise HTTPException(409, f"run {run_id} is already {job.state}")
     queue.cancel(job)
     session.flush()
-    return run_out(*_run(session, run_id))
+    return run_out(*_run(session, run_id), show_worker=True)
 
 
 @router.post("/{run_id}/retry", response_model=RunOut)
@@ -122,4 +143,4 @@ def retry_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     if not queue.retry(job):
         raise HTTPException(409, f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")
     session.flush()
-    return run_out(*_run(session, run_id))
+    return run_out(*_run(session, run_id), show_worker=True)

@@ -23,10 +23,17 @@ def run_summary(run: Run, job: Job, map_name: str) -> RunSummary:
     )
 
 
-def run_out(run: Run, job: Job, map_name: str) -> RunOut:
+def first_line(text: str | None) -> str | None:
+    """What readers see of an error: its first line (tracebacks are the admin-only
+    ``traceback.txt``; rows stored before errors were one line may hold one)."""
+    return None if text is None else text.strip().split("\n", 1)[0][:1000]
+
+
+def run_out(run: Run, job: Job, map_name: str, *, show_worker: bool) -> RunOut:
     return RunOut(
         **run_summary(run, job, map_name).model_dump(), spec=run.spec, metrics=run.metrics,
-        worker=job.lease_owner, error=job.error, cancel_requested=job.cancel_requested,
+        worker=job.lease_owner if show_worker else None, error=first_line(job.error),
+        cancel_requested=job.cancel_requested,
         started_at=aware(job.started_at), finished_at=aware(job.finished_at),
         lease_expires_at=aware(job.lease_expires_at),
     )

@@ -1,4 +1,8 @@
-"""The worker protocol: claim, heartbeat, artifact upload, complete, fail, release."""
+"""The worker protocol: claim, heartbeat, artifact upload, complete, fail, release.
+
+A claim hands out a lease token; every call about that job must carry it (``X-Lease-Token``).
+Without it — or with the token of an earlier attempt — the answer is 409, whatever the
+``worker_id`` says."""
 
 from __future__ import annotations
 
@@ -6,15 +10,27 @@ import time
 from typing import Annotated
 
 from fastapi import APIRouter, Header, HTTPException, Request, Response
-from fastapi.responses import JSONResponse
+from fastapi.responses import FileResponse, JSONResponse
+from pydantic import ValidationError
 from sqlalchemy import bindparam, select
 from starlette.concurrency import run_in_threadpool
 
+from beaconlib.results import validate_result
+from beaconlib.specs import parse_spec
 from service import crud, queue
-from service.api.deps import DbId, SessionDep, SettingsDep, StoreDep
-from service.artifacts import ArtifactError, content_type, validate_name
+from service.api import links
+from service.api.deps import DbId, LeaseToken, SessionDep, SettingsDep, StoreDep
+from service.artifacts import (
+    CHECKPOINT,
+    TRACEBACK,
+    ArtifactError,
+    content_type,
+    validate_checksum,
+    validate_name,
+)
 from service.auth import WorkerAccess
 from service.clock import aware
+from service.edge import StrictRoute
 from service.models import Artifact, Job, MapRecord, Run
 from service.schemas import (
     ArtifactOut,
@@ -28,17 +44,20 @@ from service.schemas import (
     WorkerMapOut,
 )
 
-router = APIRouter(prefix="/api/v1/worker", tags=["worker"])
-CHECKPOINT = "checkpoint.pt"
+router = APIRouter(prefix="/api/v1/worker", tags=["worker"], route_class=StrictRoute)
 
 
 def _lost(exc: queue.LeaseLost) -> HTTPException:
     return HTTPException(409, str(exc))
 
 
+def _invalid(loc: list, msg: str) -> HTTPException:
+    return HTTPException(422, [{"loc": loc, "msg": msg, "type": "value_error"}])
+
+
 def _claim_details_statement():
-    checkpoint = (select(Artifact.id).where(Artifact.run_id == Run.id, Artifact.name == CHECKPOINT)
-                  .exists().label("has_checkpoint"))
+    checkpoint = (select(Artifact.sha256).where(Artifact.run_id == Run.id, Artifact.name == CHECKPOINT)
+                  .scalar_subquery().label("checkpoint_sha256"))
     return (select(Run.spec, Run.map_id, MapRecord.created_at, checkpoint)
             .join(MapRecord, MapRecord.id == Run.map_id).where(Run.id == bindparam("run_id")))
 
@@ -46,8 +65,11 @@ def _claim_details_statement():
 _CLAIM_DETAILS = _claim_details_statement()
 
 
-@router.post("/claim", response_model=ClaimOut, responses={204: {"description": "no job available"}})
+@router.post("/claim", response_model=ClaimOut,
+             responses={**links.CLAIM, 204: {"description": "no job available"}})
 def claim(body: ClaimIn, request: Request, _: WorkerAccess):
+    """Take the best queued job this worker can run. The reply's ``lease_token`` is the only
+    proof of the lease: keep it private and send it as ``X-Lease-Token``."""
     # the queue's hot path: one thread-pool hop (the session is opened here, not by a
     # generator dependency), two statements, the map by reference (workers cache it by id
     # and version), and the reply serialised directly rather than re-validated
@@ -58,7 +80,7 @@ def claim(body: ClaimIn, request: Request, _: WorkerAccess):
     due = time.monotonic() - getattr(state, "last_claim_sweep", 0.0) >= settings.expiry_check_seconds
     if due:
         state.last_claim_sweep = time.monotonic()
-    with state.db.session() as session:
+    with state.db.session() as session:  # committed when the block ends, before the reply
         job = queue.claim(session, worker_id=body.worker_id, capabilities=body.capabilities,
                           lease_seconds=settings.lease_seconds, check_expired=due)
         if job is None:
@@ -68,7 +90,8 @@ def claim(body: ClaimIn, request: Request, _: WorkerAccess):
         "job_id": job.job_id, "run_id": job.run_id, "attempt": job.attempt, "spec": run.spec,
         "map_id": run.map_id, "map_version": map_version(run.created_at),
         "lease_expires_at": aware(job.lease_expires_at).isoformat(), "lease_seconds": settings.lease_seconds,
-        "checkpoint": CHECKPOINT if run.has_checkpoint else None,
+        "lease_token": job.lease_token,
+        "checkpoint": CHECKPOINT if run.checkpoint_sha256 else None, "checkpoint_sha256": run.checkpoint_sha256,
     })
 
 
@@ -86,10 +109,16 @@ def map_version(created_at) -> str:
     return aware(created_at).isoformat()
 
 
-@router.post("/jobs/{job_id}/heartbeat", response_model=HeartbeatOut)
-def heartbeat(job_id: DbId, body: HeartbeatIn, session: SessionDep, settings: SettingsDep, _: WorkerAccess):
+@router.post("/jobs/{job_id}/heartbeat", response_model=HeartbeatOut,
+             responses={413: {"description": "more metric points than max_heartbeat_points"}})
+def heartbeat(job_id: DbId, body: HeartbeatIn, lease_token: LeaseToken, session: SessionDep,
+              settings: SettingsDep, _: WorkerAccess):
+    """Renew the lease, report progress (0..1) and append metric points (one statement)."""
+    if len(body.metrics) > settings.max_heartbeat_points:
+        raise HTTPException(413, f"{len(body.metrics)} metric points in one heartbeat; at most "
+                                 f"{settings.max_heartbeat_points}: send them over several")
     try:
-        job = queue.heartbeat(session, job_id=job_id, worker_id=body.worker_id, progress=body.progress,
+        job = queue.heartbeat(session, job_id=job_id, lease_token=lease_token, progress=body.progress,
                               lease_seconds=settings.lease_seconds)
     except queue.LeaseLost as exc:
         raise _lost(exc) from None
@@ -99,18 +128,24 @@ def heartbeat(job_id: DbId, body: HeartbeatIn, session: SessionDep, settings: Se
 
 @router.put("/jobs/{job_id}/artifacts/{name}", response_model=ArtifactOut, status_code=201)
 async def upload_artifact(
-    job_id: DbId, name: str, request: Request, _: WorkerAccess,
-    worker_id: Annotated[str, Header(alias="X-Worker-Id")],
-    checksum: Annotated[str | None, Header(alias="X-Checksum-Sha256")] = None,
+    job_id: DbId, name: str, request: Request, lease_token: LeaseToken, _: WorkerAccess,
+    checksum: Annotated[str, Header(alias="X-Checksum-Sha256", description="hex SHA-256 of the body")],
 ):
+    """Store a file of the job's run (streamed; the checksum is checked before it is kept)."""
     app = request.app
     try:
         validate_name(name)
+        if name == TRACEBACK:
+            raise ArtifactError(f"{TRACEBACK} is written by the service from a fail call's traceback")
     except ArtifactError as exc:
-        raise HTTPException(422, [{"loc": ["path", "name"], "msg": str(exc), "type": "value_error"}]) from None
+        raise _invalid(["path", "name"], str(exc)) from None
+    try:
+        checksum = validate_checksum(checksum)
+    except ArtifactError as exc:
+        raise _invalid(["header", "X-Checksum-Sha256"], str(exc)) from None
     # database work runs in the thread pool: a blocked event loop would stall every request
     try:
-        run_id = await run_in_threadpool(_held_run_id, app.state.db, job_id, worker_id)
+        run_id = await run_in_threadpool(_held_run_id, app.state.db, job_id, lease_token)
     except queue.LeaseLost as exc:
         raise _lost(exc) from None
     length = request.headers.get("content-length")
@@ -118,23 +153,23 @@ async def upload_artifact(
     if length and length.isdigit() and int(length) > limit:
         raise HTTPException(413, f"artifact larger than the limit of {limit} bytes")
     try:
-        sha, size = await app.state.store.save_stream(request.stream(), limit, checksum)
+        sha, size = await app.state.store.save_stream(request.stream(), checksum)
     except ArtifactError as exc:
-        raise HTTPException(413 if "limit" in str(exc) else 422, str(exc)) from None
+        raise _invalid(["header", "X-Checksum-Sha256"], str(exc)) from None
     try:
-        return await run_in_threadpool(_record_artifact, app.state.db, job_id, worker_id, run_id, name, sha, size)
+        return await run_in_threadpool(_record_artifact, app.state.db, job_id, lease_token, run_id, name, sha, size)
     except queue.LeaseLost as exc:
         raise _lost(exc) from None
 
 
-def _held_run_id(db, job_id: int, worker_id: str) -> int:
+def _held_run_id(db, job_id: int, lease_token: str) -> int:
     with db.session() as session:
-        return queue.held_job(session, job_id, worker_id).run_id
+        return queue.held_job(session, job_id, lease_token).run_id
 
 
-def _record_artifact(db, job_id, worker_id, run_id, name, sha, size) -> ArtifactOut:
+def _record_artifact(db, job_id, lease_token, run_id, name, sha, size) -> ArtifactOut:
     with db.session() as session:
-        queue.held_job(session, job_id, worker_id)
+        queue.held_job(session, job_id, lease_token)
         artifact = crud.put_artifact(session, run_id=run_id, name=name, sha256=sha, size=size,
                                      content_type=content_type(name))
         return ArtifactOut(name=artifact.name, size=artifact.size, sha256=artifact.sha256,
@@ -142,43 +177,65 @@ def _record_artifact(db, job_id, worker_id, run_id, name, sha, size) -> Artifact
 
 
 @router.get("/jobs/{job_id}/checkpoint")
-def download_checkpoint(job_id: DbId, session: SessionDep, store: StoreDep, _: WorkerAccess,
-                        worker_id: Annotated[str, Header(alias="X-Worker-Id")]):
-    from fastapi.responses import FileResponse
-
+def download_checkpoint(job_id: DbId, lease_token: LeaseToken, session: SessionDep, store: StoreDep,
+                        _: WorkerAccess):
+    """The checkpoint to resume from; the claim's ``checkpoint_sha256`` is what it hashes to."""
     try:
-        run_id = queue.held_job(session, job_id, worker_id).run_id
+        run_id = queue.held_job(session, job_id, lease_token).run_id
     except queue.LeaseLost as exc:
         raise _lost(exc) from None
     artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == CHECKPOINT))
     if artifact is None:
         raise HTTPException(404, "no checkpoint for this job")
-    return FileResponse(store.path(artifact.sha256), media_type="application/octet-stream")
+    return FileResponse(store.path(artifact.sha256), media_type="application/octet-stream",
+                        headers={"X-Checksum-Sha256": artifact.sha256})
 
 
 @router.post("/jobs/{job_id}/complete", status_code=204)
-def complete(job_id: DbId, body: CompleteIn, session: SessionDep, _: WorkerAccess):
+def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: SessionDep, _: WorkerAccess):
+    """Finish the job with its result document (checked against the result.json schema:
+    finite, non-negative errors, increasing iterations) and store its metrics."""
     try:
-        job = queue.finish(session, job_id=job_id, worker_id=body.worker_id, state="succeeded")
+        result = validate_result(body.result)
+    except ValidationError as exc:
+        raise HTTPException(422, [{"loc": ["body", "result", *err["loc"]], "msg": err["msg"], "type": err["type"]}
+                                  for err in exc.errors()]) from None
+    try:
+        job = queue.finish(session, job_id=job_id, lease_token=lease_token, state="succeeded")
     except queue.LeaseLost as exc:
         raise _lost(exc) from None
-    crud.store_result(session, run=session.get(Run, job.run_id), result=body.result)
+    run = session.get(Run, job.run_id)
+    # attributable: the result is of the spec this run was queued with (raising here rolls
+    # the job's transition back with everything else)
+    if parse_spec(result.spec).model_dump(mode="json") != parse_spec(run.spec).model_dump(mode="json"):
+        raise _invalid(["body", "result", "spec"], f"is not the spec of run {run.id}")
+    crud.store_result(session, run=run, result=result.model_dump(mode="json"))
     return Response(status_code=204)
 
 
 @router.post("/jobs/{job_id}/fail", status_code=204)
-def fail(job_id: DbId, body: FailIn, session: SessionDep, _: WorkerAccess):
+def fail(job_id: DbId, body: FailIn, lease_token: LeaseToken, session: SessionDep, store: StoreDep,
+         _: WorkerAccess):
+    """Give up on this attempt: ``error`` (one line) is public; ``traceback`` is kept as the
+    run's ``traceback.txt``, which only admin tokens can read. Retryable failures go back to
+    the queue while attempts remain."""
     try:
-        queue.fail(session, job_id=job_id, worker_id=body.worker_id, error=body.error, retryable=body.retryable)
+        job = queue.fail(session, job_id=job_id, lease_token=lease_token, error=body.error,
+                         retryable=body.retryable)
     except queue.LeaseLost as exc:
         raise _lost(exc) from None
+    if body.traceback:
+        sha, size = store.save_bytes(body.traceback.encode())
+        crud.put_artifact(session, run_id=job.run_id, name=TRACEBACK, sha256=sha, size=size,
+                          content_type=content_type(TRACEBACK))
     return Response(status_code=204)
 
 
 @router.post("/jobs/{job_id}/release", status_code=204)
-def release(job_id: DbId, body: WorkerIn, session: SessionDep, _: WorkerAccess):
+def release(job_id: DbId, body: WorkerIn, lease_token: LeaseToken, session: SessionDep, _: WorkerAccess):
+    """Hand the job back to the queue (e.g. on SIGTERM, after uploading a checkpoint)."""
     try:
-        queue.release(session, job_id=job_id, worker_id=body.worker_id)
+        queue.release(session, job_id=job_id, lease_token=lease_token)
     except queue.LeaseLost as exc:
         raise _lost(exc) from None
     return Response(status_code=204)

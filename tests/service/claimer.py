@@ -17,7 +17,9 @@ with httpx.Client(base_url=url, headers=headers, timeout=60) as client:
         res.raise_for_status()
         job = res.json()
         claimed.append(job["job_id"])
-        done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete",
-                           json={"worker_id": worker_id, "result": {"metrics": {"rmse": 0.1}}})
+        result = {"kind": "localization", "spec": job["spec"], "metrics": {"rmse": 0.1}, "history": {"iteration": []},
+                  "timing": {}, "environment": {"versions": {}, "device": "cpu", "seed": 0}}
+        done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", json={"worker_id": worker_id, "result": result},
+                           headers={"X-Lease-Token": job["lease_token"]})
         done.raise_for_status()
 print(json.dumps(claimed))

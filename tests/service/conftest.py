@@ -17,8 +17,8 @@ def database_url(request, tmp_path):
 
 
 def make_client(database_url, tmp_path, **overrides):
-    settings = Settings(database_url=database_url, artifact_dir=tmp_path / "artifacts", tokens=TOKENS,
-                        **overrides)
+    settings = Settings(**{"database_url": database_url, "artifact_dir": tmp_path / "artifacts", "tokens": TOKENS,
+                           **overrides})
     return TestClient(create_app(settings), raise_server_exceptions=False)
 
 

@@ -12,7 +12,7 @@ from contextlib import contextmanager
 
 import httpx
 
-TOKENS = {"sub-token": ["submit"], "wrk-token": ["worker"], "adm-token": ["admin"]}
+TOKENS = {"sub-token": ["submit"], "wrk-token": ["worker"], "wrk2-token": ["worker"], "adm-token": ["admin"]}
 SUBMIT = {"Authorization": "Bearer sub-token"}
 WORKER = {"Authorization": "Bearer wrk-token"}
 ADMIN = {"Authorization": "Bearer adm-token"}

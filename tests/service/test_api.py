@@ -15,6 +15,17 @@ def claim(client, worker="w1", caps=()):
     return client.post("/api/v1/worker/claim", json={"worker_id": worker, "capabilities": list(caps)}, headers=WORKER)
 
 
+def held(job: dict, **extra) -> dict:
+    """Headers of a call about a claimed job: the worker token and the claim's lease token."""
+    return {**WORKER, "X-Lease-Token": job["lease_token"], **extra}
+
+
+def result_doc(job: dict, metrics: dict, **sections) -> dict:
+    """A result document as a worker sends it (the service checks it against the schema)."""
+    return {"kind": "localization", "spec": job["spec"], "metrics": metrics, "history": {"iteration": []},
+            "timing": {"total_seconds": 1.0}, "environment": {"versions": {}, "device": "cpu", "seed": 0}, **sections}
+
+
 def test_health_schema_and_builtin_maps(client):
     assert client.get("/healthz").json()["status"] == "ok"
     assert "properties" in client.get("/api/v1/schemas/experiment").json()
@@ -90,29 +101,32 @@ def test_worker_protocol_lifecycle(client):
     assert client.get(f"/api/v1/worker/maps/{job['map_id']}", headers=SUBMIT).status_code == 403
     assert client.get("/api/v1/worker/maps/99999", headers=WORKER).status_code == 404
     assert claim(client, "w2").status_code == 204
-    hb = client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=WORKER, json={
+    hb = client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=held(job), json={
         "worker_id": "w1", "progress": 0.5,
         "metrics": [{"name": "loss", "iteration": i, "value": 1.0 / (i + 1)} for i in range(10)]})
     assert hb.status_code == 200 and hb.json()["cancel_requested"] is False
-    # a stranger cannot heartbeat the job
+    # a stranger cannot heartbeat the job, whatever worker id it names
     assert client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=WORKER,
-                       json={"worker_id": "w2"}).status_code == 409
+                       json={"worker_id": "w1"}).status_code == 422  # no lease token at all
+    assert client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=held({"lease_token": "forged"}),
+                       json={"worker_id": "w1"}).status_code == 409
     payload = b"rrd-bytes" * 100
     up = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/recording.rrd", content=payload,
-                    headers={**WORKER, "X-Worker-Id": "w1", "X-Checksum-Sha256": hashlib.sha256(payload).hexdigest()})
+                    headers=held(job, **{"X-Checksum-Sha256": hashlib.sha256(payload).hexdigest()}))
     assert up.status_code == 201 and up.json()["size"] == len(payload)
     bad_sum = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/x.bin", content=b"abc",
-                         headers={**WORKER, "X-Worker-Id": "w1", "X-Checksum-Sha256": "0" * 64})
+                         headers=held(job, **{"X-Checksum-Sha256": "0" * 64}))
     assert bad_sum.status_code == 422
     for evil in ("..%2Fescape", "a..b", ".hidden"):
         r = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/{evil}", content=b"x",
-                       headers={**WORKER, "X-Worker-Id": "w1"})
+                       headers=held(job, **{"X-Checksum-Sha256": hashlib.sha256(b"x").hexdigest()}))
         assert r.status_code in (404, 422), evil
-    result = {"metrics": {"rmse": 0.1, "max_error": 0.2, "num_beacons": 3},
-              "placement": {"channels": 8, "beacons": [{"x": 0.1, "y": 0.1, "channel": 0}]},
-              "error_map": {"x": [0.25, 0.75], "y": [0.2, 0.5], "values": [[0.1, 0.2], [0.3, 0.4]], "metric": "rmse"},
-              "history": {"iteration": [10, 20], "mse": [0.5, 0.25]}}
-    done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=WORKER,
+    result = result_doc(job, {"rmse": 0.1, "max_error": 0.2, "num_beacons": 3},
+                        placement={"channels": 8, "beacons": [{"x": 0.1, "y": 0.1, "channel": 0}]},
+                        error_map={"x": [0.25, 0.75], "y": [0.2, 0.5], "values": [[0.1, 0.2], [0.3, 0.4]],
+                                   "metric": "rmse"},
+                        history={"iteration": [10, 20], "mse": [0.5, 0.25]})
+    done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
                        json={"worker_id": "w1", "result": result})
     assert done.status_code == 204
     run = client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()
@@ -139,9 +153,9 @@ def test_cancel_and_retry(client):
     assert cancelled["state"] == "cancelled"  # queued: immediate
     running = client.post(f"/api/v1/runs/{a}/cancel", headers=SUBMIT).json()
     assert running["state"] == "running" and running["cancel_requested"] is True
-    hb = client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=WORKER, json={"worker_id": "w1"})
+    hb = client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=held(job), json={"worker_id": "w1"})
     assert hb.json()["cancel_requested"] is True
-    client.post(f"/api/v1/worker/jobs/{job['job_id']}/fail", headers=WORKER,
+    client.post(f"/api/v1/worker/jobs/{job['job_id']}/fail", headers=held(job),
                 json={"worker_id": "w1", "error": "cancelled by request", "retryable": False})
     assert client.get(f"/api/v1/runs/{a}", headers=SUBMIT).json()["state"] == "cancelled"
     retried = client.post(f"/api/v1/runs/{b}/retry", headers=SUBMIT).json()
@@ -158,7 +172,7 @@ def test_fail_retryable_until_max_attempts(database_url, tmp_path):
         for attempt in (1, 2):
             job = claim(client).json()
             assert job["attempt"] == attempt
-            client.post(f"/api/v1/worker/jobs/{job['job_id']}/fail", headers=WORKER,
+            client.post(f"/api/v1/worker/jobs/{job['job_id']}/fail", headers=held(job),
                         json={"worker_id": "w1", "error": "boom", "retryable": True})
         run = client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()
         assert run["state"] == "failed" and run["error"] == "boom"
@@ -176,8 +190,9 @@ def test_lease_expiry_requeues_with_attempts(database_url, tmp_path):
         assert client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()["state"] == "queued"
         second = claim(client, "w2").json()
         assert second["job_id"] == first["job_id"] and second["attempt"] == 2
-        # the dead worker's late heartbeat is refused
-        assert client.post(f"/api/v1/worker/jobs/{first['job_id']}/heartbeat", headers=WORKER,
+        # the dead worker's late heartbeat is refused: its lease token was for attempt 1
+        assert second["lease_token"] != first["lease_token"]
+        assert client.post(f"/api/v1/worker/jobs/{first['job_id']}/heartbeat", headers=held(first),
                            json={"worker_id": "dead-worker"}).status_code == 409
         time.sleep(0.8)
         assert client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()["state"] == "failed"
@@ -190,8 +205,8 @@ def test_run_filters_ordering_and_leaderboard(client):
     rmses = [0.3, 0.1, 0.2, 0.15]
     for rmse in rmses:
         job = claim(client).json()
-        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=WORKER, json={
-            "worker_id": "w1", "result": {"metrics": {"rmse": rmse, "max_error": 2 * rmse, "num_beacons": 5}}})
+        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job), json={
+            "worker_id": "w1", "result": result_doc(job, {"rmse": rmse, "max_error": 2 * rmse, "num_beacons": 5})})
     ordered = client.get("/api/v1/runs?order_by=metrics.rmse&state=succeeded", headers=SUBMIT).json()["items"]
     assert [r["rmse"] for r in ordered] == sorted(rmses)
     knn = client.get("/api/v1/runs?method=nbp:beacon9/knn", headers=SUBMIT).json()
@@ -210,8 +225,8 @@ def test_metric_ordering_pages_through_runs_without_the_metric_last(client):
     for rmse in rmses:
         job = claim(client).json()
         done[job["run_id"]] = rmse
-        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=WORKER,
-                    json={"worker_id": "w1", "result": {"metrics": {"rmse": rmse}}})
+        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
+                    json={"worker_id": "w1", "result": result_doc(job, {"rmse": rmse})})
     pending = sorted(r["id"] for r in exp["runs"] if r["id"] not in done)
     assert len(pending) == 2
 

@@ -1,0 +1,204 @@
+"""Findings 5 and 6: hostile input gets a 4xx naming the field, never a 500, and nothing
+is silently changed (NaN stored as null) or accepted only to fail on a worker later."""
+
+from __future__ import annotations
+
+import pytest
+
+from service.render import error_map_png
+from tests.security.helpers import SMOKE, claim, held, result_doc, submit
+from tests.service.helpers import ADMIN, SUBMIT, WORKER
+
+
+def post_raw(client, path, text, headers=SUBMIT):
+    return client.post(path, content=text.encode(), headers={**headers, "Content-Type": "application/json"})
+
+
+@pytest.mark.parametrize("number", ["NaN", "Infinity", "-Infinity", "1e400"])
+def test_non_finite_numbers_are_a_422_with_their_path(client, number):
+    spec = f'{{"spec": {{"preset": "smoke", "propagation": {{"p0": {number}}}}}}}'
+    res = post_raw(client, "/api/v1/experiments", spec)
+    assert res.status_code == 422, res.text
+    assert res.json()["detail"][0]["loc"] == ["body", "spec", "propagation", "p0"]
+    res = post_raw(client, "/api/v1/experiments", f'{{"spec": {{"preset": "smoke"}}, "priority": {number}}}')
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "priority"]
+    res = post_raw(client, "/api/v1/worker/claim", f'{{"worker_id": "w", "capabilities": [{number}]}}', WORKER)
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "capabilities", 0]
+    assert client.get("/api/v1/runs", headers=SUBMIT).json()["total"] == 0  # nothing stored, nothing nulled
+
+
+def test_heartbeat_progress_nan_is_a_422(client):
+    submit(client)
+    job = claim(client)
+    res = post_raw(client, f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", '{"progress": NaN}', held(job))
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "progress"]
+
+
+def test_json_nested_deeper_than_64_is_a_422(client):
+    deep = '{"a": ' * 900 + "1" + "}" * 900
+    for body in (f'{{"spec": {deep}}}', f'{{"spec": {{"preset": "smoke"}}, "sweep": {{"name": [{deep}]}}}}'):
+        res = post_raw(client, "/api/v1/experiments", body)
+        assert res.status_code == 422 and "nested deeper" in res.json()["detail"][0]["msg"]
+    res = post_raw(client, "/api/v1/experiments", "[" * 100_000 + "]" * 100_000)
+    assert res.status_code == 422
+
+
+def test_a_validation_error_always_renders(client):
+    # pydantic echoes inputs; an echo that is not JSON (here a bytes-like path) still renders
+    res = client.get("/api/v1/runs?channels=nan", headers=SUBMIT)
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["query", "channels"]
+
+
+BAD_RESULTS = [
+    ({"metrics": {"rmse": -1.0}}, ["metrics", "rmse"]),
+    ({"metrics": {"rmse": 0.1, "num_beacons": 2**70}}, ["metrics", "num_beacons"]),
+    ({"metrics": {"rmse": 0.1, "num_beacons": 2**40}}, ["metrics", "num_beacons"]),
+    ({"metrics": "fast"}, ["metrics"]),
+    ({"history": {"iteration": ["10", "20"], "mse": [1.0, 0.5]}}, ["history", "iteration"]),
+    ({"history": {"iteration": [1e30], "mse": [1.0]}}, ["history", "iteration"]),
+    ({"history": {"iteration": [-10, 0], "mse": [1.0, 0.5]}}, ["history", "iteration"]),
+    ({"history": {"iteration": [20, 10], "mse": [1.0, 0.5]}}, ["history", "iteration"]),
+    ({"history": {"iteration": [10, 20], "mse": [1.0]}}, ["history"]),
+    ({"history": "long"}, ["history"]),
+    ({"error_map": {"x": [0.5], "y": [0.5], "values": "hot", "metric": "rmse"}}, ["error_map", "values"]),
+    ({"error_map": {"x": [0.5, 0.6], "y": [0.5], "values": [[1.0]], "metric": "rmse"}}, ["error_map"]),
+    ({"placement": {"channels": 8, "beacons": [{"x": "left", "y": 0.1, "channel": 0}]}}, ["placement", "beacons"]),
+    ({"placement": {"channels": 2, "beacons": [{"x": 0.1, "y": 0.1, "channel": 7}]}}, ["placement"]),
+]
+
+
+@pytest.mark.parametrize("bad,loc", BAD_RESULTS, ids=[str(i) for i in range(len(BAD_RESULTS))])
+def test_a_forged_or_malformed_result_is_refused_and_the_job_stays_running(client, bad, loc):
+    run_id = submit(client)["runs"][0]["id"]
+    job = claim(client)
+    doc = result_doc(job, {"rmse": 0.1})
+    doc.update(bad)
+    res = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", json={"result": doc}, headers=held(job))
+    assert res.status_code == 422, res.text
+    got = res.json()["detail"][0]["loc"]
+    assert got[:2] == ["body", "result"] and got[2:2 + len(loc)] == loc, got
+    run = client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()
+    assert run["state"] == "running" and run["rmse"] is None
+    assert client.get(f"/api/v1/runs/{run_id}/error-map?format=png", headers=SUBMIT).status_code == 404
+
+
+def test_negative_metric_iterations_are_refused(client):
+    submit(client)
+    job = claim(client)
+    res = client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=held(job),
+                      json={"metrics": [{"name": "mse", "iteration": -1, "value": 1.0}]})
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"][:3] == ["body", "metrics", 0]
+
+
+def test_the_png_of_an_extreme_map_is_small():
+    from io import BytesIO
+
+    from PIL import Image
+
+    # such maps are legal to store; no run can measure them any more (no evaluation point
+    # fits), but the picture of a stored error map is bounded whatever the aspect ratio
+    for width, height in ((1e-300, 1e6), (0.001, 1.0), (1e6, 1e-300)):
+        png = error_map_png({"values": [[0.1, 0.2]]}, width, height, [[0, 0, width, height]],
+                            {"beacons": [{"x": width / 2, "y": height / 2, "channel": 0}]})
+        w, h = Image.open(BytesIO(png)).size
+        assert max(w, h) == 800 and min(w, h) >= 1
+
+
+def test_the_png_of_a_long_thin_map_is_drawn_once_and_small(client, monkeypatch):
+    from io import BytesIO
+
+    from PIL import Image
+
+    from service.api import runs
+
+    drawn = []
+    monkeypatch.setattr(runs, "error_map_png", lambda *a, **k: drawn.append(1) or error_map_png(*a, **k))
+
+    width, height = 0.2, 20.0
+    made = client.post("/api/v1/maps", json={"name": "corridor", "width": width, "height": height, "walls": [],
+                                             "sites": {"nx": 2, "ny": 40}}, headers=SUBMIT)
+    assert made.status_code == 201, made.text
+    run_id = submit(client, {**SMOKE, "map": "corridor", "placement": {"kind": "fixed", "layout": "grid", "count": 4},
+                             "inference": {"kind": "knn"}})["runs"][0]["id"]
+    job = claim(client)
+    doc = result_doc(job, {"rmse": 0.1}, error_map={"x": [0.1], "y": [5.0, 15.0], "values": [[0.1], [0.2]],
+                                                    "metric": "rmse"})
+    assert client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", json={"result": doc},
+                       headers=held(job)).status_code == 204
+    first = client.get(f"/api/v1/runs/{run_id}/error-map?format=png", headers=SUBMIT)
+    assert first.status_code == 200 and Image.open(BytesIO(first.content)).size == (8, 800)
+    # rendered once: the second answer is the cached picture
+    assert client.get(f"/api/v1/runs/{run_id}/error-map?format=png", headers=SUBMIT).content == first.content
+    assert len(drawn) == 1
+
+
+NUL = "%00"
+
+
+def test_nul_bytes_in_any_text_are_a_422_on_every_endpoint(client):
+    run_id = submit(client)["runs"][0]["id"]
+    job = claim(client)
+    cases = [
+        ("post", "/api/v1/experiments", {"json": {"spec": {**SMOKE, "name": "a\x00b"}}}, ["body", "spec", "name"]),
+        ("get", f"/api/v1/runs?kind=a{NUL}", {}, ["query", "kind"]),
+        ("get", f"/api/v1/runs?map=a{NUL}", {}, ["query", "map"]),
+        ("get", f"/api/v1/maps/a{NUL}b", {}, ["path"]),
+        ("post", "/api/v1/experiments", {"json": {"spec": {**SMOKE, "map": "m\x00"}}}, ["body", "spec", "map"]),
+        ("get", f"/api/v1/leaderboard?propagation=x{NUL}", {}, ["query", "propagation"]),
+        ("get", f"/api/v1/runs/{run_id}/history?name=x{NUL}", {}, ["query", "name"]),
+        ("post", "/api/v1/worker/claim", {"json": {"worker_id": "w\x00"}, "headers": WORKER}, ["body", "worker_id"]),
+        ("post", f"/api/v1/worker/jobs/{job['job_id']}/heartbeat",
+         {"json": {"metrics": [{"name": "m\x00", "iteration": 1, "value": 1.0}]}, "headers": held(job)},
+         ["body", "metrics", 0, "name"]),
+        ("post", f"/api/v1/worker/jobs/{job['job_id']}/fail",
+         {"json": {"error": "e\x00", "retryable": True}, "headers": held(job)}, ["body", "error"]),
+        ("post", "/api/v1/maps", {"json": {"name": "m", "width": 1, "height": 1, "walls": [], "sites": {"nx\x00": 1}}},
+         ["body", "sites", "nx\x00"]),
+    ]
+    for method, path, kwargs, loc in cases:
+        kwargs.setdefault("headers", SUBMIT)
+        res = getattr(client, method)(path, **kwargs)
+        assert res.status_code == 422, (path, res.status_code, res.text)
+        assert res.json()["detail"][0]["loc"] == loc, (path, res.json())
+    assert client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()["state"] == "running"
+
+
+def test_a_long_layout_name_is_a_422_not_a_database_error(client):
+    res = client.post("/api/v1/experiments", headers=SUBMIT, json={"spec": {
+        **SMOKE, "placement": {"kind": "fixed", "layout": "nbp:" + "x" * 300}, "inference": {"kind": "knn"}}})
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"][:4] == ["body", "spec", "placement", "layout"]
+
+
+@pytest.mark.parametrize("placement,inference,loc", [
+    ({"kind": "fixed", "layout": "nbp:../../etc/passwd"}, {"kind": "knn"}, ["placement", "layout"]),
+    ({"kind": "fixed", "layout": "nbp:beacon9"}, {"kind": "knn", "knn": {"fingerprint_step": 0.0006,
+                                                                           "fingerprint_draws": 100}},
+     ["inference", "knn"]),
+])
+def test_specs_only_a_worker_would_refuse_are_refused_at_submit(client, placement, inference, loc):
+    res = client.post("/api/v1/experiments", headers=SUBMIT,
+                      json={"spec": {**SMOKE, "placement": placement, "inference": inference}})
+    assert res.status_code == 422, res.text
+    assert res.json()["detail"][0]["loc"][2:2 + len(loc)] == loc, res.json()
+    assert client.get("/api/v1/runs", headers=SUBMIT).json()["total"] == 0
+
+
+def test_an_upload_needs_its_checksum(client):
+    submit(client)
+    job = claim(client)
+    res = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/result.json", content=b"{}", headers=held(job))
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["header", "X-Checksum-Sha256"]
+
+
+def test_an_unwritable_store_is_a_503_naming_it(client, tmp_path):
+    import hashlib
+
+    submit(client)
+    job = claim(client)
+    blocked = tmp_path / "not-a-directory"
+    blocked.write_text("")  # even root cannot create files under a regular file
+    client.app.state.store.root = blocked
+    res = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/result.json", content=b"{}",
+                     headers=held(job, **{"X-Checksum-Sha256": hashlib.sha256(b"{}").hexdigest()}))
+    assert res.status_code == 503 and "artifact store" in res.json()["detail"]
+    assert client.get(f"/api/v1/runs/{job['run_id']}/artifacts", headers=ADMIN).json() == []
