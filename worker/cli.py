@@ -2,22 +2,30 @@
 
 from __future__ import annotations
 
+# first, before anything imports torch: a fixed thread pool, no dynamic threading
+import worker.threads  # noqa: F401
+
+# isort: split
+
 import json
 import logging
-import os
 import sys
+import threading
 import time
 from pathlib import Path
 
+import torch
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from beaconlib.errors import BeaconLabError
-from beaconlib.experiments import Cancelled
+from beaconlib.errors import BeaconLabError, Cancelled
 from worker.client import AuthRefused, ServiceClient, ServiceError
+from worker.runner import CheckpointError, RunHooks, run_spec
+from worker.serve import QueueWorker
 from worker.specfile import SpecFileError, load_spec, read_spec_data
+from worker.threads import THREADS_ENV, default_threads, pin_environment
 
 cli = typer.Typer(add_completion=False, help="Beacon Lab worker: local runs, queue serving, submissions.")
 console = Console(stderr=True)
@@ -41,6 +49,16 @@ def metrics_table(title: str, rows: list[dict]) -> Table:
     return table
 
 
+def use_threads(threads: int) -> int:
+    """Fix torch's CPU thread pool at ``threads`` (and what child processes inherit)."""
+    pin_environment(threads)
+    torch.set_num_threads(threads)
+    return threads
+
+
+THREADS_HELP = f"CPU threads per job (default: ${THREADS_ENV}, else the CPUs available, shared out by --concurrency)"
+
+
 def _fmt(v) -> str:
     if v is None:
         return "-"
@@ -56,10 +74,10 @@ def run(
     device: str = typer.Option(None, help="cpu or cuda (default: the spec's training.device)"),
     resume: Path = typer.Option(None, help="checkpoint.pt to resume from"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar or table"),
+    threads: int = typer.Option(None, min=1, envvar=THREADS_ENV, help=THREADS_HELP),
 ):
     """Run a spec locally, no service needed."""
-    from worker.runner import run_spec
-
+    use_threads(threads or default_threads())
     if device not in (None, "cpu", "cuda", "auto"):
         fail(f"--device must be cpu or cuda, got {device!r}")
     try:
@@ -68,8 +86,6 @@ def run(
         fail(str(exc))
     if resume is not None and not resume.is_file():
         fail(f"--resume: no checkpoint at {resume}")
-    from worker.runner import RunHooks
-
     total = parsed.training.iterations if parsed.kind == "localization" and parsed.inference.kind == "learned" else 0
     progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                         TextColumn("loss {task.fields[loss]}"), TextColumn("beacons {task.fields[beacons]}"),
@@ -83,7 +99,7 @@ def run(
     try:
         with progress:
             outcome = run_spec(parsed, out_dir, device=device, resume=resume, hooks=RunHooks(progress=on_progress))
-    except BeaconLabError as exc:
+    except (BeaconLabError, CheckpointError) as exc:
         fail(str(exc))
     except Cancelled:
         fail("run cancelled", 1)
@@ -107,18 +123,12 @@ def serve(
     work_dir: Path = typer.Option(None, help="scratch directory for job outputs"),
     heartbeat: float = typer.Option(5.0, help="seconds between heartbeats"),
     grace: float = typer.Option(10.0, help="on SIGTERM, finish a job that ends within this many seconds"),
+    threads: int = typer.Option(None, min=1, envvar=THREADS_ENV, help=THREADS_HELP),
     verbose: bool = typer.Option(False, "--verbose", "-v"),
 ):
     """Claim jobs from the service and run them until stopped (SIGTERM drains)."""
-    import threading
-
-    import torch
-
-    from worker.serve import QueueWorker
-
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(asctime)s %(message)s")
-    if concurrency > 1:
-        torch.set_num_threads(max(1, (os.cpu_count() or 1) // concurrency))
+    use_threads(threads or max(1, default_threads() // concurrency))
     client = ServiceClient(api, token)
     workers = [QueueWorker(client, worker_id=f"{worker_id}-{i}" if worker_id and concurrency > 1 else worker_id,
                            device=device, work_dir=work_dir, heartbeat_seconds=heartbeat, grace_seconds=grace)
@@ -136,10 +146,10 @@ def serve(
             errors.append(exc)
             primary.draining.set()
 
-    threads = [threading.Thread(target=loop, args=(w,)) for w in workers]
-    for t in threads:
+    loops = [threading.Thread(target=loop, args=(w,)) for w in workers]
+    for t in loops:
         t.start()
-    for t in threads:
+    for t in loops:
         while t.is_alive():
             t.join(0.5)
     client.close()

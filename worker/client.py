@@ -1,12 +1,22 @@
-"""HTTP client of the service (the worker never touches the database)."""
+"""HTTP client of the service (the worker never touches the database).
+
+A claim hands out a random lease token; every job-scoped call shows it in the
+``X-Lease-Token`` header (the service answers 409 when it does not hold the job). The
+worker id travels along as a label only."""
 
 from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
+
+MAX_ERROR_CHARS = 1000
+MAX_TRACEBACK_CHARS = 100_000
+_CHUNK = 1 << 20
 
 
 class ServiceError(Exception):
@@ -21,6 +31,59 @@ class LeaseLost(ServiceError):
     pass
 
 
+class Unreachable(ServiceError):
+    """Connection failures or 5xx answers until the retry budget ran out."""
+
+
+@dataclass(frozen=True)
+class Lease:
+    """One claim of one job: its id and the token that proves this worker holds it."""
+
+    job_id: int
+    token: str
+    worker_id: str
+
+    @classmethod
+    def of(cls, job: dict, worker_id: str) -> Lease:
+        return cls(job_id=int(job["job_id"]), token=str(job["lease_token"]), worker_id=worker_id)
+
+    @property
+    def headers(self) -> dict[str, str]:
+        return {"X-Lease-Token": self.token, "X-Worker-Id": self.worker_id}
+
+    def path(self, tail: str) -> str:
+        return f"/api/v1/worker/jobs/{self.job_id}/{tail}"
+
+
+def one_line(text: str, limit: int = MAX_ERROR_CHARS) -> str:
+    """``text`` on one line (whitespace runs become one space), at most ``limit`` characters."""
+    line = " ".join(str(text).split()) or "(no message)"
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def bounded(text: str, limit: int = MAX_TRACEBACK_CHARS) -> str:
+    """``text`` within ``limit`` characters: its head (the frames of a traceback) and its
+    tail (the exception), with what was cut named between them."""
+    if len(text) <= limit:
+        return text
+    keep = (limit - 64) // 2
+    return f"{text[:keep]}\n... [{len(text) - 2 * keep} characters cut] ...\n{text[-keep:]}"
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(_CHUNK):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _file_chunks(path: Path) -> Iterator[bytes]:
+    with open(path, "rb") as f:
+        while block := f.read(_CHUNK):
+            yield block
+
+
 class ServiceClient:
     """Retries connection failures and 5xx with exponential backoff (up to ``retry_seconds``)."""
 
@@ -33,10 +96,16 @@ class ServiceClient:
     def close(self) -> None:
         self.http.close()
 
-    def send(self, method: str, path: str, **kwargs) -> httpx.Response:
-        """One request, retried on connection failures and 5xx; any other answer is returned."""
+    def send(self, method: str, path: str, *, content_factory: Callable[[], object] | None = None,
+             **kwargs) -> httpx.Response:
+        """One request, retried on connection failures and 5xx; any other answer is returned.
+
+        ``content_factory`` makes the body afresh for every attempt (a streamed file must be
+        re-opened: a retry of a consumed generator would send nothing)."""
         delay, deadline = 0.25, time.monotonic() + self.retry_seconds
         while True:
+            if content_factory is not None:
+                kwargs["content"] = content_factory()
             try:
                 res = self.http.request(method, path, **kwargs)
                 if res.status_code < 500:
@@ -45,8 +114,8 @@ class ServiceClient:
             except httpx.TransportError as exc:
                 problem = f"{type(exc).__name__}: {exc}"
             if time.monotonic() + delay > deadline:
-                raise ServiceError(f"service at {self.http.base_url} unreachable ({problem}); gave up after "
-                                   f"{self.retry_seconds:.0f} s")
+                raise Unreachable(f"service at {self.http.base_url} unreachable ({problem}); gave up after "
+                                  f"{self.retry_seconds:.0f} s")
             time.sleep(delay)
             delay = min(delay * 2, 5.0)
 
@@ -62,15 +131,17 @@ class ServiceClient:
 
     # -- worker protocol ------------------------------------------------------------------
     def claim(self, worker_id: str, capabilities: list[str]) -> dict | None:
-        """The next job, with its map resolved under ``"map"`` (fetched once per map version)."""
+        """The next job as the service sent it, with its :class:`Lease` under ``"lease"``
+        (its map: :meth:`map`, once the job is held, so a map problem fails that job)."""
         res = self.request("POST", "/api/v1/worker/claim", json={"worker_id": worker_id, "capabilities": capabilities})
         if res.status_code == 204:
             return None
         job = res.json()
-        job["map"] = self.map(job["map_id"], job["map_version"])
+        job["lease"] = Lease.of(job, worker_id)
         return job
 
     def map(self, map_id: int, version: str) -> dict:
+        """A map in the JSON map format, fetched once per map version."""
         key = (map_id, version)
         if key not in self._maps:
             body = self.request("GET", f"/api/v1/worker/maps/{map_id}").json()
@@ -79,41 +150,41 @@ class ServiceClient:
             self._maps[key] = body["map"]
         return self._maps[key]
 
-    def heartbeat(self, job_id: int, worker_id: str, progress: float | None, metrics: list[dict]) -> dict:
-        return self.request("POST", f"/api/v1/worker/jobs/{job_id}/heartbeat",
-                            json={"worker_id": worker_id, "progress": progress, "metrics": metrics}).json()
+    def heartbeat(self, lease: Lease, progress: float | None, metrics: list[dict]) -> dict:
+        return self.request("POST", lease.path("heartbeat"), headers=lease.headers,
+                            json={"worker_id": lease.worker_id, "progress": progress, "metrics": metrics}).json()
 
-    def upload(self, job_id: int, worker_id: str, name: str, path: Path) -> dict:
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
-
-        def chunks():
-            with open(path, "rb") as f:
-                while block := f.read(1 << 20):
-                    yield block
-
-        headers = {"X-Worker-Id": worker_id, "X-Checksum-Sha256": digest,
+    def upload(self, lease: Lease, name: str, path: Path) -> dict:
+        """PUT one artifact, streamed from disk; every attempt re-opens the file."""
+        path = Path(path)
+        headers = {**lease.headers, "X-Checksum-Sha256": file_sha256(path),
                    "Content-Length": str(path.stat().st_size)}
-        return self.request("PUT", f"/api/v1/worker/jobs/{job_id}/artifacts/{name}", content=chunks(),
-                            headers=headers).json()
+        return self.request("PUT", lease.path(f"artifacts/{name}"), headers=headers,
+                            content_factory=lambda: _file_chunks(path)).json()
 
-    def download_checkpoint(self, job_id: int, worker_id: str, dest: Path) -> Path:
-        res = self.request("GET", f"/api/v1/worker/jobs/{job_id}/checkpoint", headers={"X-Worker-Id": worker_id})
-        dest.write_bytes(res.content)
-        return dest
+    def download_checkpoint(self, lease: Lease, dest: Path) -> Path:
+        res = self.request("GET", lease.path("checkpoint"), headers=lease.headers)
+        Path(dest).write_bytes(res.content)
+        return Path(dest)
 
-    def complete(self, job_id: int, worker_id: str, result: dict) -> None:
-        self.request("POST", f"/api/v1/worker/jobs/{job_id}/complete", json={"worker_id": worker_id, "result": result})
+    def complete(self, lease: Lease, result: dict) -> None:
+        self.request("POST", lease.path("complete"), headers=lease.headers,
+                     json={"worker_id": lease.worker_id, "result": result})
 
-    def fail(self, job_id: int, worker_id: str, error: str, retryable: bool) -> None:
-        self.request("POST", f"/api/v1/worker/jobs/{job_id}/fail",
-                     json={"worker_id": worker_id, "error": error[:20_000], "retryable": retryable})
+    def fail(self, lease: Lease, error: str, retryable: bool, traceback: str | None = None) -> None:
+        """``error`` goes as one line of at most 1000 characters; ``traceback`` (at most
+        100,000 characters) is kept by the service for administrators."""
+        body = {"worker_id": lease.worker_id, "error": one_line(error), "retryable": retryable}
+        if traceback:
+            body["traceback"] = bounded(traceback)
+        self.request("POST", lease.path("fail"), headers=lease.headers, json=body)
 
-    def release(self, job_id: int, worker_id: str) -> None:
-        self.request("POST", f"/api/v1/worker/jobs/{job_id}/release", json={"worker_id": worker_id})
+    def release(self, lease: Lease) -> None:
+        self.request("POST", lease.path("release"), headers=lease.headers, json={"worker_id": lease.worker_id})
 
 
 def _detail(res: httpx.Response) -> str:
     try:
         return str(res.json().get("detail"))
-    except ValueError:
+    except (ValueError, AttributeError):
         return res.text[:500]

@@ -1,28 +1,46 @@
-"""Run one spec to its artifacts: ``result.json``, ``recording.rrd`` and checkpoints."""
+"""Run one spec to its artifacts: ``result.json``, ``recording.rrd`` and checkpoints.
+
+Checkpoints hold only what ``torch.load(..., weights_only=True)`` accepts (tensors, dicts,
+lists, tuples, numbers, strings): a checkpoint that came over the network is never
+unpickled beyond that, so a crafted file cannot run code in the worker."""
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 
-from beaconlib.experiments import Cancelled, run_experiment
+from beaconlib.errors import Cancelled
+from beaconlib.experiments import run_experiment
+from beaconlib.interrupt import stop_when
 from beaconlib.maps import FloorPlan, load_map
 from beaconlib.specs import ExperimentSpec
+from worker.client import file_sha256, one_line
 from worker.recording import RunRecording
 from worker.results import write_result
 
 CHECKPOINT = "checkpoint.pt"
+CHECKPOINT_FORMAT = 1
+_NDARRAY = "__ndarray__"  # a numpy array travels as {"__ndarray__": tensor}
+_PLAIN = (type(None), bool, int, float, complex, str, bytes, torch.Size, torch.dtype, torch.device)
+
+
+class CheckpointError(Exception):
+    """A checkpoint that cannot be used: unreadable, not weights-only, a checksum mismatch
+    or not this format. Nothing in the file was executed."""
 
 
 @dataclass
 class RunHooks:
     """What a caller wants to hear about while the run goes (all optional)."""
 
-    progress: Callable[[int, int, dict], None] | None = None  # (iteration, total, metrics)
+    progress: Callable[[int, int, dict], None] | None = None  # (iteration, total, metrics); total 0: unknown
     checkpoint: Callable[[Path], None] | None = None  # a checkpoint file was written
     should_stop: Callable[[], bool] | None = None  # True: checkpoint and stop now
     metrics: Callable[[int, dict], None] | None = None
@@ -37,22 +55,98 @@ class RunOutcome:
     snapshots: list = field(default_factory=list)
 
 
+def progress_total(spec: ExperimentSpec) -> int:
+    """What the ``iteration`` of a metrics callback counts up to; 0 where it counts nothing
+    that ends (kNN's ``k``, studies without a loop)."""
+    if spec.kind == "localization" and spec.inference.kind == "learned":
+        return spec.training.iterations
+    if spec.kind == "beacon-selection" and spec.selection.study == "fig3":
+        return spec.selection.trials
+    return 0
+
+
+# -- checkpoints ------------------------------------------------------------------------------
+def _to_safe(value, where: str):
+    """``value`` in the types weights-only loading accepts (numpy arrays become tensors)."""
+    if isinstance(value, np.generic):  # before the plain types: np.float64 is a float
+        return value.item()
+    if isinstance(value, (torch.Tensor, *_PLAIN)):
+        return value
+    if isinstance(value, np.ndarray):
+        if value.dtype == object:
+            raise TypeError(f"checkpoint: {where} is an object array, which weights-only loading refuses")
+        return {_NDARRAY: torch.from_numpy(np.ascontiguousarray(value))}
+    if isinstance(value, dict):
+        return {_to_safe(k, f"{where} key"): _to_safe(v, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        items = [_to_safe(v, f"{where}[{i}]") for i, v in enumerate(value)]
+        return items if isinstance(value, list) else tuple(items)
+    raise TypeError(f"checkpoint: {where} is a {type(value).__name__}, which weights-only loading refuses")
+
+
+def _from_safe(value):
+    if isinstance(value, dict):
+        if len(value) == 1 and _NDARRAY in value and isinstance(value[_NDARRAY], torch.Tensor):
+            return value[_NDARRAY].numpy()
+        return {k: _from_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_from_safe(v) for v in value]
+    if isinstance(value, tuple):
+        return tuple(_from_safe(v) for v in value)
+    return value
+
+
 def save_checkpoint(path: Path, state: dict, snapshots: list) -> Path:
+    doc = {"format": CHECKPOINT_FORMAT, "trainer": _to_safe(state, "trainer"),
+           "snapshots": [[int(it), _to_safe(payload, f"snapshots[{it}]")] for it, payload in snapshots]}
     tmp = path.with_suffix(".tmp")
-    torch.save({"trainer": state, "snapshots": snapshots}, tmp)
+    torch.save(doc, tmp)
     tmp.replace(path)  # a crash mid-write never leaves a torn checkpoint
     return path
 
 
-def load_checkpoint(path: Path) -> dict:
-    return torch.load(path, map_location="cpu", weights_only=False)
+def load_checkpoint(path: Path, sha256: str | None = None) -> dict:
+    """``{"trainer": state, "snapshots": [(iteration, placement), ...]}`` from ``path``,
+    loaded weights-only; with ``sha256``, the file must have that digest first. Raises
+    :class:`CheckpointError` for anything else."""
+    path = Path(path)
+    try:
+        if sha256 is not None:
+            actual = file_sha256(path)
+            if actual != sha256.lower():
+                raise CheckpointError(f"checkpoint {path.name}: sha256 {actual} does not match the expected {sha256}")
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+    except CheckpointError:
+        raise
+    except Exception as exc:  # torch raises UnpicklingError, RuntimeError, EOFError, ...
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"checkpoint {path.name} refused: not a weights-only checkpoint "
+                              f"({type(exc).__name__}: {one_line(first, 300)})") from None
+    if not (isinstance(doc, dict) and isinstance(doc.get("trainer"), dict)
+            and isinstance(doc.get("snapshots"), list | tuple)):
+        raise CheckpointError(f"checkpoint {path.name} refused: not a Beacon Lab checkpoint (no trainer state)")
+    try:
+        snapshots = [(int(it), _from_safe(payload)) for it, payload in doc["snapshots"]]
+    except (TypeError, ValueError):
+        raise CheckpointError(f"checkpoint {path.name} refused: malformed snapshots") from None
+    return {"trainer": _from_safe(doc["trainer"]), "snapshots": snapshots}
+
+
+# -- one run ----------------------------------------------------------------------------------
+def threading_environment() -> dict:
+    """The thread pool the run had and the dynamic-threading flags it ran under."""
+    return {"threads": torch.get_num_threads(), "omp_dynamic": os.environ.get("OMP_DYNAMIC"),
+            "mkl_dynamic": os.environ.get("MKL_DYNAMIC")}
 
 
 def run_spec(
     spec: ExperimentSpec, out_dir: Path, *, plan: FloorPlan | None = None, device: str | None = None,
-    resume: Path | None = None, hooks: RunHooks | None = None,
+    resume: Path | dict | None = None, hooks: RunHooks | None = None,
 ) -> RunOutcome:
-    """Run ``spec``; raises ``Cancelled`` (after writing a checkpoint) when asked to stop."""
+    """Run ``spec``; raises ``Cancelled`` when ``hooks.should_stop`` says so, at the next
+    callback or ``beaconlib.interrupt.check()``, after writing a checkpoint when there is
+    training state. ``resume``: a checkpoint file, or one ``load_checkpoint``
+    already read."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     hooks = hooks or RunHooks()
@@ -61,9 +155,9 @@ def run_spec(
         plan = load_map(spec.map)
     state, snapshots = None, []
     if resume is not None:
-        saved = load_checkpoint(resume)
+        saved = resume if isinstance(resume, dict) else load_checkpoint(resume)
         state, snapshots = saved["trainer"], list(saved["snapshots"])
-    total = spec.training.iterations if spec.kind == "localization" and spec.inference.kind == "learned" else 0
+    total = progress_total(spec)
 
     def callback(kind: str, iteration: int, payload: dict):
         if kind == "snapshot":
@@ -79,8 +173,11 @@ def run_spec(
                 hooks.progress(iteration, total, payload)
         return bool(hooks.should_stop and hooks.should_stop())
 
+    # the predicate also reaches long builds (geometry, kNN databases) that have no callback
+    stopping = stop_when(hooks.should_stop) if hooks.should_stop else nullcontext()
     try:
-        result = run_experiment(spec, plan=plan, callback=callback, resume=state, device=device)
+        with stopping:
+            result = run_experiment(spec, plan=plan, callback=callback, resume=state, device=device)
     except Cancelled as stop:
         if stop.state is not None:
             path = save_checkpoint(out_dir / CHECKPOINT, stop.state, snapshots)
@@ -88,6 +185,7 @@ def run_spec(
                 hooks.checkpoint(path)
         raise
     result.pop("_trainer", None)
+    result["environment"] = {**result.get("environment", {}), **threading_environment()}
     started = time.perf_counter()
     recording = RunRecording(out_dir / "recording.rrd", name=spec.name, plan=plan, channels=spec.channels)
     recording.result(result, snapshots)

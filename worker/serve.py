@@ -2,7 +2,11 @@
 
 First SIGTERM/SIGINT: stop claiming; a running job that will not finish within the grace
 period checkpoints, uploads the checkpoint and goes back to the queue; exit 0. A second
-signal exits at once."""
+signal exits at once.
+
+One job's trouble with the service (an upload or completion that failed after all
+retries) fails that job as retryable, or leaves it to its lease, and the loop claims on;
+only a refused token ends it."""
 
 from __future__ import annotations
 
@@ -20,12 +24,11 @@ from pathlib import Path
 import torch
 from pydantic import ValidationError
 
-from beaconlib.errors import BeaconLabError
-from beaconlib.experiments import Cancelled
+from beaconlib.errors import BeaconLabError, Cancelled
 from beaconlib.maps import from_dict
-from beaconlib.specs import parse_spec
-from worker.client import LeaseLost, ServiceClient
-from worker.runner import CHECKPOINT, RunHooks, run_spec
+from beaconlib.specs import format_validation_error, parse_spec
+from worker.client import AuthRefused, Lease, LeaseLost, ServiceClient, ServiceError, Unreachable
+from worker.runner import CHECKPOINT, CheckpointError, RunHooks, load_checkpoint, run_spec
 
 log = logging.getLogger("beacon.worker")
 
@@ -36,7 +39,7 @@ class JobControl:
     def __init__(self):
         self.lock = threading.Lock()
         self.pending: list[dict] = []
-        self.progress = 0.0
+        self.progress: float | None = None  # a fraction in [0, 1]; None while unknown
         self.cancel_requested = False
         self.lease_lost = False
         self.started = time.monotonic()
@@ -46,9 +49,15 @@ class JobControl:
         with self.lock:
             self.pending.extend({"name": k, "iteration": iteration, "value": float(v)} for k, v in metrics.items())
 
-    def take(self) -> list[dict]:
+    def set_progress(self, iteration: int, total: int) -> None:
+        """``iteration`` of ``total``, clamped to [0, 1]; an unknown total (0) reports nothing."""
+        if total > 0:
+            self.progress = min(max(iteration / total, 0.0), 1.0)
+
+    def take(self, limit: int = 5000) -> list[dict]:
+        """The oldest ``limit`` pending points (the service caps one heartbeat's batch)."""
         with self.lock:
-            batch, self.pending = self.pending, []
+            batch, self.pending = self.pending[:limit], self.pending[limit:]
             return batch
 
     def give_back(self, batch: list[dict]) -> None:
@@ -85,10 +94,18 @@ class QueueWorker:
 
     # -- the loop ---------------------------------------------------------------------------
     def serve(self, once: bool = False) -> int:
-        """Returns the number of jobs processed."""
+        """Returns the number of jobs processed. Raises only for a refused token, or (with
+        ``once``) when the service cannot be reached to claim."""
         done = 0
         while not self.draining.is_set():
-            job = self.client.claim(self.worker_id, self.capabilities)
+            try:
+                job = self.client.claim(self.worker_id, self.capabilities)
+            except Unreachable as exc:
+                if once:
+                    raise
+                log.warning("claim failed: %s; trying again in %.0f s", exc, self.poll_seconds)
+                self.draining.wait(self.poll_seconds)
+                continue
             if job is None:
                 if once:
                     break
@@ -101,53 +118,109 @@ class QueueWorker:
         return done
 
     def process(self, job: dict) -> str:
+        """Run one claimed job to an outcome: succeeded, failed, cancelled, released, lost or
+        abandoned (the service could not be told; the lease expires and requeues it)."""
         job_id = job["job_id"]
+        lease = job.get("lease") or Lease.of(job, self.worker_id)
         control = JobControl()
-        beat = threading.Thread(target=self._heartbeats, args=(job_id, control, job["lease_seconds"]), daemon=True)
+        beat = threading.Thread(target=self._heartbeats, args=(lease, control, job["lease_seconds"]), daemon=True)
         beat.start()
         out_dir = self.work_dir / f"job-{job_id}-attempt-{job['attempt']}"
         try:
-            outcome = self._run(job, control, out_dir)
+            outcome = self._run(job, lease, control, out_dir)
+        except LeaseLost as exc:
+            log.warning("job %s: lease lost (%s); dropping it", job_id, exc)
+            outcome = "lost"
+        except AuthRefused:
+            raise
+        except ServiceError as exc:
+            log.error("job %s: could not report to the service (%s); its lease will expire", job_id, exc)
+            outcome = "abandoned"
+        except Exception as exc:  # a worker-side fault around the run: fail this job, keep serving
+            log.exception("job %s: worker error", job_id)
+            outcome = self._fail(lease, exc, retryable=True)
         finally:
             control.done.set()
             beat.join(timeout=30)
+        log.info("job %s: %s", job_id, outcome)
         return outcome
 
-    def _run(self, job: dict, control: JobControl, out_dir: Path) -> str:
+    def _fail(self, lease: Lease, exc: BaseException, *, retryable: bool, prefix: str = "") -> str:
+        """Report ``exc`` (one line, the traceback aside); "abandoned" when that fails too."""
+        tb = "".join(traceback.format_exception(exc))
+        try:
+            self.client.fail(lease, f"{prefix}{type(exc).__name__}: {exc}", retryable=retryable, traceback=tb)
+        except AuthRefused:
+            raise
+        except ServiceError as err:
+            log.error("job %s: could not report the failure (%s); its lease will expire", lease.job_id, err)
+            return "abandoned"
+        return "failed"
+
+    def _resume(self, job: dict, lease: Lease, out_dir: Path) -> dict | None:
+        """The job's checkpoint, verified against the claim's checksum and loaded weights-only;
+        None (start from scratch) when it is missing, altered or refused."""
+        try:
+            path = self.client.download_checkpoint(lease, out_dir / "resume.pt")
+        except (LeaseLost, AuthRefused, Unreachable):
+            raise
+        except ServiceError as exc:
+            log.warning("job %s: checkpoint unavailable (%s); starting from scratch", lease.job_id, exc)
+            return None
+        try:
+            expected = job.get("checkpoint_sha256")
+            if not expected:
+                raise CheckpointError("the claim gave no checkpoint_sha256 to verify the checkpoint against")
+            return load_checkpoint(path, sha256=expected)
+        except CheckpointError as exc:
+            log.warning("job %s: %s; starting from scratch", lease.job_id, exc)
+            return None
+
+    def _run(self, job: dict, lease: Lease, control: JobControl, out_dir: Path) -> str:
         job_id = job["job_id"]
         try:
             spec = parse_spec(job["spec"])
-            plan = from_dict(job["map"])
-        except (ValidationError, BeaconLabError) as exc:
-            self.client.fail(job_id, self.worker_id, f"invalid job: {exc}", retryable=False)
+        except ValidationError as exc:
+            self.client.fail(lease, "invalid job: " + "; ".join(format_validation_error(exc).splitlines()),
+                             retryable=False)
             return "failed"
-        resume = None
+        except BeaconLabError as exc:
+            self.client.fail(lease, f"invalid job: {exc}", retryable=False)
+            return "failed"
+        try:
+            plan = from_dict(job["map"] if "map" in job else self.client.map(job["map_id"], job["map_version"]))
+        except BeaconLabError as exc:
+            self.client.fail(lease, f"invalid map: {exc}", retryable=False)
+            return "failed"
+        except (LeaseLost, AuthRefused, Unreachable):
+            raise
+        except ServiceError as exc:  # e.g. the map changed since the claim: a later claim sees the new one
+            return self._fail(lease, exc, retryable=True, prefix="map unavailable: ")
         out_dir.mkdir(parents=True, exist_ok=True)
-        if job.get("checkpoint"):
-            resume = self.client.download_checkpoint(job_id, self.worker_id, out_dir / "resume.pt")
-        total = spec.training.iterations
-
-        def progress(iteration, _total, _metrics):
-            control.progress = iteration / max(total, 1)
+        resume = self._resume(job, lease, out_dir) if job.get("checkpoint") else None
 
         def should_stop() -> bool:
             if control.cancel_requested or control.lease_lost:
                 return True
             if self.draining.is_set():
                 elapsed = time.monotonic() - control.started
-                p = max(control.progress, 1e-6)
+                p = max(control.progress or 0.0, 1e-6)
                 eta = elapsed * (1 - p) / p
                 return eta > self.grace_seconds
             return False
 
         def upload_checkpoint(path: Path):
             try:
-                self.client.upload(job_id, self.worker_id, CHECKPOINT, path)
+                self.client.upload(lease, CHECKPOINT, path)
             except LeaseLost:
                 control.lease_lost = True
+            except AuthRefused:
+                raise
+            except ServiceError as exc:  # a missed checkpoint costs a longer resume, not the run
+                log.warning("job %s: checkpoint upload failed: %s", job_id, exc)
 
-        hooks = RunHooks(progress=progress, checkpoint=upload_checkpoint, should_stop=should_stop,
-                         metrics=control.add_metrics)
+        hooks = RunHooks(progress=lambda it, total, _m: control.set_progress(it, total), checkpoint=upload_checkpoint,
+                         should_stop=should_stop, metrics=control.add_metrics)
         try:
             outcome = run_spec(spec, out_dir, plan=plan, device=self.device, resume=resume, hooks=hooks)
         except Cancelled:
@@ -155,44 +228,54 @@ class QueueWorker:
                 log.warning("job %s: lease lost; dropping it", job_id)
                 return "lost"
             if control.cancel_requested:
-                self.client.fail(job_id, self.worker_id, "cancelled on request", retryable=False)
+                self.client.fail(lease, "cancelled on request", retryable=False)
                 return "cancelled"
-            self.client.release(job_id, self.worker_id)
+            self.client.release(lease)
             log.warning("job %s: checkpointed and handed back to the queue", job_id)
             return "released"
+        except AuthRefused:
+            raise
         except (BeaconLabError, ValueError) as exc:
-            self.client.fail(job_id, self.worker_id, f"{type(exc).__name__}: {exc}", retryable=False)
-            return "failed"
+            return self._fail(lease, exc, retryable=False)
         except Exception as exc:  # anything else may be transient: let another attempt try
             log.exception("job %s failed", job_id)
-            self.client.fail(job_id, self.worker_id, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=5)}",
-                             retryable=True)
-            return "failed"
+            return self._fail(lease, exc, retryable=True)
         try:
-            self._flush_metrics(job_id, control)
-            self.client.upload(job_id, self.worker_id, "recording.rrd", outcome.recording_path)
-            self.client.upload(job_id, self.worker_id, "result.json", outcome.result_path)
-            self.client.complete(job_id, self.worker_id, outcome.result)
-        except LeaseLost:
-            log.warning("job %s: lease lost before completion", job_id)
-            return "lost"
+            self._flush_metrics(lease, control)
+            self.client.upload(lease, "recording.rrd", outcome.recording_path)
+            self.client.upload(lease, "result.json", outcome.result_path)
+            self.client.complete(lease, outcome.result)
+        except (LeaseLost, AuthRefused):
+            raise
+        except ServiceError as exc:
+            # retries spent on an unreachable service: another attempt may hand it in; a
+            # refusal (4xx: too large, an invalid result) would only be refused again
+            log.error("job %s: could not hand in the result: %s", job_id, exc)
+            return self._fail(lease, exc, retryable=isinstance(exc, Unreachable),
+                              prefix="could not hand in the result: ")
         return "succeeded"
 
-    def _flush_metrics(self, job_id: int, control: JobControl) -> None:
+    def _flush_metrics(self, lease: Lease, control: JobControl) -> None:
+        """The points not sent yet, and at least one heartbeat: the lease is renewed before
+        the uploads however short the run was."""
         batch = control.take()
-        if batch:
-            self.client.heartbeat(job_id, self.worker_id, control.progress, batch)
+        while True:
+            self.client.heartbeat(lease, control.progress, batch)
+            if not (batch := control.take()):
+                break
 
-    def _heartbeats(self, job_id: int, control: JobControl, lease_seconds: float) -> None:
+    def _heartbeats(self, lease: Lease, control: JobControl, lease_seconds: float) -> None:
         interval = max(0.2, min(self.heartbeat_seconds, lease_seconds / 3))
         while not control.done.wait(interval):
             batch = control.take()
             try:
-                answer = self.client.heartbeat(job_id, self.worker_id, control.progress, batch)
+                answer = self.client.heartbeat(lease, control.progress, batch)
                 control.cancel_requested = bool(answer.get("cancel_requested"))
             except LeaseLost:
                 control.lease_lost = True
                 return
-            except Exception as exc:  # service away: keep the batch, try again next beat
+            except Unreachable as exc:  # service away: keep the batch, try again next beat
                 control.give_back(batch)
-                log.warning("heartbeat for job %s failed: %s", job_id, exc)
+                log.warning("heartbeat for job %s failed: %s", lease.job_id, exc)
+            except Exception as exc:  # refused (4xx): renewing the lease matters more than this batch
+                log.error("heartbeat for job %s refused, %d metric points dropped: %s", lease.job_id, len(batch), exc)

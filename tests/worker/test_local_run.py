@@ -1,12 +1,16 @@
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import rerun.chunk as rrc
+import torch
 
+from tests.worker.helpers import Exploit
 from worker.results import ResultDocument
+from worker.threads import available_cpus
 
 
 def entity_rows(path: Path) -> dict[str, int]:
@@ -16,8 +20,9 @@ def entity_rows(path: Path) -> dict[str, int]:
     return counts
 
 
-def run_cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "worker", *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+def run_cli(*args, cwd=None, env=None):
+    return subprocess.run([sys.executable, "-m", "worker", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=600, env=env)
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +40,9 @@ def test_local_run_writes_result_and_prints_table(learned_run):
     doc = json.loads((out / "result.json").read_text())
     ResultDocument.model_validate(doc)
     assert doc["kind"] == "localization" and doc["spec"]["name"] == "smoke-learned"
-    assert set(doc["environment"]) == {"versions", "device", "seed"}
+    assert set(doc["environment"]) == {"versions", "device", "seed", "threads", "omp_dynamic", "mkl_dynamic"}
+    assert doc["environment"]["threads"] == available_cpus()  # the default: every CPU it may use
+    assert doc["environment"]["omp_dynamic"] == doc["environment"]["mkl_dynamic"] == "FALSE"
     assert len(doc["history"]["iteration"]) == 20 and "rmse" in res.stdout
     assert "recording.rrd" in res.stdout
 
@@ -103,3 +110,51 @@ def test_resume_from_checkpoint_matches_uninterrupted(tmp_path):
     for key in ("rmse", "mean_error", "max_error"):
         assert b["metrics"][key] == pytest.approx(a["metrics"][key], rel=0.03), key
     assert b["metrics"]["num_beacons"] == pytest.approx(a["metrics"]["num_beacons"], rel=0.02)
+
+
+@pytest.mark.parametrize("how", ["option", "environment"])
+def test_run_fixes_its_thread_count_and_records_it(tmp_path, how):
+    spec = tmp_path / "sel.json"
+    spec.write_text(json.dumps({"kind": "beacon-selection", "selection": {"trials": 20, "c_max": 5}}))
+    args = ["run", str(spec), "--out", str(tmp_path / "sel"), "-q"]
+    env = dict(os.environ, OMP_DYNAMIC="TRUE", MKL_DYNAMIC="TRUE")  # overridden, not inherited
+    if how == "option":
+        args += ["--threads", "1"]
+    else:
+        env["BEACON_THREADS"] = "1"
+    res = run_cli(*args, env=env)
+    assert res.returncode == 0, res.stderr
+    environment = json.loads((tmp_path / "sel" / "result.json").read_text())["environment"]
+    assert environment["threads"] == 1
+    assert environment["omp_dynamic"] == environment["mkl_dynamic"] == "FALSE"
+
+
+def test_thread_environment_is_set_before_torch_loads():
+    # the CLI entry module must pin OpenMP/MKL before anything imports torch: they read it once
+    probe = """
+import builtins, os, sys
+seen, real = [], builtins.__import__
+def spy(name, *args, **kwargs):
+    if name.split(".")[0] == "torch" and "torch" not in sys.modules and not seen:
+        seen.append((os.environ.get("OMP_DYNAMIC"), os.environ.get("MKL_DYNAMIC"), os.environ.get("OMP_NUM_THREADS")))
+    return real(name, *args, **kwargs)
+builtins.__import__ = spy
+import worker.cli
+print(seen)
+"""
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_DYNAMIC", "MKL_DYNAMIC", "OMP_NUM_THREADS")}
+    env["BEACON_THREADS"] = "3"
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[('FALSE', 'FALSE', '3')]"
+
+
+def test_resume_from_a_malicious_checkpoint_is_refused(tmp_path):
+    marker = tmp_path / "pwned"
+    evil = tmp_path / "checkpoint.pt"
+    torch.save(Exploit(marker), evil)
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps({"preset": "smoke", "training": {"iterations": 20}}))
+    res = run_cli("run", str(spec), "--out", str(tmp_path / "o"), "-q", "--resume", str(evil))
+    assert res.returncode == 2 and "not a weights-only checkpoint" in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr and not marker.exists()

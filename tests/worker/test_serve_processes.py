@@ -19,6 +19,12 @@ from tests.service.helpers import SUBMIT, free_port, running_service, service_en
 LONG_SPEC = {"name": "recoverable", "preset": "smoke", "placement": {"kind": "fixed", "layout": "grid", "count": 12},
              "training": {"iterations": 3000, "checkpoint_every": 300, "log_every": 50, "snapshot_every": 500}}
 SHORT_SPEC = {"name": "short", "preset": "smoke", "training": {"iterations": 100}}
+# no training: progress counts trials (600 here, more than the smoke preset's 300 iterations)
+SELECTION_SPEC = {"name": "selection", "kind": "beacon-selection", "preset": "smoke",
+                  "selection": {"trials": 600, "c_max": 5}}
+# a kNN database build of about two minutes on two cores, with no training callback in it
+LONG_BUILD_SPEC = {"name": "build", "preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon9"},
+                   "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.002, "fingerprint_draws": 4}}}
 
 
 @pytest.fixture
@@ -75,6 +81,33 @@ def test_serve_once_runs_a_job_to_its_artifacts(sqlite_url, tmp_path):
         doc = httpx.get(f"{url}/api/v1/runs/{run_id}/artifacts/result.json", headers=SUBMIT).json()
         assert doc["metrics"]["rmse"] == run["rmse"]
         full_history_is_intact(url, run_id, 100, 10)
+
+
+def test_served_selection_job_reports_progress_the_service_accepts(sqlite_url, tmp_path):
+    with running_service(sqlite_url, tmp_path / "art") as (url, _):
+        run_id = submit(url, SELECTION_SPEC)
+        worker = start_worker(url, tmp_path, "w-select", "--once")
+        code = worker.wait(180)
+        stderr = worker.stderr.read().decode()
+        assert code == 0, stderr
+        assert "heartbeat" not in stderr  # none refused: the lease was renewed all along
+        run = get_run(url, run_id)
+        assert run["state"] == "succeeded" and run["progress"] == 1.0 and run["attempts"] == 1
+
+
+def test_sigterm_during_a_long_build_hands_the_job_back_within_seconds(sqlite_url, tmp_path):
+    with running_service(sqlite_url, tmp_path / "art") as (url, _):
+        run_id = submit(url, LONG_BUILD_SPEC)
+        worker = start_worker(url, tmp_path, "w-build", "--grace", "0")
+        wait_for(lambda: get_run(url, run_id)["state"] == "running", 120, "the claim")
+        worker.send_signal(signal.SIGTERM)
+        asked = time.monotonic()
+        code = worker.wait(60)
+        took = time.monotonic() - asked
+        assert code == 0, worker.stderr.read().decode()
+        assert took < 15, took  # the build alone runs about two minutes
+        run = get_run(url, run_id)
+        assert run["state"] == "queued" and not has_checkpoint(url, run_id)  # no state to keep yet
 
 
 def test_kill9_mid_training_resumes_from_the_checkpoint(sqlite_url, tmp_path):

@@ -1,0 +1,105 @@
+"""Checkpoints load weights-only: resumes stay exact, and a crafted file runs nothing."""
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+from beaconlib.localization import build_trainer
+from beaconlib.maps import load_map
+from beaconlib.specs import parse_spec
+from tests.worker.helpers import Exploit
+from worker.runner import CheckpointError, load_checkpoint, save_checkpoint
+
+TINY = {"preset": "smoke", "training": {"iterations": 120, "log_every": 10, "checkpoint_every": 60}}
+
+
+def test_the_exploit_is_live(tmp_path):
+    # the control: unpickled the unsafe way, the payload does run
+    marker = tmp_path / "control"
+    pickle.loads(pickle.dumps(Exploit(marker)))
+    assert marker.exists()
+
+
+@pytest.mark.parametrize("writer", ["pickle", "torch.save", "inside a checkpoint"])
+def test_a_malicious_pickle_is_refused_and_never_runs(tmp_path, writer):
+    marker = tmp_path / "pwned"
+    path = tmp_path / "checkpoint.pt"
+    if writer == "pickle":
+        path.write_bytes(pickle.dumps(Exploit(marker)))
+    elif writer == "torch.save":
+        torch.save(Exploit(marker), path)
+    else:  # a well-formed checkpoint with the payload tucked into its state
+        torch.save({"format": 1, "trainer": {"iteration": 3, "history": Exploit(marker)}, "snapshots": []}, path)
+    with pytest.raises(CheckpointError, match="refused: not a weights-only checkpoint") as info:
+        load_checkpoint(path)
+    assert "\n" not in str(info.value)
+    assert not marker.exists()
+
+
+def test_a_checksum_mismatch_is_refused_before_loading(tmp_path):
+    path = save_checkpoint(tmp_path / "checkpoint.pt", {"iteration": 1, "x": torch.ones(3)}, [])
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    assert load_checkpoint(path, sha256=digest)["trainer"]["iteration"] == 1
+    with pytest.raises(CheckpointError, match="does not match"):
+        load_checkpoint(path, sha256="0" * 64)
+
+
+@pytest.mark.parametrize("content", [b"", b"not a checkpoint at all", None])
+def test_garbage_and_foreign_files_are_refused(tmp_path, content):
+    path = tmp_path / "checkpoint.pt"
+    if content is None:
+        torch.save({"weights": torch.zeros(2)}, path)  # weights-only, but no trainer state
+    else:
+        path.write_bytes(content)
+    with pytest.raises(CheckpointError, match="refused"):
+        load_checkpoint(path)
+
+
+def test_numpy_values_survive_the_weights_only_format(tmp_path):
+    state = {"iteration": np.int64(5), "table": np.arange(6.0).reshape(2, 3), "pair": (np.float32(0.5), "a"),
+             "gen": torch.Generator().manual_seed(1).get_state()}
+    path = save_checkpoint(tmp_path / "c.pt", state, [(50, {"channels": 2, "beacons": []})])
+    torch.load(path, weights_only=True)  # the file itself needs nothing else
+    back = load_checkpoint(path)
+    assert back["trainer"]["iteration"] == 5 and isinstance(back["trainer"]["iteration"], int)
+    np.testing.assert_array_equal(back["trainer"]["table"], state["table"])
+    assert back["trainer"]["pair"] == (0.5, "a") and torch.equal(back["trainer"]["gen"], state["gen"])
+    assert back["snapshots"] == [(50, {"channels": 2, "beacons": []})]
+
+
+def test_unsupported_state_fails_at_save_not_at_load(tmp_path):
+    with pytest.raises(TypeError, match="trainer.extra"):
+        save_checkpoint(tmp_path / "c.pt", {"extra": object()}, [])
+
+
+@pytest.mark.parametrize("placement", [{"kind": "learned"}, {"kind": "fixed", "layout": "grid", "count": 12}])
+def test_resume_through_a_checkpoint_file_is_exact(tmp_path, placement):
+    spec = parse_spec({**TINY, "placement": placement})
+    plan = load_map(spec.map)
+    full = build_trainer(spec, plan, torch.device("cpu"))
+    full.run()
+    saved = {}
+
+    def stop_at_checkpoint(kind, it, payload):
+        if kind == "checkpoint":
+            saved["path"] = save_checkpoint(tmp_path / "checkpoint.pt", payload, [(it, {"channels": 1, "beacons": []})])
+            return True
+
+    first = build_trainer(spec, plan, torch.device("cpu"))
+    assert first.run(stop_at_checkpoint) is False
+    torch.load(saved["path"], weights_only=True)
+    loaded = load_checkpoint(saved["path"])
+    resumed = build_trainer(spec, plan, torch.device("cpu"))
+    resumed.load_state_dict(loaded["trainer"])
+    assert resumed.iteration == 60 and loaded["snapshots"] == [(60, {"channels": 1, "beacons": []})]
+    resumed.run()
+    for a, b in zip(full.localizer.state_dict().values(), resumed.localizer.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    if full.layer is not None:
+        assert torch.equal(full.layer.logits, resumed.layer.logits)
+    assert full.history == resumed.history

@@ -1,0 +1,153 @@
+"""QueueWorker against a real HTTP server speaking the worker protocol (tests/worker/fake_service.py),
+for what the real service cannot be made to do on demand: refuse one upload, serve a crafted
+checkpoint, cancel at a given moment."""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import threading
+import time
+from contextlib import contextmanager
+
+import pytest
+import torch
+
+from beaconlib.specs import parse_spec
+from tests.worker.fake_service import FakeService, serving
+from tests.worker.helpers import Exploit
+from worker.client import ServiceClient
+from worker.runner import CHECKPOINT, run_spec
+from worker.serve import QueueWorker
+
+TRAIN = {"name": "train", "preset": "smoke", "placement": {"kind": "fixed", "layout": "grid", "count": 12},
+         "training": {"iterations": 40, "checkpoint_every": 20, "log_every": 10}}
+# more trials (600, one callback) than the smoke preset's 300 training iterations
+SELECTION = {"name": "select", "kind": "beacon-selection", "preset": "smoke", "selection": {"trials": 600, "c_max": 5}}
+NETWORK = {"name": "net", "kind": "network-localization", "preset": "smoke"}
+# a kNN database build of about two minutes on two cores, with no training callback in it
+LONG_BUILD = {"name": "build", "preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon9"},
+              "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.002, "fingerprint_draws": 4}}}
+
+
+@contextmanager
+def fake_service(retry_seconds: float = 1.0):
+    service = FakeService()
+    with serving(service.app) as url:
+        client = ServiceClient(url, "wrk-token", retry_seconds=retry_seconds)
+        try:
+            yield service, client
+        finally:
+            client.close()
+
+
+def make_worker(client, tmp_path) -> QueueWorker:
+    return QueueWorker(client, worker_id="w-test", capabilities=[], work_dir=tmp_path / "work", poll_seconds=0.2,
+                       heartbeat_seconds=0.2, grace_seconds=0)
+
+
+@contextmanager
+def serving_in_thread(worker: QueueWorker):
+    served: list[int] = []
+    thread = threading.Thread(target=lambda: served.append(worker.serve()), daemon=True)
+    thread.start()
+    try:
+        yield served
+    finally:
+        worker.draining.set()
+        thread.join(60)
+        assert not thread.is_alive()
+
+
+@pytest.fixture(scope="module")
+def valid_checkpoint(tmp_path_factory) -> bytes:
+    out = tmp_path_factory.mktemp("pre")
+    run_spec(parse_spec(TRAIN), out)  # leaves its last checkpoint, at iteration 20
+    return (out / CHECKPOINT).read_bytes()
+
+
+@pytest.mark.parametrize("case", ["malicious", "checksum mismatch", "valid"])
+def test_a_checkpoint_that_cannot_be_trusted_is_not_loaded_and_the_job_runs_from_scratch(
+        tmp_path, caplog, valid_checkpoint, case):
+    marker = tmp_path / "pwned"
+    if case == "malicious":
+        torch.save(Exploit(marker), tmp_path / "evil.pt")
+        job_kwargs = {"checkpoint": (tmp_path / "evil.pt").read_bytes()}  # with its true digest
+    elif case == "checksum mismatch":
+        job_kwargs = {"checkpoint": valid_checkpoint, "checkpoint_sha256": hashlib.sha256(b"other").hexdigest()}
+    else:
+        job_kwargs = {"checkpoint": valid_checkpoint}
+    caplog.set_level(logging.WARNING, logger="beacon.worker")
+    with fake_service() as (service, client):
+        job = service.add_job(TRAIN, **job_kwargs)
+        assert make_worker(client, tmp_path).serve(once=True) == 1
+    assert job.state == "succeeded" and not marker.exists()
+    assert all(h["status"] == 200 for h in job.heartbeats)
+    if case == "valid":  # the control: a good checkpoint is resumed from iteration 20
+        assert job.history("mse") == [30, 40]
+        assert "starting from scratch" not in caplog.text
+    else:
+        assert job.history("mse") == [10, 20, 30, 40]
+        assert "starting from scratch" in caplog.text
+        assert ("weights-only" if case == "malicious" else "does not match") in caplog.text
+    assert job.result["history"]["iteration"] == [10, 20, 30, 40]
+
+
+@pytest.mark.parametrize("faults", [
+    {"upload:recording.rrd": 500},
+    {"upload:result.json": 503},
+    {"complete": 500},
+    {"complete": 422},
+    {"complete": 500, "fail": 500},  # not even the failure can be reported: left to its lease
+])
+def test_a_failed_hand_in_fails_that_job_and_serving_goes_on(tmp_path, faults):
+    with fake_service() as (service, client):
+        broken = service.add_job(SELECTION, faults=faults)
+        fine = service.add_job(SELECTION)
+        worker = make_worker(client, tmp_path)
+        with serving_in_thread(worker) as served:
+            assert fine.ended.wait(120), service.calls
+        assert served == [2]
+    assert fine.state == "succeeded"
+    if "fail" in faults:
+        assert broken.state == "running" and broken.failure is None
+    else:
+        # spent retries may pass on another attempt; a refusal (4xx) would come again
+        assert broken.state == "failed" and broken.failure["retryable"] is (faults.get("complete") != 422)
+        assert broken.failure["error"].startswith("could not hand in the result: ")
+        assert "Traceback" in broken.failure["traceback"]
+
+
+@pytest.mark.parametrize("spec", [SELECTION, NETWORK], ids=["beacon-selection", "network-localization"])
+def test_progress_of_a_job_that_does_not_train_stays_within_bounds(tmp_path, spec):
+    with fake_service() as (service, client):
+        job = service.add_job(spec)
+        assert make_worker(client, tmp_path).serve(once=True) == 1
+    assert job.state == "succeeded"
+    assert job.heartbeats and all(h["status"] == 200 for h in job.heartbeats)  # the lease was renewed
+    progress = [h["progress"] for h in job.heartbeats]
+    if spec is SELECTION:  # 600 of 600 trials: 1.0, not 600 / 300 training iterations
+        assert progress[-1] == 1.0
+    else:  # nothing counts up to a known total: no fraction is made up
+        assert progress == [None] * len(progress)
+
+
+@pytest.mark.parametrize("how", ["cancel", "drain"])
+def test_cancel_and_drain_stop_a_long_build_within_seconds(tmp_path, how):
+    with fake_service() as (service, client):
+        job = service.add_job(LONG_BUILD, cancel_requested=how == "cancel")
+        worker = make_worker(client, tmp_path)
+        with serving_in_thread(worker):
+            assert job.beating.wait(60)  # claimed, building
+            asked = time.monotonic()
+            if how == "drain":  # what the SIGTERM handler does
+                worker.draining.set()
+            assert job.ended.wait(60)
+            took = time.monotonic() - asked
+    assert took < 10, took  # the build alone runs about two minutes
+    assert CHECKPOINT not in job.artifacts  # no training state yet: nothing to resume
+    if how == "cancel":
+        assert job.state == "failed" and job.failure == {"worker_id": "w-test", "error": "cancelled on request",
+                                                         "retryable": False}
+    else:
+        assert job.state == "released"
