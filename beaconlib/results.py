@@ -38,7 +38,7 @@ MAX_BEACONS = 10_000  # beacons of a placement (the map's site limit)
 MAX_CHANNELS = 256
 MAX_ITERATION = 2**62
 MAX_INT = 2**53  # integers in metrics: exactly representable as doubles
-MAX_NAME = 200  # metric, series, timing and map names
+MAX_NAME = 100  # metric, series, timing and map names (the service stores series names in 100 characters)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Name = Annotated[StrictStr, Field(min_length=1, max_length=MAX_NAME)]

@@ -7,7 +7,7 @@ import json
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import Integer, func, literal, select, text
+from sqlalchemy import Integer, delete, func, literal, select, text
 from sqlalchemy.orm import Session, defer
 
 from beaconlib.errors import BeaconLabError
@@ -15,6 +15,7 @@ from beaconlib.maps import BUILTIN_MAPS, FloorPlan, from_dict
 from beaconlib.runnable import check_runnable
 from beaconlib.specs import ExperimentSpec, parse_spec
 from service import sweeps
+from service.artifacts import TRACEBACK
 from service.clock import now
 from service.models import MAX_ID, Artifact, Experiment, Job, MapRecord, MetricPoint, Run
 
@@ -61,11 +62,13 @@ def create_map(session: Session, *, plan: FloorPlan) -> MapRecord:
 
 
 def resolve_map(session: Session, *, ref: str) -> MapRecord:
-    query = select(MapRecord).where(MapRecord.name == ref)
-    # an id is ASCII digits within the key range ("²".isdigit() is True; int() refuses it)
-    if ref.isascii() and ref.isdigit() and int(ref) <= MAX_ID:
-        query = select(MapRecord).where((MapRecord.id == int(ref)) | (MapRecord.name == ref))
-    record = session.scalars(query).first()
+    """A map by name, or by id when ``ref`` is ASCII digits (map names are never all digits,
+    so the two cannot be confused; "²".isdigit() is True, hence the ASCII test, and the
+    length test keeps int() off a 5,000-digit string)."""
+    if ref.isascii() and ref.isdigit():
+        record = session.get(MapRecord, int(ref)) if len(ref) <= 10 and int(ref) <= MAX_ID else None
+    else:
+        record = session.scalars(select(MapRecord).where(MapRecord.name == ref)).first()
     if record is None:
         raise NotFound(f"map {ref!r} not found")
     return record
@@ -107,6 +110,9 @@ def _validate(spec_dict: dict, prefix: tuple) -> ExperimentSpec:
         ]) from None
 
 
+MAX_EXPERIMENT_SPEC_BYTES = 20 * 1024 * 1024  # the specs of all of an experiment's runs together
+
+
 def scoped_key(token_digest: str | None, idempotency_key: str | None) -> str | None:
     """Idempotency keys belong to the token that used them: another token sending the same
     key makes a new experiment, never sees the first token's. Stored as a digest of both."""
@@ -127,6 +133,13 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
                 raise Conflict("Idempotency-Key reused with a different body")
             return existing, False
     base = _validate(body["spec"], ("body", "spec"))
+    # every point stores its own copy of the spec: a 450 kB spec swept 1,000 ways would be
+    # 450 MB from one small request
+    stored = len(json.dumps(body["spec"])) * sweeps.count(body.get("sweep"))
+    if stored > MAX_EXPERIMENT_SPEC_BYTES:
+        raise SpecInvalid([{"loc": ["body", "sweep"], "type": "value_error",
+                            "msg": f"{sweeps.count(body.get('sweep'))} points x a {len(json.dumps(body['spec'])):,}-byte "
+                                   f"spec would store {stored:,} bytes; at most {MAX_EXPERIMENT_SPEC_BYTES:,}"}])
     try:
         points = sweeps.expand(body["spec"], body.get("sweep"))
     except sweeps.SweepError as exc:
@@ -322,15 +335,28 @@ def artifacts_of(session: Session, *, run_id: int) -> list[Artifact]:
     return list(session.scalars(select(Artifact).where(Artifact.run_id == run_id).order_by(Artifact.name)))
 
 
-def put_artifact(session: Session, *, run_id: int, name: str, sha256: str, size: int, content_type: str) -> Artifact:
+def put_artifact(session: Session, *, run_id: int, name: str, sha256: str, size: int, content_type: str,
+                 job: Job) -> Artifact:
+    """Store or replace a run's file, noting the attempt and the lease it came under."""
     existing = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
     if existing is None:
-        existing = Artifact(run_id=run_id, name=name, sha256=sha256, size=size, content_type=content_type, created_at=now())
+        existing = Artifact(run_id=run_id, name=name, created_at=now())
         session.add(existing)
-    else:
-        existing.sha256, existing.size, existing.created_at = sha256, size, now()
+    existing.sha256, existing.size, existing.content_type, existing.created_at = sha256, size, content_type, now()
+    existing.attempt, existing.lease_sha256 = job.attempts, job.lease_token_sha256
     session.flush()
     return existing
+
+
+def keep_artifacts_of_lease(session: Session, *, run_id: int, lease_sha256: str) -> None:
+    """A finished run shows the files of the lease that finished it: an earlier holder's
+    uploads (a released or expired attempt) go, and their bytes are collected later."""
+    session.execute(delete(Artifact).where(Artifact.run_id == run_id, Artifact.name != TRACEBACK,
+                                           (Artifact.lease_sha256 != lease_sha256) | Artifact.lease_sha256.is_(None)))
+
+
+def drop_artifact(session: Session, *, run_id: int, name: str) -> None:
+    session.execute(delete(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
 
 
 def leaderboard(session: Session, *, map_ref: str | None, propagation: str | None, channels: int | None):

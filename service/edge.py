@@ -87,15 +87,28 @@ def json_problem(value) -> tuple[list, str] | None:
             if not math.isfinite(node):
                 return path, "NaN and Infinity are not numbers JSON can carry; send a finite number"
         elif isinstance(node, str):
-            if "\x00" in node:
-                return path, "text must not contain NUL bytes"
+            if (reason := text_problem(node)) is not None:
+                return path, reason
         elif isinstance(node, dict):
             for key, child in node.items():
-                if "\x00" in key:
-                    return [*path, key], "keys must not contain NUL bytes"
+                if (reason := text_problem(key)) is not None:
+                    return [*path, renderable(key)], "keys: " + reason
                 stack.append((child, [*path, key], depth + 1))
         elif isinstance(node, list):
             stack.extend((child, [*path, i], depth + 1) for i, child in enumerate(node))
+    return None
+
+
+def text_problem(text: str) -> str | None:
+    """Why a string cannot be stored as the same text: a NUL byte (PostgreSQL refuses it) or
+    a lone surrogate from a ``\\ud800`` escape (not Unicode: it cannot be encoded, and would
+    come back as other characters)."""
+    if "\x00" in text:
+        return "text must not contain NUL bytes"
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return "text must be valid Unicode (a lone surrogate escape is not)"
     return None
 
 
@@ -136,20 +149,22 @@ def renderable(value):
     """A validation error's echo of the input, made JSON: non-finite numbers as strings."""
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
+    if isinstance(value, str):
+        return value.encode("utf-8", "backslashreplace").decode("utf-8")  # lone surrogates as escapes
     if isinstance(value, dict):
-        return {str(k): renderable(v) for k, v in value.items()}
+        return {renderable(str(k)): renderable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [renderable(v) for v in value]
-    if value is None or isinstance(value, (str, int, float, bool)):
+    if value is None or isinstance(value, (int, float, bool)):
         return value
-    return str(value)
+    return renderable(str(value))
 
 
 def _echo(value):
     """Scalars are echoed (long text cut to 200 characters); containers are not: a 422 should
     not hand a 10 MB body back."""
     if isinstance(value, str):
-        return value[:200]
+        return renderable(value[:200])
     if isinstance(value, (dict, list, tuple)):
         return None
     return renderable(value)
@@ -158,7 +173,8 @@ def _echo(value):
 async def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
     errors = []
     for err in exc.errors():
-        out = {"loc": renderable(err.get("loc", [])), "msg": str(err.get("msg", "")), "type": str(err.get("type", ""))}
+        out = {"loc": renderable(err.get("loc", [])), "msg": renderable(str(err.get("msg", ""))),
+               "type": renderable(str(err.get("type", "")))}
         if "input" in err and (echo := _echo(err["input"])) is not None:
             out["input"] = echo
         if "ctx" in err:

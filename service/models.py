@@ -147,6 +147,10 @@ class Artifact(Base):
     sha256: Mapped[str] = mapped_column(String(64))
     content_type: Mapped[str] = mapped_column(String(100))
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    attempt: Mapped[int | None] = mapped_column(Integer, nullable=True)  # the job attempt that uploaded it
+    # the digest of the lease token it was uploaded under (a released attempt's number is
+    # reused by the next claim; its lease token never is)
+    lease_sha256: Mapped[str | None] = mapped_column(String(64), nullable=True)
     __table_args__ = (
         UniqueConstraint("run_id", "name", name="uq_artifact_name"),
         CheckConstraint("size >= 0", name="ck_artifacts_size"),

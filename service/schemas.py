@@ -9,11 +9,17 @@ from pydantic import BaseModel, ConfigDict, Field
 
 
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # no NaN or Infinity, not even as the strings "NaN" or "1e400" (lax floats take those)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+# a map's name: not all digits, which would read as an id in /maps/{name or id} and spec.map
+# (a letter first, or digits and then at least one non-digit)
+MAP_NAME_PATTERN = r"^(?:[A-Za-z][A-Za-z0-9._-]*|[0-9][A-Za-z0-9._-]*[A-Za-z._-][A-Za-z0-9._-]*)$"
 
 
 class MapIn(_Body):
-    name: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")]
+    name: Annotated[str, Field(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)]
     width: float
     height: float
     walls: list[list[float]]
@@ -160,6 +166,7 @@ class ArtifactOut(BaseModel):
     sha256: str
     content_type: str
     created_at: datetime
+    attempt: int | None = None  # the job attempt that uploaded it
 
 
 class LeaderboardRow(BaseModel):

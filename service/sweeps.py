@@ -28,6 +28,14 @@ def set_path(spec: dict, dotted: str, value: Any) -> None:
     node[keys[-1]] = value
 
 
+def count(sweep: dict[str, list] | None) -> int:
+    """How many points a sweep makes (1 without one)."""
+    total = 1
+    for values in (sweep or {}).values():
+        total *= len(values)
+    return total
+
+
 def expand(spec: dict, sweep: dict[str, list] | None) -> list[tuple[dict, dict]]:
     """[(point, spec_with_point_applied)], one per combination (one point when no sweep)."""
     if not sweep:

@@ -141,12 +141,13 @@ def threading_environment() -> dict:
 
 def run_spec(
     spec: ExperimentSpec, out_dir: Path, *, plan: FloorPlan | None = None, device: str | None = None,
-    resume: Path | dict | None = None, hooks: RunHooks | None = None,
+    resume: Path | dict | None = None, hooks: RunHooks | None = None, provenance: dict | None = None,
 ) -> RunOutcome:
     """Run ``spec``; raises ``Cancelled`` when ``hooks.should_stop`` says so, at the next
     callback or ``beaconlib.interrupt.check()``, after writing a checkpoint when there is
     training state. ``resume``: a checkpoint file, or one ``load_checkpoint``
-    already read."""
+    already read. ``provenance``: short scalars added to the result's ``environment`` (e.g.
+    the digest of the checkpoint a served run resumed from)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     hooks = hooks or RunHooks()
@@ -185,7 +186,7 @@ def run_spec(
                 hooks.checkpoint(path)
         raise
     result.pop("_trainer", None)
-    result["environment"] = {**result.get("environment", {}), **threading_environment()}
+    result["environment"] = {**result.get("environment", {}), **threading_environment(), **(provenance or {})}
     started = time.perf_counter()
     recording = RunRecording(out_dir / "recording.rrd", name=spec.name, plan=plan, channels=spec.channels)
     recording.result(result, snapshots)

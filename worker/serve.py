@@ -222,7 +222,23 @@ class QueueWorker:
         hooks = RunHooks(progress=lambda it, total, _m: control.set_progress(it, total), checkpoint=upload_checkpoint,
                          should_stop=should_stop, metrics=control.add_metrics)
         try:
-            outcome = run_spec(spec, out_dir, plan=plan, device=self.device, resume=resume, hooks=hooks)
+            try:
+                # a resumed run says what it resumed from: another attempt's checkpoint is
+                # part of how the result came about
+                provenance = {"resumed_from_checkpoint": job["checkpoint_sha256"]} if resume is not None else None
+                outcome = run_spec(spec, out_dir, plan=plan, device=self.device, resume=resume, hooks=hooks,
+                                   provenance=provenance)
+            except (Cancelled, AuthRefused):
+                raise
+            except Exception as exc:
+                if resume is None:
+                    raise
+                # a checkpoint that loads but cannot be resumed (it does not fit the spec, or
+                # an earlier holder left nonsense) is discarded like one that fails to load
+                log.warning("job %s: the checkpoint could not be resumed (%s: %s); starting from scratch",
+                            job_id, type(exc).__name__, exc)
+                resume = None
+                outcome = run_spec(spec, out_dir, plan=plan, device=self.device, resume=None, hooks=hooks)
         except Cancelled:
             if control.lease_lost:
                 log.warning("job %s: lease lost; dropping it", job_id)

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, File, HTTPException, Query, Response, UploadFile
+from fastapi import APIRouter, File, HTTPException, Path, Query, Response, UploadFile
 from sqlalchemy import func, select
 
 from beaconlib.errors import BeaconLabError
@@ -14,9 +14,10 @@ from service.api.views import map_out, map_summary
 from service.auth import ReadAccess, SubmitAccess
 from service.edge import StrictRoute
 from service.models import MapRecord
-from service.schemas import MapIn, MapOut, MapSummary, Page
+from service.schemas import MAP_NAME_PATTERN, MapIn, MapOut, MapSummary, Page
 
 router = APIRouter(prefix="/api/v1/maps", tags=["maps"], route_class=StrictRoute)
+MapRef = Annotated[str, Path(max_length=200, description="a map's name, or its id (digits)")]
 
 
 def _invalid(exc: BeaconLabError, prefix: list[str]) -> HTTPException:
@@ -35,7 +36,7 @@ def create_map(body: MapIn, session: SessionDep, _: SubmitAccess):
 
 @router.post("/upload", status_code=201, response_model=MapOut, summary="Create a map from an NBP text file")
 def upload_map(session: SessionDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
-                     name: Annotated[str, Query(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")]):
+                     name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)]):
     data = file.file.read(5 * 1024 * 1024 + 1)  # sync endpoint: runs in the thread pool
     if len(data) > 5 * 1024 * 1024:
         raise HTTPException(413, "map file larger than 5 MB")
@@ -64,7 +65,7 @@ def list_maps(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge
 
 
 @router.get("/{ref}", response_model=MapOut)
-def get_map(ref: str, session: SessionDep, _: ReadAccess):
+def get_map(ref: MapRef, session: SessionDep, _: ReadAccess):
     try:
         return map_out(crud.resolve_map(session, ref=ref))
     except crud.NotFound as exc:
@@ -72,7 +73,7 @@ def get_map(ref: str, session: SessionDep, _: ReadAccess):
 
 
 @router.delete("/{ref}", status_code=204)
-def delete_map(ref: str, session: SessionDep, _: SubmitAccess):
+def delete_map(ref: MapRef, session: SessionDep, _: SubmitAccess):
     try:
         crud.delete_map(session, ref=ref)
     except crud.NotFound as exc:

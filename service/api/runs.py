@@ -9,10 +9,9 @@ from sqlalchemy import select
 from service import crud, queue
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, StoreDep, Text
-from service.api.views import run_out, run_summary
-from service.artifacts import PRIVATE, ArtifactError, validate_name
+from service.api.views import artifact_out, run_out, run_summary
+from service.artifacts import CHECKPOINT, PRIVATE, ArtifactError, validate_name
 from service.auth import ReadAccess, SubmitAccess
-from service.clock import aware
 from service.edge import StrictRoute
 from service.models import JOB_STATES, MAX_ID, Artifact, Job, MapRecord
 from service.render import RenderError, error_map_png
@@ -100,8 +99,7 @@ def get_history(run_id: DbId, session: SessionDep, _: ReadAccess,
 def list_artifacts(run_id: DbId, session: SessionDep, scopes: ReadAccess):
     """The run's files; checkpoints and tracebacks are listed to submit and admin tokens only."""
     _run(session, run_id)
-    return [ArtifactOut(name=a.name, size=a.size, sha256=a.sha256, content_type=a.content_type,
-                        created_at=aware(a.created_at)) for a in crud.artifacts_of(session, run_id=run_id)
+    return [artifact_out(a) for a in crud.artifacts_of(session, run_id=run_id)
             if a.name not in PRIVATE or _trusted(scopes)]
 
 
@@ -142,5 +140,7 @@ def retry_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     job = _job_for_update(session, run_id)
     if not queue.retry(job):
         raise HTTPException(409, f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")
+    # a retry starts clean: no earlier attempt's checkpoint is trusted to resume from
+    crud.drop_artifact(session, run_id=run_id, name=CHECKPOINT)
     session.flush()
     return run_out(*_run(session, run_id), show_worker=True)

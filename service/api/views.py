@@ -1,8 +1,13 @@
 """Row -> response model conversions shared by the routers."""
 
 from service.clock import aware
-from service.models import Job, MapRecord, Run
-from service.schemas import MapOut, MapSummary, RunOut, RunSummary
+from service.models import Artifact, Job, MapRecord, Run
+from service.schemas import ArtifactOut, MapOut, MapSummary, RunOut, RunSummary
+
+
+def artifact_out(a: Artifact) -> ArtifactOut:
+    return ArtifactOut(name=a.name, size=a.size, sha256=a.sha256, content_type=a.content_type,
+                       created_at=aware(a.created_at), attempt=a.attempt)
 
 
 def map_summary(r: MapRecord) -> MapSummary:

@@ -20,6 +20,7 @@ from beaconlib.specs import parse_spec
 from service import crud, queue
 from service.api import links
 from service.api.deps import DbId, LeaseToken, SessionDep, SettingsDep, StoreDep
+from service.api.views import artifact_out
 from service.artifacts import (
     CHECKPOINT,
     TRACEBACK,
@@ -31,7 +32,7 @@ from service.artifacts import (
 from service.auth import WorkerAccess
 from service.clock import aware
 from service.edge import StrictRoute
-from service.models import Artifact, Job, MapRecord, Run
+from service.models import Artifact, MapRecord, Run
 from service.schemas import (
     ArtifactOut,
     ClaimIn,
@@ -169,11 +170,10 @@ def _held_run_id(db, job_id: int, lease_token: str) -> int:
 
 def _record_artifact(db, job_id, lease_token, run_id, name, sha, size) -> ArtifactOut:
     with db.session() as session:
-        queue.held_job(session, job_id, lease_token)
+        job = queue.held_job(session, job_id, lease_token)  # still held once the bytes are in
         artifact = crud.put_artifact(session, run_id=run_id, name=name, sha256=sha, size=size,
-                                     content_type=content_type(name))
-        return ArtifactOut(name=artifact.name, size=artifact.size, sha256=artifact.sha256,
-                           content_type=artifact.content_type, created_at=aware(artifact.created_at))
+                                     content_type=content_type(name), job=job)
+        return artifact_out(artifact)
 
 
 @router.get("/jobs/{job_id}/checkpoint")
@@ -201,7 +201,9 @@ def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: S
         raise HTTPException(422, [{"loc": ["body", "result", *err["loc"]], "msg": err["msg"], "type": err["type"]}
                                   for err in exc.errors()]) from None
     try:
-        job = queue.finish(session, job_id=job_id, lease_token=lease_token, state="succeeded")
+        job = queue.held_job(session, job_id, lease_token)
+        lease_sha256 = job.lease_token_sha256
+        queue.finish(session, job_id=job_id, lease_token=lease_token, state="succeeded")
     except queue.LeaseLost as exc:
         raise _lost(exc) from None
     run = session.get(Run, job.run_id)
@@ -210,6 +212,7 @@ def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: S
     if parse_spec(result.spec).model_dump(mode="json") != parse_spec(run.spec).model_dump(mode="json"):
         raise _invalid(["body", "result", "spec"], f"is not the spec of run {run.id}")
     crud.store_result(session, run=run, result=result.model_dump(mode="json"))
+    crud.keep_artifacts_of_lease(session, run_id=run.id, lease_sha256=lease_sha256)
     return Response(status_code=204)
 
 
@@ -227,7 +230,7 @@ def fail(job_id: DbId, body: FailIn, lease_token: LeaseToken, session: SessionDe
     if body.traceback:
         sha, size = store.save_bytes(body.traceback.encode())
         crud.put_artifact(session, run_id=job.run_id, name=TRACEBACK, sha256=sha, size=size,
-                          content_type=content_type(TRACEBACK))
+                          content_type=content_type(TRACEBACK), job=job)
     return Response(status_code=204)
 
 
@@ -240,10 +243,3 @@ def release(job_id: DbId, body: WorkerIn, lease_token: LeaseToken, session: Sess
         raise _lost(exc) from None
     return Response(status_code=204)
 
-
-@router.get("/jobs/{job_id}", include_in_schema=False)
-def job_state(job_id: DbId, session: SessionDep, _: WorkerAccess):
-    job = session.get(Job, job_id)
-    if job is None:
-        raise HTTPException(404, "no such job")
-    return {"state": job.state, "attempts": job.attempts}

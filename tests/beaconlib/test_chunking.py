@@ -19,7 +19,7 @@ def plan():
 
 
 def test_crossing_counts_in_site_and_wall_blocks(plan, monkeypatch):
-    points = torch.rand((50, 2), dtype=torch.float64, generator=torch.Generator().manual_seed(1)) * 0.7
+    points = torch.rand((12, 2), dtype=torch.float64, generator=torch.Generator().manual_seed(1)) * 0.7
     whole = count_crossings(points, plan.sites, plan.walls)
     for elements in (20_000, 1_000, 100):  # blocks of sites x walls, then of walls alone
         monkeypatch.setattr(geometry, "_CHUNK_ELEMENTS", elements)

@@ -86,3 +86,31 @@ def test_a_worker_token_reaches_the_worker_endpoints_only(client):
                  "/api/v1/leaderboard", f"/api/v1/runs/{run_id}/artifacts"):
         assert client.get(path, headers=WORKER).status_code == 403, path
     assert client.post("/api/v1/worker/claim", json={"worker_id": "w"}, headers=WORKER).status_code == 200
+
+
+def test_a_finished_run_keeps_only_the_files_of_the_lease_that_finished_it(client):
+    run_id = submit(client)["runs"][0]["id"]
+    attacker = claim(client, "attacker", headers=OTHER_WORKER)
+    for name in ("result-v2.json", "result.json", "checkpoint.pt"):
+        assert upload(client, attacker, name, b'{"metrics": {"rmse": 0.0001}}',
+                      headers=held(attacker, OTHER_WORKER)).status_code == 201
+    client.post(f"/api/v1/worker/jobs/{attacker['job_id']}/release", json={}, headers=held(attacker, OTHER_WORKER))
+    honest = claim(client, "honest")
+    assert honest["attempt"] == attacker["attempt"]  # a release does not count: the number is reused...
+    assert upload(client, honest, "result.json", b'{"metrics": {"rmse": 0.9}}').status_code == 201
+    assert client.post(f"/api/v1/worker/jobs/{honest['job_id']}/complete", headers=held(honest),
+                       json={"result": result_doc(honest, {"rmse": 0.9})}).status_code == 204
+    files = {a["name"]: a for a in client.get(f"/api/v1/runs/{run_id}/artifacts", headers=ADMIN).json()}
+    assert set(files) == {"result.json"}  # ...the lease is not: the earlier holder's files are gone
+    assert client.get(f"/api/v1/runs/{run_id}/artifacts/result.json", headers=ADMIN).json()["metrics"]["rmse"] == 0.9
+
+
+def test_a_retry_starts_without_the_old_checkpoint(client):
+    run_id = submit(client)["runs"][0]["id"]
+    job = claim(client)
+    assert upload(client, job, "checkpoint.pt", b"state").status_code == 201
+    client.post(f"/api/v1/worker/jobs/{job['job_id']}/fail", headers=held(job),
+                json={"error": "boom", "retryable": False})
+    assert client.post(f"/api/v1/runs/{run_id}/retry", headers=SUBMIT).status_code == 200
+    again = claim(client)
+    assert again["checkpoint"] is None and again["checkpoint_sha256"] is None

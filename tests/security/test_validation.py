@@ -202,3 +202,62 @@ def test_an_unwritable_store_is_a_503_naming_it(client, tmp_path):
                      headers=held(job, **{"X-Checksum-Sha256": hashlib.sha256(b"{}").hexdigest()}))
     assert res.status_code == 503 and "artifact store" in res.json()["detail"]
     assert client.get(f"/api/v1/runs/{job['run_id']}/artifacts", headers=ADMIN).json() == []
+
+
+@pytest.mark.parametrize("body,path,loc", [
+    ('"\\ud800"', "/api/v1/experiments", ["body"]),
+    ('{"spec": {"preset": "smoke"}, "\\ud800": 1}', "/api/v1/experiments", ["body", "\\ud800"]),
+    ('{"spec": {"preset": "smoke"}, "priority": "\\ud800"}', "/api/v1/experiments", ["body", "priority"]),
+    ('{"spec": {"preset": "smoke", "name": "a\\udc80"}}', "/api/v1/experiments", ["body", "spec", "name"]),
+    ('{"worker_id": "\\ud800"}', "/api/v1/worker/claim", ["body", "worker_id"]),
+    ('{"worker_id": "w", "capabilities": ["\\ud800"]}', "/api/v1/worker/claim", ["body", "capabilities", 0]),
+])
+def test_a_lone_surrogate_is_a_422_that_renders(client, body, path, loc):
+    # found by review: the 422 echoing it could not be encoded (a 500); stored, it came back changed
+    res = post_raw(client, path, body, WORKER if "worker" in path else SUBMIT)
+    assert res.status_code == 422, res.text
+    assert res.json()["detail"][0]["loc"] == loc
+
+
+@pytest.mark.parametrize("value", ['"NaN"', '"-inf"', '"1e400"', '"Infinity"'])
+def test_non_finite_numbers_as_strings_are_refused_too(client, value):
+    submit(client)
+    job = claim(client)
+    res = post_raw(client, f"/api/v1/worker/jobs/{job['job_id']}/heartbeat",
+                   f'{{"metrics": [{{"name": "loss", "iteration": 1, "value": {value}}}], "progress": 0.5}}',
+                   held(job))
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "metrics", 0, "value"]
+    res = post_raw(client, f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", f'{{"progress": {value}}}', held(job))
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "progress"]
+
+
+def test_a_map_reference_of_5000_digits_is_a_404(client):
+    assert client.get("/api/v1/maps/" + "1" * 5000, headers=SUBMIT).status_code in (404, 422)
+    assert client.delete("/api/v1/maps/" + "1" * 150, headers=SUBMIT).status_code == 404
+
+
+def test_a_map_name_cannot_pass_for_an_id(client):
+    body = {"width": 1.0, "height": 1.0, "walls": [], "sites": {"nx": 2, "ny": 2}}
+    res = client.post("/api/v1/maps", json={"name": "6", **body}, headers=SUBMIT)
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "name"]
+    up = client.post("/api/v1/maps/upload?name=7", files={"file": ("m.txt", "1000 700\n5 5\n")}, headers=SUBMIT)
+    assert up.status_code == 422 and up.json()["detail"][0]["loc"] == ["query", "name"]
+    for i in range(3):
+        assert client.post("/api/v1/maps", json={"name": f"room{i}", **body}, headers=SUBMIT).status_code == 201
+    assert client.get("/api/v1/maps/6", headers=SUBMIT).json()["name"] == "room2"  # digits are an id
+
+
+def test_a_small_sweep_of_a_large_spec_is_refused_before_it_is_copied(client):
+    beacons = [{"x": 0.1 + (i % 90) * 0.01, "y": 0.1 + (i // 90) * 0.001, "channel": 0} for i in range(10_000)]
+    spec = {**SMOKE, "placement": {"kind": "fixed", "beacons": beacons}, "inference": {"kind": "knn"}}
+    res = client.post("/api/v1/experiments", json={"spec": spec, "sweep": {"seed": list(range(100))}}, headers=SUBMIT)
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "sweep"], res.text[:300]
+    assert client.get("/api/v1/runs", headers=SUBMIT).json()["total"] == 0
+
+
+def test_a_series_name_the_database_cannot_hold_is_refused_on_both_databases(client):
+    submit(client)
+    job = claim(client)
+    doc = result_doc(job, {"rmse": 0.1}, history={"iteration": [1], "x" * 150: [1.0]})
+    res = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", json={"result": doc}, headers=held(job))
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"][:3] == ["body", "result", "history"]

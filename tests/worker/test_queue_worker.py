@@ -66,7 +66,7 @@ def valid_checkpoint(tmp_path_factory) -> bytes:
     return (out / CHECKPOINT).read_bytes()
 
 
-@pytest.mark.parametrize("case", ["malicious", "checksum mismatch", "valid"])
+@pytest.mark.parametrize("case", ["malicious", "checksum mismatch", "planted", "valid"])
 def test_a_checkpoint_that_cannot_be_trusted_is_not_loaded_and_the_job_runs_from_scratch(
         tmp_path, caplog, valid_checkpoint, case):
     marker = tmp_path / "pwned"
@@ -75,6 +75,9 @@ def test_a_checkpoint_that_cannot_be_trusted_is_not_loaded_and_the_job_runs_from
         job_kwargs = {"checkpoint": (tmp_path / "evil.pt").read_bytes()}  # with its true digest
     elif case == "checksum mismatch":
         job_kwargs = {"checkpoint": valid_checkpoint, "checkpoint_sha256": hashlib.sha256(b"other").hexdigest()}
+    elif case == "planted":  # loads weights-only and matches its digest, but is no state of this spec
+        torch.save({"format": 1, "trainer": {"iteration": "x"}, "snapshots": []}, tmp_path / "planted.pt")
+        job_kwargs = {"checkpoint": (tmp_path / "planted.pt").read_bytes()}
     else:
         job_kwargs = {"checkpoint": valid_checkpoint}
     caplog.set_level(logging.WARNING, logger="beacon.worker")
@@ -86,10 +89,14 @@ def test_a_checkpoint_that_cannot_be_trusted_is_not_loaded_and_the_job_runs_from
     if case == "valid":  # the control: a good checkpoint is resumed from iteration 20
         assert job.history("mse") == [30, 40]
         assert "starting from scratch" not in caplog.text
+        # and the result says which checkpoint it came from
+        assert job.result["environment"]["resumed_from_checkpoint"] == hashlib.sha256(valid_checkpoint).hexdigest()
     else:
         assert job.history("mse") == [10, 20, 30, 40]
         assert "starting from scratch" in caplog.text
-        assert ("weights-only" if case == "malicious" else "does not match") in caplog.text
+        assert {"malicious": "weights-only", "checksum mismatch": "does not match",
+                "planted": "could not be resumed"}[case] in caplog.text
+        assert "resumed_from_checkpoint" not in job.result["environment"]
     assert job.result["history"]["iteration"] == [10, 20, 30, 40]
 
 

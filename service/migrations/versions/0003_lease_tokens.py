@@ -23,6 +23,10 @@ def upgrade() -> None:
         batch_op.create_check_constraint("ck_jobs_token_iff_running",
                                          "(state = 'running') = (lease_token_sha256 IS NOT NULL)")
     _claim_index_descending()
+    with op.batch_alter_table("artifacts", schema=None) as batch_op:
+        # which attempt uploaded the file: a run keeps the files of the attempt that finished it
+        batch_op.add_column(sa.Column("attempt", sa.Integer(), nullable=True))
+        batch_op.add_column(sa.Column("lease_sha256", sa.String(length=64), nullable=True))
 
 
 def _claim_index_descending() -> None:
@@ -33,6 +37,9 @@ def _claim_index_descending() -> None:
 
 
 def downgrade() -> None:
+    with op.batch_alter_table("artifacts", schema=None) as batch_op:
+        batch_op.drop_column("lease_sha256")
+        batch_op.drop_column("attempt")
     with op.batch_alter_table("jobs", schema=None) as batch_op:
         batch_op.drop_constraint("ck_jobs_token_iff_running", type_="check")
         batch_op.drop_column("lease_token_sha256")
