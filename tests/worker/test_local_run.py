@@ -100,16 +100,14 @@ def test_resume_from_checkpoint_matches_uninterrupted(tmp_path):
     assert resumed.returncode == 0, resumed.stderr
     a = json.loads((tmp_path / "full" / "result.json").read_text())
     b = json.loads((tmp_path / "resumed" / "result.json").read_text())
-    assert a["history"]["iteration"] == b["history"]["iteration"]
-    first_after = a["history"]["iteration"].index(70)
-    assert a["history"]["mse"][:first_after] == b["history"]["mse"][:first_after]  # carried in the checkpoint
-    # Two processes may differ in the last bit of a BLAS kernel (seen once in CI), and 60
-    # SGD steps amplify that to ~0.5 %; a resume that lost any state (batch generator,
-    # momentum, BN statistics, beacon logits) is off by percents at the very first log.
-    assert b["history"]["mse"][first_after] == pytest.approx(a["history"]["mse"][first_after], rel=1e-4)
-    for key in ("rmse", "mean_error", "max_error"):
-        assert b["metrics"][key] == pytest.approx(a["metrics"][key], rel=0.03), key
-    assert b["metrics"]["num_beacons"] == pytest.approx(a["metrics"]["num_beacons"], rel=0.02)
+    # Bit-exact across two processes: each fixes its thread count and turns OpenMP/MKL dynamic
+    # threading off before torch loads, so every kernel sums in the same order (20 of 20 pairs
+    # identical while two busy processes kept both cores loaded; with dynamic threading a BLAS
+    # kernel once differed in its last bit, and 60 SGD steps grew that to ~0.5 %)
+    assert a["environment"]["threads"] == b["environment"]["threads"]
+    assert a["history"] == b["history"]
+    assert a["metrics"] == b["metrics"]
+    assert a["placement"] == b["placement"]
 
 
 @pytest.mark.parametrize("how", ["option", "environment"])
