@@ -186,16 +186,23 @@ def test_lease_expiry_requeues_with_attempts(database_url, tmp_path):
     with make_client(database_url, tmp_path, lease_seconds=0.3, max_attempts=2, expiry_check_seconds=0.1) as client:
         run_id = submit(client, {"spec": SMOKE}).json()["runs"][0]["id"]
         first = claim(client, "dead-worker").json()
-        time.sleep(0.8)  # the background task requeues it; no claim needed
-        assert client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()["state"] == "queued"
+
+        def state_becomes(state: str) -> bool:
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:  # the background task acts on its own; no claim needed
+                if client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()["state"] == state:
+                    return True
+                time.sleep(0.05)
+            return False
+
+        assert state_becomes("queued")
         second = claim(client, "w2").json()
         assert second["job_id"] == first["job_id"] and second["attempt"] == 2
         # the dead worker's late heartbeat is refused: its lease token was for attempt 1
         assert second["lease_token"] != first["lease_token"]
         assert client.post(f"/api/v1/worker/jobs/{first['job_id']}/heartbeat", headers=held(first),
                            json={"worker_id": "dead-worker"}).status_code == 409
-        time.sleep(0.8)
-        assert client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()["state"] == "failed"
+        assert state_becomes("failed")  # the second lease expires too: past max_attempts
 
 
 def test_run_filters_ordering_and_leaderboard(client):
