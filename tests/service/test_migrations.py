@@ -39,3 +39,58 @@ def test_database_enforces_job_states(database_url):
                 f"cancel_requested, progress, created_at) VALUES (1, {state}, 0, {attempts}, 3, {owner}, {expiry}, "
                 "false, 0, CURRENT_TIMESTAMP)"))
     engine.dispose()
+
+
+def test_0003_requeues_running_jobs_and_keeps_the_claim_order(database_url):
+    """A job running when lease tokens arrive has no token its worker could show: it goes back
+    to the queue, that claim not counted; and the claim index keeps priority DESC (SQLite's
+    batch mode re-creates the table's indexes from reflection, which dropped the DESC)."""
+    upgrade(database_url, "0002")
+    engine = create_engine(database_url)
+    with engine.begin() as conn:
+        conn.execute(text("INSERT INTO experiments (name, submitted, spec, priority, body_sha256, created_at) "
+                          "VALUES ('e', '{}', '{}', 0, 'x', CURRENT_TIMESTAMP)"))
+        conn.execute(text("INSERT INTO runs (experiment_id, map_id, sweep_point, spec, kind, method, propagation, "
+                          "channels, created_at) VALUES (1, 1, '{}', '{}', 'localization', 'm', 'standard', 8, "
+                          "CURRENT_TIMESTAMP)"))
+        conn.execute(text("INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, lease_owner, "
+                          "lease_expires_at, cancel_requested, progress, created_at) VALUES (1, 'running', 0, 1, 3, "
+                          "'old-worker', CURRENT_TIMESTAMP, false, 0.5, CURRENT_TIMESTAMP)"))
+    upgrade(database_url)
+    with engine.connect() as conn:
+        row = conn.execute(text("SELECT state, attempts, lease_owner, lease_token_sha256 FROM jobs")).one()
+        assert tuple(row) == ("queued", 0, None, None)
+        if engine.dialect.name == "postgresql":
+            index = conn.execute(text("SELECT indexdef FROM pg_indexes WHERE indexname = 'ix_jobs_claim'")).scalar()
+        else:
+            index = conn.execute(text("SELECT sql FROM sqlite_master WHERE name = 'ix_jobs_claim'")).scalar()
+        assert "priority DESC" in index, index
+        diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+        assert diff == []
+    engine.dispose()
+
+
+def test_a_running_job_without_a_lease_token_is_refused_by_the_database(database_url):
+    import pytest
+    from sqlalchemy.exc import IntegrityError
+
+    upgrade(database_url)
+    engine = create_engine(database_url)
+    with engine.begin() as conn:
+        conn.execute(text("INSERT INTO experiments (name, submitted, spec, priority, body_sha256, created_at) "
+                          "VALUES ('e', '{}', '{}', 0, 'x', CURRENT_TIMESTAMP)"))
+        conn.execute(text("INSERT INTO runs (experiment_id, map_id, sweep_point, spec, kind, method, propagation, "
+                          "channels, created_at) VALUES (1, 1, '{}', '{}', 'localization', 'm', 'standard', 8, "
+                          "CURRENT_TIMESTAMP)"))
+    insert = ("INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, lease_owner, lease_expires_at, "
+              "lease_token_sha256, cancel_requested, progress, created_at) VALUES (1, :state, 0, 1, 3, :owner, "
+              ":expires, :token, false, 0, CURRENT_TIMESTAMP)")
+    from datetime import UTC, datetime
+
+    t = datetime.now(UTC)
+    for state, owner, expires, token in (("running", "w", t, None), ("queued", None, None, "f" * 64)):
+        with pytest.raises(IntegrityError), engine.begin() as conn:
+            conn.execute(text(insert), {"state": state, "owner": owner, "expires": expires, "token": token})
+    with engine.begin() as conn:  # the legal form
+        conn.execute(text(insert), {"state": "running", "owner": "w", "expires": t, "token": "f" * 64})
+    engine.dispose()
