@@ -113,6 +113,13 @@ def _validate(spec_dict: dict, prefix: tuple) -> ExperimentSpec:
 MAX_EXPERIMENT_SPEC_BYTES = 20 * 1024 * 1024  # the specs of all of an experiment's runs together
 
 
+def _check_stored_size(stored: int, points: int) -> None:
+    if stored > MAX_EXPERIMENT_SPEC_BYTES:
+        raise SpecInvalid([{"loc": ["body", "sweep"], "type": "value_error",
+                            "msg": f"{points} point(s) would store {stored:,} bytes of specs or more; at most "
+                                   f"{MAX_EXPERIMENT_SPEC_BYTES:,}: sweep fewer points or smaller values"}])
+
+
 def scoped_key(token_digest: str | None, idempotency_key: str | None) -> str | None:
     """Idempotency keys belong to the token that used them: another token sending the same
     key makes a new experiment, never sees the first token's. Stored as a digest of both."""
@@ -133,21 +140,23 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
                 raise Conflict("Idempotency-Key reused with a different body")
             return existing, False
     base = _validate(body["spec"], ("body", "spec"))
-    # every point stores its own copy of the spec: a 450 kB spec swept 1,000 ways would be
-    # 450 MB from one small request
-    stored = len(json.dumps(body["spec"])) * sweeps.count(body.get("sweep"))
-    if stored > MAX_EXPERIMENT_SPEC_BYTES:
-        raise SpecInvalid([{"loc": ["body", "sweep"], "type": "value_error",
-                            "msg": f"{sweeps.count(body.get('sweep'))} points x a {len(json.dumps(body['spec'])):,}-byte "
-                                   f"spec would store {stored:,} bytes; at most {MAX_EXPERIMENT_SPEC_BYTES:,}"}])
+    # every point stores its own copy of the spec, sweep values included: a 450 kB spec (or
+    # sweep value) swept 1,000 ways would be 450 MB from one small request. Estimated before
+    # anything is copied, then counted on the normalised specs as they are made.
+    sweep = body.get("sweep") or {}
+    per_point = len(json.dumps(body["spec"])) + sum(max(len(json.dumps(v)) for v in values)
+                                                     for values in sweep.values())
+    _check_stored_size(per_point * sweeps.count(sweep), sweeps.count(sweep))
     try:
         points = sweeps.expand(body["spec"], body.get("sweep"))
     except sweeps.SweepError as exc:
         raise SpecInvalid([{"loc": ["body", *exc.path.split(".")], "msg": str(exc), "type": "value_error"}]) from None
-    specs, plans = [], {}
+    specs, plans, stored = [], {}, 0
     for point, spec_dict in points:
         prefix = ("body", "sweep", *next(iter(point), "spec").split(".")) if point else ("body", "spec")
         spec = _validate(spec_dict, prefix)
+        stored += len(json.dumps(spec.model_dump(mode="json")))
+        _check_stored_size(stored, len(points))
         if spec.network.signal_csv is not None or spec.network.base_positions_csv is not None:
             raise SpecInvalid([{"loc": ["body", "spec", "network", "signal_csv"],
                                 "msg": "file paths are for local runs; the service cannot read them",
@@ -256,6 +265,9 @@ def store_result(session: Session, *, run: Run, result: dict) -> None:
     run.num_beacons = nb if isinstance(nb, int) and not isinstance(nb, bool) else None
     run.placement = result.get("placement")
     run.error_map = result.get("error_map")
+    # the stored history becomes the result's own: points an earlier lease (or this one's
+    # heartbeats) sent are live progress, not the run's record
+    clear_metrics(session, run_id=run.id)
     history = result.get("history") or {}
     iterations = history.get("iteration")
     if iterations:
@@ -299,6 +311,10 @@ _INSERT_METRICS_SQLITE = text(
     "SELECT :run_id, json_extract(j.value, '$[0]'), json_extract(j.value, '$[1]'), json_extract(j.value, '$[2]') "
     "FROM json_each(:rows) AS j WHERE true "  # "WHERE true": SQLite's upsert-after-SELECT rule
     "ON CONFLICT (run_id, name, iteration) DO NOTHING")
+
+
+def clear_metrics(session: Session, *, run_id: int) -> None:
+    session.execute(delete(MetricPoint).where(MetricPoint.run_id == run_id))
 
 
 def referenced_digests(session: Session) -> set[str]:

@@ -126,14 +126,15 @@ class WorkerMapOut(BaseModel):
 
 
 class MetricIn(_Body):
+    # strict: a number stays a number ("3.5", true or 3.0 as an iteration are refused, not coerced)
     name: Annotated[str, Field(min_length=1, max_length=100)]
-    iteration: Annotated[int, Field(ge=0, le=2**63 - 1)]  # a BIGINT on both databases
-    value: float
+    iteration: Annotated[int, Field(strict=True, ge=0, le=2**63 - 1)]  # a BIGINT on both databases
+    value: Annotated[float, Field(strict=True)]
 
 
 class HeartbeatIn(_Body):
     worker_id: WorkerId | None = None
-    progress: Annotated[float, Field(ge=0, le=1)] | None = None
+    progress: Annotated[float, Field(strict=True, ge=0, le=1)] | None = None
     # capped by the service's max_heartbeat_points (413 above)
     metrics: list[MetricIn] = []
 

@@ -140,7 +140,9 @@ def retry_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     job = _job_for_update(session, run_id)
     if not queue.retry(job):
         raise HTTPException(409, f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")
-    # a retry starts clean: no earlier attempt's checkpoint is trusted to resume from
+    # a retry starts clean: no earlier attempt's checkpoint is trusted to resume from, and no
+    # earlier attempt's points stay in the history
     crud.drop_artifact(session, run_id=run_id, name=CHECKPOINT)
+    crud.clear_metrics(session, run_id=run_id)
     session.flush()
     return run_out(*_run(session, run_id), show_worker=True)

@@ -114,3 +114,29 @@ def test_a_retry_starts_without_the_old_checkpoint(client):
     assert client.post(f"/api/v1/runs/{run_id}/retry", headers=SUBMIT).status_code == 200
     again = claim(client)
     assert again["checkpoint"] is None and again["checkpoint_sha256"] is None
+
+
+def test_a_completed_run_keeps_the_history_of_its_result_not_an_earlier_leases(client):
+    run_id = submit(client)["runs"][0]["id"]
+    attacker = claim(client, "attacker", headers=OTHER_WORKER)
+    client.post(f"/api/v1/worker/jobs/{attacker['job_id']}/heartbeat", headers=held(attacker, OTHER_WORKER), json={
+        "metrics": [{"name": "mse", "iteration": i, "value": 0.001} for i in range(3)]
+        + [{"name": "planted", "iteration": 0, "value": 42.0}]})
+    client.post(f"/api/v1/worker/jobs/{attacker['job_id']}/release", json={}, headers=held(attacker, OTHER_WORKER))
+    honest = claim(client, "honest")
+    doc = result_doc(honest, {"rmse": 3.0}, history={"iteration": [0, 1, 2], "mse": [5.0, 4.0, 3.0]})
+    assert client.post(f"/api/v1/worker/jobs/{honest['job_id']}/complete", headers=held(honest),
+                       json={"result": doc}).status_code == 204
+    hist = client.get(f"/api/v1/runs/{run_id}/history", headers=SUBMIT).json()
+    assert hist == {"mse": {"iteration": [0, 1, 2], "value": [5.0, 4.0, 3.0]}}
+
+
+def test_a_retry_starts_with_an_empty_history(client):
+    run_id = submit(client)["runs"][0]["id"]
+    job = claim(client)
+    client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=held(job),
+                json={"metrics": [{"name": "mse", "iteration": 1, "value": 1.0}]})
+    client.post(f"/api/v1/worker/jobs/{job['job_id']}/fail", headers=held(job),
+                json={"error": "boom", "retryable": False})
+    assert client.post(f"/api/v1/runs/{run_id}/retry", headers=SUBMIT).status_code == 200
+    assert client.get(f"/api/v1/runs/{run_id}/history", headers=SUBMIT).json() == {}

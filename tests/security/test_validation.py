@@ -261,3 +261,32 @@ def test_a_series_name_the_database_cannot_hold_is_refused_on_both_databases(cli
     doc = result_doc(job, {"rmse": 0.1}, history={"iteration": [1], "x" * 150: [1.0]})
     res = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", json={"result": doc}, headers=held(job))
     assert res.status_code == 422 and res.json()["detail"][0]["loc"][:3] == ["body", "result", "history"]
+
+
+def test_large_sweep_values_count_toward_the_stored_size(client):
+    import random
+
+    rng = random.Random(0)
+
+    def beacons(n):
+        return [{"x": rng.uniform(0.1, 0.9), "y": rng.uniform(0.05, 0.65), "channel": rng.randrange(8)}
+                for _ in range(n)]
+
+    spec = {**SMOKE, "placement": {"kind": "fixed", "layout": "grid"}}  # tiny: the values are the bulk
+    res = client.post("/api/v1/experiments", headers=SUBMIT, json={
+        "spec": spec, "sweep": {"placement.beacons": [beacons(5000), beacons(5000)], "seed": list(range(50))}})
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "sweep"], res.text[:300]
+    assert client.get("/api/v1/runs", headers=SUBMIT).json()["total"] == 0
+
+
+@pytest.mark.parametrize("point,loc", [
+    ({"name": "loss", "iteration": 1, "value": True}, "value"),
+    ({"name": "loss", "iteration": 1, "value": "3.5"}, "value"),
+    ({"name": "loss", "iteration": "2", "value": 1.0}, "iteration"),
+    ({"name": "loss", "iteration": 3.0, "value": 1.0}, "iteration"),
+])
+def test_metric_points_are_numbers_not_coerced_strings_or_booleans(client, point, loc):
+    submit(client)
+    job = claim(client)
+    res = client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=held(job), json={"metrics": [point]})
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "metrics", 0, loc]

@@ -125,7 +125,8 @@ def test_worker_protocol_lifecycle(client):
                         placement={"channels": 8, "beacons": [{"x": 0.1, "y": 0.1, "channel": 0}]},
                         error_map={"x": [0.25, 0.75], "y": [0.2, 0.5], "values": [[0.1, 0.2], [0.3, 0.4]],
                                    "metric": "rmse"},
-                        history={"iteration": [10, 20], "mse": [0.5, 0.25]})
+                        history={"iteration": list(range(10)), "loss": [1.0 / (i + 1) for i in range(10)],
+                                 "mse": [0.5 / (i + 1) for i in range(10)]})
     done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
                        json={"worker_id": "w1", "result": result})
     assert done.status_code == 204
@@ -135,8 +136,10 @@ def test_worker_protocol_lifecycle(client):
     png = client.get(f"/api/v1/runs/{run_id}/error-map?format=png", headers=SUBMIT)
     assert png.headers["content-type"] == "image/png" and png.content[:4] == b"\x89PNG"
     hist = client.get(f"/api/v1/runs/{run_id}/history?max_points=4", headers=SUBMIT).json()
-    assert hist["mse"]["iteration"] == [10, 20]
+    # the result's history replaced the heartbeats' points, and is thinned to about max_points
+    assert set(hist) == {"loss", "mse"}
     assert len(hist["loss"]["iteration"]) <= 5 and hist["loss"]["iteration"][-1] == 9
+    assert hist["mse"]["iteration"] == hist["loss"]["iteration"]
     arts = client.get(f"/api/v1/runs/{run_id}/artifacts", headers=SUBMIT).json()
     assert [a["name"] for a in arts] == ["recording.rrd"]
     dl = client.get(f"/api/v1/runs/{run_id}/artifacts/recording.rrd", headers=SUBMIT)
