@@ -137,7 +137,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         if isinstance(exc, StatementError) and isinstance(exc.orig, (OverflowError, ValueError)):
             return _problem(422, "a value does not fit its column (out of range or not storable)")
         log.exception("unhandled error on %s %s", request.method, request.url.path)
-        return JSONResponse({"detail": "internal server error"}, status_code=500)
+        return _problem(500, "internal server error")
 
     for router in (misc.router, maps.router, experiments.router, runs.router, worker.router):
         app.include_router(router)

@@ -61,10 +61,7 @@ class ArtifactStore:
         declared one (atomic: a failed upload leaves nothing behind). The size cap is the
         body limit's, on the bytes read."""
         digest, size = hashlib.sha256(), 0
-        try:
-            fd, tmp = tempfile.mkstemp(dir=self.root, prefix=UPLOAD_PREFIX)
-        except OSError as exc:
-            raise StoreUnavailable(f"artifact store not writable: {exc.strerror}") from None
+        fd, tmp = self._temporary()
         try:
             try:
                 with os.fdopen(fd, "wb") as out:
@@ -73,33 +70,46 @@ class ArtifactStore:
                         digest.update(chunk)
                         out.write(chunk)
             except OSError as exc:
-                raise StoreUnavailable(f"artifact store not writable: {exc.strerror}") from None
+                raise _unavailable(exc) from None
             sha = digest.hexdigest()
             if expected_sha256 != sha:
                 raise ArtifactError("checksum mismatch: the upload does not match X-Checksum-Sha256")
-            final = self.path(sha)
-            try:
-                final.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(tmp, final)
-            except OSError as exc:
-                raise StoreUnavailable(f"artifact store not writable: {exc.strerror}") from None
+            self._keep(tmp, sha)
             return sha, size
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
 
     def save_bytes(self, data: bytes) -> tuple[str, int]:
+        """``data`` as a file of the store, the same way an upload is kept."""
         sha = hashlib.sha256(data).hexdigest()
+        fd, tmp = self._temporary()
+        try:
+            try:
+                with os.fdopen(fd, "wb") as out:
+                    out.write(data)
+            except OSError as exc:
+                raise _unavailable(exc) from None
+            self._keep(tmp, sha)
+            return sha, len(data)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+    def _temporary(self) -> tuple[int, str]:
+        try:
+            return tempfile.mkstemp(dir=self.root, prefix=UPLOAD_PREFIX)
+        except OSError as exc:
+            raise _unavailable(exc) from None
+
+    def _keep(self, tmp: str, sha: str) -> None:
+        """Move a written temporary file to its content address (atomic)."""
         final = self.path(sha)
         try:
             final.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=self.root, prefix=UPLOAD_PREFIX)
-            with os.fdopen(fd, "wb") as out:
-                out.write(data)
             os.replace(tmp, final)
         except OSError as exc:
-            raise StoreUnavailable(f"artifact store not writable: {exc.strerror}") from None
-        return sha, len(data)
+            raise _unavailable(exc) from None
 
     def collect(self, referenced: Callable[[], set[str]], grace_seconds: float) -> int:
         """Delete files (and abandoned temporary uploads) older than ``grace_seconds`` that no
@@ -115,6 +125,10 @@ class ArtifactStore:
         for path in self.root.glob(UPLOAD_PREFIX + "*"):
             deleted += _unlink_if_older(path, time.time() - max(grace_seconds, 86_400.0))
         return deleted
+
+
+def _unavailable(exc: OSError) -> StoreUnavailable:
+    return StoreUnavailable(f"artifact store not writable: {exc.strerror}")
 
 
 def _older(path: Path, cutoff: float) -> bool:

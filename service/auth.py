@@ -112,4 +112,3 @@ def token_of(request: Request) -> str | None:
 ReadAccess = Annotated[frozenset, Depends(require("read"))]
 SubmitAccess = Annotated[frozenset, Depends(require("submit"))]
 WorkerAccess = Annotated[frozenset, Depends(require("worker"))]
-AdminAccess = Annotated[frozenset, Depends(require("admin"))]

@@ -155,7 +155,8 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
     for point, spec_dict in points:
         prefix = ("body", "sweep", *next(iter(point), "spec").split(".")) if point else ("body", "spec")
         spec = _validate(spec_dict, prefix)
-        stored += len(json.dumps(spec.model_dump(mode="json")))
+        normalised = spec.model_dump(mode="json")  # what the run stores
+        stored += len(json.dumps(normalised))
         _check_stored_size(stored, len(points))
         if spec.network.signal_csv is not None or spec.network.base_positions_csv is not None:
             raise SpecInvalid([{"loc": ["body", "spec", "network", "signal_csv"],
@@ -174,7 +175,7 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
         except BeaconLabError as exc:
             loc = [*prefix[:2], *exc.field.split(".")] if not point else list(prefix)
             raise SpecInvalid([{"loc": loc, "msg": exc.message, "type": "value_error"}]) from None
-        specs.append((point, spec, record))
+        specs.append((point, spec, normalised, record))
     t = now()
     experiment = Experiment(
         name=base.name, submitted=body, spec=base.model_dump(mode="json"), sweep=body.get("sweep"),
@@ -182,10 +183,10 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
     )
     session.add(experiment)
     session.flush()
-    for point, spec, record in specs:
+    for point, spec, normalised, record in specs:
         run = Run(
             experiment_id=experiment.id, map_id=record.id, sweep_point=point,
-            spec=spec.model_dump(mode="json"), kind=spec.kind, method=method_of(spec),
+            spec=normalised, kind=spec.kind, method=method_of(spec),
             propagation=spec.propagation.preset, channels=spec.channels, created_at=t,
         )
         session.add(run)
@@ -274,8 +275,8 @@ def store_result(session: Session, *, run: Run, result: dict) -> None:
         points = [
             {"name": name, "iteration": it, "value": v}
             for name, values in history.items() if name != "iteration"
-            for it, v in zip(iterations, values, strict=True) if _number(v) is not None
-        ]
+            for it, v in zip(iterations, values, strict=True)
+        ]  # add_metrics leaves out the nulls
         add_metrics(session, run_id=run.id, points=points)
 
 
@@ -288,8 +289,9 @@ def _number(value) -> float | None:
 
 def add_metrics(session: Session, *, run_id: int, points: list[dict]) -> None:
     """Insert metric points in one statement whatever their number (PostgreSQL: three arrays
-    through ``unnest``; SQLite: one JSON array through ``json_each``); a point already stored
-    (a retried heartbeat, a resumed run) is kept as it was."""
+    through ``unnest``; SQLite: one JSON array through ``json_each``), leaving out points
+    without a finite value; a point already stored (a retried heartbeat, a resumed run) is
+    kept as it was."""
     rows = [(p["name"], p["iteration"], p["value"]) for p in points if _number(p["value"]) is not None]
     if not rows:
         return

@@ -7,7 +7,6 @@ from a periodic task, so nothing needs a manual sweep."""
 
 from __future__ import annotations
 
-import hashlib
 import hmac
 import secrets
 from dataclasses import dataclass
@@ -18,6 +17,7 @@ from sqlalchemy.orm import Session
 
 from service.clock import now
 from service.models import Job
+from service.settings import token_digest  # the same SHA-256 hex digest as bearer tokens
 
 
 class LeaseLost(Exception):
@@ -31,10 +31,6 @@ def new_lease_token() -> tuple[str, str]:
     label anyone reading runs can see)."""
     token = secrets.token_urlsafe(32)
     return token, token_digest(token)
-
-
-def token_digest(token: str) -> str:
-    return hashlib.sha256(token.encode()).hexdigest()
 
 
 def requeue_expired(session: Session) -> int:

@@ -201,9 +201,7 @@ def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: S
         raise HTTPException(422, [{"loc": ["body", "result", *err["loc"]], "msg": err["msg"], "type": err["type"]}
                                   for err in exc.errors()]) from None
     try:
-        job = queue.held_job(session, job_id, lease_token)
-        lease_sha256 = job.lease_token_sha256
-        queue.finish(session, job_id=job_id, lease_token=lease_token, state="succeeded")
+        job = queue.finish(session, job_id=job_id, lease_token=lease_token, state="succeeded")
     except queue.LeaseLost as exc:
         raise _lost(exc) from None
     run = session.get(Run, job.run_id)
@@ -212,7 +210,8 @@ def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: S
     if parse_spec(result.spec).model_dump(mode="json") != parse_spec(run.spec).model_dump(mode="json"):
         raise _invalid(["body", "result", "spec"], f"is not the spec of run {run.id}")
     crud.store_result(session, run=run, result=result.model_dump(mode="json"))
-    crud.keep_artifacts_of_lease(session, run_id=run.id, lease_sha256=lease_sha256)
+    # the finished lease's digest: finish() has cleared it from the job, the token proved it
+    crud.keep_artifacts_of_lease(session, run_id=run.id, lease_sha256=queue.token_digest(lease_token))
     return Response(status_code=204)
 
 
