@@ -6,6 +6,15 @@ from service.migrate import upgrade
 from service.models import Base
 
 
+def insert_experiment_and_run(conn) -> None:
+    """Experiment 1 with run 1 on map 1, in raw SQL (the schema as the migrations left it)."""
+    conn.execute(text("INSERT INTO experiments (name, submitted, spec, priority, body_sha256, created_at) "
+                      "VALUES ('e', '{}', '{}', 0, 'x', CURRENT_TIMESTAMP)"))
+    conn.execute(text("INSERT INTO runs (experiment_id, map_id, sweep_point, spec, kind, method, propagation, "
+                      "channels, created_at) VALUES (1, 1, '{}', '{}', 'localization', 'm', 'standard', 8, "
+                      "CURRENT_TIMESTAMP)"))
+
+
 def test_upgrade_from_empty_has_no_drift(database_url):
     upgrade(database_url)
     engine = create_engine(database_url)
@@ -26,11 +35,7 @@ def test_database_enforces_job_states(database_url):
     upgrade(database_url)
     engine = create_engine(database_url)
     with engine.begin() as conn:
-        conn.execute(text("INSERT INTO experiments (name, submitted, spec, priority, body_sha256, created_at) "
-                          "VALUES ('e', '{}', '{}', 0, 'x', CURRENT_TIMESTAMP)"))
-        conn.execute(text("INSERT INTO runs (experiment_id, map_id, sweep_point, spec, kind, method, propagation, "
-                          "channels, created_at) VALUES (1, 1, '{}', '{}', 'localization', 'm', 'standard', 8, "
-                          "CURRENT_TIMESTAMP)"))
+        insert_experiment_and_run(conn)
     for bad in ("'exploded', 0, NULL, NULL", "'running', 1, NULL, NULL", "'queued', -1, NULL, NULL"):
         state, attempts, owner, expiry = (p.strip() for p in bad.split(","))
         with pytest.raises(IntegrityError), engine.begin() as conn:
@@ -48,11 +53,7 @@ def test_0003_requeues_running_jobs_and_keeps_the_claim_order(database_url):
     upgrade(database_url, "0002")
     engine = create_engine(database_url)
     with engine.begin() as conn:
-        conn.execute(text("INSERT INTO experiments (name, submitted, spec, priority, body_sha256, created_at) "
-                          "VALUES ('e', '{}', '{}', 0, 'x', CURRENT_TIMESTAMP)"))
-        conn.execute(text("INSERT INTO runs (experiment_id, map_id, sweep_point, spec, kind, method, propagation, "
-                          "channels, created_at) VALUES (1, 1, '{}', '{}', 'localization', 'm', 'standard', 8, "
-                          "CURRENT_TIMESTAMP)"))
+        insert_experiment_and_run(conn)
         conn.execute(text("INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, lease_owner, "
                           "lease_expires_at, cancel_requested, progress, created_at) VALUES (1, 'running', 0, 1, 3, "
                           "'old-worker', CURRENT_TIMESTAMP, false, 0.5, CURRENT_TIMESTAMP)"))
@@ -77,11 +78,7 @@ def test_a_running_job_without_a_lease_token_is_refused_by_the_database(database
     upgrade(database_url)
     engine = create_engine(database_url)
     with engine.begin() as conn:
-        conn.execute(text("INSERT INTO experiments (name, submitted, spec, priority, body_sha256, created_at) "
-                          "VALUES ('e', '{}', '{}', 0, 'x', CURRENT_TIMESTAMP)"))
-        conn.execute(text("INSERT INTO runs (experiment_id, map_id, sweep_point, spec, kind, method, propagation, "
-                          "channels, created_at) VALUES (1, 1, '{}', '{}', 'localization', 'm', 'standard', 8, "
-                          "CURRENT_TIMESTAMP)"))
+        insert_experiment_and_run(conn)
     insert = ("INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, lease_owner, lease_expires_at, "
               "lease_token_sha256, cancel_requested, progress, created_at) VALUES (1, :state, 0, 1, 3, :owner, "
               ":expires, :token, false, 0, CURRENT_TIMESTAMP)")
