@@ -1,7 +1,67 @@
-"""Beacon Lab science core: maps, RF propagation, placement layers, localizers, training,
-baselines, CRLB selection, evaluation and the shared experiment-spec models.
+"""Beacon Lab's science core, and the spec and result models the service and the worker
+share. This facade is what they import (``from beaconlib import parse_spec``); the
+subpackages show the design:
 
-Depends on numpy, torch, scipy and scikit-learn only.
-"""
+- ``beaconlib.sim``: the shared simulator (maps, wall crossings, the RF model, fixed
+  layouts, error-map evaluation);
+- ``beaconlib.nbp``: seed 000, placement and channels learned with a neural localizer;
+- ``beaconlib.baselines``: kNN fingerprints, kernel-SVM discs and ranging on a fixed layout;
+- ``beaconlib.selection``: seed 002, beacon subsets chosen by the Cramér-Rao bound;
+- ``beaconlib.network``: seed 003, kernel localization of sensor networks;
+- top level: specs and presets, the result contract, the submit-time checks
+  (``runnable``), errors, cooperative stops (``interrupt``) and the runner registry
+  (``experiments``).
 
-__version__ = "0.1.0"
+Dependencies point one way: ``sim`` imports no method package, the method packages import
+``sim`` and the top-level models, and ``experiments`` imports them all (tested).
+
+The service never needs torch (~250 MB, seconds to import), so the names that run
+experiments (``run_experiment``, ``RUNNERS``, ``environment``) are loaded on first use; all
+others are imported here. Depends on numpy, torch, scipy and scikit-learn only."""
+
+from __future__ import annotations
+
+from importlib import import_module
+from typing import TYPE_CHECKING
+
+from beaconlib.errors import BeaconLabError, Cancelled
+from beaconlib.interrupt import stop_when
+from beaconlib.palette import CHANNEL_COLOURS, channel_colour
+from beaconlib.presets import PRESETS
+from beaconlib.results import (
+    BeaconOut,
+    GridOut,
+    PlacementOut,
+    ResultDocument,
+    clean,
+    result_document,
+    result_json_schema,
+    validate_result,
+)
+from beaconlib.runnable import check_runnable
+from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, from_dict, load_map, parse_nbp
+from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec, spec_json_schema
+from beaconlib.version import __version__
+
+if TYPE_CHECKING:
+    from beaconlib.experiments import RUNNERS, environment, run_experiment
+
+__all__ = [
+    "BUILTIN_MAPS", "CHANNEL_COLOURS", "PRESETS", "RUNNERS", "BeaconLabError", "BeaconOut", "Cancelled",
+    "ExperimentSpec", "FloorPlan", "GridOut", "PlacementOut", "ResultDocument", "__version__",
+    "channel_colour", "check_runnable", "clean", "environment", "format_validation_error", "from_dict",
+    "load_map", "parse_nbp", "parse_spec", "result_document", "result_json_schema", "run_experiment",
+    "spec_json_schema", "stop_when", "validate_result",
+]
+_LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experiments",
+         "run_experiment": "beaconlib.experiments"}
+
+
+def __getattr__(name: str):
+    """PEP 562: the torch-importing names, loaded when first asked for (not to dodge a
+    cycle: ``beaconlib.experiments`` imports nothing of this module)."""
+    if name in _LAZY:
+        value = getattr(import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'beaconlib' has no attribute {name!r}")

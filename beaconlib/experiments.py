@@ -1,36 +1,68 @@
-"""Run an experiment spec end to end and return the common result structure:
+"""Run an experiment spec end to end: ``run_experiment(spec)`` returns the result document
+of ``beaconlib.results`` (JSON-ready; ``validate_result`` accepts it), the same for every
+method so that all of them compare.
 
-``{"kind", "spec", "metrics", "placement", "error_map", "history", "curve"?, "estimates"?,
-"timing", "environment"}`` — the same for every method, so all of them compare."""
+Each method family has one runner behind the ``Runner`` protocol, registered in
+``RUNNERS`` under the name ``runner_name(spec)`` gives (the subpackage it lives in); a runner returns the method's part of the document (metrics, placement, error
+map, history, estimates, its timings and, where it chose one, the ``environment`` device)
+and ``run_experiment`` adds what every run has: kind, spec, total time, versions and seed."""
 
 from __future__ import annotations
 
 import platform
 import time
 from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 import sklearn
 import torch
 
-import beaconlib
-from beaconlib.errors import Cancelled
-from beaconlib.localization import run_localization
-from beaconlib.maps import FloorPlan, load_map
-from beaconlib.network import run_network
-from beaconlib.runnable import check_runnable, needs_map
-from beaconlib.selection_study import run_selection
+from beaconlib.baselines.runner import run_baselines
+from beaconlib.nbp.run import run_localization
+from beaconlib.network.run import run_network
+from beaconlib.results import result_document
+from beaconlib.runnable import check_runnable
+from beaconlib.selection.study import run_selection
+from beaconlib.sim.maps import FloorPlan, load_map
 from beaconlib.specs import ExperimentSpec
+from beaconlib.version import __version__
 
-__all__ = ["Callback", "Cancelled", "environment", "run_experiment"]
+__all__ = ["RUNNERS", "Callback", "Runner", "environment", "run_experiment", "runner_name"]
 
 Callback = Callable[[str, int, dict], bool | None]
 
 
-def environment(device: str, seed: int) -> dict:
+class Runner(Protocol):
+    """Runs one kind of spec. ``plan``: the floor plan (None for kinds without one);
+    ``callback(kind, iteration, payload)``: progress, snapshots and checkpoints (True
+    stops the run with ``Cancelled``); ``resume``: a training state from a checkpoint;
+    ``device``: overrides ``training.device``. Kinds that neither train nor use a device
+    accept and ignore the last two."""
+
+    def __call__(self, spec: ExperimentSpec, plan: FloorPlan | None, *, callback: Callback | None = None,
+                 resume: dict | None = None, device: str | None = None) -> dict: ...
+
+
+RUNNERS: dict[str, Runner] = {
+    "nbp": run_localization,  # seed 000: a learned localizer (learned or fixed placement)
+    "baselines": run_baselines,  # kNN, kernel SVM or ranging on a fixed placement
+    "selection": run_selection,  # seed 002
+    "network": run_network,  # seed 003
+}
+
+
+def runner_name(spec: ExperimentSpec) -> str:
+    """The ``RUNNERS`` entry that runs ``spec``."""
+    if spec.kind == "localization":
+        return "nbp" if spec.inference.kind == "learned" else "baselines"
+    return {"beacon-selection": "selection", "network-localization": "network"}[spec.kind]
+
+
+def environment(seed: int, device: str = "cpu") -> dict:
     return {
         "versions": {
-            "beaconlib": beaconlib.__version__,
+            "beaconlib": __version__,
             "python": platform.python_version(),
             "torch": torch.__version__,
             "numpy": np.__version__,
@@ -52,20 +84,14 @@ def run_experiment(
     """Run ``spec``; ``plan`` overrides ``spec.map`` (e.g. a map fetched from the service),
     ``resume`` is a training state from a checkpoint callback."""
     started = time.perf_counter()
-    if plan is None and needs_map(spec):
+    if plan is None and spec.needs_map:
         plan = load_map(spec.map)
     check_runnable(spec, plan)  # the service's check at submit: refused here too, before any work
-    if spec.kind == "localization":
-        result = run_localization(spec, plan, callback=callback, resume=resume, device=device)
-    elif spec.kind == "beacon-selection":
-        result = run_selection(spec, plan, callback=callback)
-    elif spec.kind == "network-localization":
-        result = run_network(spec, callback=callback)
-    else:  # pragma: no cover - the Literal rejects this first
-        raise ValueError(f"unknown kind {spec.kind!r}")
+    result = RUNNERS[runner_name(spec)](spec, plan, callback=callback, resume=resume, device=device)
+    chosen = result.pop("environment", {})
     result.setdefault("history", {})
     result["timing"] = {**result.get("timing", {}), "total_seconds": time.perf_counter() - started}
     result["kind"] = spec.kind
     result["spec"] = spec.model_dump(mode="json")
-    result.setdefault("environment", environment(result.pop("_device", "cpu"), spec.seed))
-    return result
+    result["environment"] = environment(spec.seed, **chosen)
+    return result_document(result)

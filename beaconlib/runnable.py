@@ -29,17 +29,14 @@ import math
 import numpy as np
 
 from beaconlib.baselines.ranging import check_one_beacon_per_channel
+from beaconlib.baselines.sizes import VALIDATION_STEP_FACTOR, check_database_sizes
 from beaconlib.errors import BeaconLabError
-from beaconlib.layouts import GENERATORS, Placement, handcrafted_layouts, make_placement
-from beaconlib.maps import BUILTIN_MAPS, FloorPlan, lattice_shape, load_map
+from beaconlib.network.sensors import in_region, perturbed_grid, region_centre
 from beaconlib.results import MAX_GRID_SIDE, MAX_HISTORY_POINTS
-from beaconlib.sensors import in_region, perturbed_grid, region_centre
+from beaconlib.sim.layouts import GENERATORS, Placement, fixed_placement, handcrafted_layouts
+from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, lattice_shape, load_map
 from beaconlib.specs import ExperimentSpec
 
-# ~25M fingerprints x 8 channels is ~1 GB of features, before the search tree
-MAX_FINGERPRINTS = 25_000_000
-# the validation grid is offset from the training grid (no validation point is a fingerprint)
-VALIDATION_STEP_FACTOR = 1.37
 # precomputed (points x beacons) tables: int16 counts while built, int8 counts, float32
 # amplitudes (~9 bytes an entry)
 MAX_TABLE_BYTES = 16 * 2**30
@@ -69,30 +66,6 @@ def check_runnable(spec: ExperimentSpec, plan: FloorPlan | None = None) -> None:
             _check_fig3(spec)
     elif spec.kind == "network-localization":
         _check_network(spec)
-
-
-def needs_map(spec: ExperimentSpec) -> bool:
-    return spec.kind == "localization" or (spec.kind == "beacon-selection" and spec.selection.study == "floorplan")
-
-
-def fixed_placement(spec: ExperimentSpec, plan: FloorPlan, snap: bool | None = None) -> Placement:
-    """The spec's fixed placement on ``plan`` (layout or explicit beacons)."""
-    p = spec.placement
-    beacons = None if p.beacons is None else [b.model_dump() for b in p.beacons]
-    return make_placement(
-        plan, layout=p.layout, channels=spec.channels, beacons=beacons, count=p.count,
-        snap=p.snap if snap is None else snap, seed=spec.seed,
-    )
-
-
-def check_database_sizes(plan: FloorPlan, knn) -> None:
-    """The kNN training and validation grids, before either is simulated."""
-    for step, draws, name in ((knn.fingerprint_step, knn.fingerprint_draws, "fingerprint_draws"),
-                              (knn.fingerprint_step * VALIDATION_STEP_FACTOR, knn.validation_draws, "validation_draws")):
-        count = plan.width * plan.height / step**2 * draws
-        if count > MAX_FINGERPRINTS:
-            raise BeaconLabError("inference.knn", f"fingerprint_step {knn.fingerprint_step} x {name} {draws} gives "
-                                 f"~{count:,.0f} fingerprints on this map; at most {MAX_FINGERPRINTS:,}")
 
 
 # -- pieces ---------------------------------------------------------------------------------

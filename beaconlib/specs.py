@@ -11,10 +11,11 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from beaconlib.presets import DEFAULT_PRESET, PresetName, is_preset, preset_values
+
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Fraction = Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
-PresetName = Literal["smoke", "quick", "paper"]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 FilePath = Annotated[str, Field(min_length=1, max_length=1000)]
 
@@ -23,23 +24,17 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
-def _known(name: Any, presets: dict[str, dict]) -> bool:
-    """``name`` is one of ``presets`` (a list or dict given as a preset is not: it is left
-    for the ``preset`` field's own validation to refuse with its path, not a TypeError)."""
-    return isinstance(name, str) and name in presets
-
-
-def _apply_preset(data: Any, presets: dict[str, dict], default: str) -> Any:
-    """Fill the fields a user left out from the named preset (explicit values win, an
-    explicit null included: ``lr_decay_start: null`` is a constant rate, not "the preset's")."""
+def _apply_preset(data: Any, section: str) -> Any:
+    """Fill the fields of ``section`` a user left out from its named preset (explicit values
+    win, an explicit null included: ``lr_decay_start: null`` is a constant rate)."""
     if data is None:
         data = {}
     if not isinstance(data, dict):
         return data
-    name = data.get("preset", default)
-    if not _known(name, presets):
+    name = data.get("preset", DEFAULT_PRESET)
+    if not is_preset(name):
         return data  # the Literal on ``preset`` reports the error with its path
-    return {**presets[name], **{k: v for k, v in data.items() if k != "preset"}, "preset": name}
+    return {**preset_values(name, section), **{k: v for k, v in data.items() if k != "preset"}, "preset": name}
 
 
 class PropagationSpec(_Strict):
@@ -126,38 +121,6 @@ class InferenceSpec(_Strict):
         return self
 
 
-TRAINING_PRESETS: dict[str, dict] = {
-    # a few seconds: tests and demos
-    "smoke": dict(iterations=300, batch_size=128, lr=0.01, momentum=0.9, clip=1.0,
-                  placement_optimizer="adam", placement_lr=0.05, alpha_max=126.0,
-                  alpha_power=2.0, hard_fraction=0.9, phases="per-beacon", lattice_step=0.01, log_every=10,
-                  snapshot_every=50, checkpoint_every=100, bn_recalibration=50),
-    # the CPU default: minutes on two cores (see README, "quick preset")
-    "quick": dict(iterations=40_000, batch_size=256, lr=0.02, momentum=0.9, clip=1.0,
-                  placement_optimizer="adam", placement_lr=0.01, alpha_max=126.0,
-                  alpha_power=2.0, hard_fraction=0.8, lr_decay_start=0.8, phases="per-beacon", lattice_step=0.004,
-                  log_every=200, snapshot_every=2000, checkpoint_every=4000, bn_recalibration=100, compile=True),
-    # exactly the authors' code (NOTES.md)
-    "paper": dict(iterations=1_000_000, batch_size=1000, lr=0.01, momentum=0.9, clip=1.0,
-                  placement_optimizer="sgd", placement_lr=0.01, alpha_max=126.0,
-                  alpha_power=2.0, hard_fraction=0.9, phases="per-channel", lattice_step=0.004, log_every=1000,
-                  snapshot_every=10_000, checkpoint_every=50_000, bn_recalibration=0),
-}
-LOCALIZER_PRESETS = {
-    "smoke": dict(width=64, blocks=2, input_transform="none"),
-    "quick": dict(width=256, blocks=6, input_transform="none"),
-    "paper": dict(width=1024, blocks=6, input_transform="none"),
-}
-# The regulariser's decay, lambda_t = lambda0 eta^(t / (decay_fraction T)): the paper's 0.1 T,
-# and a faster 0.06 T at the quick budget, where 0.1 T leaves ~20 beacons on map2 that a
-# 40k-iteration localizer cannot make the most of (README, "The quick preset")
-REGULARIZER_PRESETS = {
-    "smoke": dict(decay_fraction=0.1),
-    "quick": dict(decay_fraction=0.06),
-    "paper": dict(decay_fraction=0.1),
-}
-
-
 class TrainingSpec(_Strict):
     preset: PresetName = "quick"
     iterations: Annotated[int, Field(ge=1, le=10_000_000)]
@@ -189,14 +152,7 @@ class TrainingSpec(_Strict):
     @model_validator(mode="before")
     @classmethod
     def _preset(cls, data):
-        return _apply_preset(data, TRAINING_PRESETS, "quick")
-
-
-EVALUATION_PRESETS = {
-    "smoke": dict(step=0.05, offset=0.025, draws=4, block=2),
-    "quick": dict(step=0.01, offset=0.005, draws=20, block=20),
-    "paper": dict(step=0.004, offset=0.001, draws=100, block=20),
-}
+        return _apply_preset(data, "training")
 
 
 class EvaluationSpec(_Strict):
@@ -209,7 +165,7 @@ class EvaluationSpec(_Strict):
     @model_validator(mode="before")
     @classmethod
     def _preset(cls, data):
-        return _apply_preset(data, EVALUATION_PRESETS, "quick")
+        return _apply_preset(data, "evaluation")
 
 
 class SelectionSpec(_Strict):
@@ -284,26 +240,64 @@ class ExperimentSpec(_Strict):
     @model_validator(mode="before")
     @classmethod
     def _top_preset(cls, data):
+        """The top-level ``preset`` defaults the training and evaluation presets; the
+        localizer's shape and the regulariser follow the training preset."""
         if not isinstance(data, dict):
             return data
         data = dict(data)
-        preset = data.get("preset")
-        if _known(preset, TRAINING_PRESETS):
+        if is_preset(data.get("preset")):
             for section in ("training", "evaluation"):
                 value = data.get(section) or {}
                 if isinstance(value, dict):
-                    data[section] = {"preset": preset, **value}
+                    data[section] = {"preset": data["preset"], **value}
         training = data.get("training") or {}
-        tp = training.get("preset", "quick") if isinstance(training, dict) else "quick"
+        name = training.get("preset", DEFAULT_PRESET) if isinstance(training, dict) else DEFAULT_PRESET
+        if not is_preset(name):
+            return data
         inference = data.get("inference") or {}
-        if isinstance(inference, dict) and _known(tp, LOCALIZER_PRESETS):
-            data["inference"] = {**LOCALIZER_PRESETS[tp], **{k: v for k, v in inference.items() if v is not None}}
+        if isinstance(inference, dict):  # an explicit null width is the preset's
+            data["inference"] = {**preset_values(name, "inference"), **{k: v for k, v in inference.items() if v is not None}}
         placement = data.get("placement") or {}
-        if isinstance(placement, dict) and _known(tp, REGULARIZER_PRESETS):
-            regularizer = placement.get("regularizer") or {}
-            if isinstance(regularizer, dict):
-                data["placement"] = {**placement, "regularizer": {**REGULARIZER_PRESETS[tp], **regularizer}}
+        regularizer = (placement.get("regularizer") or {}) if isinstance(placement, dict) else None
+        if isinstance(regularizer, dict):
+            data["placement"] = {**placement, "regularizer": {**preset_values(name, "regularizer"), **regularizer}}
         return data
+
+    @property
+    def needs_map(self) -> bool:
+        """A localization run and the floor-plan selection study run on a floor plan."""
+        return self.kind == "localization" or (self.kind == "beacon-selection" and self.selection.study == "floorplan")
+
+    @property
+    def progress_total(self) -> int:
+        """What the ``iteration`` of a run's metrics counts up to; 0 where it counts nothing
+        that ends (kNN's ``k``, studies without a loop)."""
+        if self.kind == "localization" and self.inference.kind == "learned":
+            return self.training.iterations
+        if self.kind == "beacon-selection" and self.selection.study == "fig3":
+            return self.selection.trials
+        return 0
+
+    @property
+    def method_label(self) -> str:
+        """The method as runs are grouped and listed: ``<placement>/<inference>`` for a
+        localization (``learned``, ``nbp:beacon9``, ``grid(16)``, ``explicit``, with the
+        relaxation and budget where they differ from the default), ``selection:<study>``,
+        ``network:<kernel>``."""
+        if self.kind == "beacon-selection":
+            return f"selection:{self.selection.study}"
+        if self.kind == "network-localization":
+            return f"network:{self.network.kernel}"
+        p = self.placement
+        if p.kind == "learned":
+            placement = "learned" if p.relaxation == "softmax-anneal" else f"learned[{p.relaxation}]"
+            if p.budget:
+                placement += f"(k={p.budget})"
+        elif p.beacons is not None:
+            placement = "explicit"
+        else:
+            placement = p.layout if p.count is None else f"{p.layout}({p.count})"
+        return f"{placement}/{self.inference.kind}"
 
     @model_validator(mode="after")
     def _consistent(self):

@@ -13,9 +13,9 @@ import _common  # noqa: F401
 from _common import report
 from beaconlib.baselines.fingerprints import grid_fingerprints, random_fingerprints
 from beaconlib.baselines.knn import KnnLocalizer
-from beaconlib.layouts import make_placement
-from beaconlib.maps import load_map
-from beaconlib.propagation import RFModel
+from beaconlib.sim.layouts import make_placement
+from beaconlib.sim.maps import load_map
+from beaconlib.sim.propagation import RFModel
 
 
 def main():

@@ -3,13 +3,15 @@ time (exact crossing lattice) of map1..3."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import torch
 
 import _common  # noqa: F401
 from _common import best_seconds, report
-from beaconlib.geometry import CrossingLattice
-from beaconlib.localization import build_trainer
-from beaconlib.maps import load_map
+from beaconlib.nbp.run import build_trainer
+from beaconlib.sim.geometry import CrossingLattice
+from beaconlib.sim.maps import load_map
 from beaconlib.specs import parse_spec
 
 
@@ -32,7 +34,7 @@ def main():
         assignment, _ = tr.layer(2.0, False)
         assignment = assignment.detach().requires_grad_(True)
         for phases in ("per-beacon", "per-channel"):
-            tr.config.phases = phases
+            tr.config = dataclasses.replace(tr.config, phases=phases)
 
             sim = best_seconds(lambda tr=tr, a=assignment: _simulate_with_backward(tr, a), steps)
             default = " (preset default)" if phases == spec.training.phases else ""

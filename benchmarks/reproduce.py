@@ -55,7 +55,6 @@ def main():
                 continue
             started = time.perf_counter()
             result = run_experiment(parse_spec(spec))
-            result.pop("_trainer", None)
             wall = time.perf_counter() - started
             m = result["metrics"]
             (args.out / f"{map_name}-{method.replace('/', '_')}.json").write_text(json.dumps(

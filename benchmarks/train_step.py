@@ -11,8 +11,8 @@ import torch
 
 import _common  # noqa: F401  (sys.path)
 from _common import best_seconds, matmul_gflops, report
-from beaconlib.localization import build_trainer
-from beaconlib.maps import load_map
+from beaconlib.nbp.run import build_trainer
+from beaconlib.sim.maps import load_map
 from beaconlib.specs import parse_spec
 
 

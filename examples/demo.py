@@ -21,7 +21,7 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
-from beaconlib.specs import TRAINING_PRESETS
+from beaconlib import PRESETS
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "demo-out"
@@ -105,7 +105,7 @@ def main() -> int:
                           f"{dest.with_suffix('.png').relative_to(ROOT)})")
         console.print(f"\nleaderboard: {url}/api/v1/leaderboard (while running); demo wall time "
                       f"{time.time() - started:.0f} s")
-        full = TRAINING_PRESETS["quick"]["iterations"]
+        full = PRESETS["quick"]["training"]["iterations"]
         if ITERATIONS < full:
             # say so, or a first-time user reads the short run as the method's result
             console.print(f"[dim]{ITERATIONS} iterations is a shortened run: the learned placement is still "

@@ -4,7 +4,7 @@ import json
 import sys
 from pathlib import Path
 
-from beaconlib.maps import load_map
+from beaconlib.sim.maps import load_map
 from service.render import error_map_png
 
 result = json.loads(Path(sys.argv[1]).read_text())

@@ -5,6 +5,8 @@ from __future__ import annotations
 import typer
 import uvicorn
 
+from service.app import create_app
+from service.migrate import upgrade
 from service.settings import get_settings
 
 cli = typer.Typer(add_completion=False, help="Beacon Lab service (REST API, queue, artifacts).")
@@ -15,9 +17,6 @@ def serve(host: str = typer.Option(None, help="default: BEACON_HOST"),
           port: int = typer.Option(None, help="default: BEACON_PORT"),
           workers: int = typer.Option(None, min=1, help="server processes; default: BEACON_WORKERS")):
     """Migrate the database and serve the API with uvicorn."""
-    from service.app import create_app
-    from service.migrate import upgrade
-
     settings = get_settings()
     host, port, workers = host or settings.host, port or settings.port, workers or settings.workers
     if workers == 1:
@@ -31,8 +30,6 @@ def serve(host: str = typer.Option(None, help="default: BEACON_HOST"),
 @cli.command()
 def migrate():
     """Upgrade the database to the latest schema."""
-    from service.migrate import upgrade
-
     upgrade(get_settings().database_url)
     typer.echo("database at head")
 

@@ -10,10 +10,15 @@ from pydantic import ValidationError
 from sqlalchemy import Integer, delete, func, literal, select, text
 from sqlalchemy.orm import Session, defer
 
-from beaconlib.errors import BeaconLabError
-from beaconlib.maps import BUILTIN_MAPS, FloorPlan, from_dict
-from beaconlib.runnable import check_runnable
-from beaconlib.specs import ExperimentSpec, parse_spec
+from beaconlib import (
+    BUILTIN_MAPS,
+    BeaconLabError,
+    ExperimentSpec,
+    FloorPlan,
+    check_runnable,
+    from_dict,
+    parse_spec,
+)
 from service import sweeps
 from service.artifacts import TRACEBACK
 from service.clock import now
@@ -84,23 +89,6 @@ def delete_map(session: Session, *, ref: str) -> None:
 
 
 # -- experiments ----------------------------------------------------------------------------
-def method_of(spec: ExperimentSpec) -> str:
-    if spec.kind == "beacon-selection":
-        return f"selection:{spec.selection.study}"
-    if spec.kind == "network-localization":
-        return f"network:{spec.network.kernel}"
-    p = spec.placement
-    if p.kind == "learned":
-        placement = "learned" if p.relaxation == "softmax-anneal" else f"learned[{p.relaxation}]"
-        if p.budget:
-            placement += f"(k={p.budget})"
-    elif p.beacons is not None:
-        placement = "explicit"
-    else:
-        placement = p.layout if p.count is None else f"{p.layout}({p.count})"
-    return f"{placement}/{spec.inference.kind}"
-
-
 def _validate(spec_dict: dict, prefix: tuple) -> ExperimentSpec:
     try:
         return parse_spec(spec_dict)
@@ -186,7 +174,7 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
     for point, spec, normalised, record in specs:
         run = Run(
             experiment_id=experiment.id, map_id=record.id, sweep_point=point,
-            spec=normalised, kind=spec.kind, method=method_of(spec),
+            spec=normalised, kind=spec.kind, method=spec.method_label,
             propagation=spec.propagation.preset, channels=spec.channels, created_at=t,
         )
         session.add(run)

@@ -14,7 +14,7 @@ from collections import OrderedDict
 import numpy as np
 from PIL import Image, ImageDraw
 
-from beaconlib.layouts import CHANNEL_COLOURS
+from beaconlib import channel_colour
 
 MAX_PIXELS = 800
 
@@ -61,7 +61,7 @@ def error_map_png(error_map: dict, width: float, height: float, walls: list, pla
             draw.line([(x1 * sx, h_px - y1 * sy), (x2 * sx, h_px - y2 * sy)], fill=(255, 255, 255), width=2)
         for b in (placement or {}).get("beacons", []):
             x, y = b["x"] * sx, h_px - b["y"] * sy
-            colour = CHANNEL_COLOURS[int(b["channel"]) % len(CHANNEL_COLOURS)]
+            colour = channel_colour(b["channel"])
             draw.ellipse([x - 4, y - 4, x + 4, y + 4], fill=colour, outline=(0, 0, 0))
     except (KeyError, TypeError, ValueError, OverflowError):
         raise RenderError("the stored walls or placement cannot be drawn") from None

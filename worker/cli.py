@@ -20,7 +20,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from beaconlib.errors import BeaconLabError, Cancelled
+from beaconlib import BeaconLabError, Cancelled
 from worker.client import AuthRefused, ServiceClient, ServiceError
 from worker.runner import CheckpointError, RunHooks, run_spec
 from worker.serve import QueueWorker

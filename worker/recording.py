@@ -18,8 +18,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from beaconlib.layouts import CHANNEL_COLOURS
-from beaconlib.maps import FloorPlan
+from beaconlib import FloorPlan, channel_colour
 
 
 def _flip(plan_height: float, xy: np.ndarray) -> np.ndarray:
@@ -56,7 +55,7 @@ class RunRecording:
         self.rec.save(str(self.path))
         self.rec.send_blueprint(blueprint())
         self.rec.log("run", rr.TextDocument(f"# {name}"), static=True)
-        colours = [rr.AnnotationInfo(id=c, label=f"channel {c}", color=CHANNEL_COLOURS[c % len(CHANNEL_COLOURS)])
+        colours = [rr.AnnotationInfo(id=c, label=f"channel {c}", color=channel_colour(c))
                    for c in range(channels)]
         self.rec.log("map", rr.AnnotationContext(colours), static=True)
         if plan is not None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from beaconlib.results import (
+from beaconlib import (
     BeaconOut,
     GridOut,
     PlacementOut,

@@ -16,11 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from beaconlib.errors import Cancelled
-from beaconlib.experiments import run_experiment
-from beaconlib.interrupt import stop_when
-from beaconlib.maps import FloorPlan, load_map
-from beaconlib.specs import ExperimentSpec
+from beaconlib import Cancelled, ExperimentSpec, FloorPlan, load_map, run_experiment, stop_when
 from worker.client import file_sha256, one_line
 from worker.recording import RunRecording
 from worker.results import write_result
@@ -53,16 +49,6 @@ class RunOutcome:
     recording_path: Path
     logging_seconds: float
     snapshots: list = field(default_factory=list)
-
-
-def progress_total(spec: ExperimentSpec) -> int:
-    """What the ``iteration`` of a metrics callback counts up to; 0 where it counts nothing
-    that ends (kNN's ``k``, studies without a loop)."""
-    if spec.kind == "localization" and spec.inference.kind == "learned":
-        return spec.training.iterations
-    if spec.kind == "beacon-selection" and spec.selection.study == "fig3":
-        return spec.selection.trials
-    return 0
 
 
 # -- checkpoints ------------------------------------------------------------------------------
@@ -151,14 +137,13 @@ def run_spec(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     hooks = hooks or RunHooks()
-    needs_map = spec.kind == "localization" or (spec.kind == "beacon-selection" and spec.selection.study == "floorplan")
-    if plan is None and needs_map:
+    if plan is None and spec.needs_map:
         plan = load_map(spec.map)
     state, snapshots = None, []
     if resume is not None:
         saved = resume if isinstance(resume, dict) else load_checkpoint(resume)
         state, snapshots = saved["trainer"], list(saved["snapshots"])
-    total = progress_total(spec)
+    total = spec.progress_total
 
     def callback(kind: str, iteration: int, payload: dict):
         if kind == "snapshot":
@@ -185,7 +170,6 @@ def run_spec(
             if hooks.checkpoint:
                 hooks.checkpoint(path)
         raise
-    result.pop("_trainer", None)
     result["environment"] = {**result.get("environment", {}), **threading_environment(), **(provenance or {})}
     started = time.perf_counter()
     recording = RunRecording(out_dir / "recording.rrd", name=spec.name, plan=plan, channels=spec.channels)

@@ -24,9 +24,7 @@ from pathlib import Path
 import torch
 from pydantic import ValidationError
 
-from beaconlib.errors import BeaconLabError, Cancelled
-from beaconlib.maps import from_dict
-from beaconlib.specs import format_validation_error, parse_spec
+from beaconlib import BeaconLabError, Cancelled, format_validation_error, from_dict, parse_spec
 from worker.client import AuthRefused, Lease, LeaseLost, ServiceClient, ServiceError, Unreachable
 from worker.runner import CHECKPOINT, CheckpointError, RunHooks, load_checkpoint, run_spec
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import yaml
 from pydantic import ValidationError
 
-from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec
+from beaconlib import ExperimentSpec, format_validation_error, parse_spec
 
 
 class SpecFileError(Exception):

@@ -6,10 +6,10 @@ import numpy as np
 import torch
 
 from beaconlib import interrupt
-from beaconlib.geometry import count_crossings, crossing_lattice
-from beaconlib.layouts import Placement
-from beaconlib.maps import FloorPlan
-from beaconlib.propagation import RFModel
+from beaconlib.sim.geometry import count_crossings, crossing_lattice
+from beaconlib.sim.layouts import Placement
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.sim.propagation import RFModel
 
 
 def grid_fingerprints(

@@ -8,7 +8,7 @@ import numpy as np
 
 from beaconlib import interrupt
 from beaconlib.errors import BeaconLabError
-from beaconlib.layouts import Placement
+from beaconlib.sim.layouts import Placement
 
 
 def check_one_beacon_per_channel(placement: Placement) -> None:

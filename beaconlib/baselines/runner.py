@@ -7,17 +7,17 @@ import time
 import numpy as np
 import torch
 
-from beaconlib.baselines.discs import DiscLocalizer
 from beaconlib.baselines.fingerprints import grid_fingerprints, random_fingerprints
 from beaconlib.baselines.knn import KnnLocalizer, select_k
 from beaconlib.baselines.ranging import RangingLocalizer, check_one_beacon_per_channel
-from beaconlib.evaluation import EvalConfig, eval_generator, evaluate
-from beaconlib.layouts import Placement
-from beaconlib.maps import FloorPlan
-from beaconlib.propagation import RFModel
-from beaconlib.runnable import MAX_FINGERPRINTS, VALIDATION_STEP_FACTOR, check_database_sizes
+from beaconlib.baselines.sizes import VALIDATION_STEP_FACTOR, check_database_sizes
+from beaconlib.network.discs import DiscLocalizer
+from beaconlib.sim.evaluation import EvalConfig, eval_generator, evaluate
+from beaconlib.sim.layouts import Placement, fixed_placement
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.sim.propagation import RFModel
 
-__all__ = ["MAX_FINGERPRINTS", "VALIDATION_STEP_FACTOR", "log_powers", "run_baseline"]
+__all__ = ["log_powers", "run_baseline", "run_baselines"]
 
 
 def _numpy_predictor(fn, transform=None):
@@ -81,3 +81,11 @@ def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, ca
         "history": history,
         "timing": {"fit_seconds": fit_seconds, "eval_seconds": time.perf_counter() - started},
     }
+
+
+def run_baselines(spec, plan: FloorPlan, *, callback=None, resume=None, device=None) -> dict:
+    """A ``localization`` spec with a baseline localizer (kNN, kernel SVM, ranging) on its
+    fixed placement, run on the CPU (nothing here trains by gradient: ``resume`` and
+    ``device`` do not apply)."""
+    result = run_baseline(spec, plan, fixed_placement(spec, plan), RFModel.from_spec(spec), callback=callback)
+    return {**result, "environment": {"device": "cpu"}}

@@ -5,8 +5,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, HTTPException, Path, Query, Response, UploadFile
 from sqlalchemy import func, select
 
-from beaconlib.errors import BeaconLabError
-from beaconlib.maps import from_dict, parse_nbp
+from beaconlib import BeaconLabError, from_dict, parse_nbp
 from service import crud
 from service.api import links
 from service.api.deps import Offset, SessionDep

@@ -5,7 +5,7 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query
 from sqlalchemy import text
 
-from beaconlib.specs import spec_json_schema
+from beaconlib import spec_json_schema
 from service import crud
 from service.api.deps import SessionDep, Text
 from service.auth import ReadAccess

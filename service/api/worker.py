@@ -15,8 +15,7 @@ from pydantic import ValidationError
 from sqlalchemy import bindparam, select
 from starlette.concurrency import run_in_threadpool
 
-from beaconlib.results import validate_result
-from beaconlib.specs import parse_spec
+from beaconlib import parse_spec, validate_result
 from service import crud, queue
 from service.api import links
 from service.api.deps import DbId, LeaseToken, SessionDep, SettingsDep, StoreDep

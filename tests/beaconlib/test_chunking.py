@@ -5,12 +5,13 @@ import numpy as np
 import pytest
 import torch
 
-from beaconlib import geometry, maps, network, propagation
 from beaconlib.baselines import knn
 from beaconlib.baselines.knn import KnnLocalizer, select_k
-from beaconlib.geometry import count_crossings, lattice_crossings
-from beaconlib.maps import load_map
-from beaconlib.propagation import RFModel
+from beaconlib.network import kernels
+from beaconlib.sim import geometry, maps, propagation
+from beaconlib.sim.geometry import count_crossings, lattice_crossings
+from beaconlib.sim.maps import load_map
+from beaconlib.sim.propagation import RFModel
 
 
 @pytest.fixture(scope="module")
@@ -64,12 +65,12 @@ def test_knn_queries_in_chunks(monkeypatch):
 @pytest.mark.parametrize("model", ["gaussian", "polynomial"])
 def test_network_matrices_in_row_chunks(monkeypatch, kind, model):
     pos = np.random.default_rng(3).uniform(0, 10, (300, 2))
-    whole_s = network.signal_matrix(pos, model, 2.0, 0.2, np.random.default_rng(4))
-    whole_k = network.tier_kernels(whole_s, kind, delta=0.5)
-    monkeypatch.setattr(network, "_ROW_ELEMENTS", 1000)
-    s = network.signal_matrix(pos, model, 2.0, 0.2, np.random.default_rng(4))
+    whole_s = kernels.signal_matrix(pos, model, 2.0, 0.2, np.random.default_rng(4))
+    whole_k = kernels.tier_kernels(whole_s, kind, delta=0.5)
+    monkeypatch.setattr(kernels, "_ROW_ELEMENTS", 1000)
+    s = kernels.signal_matrix(pos, model, 2.0, 0.2, np.random.default_rng(4))
     assert np.array_equal(s, whole_s)
-    assert np.array_equal(network.tier_kernels(s, kind, delta=0.5), whole_k)
+    assert np.array_equal(kernels.tier_kernels(s, kind, delta=0.5), whole_k)
 
 
 def test_snap_in_chunks(plan, monkeypatch):

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from beaconlib.crlb import (
+from beaconlib.experiments import run_experiment
+from beaconlib.selection.crlb import (
     crlb_closed_form,
     crlb_fisher,
     crlb_map,
@@ -12,8 +13,8 @@ from beaconlib.crlb import (
     pair_terms,
     rss_constant,
 )
-from beaconlib.experiments import run_experiment
-from beaconlib.selection import best_subset, best_subsets, local_crlb_order, local_nearest_order
+from beaconlib.selection.rules import local_crlb_order, local_nearest_order
+from beaconlib.selection.subsets import best_subset, min_crlb_by_size
 from beaconlib.specs import parse_spec
 
 
@@ -56,7 +57,7 @@ def test_global_crlb_equals_exhaustive_search():
     for n in (7, 12, 18):
         beacons, unknown = rng.uniform(0, 100, (n, 2)), rng.uniform(40, 60, 2)
         v, w = pair_terms(unknown, beacons)
-        fast = best_subsets(v, w, range(3, 6), a)
+        fast = min_crlb_by_size(v, w, range(3, 6), a)
         for c in range(3, 6):
             brute = min(crlb_closed_form(unknown, beacons[list(s)], a) for s in itertools.combinations(range(n), c))
             assert fast[c] == pytest.approx(brute, rel=1e-9)

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from beaconlib.geometry import count_crossings, crossing_lattice
-from beaconlib.maps import from_dict, load_map
+from beaconlib.sim.geometry import count_crossings, crossing_lattice
+from beaconlib.sim.maps import from_dict, load_map
 
 
 def box_plan(walls, sites):

@@ -7,16 +7,16 @@ import numpy as np
 import pytest
 import torch
 
+from beaconlib import Cancelled as ReExported
 from beaconlib import interrupt
 from beaconlib.errors import Cancelled
-from beaconlib.experiments import Cancelled as ReExported
 from beaconlib.experiments import run_experiment
-from beaconlib.geometry import count_crossings, crossing_lattice
-from beaconlib.maps import FloorPlan, grid_sites, load_map
+from beaconlib.sim.geometry import count_crossings, crossing_lattice
+from beaconlib.sim.maps import FloorPlan, grid_sites, load_map
 from beaconlib.specs import parse_spec
 
 
-def test_cancelled_lives_in_errors_and_is_re_exported():
+def test_cancelled_lives_in_errors_and_the_facade_exports_it():
     assert ReExported is Cancelled
     assert Cancelled().state is None and Cancelled({"iteration": 3}).state == {"iteration": 3}
 

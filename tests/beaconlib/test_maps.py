@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from beaconlib.errors import BeaconLabError
-from beaconlib.maps import MAX_WALLS, from_dict, grid_sites, load_map, parse_nbp
+from beaconlib.sim.maps import MAX_WALLS, from_dict, grid_sites, load_map, parse_nbp
 
 
 @pytest.mark.parametrize("name,walls", [("map1", 89), ("map2", 128), ("map3", 237)])

@@ -3,7 +3,8 @@ import pytest
 from sklearn.svm import SVC
 
 from beaconlib.experiments import run_experiment
-from beaconlib.network import in_region, signal_matrix, tier_kernels, unit_grid
+from beaconlib.network.kernels import signal_matrix, tier_kernels
+from beaconlib.network.sensors import in_region, unit_grid
 from beaconlib.results import result_document, validate_result
 from beaconlib.specs import parse_spec
 

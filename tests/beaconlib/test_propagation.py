@@ -4,8 +4,8 @@ import pytest
 import torch
 
 from beaconlib.errors import BeaconLabError
-from beaconlib.maps import from_dict
-from beaconlib.propagation import PHASE_MODELS, PRESETS, RFModel, uniform_phases
+from beaconlib.sim.maps import from_dict
+from beaconlib.sim.propagation import PHASE_MODELS, PRESETS, RFModel, uniform_phases
 
 
 @pytest.fixture
@@ -100,7 +100,7 @@ def test_phase_models_agree_in_distribution(wall_plan):
 
 
 def test_chunked_powers_match_one_piece(wall_plan, monkeypatch):
-    import beaconlib.propagation as propagation
+    import beaconlib.sim.propagation as propagation
 
     rf = RFModel("standard")
     amps = rf.amplitudes(wall_plan, torch.rand(300, 2, dtype=torch.float64))

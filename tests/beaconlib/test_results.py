@@ -9,7 +9,8 @@ import pytest
 from pydantic import ValidationError
 
 from beaconlib.experiments import run_experiment
-from beaconlib.network import signal_matrix, unit_grid
+from beaconlib.network.kernels import signal_matrix
+from beaconlib.network.sensors import unit_grid
 from beaconlib.results import result_document, result_json_schema, validate_result
 from beaconlib.specs import parse_spec
 

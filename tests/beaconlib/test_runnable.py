@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from pydantic import BaseModel, ValidationError
 
-from beaconlib.baselines import runner
+from beaconlib.baselines.sizes import MAX_FINGERPRINTS
 from beaconlib.errors import BeaconLabError
 from beaconlib.experiments import run_experiment
-from beaconlib.maps import FloorPlan, from_dict, grid_sites, load_map
-from beaconlib.runnable import MAX_FINGERPRINTS, check_runnable
+from beaconlib.runnable import check_runnable
+from beaconlib.sim.maps import FloorPlan, from_dict, grid_sites, load_map
 from beaconlib.specs import ExperimentSpec, parse_spec
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -125,10 +125,6 @@ def test_knn_database_size_limit():
     err = refused({"placement": {**FIXED, "layout": "nbp:beacon9"},
                    "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.0006, "fingerprint_draws": 100}}})
     assert err.field == "inference.knn" and f"{MAX_FINGERPRINTS:,}" in err.message
-
-
-def test_knn_database_size_limit_is_the_one_the_run_applies():
-    assert runner.MAX_FINGERPRINTS == MAX_FINGERPRINTS
 
 
 def big_map(width: float, sites: int = 25) -> FloorPlan:

@@ -2,15 +2,21 @@ import pytest
 import torch
 
 from beaconlib.errors import BeaconLabError
-from beaconlib.layouts import handcrafted_layouts, make_placement
-from beaconlib.localizer import Localizer
-from beaconlib.maps import load_map
-from beaconlib.placement import BeaconLayer, expected_beacon_fraction
-from beaconlib.schedules import Schedule
+from beaconlib.nbp.beacon_layer import BeaconLayer, expected_beacon_fraction
+from beaconlib.nbp.localizer import Localizer
+from beaconlib.nbp.schedules import Schedule
+from beaconlib.sim.layouts import handcrafted_layouts, make_placement
+from beaconlib.sim.maps import load_map
+from beaconlib.specs import parse_spec
+
+
+def schedule(iterations: int, preset: str = "paper", **training) -> Schedule:
+    return Schedule.from_spec(parse_spec({"training": {"preset": preset, "iterations": iterations, **training},
+                                          "placement": {"regularizer": {"eta": 0.25}}}))
 
 
 def test_paper_schedule_values():
-    s = Schedule(iterations=1_000_000, eta=0.25)
+    s = schedule(1_000_000)
     assert s.alpha(0) == 1.0
     assert s.alpha(1_000_000) == pytest.approx(126.0)
     assert s.alpha(500_000) == pytest.approx(1 + (125**0.5 / 1e6 * 500_000) ** 2)
@@ -21,7 +27,7 @@ def test_paper_schedule_values():
 
 
 def test_schedules_scale_with_the_run_length():
-    long, short = Schedule(iterations=1_000_000), Schedule(iterations=1000)
+    long, short = schedule(1_000_000), schedule(1000)
     for frac in (0.0, 0.3, 0.89, 0.95):
         assert long.alpha(int(frac * 1e6)) == pytest.approx(short.alpha(int(frac * 1000)))
         assert long.hard(int(frac * 1e6)) == short.hard(int(frac * 1000))
@@ -29,8 +35,8 @@ def test_schedules_scale_with_the_run_length():
 
 
 def test_learning_rate_is_constant_unless_a_cosine_tail_is_asked_for():
-    assert {Schedule(iterations=1000).lr_factor(t) for t in (0, 500, 999, 1000)} == {1.0}
-    s = Schedule(iterations=1000, lr_decay_start=0.8)
+    assert {schedule(1000).lr_factor(t) for t in (0, 500, 999, 1000)} == {1.0}
+    s = schedule(1000, lr_decay_start=0.8)
     assert s.lr_factor(0) == s.lr_factor(800) == 1.0
     assert s.lr_factor(900) == pytest.approx(0.5)
     assert s.lr_factor(1000) == pytest.approx(0.0, abs=1e-12)

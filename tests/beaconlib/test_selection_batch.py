@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
-from beaconlib.crlb import crlb_subsets, pair_terms, rss_constant
-from beaconlib.selection import best_subset, selection_orders
-from beaconlib.selection_batch import batch_best_subsets, batch_orders, prefix_crlbs
+from beaconlib.selection import batch, rules
+from beaconlib.selection.batch import batch_min_crlbs, batch_orders, prefix_crlbs
+from beaconlib.selection.crlb import crlb_subsets, pair_terms, rss_constant
+from beaconlib.selection.rules import selection_orders
+from beaconlib.selection.subsets import best_subset
 
 A = rss_constant()
 ALGS = ("global-nearest", "local-nearest", "local-crlb")
@@ -26,7 +28,7 @@ def test_batched_optimum_equals_the_exact_search(n, trials):
     2^n table (MAX_MASK_BEACONS) and takes the per-trial path."""
     _, _, v, w = deployments(trials, n)
     sizes = range(3, n + 1) if n <= 11 else range(3, 6)
-    batched = batch_best_subsets(v, w, sizes, A, chunk=7)
+    batched = batch_min_crlbs(v, w, sizes, A, chunk=7)
     for t in range(trials):
         for c in sizes:
             assert batched[c][t] == pytest.approx(best_subset(v[t], w[t], c, A)[1], rel=1e-9)
@@ -59,7 +61,7 @@ def test_batched_local_algorithms_match_the_serial_ones_in_distribution():
     c = 6 have the same distribution (compared by quartiles over 800 deployments)."""
     trials, n, c = 800, 12, 6
     unknown, beacons, v, w = deployments(trials, n, seed=4)
-    optimum = batch_best_subsets(v, w, [c], A)[c]
+    optimum = batch_min_crlbs(v, w, [c], A)[c]
     batched = batch_orders(unknown, beacons, v, w, 100.0, A, np.random.default_rng(6), ALGS, limit=c)
     rng = np.random.default_rng(7)
     serial = [selection_orders(unknown[t], beacons[t], 100.0, A, rng, ALGS, limit=c) for t in range(trials)]
@@ -73,11 +75,9 @@ def test_batched_local_algorithms_match_the_serial_ones_in_distribution():
 def test_batched_local_crlb_probabilities_equal_the_serial_rule():
     """For the same heard sets (none, one, several) the batched Table-2 probabilities are
     exactly the serial ones, beacon by beacon."""
-    from beaconlib import selection, selection_batch
-
     unknown, beacons, v, w = deployments(40, 9, seed=8)
     d = np.linalg.norm(beacons - unknown[:, None], axis=-1)
-    batched = selection_batch.local_crlb_probability(d, beacons, v, w, 100.0, A)
+    batched = batch.local_crlb_probability(d, beacons, v, w, 100.0, A)
     rng = np.random.default_rng(9)
     for size in (0, 1, 2, 5):
         heard = np.zeros((40, 9), dtype=bool)
@@ -86,6 +86,6 @@ def test_batched_local_crlb_probabilities_equal_the_serial_rule():
         rows = np.arange(40)
         fast = batched(rows, heard, heard.sum(1))
         for t in range(40):
-            serial = selection.local_crlb_probability(d[t], beacons[t], v[t], w[t], 100.0, A)
+            serial = rules.local_crlb_probability(d[t], beacons[t], v[t], w[t], 100.0, A)
             waiting = np.flatnonzero(~heard[t])
             assert np.allclose(fast[t, waiting], serial(waiting, np.flatnonzero(heard[t]).tolist()), rtol=1e-12)

@@ -5,12 +5,13 @@ import pytest
 import torch
 from pydantic import ValidationError
 
-from beaconlib.evaluation import EvalConfig, evaluate
-from beaconlib.experiments import Cancelled, run_experiment
-from beaconlib.layouts import make_placement
-from beaconlib.localization import build_trainer
-from beaconlib.maps import load_map
-from beaconlib.propagation import RFModel
+from beaconlib.errors import Cancelled
+from beaconlib.experiments import run_experiment
+from beaconlib.nbp.run import build_trainer
+from beaconlib.sim.evaluation import EvalConfig, evaluate
+from beaconlib.sim.layouts import make_placement
+from beaconlib.sim.maps import load_map
+from beaconlib.sim.propagation import RFModel
 from beaconlib.specs import format_validation_error, parse_spec, spec_json_schema
 
 TINY = {"preset": "smoke", "training": {"iterations": 120, "log_every": 10, "checkpoint_every": 60}}

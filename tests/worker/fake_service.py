@@ -22,7 +22,7 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse, Response
 from starlette.routing import Route
 
-from beaconlib.maps import load_map
+from beaconlib.sim.maps import load_map
 
 MAP_VERSION = "2024-01-01T00:00:00+00:00"
 

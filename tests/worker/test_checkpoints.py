@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from beaconlib.localization import build_trainer
-from beaconlib.maps import load_map
+from beaconlib.nbp.run import build_trainer
+from beaconlib.sim.maps import load_map
 from beaconlib.specs import parse_spec
 from tests.worker.helpers import Exploit
 from worker.runner import CheckpointError, load_checkpoint, save_checkpoint

@@ -10,7 +10,7 @@ from datetime import UTC, datetime
 import sqlalchemy as sa
 from alembic import op
 
-from beaconlib.maps import BUILTIN_MAPS, load_map
+from beaconlib import BUILTIN_MAPS, load_map
 
 revision = "0001"
 down_revision = None

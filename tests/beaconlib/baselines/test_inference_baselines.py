@@ -2,13 +2,13 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from beaconlib.baselines.discs import DiscLocalizer
 from beaconlib.baselines.knn import KnnLocalizer, select_k
 from beaconlib.baselines.ranging import RangingLocalizer, multilaterate
 from beaconlib.errors import BeaconLabError
 from beaconlib.experiments import run_experiment
-from beaconlib.layouts import Placement, make_placement
-from beaconlib.maps import load_map
+from beaconlib.network.discs import DiscLocalizer
+from beaconlib.sim.layouts import Placement, make_placement
+from beaconlib.sim.maps import load_map
 from beaconlib.specs import parse_spec
 
 
@@ -43,7 +43,7 @@ def test_grid_fingerprints_draw_each_point_independently():
     import torch
 
     from beaconlib.baselines.fingerprints import grid_fingerprints
-    from beaconlib.propagation import RFModel
+    from beaconlib.sim.propagation import RFModel
 
     plan = load_map("map1")
     placement = make_placement(plan, layout="nbp:beacon6", channels=8)

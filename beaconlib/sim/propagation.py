@@ -18,8 +18,9 @@ import torch
 
 from beaconlib import interrupt
 from beaconlib.errors import BeaconLabError
-from beaconlib.geometry import as_tensor64, count_crossings
-from beaconlib.maps import FloorPlan
+from beaconlib.sim.geometry import as_tensor64, count_crossings
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.specs import ExperimentSpec
 
 _CHUNK_ELEMENTS = 4_000_000
 _TABLE_CHUNK_ELEMENTS = 4_000_000  # (points x sites) per chunk of an amplitude table
@@ -45,6 +46,11 @@ class RFModel:
     saturation: float
     dmin: float
     preset: str = "standard"
+
+    @classmethod
+    def from_spec(cls, spec: ExperimentSpec) -> RFModel:
+        """The spec's ``propagation`` section: a preset and the constants it overrides."""
+        return cls(spec.propagation.preset, **spec.propagation.overrides())
 
     def __init__(self, preset: str = "standard", **overrides: float):
         if preset not in PRESETS:

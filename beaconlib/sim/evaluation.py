@@ -16,9 +16,9 @@ import numpy as np
 import torch
 
 from beaconlib import interrupt
-from beaconlib.geometry import crossing_lattice
-from beaconlib.maps import FloorPlan
-from beaconlib.propagation import RFModel
+from beaconlib.sim.geometry import crossing_lattice
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.sim.propagation import RFModel
 
 Predictor = Callable[[torch.Tensor], torch.Tensor]
 EVAL_SEED_OFFSET = 1_000_003  # evaluation draws never reuse the training stream
@@ -26,21 +26,14 @@ EVAL_SEED_OFFSET = 1_000_003  # evaluation draws never reuse the training stream
 
 @dataclass(frozen=True)
 class EvalConfig:
-    step: float = 0.004
-    offset: float = 0.001
-    draws: int = 100
-    block: int = 20
-    chunk_samples: int = 65_536  # points x draws per forward pass
+    """The error-map protocol (grid step and offset, noise draws per point, the evaluation
+    block), from the spec's ``evaluation`` section (``from_spec``)."""
 
-    @classmethod
-    def preset(cls, name: str) -> EvalConfig:
-        if name == "paper":
-            return cls()
-        if name == "quick":
-            return cls(step=0.01, offset=0.005, draws=20, block=20)
-        if name == "smoke":
-            return cls(step=0.05, offset=0.025, draws=4, block=2)
-        raise ValueError(f"unknown evaluation preset {name!r}")
+    step: float
+    offset: float
+    draws: int
+    block: int
+    chunk_samples: int = 65_536  # points x draws per forward pass
 
     @classmethod
     def from_spec(cls, spec) -> EvalConfig:

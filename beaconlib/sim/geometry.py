@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from beaconlib import interrupt
-from beaconlib.maps import FloorPlan, lattice_shape
+from beaconlib.sim.maps import FloorPlan, lattice_shape
 
 CROSSING_TOL = 1e-4
 _CHUNK_ELEMENTS = 8_000_000  # (points x sites x walls) per chunk: ~100 MB of temporaries

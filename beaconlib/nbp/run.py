@@ -6,58 +6,39 @@ import time
 
 import torch
 
-from beaconlib.baselines.runner import run_baseline
 from beaconlib.errors import Cancelled
-from beaconlib.evaluation import EvalConfig, eval_generator, evaluate
-from beaconlib.localizer import Localizer
-from beaconlib.maps import FloorPlan
-from beaconlib.placement import BeaconLayer
-from beaconlib.propagation import RFModel
-from beaconlib.runnable import fixed_placement
-from beaconlib.schedules import Schedule
+from beaconlib.nbp.beacon_layer import BeaconLayer
+from beaconlib.nbp.localizer import Localizer
+from beaconlib.nbp.training import TrainConfig, Trainer, resolve_device
+from beaconlib.sim.evaluation import EvalConfig, eval_generator, evaluate
+from beaconlib.sim.layouts import fixed_placement
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.sim.propagation import RFModel
 from beaconlib.specs import ExperimentSpec
-from beaconlib.training import TrainConfig, Trainer, resolve_device
 
-__all__ = ["build_trainer", "fixed_placement", "rf_model", "run_localization"]
-
-
-def rf_model(spec: ExperimentSpec) -> RFModel:
-    return RFModel(spec.propagation.preset, **spec.propagation.overrides())
+__all__ = ["build_trainer", "run_localization"]
 
 
 def build_trainer(spec: ExperimentSpec, plan: FloorPlan, device: torch.device) -> Trainer:
-    t, p, inf = spec.training, spec.placement, spec.inference
+    p, inf = spec.placement, spec.inference
     torch.manual_seed(spec.seed)  # localizer weight initialisation
     init = torch.Generator().manual_seed(spec.seed)
     localizer = Localizer(spec.channels, width=inf.width, blocks=inf.blocks, input_transform=inf.input_transform)
-    reg = p.regularizer
-    schedule = Schedule(
-        iterations=t.iterations, alpha_max=t.alpha_max, alpha_power=t.alpha_power,
-        hard_fraction=t.hard_fraction, lambda0=reg.lambda0, eta=reg.eta,
-        decay_fraction=reg.decay_fraction, lambda_floor=reg.floor, lr_decay_start=t.lr_decay_start,
-    )
-    config = TrainConfig(
-        iterations=t.iterations, batch_size=t.batch_size, lr=t.lr, momentum=t.momentum,
-        clip=t.clip, placement_optimizer=t.placement_optimizer, placement_lr=t.placement_lr,
-        phases=t.phases, compile=t.compile, lattice_step=t.lattice_step, log_every=t.log_every, snapshot_every=t.snapshot_every,
-        checkpoint_every=t.checkpoint_every, schedule=schedule,
-    )
+    config = TrainConfig.from_spec(spec)
     if p.kind == "learned":
         layer = BeaconLayer(
             plan.num_sites, spec.channels, relaxation=p.relaxation, budget=p.budget,
             init_std=p.init_std, init_none_bias=p.init_none_bias, generator=init,
         )
-        return Trainer(plan, rf_model(spec), localizer, config, beacon_layer=layer, seed=spec.seed, device=device)
+        return Trainer(plan, RFModel.from_spec(spec), localizer, config, beacon_layer=layer, seed=spec.seed, device=device)
     fixed = fixed_placement(spec, plan)
-    return Trainer(plan, rf_model(spec), localizer, config, fixed=fixed, seed=spec.seed, device=device)
+    return Trainer(plan, RFModel.from_spec(spec), localizer, config, fixed=fixed, seed=spec.seed, device=device)
 
 
-def run_localization(spec, plan, *, callback=None, resume=None, device=None) -> dict:
+def run_localization(spec: ExperimentSpec, plan: FloorPlan, *, callback=None, resume=None, device=None) -> dict:
+    """A ``localization`` spec: the learned placement and localizer trained together, or a
+    baseline localizer on the spec's fixed placement."""
     dev = resolve_device(device or spec.training.device)
-    if spec.inference.kind != "learned":
-        result = run_baseline(spec, plan, fixed_placement(spec, plan), rf_model(spec), callback=callback)
-        result["_device"] = "cpu"
-        return result
     trainer = build_trainer(spec, plan, dev)
     if resume is not None:
         trainer.load_state_dict(resume)
@@ -90,6 +71,5 @@ def run_localization(spec, plan, *, callback=None, resume=None, device=None) -> 
             "eval_seconds": eval_seconds,
             "iterations_per_second": trainer.iteration / max(trainer.train_seconds, 1e-9),
         },
-        "_device": str(dev),
-        "_trainer": trainer,
+        "environment": {"device": str(dev)},
     }

@@ -12,16 +12,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from beaconlib.errors import BeaconLabError
-from beaconlib.maps import FloorPlan
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.specs import ExperimentSpec
 
 if TYPE_CHECKING:
     import torch
 
 GENERATORS = ("grid", "perimeter", "random")
-# one RGB colour per channel, shared by the PNG renderer and the Rerun recordings
-CHANNEL_COLOURS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
-                   (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212),
-                   (0, 128, 128), (220, 190, 255), (170, 110, 40), (255, 250, 200), (128, 0, 0), (170, 255, 195)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,3 +167,13 @@ def make_placement(
         )
     _check_inside(plan, placement, "placement.beacons")
     return snap_to_sites(plan, placement) if snap else placement
+
+
+def fixed_placement(spec: ExperimentSpec, plan: FloorPlan, snap: bool | None = None) -> Placement:
+    """The spec's fixed placement on ``plan`` (layout or explicit beacons)."""
+    p = spec.placement
+    beacons = None if p.beacons is None else [b.model_dump() for b in p.beacons]
+    return make_placement(
+        plan, layout=p.layout, channels=spec.channels, beacons=beacons, count=p.count,
+        snap=p.snap if snap is None else snap, seed=spec.seed,
+    )

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from beaconlib import interrupt
-from beaconlib.selection import MAX_MASK_BEACONS, MAX_TDMA_CYCLES, best_subsets, mask_best_subsets
+from beaconlib.selection.rules import MAX_TDMA_CYCLES
+from beaconlib.selection.subsets import MAX_MASK_BEACONS, mask_min_crlbs, min_crlb_by_size
 
 
 def batch_orders(unknown: np.ndarray, beacons: np.ndarray, v: np.ndarray, w: np.ndarray, r_tx: float,
@@ -92,15 +93,15 @@ def prefix_crlbs(v: np.ndarray, w: np.ndarray, orders: np.ndarray, a: float) -> 
         return np.where(den > 0, num / (a * den), np.inf)
 
 
-def batch_best_subsets(v: np.ndarray, w: np.ndarray, cs, a: float, chunk: int = 512) -> dict[int, np.ndarray]:
+def batch_min_crlbs(v: np.ndarray, w: np.ndarray, cs, a: float, chunk: int = 512) -> dict[int, np.ndarray]:
     """Exact minimum CRLB over all subsets of each size in ``cs``, per trial: (T,) each.
-    All 2^n subsets at once (``selection.mask_best_subsets``). Above MAX_MASK_BEACONS the
+    All 2^n subsets at once (``selection.mask_min_crlbs``). Above MAX_MASK_BEACONS the
     2^n table would not fit: trial by trial, size by size."""
     trials, n = v.shape
     if n > MAX_MASK_BEACONS:
         per_trial = []
         for t in range(trials):
             interrupt.check()
-            per_trial.append(best_subsets(v[t], w[t], cs, a))
+            per_trial.append(min_crlb_by_size(v[t], w[t], cs, a))
         return {c: np.array([values[c] for values in per_trial]) for c in cs if c <= n}
-    return mask_best_subsets(v, w, cs, a, chunk)
+    return mask_min_crlbs(v, w, cs, a, chunk)

@@ -7,11 +7,12 @@ import time
 import numpy as np
 
 from beaconlib import interrupt
-from beaconlib.crlb import crlb_map, crlb_subsets, pair_terms, rss_constant
-from beaconlib.maps import FloorPlan
-from beaconlib.runnable import fixed_placement
-from beaconlib.selection import best_subset, selection_orders
-from beaconlib.selection_batch import batch_best_subsets, batch_orders, prefix_crlbs
+from beaconlib.selection.batch import batch_min_crlbs, batch_orders, prefix_crlbs
+from beaconlib.selection.crlb import crlb_map, crlb_subsets, pair_terms, rss_constant
+from beaconlib.selection.rules import selection_orders
+from beaconlib.selection.subsets import best_subset
+from beaconlib.sim.layouts import fixed_placement
+from beaconlib.sim.maps import FloorPlan
 
 
 def fig3_study(
@@ -23,7 +24,7 @@ def fig3_study(
     range, normalised by the mean optimum (global-crlb). With ``beacons_in_range`` set,
     deployments are redrawn until exactly that many beacons are in range (the paper's
     m_b = 14), which keeps the exhaustive optimum tractable. Trials run in batches of
-    equal beacon count (``beaconlib.selection_batch``)."""
+    equal beacon count (``beaconlib.selection.batch``)."""
     rng = np.random.default_rng(seed)
     if c_max is None:
         c_max = beacons_in_range if beacons_in_range is not None else 14
@@ -47,7 +48,7 @@ def fig3_study(
             # the full set needs no order: the last responder is whoever is left
             orders = batch_orders(unknown, near, v, w, r_tx, a, rng, algorithms, limit=min(c_max, n - 1))
             prefix = {alg: prefix_crlbs(v, w, order, a) for alg, order in orders.items()}
-            optimal = batch_best_subsets(v, w, [c for c in cs if c <= n], a)
+            optimal = batch_min_crlbs(v, w, [c for c in cs if c <= n], a)
             for j, c in enumerate(cs):
                 if c > n:
                     break
@@ -122,7 +123,8 @@ def _finite_mean(x: np.ndarray) -> float:
     return float(x.mean()) if len(x) else float("inf")
 
 
-def run_selection(spec, plan: FloorPlan | None, *, callback=None) -> dict:
+def run_selection(spec, plan: FloorPlan | None, *, callback=None, resume=None, device=None) -> dict:
+    """A ``beacon-selection`` spec (numpy: ``resume`` and ``device`` do not apply)."""
     sel = spec.selection
     a = rss_constant(sel.path_loss_exponent, sel.sigma_db)
     algorithms = list(dict.fromkeys(sel.algorithms))

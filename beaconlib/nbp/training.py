@@ -11,40 +11,52 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
 from beaconlib import interrupt
-from beaconlib.geometry import crossing_lattice
-from beaconlib.layouts import Placement
-from beaconlib.localizer import Localizer
-from beaconlib.maps import FloorPlan
-from beaconlib.placement import BeaconLayer, expected_beacon_fraction
-from beaconlib.propagation import RFModel
-from beaconlib.schedules import Schedule
+from beaconlib.nbp.beacon_layer import BeaconLayer, expected_beacon_fraction
+from beaconlib.nbp.localizer import Localizer
+from beaconlib.nbp.schedules import Schedule
+from beaconlib.sim.geometry import crossing_lattice
+from beaconlib.sim.layouts import Placement
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.sim.propagation import RFModel
+from beaconlib.specs import ExperimentSpec
 
 Callback = Callable[[str, int, dict], bool | None]
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrainConfig:
+    """The training loop's settings, all from the spec (``from_spec``)."""
+
     iterations: int
-    batch_size: int = 1000
-    lr: float = 0.01
-    momentum: float = 0.9
-    clip: float = 1.0
-    placement_optimizer: str = "sgd"  # or "adam"
-    placement_lr: float = 0.01
-    phases: str = "per-beacon"
-    compile: bool = False
-    lattice_step: float = 0.004
-    log_every: int = 100
-    snapshot_every: int = 1000
-    checkpoint_every: int = 0
-    schedule: Schedule = field(default_factory=lambda: Schedule(iterations=1))
+    batch_size: int
+    lr: float
+    momentum: float
+    clip: float
+    placement_optimizer: str  # "sgd" or "adam"
+    placement_lr: float
+    phases: str
+    compile: bool
+    lattice_step: float
+    log_every: int
+    snapshot_every: int
+    checkpoint_every: int
+    schedule: Schedule
+
+    @classmethod
+    def from_spec(cls, spec: ExperimentSpec) -> TrainConfig:
+        t = spec.training
+        return cls(iterations=t.iterations, batch_size=t.batch_size, lr=t.lr, momentum=t.momentum, clip=t.clip,
+                   placement_optimizer=t.placement_optimizer, placement_lr=t.placement_lr, phases=t.phases,
+                   compile=t.compile, lattice_step=t.lattice_step, log_every=t.log_every,
+                   snapshot_every=t.snapshot_every, checkpoint_every=t.checkpoint_every,
+                   schedule=Schedule.from_spec(spec))
 
 
 def resolve_device(requested: str | None) -> torch.device:

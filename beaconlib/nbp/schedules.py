@@ -9,18 +9,31 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from beaconlib.specs import ExperimentSpec
+
 
 @dataclass(frozen=True)
 class Schedule:
+    """alpha, the hard switch, lambda and the learning-rate factor at iteration t of a run of
+    ``iterations``; built from a spec by ``from_spec`` (the values live in the spec and its
+    presets, nowhere else)."""
+
     iterations: int
-    alpha_max: float = 126.0  # alpha at t = T
-    alpha_power: float = 2.0
-    hard_fraction: float = 0.9
-    lambda0: float = 0.2
-    eta: float = 0.25
-    decay_fraction: float = 0.1
-    lambda_floor: float = 0.0
-    lr_decay_start: float | None = None  # None: constant learning rate (the paper)
+    alpha_max: float  # alpha at t = T
+    alpha_power: float
+    hard_fraction: float
+    lambda0: float
+    eta: float
+    decay_fraction: float
+    lambda_floor: float
+    lr_decay_start: float | None  # None: constant learning rate (the paper)
+
+    @classmethod
+    def from_spec(cls, spec: ExperimentSpec) -> Schedule:
+        t, reg = spec.training, spec.placement.regularizer
+        return cls(iterations=t.iterations, alpha_max=t.alpha_max, alpha_power=t.alpha_power,
+                   hard_fraction=t.hard_fraction, lambda0=reg.lambda0, eta=reg.eta,
+                   decay_fraction=reg.decay_fraction, lambda_floor=reg.floor, lr_decay_start=t.lr_decay_start)
 
     def progress(self, t: int) -> float:
         return min(max(t / max(self.iterations, 1), 0.0), 1.0)

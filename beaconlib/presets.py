@@ -1,0 +1,62 @@
+"""The one preset table: what ``smoke``, ``quick`` and ``paper`` fill in for every section a
+spec leaves out (``beaconlib.specs`` merges it; explicit values always win).
+
+- ``smoke``: seconds; tests and demos.
+- ``quick``: the CPU default, minutes on two cores. Its regulariser decays faster
+  (``decay_fraction`` 0.06 T rather than the paper's 0.1 T), because at 40k iterations the
+  paper's decay leaves more beacons than a localizer trained that briefly can use.
+- ``paper``: the seed-000 authors' reference code where the spec can express it; what
+  still differs is listed in docs/implementation-notes.md.
+
+``evaluation`` is chosen by the spec's ``evaluation.preset``; ``training``, ``inference``
+and ``regularizer`` (``placement.regularizer``) follow ``training.preset``; a top-level
+``preset`` is the default of both."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+PresetName = Literal["smoke", "quick", "paper"]
+DEFAULT_PRESET = "quick"
+
+PRESETS: dict[str, dict[str, dict]] = {
+    "smoke": {
+        "training": dict(iterations=300, batch_size=128, lr=0.01, momentum=0.9, clip=1.0,
+                         placement_optimizer="adam", placement_lr=0.05, alpha_max=126.0, alpha_power=2.0,
+                         hard_fraction=0.9, phases="per-beacon", lattice_step=0.01, log_every=10,
+                         snapshot_every=50, checkpoint_every=100, bn_recalibration=50),
+        "inference": dict(width=64, blocks=2, input_transform="none"),
+        "regularizer": dict(decay_fraction=0.1),
+        "evaluation": dict(step=0.05, offset=0.025, draws=4, block=2),
+    },
+    "quick": {
+        "training": dict(iterations=40_000, batch_size=256, lr=0.02, momentum=0.9, clip=1.0,
+                         placement_optimizer="adam", placement_lr=0.01, alpha_max=126.0, alpha_power=2.0,
+                         hard_fraction=0.8, lr_decay_start=0.8, phases="per-beacon", lattice_step=0.004,
+                         log_every=200, snapshot_every=2000, checkpoint_every=4000, bn_recalibration=100,
+                         compile=True),
+        "inference": dict(width=256, blocks=6, input_transform="none"),
+        "regularizer": dict(decay_fraction=0.06),
+        "evaluation": dict(step=0.01, offset=0.005, draws=20, block=20),
+    },
+    "paper": {
+        "training": dict(iterations=1_000_000, batch_size=1000, lr=0.01, momentum=0.9, clip=1.0,
+                         placement_optimizer="sgd", placement_lr=0.01, alpha_max=126.0, alpha_power=2.0,
+                         hard_fraction=0.9, phases="per-channel", lattice_step=0.004, log_every=1000,
+                         snapshot_every=10_000, checkpoint_every=50_000, bn_recalibration=0),
+        "inference": dict(width=1024, blocks=6, input_transform="none"),
+        "regularizer": dict(decay_fraction=0.1),
+        "evaluation": dict(step=0.004, offset=0.001, draws=100, block=20),
+    },
+}
+
+
+def is_preset(name: object) -> bool:
+    """``name`` is a preset (a list or dict given as one is not: the ``preset`` field's own
+    validation refuses it with its path rather than a TypeError here)."""
+    return isinstance(name, str) and name in PRESETS
+
+
+def preset_values(name: str, section: str) -> dict:
+    """A copy of one section of a preset."""
+    return dict(PRESETS[name][section])

@@ -1,0 +1,174 @@
+"""The house plan, checked on the source: which module imports which (every import
+statement, at any depth, read with ``ast``; ``if TYPE_CHECKING:`` blocks excepted).
+
+- beaconlib has no import cycle, module by module or package by package;
+- ``beaconlib.sim`` imports none of the method packages, and the method packages none of
+  each other except ``baselines`` -> ``network`` (the kernel-SVM baseline is seed 003's
+  disc classifier on a floor plan);
+- beaconlib imports nothing of the service, the worker, a web, database or Rerun library;
+- the service and the worker import beaconlib only through its facade and never each other;
+- no import inside a function, except the few listed with their reason.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import beaconlib
+
+ROOT = Path(__file__).resolve().parents[1]
+METHODS = ("nbp", "baselines", "selection", "network")
+ALLOWED_METHOD_EDGES = {("baselines", "network")}
+# (module, imported module): why it is imported in a function
+LOCAL_IMPORTS = {
+    ("beaconlib.sim.layouts", "torch"): "the service reads layouts and never needs torch",
+    ("beaconlib.nbp.training", "torch._dynamo"): "only when training.compile is on",
+}
+SCIENCE_LIBRARIES = {"numpy", "torch", "scipy", "sklearn", "pydantic", "pydantic_core", "beaconlib"}
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _type_checking(node: ast.AST) -> bool:
+    return isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+
+
+def imports(path: Path) -> list[tuple[str, bool, list[str]]]:
+    """(imported module, inside a function?, names) for every import in ``path``."""
+    out: list[tuple[str, bool, list[str]]] = []
+
+    def visit(node: ast.AST, in_function: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            if _type_checking(child):
+                continue
+            if isinstance(child, ast.Import):
+                out.extend((a.name, in_function, []) for a in child.names)
+            elif isinstance(child, ast.ImportFrom) and child.level == 0 and child.module:
+                out.append((child.module, in_function, [a.name for a in child.names]))
+            visit(child, in_function or isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda))
+
+    visit(ast.parse(path.read_text()), False)
+    return out
+
+
+def modules(package: str) -> dict[str, Path]:
+    return {module_name(p): p for p in (ROOT / package).rglob("*.py") if "migrations" not in p.parts}
+
+
+BEACONLIB = modules("beaconlib")
+
+
+def beaconlib_graph() -> dict[str, set[str]]:
+    """Module -> the beaconlib modules it imports (``from beaconlib.sim import maps``
+    counts as ``beaconlib.sim.maps``)."""
+    graph: dict[str, set[str]] = {}
+    for name, path in BEACONLIB.items():
+        edges = set()
+        for target, _, names in imports(path):
+            if not target.startswith("beaconlib"):
+                continue
+            subs = {f"{target}.{n}" for n in names if f"{target}.{n}" in BEACONLIB}
+            edges |= subs or {target}
+        graph[name] = edges - {name}
+    return graph
+
+
+def group(module: str) -> str:
+    """``beaconlib.sim.maps`` -> ``sim``; top-level modules are their own group."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "facade"
+
+
+def cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """A cycle of ``graph`` (a list of nodes) or None (depth-first search)."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state and (found := visit(nxt)):
+                return found
+        stack.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
+def test_cycle_finder_finds_a_planted_cycle():
+    assert cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_beaconlib_has_no_module_cycle():
+    graph = {m: e for m, e in beaconlib_graph().items() if m != "beaconlib"}  # the facade imports all
+    assert cycle(graph) is None
+
+
+def test_beaconlib_packages_form_no_cycle_and_point_one_way():
+    packages: dict[str, set[str]] = {}
+    for module, edges in beaconlib_graph().items():
+        if module == "beaconlib":
+            continue
+        packages.setdefault(group(module), set()).update(group(e) for e in edges if e != "beaconlib")
+    for name in packages:
+        packages[name].discard(name)
+    assert cycle(packages) is None, packages
+    sim_imports = {m: {group(e) for e in edges} for m, edges in beaconlib_graph().items() if group(m) == "sim"}
+    for module, used in sim_imports.items():
+        assert not used & {*METHODS, "experiments", "runnable"}, (module, used)
+    for a in METHODS:
+        for b in METHODS:
+            if a != b and b in packages.get(a, ()):
+                assert (a, b) in ALLOWED_METHOD_EDGES, f"{a} imports {b}"
+
+
+def test_beaconlib_imports_only_science_libraries():
+    stdlib = set(sys.stdlib_module_names)
+    for name, path in BEACONLIB.items():
+        for target, _, _ in imports(path):
+            top = target.split(".")[0]
+            assert top in SCIENCE_LIBRARIES or top in stdlib, f"{name} imports {target}"
+
+
+@pytest.mark.parametrize("package, other", [("service", "worker"), ("worker", "service")])
+def test_service_and_worker_import_beaconlib_only_through_its_facade(package, other):
+    for name, path in modules(package).items():
+        for target, _, names in imports(path):
+            assert not target.startswith(other), f"{name} imports {target}"
+            if target.startswith("beaconlib"):
+                assert target == "beaconlib", f"{name} imports {target}: use the facade"
+                missing = [n for n in names if n not in beaconlib.__all__]
+                assert not missing, f"{name} imports {missing}, which the facade does not export"
+
+
+def test_facade_exports_exist_and_keep_torch_out_of_the_service():
+    """The service imports the facade without torch; the lazy names load it on first use."""
+    code = ("import sys, service.app, beaconlib; assert 'torch' not in sys.modules, 'torch imported'; "
+            "[getattr(beaconlib, n) for n in beaconlib.__all__]; assert 'torch' in sys.modules")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_no_import_inside_a_function_but_the_listed_ones():
+    found = set()
+    for package in ("beaconlib", "service", "worker"):
+        for name, path in modules(package).items():
+            found |= {(name, target) for target, local, _ in imports(path) if local}
+    unexpected = found - set(LOCAL_IMPORTS)
+    assert not unexpected, unexpected
