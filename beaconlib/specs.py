@@ -85,9 +85,9 @@ class PlacementSpec(_Strict):
 
 class KnnSpec(_Strict):
     ks: Annotated[list[Annotated[int, Field(ge=1, le=1000)]], Field(min_length=1, max_length=1000)] = [1, 5, 10, 20]
-    # the paper's "dense grid": ~110k points x 8 noisy draws. kNN error falls with the
-    # database size (map2, nbp:beacon14: 10k fingerprints 0.111, 160k 0.087, 890k 0.080;
-    # the paper 0.078); a k-d tree searches it in seconds (README, "The kNN baseline")
+    # the paper's "dense grid": a 0.003 lattice (333 x 233 points on map1) x 8 noisy draws;
+    # kNN error falls with the database size (docs/reproduction.md, the kNN study), and a
+    # k-d tree searches it in seconds
     fingerprint_step: Annotated[float, Field(gt=0.0005, le=0.5, allow_inf_nan=False)] = 0.003
     fingerprint_draws: Annotated[int, Field(ge=1, le=100)] = 8
     validation_draws: Annotated[int, Field(ge=1, le=100)] = 2

@@ -23,8 +23,8 @@ PAPER = {  # (placement, inference) -> (beacons, mean error, max error)
 }
 HUMAN = {"map1": "nbp:beacon9", "map2": "nbp:beacon14"}
 # Per-map regulariser (the paper: eta 0.25 on map1, 0.5 on map2). At the quick budget the
-# paper's map2 value keeps too few beacons (24 at 20k iterations, RMSE 0.089 vs 0.078 for
-# beacon14), so both use 0.25, with the quick preset's decay_fraction; see README, "The quick preset".
+# paper's map2 value keeps too few beacons, so both use 0.25, with the quick preset's
+# decay_fraction (docs/reproduction.md, how the quick preset was chosen).
 REGULARIZER = {"map1": {"eta": 0.25}, "map2": {"eta": 0.25}}
 
 

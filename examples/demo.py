@@ -110,7 +110,7 @@ def main() -> int:
             # say so, or a first-time user reads the short run as the method's result
             console.print(f"[dim]{ITERATIONS} iterations is a shortened run: the learned placement is still "
                           f"selecting (hundreds of beacons); at the quick preset's {full:,} it keeps ~50 and "
-                          "beats nbp:beacon9 (make reproduce; README, 'Measured so far').[/]")
+                          "beats nbp:beacon9 (make reproduce; docs/reproduction.md).[/]")
         return 0 if all(r["state"] == "succeeded" for r in runs) else 1
     finally:
         for proc in (worker, service):

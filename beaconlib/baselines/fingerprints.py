@@ -19,7 +19,8 @@ def grid_fingerprints(
     """Powers on a dense grid (cell centres ``step`` apart), ``draws`` noisy draws each:
     returns features (P * draws, C) and positions (P * draws, 2). The (P, beacons)
     amplitudes are computed once and each draw is simulated from them in turn, so memory
-    does not grow with ``draws`` (the default database is 8 draws of ~110k points)."""
+    does not grow with ``draws`` (the default database is 8 draws of a
+    0.003 lattice, 333 x 233 points on map1)."""
     lattice = crossing_lattice(plan, step, sites=placement.positions)
     sites = torch.as_tensor(placement.positions, dtype=torch.float32)
     amps = rf.amplitude_table(lattice.points, sites, lattice.counts)

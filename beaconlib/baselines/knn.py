@@ -11,7 +11,7 @@ from beaconlib import interrupt
 # scikit-learn's brute-force search works through the query x database distance matrix in
 # blocks of this many MiB (its default is 1 GiB, which dominated a quick run's memory)
 WORKING_MEMORY_MB = 128
-# brute force beats a k-d tree on a few thousand fingerprints; the default database (~890k
+# brute force beats a k-d tree on a few thousand fingerprints; the default database (~620k on map1,
 # fingerprints in 8 dimensions) is searched far faster by the tree. Both are exact.
 TREE_ABOVE = 20_000
 # queries go in chunks (each query's answer is independent of the others), with a stop

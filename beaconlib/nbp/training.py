@@ -130,7 +130,7 @@ class Trainer:
         """A fresh batch: (positions, channel powers under ``assignment``)."""
         n = self.config.batch_size
         idx = torch.randint(len(self.lattice_points), (n,), generator=self.generator, device=self.device)
-        # index_select: a row gather, 3x faster than advanced indexing on the CPU
+        # index_select: a row gather, faster than advanced indexing on the CPU
         amps = self.lattice_amplitudes.index_select(0, idx)
         points = self.lattice_points.index_select(0, idx)
         return points, self.rf.powers(amps, assignment, self.generator, self.config.phases)
