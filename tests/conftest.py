@@ -2,7 +2,11 @@ import os
 import uuid
 from contextlib import contextmanager
 
+import psycopg
 import pytest
+from sqlalchemy import create_engine, text
+
+from service.migrate import upgrade
 
 # the server to make scratch databases on; each test session (and each benchmark) makes its
 # own database with a random name and drops it at the end, so two runs on one machine never
@@ -16,8 +20,6 @@ def _driver_url(url: str) -> str:
 
 def postgres_available() -> bool:
     try:
-        import psycopg
-
         with psycopg.connect(_driver_url(SERVER_URL), connect_timeout=3):
             return True
     except Exception:
@@ -25,13 +27,13 @@ def postgres_available() -> bool:
 
 
 @contextmanager
-def scratch_database(prefix: str = "beacon_test"):
-    """A new, empty PostgreSQL database (random name) for the caller alone; dropped after."""
-    import psycopg
-
+def scratch_database(prefix: str = "beacon_test", template: str | None = None):
+    """A new PostgreSQL database (random name) for the caller alone, empty or a copy of
+    ``template`` (a database nobody is connected to); dropped after."""
     name = f"{prefix}_{uuid.uuid4().hex[:12]}"
+    copy = f' TEMPLATE "{template}"' if template else ""
     with psycopg.connect(_driver_url(SERVER_URL), autocommit=True) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
+        conn.execute(f'CREATE DATABASE "{name}"{copy}')
     try:
         yield SERVER_URL.rsplit("/", 1)[0] + "/" + name
     finally:
@@ -39,23 +41,54 @@ def scratch_database(prefix: str = "beacon_test"):
             conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
 
 
-@pytest.fixture(scope="session")
-def pg_url():
+def _require_postgres() -> None:
     if not postgres_available():
         if os.environ.get("CI") == "true":
             pytest.fail("PostgreSQL must be reachable when CI=true (" + SERVER_URL + ")")
         pytest.skip("PostgreSQL at 127.0.0.1:5432 is unreachable; skipping PostgreSQL tests")
+
+
+@pytest.fixture(scope="session")
+def pg_url():
+    """A database of this session's own (empty at first; ``reset_postgres`` empties it)."""
+    _require_postgres()
     with scratch_database() as url:
+        yield url
+
+
+@pytest.fixture(scope="session")
+def pg_template():
+    """A database migrated to head once per session: each test that wants a migrated
+    PostgreSQL gets a copy (``CREATE DATABASE ... TEMPLATE``, ~0.05 s against ~0.5 s for
+    running the migrations again)."""
+    _require_postgres()
+    with scratch_database("beacon_template") as url:
+        upgrade(url)
+        yield url
+
+
+@pytest.fixture
+def pg_migrated_url(pg_template):
+    """A fresh PostgreSQL database at head for one test (dropped after)."""
+    with scratch_database(template=pg_template.rsplit("/", 1)[1]) as url:
         yield url
 
 
 def reset_postgres(url: str) -> None:
     """Empty a database this process made (``scratch_database``): never another's."""
-    from sqlalchemy import create_engine, text
-
     assert "beacon_" in url.rsplit("/", 1)[-1], "reset_postgres only empties scratch databases"
     engine = create_engine(url)
     with engine.begin() as conn:
         conn.execute(text("DROP SCHEMA public CASCADE"))
         conn.execute(text("CREATE SCHEMA public"))
     engine.dispose()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests that run on PostgreSQL (a ``postgres`` parameter, or a PostgreSQL fixture) carry
+    the ``postgres`` marker, so ``-m "not postgres"`` leaves them out."""
+    pg_fixtures = {"pg_url", "pg_template", "pg_migrated_url"}
+    for item in items:
+        params = getattr(getattr(item, "callspec", None), "params", {})
+        if any(isinstance(v, str) and v == "postgres" for v in params.values()) or pg_fixtures & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.postgres)

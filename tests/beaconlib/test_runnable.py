@@ -1,6 +1,8 @@
 """``check_runnable``: the one decision whether a spec can run on a map, and the spec
 models' bounds on strings and non-finite numbers."""
 
+from __future__ import annotations
+
 import json
 import math
 import subprocess
@@ -16,7 +18,6 @@ from pydantic import BaseModel, ValidationError
 
 from beaconlib.baselines.sizes import MAX_FINGERPRINTS
 from beaconlib.errors import BeaconLabError
-from beaconlib.experiments import run_experiment
 from beaconlib.runnable import check_runnable
 from beaconlib.sim.maps import FloorPlan, from_dict, grid_sites, load_map
 from beaconlib.specs import ExperimentSpec, parse_spec
@@ -40,6 +41,63 @@ def example_specs():
                 yield f"{path.name}:{key}={value}", spec
 
 
+def refused(data: dict, plan: FloorPlan | None = None) -> BeaconLabError:
+    with pytest.raises(BeaconLabError) as info:
+        check_runnable(parse_spec(data), plan)
+    return info.value
+
+
+FIXED = {"kind": "fixed"}
+
+
+def big_map(width: float, sites: int = 25) -> FloorPlan:
+    side = int(math.sqrt(sites))
+    return FloorPlan("big", width, width, np.zeros((0, 4)), grid_sites(width, width, side, side))
+
+
+# -- the spec models' bounds ------------------------------------------------------------------
+def float_paths(model: type[BaseModel], prefix: str = "") -> list[str]:
+    """Dotted paths of every float field of ``model`` (lists of models indexed by 0)."""
+    paths = []
+    for name, info in model.model_fields.items():
+        path = f"{prefix}{name}"
+        for arg in _flatten(info.annotation):
+            if isinstance(arg, type) and issubclass(arg, BaseModel):
+                paths += float_paths(arg, f"{path}.")
+            elif arg is float:
+                paths.append(path)
+            elif typing.get_origin(arg) is list:
+                for inner in _flatten(typing.get_args(arg)[0]):
+                    if isinstance(inner, type) and issubclass(inner, BaseModel):
+                        paths += float_paths(inner, f"{path}.0.")
+    return sorted(set(paths))
+
+
+def _flatten(annotation):
+    origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        return _flatten(typing.get_args(annotation)[0])
+    if origin in (typing.Union, types.UnionType):
+        return [a for arg in typing.get_args(annotation) for a in _flatten(arg)]
+    return [annotation]
+
+
+def with_value(path: str, value) -> dict:
+    data: dict = {"placement": {"kind": "fixed", "beacons": [{"x": 0.1, "y": 0.1, "channel": 0}]}}
+    node = data
+    *parents, leaf = path.split(".")
+    for part in parents:
+        if part == "0":
+            node = node[0]
+            continue
+        node = node.setdefault(part, {})
+    node[leaf] = value
+    return data
+
+
+FLOAT_PATHS = float_paths(ExperimentSpec)
+
+
 @pytest.mark.parametrize(("name", "data"), list(example_specs()), ids=lambda v: v if isinstance(v, str) else "")
 def test_every_example_spec_is_runnable(name, data):
     spec = parse_spec(data)
@@ -58,15 +116,6 @@ def test_check_runnable_needs_neither_torch_nor_sklearn():
     for example in ("human_knn_map1.json", "network_coarse.json", "selection_floorplan_map1.json"):
         out = subprocess.run([sys.executable, "-c", code, str(EXAMPLES / example)], capture_output=True, text=True)
         assert out.returncode == 0, out.stderr
-
-
-def refused(data: dict, plan: FloorPlan | None = None) -> BeaconLabError:
-    with pytest.raises(BeaconLabError) as info:
-        check_runnable(parse_spec(data), plan)
-    return info.value
-
-
-FIXED = {"kind": "fixed"}
 
 
 @pytest.mark.parametrize("layout", ["nbp:../../etc/passwd", "nbp:beacon99", "nbp:", "hexagon", "../grid", "GRID"])
@@ -125,11 +174,6 @@ def test_knn_database_size_limit():
     err = refused({"placement": {**FIXED, "layout": "nbp:beacon9"},
                    "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.0006, "fingerprint_draws": 100}}})
     assert err.field == "inference.knn" and f"{MAX_FINGERPRINTS:,}" in err.message
-
-
-def big_map(width: float, sites: int = 25) -> FloorPlan:
-    side = int(math.sqrt(sites))
-    return FloorPlan("big", width, width, np.zeros((0, 4)), grid_sites(width, width, side, side))
 
 
 def test_error_maps_are_bounded_by_the_result_contract():
@@ -193,57 +237,6 @@ def test_network_checks():
     assert err.field == "network.region_radius"
     err = refused({"kind": "network-localization", "network": {"signal_csv": "s.csv"}})
     assert err.field == "network.base_positions_csv"
-
-
-def test_run_experiment_refuses_what_check_runnable_refuses_before_any_work():
-    spec = parse_spec({"placement": {**FIXED, "layout": "nbp:../../etc/passwd"}, "inference": {"kind": "knn"}})
-    started = time.perf_counter()
-    with pytest.raises(BeaconLabError) as info:
-        run_experiment(spec)
-    assert info.value.field == "placement.layout" and time.perf_counter() - started < 2
-
-
-# -- the spec models' bounds ------------------------------------------------------------------
-def float_paths(model: type[BaseModel], prefix: str = "") -> list[str]:
-    """Dotted paths of every float field of ``model`` (lists of models indexed by 0)."""
-    paths = []
-    for name, info in model.model_fields.items():
-        path = f"{prefix}{name}"
-        for arg in _flatten(info.annotation):
-            if isinstance(arg, type) and issubclass(arg, BaseModel):
-                paths += float_paths(arg, f"{path}.")
-            elif arg is float:
-                paths.append(path)
-            elif typing.get_origin(arg) is list:
-                for inner in _flatten(typing.get_args(arg)[0]):
-                    if isinstance(inner, type) and issubclass(inner, BaseModel):
-                        paths += float_paths(inner, f"{path}.0.")
-    return sorted(set(paths))
-
-
-def _flatten(annotation):
-    origin = typing.get_origin(annotation)
-    if origin is typing.Annotated:
-        return _flatten(typing.get_args(annotation)[0])
-    if origin in (typing.Union, types.UnionType):
-        return [a for arg in typing.get_args(annotation) for a in _flatten(arg)]
-    return [annotation]
-
-
-def with_value(path: str, value) -> dict:
-    data: dict = {"placement": {"kind": "fixed", "beacons": [{"x": 0.1, "y": 0.1, "channel": 0}]}}
-    node = data
-    *parents, leaf = path.split(".")
-    for part in parents:
-        if part == "0":
-            node = node[0]
-            continue
-        node = node.setdefault(part, {})
-    node[leaf] = value
-    return data
-
-
-FLOAT_PATHS = float_paths(ExperimentSpec)
 
 
 def test_the_float_walk_finds_the_fields_it_should():

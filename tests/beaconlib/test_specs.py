@@ -1,9 +1,63 @@
 """Spec parsing: hostile shapes are validation errors with their path, never a TypeError."""
 
+from __future__ import annotations
+
 import pytest
 from pydantic import ValidationError
 
-from beaconlib.specs import parse_spec
+from beaconlib.specs import format_validation_error, parse_spec, spec_json_schema
+
+
+def test_spec_presets_and_normalisation():
+    quick = parse_spec({})
+    assert quick.training.iterations == 40_000 and quick.inference.width == 256
+    assert quick.training.compile and quick.training.phases == "per-beacon"
+    assert quick.training.hard_fraction == 0.8 and quick.training.lr_decay_start == 0.8
+    assert parse_spec({"training": {"lr_decay_start": None}}).training.lr_decay_start is None
+    paper = parse_spec({"preset": "paper"})
+    assert paper.training.iterations == 1_000_000 and paper.training.batch_size == 1000
+    assert paper.training.placement_optimizer == "sgd" and paper.inference.width == 1024
+    assert paper.training.phases == "per-channel" and not paper.training.compile
+    assert paper.training.hard_fraction == 0.9 and paper.training.lr_decay_start is None
+    assert paper.evaluation.draws == 100 and paper.evaluation.step == 0.004
+    override = parse_spec({"preset": "paper", "training": {"iterations": 10}})
+    assert override.training.iterations == 10 and override.training.batch_size == 1000
+    again = parse_spec(override.model_dump(mode="json"))
+    assert again == override
+
+
+def test_regulariser_decay_follows_the_training_preset_unless_given():
+    assert parse_spec({}).placement.regularizer.decay_fraction == 0.06
+    assert parse_spec({"preset": "paper"}).placement.regularizer.decay_fraction == 0.1
+    assert parse_spec({"training": {"preset": "paper"}}).placement.regularizer.decay_fraction == 0.1
+    given = parse_spec({"placement": {"regularizer": {"eta": 0.5, "decay_fraction": 0.2}}})
+    assert given.placement.regularizer.decay_fraction == 0.2 and given.placement.regularizer.eta == 0.5
+    stored = parse_spec({"preset": "paper"}).model_dump(mode="json")
+    assert parse_spec(stored).placement.regularizer.decay_fraction == 0.1
+
+
+@pytest.mark.parametrize(
+    "data,path",
+    [
+        ({"channels": 0}, "channels"),
+        ({"training": {"lr": -1}}, "training.lr"),
+        ({"placement": {"kind": "fixed"}}, "placement"),
+        ({"inference": {"kind": "knn"}}, "spec"),
+        ({"inference": {"width": 30}}, "inference"),
+        ({"propagation": {"preset": "space"}}, "propagation.preset"),
+        ({"surprise": 1}, "surprise"),
+        ({"placement": {"kind": "fixed", "beacons": [{"x": 0.1, "y": 0.1, "channel": 9}]}}, "spec"),
+    ],
+)
+def test_spec_errors_name_the_field(data, path):
+    with pytest.raises(ValidationError) as info:
+        parse_spec(data)
+    assert format_validation_error(info.value).split(":")[0].startswith(path)
+
+
+def test_json_schema_exports():
+    schema = spec_json_schema()
+    assert "kind" in schema["properties"] and "TrainingSpec" in schema["$defs"]
 
 
 @pytest.mark.parametrize("spec,loc", [

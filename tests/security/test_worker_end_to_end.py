@@ -11,12 +11,15 @@ import subprocess
 import sys
 
 import httpx
+import pytest
 import torch
 
 from tests.conftest import reset_postgres
 from tests.security.helpers import OTHER_WORKER
 from tests.service.helpers import ADMIN, SUBMIT, running_service
 from tests.worker.helpers import Exploit
+
+pytestmark = pytest.mark.slow  # real processes end to end
 
 SPEC = {"name": "victim", "preset": "smoke", "placement": {"kind": "fixed", "layout": "grid", "count": 12},
         "training": {"iterations": 60, "checkpoint_every": 30, "log_every": 10}}

@@ -10,6 +10,8 @@ import pytest
 
 from tests.service.helpers import SUBMIT, running_service
 
+pytestmark = pytest.mark.slow  # real processes end to end
+
 CLAIMER = str(Path(__file__).with_name("claimer.py"))
 
 

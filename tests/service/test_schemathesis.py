@@ -16,6 +16,8 @@ from service.settings import Settings
 from tests.conftest import reset_postgres
 from tests.service.helpers import TOKENS
 
+pytestmark = pytest.mark.slow  # thousands of generated requests on both databases
+
 ADMIN = "Bearer adm-token"
 # Random inputs locally (each run explores new ones); in CI the same inputs every run, so a
 # red CI always means a change broke something, not that the fuzzer got lucky

@@ -15,6 +15,8 @@ import pytest
 
 from tests.service.helpers import SUBMIT, free_port, running_service, service_env, wait_healthy
 
+pytestmark = pytest.mark.slow  # real processes end to end
+
 # fixed placement + a small localizer: a few hundred iterations per second on 2 cores
 LONG_SPEC = {"name": "recoverable", "preset": "smoke", "placement": {"kind": "fixed", "layout": "grid", "count": 12},
              "training": {"iterations": 3000, "checkpoint_every": 300, "log_every": 50, "snapshot_every": 500}}

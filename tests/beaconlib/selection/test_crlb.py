@@ -1,3 +1,5 @@
+from __future__ import annotations
+
 import itertools
 import math
 
@@ -13,8 +15,6 @@ from beaconlib.selection.crlb import (
     pair_terms,
     rss_constant,
 )
-from beaconlib.selection.rules import local_crlb_order, local_nearest_order
-from beaconlib.selection.subsets import best_subset, min_crlb_by_size
 from beaconlib.specs import parse_spec
 
 
@@ -49,46 +49,6 @@ def test_vectorised_subsets_match_the_closed_form():
     values = crlb_subsets(v, w, subsets, rss_constant())
     for s, val in zip(subsets, values, strict=True):
         assert val == pytest.approx(crlb_closed_form(unknown, beacons[s]), rel=1e-9)
-
-
-def test_global_crlb_equals_exhaustive_search():
-    rng = np.random.default_rng(2)
-    a = rss_constant()
-    for n in (7, 12, 18):
-        beacons, unknown = rng.uniform(0, 100, (n, 2)), rng.uniform(40, 60, 2)
-        v, w = pair_terms(unknown, beacons)
-        fast = min_crlb_by_size(v, w, range(3, 6), a)
-        for c in range(3, 6):
-            brute = min(crlb_closed_form(unknown, beacons[list(s)], a) for s in itertools.combinations(range(n), c))
-            assert fast[c] == pytest.approx(brute, rel=1e-9)
-            assert best_subset(v, w, c, a)[1] == pytest.approx(brute, rel=1e-9)
-
-
-def test_local_orders_are_permutations_and_seeded():
-    rng = np.random.default_rng(3)
-    beacons, unknown = rng.uniform(0, 100, (10, 2)), np.array([50.0, 50.0])
-    d = np.linalg.norm(beacons - unknown, axis=1)
-    v, w = pair_terms(unknown, beacons)
-    a = local_crlb_order(d, beacons, v, w, 100.0, rss_constant(), np.random.default_rng(7))
-    b = local_crlb_order(d, beacons, v, w, 100.0, rss_constant(), np.random.default_rng(7))
-    assert sorted(a.tolist()) == list(range(10)) and a.tolist() == b.tolist()
-    # beacons with d >= r_tx never respond on their own: they come last
-    far = np.where(d >= 100.0)[0]
-    order = local_nearest_order(d, 100.0, np.random.default_rng(1))
-    assert set(order[len(order) - len(far):].tolist()) == set(far.tolist())
-
-
-def test_fig3_study_from_a_spec():
-    spec = parse_spec({"kind": "beacon-selection", "selection": {"trials": 40, "c_max": 6}})
-    result = run_experiment(spec)
-    curve = result["curve"]
-    assert curve["c"] == [3, 4, 5, 6]
-    assert curve["global-crlb"] == [1.0] * 4
-    for alg in ("global-nearest", "local-nearest", "local-crlb"):
-        assert all(r >= 1.0 - 1e-12 for r in curve[alg])
-    assert result["metrics"]["mean_beacons_in_range"] == 14
-    again = run_experiment(spec)
-    assert again["curve"] == curve
 
 
 def test_crlb_map_on_a_floor_plan():

@@ -1,13 +1,40 @@
+"""Builds split into chunks (so that ``interrupt.check()`` runs between them) give the
+one-piece results bit for bit."""
+
+from __future__ import annotations
+
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 
-from beaconlib.sim.geometry import count_crossings, crossing_lattice
+from beaconlib.sim import geometry
+from beaconlib.sim.geometry import count_crossings, crossing_lattice, lattice_crossings
 from beaconlib.sim.maps import from_dict, load_map
 
 
 def box_plan(walls, sites):
     return from_dict({"name": "t", "width": 1, "height": 1, "walls": walls, "sites": sites})
+
+
+coord = st.floats(0.0, 1.0, allow_nan=False).map(lambda v: round(v, 3))
+
+
+def test_crossing_counts_in_site_and_wall_blocks(plan, monkeypatch):
+    points = torch.rand((12, 2), dtype=torch.float64, generator=torch.Generator().manual_seed(1)) * 0.7
+    whole = count_crossings(points, plan.sites, plan.walls)
+    for elements in (20_000, 1_000, 100):  # blocks of sites x walls, then of walls alone
+        monkeypatch.setattr(geometry, "_CHUNK_ELEMENTS", elements)
+        assert torch.equal(count_crossings(points, plan.sites, plan.walls), whole), elements
+
+
+def test_lattice_in_wall_chunks(plan, monkeypatch):
+    whole = lattice_crossings(plan, 0.01, 0.01, 0.02, 50, 35)
+    assert whole.abs().sum() > 0
+    for elements in (20_000, 1):
+        monkeypatch.setattr(geometry, "_LATTICE_CHUNK_ELEMENTS", elements)
+        assert torch.equal(lattice_crossings(plan, 0.01, 0.01, 0.02, 50, 35), whole), elements
 
 
 def test_hand_drawn_crossings():
@@ -52,12 +79,6 @@ def test_lattice_for_arbitrary_beacons_and_is_cached():
     left = lattice.points[:, 0] < 0.5
     assert (lattice.counts[left, 0] == 0).all() and (lattice.counts[left, 1] == 1).all()
     assert crossing_lattice(plan, step=0.1, sites=beacons) is lattice
-
-
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
-coord = st.floats(0.0, 1.0, allow_nan=False).map(lambda v: round(v, 3))
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)

@@ -1,5 +1,7 @@
 """The batched selection algorithms agree with the trial-by-trial ones."""
 
+from __future__ import annotations
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,8 @@ from beaconlib.selection.rules import selection_orders
 from beaconlib.selection.subsets import best_subset
 
 A = rss_constant()
+
+
 ALGS = ("global-nearest", "local-nearest", "local-crlb")
 
 

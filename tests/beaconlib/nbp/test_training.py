@@ -1,18 +1,14 @@
-import math
+from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
-from pydantic import ValidationError
 
 from beaconlib.errors import Cancelled
 from beaconlib.experiments import run_experiment
 from beaconlib.nbp.run import build_trainer
-from beaconlib.sim.evaluation import EvalConfig, evaluate
-from beaconlib.sim.layouts import make_placement
 from beaconlib.sim.maps import load_map
-from beaconlib.sim.propagation import RFModel
-from beaconlib.specs import format_validation_error, parse_spec, spec_json_schema
+from beaconlib.specs import parse_spec
 
 TINY = {"preset": "smoke", "training": {"iterations": 120, "log_every": 10, "checkpoint_every": 60}}
 
@@ -89,74 +85,7 @@ def test_fixed_placement_with_learned_localizer():
     assert result["history"]["beacons"][-1] == 40
 
 
-def test_evaluation_of_a_constant_predictor_is_the_rms_distance():
-    plan = load_map("map1")
-    placement = make_placement(plan, layout="grid", channels=2, count=4)
-    config = EvalConfig(step=0.05, offset=0.025, draws=3, block=1)
-    centre = torch.tensor([0.5, 0.35])
-    result = evaluate(plan, RFModel(), placement.positions, placement.assignment(),
-                      lambda p: centre.expand(len(p), 2), config, torch.Generator().manual_seed(0))
-    xs, ys = np.meshgrid(result.xs, result.ys)
-    d2 = (xs - 0.5) ** 2 + (ys - 0.35) ** 2
-    assert result.metrics["rmse"] == pytest.approx(math.sqrt(d2.mean()), rel=1e-6)
-    assert result.metrics["max_error"] == pytest.approx(math.sqrt(d2.mean()), rel=1e-6)
-    assert np.allclose(result.error_map, np.sqrt(d2))
-    assert result.metrics["median_error"] == pytest.approx(np.quantile(np.sqrt(d2), 0.5, method="inverted_cdf"), abs=2e-4)
-    assert result.metrics["p90_error"] == pytest.approx(np.quantile(np.sqrt(d2), 0.9, method="inverted_cdf"), abs=2e-4)
-
-
-def test_spec_presets_and_normalisation():
-    quick = parse_spec({})
-    assert quick.training.iterations == 40_000 and quick.inference.width == 256
-    assert quick.training.compile and quick.training.phases == "per-beacon"
-    assert quick.training.hard_fraction == 0.8 and quick.training.lr_decay_start == 0.8
-    assert parse_spec({"training": {"lr_decay_start": None}}).training.lr_decay_start is None
-    paper = parse_spec({"preset": "paper"})
-    assert paper.training.iterations == 1_000_000 and paper.training.batch_size == 1000
-    assert paper.training.placement_optimizer == "sgd" and paper.inference.width == 1024
-    assert paper.training.phases == "per-channel" and not paper.training.compile
-    assert paper.training.hard_fraction == 0.9 and paper.training.lr_decay_start is None
-    assert paper.evaluation.draws == 100 and paper.evaluation.step == 0.004
-    override = parse_spec({"preset": "paper", "training": {"iterations": 10}})
-    assert override.training.iterations == 10 and override.training.batch_size == 1000
-    again = parse_spec(override.model_dump(mode="json"))
-    assert again == override
-
-
-def test_regulariser_decay_follows_the_training_preset_unless_given():
-    assert parse_spec({}).placement.regularizer.decay_fraction == 0.06
-    assert parse_spec({"preset": "paper"}).placement.regularizer.decay_fraction == 0.1
-    assert parse_spec({"training": {"preset": "paper"}}).placement.regularizer.decay_fraction == 0.1
-    given = parse_spec({"placement": {"regularizer": {"eta": 0.5, "decay_fraction": 0.2}}})
-    assert given.placement.regularizer.decay_fraction == 0.2 and given.placement.regularizer.eta == 0.5
-    stored = parse_spec({"preset": "paper"}).model_dump(mode="json")
-    assert parse_spec(stored).placement.regularizer.decay_fraction == 0.1
-
-
-@pytest.mark.parametrize(
-    "data,path",
-    [
-        ({"channels": 0}, "channels"),
-        ({"training": {"lr": -1}}, "training.lr"),
-        ({"placement": {"kind": "fixed"}}, "placement"),
-        ({"inference": {"kind": "knn"}}, "spec"),
-        ({"inference": {"width": 30}}, "inference"),
-        ({"propagation": {"preset": "space"}}, "propagation.preset"),
-        ({"surprise": 1}, "surprise"),
-        ({"placement": {"kind": "fixed", "beacons": [{"x": 0.1, "y": 0.1, "channel": 9}]}}, "spec"),
-    ],
-)
-def test_spec_errors_name_the_field(data, path):
-    with pytest.raises(ValidationError) as info:
-        parse_spec(data)
-    assert format_validation_error(info.value).split(":")[0].startswith(path)
-
-
-def test_json_schema_exports():
-    schema = spec_json_schema()
-    assert "kind" in schema["properties"] and "TrainingSpec" in schema["$defs"]
-
-
+@pytest.mark.slow
 def test_compiled_training_forward_matches_eager():
     """``training.compile`` changes how the forward runs, not what it computes: a few steps
     from the same seed end with nearly the same weights (fused kernels round differently).

@@ -1,9 +1,14 @@
+from __future__ import annotations
+
 import math
 
+import numpy as np
 import pytest
 import torch
 
 from beaconlib.errors import BeaconLabError
+from beaconlib.sim import propagation
+from beaconlib.sim.geometry import count_crossings
 from beaconlib.sim.maps import from_dict
 from beaconlib.sim.propagation import PHASE_MODELS, PRESETS, RFModel, uniform_phases
 
@@ -12,6 +17,21 @@ from beaconlib.sim.propagation import PHASE_MODELS, PRESETS, RFModel, uniform_ph
 def wall_plan():
     return from_dict({"name": "w", "width": 1, "height": 1, "walls": [[0.5, 0, 0.5, 1], [0.6, 0, 0.6, 1]],
                       "sites": [[0.2, 0.5], [0.8, 0.5]]})
+
+
+def test_amplitude_table_in_row_chunks(plan, monkeypatch):
+    rf = RFModel()
+    points = torch.rand((3000, 2), generator=torch.Generator().manual_seed(2))
+    sites = torch.tensor(np.array(plan.sites), dtype=torch.float32)
+    counts = count_crossings(points.double(), plan.sites, plan.walls)
+    whole = rf.amplitudes_from(points, sites, counts)
+    for elements in (4_000_000, 100_000, 625):  # 6400, 160 and the minimum of 64 rows a chunk
+        monkeypatch.setattr(propagation, "_TABLE_CHUNK_ELEMENTS", elements)
+        assert torch.equal(rf.amplitude_table(points, sites, counts), whole), elements
+    few = sites[:8]  # few sites: cdist's direct path for <= 25 x 25, which short chunks would take
+    whole = rf.amplitudes_from(points[:3010], few, counts[:3010, :8])
+    monkeypatch.setattr(propagation, "_TABLE_CHUNK_ELEMENTS", 8 * 100)  # 100 rows, 10 left over
+    assert torch.equal(rf.amplitude_table(points[:3010], few, counts[:3010, :8]), whole)
 
 
 def test_presets_match_the_reference_constants():

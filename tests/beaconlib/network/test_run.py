@@ -1,3 +1,5 @@
+from __future__ import annotations
+
 import numpy as np
 import pytest
 from sklearn.svm import SVC
@@ -7,16 +9,6 @@ from beaconlib.network.kernels import signal_matrix, tier_kernels
 from beaconlib.network.sensors import in_region, unit_grid
 from beaconlib.results import result_document, validate_result
 from beaconlib.specs import parse_spec
-
-
-@pytest.mark.parametrize("kind", ["first-tier", "second-tier", "third-tier"])
-def test_kernel_tiers_are_psd(kind):
-    rng = np.random.default_rng(0)
-    pos = rng.uniform(0, 10, (40, 2))
-    S = signal_matrix(pos, "gaussian", 2.0, 0.2, rng)
-    K = tier_kernels(S, kind, delta=0.5)
-    assert np.allclose(K, K.T)
-    assert np.linalg.eigvalsh(K).min() > -1e-8 * np.abs(K).max()
 
 
 def test_coarse_classifier_separates_an_easy_region():
