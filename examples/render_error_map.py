@@ -1,10 +1,16 @@
-"""Render a run's error map with walls and beacons to PNG: render_error_map.py RESULT.json OUT.png"""
+"""Render a run's error map to PNG, as ``GET /api/v1/runs/{id}/error-map?format=png`` draws it
+(walls, beacons, colour bar, channel legend, scale bar): render_error_map.py RESULT.json OUT.png
+
+docs/error_map_learned_map1.png: ``python -m worker run SPEC --out OUT`` with
+examples/learned_map1.json plus ``"preset": "smoke", "evaluation": {"preset": "quick"}``
+(300 training iterations, seconds on a CPU; the placement is far from converged), then this
+script on OUT/result.json."""
 
 import json
 import sys
 from pathlib import Path
 
-from beaconlib.sim.maps import load_map
+from beaconlib import load_map
 from service.render import error_map_png
 
 result = json.loads(Path(sys.argv[1]).read_text())

@@ -1,8 +1,13 @@
 """PNG pictures of an error map with the floor plan's walls and the beacons (Pillow).
 
-The picture's longer side is ``pixels`` whatever the map's aspect ratio (a 0.001 x 1 map
-once asked for an 800 x 800,000 image), and a run's picture is drawn once: it is cached by
-the run and the time it finished."""
+Beside the map: a colour bar with the metric and its unit (map units: the coordinates of
+the floor plan; the built-in maps are 1 wide, so there a map unit is the map's width), a
+channel legend (one swatch per channel the placement uses, coloured as the beacons) and,
+under the map, a length scale bar.
+
+The whole picture's longer side is at most ``pixels`` whatever the map's aspect ratio (a
+0.001 x 1 map once asked for an 800 x 800,000 image), and a run's picture is drawn once: it
+is cached by the run and the time it finished."""
 
 from __future__ import annotations
 
@@ -10,13 +15,25 @@ import io
 import math
 import threading
 from collections import OrderedDict
+from dataclasses import dataclass
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from beaconlib import channel_colour
 
 MAX_PIXELS = 800
+UNIT = "map units"
+MARGIN = 8  # around the map, the panel and the strip
+PANEL = 136  # right of the map: colour bar (with ticks) and channel legend
+STRIP = 30  # under the map: the length scale bar
+MIN_HEIGHT = 200  # room for the colour bar and the legend under a very flat map
+TITLE = 40  # the two title lines above the colour bar and the legend
+BAR_WIDTH = 16
+LEGEND_OFFSET = 72  # the legend's left edge, from the panel's
+SWATCH, ROW, LEGEND_COLUMNS, LEGEND_COLUMN = 10, 14, 2, 32
+BACKGROUND, INK, FRAME = (255, 255, 255), (30, 30, 30), (120, 120, 120)
+METRIC_LABELS = {"rmse": "RMSE", "sqrt_crlb": "sqrt(CRLB)", "mean_error": "mean error"}
 
 
 class RenderError(ValueError):
@@ -34,11 +51,107 @@ def _viridis_like(t: np.ndarray) -> np.ndarray:
 
 def image_size(width: float, height: float, pixels: int = MAX_PIXELS) -> tuple[int, int]:
     """(w, h) in pixels: the longer side ``pixels``, the other in proportion, at least 1."""
+    return _fit(width, height, pixels, pixels)
+
+
+def _fit(width: float, height: float, box_w: int, box_h: int) -> tuple[int, int]:
+    """The largest (w, h) of the map's aspect ratio inside box_w x box_h, each at least 1."""
     if not (math.isfinite(width) and math.isfinite(height) and width > 0 and height > 0):
         raise RenderError("the map's size is not a positive finite number")
-    if width >= height:
-        return pixels, max(1, min(pixels, round(pixels * height / width)))
-    return max(1, min(pixels, round(pixels * width / height))), pixels
+    if width / height >= box_w / box_h:
+        return box_w, max(1, min(box_h, round(box_w * (height / width))))
+    return max(1, min(box_w, round(box_h * (width / height)))), box_h
+
+
+Box = tuple[int, int, int, int]  # left, top, right, bottom (right and bottom exclusive)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each part of the picture goes, in pixels of the whole picture."""
+
+    size: tuple[int, int]
+    map: Box
+    bar: Box  # the colour ramp alone (top: the highest value)
+    legend: Box  # the channel swatches and their numbers
+    scale: Box  # the strip with the length scale bar
+
+
+def layout(width: float, height: float, pixels: int = MAX_PIXELS) -> Layout:
+    if pixels < MIN_HEIGHT:
+        raise ValueError(f"pictures are at least {MIN_HEIGHT} pixels on their longer side")
+    w, h = _fit(width, height, pixels - 2 * MARGIN - PANEL, pixels - 2 * MARGIN - STRIP)
+    size = (MARGIN + w + MARGIN + PANEL, max(MARGIN + h + STRIP + MARGIN, MIN_HEIGHT))
+    panel = MARGIN + w + MARGIN
+    bottom = size[1] - MARGIN - STRIP
+    return Layout(size=size, map=(MARGIN, MARGIN, MARGIN + w, MARGIN + h),
+                  bar=(panel, MARGIN + TITLE, panel + BAR_WIDTH, bottom),
+                  legend=(panel + LEGEND_OFFSET, MARGIN + TITLE, size[0] - MARGIN, bottom),
+                  scale=(MARGIN, MARGIN + h + 4, size[0] - MARGIN, size[1] - MARGIN // 2))
+
+
+def nice_length(limit: float) -> float:
+    """The largest 1, 2 or 5 x 10^k not above ``limit`` (> 0)."""
+    exponent = math.floor(math.log10(limit))
+    for mantissa in (5, 2, 1):
+        value = mantissa * 10.0 ** exponent
+        if value <= limit:
+            return value
+    return 10.0 ** (exponent - 1) * 5  # pragma: no cover (rounding at the decade)
+
+
+def _label(value: float) -> str:
+    return f"{value:.3g}"
+
+
+def _colour_bar(image: Image.Image, draw: ImageDraw.ImageDraw, lay: Layout, hi: float, metric: str, font) -> None:
+    left, top, right, bottom = lay.bar
+    ramp = _viridis_like(np.linspace(1.0, 0.0, bottom - top))  # row 0: the top, the highest value
+    image.paste(Image.fromarray(np.repeat(ramp[:, None, :], right - left, axis=1)), (left, top))
+    draw.rectangle([left - 1, top - 1, right, bottom], outline=FRAME)
+    draw.text((left, MARGIN), METRIC_LABELS.get(metric, metric), fill=INK, font=font)
+    draw.text((left, MARGIN + TITLE // 2), f"({UNIT})", fill=INK, font=font)
+    # the top colour also holds the top 1 % and the points that could not be measured
+    for y, text in ((top, f">= {_label(hi)}"), ((top + bottom) // 2, _label(hi / 2)), (bottom - 1, "0")):
+        draw.line([(right, y), (right + 3, y)], fill=INK)
+        box = draw.textbbox((0, 0), text, font=font)
+        draw.text((right + 5, min(max(y - (box[3] + box[1]) // 2, top - 4), bottom - box[3])), text,
+                  fill=INK, font=font)
+
+
+def _legend(draw: ImageDraw.ImageDraw, lay: Layout, channels: list[int], font) -> None:
+    left, top, right, bottom = lay.legend
+    draw.text((left, MARGIN), "channels", fill=INK, font=font)
+    if not channels:
+        draw.text((left, top), "none", fill=INK, font=font)
+        return
+    rows = max(1, (bottom - top) // ROW)
+    capacity = LEGEND_COLUMNS * rows  # column by column; what does not fit is counted
+    shown = channels if len(channels) <= capacity else channels[:capacity - 1]
+    for i, channel in enumerate(shown):
+        x, y = left + (i // rows) * LEGEND_COLUMN, top + (i % rows) * ROW
+        draw.rectangle([x, y, x + SWATCH - 1, y + SWATCH - 1], fill=channel_colour(channel), outline=INK)
+        draw.text((x + SWATCH + 3, y - 1), str(channel), fill=INK, font=font)
+    if len(shown) < len(channels):
+        i = len(shown)
+        draw.text((left + (i // rows) * LEGEND_COLUMN, top + (i % rows) * ROW - 1),
+                  f"+{len(channels) - len(shown)}", fill=INK, font=font)
+
+
+def _scale_bar(draw: ImageDraw.ImageDraw, lay: Layout, px_per_unit: float, font) -> None:
+    left, top, right, _ = lay.scale
+    longest = min(200.0, (right - left) * 0.5)  # the other half holds the label
+    limit = longest / px_per_unit if math.isfinite(px_per_unit) and px_per_unit > 0 else math.nan
+    if not (math.isfinite(limit) and limit > 0):
+        return
+    length = nice_length(limit)
+    px = max(1, round(length * px_per_unit))
+    y = top + 8
+    draw.rectangle([left, y - 1, left + px - 1, y + 1], fill=INK)
+    for x in (left, left + px - 1):
+        draw.line([(x, y - 5), (x, y + 5)], fill=INK)
+    unit = UNIT[:-1] if length == 1 else UNIT
+    draw.text((left + px + 6, y - 6), f"{length:.6g} {unit}", fill=INK, font=font)
 
 
 def error_map_png(error_map: dict, width: float, height: float, walls: list, placement: dict | None,
@@ -49,22 +162,34 @@ def error_map_png(error_map: dict, width: float, height: float, walls: list, pla
         raise RenderError("the stored error map is not a grid of numbers") from None
     if values.ndim != 2 or values.size == 0:
         raise RenderError("the stored error map is not a 2-D grid")
+    metric = str(error_map.get("metric") or "rmse")
     finite = values[np.isfinite(values)]
     hi = float(np.quantile(finite, 0.99)) if finite.size else 1.0
-    norm = np.where(np.isfinite(values), values / max(hi, 1e-12), 1.0)
-    w_px, h_px = image_size(width, height, pixels)
+    hi = hi if hi > 0 else 1.0
+    norm = np.where(np.isfinite(values), values / hi, 1.0)
+    lay = layout(width, height, pixels)
+    ox, oy, right, bottom = lay.map
+    w_px, h_px = right - ox, bottom - oy
     sx, sy = w_px / width, h_px / height
-    image = Image.fromarray(_viridis_like(norm[::-1])).resize((w_px, h_px), Image.NEAREST)
+    image = Image.new("RGB", lay.size, BACKGROUND)
+    image.paste(Image.fromarray(_viridis_like(norm[::-1])).resize((w_px, h_px), Image.NEAREST), (ox, oy))
     draw = ImageDraw.Draw(image)
+    draw.rectangle([ox - 1, oy - 1, right, bottom], outline=FRAME)
+    beacons = (placement or {}).get("beacons", [])
     try:
         for x1, y1, x2, y2 in walls:
-            draw.line([(x1 * sx, h_px - y1 * sy), (x2 * sx, h_px - y2 * sy)], fill=(255, 255, 255), width=2)
-        for b in (placement or {}).get("beacons", []):
-            x, y = b["x"] * sx, h_px - b["y"] * sy
-            colour = channel_colour(b["channel"])
-            draw.ellipse([x - 4, y - 4, x + 4, y + 4], fill=colour, outline=(0, 0, 0))
+            draw.line([(ox + x1 * sx, oy + h_px - y1 * sy), (ox + x2 * sx, oy + h_px - y2 * sy)],
+                      fill=(255, 255, 255), width=2)
+        for b in beacons:
+            x, y = ox + b["x"] * sx, oy + h_px - b["y"] * sy
+            draw.ellipse([x - 4, y - 4, x + 4, y + 4], fill=channel_colour(b["channel"]), outline=(0, 0, 0))
+        channels = sorted({int(b["channel"]) for b in beacons})
     except (KeyError, TypeError, ValueError, OverflowError):
         raise RenderError("the stored walls or placement cannot be drawn") from None
+    font = ImageFont.load_default()
+    _colour_bar(image, draw, lay, hi, metric, font)
+    _legend(draw, lay, channels, font)
+    _scale_bar(draw, lay, sx, font)
     out = io.BytesIO()
     image.save(out, format="PNG")
     return out.getvalue()

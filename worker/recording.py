@@ -1,17 +1,25 @@
 """Write a run's Rerun recording (rerun-sdk 0.41, one explicit RecordingStream per run).
 
-Layout: ``map/walls``, ``map/sites``, ``map/bounds`` (static), ``map/beacons`` (placement
-snapshots on timeline ``iteration``), ``metrics/<name>`` (scalar series, sent in bulk with
-``send_columns``), ``map/error_map`` (the final error map as a coloured image aligned with
-the floor plan), ``crlb/<algorithm>`` maps and study curves (``curves/<name>`` on timeline
-``c`` or ``k``). Coordinates are map units with y flipped (view y points down), so the floor
-plan reads as drawn. A default blueprint shows the floor plan, the error map and the series.
-"""
+Layout: ``map/walls``, ``map/sites``, ``map/bounds`` (static); ``map/beacons``: a learned
+placement's snapshots on timeline ``iteration``, a fixed layout once, static (so it shows
+on every timeline: a kNN run's only other timeline is ``k``); ``map/channel_legend`` (one
+labelled swatch per channel the placement uses, below the plan); ``metrics/<name>`` (scalar
+series, sent in bulk with ``send_columns``; ``loss`` and ``mse`` also as
+``metrics/log10_<name>``, since a 0.41 TimeSeriesView has no log axis); ``map/error_map``
+(the final error map as a coloured image aligned with the floor plan) and ``crlb/<algorithm>``
+maps, each with a colour bar and its range under ``legends/<entity>``; study curves
+(``curves/<name>`` on timeline ``c`` or ``k``). Coordinates are map units with y flipped
+(view y points down), so the floor plan reads as drawn.
+
+The default blueprint is built from what the run logged: a floor-plan view (walls, sites,
+beacons), one view per image, one plot per scale (``beacons`` in the hundreds would flatten
+``alpha`` or ``entropy``), and nothing for what the run has not."""
 
 from __future__ import annotations
 
 import time
 import uuid
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +28,25 @@ import rerun.blueprint as rrb
 
 from beaconlib import FloorPlan, channel_colour
 
+UNIT = "map units"
+LOG10 = ("loss", "mse")  # plotted as log10: they fall by orders of magnitude
+# (plot title, series): series of one scale share a plot; any other series gets its own
+PLOTS = {"loss": "log10 loss & MSE", "mse": "log10 loss & MSE", "alpha": "temperature alpha",
+         "lambda": "regularizer weight lambda", "entropy": "entropy", "beacons": "beacons",
+         "validation_rmse": f"kNN validation RMSE ({UNIT}) vs k", "trials_per_c": "trials per c",
+         "global-crlb": "CRLB / optimum vs c", "global-nearest": "CRLB / optimum vs c",
+         "local-nearest": "CRLB / optimum vs c", "local-crlb": "CRLB / optimum vs c"}
+# Tableau 10 order: distinct at a glance, and none is a channel colour's near twin in one plot
+SERIES_COLOURS = {"loss": (31, 119, 180), "mse": (255, 127, 14), "alpha": (44, 160, 44),
+                  "lambda": (214, 39, 40), "entropy": (148, 103, 189), "beacons": (140, 86, 75),
+                  "validation_rmse": (23, 190, 207), "global-crlb": (31, 119, 180),
+                  "global-nearest": (255, 127, 14), "local-nearest": (44, 160, 44),
+                  "local-crlb": (214, 39, 40), "trials_per_c": (127, 127, 127)}
+OTHER_COLOURS = [(227, 119, 194), (188, 189, 34), (23, 190, 207), (140, 86, 75), (148, 103, 189),
+                 (127, 127, 127), (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40)]
+METRIC_LABELS = {"rmse": "RMSE", "sqrt_crlb": "sqrt(CRLB)"}
+WALL, WALL_ON_MAP, SITE = (40, 40, 40), (255, 255, 255), (110, 110, 110)
+
 
 def _flip(plan_height: float, xy: np.ndarray) -> np.ndarray:
     xy = np.asarray(xy, dtype=np.float32).reshape(-1, 2).copy()
@@ -27,33 +54,57 @@ def _flip(plan_height: float, xy: np.ndarray) -> np.ndarray:
     return xy
 
 
-def blueprint() -> rrb.Blueprint:
+@dataclass
+class Contents:
+    """What a recording holds, which is what its blueprint shows."""
+
+    plan: bool = False
+    beacons: bool = False
+    images: list[tuple[str, str]] = field(default_factory=list)  # (entity, view name)
+    plots: dict[str, list[str]] = field(default_factory=dict)  # plot title -> series entities
+    timeline: str | None = None  # the one the viewer opens on
+
+
+def blueprint(contents: Contents) -> rrb.Blueprint:
+    """Views for what ``contents`` holds only; one time-series plot per scale."""
+    placement = ["/map/beacons", "/map/channel_legend"] if contents.beacons else []
+    spatial: list[rrb.View] = []
+    if contents.plan or contents.beacons:
+        spatial.append(rrb.Spatial2DView(
+            name="Floor plan & placement", origin="/", background=(255, 255, 255),
+            contents=["/map/walls", "/map/sites", "/map/bounds", *placement]))
+    for entity, name in contents.images:
+        spatial.append(rrb.Spatial2DView(
+            name=name, origin="/", contents=[entity, f"/legends{entity}/**", "/map/walls", "/map/bounds", *placement],
+            overrides={"/map/walls": rr.LineStrips2D.from_fields(colors=[WALL_ON_MAP]).visualizer()}))
+    plots = [rrb.TimeSeriesView(name=title, origin="/", contents=paths) for title, paths in contents.plots.items()]
+    columns: list[rrb.Container] = []
+    if spatial:
+        columns.append(rrb.Vertical(*spatial) if len(spatial) <= 2 else rrb.Grid(*spatial, grid_columns=2))
+    if plots:
+        columns.append(rrb.Vertical(*plots) if len(plots) <= 3 else rrb.Grid(*plots, grid_columns=2))
+    if not columns:
+        columns.append(rrb.Vertical(rrb.TextDocumentView(name="Run", origin="/run")))
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial2DView(name="Floor plan & placement", origin="/map", contents=["/map/**"]),
-                rrb.Spatial2DView(name="Error map", origin="/map",
-                                  contents=["/map/error_map", "/map/walls", "/map/beacons"]),
-            ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(name="Training", origin="/metrics"),
-                rrb.TimeSeriesView(name="Curves", origin="/curves"),
-            ),
-        ),
+        rrb.Horizontal(*columns) if len(columns) > 1 else columns[0],
+        rrb.TimePanel(state="collapsed", timeline=contents.timeline),
         collapse_panels=True,
     )
 
 
 class RunRecording:
-    """Collects a run's data and writes it to ``path``; ``seconds`` is the time spent logging."""
+    """Collects a run's data and writes it to ``path``; ``seconds`` is the time spent logging.
+    The blueprint goes out on ``close``, once the recording's contents are known."""
 
     def __init__(self, path: Path, *, name: str, plan: FloorPlan | None, channels: int):
         started = time.perf_counter()
         self.path = Path(path)
         self.plan = plan
+        self.contents = Contents()
+        self._colours: dict[str, tuple[int, int, int]] = {}
+        self._legend_channels: set[int] = set()
         self.rec = rr.RecordingStream("beacon-lab", recording_id=uuid.uuid4())
         self.rec.save(str(self.path))
-        self.rec.send_blueprint(blueprint())
         self.rec.log("run", rr.TextDocument(f"# {name}"), static=True)
         colours = [rr.AnnotationInfo(id=c, label=f"channel {c}", color=channel_colour(c))
                    for c in range(channels)]
@@ -65,27 +116,69 @@ class RunRecording:
     def _static_map(self, plan: FloorPlan) -> None:
         h = plan.height
         strips = [_flip(h, w.reshape(2, 2)) for w in plan.walls]
-        self.rec.log("map/walls", rr.LineStrips2D(strips, colors=[(40, 40, 40)], radii=0.003), static=True)
-        self.rec.log("map/sites", rr.Points2D(_flip(h, plan.sites), colors=[(170, 170, 170)], radii=0.002),
-                     static=True)
+        self.rec.log("map/walls", rr.LineStrips2D(strips, colors=[WALL], radii=0.003), static=True)
+        # a third of the spacing of map1's 25 x 25 grid: visible, not a carpet
+        self.rec.log("map/sites", rr.Points2D(_flip(h, plan.sites), colors=[SITE], radii=0.005), static=True)
         box = np.array([[0, 0], [plan.width, 0], [plan.width, h], [0, h], [0, 0]])
         self.rec.log("map/bounds", rr.LineStrips2D([_flip(h, box)], colors=[(0, 0, 0)], radii=0.004), static=True)
+        self.contents.plan = True
 
-    def placement(self, iteration: int, placement: dict, timeline: str = "iteration") -> None:
+    def _extent(self, grid: dict | None = None) -> tuple[float, float]:
+        """(width, height) of the plan, else of ``grid``'s cells."""
+        if self.plan is not None:
+            return self.plan.width, self.plan.height
+        xs, ys = np.asarray(grid["x"]), np.asarray(grid["y"])
+        dx = float(xs[1] - xs[0]) if len(xs) > 1 else 1.0
+        dy = float(ys[1] - ys[0]) if len(ys) > 1 else 1.0
+        return float(xs[-1] + dx / 2), float(ys[-1] + dy / 2)
+
+    def placement(self, iteration: int | None, placement: dict, timeline: str = "iteration") -> None:
+        """A placement snapshot at ``iteration`` on ``timeline``; ``iteration=None``: the run's
+        one fixed placement, static."""
         started = time.perf_counter()
         beacons = placement.get("beacons") or []
-        self.rec.set_time(timeline, sequence=int(iteration))
+        static = iteration is None
+        if not static:
+            self.rec.set_time(timeline, sequence=int(iteration))
         if beacons and self.plan is not None:
             xy = _flip(self.plan.height, [[b["x"], b["y"]] for b in beacons])
             ids = [b["channel"] for b in beacons]
             self.rec.log("map/beacons", rr.Points2D(xy, class_ids=ids, radii=0.008,
-                                                    labels=[f"ch{c}" for c in ids], show_labels=False))
-        else:
+                                                    labels=[f"ch{c}" for c in ids], show_labels=False),
+                         static=static)
+            self.contents.beacons = True
+            self._channel_legend(sorted(set(ids)))
+        elif not static:
             self.rec.log("map/beacons", rr.Clear(recursive=False))
         self.seconds += time.perf_counter() - started
 
+    def _channel_legend(self, channels: list[int]) -> None:
+        """Labelled swatches of the channels used so far, in a row below the plan."""
+        if set(channels) <= self._legend_channels:
+            return
+        self._legend_channels |= set(channels)
+        used = sorted(self._legend_channels)
+        w, h = self._extent()
+        step = min(0.08 * w, w / max(len(used), 1))
+        xy = [[0.02 * w + i * step, h + 0.04 * w] for i in range(len(used))]
+        self.rec.log("map/channel_legend", rr.Points2D(xy, class_ids=used, radii=0.012 * w,
+                                                       labels=[f"ch{c}" for c in used], show_labels=True),
+                     static=True)
+
+    def _colour(self, name: str) -> tuple[int, int, int]:
+        if name not in self._colours:
+            taken = set(self._colours.values())
+            free = [c for c in OTHER_COLOURS if c not in taken] or OTHER_COLOURS
+            self._colours[name] = SERIES_COLOURS.get(name) or free[0]
+        return self._colours[name]
+
+    def _send(self, entity: str, name: str, colour, times: rr.TimeColumn, values: np.ndarray) -> None:
+        self.rec.log(entity, rr.SeriesLines(names=name, colors=[colour]), static=True)
+        self.rec.send_columns(entity, indexes=[times], columns=rr.Scalars.columns(scalars=values))
+
     def series(self, history: dict, timeline: str = "iteration", prefix: str = "metrics") -> None:
-        """Bulk-send every series of ``history`` (one timeline column + value columns)."""
+        """Bulk-send every series of ``history`` (one timeline column + value columns), each
+        with its own colour, and plot it with the series of its scale (``PLOTS``)."""
         started = time.perf_counter()
         index = history.get(timeline if timeline in history else "iteration")
         if index:
@@ -94,18 +187,26 @@ class RunRecording:
                 if name in ("iteration", timeline) or not isinstance(values, list) or len(values) != len(index):
                     continue
                 arr = np.asarray(values, dtype=np.float64)
-                self.rec.log(f"{prefix}/{name}", rr.SeriesLines(names=name), static=True)
-                self.rec.send_columns(f"{prefix}/{name}", indexes=[times], columns=rr.Scalars.columns(scalars=arr))
+                entity = f"{prefix}/{name}"
+                self._send(entity, name, self._colour(name), times, arr)
+                if name in LOG10:  # the raw series stays for queries; the plot shows log10
+                    entity = f"{prefix}/log10_{name}"
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        logged = np.where(arr > 0, np.log10(np.where(arr > 0, arr, 1.0)), np.nan)
+                    self._send(entity, f"log10({name})", self._colour(name), times, logged)
+                self.contents.plots.setdefault(PLOTS.get(name, name), []).append(f"/{entity}")
+                self.contents.timeline = self.contents.timeline or timeline
         self.seconds += time.perf_counter() - started
 
-    def image(self, entity: str, grid: dict, colormap: str = "viridis") -> None:
-        """A float field on a regular grid as a coloured image placed on the floor plan."""
+    def image(self, entity: str, grid: dict, colormap: str = "viridis", name: str | None = None) -> None:
+        """A float field on a regular grid as a coloured image placed on the floor plan, in a
+        view of its own (``name``) with a colour bar at its right, labelled with its range."""
         started = time.perf_counter()
         values = np.asarray(grid["values"], dtype=np.float32)
         xs, ys = np.asarray(grid["x"]), np.asarray(grid["y"])
         dx = float(xs[1] - xs[0]) if len(xs) > 1 else 1.0
         dy = float(ys[1] - ys[0]) if len(ys) > 1 else 1.0
-        height = self.plan.height if self.plan is not None else float(ys[-1] + dy / 2)
+        width, height = self._extent(grid)
         image = np.where(np.isfinite(values), values, np.nan)[::-1]  # row 0 = top of the map
         top = height - (ys[-1] + dy / 2)
         self.rec.log(entity, rr.Transform3D(translation=[xs[0] - dx / 2, top, 0.0], scale=[dx, dy, 1.0]), static=True)
@@ -113,18 +214,44 @@ class RunRecording:
         rng = [float(finite.min()), float(np.quantile(finite, 0.99))] if finite.size else [0.0, 1.0]
         self.rec.log(entity, rr.DepthImage(np.nan_to_num(image, nan=rng[1]), colormap=colormap, depth_range=rng,
                                            draw_order=-10.0), static=True)
+        label = METRIC_LABELS.get(grid.get("metric"), grid.get("metric") or "value")
+        self._colour_bar(entity, rng, colormap, f"{label} ({UNIT})", width, height)
+        self.contents.images.append((f"/{entity}", name or f"{label} map ({UNIT})"))
         self.seconds += time.perf_counter() - started
 
+    def _colour_bar(self, entity: str, rng: list[float], colormap: str, title: str, width: float,
+                    height: float) -> None:
+        """``legends/<entity>``: the colour ramp (the same colormap and range as the image),
+        to the right of the plan, with its top, middle and bottom values."""
+        steps, left, bar = 64, 1.04 * width, 0.04 * width
+        ramp = np.linspace(rng[1], rng[0], steps, dtype=np.float32)[:, None]  # row 0: the top, the highest
+        path = f"legends/{entity}"
+        self.rec.log(f"{path}/ramp", rr.Transform3D(translation=[left, 0.0, 0.0], scale=[bar, height / steps, 1.0]),
+                     static=True)
+        self.rec.log(f"{path}/ramp", rr.DepthImage(ramp, colormap=colormap, depth_range=rng), static=True)
+        ticks = [(0.0, f">= {rng[1]:.3g}"), (height / 2, f"{(rng[0] + rng[1]) / 2:.3g}"), (height, f"{rng[0]:.3g}")]
+        self.rec.log(f"{path}/ticks", rr.Points2D([[left + bar, y] for y, _ in ticks], radii=0.002 * width,
+                                                  colors=[(200, 200, 200)], labels=[t for _, t in ticks],
+                                                  show_labels=True), static=True)
+        self.rec.log(f"{path}/title", rr.Points2D([[left, -0.04 * width]], radii=0.002 * width,
+                                                  colors=[(200, 200, 200)], labels=[title], show_labels=True),
+                     static=True)
+
     def result(self, result: dict, snapshots: list[tuple[int, dict]]) -> None:
-        for iteration, placement in snapshots:
-            self.placement(iteration, placement)
-        if result.get("placement") and not snapshots:
-            self.placement(0, result["placement"])
+        learned = (result.get("spec") or {}).get("placement", {}).get("kind") == "learned"
+        if learned:
+            for iteration, placement in snapshots:
+                self.placement(iteration, placement)
+            if result.get("placement") and not snapshots:
+                self.placement(0, result["placement"])
+        elif result.get("placement"):  # a fixed layout: one placement, on every timeline
+            self.placement(None, result["placement"])
         self.series(result.get("history") or {})
         if result.get("error_map"):
-            self.image("map/error_map", result["error_map"])
+            label = METRIC_LABELS.get(result["error_map"].get("metric"), "error")
+            self.image("map/error_map", result["error_map"], name=f"Error map: {label} ({UNIT})")
         for alg, grid in (result.get("crlb_maps") or {}).items():
-            self.image(f"crlb/{alg}", grid, colormap="plasma")
+            self.image(f"crlb/{alg}", grid, colormap="plasma", name=f"sqrt(CRLB) {alg}, c = {grid.get('c')}")
         curve = result.get("curve")
         if curve and curve.get("c"):
             self.series({"c": curve["c"], **{k: v for k, v in curve.items() if k != "c"}}, timeline="c",
@@ -136,6 +263,7 @@ class RunRecording:
 
     def close(self) -> None:
         started = time.perf_counter()
+        self.rec.send_blueprint(blueprint(self.contents))
         self.rec.flush()
         self.rec.disconnect()
         self.seconds += time.perf_counter() - started

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from service.render import error_map_png
+from service.render import error_map_png, layout
 from tests.security.helpers import SMOKE, claim, held, result_doc, submit
 from tests.service.helpers import ADMIN, SUBMIT, WORKER
 
@@ -126,7 +126,9 @@ def test_the_png_of_a_long_thin_map_is_drawn_once_and_small(client, monkeypatch)
     assert client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", json={"result": doc},
                        headers=held(job)).status_code == 204
     first = client.get(f"/api/v1/runs/{run_id}/error-map?format=png", headers=SUBMIT)
-    assert first.status_code == 200 and Image.open(BytesIO(first.content)).size == (8, 800)
+    # the map 8 x 754 pixels, the colour bar, legend and scale bar beside and under it: 800 tall
+    assert first.status_code == 200 and Image.open(BytesIO(first.content)).size == layout(width, height).size
+    assert layout(width, height).size[1] == 800 and layout(width, height).map == (8, 8, 16, 762)
     # rendered once: the second answer is the cached picture
     assert client.get(f"/api/v1/runs/{run_id}/error-map?format=png", headers=SUBMIT).content == first.content
     assert len(drawn) == 1

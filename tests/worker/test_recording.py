@@ -1,0 +1,196 @@
+"""The run recordings, written by real runs on a small plan and read back from the .rrd:
+beacons on every fixed layout, one entity and one colour per series, and a blueprint with
+a view per scale and no view for what the run does not have."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun.chunk as rrc
+
+from beaconlib import channel_colour, from_dict, parse_spec
+from worker.runner import run_spec
+
+TINY = {"name": "tiny", "width": 1.0, "height": 0.5, "walls": [[0.5, 0.0, 0.5, 0.3], [0.0, 0.25, 0.3, 0.25]],
+        "sites": {"nx": 6, "ny": 3}}
+SPECS = {
+    "learned": {"preset": "smoke", "channels": 3, "training": {"iterations": 100, "log_every": 10,
+                                                               "snapshot_every": 50}},
+    "knn": {"preset": "smoke", "channels": 3, "placement": {"kind": "fixed", "layout": "grid", "count": 6},
+            "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.05}}},
+    "selection": {"kind": "beacon-selection", "selection": {"trials": 20, "c_max": 5}},
+}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """name -> (outcome, recording path): each run takes a second or two on the small plan."""
+    tmp, plan = tmp_path_factory.mktemp("recordings"), from_dict(TINY)
+    out = {}
+    for name, spec in SPECS.items():
+        spec = parse_spec(spec)
+        outcome = run_spec(spec, tmp / name, plan=plan if spec.needs_map else None)
+        out[name] = (outcome, outcome.recording_path)
+    return out
+
+
+def chunks(path: Path) -> dict[str, list]:
+    """entity path -> its chunks in the recording."""
+    out: dict[str, list] = {}
+    for chunk in rrc.RrdReader(str(path)).store().stream():
+        out.setdefault(chunk.entity_path, []).append(chunk)
+    return out
+
+
+def column(chunk_list, name: str):
+    """The values of component column ``name`` (e.g. ``Points2D:positions``), chunks in order."""
+    values = []
+    for chunk in chunk_list:
+        batch = chunk.to_record_batch()
+        if name in batch.schema.names:
+            values += batch.column(name).to_pylist()
+    return values
+
+
+def views(path: Path) -> list[dict]:
+    """The blueprint's views: class (``2D``, ``TimeSeries``), display name, contents query."""
+    reader = rrc.RrdReader(str(path))
+    (blueprint,) = reader.blueprints()
+    found: dict[str, dict] = {}
+    for chunk in reader.store(store=blueprint).stream():
+        parts = chunk.entity_path.split("/")
+        if parts[1] != "view" or len(parts) > 4:
+            continue
+        batch = chunk.to_record_batch()
+        row = {n.split(":")[-1]: batch.column(n).to_pylist()[0] for n in batch.schema.names if ":" in n}
+        found.setdefault(parts[2], {}).update(row)
+    return [{"class": v["class_identifier"][0], "name": v["display_name"][0], "contents": v.get("query", [])}
+            for v in found.values()]
+
+
+def time_panel(path: Path) -> dict:
+    reader = rrc.RrdReader(str(path))
+    for chunk in reader.store(store=reader.blueprints()[0]).stream():
+        if chunk.entity_path == "/time_panel":
+            batch = chunk.to_record_batch()
+            return {n.split(":")[-1]: batch.column(n).to_pylist()[0] for n in batch.schema.names if ":" in n}
+    return {}
+
+
+@pytest.mark.parametrize("name", list(SPECS))
+def test_recordings_verify(runs, name):
+    rerun = Path(sys.executable).parent / "rerun"
+    res = subprocess.run([str(rerun), "rrd", "verify", str(runs[name][1])], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+
+
+def test_a_knn_recording_shows_its_beacons_on_every_timeline(runs):
+    outcome, path = runs["knn"]
+    beacons = outcome.result["placement"]["beacons"]
+    rows = chunks(path)
+    # static: visible on timeline k, the run's other timeline (once only on "iteration")
+    assert [c.is_static for c in rows["/map/beacons"]] == [True]
+    (positions,) = column(rows["/map/beacons"], "Points2D:positions")
+    assert len(positions) == len(beacons) == 6
+    assert np.allclose(positions, [[b["x"], TINY["height"] - b["y"]] for b in beacons], atol=1e-6)
+    (ids,) = column(rows["/map/beacons"], "Points2D:class_ids")
+    assert ids == [b["channel"] for b in beacons]
+    (legend,) = column(rows["/map/channel_legend"], "Points2D:class_ids")
+    assert legend == sorted({b["channel"] for b in beacons})
+    (sites,) = column(rows["/map/sites"], "Points2D:positions")
+    (radius,) = column(rows["/map/sites"], "Points2D:radii")[0]
+    assert len(sites) == 18 and radius >= 0.004  # candidate sites large enough to see
+
+
+def test_a_learned_recording_has_one_entity_and_one_colour_per_series(runs):
+    outcome, path = runs["learned"]
+    history = outcome.result["history"]
+    rows = chunks(path)
+    plotted = ["log10_loss", "log10_mse", "alpha", "lambda", "entropy", "beacons"]
+    for name in ["loss", "mse", *plotted]:
+        chunk_list = rows[f"/metrics/{name}"]
+        scalars = [v[0] for v in column(chunk_list, "Scalars:scalars")]
+        assert len(scalars) == len(history["iteration"]) == 10, name
+    for name in ("loss", "mse"):
+        logged = [v[0] for v in column(rows[f"/metrics/log10_{name}"], "Scalars:scalars")]
+        assert np.allclose(logged, np.log10(history[name]))
+    colours = {name: column(rows[f"/metrics/{name}"], "SeriesLines:colors")[0][0] for name in plotted}
+    assert len(set(colours.values())) == len(plotted), colours  # beacons and entropy apart too
+    # the beacons move: snapshots on timeline iteration, and every channel on the legend
+    assert all("iteration" in c.timeline_names and not c.is_static for c in rows["/map/beacons"])
+    assert sum(c.num_rows for c in rows["/map/beacons"]) == 2
+    (legend,) = column(rows["/map/channel_legend"], "Points2D:class_ids")
+    used = {b["channel"] for _, p in outcome.snapshots for b in p["beacons"]}
+    assert legend == sorted(used)
+
+
+def test_the_learned_blueprint_has_a_plot_per_scale_and_no_empty_view(runs):
+    _, path = runs["learned"]
+    found = views(path)
+    plots = {v["name"]: v["contents"] for v in found if v["class"] == "TimeSeries"}
+    assert sorted(map(sorted, plots.values())) == sorted([
+        ["/metrics/log10_loss", "/metrics/log10_mse"], ["/metrics/alpha"], ["/metrics/lambda"],
+        ["/metrics/entropy"], ["/metrics/beacons"]])
+    assert not any(name.lower().startswith("curves") for name in plots)  # nothing on c or k here
+    spatial = {v["name"]: v["contents"] for v in found if v["class"] == "2D"}
+    plan_view = spatial.pop("Floor plan & placement")
+    assert {"/map/walls", "/map/sites", "/map/beacons"} <= set(plan_view)
+    assert not any("error_map" in entry for entry in plan_view)  # the error map has its own view
+    ((name, error_view),) = spatial.items()
+    assert "RMSE" in name and "map units" in name
+    assert {"/map/error_map", "/legends/map/error_map/**", "/map/beacons"} <= set(error_view)
+    assert time_panel(path)["timeline"] == ["iteration"]
+
+
+def test_the_knn_blueprint_has_its_curve_and_the_beacons_but_no_training_plots(runs):
+    _, path = runs["knn"]
+    found = views(path)
+    assert [v["contents"] for v in found if v["class"] == "TimeSeries"] == [["/curves/knn/validation_rmse"]]
+    spatial = [v for v in found if v["class"] == "2D"]
+    assert len(spatial) == 2 and all("/map/beacons" in v["contents"] for v in spatial)
+    assert time_panel(path)["timeline"] == ["k"]
+
+
+def test_the_error_map_has_a_colour_bar_with_its_range(runs):
+    outcome, path = runs["knn"]
+    rows = chunks(path)
+    values = np.array(outcome.result["error_map"]["values"], dtype=float)
+    ((image_range,),) = column(rows["/map/error_map"], "DepthImage:depth_range")
+    ((ramp_range,),) = column(rows["/legends/map/error_map/ramp"], "DepthImage:depth_range")
+    assert ramp_range == image_range
+    assert math.isclose(image_range[0], np.nanmin(values), rel_tol=1e-5)
+    assert math.isclose(image_range[1], np.nanquantile(values, 0.99), rel_tol=1e-5)
+    (labels,) = column(rows["/legends/map/error_map/ticks"], "Points2D:labels")
+    assert labels[-1] == f"{image_range[0]:.3g}" and labels[0].endswith(f"{image_range[1]:.3g}")
+    (title,) = column(rows["/legends/map/error_map/title"], "Points2D:labels")
+    assert title == ["RMSE (map units)"]
+
+
+def test_a_study_without_a_map_shows_only_its_curves(runs):
+    _, path = runs["selection"]
+    found = views(path)
+    assert all(v["class"] == "TimeSeries" for v in found)
+    plots = {v["name"]: sorted(v["contents"]) for v in found}
+    assert plots == {"CRLB / optimum vs c": sorted(f"/curves/{a}" for a in
+                                                   ("global-crlb", "global-nearest", "local-nearest", "local-crlb")),
+                     "trials per c": ["/curves/trials_per_c"]}
+    rows = chunks(path)
+    colours = [column(rows[p], "SeriesLines:colors")[0][0] for p in plots["CRLB / optimum vs c"]]
+    assert len(set(colours)) == 4
+    assert time_panel(path)["timeline"] == ["c"]
+
+
+def rgba(colour) -> int:
+    r, g, b = colour
+    return (r << 24) | (g << 16) | (b << 8) | 255
+
+
+def test_beacons_and_legend_take_the_channel_colours_of_the_pictures(runs):
+    _, path = runs["knn"]
+    ((context,),) = column(chunks(path)["/map"], "AnnotationContext:context")
+    colours = {entry["class_id"]: entry["class_description"]["info"]["color"] for entry in context}
+    assert colours == {c: rgba(channel_colour(c)) for c in range(3)}
