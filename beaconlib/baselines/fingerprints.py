@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from beaconlib import interrupt
-from beaconlib.sim.geometry import count_crossings, crossing_lattice
+from beaconlib.sim.geometry import count_crossings, crossing_eps, crossing_lattice
 from beaconlib.sim.layouts import Placement
 from beaconlib.sim.maps import FloorPlan
 from beaconlib.sim.propagation import RFModel
@@ -40,7 +40,7 @@ def random_fingerprints(
     u = torch.rand((count, 2), generator=generator, dtype=torch.float64)
     points = u * torch.tensor([plan.width, plan.height], dtype=torch.float64)
     sites = torch.as_tensor(placement.positions, dtype=torch.float64)
-    counts = count_crossings(points, sites, plan.walls)
+    counts = count_crossings(points, sites, plan.walls, crossing_eps(plan))
     amps = rf.amplitude_table(points.float(), sites.float(), counts)
     powers = rf.powers(amps, placement.assignment(), generator)
     return powers.numpy(), points.float().numpy()

@@ -18,7 +18,7 @@ import torch
 
 from beaconlib import interrupt
 from beaconlib.errors import BeaconLabError
-from beaconlib.sim.geometry import as_tensor64, count_crossings
+from beaconlib.sim.geometry import as_tensor64, count_crossings, crossing_eps
 from beaconlib.sim.maps import FloorPlan
 from beaconlib.specs import ExperimentSpec
 
@@ -110,7 +110,7 @@ class RFModel:
         """(N, L) amplitudes at ``points`` for every candidate site (or the given ``sites``)."""
         points = as_tensor64(points)
         site_t = as_tensor64(plan.sites if sites is None else sites)
-        crossings = count_crossings(points, site_t, plan.walls)
+        crossings = count_crossings(points, site_t, plan.walls, crossing_eps(plan))
         return self.amplitudes_from(points, site_t, crossings)
 
     # -- powers -----------------------------------------------------------------------
