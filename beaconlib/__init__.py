@@ -41,6 +41,7 @@ from beaconlib.results import (
 from beaconlib.runnable import check_runnable
 from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, from_dict, load_map, parse_nbp
 from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec, spec_json_schema
+from beaconlib.states import JobState
 from beaconlib.version import __version__
 
 if TYPE_CHECKING:
@@ -48,7 +49,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BUILTIN_MAPS", "CHANNEL_COLOURS", "PRESETS", "RUNNERS", "BeaconLabError", "BeaconOut", "Cancelled",
-    "ExperimentSpec", "FloorPlan", "GridOut", "PlacementOut", "ResultDocument", "__version__",
+    "ExperimentSpec", "FloorPlan", "GridOut", "JobState", "PlacementOut", "ResultDocument", "__version__",
     "channel_colour", "check_runnable", "clean", "environment", "format_validation_error", "from_dict",
     "load_map", "parse_nbp", "parse_spec", "result_document", "result_json_schema", "run_experiment",
     "spec_json_schema", "stop_when", "validate_result",

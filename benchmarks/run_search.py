@@ -16,6 +16,7 @@ from sqlalchemy import insert
 
 import _common  # noqa: F401
 from _common import report
+from beaconlib import JobState
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -25,7 +26,7 @@ from service.models import Experiment, Job, MetricPoint, Run  # noqa: E402
 from tests.conftest import postgres_available, scratch_database  # noqa: E402
 from tests.service.helpers import SUBMIT, running_service  # noqa: E402
 
-STATES = ["succeeded"] * 7 + ["failed", "queued", "cancelled"]
+STATES = [JobState.SUCCEEDED] * 7 + [JobState.FAILED, JobState.QUEUED, JobState.CANCELLED]
 
 
 def populate(url: str, runs: int) -> None:
@@ -42,7 +43,7 @@ def populate(url: str, runs: int) -> None:
         run_rows, job_rows, metric_rows = [], [], []
         for i in ids:
             state = rng.choice(STATES)
-            rmse = rng.uniform(0.03, 0.3) if state == "succeeded" else None
+            rmse = rng.uniform(0.03, 0.3) if state == JobState.SUCCEEDED else None
             run_rows.append({"id": i, "experiment_id": 1, "map_id": rng.choice([1, 2, 3]), "sweep_point": {},
                              "spec": {"seed": i}, "kind": "localization", "method": rng.choice(["learned/learned", "nbp:beacon9/knn"]),
                              "propagation": "standard", "channels": 8, "rmse": rmse,

@@ -21,7 +21,7 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
-from beaconlib import PRESETS
+from beaconlib import PRESETS, JobState
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "demo-out"
@@ -89,12 +89,12 @@ def main() -> int:
             while True:
                 runs = [client.get(f"/api/v1/runs/{i}").json() for i in ids]
                 live.update(table(runs, names))
-                if all(r["state"] in ("succeeded", "failed", "cancelled") for r in runs):
+                if all(JobState(r["state"]).final for r in runs):
                     break
                 time.sleep(2)
         console.print()
         for r in runs:
-            if r["state"] != "succeeded":
+            if r["state"] != JobState.SUCCEEDED:
                 console.print(f"[red]run {r['id']} {r['state']}: {r['error']}[/]")
                 continue
             dest = OUT / f"run-{r['id']}-{r['method'].replace('/', '_').replace(':', '-')}.rrd"
@@ -111,7 +111,7 @@ def main() -> int:
             console.print(f"[dim]{ITERATIONS} iterations is a shortened run: the learned placement is still "
                           f"selecting (hundreds of beacons); at the quick preset's {full:,} it keeps ~50 and "
                           "beats nbp:beacon9 (make reproduce; docs/reproduction.md).[/]")
-        return 0 if all(r["state"] == "succeeded" for r in runs) else 1
+        return 0 if all(r["state"] == JobState.SUCCEEDED for r in runs) else 1
     finally:
         for proc in (worker, service):
             if proc is not None and proc.poll() is None:

@@ -8,18 +8,19 @@ import logging
 import time
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
+from fastapi import APIRouter, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DataError, IntegrityError, StatementError
 from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 
 from service import crud, queue
-from service.api import experiments, maps, misc, runs, worker
-from service.artifacts import ArtifactStore, StoreUnavailable
-from service.auth import Authenticate
+from service.api import API_PREFIX, experiments, maps, misc, runs, worker
+from service.artifacts import ArtifactStore
+from service.auth import Authenticate, check_route_scopes
 from service.db import Database
 from service.edge import BodyDeadline, RejectNul, validation_error
+from service.errors import ServiceError
 from service.migrate import upgrade
 from service.render import PngCache
 from service.settings import Settings, get_settings
@@ -79,6 +80,17 @@ def _problem(status: int, detail: str) -> JSONResponse:
     return JSONResponse({"detail": detail}, status_code=status)
 
 
+# the API's areas, each a router whose paths are relative to the one API prefix
+AREAS = (misc.router, maps.router, experiments.router, runs.router, worker.router)
+
+
+def api_router() -> APIRouter:
+    api = APIRouter(prefix=API_PREFIX)
+    for router in AREAS:
+        api.include_router(router)
+    return api
+
+
 def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
     settings = settings or get_settings()
 
@@ -116,6 +128,13 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.add_middleware(Authenticate, token_hashes=settings.token_hashes(), anonymous_read=settings.anonymous_read)
     app.add_exception_handler(RequestValidationError, validation_error)
 
+    # the service's own errors, each rendered with its class's status (service.errors)
+    @app.exception_handler(ServiceError)
+    async def service_error(request: Request, exc: ServiceError):
+        if exc.status >= 500:
+            log.error("%s on %s %s: %s", type(exc).__name__, request.method, request.url.path, exc)
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status, headers=exc.headers)
+
     # A write is acknowledged only once committed (the session commits before the response,
     # see deps.get_session); a commit the database refuses is answered here, never as a 2xx.
     @app.exception_handler(IntegrityError)
@@ -127,11 +146,6 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     async def data_error(request: Request, exc: DataError):
         return _problem(422, "a value does not fit its column (out of range or not storable)")
 
-    @app.exception_handler(StoreUnavailable)
-    async def store_unavailable(request: Request, exc: StoreUnavailable):
-        log.error("artifact store: %s", exc)
-        return _problem(503, str(exc))
-
     @app.exception_handler(Exception)
     async def internal_error(request: Request, exc: Exception):
         if isinstance(exc, StatementError) and isinstance(exc.orig, (OverflowError, ValueError)):
@@ -139,8 +153,12 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return _problem(500, "internal server error")
 
-    for router in (misc.router, maps.router, experiments.router, runs.router, worker.router):
-        app.include_router(router)
+    # on the routers' own routes, whatever this FastAPI's inclusion makes of app.routes
+    check_route_scopes(misc.health.routes)
+    for router in AREAS:
+        check_route_scopes(router.routes, prefix=API_PREFIX)
+    app.include_router(misc.health)
+    app.include_router(api_router())
     return app
 
 

@@ -13,6 +13,8 @@ import time
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 
+from service.errors import ArtifactError, StoreUnavailable
+
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
 DIGEST_RE = re.compile(r"[0-9a-f]{64}")
 CONTENT_TYPES = {".json": "application/json", ".rrd": "application/vnd.rerun.rrd",
@@ -20,25 +22,19 @@ CONTENT_TYPES = {".json": "application/json", ".rrd": "application/vnd.rerun.rrd
 CHECKPOINT, TRACEBACK = "checkpoint.pt", "traceback.txt"
 PRIVATE = frozenset({CHECKPOINT, TRACEBACK})
 UPLOAD_PREFIX = ".upload-"
-
-
-class ArtifactError(ValueError):
-    """The upload itself is wrong (a 4xx): a bad name, a bad or mismatching checksum."""
-
-
-class StoreUnavailable(OSError):
-    """The store cannot be written (a 5xx: not the client's fault)."""
+# where a refused name or checksum was in the request (the 422's ``loc``)
+NAME_LOC, CHECKSUM_LOC = ("path", "name"), ("header", "X-Checksum-Sha256")
 
 
 def validate_name(name: str) -> str:
     if not NAME_RE.match(name) or ".." in name:
-        raise ArtifactError("artifact name must be 1-200 of [A-Za-z0-9._-], no path separators or '..'")
+        raise ArtifactError(NAME_LOC, "artifact name must be 1-200 of [A-Za-z0-9._-], no path separators or '..'")
     return name
 
 
 def validate_checksum(checksum: str | None) -> str:
     if checksum is None or not DIGEST_RE.fullmatch(checksum.lower()):
-        raise ArtifactError("X-Checksum-Sha256 is required: the hex SHA-256 of the body (64 characters)")
+        raise ArtifactError(CHECKSUM_LOC, "X-Checksum-Sha256 is required: the hex SHA-256 of the body (64 characters)")
     return checksum.lower()
 
 
@@ -53,7 +49,7 @@ class ArtifactStore:
 
     def path(self, sha256: str) -> Path:
         if not DIGEST_RE.fullmatch(sha256):
-            raise ArtifactError("bad digest")
+            raise ValueError(f"not a SHA-256 hex digest: {sha256!r}")  # digests come from the store
         return self.root / sha256[:2] / sha256
 
     async def save_stream(self, chunks: AsyncIterator[bytes], expected_sha256: str) -> tuple[str, int]:
@@ -73,7 +69,7 @@ class ArtifactStore:
                 raise _unavailable(exc) from None
             sha = digest.hexdigest()
             if expected_sha256 != sha:
-                raise ArtifactError("checksum mismatch: the upload does not match X-Checksum-Sha256")
+                raise ArtifactError(CHECKSUM_LOC, "checksum mismatch: the upload does not match X-Checksum-Sha256")
             self._keep(tmp, sha)
             return sha, size
         finally:

@@ -9,13 +9,18 @@ is read or parsed. The route dependencies (``require``) then check the exact sco
 from __future__ import annotations
 
 import hmac
+from collections.abc import Iterable, Iterator
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request
+from fastapi import Depends, Request
+from fastapi.dependencies.models import Dependant
 from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from service.settings import token_digest
+from service.api import API_PREFIX
+from service.errors import Forbidden, Unauthorized
+from service.settings import Scope, token_digest
 
 bearer = HTTPBearer(auto_error=False)
 SCOPES_KEY, TOKEN_KEY = "beacon.scopes", "beacon.token"
@@ -26,7 +31,8 @@ class InvalidToken(Exception):
     pass
 
 
-def identify(token_hashes: dict[str, frozenset[str]], authorization: str | None) -> tuple[frozenset[str], str | None]:
+def identify(token_hashes: dict[str, frozenset[Scope]],
+             authorization: str | None) -> tuple[frozenset[Scope], str | None]:
     """(scopes, token digest) of an Authorization header; no header: no scopes."""
     if not authorization:
         return frozenset(), None
@@ -40,31 +46,32 @@ def identify(token_hashes: dict[str, frozenset[str]], authorization: str | None)
     raise InvalidToken("invalid token")
 
 
-def refusal(scopes: frozenset[str], needed: str, anonymous_read: bool) -> tuple[int, str] | None:
+def refusal(scopes: frozenset[Scope], needed: Scope, anonymous_read: bool) -> tuple[int, str] | None:
     """Why ``scopes`` may not do what needs ``needed`` (status, reason), or None. ``read`` is
     open to submit tokens, and to anyone when anonymous reads are on; a worker token reaches
     the worker endpoints only."""
-    if "admin" in scopes or needed in scopes:
+    if Scope.ADMIN in scopes or needed in scopes:
         return None
-    if needed == "read" and ("submit" in scopes or (anonymous_read and not scopes)):
+    if needed == Scope.READ and (Scope.SUBMIT in scopes or (anonymous_read and not scopes)):
         return None
     if not scopes:
         return 401, "authentication required: send 'Authorization: Bearer <token>'"
-    return 403, f"token lacks the {needed!r} scope"
+    return 403, f"token lacks the {str(needed)!r} scope"
 
 
-def route_scope(method: str, path: str) -> str | None:
-    """The scope a request with a body needs, known from its method and path alone."""
+def route_scope(method: str, path: str) -> Scope | None:
+    """The scope a request with a body needs, known from its method and path alone (any
+    path under ``/api/``, whatever its version, is the API's)."""
     if method not in WRITE_METHODS or not path.startswith("/api/"):
         return None
-    return "worker" if path.startswith("/api/v1/worker/") else "submit"
+    return Scope.WORKER if path.startswith(f"{API_PREFIX}/worker/") else Scope.SUBMIT
 
 
 class Authenticate:
     """Plain ASGI, outermost: identifies the caller once per request (the dependencies read
     the result) and refuses a write without the route's scope before its body is read."""
 
-    def __init__(self, app, token_hashes: dict[str, frozenset[str]], anonymous_read: bool):
+    def __init__(self, app, token_hashes: dict[str, frozenset[Scope]], anonymous_read: bool):
         self.app, self.token_hashes, self.anonymous_read = app, token_hashes, anonymous_read
 
     async def __call__(self, scope, receive, send):
@@ -89,19 +96,43 @@ async def _refuse(scope, receive, send, status: int, detail: str) -> None:
     await response(scope, receive, send)
 
 
-def require(scope: str):
+def require(scope: Scope):
     """Dependency: the caller holds ``scope`` (or admin); see ``refusal``. Async because it
-    does no I/O (a sync dependency would cost a thread-pool hop on every request)."""
+    does no I/O (a sync dependency would cost a thread-pool hop on every request). The
+    scope is checked to be a ``Scope`` when the app is made (``check_route_scopes``)."""
 
     async def check(request: Request, _credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]):
         scopes = request.scope.get(SCOPES_KEY, frozenset())
         why = refusal(scopes, scope, request.app.state.settings.anonymous_read)
         if why is not None:
             status, detail = why
-            raise HTTPException(status, detail, headers={"WWW-Authenticate": "Bearer"} if status == 401 else None)
+            raise (Unauthorized if status == 401 else Forbidden)(detail)
         return scopes
 
+    check.required_scope = scope
     return check
+
+
+def required_scopes(dependant: Dependant) -> Iterator[object]:
+    """The scopes ``require`` dependencies ask for, at any depth under ``dependant``."""
+    for dependency in dependant.dependencies:
+        if hasattr(dependency.call, "required_scope"):
+            yield dependency.call.required_scope
+        yield from required_scopes(dependency)
+
+
+def check_route_scopes(routes: Iterable, prefix: str = "") -> None:
+    """Every scope a route requires is a declared ``Scope`` (a misspelt one would refuse
+    every caller, admin tokens aside): raises ``RuntimeError`` naming the route if not.
+    ``prefix``: what the routes' paths will be mounted under."""
+    declared = {s.value for s in Scope}
+    for route in routes:
+        if not isinstance(route, APIRoute):
+            continue
+        for scope in required_scopes(route.dependant):
+            if not isinstance(scope, str) or str(scope) not in declared:
+                raise RuntimeError(f"{sorted(route.methods)} {prefix}{route.path} requires the scope {scope!r}, "
+                                   f"which is not declared; scopes are {', '.join(Scope)}")
 
 
 def token_of(request: Request) -> str | None:
@@ -109,6 +140,6 @@ def token_of(request: Request) -> str | None:
     return request.scope.get(TOKEN_KEY)
 
 
-ReadAccess = Annotated[frozenset, Depends(require("read"))]
-SubmitAccess = Annotated[frozenset, Depends(require("submit"))]
-WorkerAccess = Annotated[frozenset, Depends(require("worker"))]
+ReadAccess = Annotated[frozenset, Depends(require(Scope.READ))]
+SubmitAccess = Annotated[frozenset, Depends(require(Scope.SUBMIT))]
+WorkerAccess = Annotated[frozenset, Depends(require(Scope.WORKER))]

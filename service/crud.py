@@ -8,6 +8,7 @@ from typing import Any
 
 from pydantic import ValidationError
 from sqlalchemy import Integer, delete, func, literal, select, text
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, defer
 
 from beaconlib import (
@@ -15,6 +16,7 @@ from beaconlib import (
     BeaconLabError,
     ExperimentSpec,
     FloorPlan,
+    JobState,
     check_runnable,
     from_dict,
     parse_spec,
@@ -22,23 +24,8 @@ from beaconlib import (
 from service import sweeps
 from service.artifacts import TRACEBACK
 from service.clock import now
+from service.errors import Conflict, NotFound, SpecInvalid
 from service.models import MAX_ID, Artifact, Experiment, Job, MapRecord, MetricPoint, Run
-
-
-class NotFound(LookupError):
-    pass
-
-
-class Conflict(Exception):
-    pass
-
-
-class SpecInvalid(ValueError):
-    """Validation failures as FastAPI-style error entries (``loc`` is the field path)."""
-
-    def __init__(self, errors: list[dict]):
-        super().__init__("invalid spec")
-        self.errors = errors
 
 
 # -- maps -----------------------------------------------------------------------------------
@@ -170,7 +157,10 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
         priority=body.get("priority", 0), idempotency_key=idempotency_key, body_sha256=digest, created_at=t,
     )
     session.add(experiment)
-    session.flush()
+    try:
+        session.flush()
+    except IntegrityError:  # a concurrent submission with the same key won the race
+        raise Conflict("a submission with this Idempotency-Key is in progress; retry") from None
     for point, spec, normalised, record in specs:
         run = Run(
             experiment_id=experiment.id, map_id=record.id, sweep_point=point,
@@ -180,7 +170,7 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
         session.add(run)
         session.flush()
         requires = "cuda" if spec.training.device == "cuda" else None
-        session.add(Job(run_id=run.id, state="queued", priority=experiment.priority, attempts=0,
+        session.add(Job(run_id=run.id, state=JobState.QUEUED, priority=experiment.priority, attempts=0,
                         max_attempts=max_attempts, requires=requires, progress=0.0, created_at=t))
     session.flush()
     return experiment, True
@@ -369,7 +359,7 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
     best = (
         select(Run.map_id, Run.propagation, Run.channels, Run.method, func.min(Run.rmse).label("best"))
         .join(Job, Job.run_id == Run.id)
-        .where(Job.state == "succeeded", Run.rmse.is_not(None), Run.kind == "localization")
+        .where(Job.state == JobState.SUCCEEDED, Run.rmse.is_not(None), Run.kind == "localization")
     )
     if map_ref:
         best = best.where(Run.map_id == resolve_map(session, ref=map_ref).id)
@@ -384,7 +374,7 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
         .join(best, (best.c.map_id == Run.map_id) & (best.c.propagation == Run.propagation)
               & (best.c.channels == Run.channels) & (best.c.method == Run.method) & (best.c.best == Run.rmse))
         .join(MapRecord, MapRecord.id == Run.map_id)
-        .join(Job, Job.run_id == Run.id).where(Job.state == "succeeded")
+        .join(Job, Job.run_id == Run.id).where(Job.state == JobState.SUCCEEDED)
         .group_by(MapRecord.name, Run.propagation, Run.channels, Run.method, Run.rmse)
         .order_by(MapRecord.name, Run.propagation, Run.channels, Run.rmse)
     )

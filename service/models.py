@@ -11,6 +11,7 @@ from sqlalchemy import (
     Boolean,
     CheckConstraint,
     DateTime,
+    Enum,
     Float,
     ForeignKey,
     Index,
@@ -21,8 +22,18 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
-FINAL_STATES = ("succeeded", "failed", "cancelled")
+from beaconlib import JobState
+
+# a job's state: VARCHAR(20) holding the enum's value (not a native PostgreSQL enum, so the
+# migrations' column is unchanged), read back as a JobState; ck_jobs_state below is what
+# the database enforces
+JOB_STATE = Enum(JobState, native_enum=False, create_constraint=False, length=20,
+                 values_callable=lambda states: [s.value for s in states], validate_strings=True)
+
+
+def sql_states(*states: JobState) -> str:
+    """States as SQL string literals for the CHECK constraints: ``'queued', 'running'``."""
+    return ", ".join(f"'{state}'" for state in states)
 
 
 # ids are INTEGER keys: they fit a 32-bit signed integer on every database
@@ -96,7 +107,7 @@ class Job(Base):
     __tablename__ = "jobs"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), unique=True)
-    state: Mapped[str] = mapped_column(String(20), default="queued")
+    state: Mapped[JobState] = mapped_column(JOB_STATE, default=JobState.QUEUED)
     priority: Mapped[int] = mapped_column(Integer, default=0)
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     max_attempts: Mapped[int] = mapped_column(Integer, default=3)
@@ -113,16 +124,14 @@ class Job(Base):
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     run: Mapped[Run] = relationship(back_populates="job")
     __table_args__ = (
-        CheckConstraint(
-            "state IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')", name="ck_jobs_state"
-        ),
+        CheckConstraint(f"state IN ({sql_states(*JobState)})", name="ck_jobs_state"),
         CheckConstraint("attempts >= 0 AND max_attempts >= 1", name="ck_jobs_attempts"),
         CheckConstraint("progress >= 0 AND progress <= 1", name="ck_jobs_progress"),
         CheckConstraint(
-            "(state = 'running') = (lease_owner IS NOT NULL AND lease_expires_at IS NOT NULL)",
+            f"(state = {sql_states(JobState.RUNNING)}) = (lease_owner IS NOT NULL AND lease_expires_at IS NOT NULL)",
             name="ck_jobs_lease_iff_running",
         ),
-        CheckConstraint("(state = 'running') = (lease_token_sha256 IS NOT NULL)", name="ck_jobs_token_iff_running"),
+        CheckConstraint(f"(state = {sql_states(JobState.RUNNING)}) = (lease_token_sha256 IS NOT NULL)", name="ck_jobs_token_iff_running"),
         Index("ix_jobs_lease", "state", "lease_expires_at"),
         Index("ix_jobs_run_state", "run_id", "state"),  # covers the state filter of run listings
     )

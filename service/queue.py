@@ -15,14 +15,11 @@ from datetime import datetime, timedelta
 from sqlalchemy import and_, bindparam, func, or_, select, update
 from sqlalchemy.orm import Session
 
+from beaconlib import JobState
 from service.clock import now
+from service.errors import LeaseLost
 from service.models import Job
 from service.settings import token_digest  # the same SHA-256 hex digest as bearer tokens
-
-
-class LeaseLost(Exception):
-    """The lease token does not hold the job (expired, reassigned, finished, or never this
-    caller's)."""
 
 
 def new_lease_token() -> tuple[str, str]:
@@ -35,23 +32,23 @@ def new_lease_token() -> tuple[str, str]:
 
 def requeue_expired(session: Session) -> int:
     t = now()
-    expired = and_(Job.state == "running", Job.lease_expires_at < t)
+    expired = and_(Job.state == JobState.RUNNING, Job.lease_expires_at < t)
     failed = session.execute(
         update(Job)
         .where(expired, Job.attempts >= Job.max_attempts)
-        .values(state="failed", lease_owner=None, lease_expires_at=None, lease_token_sha256=None, finished_at=t,
+        .values(state=JobState.FAILED, lease_owner=None, lease_expires_at=None, lease_token_sha256=None, finished_at=t,
                 error="lease expired after the last attempt")
     ).rowcount
     requeued = session.execute(
         update(Job)
         .where(expired, Job.attempts < Job.max_attempts)
-        .values(state="queued", lease_owner=None, lease_expires_at=None, lease_token_sha256=None,
+        .values(state=JobState.QUEUED, lease_owner=None, lease_expires_at=None, lease_token_sha256=None,
                 error="lease expired; requeued")
     ).rowcount
     # a cancel requested while running is honoured once its worker is gone
     session.execute(
-        update(Job).where(Job.state == "queued", Job.cancel_requested.is_(True))
-        .values(state="cancelled", finished_at=t)
+        update(Job).where(Job.state == JobState.QUEUED, Job.cancel_requested.is_(True))
+        .values(state=JobState.CANCELLED, finished_at=t)
     )
     return failed + requeued
 
@@ -71,7 +68,7 @@ def _claim_statement():
     jobs = Job.__table__
     best = (
         select(jobs.c.id)
-        .where(jobs.c.state == "queued",
+        .where(jobs.c.state == JobState.QUEUED,
                or_(jobs.c.requires.is_(None), jobs.c.requires.in_(bindparam("capabilities", expanding=True))))
         .order_by(jobs.c.priority.desc(), jobs.c.id)
         .limit(1)
@@ -80,8 +77,8 @@ def _claim_statement():
     )
     return (
         update(jobs)
-        .where(jobs.c.id == best, jobs.c.state == "queued")
-        .values(state="running", attempts=jobs.c.attempts + 1, lease_owner=bindparam("owner"),
+        .where(jobs.c.id == best, jobs.c.state == JobState.QUEUED)
+        .values(state=JobState.RUNNING, attempts=jobs.c.attempts + 1, lease_owner=bindparam("owner"),
                 lease_token_sha256=bindparam("token_sha256"), lease_expires_at=bindparam("expires"), error=None,
                 started_at=func.coalesce(jobs.c.started_at, bindparam("now", type_=jobs.c.started_at.type)))
         .returning(jobs.c.id, jobs.c.run_id, jobs.c.attempts)
@@ -113,7 +110,7 @@ def claim(session: Session, *, worker_id: str, capabilities: list[str], lease_se
 def held_job(session: Session, job_id: int, lease_token: str | None) -> Job:
     """The job, locked, if ``lease_token`` holds its current lease; else ``LeaseLost``."""
     job = session.execute(select(Job).where(Job.id == job_id).with_for_update()).scalar_one_or_none()
-    held = (job is not None and job.state == "running" and job.lease_token_sha256 is not None
+    held = (job is not None and job.state == JobState.RUNNING and job.lease_token_sha256 is not None
             and lease_token is not None and hmac.compare_digest(job.lease_token_sha256, token_digest(lease_token)))
     if not held:
         raise LeaseLost(f"job {job_id} is not held by this lease token")
@@ -129,11 +126,11 @@ def heartbeat(session: Session, *, job_id: int, lease_token: str | None, progres
     return job
 
 
-def finish(session: Session, *, job_id: int, lease_token: str | None, state: str,
+def finish(session: Session, *, job_id: int, lease_token: str | None, state: JobState,
            error: str | None = None) -> Job:
     job = held_job(session, job_id, lease_token)
     _close(job, state, error)
-    if state == "succeeded":
+    if state == JobState.SUCCEEDED:
         job.progress = 1.0
     return job
 
@@ -142,9 +139,9 @@ def fail(session: Session, *, job_id: int, lease_token: str | None, error: str, 
     job = held_job(session, job_id, lease_token)
     if retryable and job.attempts < job.max_attempts and not job.cancel_requested:
         _unlease(job)
-        job.state, job.error = "queued", error
+        job.state, job.error = JobState.QUEUED, error
     else:
-        _close(job, "cancelled" if job.cancel_requested else "failed", error)
+        _close(job, JobState.CANCELLED if job.cancel_requested else JobState.FAILED, error)
     return job
 
 
@@ -153,10 +150,10 @@ def release(session: Session, *, job_id: int, lease_token: str | None) -> Job:
     against the attempts limit."""
     job = held_job(session, job_id, lease_token)
     if job.cancel_requested:
-        _close(job, "cancelled", None)
+        _close(job, JobState.CANCELLED, None)
         return job
     _unlease(job)
-    job.state = "queued"
+    job.state = JobState.QUEUED
     job.attempts = max(job.attempts - 1, 0)
     return job
 
@@ -165,21 +162,21 @@ def _unlease(job: Job) -> None:
     job.lease_owner, job.lease_expires_at, job.lease_token_sha256 = None, None, None
 
 
-def _close(job: Job, state: str, error: str | None) -> None:
+def _close(job: Job, state: JobState, error: str | None) -> None:
     _unlease(job)
     job.state, job.finished_at, job.error = state, now(), error
 
 
 def cancel(job: Job) -> None:
-    if job.state == "queued":
-        job.state, job.finished_at = "cancelled", now()
-    elif job.state == "running":
+    if job.state == JobState.QUEUED:
+        job.state, job.finished_at = JobState.CANCELLED, now()
+    elif job.state == JobState.RUNNING:
         job.cancel_requested = True
 
 
 def retry(job: Job) -> bool:
-    if job.state not in ("failed", "cancelled"):
+    if not JobState(job.state).retryable:
         return False
-    job.state, job.attempts, job.cancel_requested = "queued", 0, False
+    job.state, job.attempts, job.cancel_requested = JobState.QUEUED, 0, False
     job.error, job.finished_at, job.progress = None, None, 0.0
     return True

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Generic, Self, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from beaconlib import JobState
 
 
 class _Body(BaseModel):
@@ -56,7 +58,7 @@ class RunSummary(BaseModel):
     method: str
     propagation: str
     channels: int
-    state: str
+    state: JobState
     attempts: int
     progress: float
     rmse: float | None
@@ -87,12 +89,30 @@ class ExperimentOut(BaseModel):
     runs: list[RunSummary]
 
 
-class Page(BaseModel):
-    items: list[Any]
+class ExperimentSummary(BaseModel):
+    id: int
+    name: str
+    priority: int
+    created_at: datetime
+    runs: int  # how many
+
+
+Item = TypeVar("Item", bound=BaseModel)
+
+
+class Page(BaseModel, Generic[Item]):
+    """One page of a listing: ``Page[RunSummary]``."""
+
+    items: list[Item]
     total: int
     offset: int
     limit: int
-    next_offset: int | None
+    next_offset: int | None  # the next page's offset; None on the last page
+
+    @classmethod
+    def of(cls, items: list[Item], *, total: int, offset: int, limit: int) -> Self:
+        return cls(items=items, total=total, offset=offset, limit=limit,
+                   next_offset=offset + limit if offset + limit < total else None)
 
 
 WorkerId = Annotated[str, Field(min_length=1, max_length=200, description="a label shown on runs; not a proof")]

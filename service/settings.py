@@ -4,13 +4,27 @@ from __future__ import annotations
 
 import hashlib
 import re
+from enum import StrEnum
 from functools import lru_cache
 from pathlib import Path
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-SCOPES = ("submit", "worker", "admin")
+
+class Scope(StrEnum):
+    """What a caller may do. A token is given some of ``TOKEN_SCOPES``: ``submit`` (maps,
+    experiments, reads), ``worker`` (the worker protocol only), ``admin`` (everything).
+    ``read`` is what a route needs to be read: no token is given it, every submit token has
+    it, and so does a caller without a token when anonymous reads are on (``service.auth``)."""
+
+    READ = "read"
+    SUBMIT = "submit"
+    WORKER = "worker"
+    ADMIN = "admin"
+
+
+TOKEN_SCOPES = (Scope.SUBMIT, Scope.WORKER, Scope.ADMIN)
 DIGEST = re.compile(r"^sha256:[0-9a-f]{64}$")
 
 
@@ -29,7 +43,7 @@ class Settings(BaseSettings):
     # token -> scopes, e.g. BEACON_TOKENS='{"s3cret": ["submit"], "w0rker": ["worker"]}'; a key
     # may be given as its digest, "sha256:<hex>", so the plaintext need not be configured at all.
     # Once read, only digests are kept (the validator below): nothing in the process holds a token.
-    tokens: dict[str, frozenset[str]] = Field(default_factory=dict)
+    tokens: dict[str, frozenset[Scope]] = Field(default_factory=dict)
     anonymous_read: bool = False
     lease_seconds: float = Field(60.0, gt=0)
     max_attempts: int = Field(3, ge=1)
@@ -49,18 +63,25 @@ class Settings(BaseSettings):
     artifact_gc_seconds: float = Field(300.0, gt=0)
     artifact_gc_grace_seconds: float = Field(600.0, ge=0)
 
+    @field_validator("tokens", mode="before")
+    @classmethod
+    def _known_scopes(cls, tokens):
+        """A scope no token may hold is refused, naming the ones it may (anything that is
+        not a mapping of names to lists is left to the field's own validation)."""
+        if isinstance(tokens, dict):
+            given = {s for scopes in tokens.values() if isinstance(scopes, list | tuple | set | frozenset)
+                     for s in scopes if isinstance(s, str)}
+            unknown = given - {s.value for s in TOKEN_SCOPES}
+            if unknown:
+                raise ValueError(f"unknown scope(s) {sorted(map(str, unknown))}; scopes are {', '.join(TOKEN_SCOPES)}")
+        return tokens
+
     @field_validator("tokens", mode="after")
     @classmethod
-    def _digests_only(cls, tokens: dict[str, frozenset[str]]) -> dict[str, frozenset[str]]:
-        out = {}
-        for key, scopes in tokens.items():
-            unknown = set(scopes) - set(SCOPES)
-            if unknown:
-                raise ValueError(f"unknown scope(s) {sorted(unknown)}; scopes are {', '.join(SCOPES)}")
-            out[key if DIGEST.match(key) else "sha256:" + token_digest(key)] = frozenset(scopes)
-        return out
+    def _digests_only(cls, tokens: dict[str, frozenset[Scope]]) -> dict[str, frozenset[Scope]]:
+        return {key if DIGEST.match(key) else "sha256:" + token_digest(key): scopes for key, scopes in tokens.items()}
 
-    def token_hashes(self) -> dict[str, frozenset[str]]:
+    def token_hashes(self) -> dict[str, frozenset[Scope]]:
         """Token digest (hex) -> scopes."""
         return {key.removeprefix("sha256:"): scopes for key, scopes in self.tokens.items()}
 

@@ -20,7 +20,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from beaconlib import BeaconLabError, Cancelled
+from beaconlib import BeaconLabError, Cancelled, JobState
 from worker.client import AuthRefused, ServiceClient, ServiceError
 from worker.runner import CheckpointError, RunHooks, run_spec
 from worker.serve import QueueWorker
@@ -197,7 +197,7 @@ def submit(
         if wait:
             experiment = follow(client, experiment["id"], poll)
         out.print(metrics_table(f"experiment {experiment['id']}", [_run_row(r) for r in experiment["runs"]]))
-        if wait and any(r["state"] != "succeeded" for r in experiment["runs"]):
+        if wait and any(r["state"] != JobState.SUCCEEDED for r in experiment["runs"]):
             raise typer.Exit(1)
     except AuthRefused as exc:
         fail(str(exc), 3)
@@ -226,9 +226,9 @@ def follow(client: ServiceClient, experiment_id: int, poll: float) -> dict:
         while True:
             exp = client.request("GET", f"/api/v1/experiments/{experiment_id}").json()
             runs = exp["runs"]
-            done = sum(1.0 if r["state"] in ("succeeded", "failed", "cancelled") else r["progress"] for r in runs)
+            done = sum(1.0 if JobState(r["state"]).final else r["progress"] for r in runs)
             progress.update(task, completed=done / max(len(runs), 1))
-            if all(r["state"] in ("succeeded", "failed", "cancelled") for r in runs):
+            if all(JobState(r["state"]).final for r in runs):
                 return exp
             time.sleep(poll)
 

@@ -2,9 +2,8 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Header, HTTPException, Query, Request, Response
+from fastapi import APIRouter, Header, Query, Request, Response
 from sqlalchemy import func, select
-from sqlalchemy.exc import IntegrityError
 
 from service import crud, queue
 from service.api import links
@@ -13,10 +12,11 @@ from service.api.views import run_summary
 from service.auth import ReadAccess, SubmitAccess, token_of
 from service.clock import aware
 from service.edge import StrictRoute
+from service.errors import NotFound
 from service.models import Experiment, Job, MapRecord, Run
-from service.schemas import ExperimentIn, ExperimentOut, Page
+from service.schemas import ExperimentIn, ExperimentOut, ExperimentSummary, Page
 
-router = APIRouter(prefix="/api/v1/experiments", tags=["experiments"], route_class=StrictRoute)
+router = APIRouter(prefix="/experiments", tags=["experiments"], route_class=StrictRoute)
 
 
 def _out(session, experiment: Experiment) -> ExperimentOut:
@@ -37,39 +37,32 @@ def submit(body: ExperimentIn, request: Request, session: SessionDep, settings: 
     """Queue one run per sweep point. Each spec is validated and checked runnable (layouts,
     map, database sizes) before anything is stored; the 201 comes after the commit. A repeated
     ``Idempotency-Key`` from the same token with the same body replays (200)."""
-    try:
-        experiment, created = crud.submit_experiment(
-            session, body=body.model_dump(mode="json"),
-            idempotency_key=crud.scoped_key(token_of(request), idempotency_key),
-            max_attempts=settings.max_attempts,
-        )
-    except IntegrityError:  # a concurrent submission with the same key won the race
-        raise HTTPException(409, "a submission with this Idempotency-Key is in progress; retry") from None
-    except crud.SpecInvalid as exc:
-        raise HTTPException(422, exc.errors) from None
-    except crud.Conflict as exc:
-        raise HTTPException(409, str(exc)) from None
+    experiment, created = crud.submit_experiment(
+        session, body=body.model_dump(mode="json"),
+        idempotency_key=crud.scoped_key(token_of(request), idempotency_key),
+        max_attempts=settings.max_attempts,
+    )
     if not created:
         response.status_code = 200
     return _out(session, experiment)
 
 
-@router.get("", response_model=Page)
+@router.get("", response_model=Page[ExperimentSummary])
 def list_experiments(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 50,
                      offset: Offset = 0):
     total = session.scalar(select(func.count()).select_from(Experiment))
     rows = session.scalars(select(Experiment).order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()
-    items = [{"id": e.id, "name": e.name, "priority": e.priority, "created_at": aware(e.created_at),
-              "runs": session.scalar(select(func.count()).select_from(Run).where(Run.experiment_id == e.id))}
+    items = [ExperimentSummary(id=e.id, name=e.name, priority=e.priority, created_at=aware(e.created_at),
+                               runs=session.scalar(select(func.count()).select_from(Run)
+                                                   .where(Run.experiment_id == e.id)))
              for e in rows]
-    return Page(items=items, total=total, offset=offset, limit=limit,
-                next_offset=offset + limit if offset + limit < total else None)
+    return Page[ExperimentSummary].of(items, total=total, offset=offset, limit=limit)
 
 
 def _get(session, experiment_id: int) -> Experiment:
     experiment = session.get(Experiment, experiment_id)
     if experiment is None:
-        raise HTTPException(404, f"experiment {experiment_id} not found")
+        raise NotFound(f"experiment {experiment_id} not found")
     return experiment
 
 

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, File, HTTPException, Path, Query, Response, UploadFile
+from fastapi import APIRouter, File, Path, Query, Response, UploadFile
 from sqlalchemy import func, select
 
 from beaconlib import BeaconLabError, from_dict, parse_nbp
@@ -12,16 +12,17 @@ from service.api.deps import Offset, SessionDep
 from service.api.views import map_out, map_summary
 from service.auth import ReadAccess, SubmitAccess
 from service.edge import StrictRoute
+from service.errors import Invalid, PayloadTooLarge
 from service.models import MapRecord
 from service.schemas import MAP_NAME_PATTERN, MapIn, MapOut, MapSummary, Page
 
-router = APIRouter(prefix="/api/v1/maps", tags=["maps"], route_class=StrictRoute)
+router = APIRouter(prefix="/maps", tags=["maps"], route_class=StrictRoute)
 MapRef = Annotated[str, Path(max_length=200, description="a map's name, or its id (digits)")]
+MAX_NBP_BYTES = 5 * 1024 * 1024
 
 
-def _invalid(exc: BeaconLabError, prefix: list[str]) -> HTTPException:
-    loc = [*prefix, *[p for p in exc.field.replace(" ", "_").split(".") if p]]
-    return HTTPException(422, [{"loc": loc, "msg": exc.message, "type": "value_error"}])
+def _invalid(exc: BeaconLabError, prefix: list[str]) -> Invalid:
+    return Invalid.at([*prefix, *[p for p in exc.field.replace(" ", "_").split(".") if p]], exc.message)
 
 
 @router.post("", status_code=201, response_model=MapOut, responses=links.MAP)
@@ -30,53 +31,36 @@ def create_map(body: MapIn, session: SessionDep, _: SubmitAccess):
         plan = from_dict(body.model_dump())
     except BeaconLabError as exc:
         raise _invalid(exc, ["body"]) from None
-    return map_out(_create(session, plan))
+    return map_out(crud.create_map(session, plan=plan))
 
 
 @router.post("/upload", status_code=201, response_model=MapOut, summary="Create a map from an NBP text file")
 def upload_map(session: SessionDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
                      name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)]):
-    data = file.file.read(5 * 1024 * 1024 + 1)  # sync endpoint: runs in the thread pool
-    if len(data) > 5 * 1024 * 1024:
-        raise HTTPException(413, "map file larger than 5 MB")
+    data = file.file.read(MAX_NBP_BYTES + 1)  # sync endpoint: runs in the thread pool
+    if len(data) > MAX_NBP_BYTES:
+        raise PayloadTooLarge("map file larger than 5 MB")
     try:
         plan = parse_nbp(data.decode("utf-8", errors="replace"), name=name)
     except BeaconLabError as exc:
         raise _invalid(exc, ["body", "file"]) from None
-    return map_out(_create(session, plan))
+    return map_out(crud.create_map(session, plan=plan))
 
 
-def _create(session, plan) -> MapRecord:
-    try:
-        return crud.create_map(session, plan=plan)
-    except crud.Conflict as exc:
-        raise HTTPException(409, str(exc)) from None
-
-
-@router.get("", response_model=Page)
+@router.get("", response_model=Page[MapSummary])
 def list_maps(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 100,
               offset: Offset = 0):
     total = session.scalar(select(func.count()).select_from(MapRecord))
     rows = session.scalars(select(MapRecord).order_by(MapRecord.id).limit(limit).offset(offset)).all()
-    items: list[MapSummary] = [map_summary(r) for r in rows]
-    return Page(items=items, total=total, offset=offset, limit=limit,
-                next_offset=offset + limit if offset + limit < total else None)
+    return Page[MapSummary].of([map_summary(r) for r in rows], total=total, offset=offset, limit=limit)
 
 
 @router.get("/{ref}", response_model=MapOut)
 def get_map(ref: MapRef, session: SessionDep, _: ReadAccess):
-    try:
-        return map_out(crud.resolve_map(session, ref=ref))
-    except crud.NotFound as exc:
-        raise HTTPException(404, str(exc)) from None
+    return map_out(crud.resolve_map(session, ref=ref))
 
 
 @router.delete("/{ref}", status_code=204)
 def delete_map(ref: MapRef, session: SessionDep, _: SubmitAccess):
-    try:
-        crud.delete_map(session, ref=ref)
-    except crud.NotFound as exc:
-        raise HTTPException(404, str(exc)) from None
-    except crud.Conflict as exc:
-        raise HTTPException(409, str(exc)) from None
+    crud.delete_map(session, ref=ref)
     return Response(status_code=204)

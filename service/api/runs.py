@@ -2,76 +2,70 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, HTTPException, Query, Request, Response
+from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
 from sqlalchemy import select
 
+from beaconlib import JobState
 from service import crud, queue
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, StoreDep, Text
 from service.api.views import artifact_out, run_out, run_summary
-from service.artifacts import CHECKPOINT, PRIVATE, ArtifactError, validate_name
+from service.artifacts import CHECKPOINT, PRIVATE, validate_name
 from service.auth import ReadAccess, SubmitAccess
 from service.edge import StrictRoute
-from service.models import JOB_STATES, MAX_ID, Artifact, Job, MapRecord
+from service.errors import Conflict, Forbidden, NotFound
+from service.models import MAX_ID, Artifact, Job, MapRecord
 from service.render import RenderError, error_map_png
-from service.schemas import ArtifactOut, Page, RunOut
+from service.schemas import ArtifactOut, Page, RunOut, RunSummary
+from service.settings import Scope
 
-router = APIRouter(prefix="/api/v1/runs", tags=["runs"], route_class=StrictRoute)
+router = APIRouter(prefix="/runs", tags=["runs"], route_class=StrictRoute)
 
 
 def _trusted(scopes: frozenset) -> bool:
     """Submit and admin tokens see who ran a job; anonymous readers do not."""
-    return bool(scopes & {"submit", "admin"})
+    return bool(scopes & {Scope.SUBMIT, Scope.ADMIN})
+
+
 OrderBy = Literal["metrics.rmse", "-metrics.rmse", "metrics.max_error", "-metrics.max_error",
                   "metrics.num_beacons", "-metrics.num_beacons", "created_at", "-created_at", "id", "-id"]
 
 
-def _run(session, run_id: int):
-    try:
-        return crud.get_run(session, run_id=run_id)
-    except crud.NotFound as exc:
-        raise HTTPException(404, str(exc)) from None
-
-
-@router.get("", response_model=Page)
+@router.get("", response_model=Page[RunSummary])
 def list_runs(
     session: SessionDep, _: ReadAccess,
     experiment_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None, map: Text = None, kind: Text = None,
-    method: Text = None, state: Literal[JOB_STATES] | None = None,  # type: ignore[valid-type]
+    method: Text = None, state: JobState | None = None,
     channels: Annotated[int | None, Query(ge=1, le=64)] = None, propagation: Text = None,
     order_by: OrderBy = "id", limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Offset = 0,
 ):
     filters = {"experiment_id": experiment_id, "map": map, "kind": kind, "method": method, "state": state,
                "channels": channels, "propagation": propagation}
-    try:
-        rows, total = crud.list_runs(session, filters=filters, order_by=order_by, limit=limit, offset=offset)
-    except crud.NotFound as exc:
-        raise HTTPException(404, str(exc)) from None
-    return Page(items=[run_summary(*row) for row in rows], total=total, offset=offset, limit=limit,
-                next_offset=offset + limit if offset + limit < total else None)
+    rows, total = crud.list_runs(session, filters=filters, order_by=order_by, limit=limit, offset=offset)
+    return Page[RunSummary].of([run_summary(*row) for row in rows], total=total, offset=offset, limit=limit)
 
 
 @router.get("/{run_id}", response_model=RunOut, responses=links.RUN)
 def get_run(run_id: DbId, session: SessionDep, scopes: ReadAccess):
-    return run_out(*_run(session, run_id), show_worker=_trusted(scopes))
+    return run_out(*crud.get_run(session, run_id=run_id), show_worker=_trusted(scopes))
 
 
 @router.get("/{run_id}/placement")
 def get_placement(run_id: DbId, session: SessionDep, _: ReadAccess):
-    run, _job, _name = _run(session, run_id)
+    run, _job, _name = crud.get_run(session, run_id=run_id)
     if run.placement is None:
-        raise HTTPException(404, "this run has no placement (yet)")
+        raise NotFound("this run has no placement (yet)")
     return run.placement
 
 
 @router.get("/{run_id}/error-map", responses={200: {"content": {"image/png": {}}}})
 def get_error_map(run_id: DbId, request: Request, session: SessionDep, _: ReadAccess,
                   format: Literal["json", "png"] = "json"):
-    run, _job, _name = _run(session, run_id)
+    run, _job, _name = crud.get_run(session, run_id=run_id)
     if run.error_map is None:
-        raise HTTPException(404, "this run has no error map (yet)")
+        raise NotFound("this run has no error map (yet)")
     if format == "json":
         return run.error_map
     pictures = request.app.state.pictures  # drawn once per run and finish, capped in pixels
@@ -81,8 +75,8 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, _: ReadAc
         record = session.get(MapRecord, run.map_id)
         try:
             png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement)
-        except RenderError as exc:
-            raise HTTPException(409, f"run {run_id}: {exc}") from None
+        except RenderError as exc:  # what was stored cannot be drawn
+            raise Conflict(f"run {run_id}: {exc}") from None
         pictures.put(key, png)
     return Response(png, media_type="image/png")
 
@@ -91,14 +85,14 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, _: ReadAc
 def get_history(run_id: DbId, session: SessionDep, _: ReadAccess,
                 name: Annotated[list[Annotated[str, Query(max_length=100)]] | None, Query(max_length=50)] = None,
                 max_points: Annotated[int, Query(ge=2, le=100_000)] = 1000):
-    _run(session, run_id)
+    crud.get_run(session, run_id=run_id)
     return crud.history(session, run_id=run_id, names=name, max_points=max_points)
 
 
 @router.get("/{run_id}/artifacts", response_model=list[ArtifactOut])
 def list_artifacts(run_id: DbId, session: SessionDep, scopes: ReadAccess):
     """The run's files; checkpoints and tracebacks are listed to submit and admin tokens only."""
-    _run(session, run_id)
+    crud.get_run(session, run_id=run_id)
     return [artifact_out(a) for a in crud.artifacts_of(session, run_id=run_id)
             if a.name not in PRIVATE or _trusted(scopes)]
 
@@ -106,43 +100,40 @@ def list_artifacts(run_id: DbId, session: SessionDep, scopes: ReadAccess):
 @router.get("/{run_id}/artifacts/{name}")
 def download_artifact(run_id: DbId, name: str, session: SessionDep, store: StoreDep, scopes: ReadAccess):
     """Download a file of the run. ``checkpoint.pt`` and ``traceback.txt`` need an admin token."""
-    try:
-        validate_name(name)
-    except ArtifactError as exc:
-        raise HTTPException(422, [{"loc": ["path", "name"], "msg": str(exc), "type": "value_error"}]) from None
-    if name in PRIVATE and "admin" not in scopes:
-        raise HTTPException(403, f"{name} is private: only an admin token may read it")
+    validate_name(name)
+    if name in PRIVATE and Scope.ADMIN not in scopes:
+        raise Forbidden(f"{name} is private: only an admin token may read it")
     artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
     if artifact is None:
-        raise HTTPException(404, f"run {run_id} has no artifact {name!r}")
+        raise NotFound(f"run {run_id} has no artifact {name!r}")
     return FileResponse(store.path(artifact.sha256), media_type=artifact.content_type, filename=name)
 
 
 def _job_for_update(session, run_id: int) -> Job:
     job = session.scalar(select(Job).where(Job.run_id == run_id).with_for_update())
     if job is None:
-        raise HTTPException(404, f"run {run_id} not found")
+        raise NotFound(f"run {run_id} not found")
     return job
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut)
 def cancel_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     job = _job_for_update(session, run_id)
-    if job.state in ("succeeded", "failed", "cancelled"):
-        raise HTTPException(409, f"run {run_id} is already {job.state}")
+    if JobState(job.state).final:
+        raise Conflict(f"run {run_id} is already {job.state}")
     queue.cancel(job)
     session.flush()
-    return run_out(*_run(session, run_id), show_worker=True)
+    return run_out(*crud.get_run(session, run_id=run_id), show_worker=True)
 
 
 @router.post("/{run_id}/retry", response_model=RunOut)
 def retry_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     job = _job_for_update(session, run_id)
     if not queue.retry(job):
-        raise HTTPException(409, f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")
+        raise Conflict(f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")
     # a retry starts clean: no earlier attempt's checkpoint is trusted to resume from, and no
     # earlier attempt's points stay in the history
     crud.drop_artifact(session, run_id=run_id, name=CHECKPOINT)
     crud.clear_metrics(session, run_id=run_id)
     session.flush()
-    return run_out(*_run(session, run_id), show_worker=True)
+    return run_out(*crud.get_run(session, run_id=run_id), show_worker=True)

@@ -9,21 +9,21 @@ from __future__ import annotations
 import time
 from typing import Annotated
 
-from fastapi import APIRouter, Header, HTTPException, Request, Response
+from fastapi import APIRouter, Header, Request, Response
 from fastapi.responses import FileResponse, JSONResponse
 from pydantic import ValidationError
 from sqlalchemy import bindparam, select
 from starlette.concurrency import run_in_threadpool
 
-from beaconlib import parse_spec, validate_result
+from beaconlib import JobState, parse_spec, validate_result
 from service import crud, queue
 from service.api import links
 from service.api.deps import DbId, LeaseToken, SessionDep, SettingsDep, StoreDep
 from service.api.views import artifact_out
 from service.artifacts import (
     CHECKPOINT,
+    NAME_LOC,
     TRACEBACK,
-    ArtifactError,
     content_type,
     validate_checksum,
     validate_name,
@@ -31,6 +31,7 @@ from service.artifacts import (
 from service.auth import WorkerAccess
 from service.clock import aware
 from service.edge import StrictRoute
+from service.errors import ArtifactError, Invalid, NotFound, PayloadTooLarge
 from service.models import Artifact, MapRecord, Run
 from service.schemas import (
     ArtifactOut,
@@ -44,15 +45,7 @@ from service.schemas import (
     WorkerMapOut,
 )
 
-router = APIRouter(prefix="/api/v1/worker", tags=["worker"], route_class=StrictRoute)
-
-
-def _lost(exc: queue.LeaseLost) -> HTTPException:
-    return HTTPException(409, str(exc))
-
-
-def _invalid(loc: list, msg: str) -> HTTPException:
-    return HTTPException(422, [{"loc": loc, "msg": msg, "type": "value_error"}])
+router = APIRouter(prefix="/worker", tags=["worker"], route_class=StrictRoute)
 
 
 def _claim_details_statement():
@@ -100,7 +93,7 @@ def worker_map(map_id: DbId, session: SessionDep, _: WorkerAccess):
     """A claimed job's map in the JSON map format, with the version the claim named."""
     record = session.get(MapRecord, map_id)
     if record is None:
-        raise HTTPException(404, "no such map")
+        raise NotFound("no such map")
     return WorkerMapOut(map_id=record.id, map_version=map_version(record.created_at), map=crud.map_payload(record))
 
 
@@ -115,13 +108,10 @@ def heartbeat(job_id: DbId, body: HeartbeatIn, lease_token: LeaseToken, session:
               settings: SettingsDep, _: WorkerAccess):
     """Renew the lease, report progress (0..1) and append metric points (one statement)."""
     if len(body.metrics) > settings.max_heartbeat_points:
-        raise HTTPException(413, f"{len(body.metrics)} metric points in one heartbeat; at most "
-                                 f"{settings.max_heartbeat_points}: send them over several")
-    try:
-        job = queue.heartbeat(session, job_id=job_id, lease_token=lease_token, progress=body.progress,
-                              lease_seconds=settings.lease_seconds)
-    except queue.LeaseLost as exc:
-        raise _lost(exc) from None
+        raise PayloadTooLarge(f"{len(body.metrics)} metric points in one heartbeat; at most "
+                              f"{settings.max_heartbeat_points}: send them over several")
+    job = queue.heartbeat(session, job_id=job_id, lease_token=lease_token, progress=body.progress,
+                          lease_seconds=settings.lease_seconds)
     crud.add_metrics(session, run_id=job.run_id, points=[m.model_dump() for m in body.metrics])
     return HeartbeatOut(cancel_requested=job.cancel_requested, lease_expires_at=aware(job.lease_expires_at))
 
@@ -133,33 +123,18 @@ async def upload_artifact(
 ):
     """Store a file of the job's run (streamed; the checksum is checked before it is kept)."""
     app = request.app
-    try:
-        validate_name(name)
-        if name == TRACEBACK:
-            raise ArtifactError(f"{TRACEBACK} is written by the service from a fail call's traceback")
-    except ArtifactError as exc:
-        raise _invalid(["path", "name"], str(exc)) from None
-    try:
-        checksum = validate_checksum(checksum)
-    except ArtifactError as exc:
-        raise _invalid(["header", "X-Checksum-Sha256"], str(exc)) from None
+    validate_name(name)
+    if name == TRACEBACK:
+        raise ArtifactError(NAME_LOC, f"{TRACEBACK} is written by the service from a fail call's traceback")
+    checksum = validate_checksum(checksum)
     # database work runs in the thread pool: a blocked event loop would stall every request
-    try:
-        run_id = await run_in_threadpool(_held_run_id, app.state.db, job_id, lease_token)
-    except queue.LeaseLost as exc:
-        raise _lost(exc) from None
+    run_id = await run_in_threadpool(_held_run_id, app.state.db, job_id, lease_token)
     length = request.headers.get("content-length")
     limit = app.state.settings.max_artifact_bytes
     if length and length.isdigit() and int(length) > limit:
-        raise HTTPException(413, f"artifact larger than the limit of {limit} bytes")
-    try:
-        sha, size = await app.state.store.save_stream(request.stream(), checksum)
-    except ArtifactError as exc:
-        raise _invalid(["header", "X-Checksum-Sha256"], str(exc)) from None
-    try:
-        return await run_in_threadpool(_record_artifact, app.state.db, job_id, lease_token, run_id, name, sha, size)
-    except queue.LeaseLost as exc:
-        raise _lost(exc) from None
+        raise PayloadTooLarge(f"artifact larger than the limit of {limit} bytes")
+    sha, size = await app.state.store.save_stream(request.stream(), checksum)
+    return await run_in_threadpool(_record_artifact, app.state.db, job_id, lease_token, run_id, name, sha, size)
 
 
 def _held_run_id(db, job_id: int, lease_token: str) -> int:
@@ -179,13 +154,10 @@ def _record_artifact(db, job_id, lease_token, run_id, name, sha, size) -> Artifa
 def download_checkpoint(job_id: DbId, lease_token: LeaseToken, session: SessionDep, store: StoreDep,
                         _: WorkerAccess):
     """The checkpoint to resume from; the claim's ``checkpoint_sha256`` is what it hashes to."""
-    try:
-        run_id = queue.held_job(session, job_id, lease_token).run_id
-    except queue.LeaseLost as exc:
-        raise _lost(exc) from None
+    run_id = queue.held_job(session, job_id, lease_token).run_id
     artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == CHECKPOINT))
     if artifact is None:
-        raise HTTPException(404, "no checkpoint for this job")
+        raise NotFound("no checkpoint for this job")
     return FileResponse(store.path(artifact.sha256), media_type="application/octet-stream",
                         headers={"X-Checksum-Sha256": artifact.sha256})
 
@@ -197,17 +169,14 @@ def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: S
     try:
         result = validate_result(body.result)
     except ValidationError as exc:
-        raise HTTPException(422, [{"loc": ["body", "result", *err["loc"]], "msg": err["msg"], "type": err["type"]}
-                                  for err in exc.errors()]) from None
-    try:
-        job = queue.finish(session, job_id=job_id, lease_token=lease_token, state="succeeded")
-    except queue.LeaseLost as exc:
-        raise _lost(exc) from None
+        raise Invalid([{"loc": ["body", "result", *err["loc"]], "msg": err["msg"], "type": err["type"]}
+                       for err in exc.errors()]) from None
+    job = queue.finish(session, job_id=job_id, lease_token=lease_token, state=JobState.SUCCEEDED)
     run = session.get(Run, job.run_id)
     # attributable: the result is of the spec this run was queued with (raising here rolls
     # the job's transition back with everything else)
     if parse_spec(result.spec).model_dump(mode="json") != parse_spec(run.spec).model_dump(mode="json"):
-        raise _invalid(["body", "result", "spec"], f"is not the spec of run {run.id}")
+        raise Invalid.at(["body", "result", "spec"], f"is not the spec of run {run.id}")
     crud.store_result(session, run=run, result=result.model_dump(mode="json"))
     # the finished lease's digest: finish() has cleared it from the job, the token proved it
     crud.keep_artifacts_of_lease(session, run_id=run.id, lease_sha256=queue.token_digest(lease_token))
@@ -220,11 +189,7 @@ def fail(job_id: DbId, body: FailIn, lease_token: LeaseToken, session: SessionDe
     """Give up on this attempt: ``error`` (one line) is public; ``traceback`` is kept as the
     run's ``traceback.txt``, which only admin tokens can read. Retryable failures go back to
     the queue while attempts remain."""
-    try:
-        job = queue.fail(session, job_id=job_id, lease_token=lease_token, error=body.error,
-                         retryable=body.retryable)
-    except queue.LeaseLost as exc:
-        raise _lost(exc) from None
+    job = queue.fail(session, job_id=job_id, lease_token=lease_token, error=body.error, retryable=body.retryable)
     if body.traceback:
         sha, size = store.save_bytes(body.traceback.encode())
         crud.put_artifact(session, run_id=job.run_id, name=TRACEBACK, sha256=sha, size=size,
@@ -235,9 +200,6 @@ def fail(job_id: DbId, body: FailIn, lease_token: LeaseToken, session: SessionDe
 @router.post("/jobs/{job_id}/release", status_code=204)
 def release(job_id: DbId, body: WorkerIn, lease_token: LeaseToken, session: SessionDep, _: WorkerAccess):
     """Hand the job back to the queue (e.g. on SIGTERM, after uploading a checkpoint)."""
-    try:
-        queue.release(session, job_id=job_id, lease_token=lease_token)
-    except queue.LeaseLost as exc:
-        raise _lost(exc) from None
+    queue.release(session, job_id=job_id, lease_token=lease_token)
     return Response(status_code=204)
 

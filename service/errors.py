@@ -1,0 +1,87 @@
+"""The service's errors, each with its HTTP status. Data access, the queue, the artifact
+store and the routers raise them; one handler (``service.app``) renders every one as
+``{"detail": ...}`` with the class's status, so no router translates them by hand.
+
+``detail`` is a message, or for a 422 a list of FastAPI-style error entries
+(``{"loc": [...], "msg": ..., "type": ...}``, ``loc`` being the field's path) like those of
+request validation."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import ClassVar
+
+
+class ServiceError(Exception):
+    status: ClassVar[int] = 500
+    headers: ClassVar[dict[str, str] | None] = None
+
+    def __init__(self, detail: str | list[dict]):
+        super().__init__(detail if isinstance(detail, str) else "; ".join(str(e.get("msg")) for e in detail))
+        self.detail = detail
+
+
+class Unauthorized(ServiceError):
+    """No credentials where the route needs some."""
+
+    status = 401
+    headers = {"WWW-Authenticate": "Bearer"}
+
+
+class Forbidden(ServiceError):
+    """The caller's token lacks the scope (or the file is private)."""
+
+    status = 403
+
+
+class NotFound(ServiceError):
+    status = 404
+
+
+class Conflict(ServiceError):
+    """The request contradicts what is stored (a name taken, a run already finished)."""
+
+    status = 409
+
+
+class LeaseLost(Conflict):
+    """The lease token does not hold the job (expired, reassigned, finished, or never this
+    caller's)."""
+
+
+class PayloadTooLarge(ServiceError):
+    """More than a limit allows: bytes of a body, points of a heartbeat."""
+
+    status = 413
+
+
+class Invalid(ServiceError):
+    """A value the checks past request validation refuse: ``errors`` are error entries."""
+
+    status = 422
+
+    def __init__(self, errors: list[dict]):
+        super().__init__(errors)
+        self.errors = errors
+
+    @classmethod
+    def at(cls, loc: Iterable, msg: str) -> Invalid:
+        """One entry: ``loc`` is the field's path (``["body", "result", "spec"]``)."""
+        return cls([{"loc": list(loc), "msg": msg, "type": "value_error"}])
+
+
+class SpecInvalid(Invalid):
+    """A submitted experiment whose spec or sweep cannot be queued."""
+
+
+class ArtifactError(Invalid):
+    """The upload itself is wrong: a bad name, a bad or mismatching checksum."""
+
+    def __init__(self, loc: Iterable, msg: str):
+        super().__init__([{"loc": list(loc), "msg": msg, "type": "value_error"}])
+
+
+class StoreUnavailable(ServiceError):
+    """The artifact store cannot be written (not the client's fault)."""
+
+    status = 503
