@@ -31,10 +31,10 @@ def refuse_success_at_commit(database_url: str) -> None:
     engine.dispose()
 
 
-def test_a_refused_commit_is_an_error_not_a_204(client, database_url):
+def test_a_refused_commit_is_an_error_not_a_204(client, migrated_url):
     run_id = submit(client)["runs"][0]["id"]
     job = claim(client)
-    refuse_success_at_commit(database_url)
+    refuse_success_at_commit(migrated_url)
     res = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", json={"result": result_doc(job, {"rmse": 0.1})},
                       headers=held(job))
     assert res.status_code == 409, res.text

@@ -3,6 +3,8 @@ a token only by its scope."""
 
 from __future__ import annotations
 
+from sqlalchemy import create_engine, text
+
 from tests.security.helpers import OTHER_WORKER, SMOKE, claim, held, result_doc, submit, upload
 from tests.service.helpers import ADMIN, SUBMIT, WORKER
 
@@ -51,12 +53,10 @@ def test_the_lease_token_of_an_earlier_attempt_holds_nothing(client):
                        headers=held(second)).status_code == 200
 
 
-def test_lease_tokens_are_stored_only_as_digests(client, database_url):
-    from sqlalchemy import create_engine, text
-
+def test_lease_tokens_are_stored_only_as_digests(client, migrated_url):
     submit(client)
     job = claim(client)
-    engine = create_engine(database_url)
+    engine = create_engine(migrated_url)
     with engine.connect() as conn:
         row = conn.execute(text("SELECT lease_token_sha256 FROM jobs WHERE id = :i"), {"i": job["job_id"]}).one()
     engine.dispose()
