@@ -110,6 +110,10 @@ class InferenceSpec(_Strict):
     width: Annotated[int, Field(ge=4, le=8192)] | None = None
     blocks: Annotated[int, Field(ge=1, le=32)] | None = None
     input_transform: Literal["none", "log", "sqrt"] | None = None
+    layers: Literal["bias-before-bn", "reference"] | None = Field(
+        None, description="learned localizer's FC layers: 'reference' (no bias before BN, a learned "
+        "sqrt(2) b after it, uniform +-sqrt(3/n_in) weights: the authors' code) or 'bias-before-bn' "
+        "(nn.Linear's bias, which BN cancels; PyTorch's initialisation)")
     knn: KnnSpec = KnnSpec()
     svm: SvmSpec = SvmSpec()
     ranging: RangingSpec = RangingSpec()

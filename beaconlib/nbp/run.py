@@ -23,7 +23,8 @@ def build_trainer(spec: ExperimentSpec, plan: FloorPlan, device: torch.device) -
     p, inf = spec.placement, spec.inference
     torch.manual_seed(spec.seed)  # localizer weight initialisation
     init = torch.Generator().manual_seed(spec.seed)
-    localizer = Localizer(spec.channels, width=inf.width, blocks=inf.blocks, input_transform=inf.input_transform)
+    localizer = Localizer(spec.channels, width=inf.width, blocks=inf.blocks, input_transform=inf.input_transform,
+                          layers=inf.layers)
     config = TrainConfig.from_spec(spec)
     if p.kind == "learned":
         layer = BeaconLayer(
