@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import hashlib
 
-from tests.service.helpers import SUBMIT, WORKER
+from tests.service.helpers import SMOKE, SUBMIT, WORKER, held, result_doc  # noqa: F401 (re-exported)
 
-SMOKE = {"preset": "smoke", "name": "t"}
 OTHER_WORKER = {"Authorization": "Bearer wrk2-token"}
 
 
@@ -20,15 +19,6 @@ def claim(client, worker_id="victim", headers=WORKER) -> dict:
     res = client.post("/api/v1/worker/claim", json={"worker_id": worker_id}, headers=headers)
     assert res.status_code == 200, res.text
     return res.json()
-
-
-def held(job: dict, token_headers=WORKER, **extra) -> dict:
-    return {**token_headers, "X-Lease-Token": job["lease_token"], **extra}
-
-
-def result_doc(job: dict, metrics: dict, **sections) -> dict:
-    return {"kind": "localization", "spec": job["spec"], "metrics": metrics, "history": {"iteration": []},
-            "timing": {"total_seconds": 1.0}, "environment": {"versions": {}, "device": "cpu", "seed": 0}, **sections}
 
 
 def upload(client, job: dict, name: str, data: bytes, headers=None):

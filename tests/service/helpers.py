@@ -65,3 +65,26 @@ def wait_healthy(url: str, proc=None, timeout: float = 60) -> None:
             pass
         time.sleep(0.2)
     raise TimeoutError("service did not become healthy")
+
+
+# -- calls of the API, as the tests of its routes make them (responses unchecked) --------------
+SMOKE = {"preset": "smoke", "name": "t"}
+
+
+def submit(client, body, **headers):
+    return client.post("/api/v1/experiments", json=body, headers={**SUBMIT, **headers})
+
+
+def claim(client, worker="w1", caps=()):
+    return client.post("/api/v1/worker/claim", json={"worker_id": worker, "capabilities": list(caps)}, headers=WORKER)
+
+
+def held(job: dict, token_headers=None, **extra) -> dict:
+    """Headers of a call about a claimed job: a worker token and the claim's lease token."""
+    return {**(WORKER if token_headers is None else token_headers), "X-Lease-Token": job["lease_token"], **extra}
+
+
+def result_doc(job: dict, metrics: dict, **sections) -> dict:
+    """A result document as a worker sends it (the service checks it against the schema)."""
+    return {"kind": "localization", "spec": job["spec"], "metrics": metrics, "history": {"iteration": []},
+            "timing": {"total_seconds": 1.0}, "environment": {"versions": {}, "device": "cpu", "seed": 0}, **sections}

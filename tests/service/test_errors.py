@@ -141,6 +141,23 @@ CASES = [(Unauthorized, _unauthorized), (Forbidden, _forbidden), (Forbidden, _pr
          (SpecInvalid, _spec_invalid), (ArtifactError, _artifact_name), (StoreUnavailable, _store_unavailable)]
 
 
+def _insert_job(conn, state: str) -> None:
+    running = state == JobState.RUNNING
+    conn.execute(text(
+        "INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, lease_owner, lease_expires_at, "
+        "lease_token_sha256, cancel_requested, progress, created_at) VALUES (1, :state, 0, 1, 3, :owner, "
+        ":expires, :token, false, 0, CURRENT_TIMESTAMP)"),
+        {"state": state, "owner": "w" if running else None, "expires": "2030-01-01 00:00:00" if running else None,
+         "token": "f" * 64 if running else None})
+
+
+def test_errors_do_not_leak_tracebacks(client):
+    res = client.post("/api/v1/experiments", content=b"{not json", headers={**SUBMIT, "Content-Type": "application/json"})
+    assert res.status_code == 422 and "Traceback" not in res.text
+    huge = client.post("/api/v1/experiments", content=b"x" * 100, headers={**SUBMIT, "Content-Length": str(10**9)})
+    assert huge.status_code == 413
+
+
 def test_every_service_error_has_a_case_and_its_status():
     assert set(STATUS) == subclasses(ServiceError)
     assert {cls for cls, _ in CASES} == set(STATUS)
@@ -157,16 +174,6 @@ def test_each_service_error_is_rendered_with_its_status_over_http(recorded, tmp_
     assert list(body) == ["detail"]
     if detail is not None:
         assert body["detail"] == detail
-
-
-def _insert_job(conn, state: str) -> None:
-    running = state == JobState.RUNNING
-    conn.execute(text(
-        "INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, lease_owner, lease_expires_at, "
-        "lease_token_sha256, cancel_requested, progress, created_at) VALUES (1, :state, 0, 1, 3, :owner, "
-        ":expires, :token, false, 0, CURRENT_TIMESTAMP)"),
-        {"state": state, "owner": "w" if running else None, "expires": "2030-01-01 00:00:00" if running else None,
-         "token": "f" * 64 if running else None})
 
 
 @pytest.mark.parametrize("schema", ["models", "migrations"])

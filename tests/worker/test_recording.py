@@ -2,6 +2,9 @@
 beacons on every fixed layout, one entity and one colour per series, and a blueprint with
 a view per scale and no view for what the run does not have."""
 
+from __future__ import annotations
+
+import json
 import math
 import subprocess
 import sys
@@ -12,10 +15,21 @@ import pytest
 import rerun.chunk as rrc
 
 from beaconlib import channel_colour, from_dict, parse_spec
+from tests.worker.helpers import run_cli
 from worker.runner import run_spec
+
+
+def entity_rows(path: Path) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for chunk in rrc.RrdReader(str(path)).store().stream():
+        counts[chunk.entity_path] = counts.get(chunk.entity_path, 0) + chunk.num_rows
+    return counts
+
 
 TINY = {"name": "tiny", "width": 1.0, "height": 0.5, "walls": [[0.5, 0.0, 0.5, 0.3], [0.0, 0.25, 0.3, 0.25]],
         "sites": {"nx": 6, "ny": 3}}
+
+
 SPECS = {
     "learned": {"preset": "smoke", "channels": 3, "training": {"iterations": 100, "log_every": 10,
                                                                "snapshot_every": 50}},
@@ -78,6 +92,41 @@ def time_panel(path: Path) -> dict:
             batch = chunk.to_record_batch()
             return {n.split(":")[-1]: batch.column(n).to_pylist()[0] for n in batch.schema.names if ":" in n}
     return {}
+
+
+def rgba(colour) -> int:
+    r, g, b = colour
+    return (r << 24) | (g << 16) | (b << 8) | 255
+
+
+def test_recording_reads_back_with_entities_and_rows(learned_run):
+    out, _ = learned_run
+    path = out / "recording.rrd"
+    verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(path)],
+                            capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stderr
+    rows = entity_rows(path)
+    # 20 logged points + one static SeriesLines style row per series
+    assert rows["/metrics/loss"] == 21 and rows["/metrics/beacons"] == 21 and rows["/metrics/alpha"] == 21
+    assert rows["/map/walls"] == 1 and rows["/map/sites"] == 1
+    assert rows["/map/beacons"] == 200 // 50  # one placement snapshot every 50 iterations
+    assert "/map/error_map" in rows
+
+
+def test_baseline_and_study_recordings(tmp_path):
+    knn = tmp_path / "knn.json"
+    knn.write_text(json.dumps({"preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon6"},
+                               "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.04}}}))
+    assert run_cli("run", str(knn), "--out", str(tmp_path / "knn"), "-q").returncode == 0
+    rows = entity_rows(tmp_path / "knn" / "recording.rrd")
+    assert rows["/curves/knn/validation_rmse"] == 4 + 1 and rows["/map/beacons"] == 1
+    sel = tmp_path / "sel.json"
+    sel.write_text(json.dumps({"kind": "beacon-selection", "selection": {"trials": 20, "c_max": 5}}))
+    assert run_cli("run", str(sel), "--out", str(tmp_path / "sel"), "-q").returncode == 0
+    rows = entity_rows(tmp_path / "sel" / "recording.rrd")
+    assert rows["/curves/local-crlb"] == 3 + 1 and rows["/curves/global-crlb"] == 3 + 1
+    doc = json.loads((tmp_path / "sel" / "result.json").read_text())
+    assert doc["curve"]["c"] == [3, 4, 5]
 
 
 @pytest.mark.parametrize("name", list(SPECS))
@@ -182,11 +231,6 @@ def test_a_study_without_a_map_shows_only_its_curves(runs):
     colours = [column(rows[p], "SeriesLines:colors")[0][0] for p in plots["CRLB / optimum vs c"]]
     assert len(set(colours)) == 4
     assert time_panel(path)["timeline"] == ["c"]
-
-
-def rgba(colour) -> int:
-    r, g, b = colour
-    return (r << 24) | (g << 16) | (b << 8) | 255
 
 
 def test_beacons_and_legend_take_the_channel_colours_of_the_pictures(runs):

@@ -22,9 +22,15 @@ from worker.serve import QueueWorker
 
 TRAIN = {"name": "train", "preset": "smoke", "placement": {"kind": "fixed", "layout": "grid", "count": 12},
          "training": {"iterations": 40, "checkpoint_every": 20, "log_every": 10}}
+
+
 # more trials (600, one callback) than the smoke preset's 300 training iterations
 SELECTION = {"name": "select", "kind": "beacon-selection", "preset": "smoke", "selection": {"trials": 600, "c_max": 5}}
+
+
 NETWORK = {"name": "net", "kind": "network-localization", "preset": "smoke"}
+
+
 # a kNN database build of about two minutes on two cores, with no training callback in it
 LONG_BUILD = {"name": "build", "preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon9"},
               "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.002, "fingerprint_draws": 4}}}

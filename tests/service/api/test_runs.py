@@ -1,0 +1,83 @@
+from __future__ import annotations
+
+import pytest
+
+from tests.service.helpers import SMOKE, SUBMIT, claim, held, result_doc, submit
+
+
+def test_cancel_and_retry(client):
+    exp = submit(client, {"spec": SMOKE, "sweep": {"seed": [1, 2]}}).json()
+    a, b = (r["id"] for r in exp["runs"])
+    job = claim(client).json()
+    assert job["run_id"] == a
+    cancelled = client.post(f"/api/v1/runs/{b}/cancel", headers=SUBMIT).json()
+    assert cancelled["state"] == "cancelled"  # queued: immediate
+    running = client.post(f"/api/v1/runs/{a}/cancel", headers=SUBMIT).json()
+    assert running["state"] == "running" and running["cancel_requested"] is True
+    hb = client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=held(job), json={"worker_id": "w1"})
+    assert hb.json()["cancel_requested"] is True
+    client.post(f"/api/v1/worker/jobs/{job['job_id']}/fail", headers=held(job),
+                json={"worker_id": "w1", "error": "cancelled by request", "retryable": False})
+    assert client.get(f"/api/v1/runs/{a}", headers=SUBMIT).json()["state"] == "cancelled"
+    retried = client.post(f"/api/v1/runs/{b}/retry", headers=SUBMIT).json()
+    assert retried["state"] == "queued" and retried["attempts"] == 0
+    assert client.post(f"/api/v1/runs/{b}/retry", headers=SUBMIT).status_code == 409
+    assert claim(client).json()["run_id"] == b
+
+
+def test_run_filters_ordering_and_leaderboard(client):
+    exp = submit(client, {"spec": SMOKE, "sweep": {"seed": [1, 2, 3]}}).json()
+    fixed = submit(client, {"spec": {**SMOKE, "placement": {"kind": "fixed", "layout": "nbp:beacon9"},
+                                     "inference": {"kind": "knn"}}}).json()
+    rmses = [0.3, 0.1, 0.2, 0.15]
+    for rmse in rmses:
+        job = claim(client).json()
+        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job), json={
+            "worker_id": "w1", "result": result_doc(job, {"rmse": rmse, "max_error": 2 * rmse, "num_beacons": 5})})
+    ordered = client.get("/api/v1/runs?order_by=metrics.rmse&state=succeeded", headers=SUBMIT).json()["items"]
+    assert [r["rmse"] for r in ordered] == sorted(rmses)
+    knn = client.get("/api/v1/runs?method=nbp:beacon9/knn", headers=SUBMIT).json()
+    assert knn["total"] == 1 and knn["items"][0]["experiment_id"] == fixed["id"]
+    page = client.get(f"/api/v1/runs?experiment_id={exp['id']}&limit=2", headers=SUBMIT).json()
+    assert len(page["items"]) == 2 and page["next_offset"] == 2 and page["total"] == 3
+    board = client.get("/api/v1/leaderboard?map=map1", headers=SUBMIT).json()
+    assert {(r["method"], r["rmse"]) for r in board} == {("learned/learned", 0.1), ("nbp:beacon9/knn", 0.15)}
+    assert client.get("/api/v1/runs?order_by=metrics.bogus", headers=SUBMIT).status_code == 422
+
+
+def test_metric_ordering_pages_through_runs_without_the_metric_last(client):
+    exp = submit(client, {"spec": SMOKE, "sweep": {"seed": list(range(7))}}).json()
+    rmses = [0.3, 0.1, 0.2, 0.1, 0.25]  # a tie, broken by id
+    done = {}
+    for rmse in rmses:
+        job = claim(client).json()
+        done[job["run_id"]] = rmse
+        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
+                    json={"worker_id": "w1", "result": result_doc(job, {"rmse": rmse})})
+    pending = sorted(r["id"] for r in exp["runs"] if r["id"] not in done)
+    assert len(pending) == 2
+
+    def paged(order_by, limit):
+        ids, offset = [], 0
+        while offset is not None:
+            page = client.get(f"/api/v1/runs?experiment_id={exp['id']}&order_by={order_by}&limit={limit}"
+                              f"&offset={offset}", headers=SUBMIT).json()
+            assert page["total"] == 7
+            ids += [r["id"] for r in page["items"]]
+            offset = page["next_offset"]
+        return ids
+
+    ascending = sorted(done, key=lambda i: (done[i], i)) + pending
+    descending = sorted(done, key=lambda i: (-done[i], -i)) + pending[::-1]
+    for limit in (1, 2, 3, 5, 50):
+        assert paged("metrics.rmse", limit) == ascending, limit
+        assert paged("-metrics.rmse", limit) == descending, limit
+    # a page that starts past every measured run
+    tail = client.get(f"/api/v1/runs?experiment_id={exp['id']}&order_by=metrics.rmse&offset=6", headers=SUBMIT).json()
+    assert [r["id"] for r in tail["items"]] == pending[1:]
+
+
+@pytest.mark.parametrize("path", ["/api/v1/maps", "/api/v1/experiments", "/api/v1/runs"])
+def test_an_offset_past_any_database_integer_is_a_422(client, path):
+    res = client.get(f"{path}?offset={2**63}", headers=SUBMIT)  # found by schemathesis: was a 500
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["query", "offset"]
