@@ -187,6 +187,13 @@ class SelectionSpec(_Strict):
     beacons_in_range: Annotated[int, Field(ge=3, le=20)] | None = Field(
         14, description="condition each deployment on this many beacons in range (paper: m_b = 14); "
         "null keeps whatever falls in range")
+    tdma: Literal["slot", "cycle"] = Field(
+        "slot", description="TDMA model of the local algorithms: 'slot', each beacon decides in its own slot on "
+        "every response before it (earlier slots of the same cycle included); 'cycle', a whole cycle decides on "
+        "the responses of the earlier cycles")
+    bootstrap: Annotated[int, Field(ge=0, le=100_000)] = Field(
+        2000, description="fig3: bootstrap resamples of the trials for the 95 % interval of each mean ratio; "
+        "0 leaves the intervals out")
     path_loss_exponent: PositiveFloat = 2.3
     sigma_db: PositiveFloat = 3.92
     c: Annotated[int, Field(ge=3, le=100)] = 3

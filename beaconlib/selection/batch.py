@@ -1,32 +1,34 @@
 """The seed-002 selection algorithms over a batch of trials at once (same beacon count n).
 
-Equivalent to ``beaconlib.selection`` trial by trial (same rules, same probabilities; the
-random streams differ), but every TDMA cycle, every prefix CRLB and the exhaustive optimum
-are array operations over all trials, which is what makes the 10,000-trial Fig. 3 study
-take seconds."""
+Equivalent to ``beaconlib.selection.rules`` trial by trial (same rules, same probabilities,
+the same TDMA models; the random streams differ), but every response (slot model) or TDMA
+cycle (cycle model), every prefix CRLB and the exhaustive optimum are array operations over
+all trials, which is what makes the 10,000-trial Fig. 3 study take seconds."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from beaconlib import interrupt
-from beaconlib.selection.rules import MAX_TDMA_CYCLES
+from beaconlib.selection.rules import MAX_TDMA_CYCLES, TDMA_MODELS
 from beaconlib.selection.subsets import MAX_MASK_BEACONS, mask_min_crlbs, min_crlb_by_size
 
 
 def batch_orders(unknown: np.ndarray, beacons: np.ndarray, v: np.ndarray, w: np.ndarray, r_tx: float,
-                 a: float, rng: np.random.Generator, algorithms, limit: int | None = None) -> dict[str, np.ndarray]:
+                 a: float, rng: np.random.Generator, algorithms, limit: int | None = None,
+                 tdma: str = "slot") -> dict[str, np.ndarray]:
     """(T, n) response orders of the non-exhaustive algorithms for unknowns (T, 2) and
-    beacons (T, n, 2); ``v``, ``w`` are their pair terms (T, n) and (T, n, n)."""
+    beacons (T, n, 2); ``v``, ``w`` are their pair terms (T, n) and (T, n, n); ``tdma``
+    the TDMA model (``rules``: "slot" or "cycle")."""
     d = np.linalg.norm(beacons - unknown[:, None], axis=-1)
     out = {}
     if "global-nearest" in algorithms:
         out["global-nearest"] = np.argsort(d, axis=1, kind="stable")
     if "local-nearest" in algorithms:
         p = np.clip(1.0 - d / r_tx, 0.0, 1.0)
-        out["local-nearest"] = _tdma(d.shape, rng, lambda rows, heard, count: p[rows], limit)
+        out["local-nearest"] = _tdma(d.shape, rng, lambda rows, heard, count: p[rows], limit, tdma)
     if "local-crlb" in algorithms:
-        out["local-crlb"] = _tdma(d.shape, rng, local_crlb_probability(d, beacons, v, w, r_tx, a), limit)
+        out["local-crlb"] = _tdma(d.shape, rng, local_crlb_probability(d, beacons, v, w, r_tx, a), limit, tdma)
     return out
 
 
@@ -58,10 +60,62 @@ def local_crlb_probability(d, beacons, v, w, r_tx, a):
     return probability
 
 
-def _tdma(shape, rng, probability, limit):
-    """TDMA cycles of every trial at once. A responder's rank is its cycle plus a uniform
-    slot, so sorting ranks orders responses by cycle and randomly within one; beacons that
-    never answer follow in index order. A trial stops once ``limit`` beacons answered."""
+def _tdma(shape, rng, probability, limit, tdma="slot"):
+    if tdma == "slot":
+        return _tdma_slots(shape, rng, probability, limit)
+    if tdma == "cycle":
+        return _tdma_cycles(shape, rng, probability, limit)
+    raise ValueError(f"tdma must be one of {TDMA_MODELS}, got {tdma!r}")
+
+
+def _tdma_slots(shape, rng, probability, limit):
+    """The slot model for every trial at once, one response per step. Each beacon owns a
+    random slot of the frame. Between two responses nothing a beacon hears changes, so a
+    waiting beacon's probability is the same in each of its slots until the next response:
+    its next answer would come in its first slot after the last response plus a geometric
+    number of whole cycles, and the earliest of these over the waiting beacons is the next
+    response. Redrawing them after every response is exact (the tries are independent and
+    memoryless), and equals ``rules.tdma_responses`` slot by slot in distribution. Times
+    count slots, cycle * n + slot; a trial stops at ``limit`` responses, or when no beacon
+    would answer within MAX_TDMA_CYCLES; beacons that never answer follow in index order."""
+    trials, n = shape
+    limit = n if limit is None else min(limit, n)
+    slot_of = rng.permuted(np.broadcast_to(np.arange(n), shape), axis=1)  # beacon j owns slot slot_of[t, j]
+    heard = np.zeros(shape, dtype=bool)
+    count = np.zeros(trials, dtype=np.int64)
+    horizon = MAX_TDMA_CYCLES * n
+    rank = np.broadcast_to(horizon + 1 + np.arange(n), shape).copy()
+    last = np.full(trials, -1, dtype=np.int64)  # time of the last response (-1: none yet)
+    active = np.arange(trials)
+    while len(active := active[count[active] < limit]):
+        interrupt.check()
+        was = heard[active]
+        p = np.where(was, 0.0, probability(active, was, count[active]))
+        cycle, slot = np.divmod(last[active], n)  # -1 -> cycle -1, slot n - 1
+        own = slot_of[active]
+        first = np.where(own > slot[:, None], cycle[:, None], cycle[:, None] + 1) * n + own
+        u = 1.0 - rng.random(p.shape)  # (0, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            skipped = np.where(p >= 1.0, 0.0, np.floor(np.log(u) / np.log1p(-np.minimum(p, 1.0))))
+        time = np.where(p > 0.0, first + n * skipped, np.inf)
+        beacon = time.argmin(1)
+        when = time[np.arange(len(active)), beacon]
+        ok = when < horizon  # the others would wait past MAX_TDMA_CYCLES: they stop here
+        rows, beacon, when = active[ok], beacon[ok], when[ok].astype(np.int64)
+        heard[rows, beacon] = True
+        rank[rows, beacon] = when
+        count[rows] += 1
+        last[rows] = when
+        active = rows
+    return np.argsort(rank, axis=1, kind="stable")
+
+
+def _tdma_cycles(shape, rng, probability, limit):
+    """The cycle model for every trial at once: a whole cycle decides on the heard set of
+    its start. A responder's rank is its cycle plus a uniform slot, so sorting ranks orders
+    responses by cycle and randomly within one (the same prefix distribution as fixed
+    slots: decisions within a cycle do not depend on each other); beacons that never answer
+    follow in index order. A trial stops once ``limit`` beacons answered."""
     trials, n = shape
     limit = n if limit is None else min(limit, n)
     heard = np.zeros(shape, dtype=bool)

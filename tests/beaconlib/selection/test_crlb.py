@@ -59,7 +59,9 @@ def test_crlb_map_on_a_floor_plan():
     assert full.shape == (7, 10) and np.isfinite(full).all()
     optimum = np.array(result["crlb_maps"]["global-crlb"]["values"])
     for alg, m in result["crlb_maps"].items():
-        assert (np.array(m["values"]) >= optimum - 1e-12).all(), alg
+        # null: an infinite bound (e.g. local-nearest drew three beacons on a line through the point)
+        values = np.array([[np.inf if x is None else x for x in row] for row in m["values"]])
+        assert (values >= optimum - 1e-12).all(), alg
     assert (full <= optimum + 1e-12).all()  # all beacons bound below any subset of 3
     beacons = np.array([[b["x"], b["y"]] for b in result["placement"]["beacons"]])
     ref = crlb_map(beacons, np.array(result["error_map"]["x"]), np.array(result["error_map"]["y"]))
