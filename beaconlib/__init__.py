@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 
 from beaconlib.errors import BeaconLabError, Cancelled
 from beaconlib.interrupt import stop_when
+from beaconlib.overrides import parse_assignment, parse_value, set_path
 from beaconlib.palette import CHANNEL_COLOURS, channel_colour
 from beaconlib.presets import PRESETS
 from beaconlib.results import (
@@ -51,7 +52,8 @@ __all__ = [
     "BUILTIN_MAPS", "CHANNEL_COLOURS", "PRESETS", "RUNNERS", "BeaconLabError", "BeaconOut", "Cancelled",
     "ExperimentSpec", "FloorPlan", "GridOut", "JobState", "PlacementOut", "ResultDocument", "__version__",
     "channel_colour", "check_runnable", "clean", "environment", "format_validation_error", "from_dict",
-    "load_map", "parse_nbp", "parse_spec", "result_document", "result_json_schema", "run_experiment",
+    "load_map", "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "result_document", "result_json_schema",
+    "run_experiment", "set_path",
     "spec_json_schema", "stop_when", "validate_result",
 ]
 _LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experiments",

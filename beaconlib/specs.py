@@ -7,7 +7,9 @@ and every error names its field path."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+import difflib
+import types
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -334,10 +336,54 @@ def spec_json_schema() -> dict:
     return ExperimentSpec.model_json_schema()
 
 
-def format_validation_error(exc) -> str:
-    """One line per error: ``field.path: message``."""
-    lines = []
+def format_validation_error(exc, model: type[BaseModel] = ExperimentSpec) -> str:
+    """Every error on one line, ``field.path: message; other.path: message``; an unknown
+    field close to a known one gets "did you mean 'iterations'?"."""
+    parts = []
     for err in exc.errors():
-        path = ".".join(str(p) for p in err["loc"]) or "spec"
-        lines.append(f"{path}: {err['msg']}")
-    return "\n".join(lines)
+        loc = tuple(err["loc"])
+        message = err["msg"]
+        if err["type"] == "extra_forbidden" and loc:
+            near = _closest_field(model, loc)
+            if near:
+                message += f" (did you mean {'.'.join(map(str, (*loc[:-1], near)))!r}?)"
+        parts.append(f"{'.'.join(str(p) for p in loc) or 'spec'}: {message}")
+    return "; ".join(parts)
+
+
+def _closest_field(model: type[BaseModel], loc: tuple) -> str | None:
+    """The field of the section at ``loc[:-1]`` whose name is closest to ``loc[-1]``."""
+    section: Any = model
+    for key in loc[:-1]:
+        section = _section(section, key)
+        if section is None:
+            return None
+    if not (isinstance(section, type) and issubclass(section, BaseModel)):
+        return None
+    found = difflib.get_close_matches(str(loc[-1]), list(section.model_fields), n=1, cutoff=0.6)
+    return found[0] if found else None
+
+
+def _section(annotation: Any, key: Any) -> Any:
+    """The type one step into ``annotation`` by ``key`` (a field name or a list index),
+    through Optional, Annotated and list; None where there is no such step."""
+    while True:
+        origin = get_origin(annotation)
+        if origin is Annotated:
+            annotation = get_args(annotation)[0]
+        elif origin in (Union, types.UnionType):
+            models = [a for a in get_args(annotation) if a is not type(None)]
+            if len(models) != 1:
+                return None
+            annotation = models[0]
+        elif origin is list:
+            if not isinstance(key, int):
+                return None
+            annotation, key = get_args(annotation)[0], None
+        else:
+            break
+    if key is None:
+        return annotation
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel) and key in annotation.model_fields:
+        return annotation.model_fields[key].annotation
+    return None

@@ -6,6 +6,9 @@ import copy
 import itertools
 from typing import Any
 
+from beaconlib import BeaconLabError
+from beaconlib import set_path as set_field
+
 MAX_SWEEP_POINTS = 1000
 
 
@@ -16,16 +19,10 @@ class SweepError(ValueError):
 
 
 def set_path(spec: dict, dotted: str, value: Any) -> None:
-    keys = dotted.split(".")
-    node = spec
-    for key in keys[:-1]:
-        child = node.get(key)
-        if child is None:
-            child = node[key] = {}
-        if not isinstance(child, dict):
-            raise SweepError(f"sweep.{dotted}", f"{key!r} is not a section of the spec")
-        node = child
-    node[keys[-1]] = value
+    try:
+        set_field(spec, dotted, value, field=f"sweep.{dotted}")
+    except BeaconLabError as exc:
+        raise SweepError(exc.field, exc.message) from None
 
 
 def count(sweep: dict[str, list] | None) -> int:

@@ -7,46 +7,28 @@ import worker.threads  # noqa: F401
 
 # isort: split
 
-import json
-import logging
 import sys
 import threading
-import time
 from pathlib import Path
 
 import torch
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-from rich.table import Table
 
-from beaconlib import BeaconLabError, Cancelled, JobState
-from worker.client import AuthRefused, ServiceClient, ServiceError
+from beaconlib import BeaconLabError, Cancelled
+from worker import logs, remote
+from worker.client import AuthRefused, ServiceClient
+from worker.console import Ticker, err, fail, metrics_table, out
+from worker.local import default_api
 from worker.runner import CheckpointError, RunHooks, run_spec
 from worker.serve import QueueWorker
-from worker.specfile import SpecFileError, load_spec, read_spec_data
+from worker.specfile import SpecFileError, load_spec
 from worker.threads import THREADS_ENV, default_threads, pin_environment
 
 cli = typer.Typer(add_completion=False, help="Beacon Lab worker: local runs, queue serving, submissions.")
-console = Console(stderr=True)
-out = Console()
-
-SUMMARY_METRICS = ("rmse", "max_error", "mean_error", "median_error", "p90_error", "num_beacons", "best_k")
-
-
-def fail(message: str, code: int = 2):
-    console.print(f"[bold red]error:[/] {message}")
-    raise typer.Exit(code)
-
-
-def metrics_table(title: str, rows: list[dict]) -> Table:
-    table = Table(title=title)
-    keys = [k for k in ("run", "method", "state", *SUMMARY_METRICS) if any(k in r for r in rows)]
-    for k in keys:
-        table.add_column(k, justify="right" if k not in ("run", "method", "state") else "left")
-    for r in rows:
-        table.add_row(*[_fmt(r.get(k)) for k in keys])
-    return table
+cli.command()(remote.submit)
+cli.add_typer(remote.maps, name="maps")
+cli.add_typer(remote.runs, name="runs")
 
 
 def use_threads(threads: int) -> int:
@@ -59,17 +41,11 @@ def use_threads(threads: int) -> int:
 THREADS_HELP = f"CPU threads per job (default: ${THREADS_ENV}, else the CPUs available, shared out by --concurrency)"
 
 
-def _fmt(v) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.4f}"
-    return str(v)
-
-
 @cli.command()
 def run(
     spec: Path = typer.Argument(..., help="spec file (JSON or YAML)"),
+    preset: str = typer.Option(None, help="smoke, quick or paper: the spec's top-level preset"),
+    set_: list[str] = typer.Option(None, "--set", help="PATH=VALUE, e.g. training.iterations=2000 (repeatable)"),
     out_dir: Path = typer.Option(Path("runs/latest"), "--out", help="where result.json, recording.rrd go"),
     device: str = typer.Option(None, help="cpu or cuda (default: the spec's training.device)"),
     resume: Path = typer.Option(None, help="checkpoint.pt to resume from"),
@@ -81,20 +57,24 @@ def run(
     if device not in (None, "cpu", "cuda", "auto"):
         fail(f"--device must be cpu or cuda, got {device!r}")
     try:
-        parsed = load_spec(spec)
+        parsed = load_spec(spec, preset, set_ or ())
     except SpecFileError as exc:
         fail(str(exc))
     if resume is not None and not resume.is_file():
         fail(f"--resume: no checkpoint at {resume}")
-    total = parsed.training.iterations if parsed.kind == "localization" and parsed.inference.kind == "learned" else 0
+    total = parsed.progress_total
+    live = sys.stderr.isatty() and not quiet
     progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                         TextColumn("loss {task.fields[loss]}"), TextColumn("beacons {task.fields[beacons]}"),
-                        TimeElapsedColumn(), TimeRemainingColumn(), console=console, disable=quiet or total == 0)
+                        TimeElapsedColumn(), TimeRemainingColumn(), console=err, disable=not live or total == 0)
     task = progress.add_task(parsed.name, total=total or 1, loss="-", beacons="-")
+    ticker = Ticker(5.0)
 
     def on_progress(iteration, _total, metrics):
-        progress.update(task, completed=iteration, loss=f"{metrics.get('mse', float('nan')):.4f}",
-                        beacons=f"{metrics.get('beacons', 0):.0f}")
+        loss, beacons = f"{metrics.get('mse', float('nan')):.4f}", f"{metrics.get('beacons', 0):.0f}"
+        progress.update(task, completed=iteration, loss=loss, beacons=beacons)
+        if not live and not quiet and total and ticker.due():
+            err.print(f"{parsed.name}: iteration {iteration}/{total}, mse {loss}, beacons {beacons}", highlight=False)
 
     try:
         with progress:
@@ -108,13 +88,14 @@ def run(
     if not quiet:
         m = outcome.result["metrics"]
         out.print(metrics_table(parsed.name, [{"run": parsed.name, **m}]))
-        out.print(f"result:    {outcome.result_path}\nrecording: {outcome.recording_path}  "
-                  f"(open with: rerun {outcome.recording_path})")
+        viewer = Path(sys.executable).with_name("rerun")
+        out.print(f"result:    {outcome.result_path}\nrecording: {outcome.recording_path}\n"
+                  f"open it:   {viewer if viewer.exists() else 'rerun'} {outcome.recording_path}", highlight=False)
 
 
 @cli.command()
 def serve(
-    api: str = typer.Option(..., envvar="BEACON_API", help="service URL, e.g. http://127.0.0.1:8000"),
+    api: str = typer.Option(None, envvar="BEACON_API", help=remote.API_HELP),
     token: str = typer.Option(None, envvar="BEACON_TOKEN", help="a token with the worker scope"),
     concurrency: int = typer.Option(1, min=1, max=64, help="jobs run in parallel"),
     once: bool = typer.Option(False, help="process one job (or none) and exit"),
@@ -124,14 +105,20 @@ def serve(
     heartbeat: float = typer.Option(5.0, help="seconds between heartbeats"),
     grace: float = typer.Option(10.0, help="on SIGTERM, finish a job that ends within this many seconds"),
     threads: int = typer.Option(None, min=1, envvar=THREADS_ENV, help=THREADS_HELP),
-    verbose: bool = typer.Option(False, "--verbose", "-v"),
+    log_level: str = typer.Option("info", help=f"one of {', '.join(logs.LEVELS)}"),
+    json_logs: bool = typer.Option(False, "--json", help="log JSON lines (time, level, logger, event)"),
+    progress_every: float = typer.Option(30.0, min=1.0, help="seconds between progress lines of a running job"),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="same as --log-level debug"),
 ):
     """Claim jobs from the service and run them until stopped (SIGTERM drains)."""
-    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(asctime)s %(message)s")
+    if log_level not in logs.LEVELS:
+        fail(f"--log-level {log_level!r}: one of {', '.join(logs.LEVELS)}")
+    logs.configure("debug" if verbose else log_level, json_logs)
     use_threads(threads or max(1, default_threads() // concurrency))
-    client = ServiceClient(api, token)
+    client = ServiceClient(default_api(api), token)  # a worker token: never the local submit token
     workers = [QueueWorker(client, worker_id=f"{worker_id}-{i}" if worker_id and concurrency > 1 else worker_id,
-                           device=device, work_dir=work_dir, heartbeat_seconds=heartbeat, grace_seconds=grace)
+                           device=device, work_dir=work_dir, heartbeat_seconds=heartbeat, grace_seconds=grace,
+                           progress_seconds=progress_every)
                for i in range(concurrency)]
     primary = workers[0]
     primary.install_signal_handlers()
@@ -156,81 +143,6 @@ def serve(
     if errors:
         exc = errors[0]
         fail(str(exc), 3 if isinstance(exc, AuthRefused) else 1)
-
-
-@cli.command()
-def submit(
-    spec: Path = typer.Argument(..., help="spec file (JSON or YAML)"),
-    api: str = typer.Option(..., envvar="BEACON_API"),
-    token: str = typer.Option(None, envvar="BEACON_TOKEN", help="a token with the submit scope"),
-    sweep: list[str] = typer.Option(None, help="PATH=V1,V2 (JSON values), repeatable"),
-    priority: int = typer.Option(0),
-    wait: bool = typer.Option(False, help="follow progress to the end and print the run table"),
-    poll: float = typer.Option(2.0),
-    retry_seconds: float = typer.Option(30.0, help="keep retrying an unreachable service this long"),
-):
-    """Submit a spec to the service (a convenience client over REST)."""
-    try:
-        data = read_spec_data(spec)
-    except SpecFileError as exc:
-        fail(str(exc))
-    sweeps = {}
-    for item in sweep or []:
-        if "=" not in item:
-            fail(f"--sweep {item!r}: expected PATH=V1,V2")
-        key, values = item.split("=", 1)
-        sweeps[key] = [_parse_value(v) for v in values.split(",")]
-    client = ServiceClient(api, token, retry_seconds=retry_seconds)
-    try:
-        res = client.send("POST", "/api/v1/experiments", json={"spec": data, "sweep": sweeps or None,
-                                                                "priority": priority})
-        if res.status_code == 422:
-            details = res.json()["detail"]
-            lines = [f"{'.'.join(str(p) for p in d['loc'][1:])}: {d['msg']}" for d in details] if isinstance(details, list) else [str(details)]
-            fail("invalid spec\n" + "\n".join(lines))
-        if res.status_code in (401, 403):
-            fail(f"the service refused the token ({res.status_code})", 3)
-        if res.status_code >= 400:
-            fail(f"submission refused ({res.status_code}): {res.text[:500]}")
-        experiment = res.json()
-        out.print(f"experiment {experiment['id']}: {len(experiment['runs'])} run(s) queued")
-        if wait:
-            experiment = follow(client, experiment["id"], poll)
-        out.print(metrics_table(f"experiment {experiment['id']}", [_run_row(r) for r in experiment["runs"]]))
-        if wait and any(r["state"] != JobState.SUCCEEDED for r in experiment["runs"]):
-            raise typer.Exit(1)
-    except AuthRefused as exc:
-        fail(str(exc), 3)
-    except (ServiceError, OSError) as exc:
-        fail(str(exc), 1)
-    finally:
-        client.close()
-
-
-def _parse_value(text: str):
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def _run_row(r: dict) -> dict:
-    return {"run": r["id"], "method": r["method"], "state": r["state"], "rmse": r.get("rmse"),
-            "max_error": r.get("max_error"), "num_beacons": r.get("num_beacons")}
-
-
-def follow(client: ServiceClient, experiment_id: int, poll: float) -> dict:
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeElapsedColumn(), console=console) as progress:
-        task = progress.add_task(f"experiment {experiment_id}", total=1.0)
-        while True:
-            exp = client.request("GET", f"/api/v1/experiments/{experiment_id}").json()
-            runs = exp["runs"]
-            done = sum(1.0 if JobState(r["state"]).final else r["progress"] for r in runs)
-            progress.update(task, completed=done / max(len(runs), 1))
-            if all(JobState(r["state"]).final for r in runs):
-                return exp
-            time.sleep(poll)
 
 
 def main() -> None:

@@ -87,10 +87,15 @@ def _file_chunks(path: Path) -> Iterator[bytes]:
 class ServiceClient:
     """Retries connection failures and 5xx with exponential backoff (up to ``retry_seconds``)."""
 
-    def __init__(self, api: str, token: str | None, *, retry_seconds: float = 60.0, timeout: float = 60.0):
+    def __init__(self, api: str, token: str | None, *, retry_seconds: float = 60.0, timeout: float = 60.0,
+                 on_retry: Callable[[str, float], None] | None = None):
+        """``on_retry(problem, seconds_left)`` is told of every failed attempt that will be
+        retried, at once (a command line shows it rather than waiting in silence)."""
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self.http = httpx.Client(base_url=api.rstrip("/"), headers=headers, timeout=timeout)
+        self.has_token = bool(token)
         self.retry_seconds = retry_seconds
+        self.on_retry = on_retry
         self._maps: dict[tuple[int, str], dict] = {}
 
     def close(self) -> None:
@@ -116,13 +121,25 @@ class ServiceClient:
             if time.monotonic() + delay > deadline:
                 raise Unreachable(f"service at {self.http.base_url} unreachable ({problem}); gave up after "
                                   f"{self.retry_seconds:.0f} s")
+            if self.on_retry is not None:
+                self.on_retry(problem, deadline - time.monotonic())
             time.sleep(delay)
             delay = min(delay * 2, 5.0)
 
     def request(self, method: str, path: str, **kwargs) -> httpx.Response:
-        res = self.send(method, path, **kwargs)
-        if res.status_code in (401, 403):
-            raise AuthRefused(f"the service refused the token ({res.status_code}: {_detail(res)})")
+        return self.checked(self.send(method, path, **kwargs), method, path)
+
+    def checked(self, res: httpx.Response, method: str, path: str) -> httpx.Response:
+        """``res`` if it is a success; else the error it means: ``AuthRefused`` (no token,
+        a refused token, or a token without the scope, with the service's reason),
+        ``LeaseLost`` (409 on a job), ``ServiceError``."""
+        if res.status_code == 401 and not self.has_token:
+            raise AuthRefused(f"no token given, and the service at {self.http.base_url} needs one: pass --token, "
+                              "set BEACON_TOKEN, or start a local service with `beacon-lab up` (it keeps one)")
+        if res.status_code == 401:
+            raise AuthRefused(f"the service at {self.http.base_url} refused the token: {_detail(res)}")
+        if res.status_code == 403:
+            raise AuthRefused(f"the service accepted the token but refused the call: {_detail(res)}")
         if res.status_code == 409 and "/worker/jobs/" in path:
             raise LeaseLost(_detail(res))
         if res.status_code >= 400:

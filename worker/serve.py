@@ -66,8 +66,9 @@ class JobControl:
 class QueueWorker:
     def __init__(self, client: ServiceClient, *, worker_id: str | None = None, capabilities: list[str] | None = None,
                  device: str | None = None, work_dir: Path | None = None, poll_seconds: float = 2.0,
-                 heartbeat_seconds: float = 5.0, grace_seconds: float = 10.0):
+                 heartbeat_seconds: float = 5.0, grace_seconds: float = 10.0, progress_seconds: float = 30.0):
         self.client = client
+        self.progress_seconds = progress_seconds  # a log line of a running job's progress this often
         self.worker_id = worker_id or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.capabilities = capabilities if capabilities is not None else (["cuda"] if torch.cuda.is_available() else [])
         self.device = device
@@ -95,6 +96,8 @@ class QueueWorker:
         """Returns the number of jobs processed. Raises only for a refused token, or (with
         ``once``) when the service cannot be reached to claim."""
         done = 0
+        log.info("worker %s serving %s (device %s, capabilities %s)", self.worker_id, self.client.http.base_url,
+                 self.device or "auto", ",".join(self.capabilities) or "none")
         while not self.draining.is_set():
             try:
                 job = self.client.claim(self.worker_id, self.capabilities)
@@ -120,6 +123,8 @@ class QueueWorker:
         abandoned (the service could not be told; the lease expires and requeues it)."""
         job_id = job["job_id"]
         lease = job.get("lease") or Lease.of(job, self.worker_id)
+        log.info("job %s claimed: run %s, %s, attempt %s", job_id, job.get("run_id"),
+                 job.get("spec", {}).get("name", "?"), job.get("attempt"))
         control = JobControl()
         beat = threading.Thread(target=self._heartbeats, args=(lease, control, job["lease_seconds"]), daemon=True)
         beat.start()
@@ -140,7 +145,7 @@ class QueueWorker:
         finally:
             control.done.set()
             beat.join(timeout=30)
-        log.info("job %s: %s", job_id, outcome)
+        log.info("job %s finished: %s after %.0f s", job_id, outcome, time.monotonic() - control.started)
         return outcome
 
     def _fail(self, lease: Lease, exc: BaseException, *, retryable: bool, prefix: str = "") -> str:
@@ -280,7 +285,11 @@ class QueueWorker:
 
     def _heartbeats(self, lease: Lease, control: JobControl, lease_seconds: float) -> None:
         interval = max(0.2, min(self.heartbeat_seconds, lease_seconds / 3))
+        logged = time.monotonic()
         while not control.done.wait(interval):
+            if control.progress is not None and time.monotonic() - logged >= self.progress_seconds:
+                logged = time.monotonic()
+                log.info("job %s: %.0f%% after %.0f s", lease.job_id, 100 * control.progress, logged - control.started)
             batch = control.take()
             try:
                 answer = self.client.heartbeat(lease, control.progress, batch)

@@ -157,35 +157,44 @@ def _number(token: str, where: str) -> float:
 
 
 def parse_nbp(text: str, name: str = "map", scale: float = NBP_SCALE) -> FloorPlan:
-    """Parse the NBP text format (coordinates multiplied by ``scale``)."""
-    lines = [ln.split() for ln in text.splitlines() if ln.strip()]
+    """Parse the NBP text format (coordinates multiplied by ``scale``). Errors name the
+    file's line (blank lines counted) and give the file's own coordinates."""
+    lines = [(number, ln.split()) for number, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
     if len(lines) < 2:
         raise BeaconLabError("text", "NBP map needs a size line and a site-grid line")
-    if len(lines[0]) != 2:
-        raise BeaconLabError("line 1", "expected 'width height'")
-    if len(lines[1]) != 2:
-        raise BeaconLabError("line 2", "expected 'nx ny' (candidate site grid)")
-    width, height = (_number(t, "line 1") * scale for t in lines[0])
+    (size_line, size), (grid_line, grid) = lines[0], lines[1]
+    if len(size) != 2:
+        raise BeaconLabError(f"line {size_line}", "expected 'width height'")
+    if len(grid) != 2:
+        raise BeaconLabError(f"line {grid_line}", "expected 'nx ny' (candidate site grid)")
+    width, height = (_number(t, f"line {size_line}") * scale for t in size)
     try:
-        nx, ny = (int(t) for t in lines[1])
+        nx, ny = (int(t) for t in grid)
     except ValueError:
-        raise BeaconLabError("line 2", "site grid must be two integers") from None
-    _check_grid(nx, ny, "line 2")
+        raise BeaconLabError(f"line {grid_line}", "site grid must be two integers") from None
+    _check_grid(nx, ny, f"line {grid_line}")
     if len(lines) - 2 > MAX_WALLS:
         raise BeaconLabError("walls", f"at most {MAX_WALLS} walls, got {len(lines) - 2}")
     walls = []
-    for i, toks in enumerate(lines[2:], start=3):
+    for number, toks in lines[2:]:
         if len(toks) != 4:
-            raise BeaconLabError(f"line {i}", "a wall needs four numbers 'x1 y1 x2 y2'")
-        walls.append([_number(t, f"line {i}") * scale for t in toks])
-    return FloorPlan(
-        name=name,
-        width=width,
-        height=height,
-        walls=np.array(walls, dtype=np.float64).reshape(-1, 4),
-        sites=grid_sites(width, height, nx, ny),
-        site_grid=(nx, ny),
-    )
+            raise BeaconLabError(f"line {number}", "a wall needs four numbers 'x1 y1 x2 y2'")
+        walls.append([_number(t, f"line {number}") * scale for t in toks])
+    try:
+        return FloorPlan(
+            name=name,
+            width=width,
+            height=height,
+            walls=np.array(walls, dtype=np.float64).reshape(-1, 4),
+            sites=grid_sites(width, height, nx, ny),
+            site_grid=(nx, ny),
+        )
+    except BeaconLabError as exc:
+        if not exc.field.startswith("walls."):
+            raise
+        number, toks = lines[2 + int(exc.field.split(".")[1])]
+        problem = "has zero length" if "zero length" in exc.message else f"lies outside the {' x '.join(size)} map"
+        raise BeaconLabError(f"line {number}", f"wall '{' '.join(toks)}' {problem}") from None
 
 
 def _check_grid(nx, ny, where: str) -> None:
@@ -264,15 +273,20 @@ def load_map(name_or_path: str | Path) -> FloorPlan:
         raise BeaconLabError(
             "map", f"{key!r} is neither a built-in map ({', '.join(BUILTIN_MAPS)}) nor a file"
         )
-    text = path.read_text()
-    if path.suffix.lower() == ".json":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise BeaconLabError("map", f"{path}: invalid JSON ({exc.msg})") from None
-        data.setdefault("name", path.stem)
+    try:
+        text = path.read_text()
+        if path.suffix.lower() != ".json":
+            return parse_nbp(text, name=path.stem)
+        data = json.loads(text)
+        if isinstance(data, dict):
+            data.setdefault("name", path.stem)
         return from_dict(data)
-    return parse_nbp(text, name=path.stem)
+    except json.JSONDecodeError as exc:
+        raise BeaconLabError("map", f"{path}: invalid JSON ({exc.msg}, line {exc.lineno})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BeaconLabError("map", f"{path}: cannot be read ({type(exc).__name__})") from None
+    except BeaconLabError as exc:  # the file's own line or field, after the file's name
+        raise BeaconLabError("map", f"{path} {exc.field}: {exc.message}" if exc.field else f"{path}: {exc.message}") from None
 
 
 _BUILTIN_CACHE: dict[str, FloorPlan] = {}

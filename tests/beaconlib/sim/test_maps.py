@@ -76,3 +76,20 @@ def test_wall_cap():
 def test_unknown_map_name():
     with pytest.raises(BeaconLabError, match="neither a built-in"):
         load_map("map9")
+
+
+def test_map_file_errors_name_the_file_its_line_and_its_own_units(tmp_path):
+    """Blank lines count: the bad wall is on line 6 of the file, in its raw coordinates."""
+    path = tmp_path / "plan.txt"
+    path.write_text("1000 700\n25 25\n0 0 100 0\n\n\n5000 0 5000 100\n")
+    with pytest.raises(BeaconLabError) as info:
+        load_map(path)
+    assert info.value.field == "map"
+    assert info.value.message == f"{path} line 6: wall '5000 0 5000 100' lies outside the 1000 x 700 map"
+    path.write_text("1000 700\n25 25\n10 10 10 10\n")
+    with pytest.raises(BeaconLabError, match="line 3: wall '10 10 10 10' has zero length"):
+        load_map(path)
+    broken = tmp_path / "plan.json"
+    broken.write_text('{"name": "x",\n "width": }')
+    with pytest.raises(BeaconLabError, match=r"plan.json: invalid JSON \(.*line 2\)"):
+        load_map(broken)

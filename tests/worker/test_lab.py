@@ -1,0 +1,87 @@
+"""A newcomer's first hour, as the README's quick start types it: ``beacon-lab up``, a submit
+with ``--preset`` and ``--set`` that waits, the run's error map, ``beacon-lab down``; real
+processes, and no option the README does not show."""
+
+from __future__ import annotations
+
+import os
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.service.helpers import running_service
+from worker.local import LocalService
+
+pytestmark = pytest.mark.slow  # real processes end to end
+ROOT = Path(__file__).resolve().parents[2]
+BIN = Path(sys.executable).parent
+
+
+def command(name: str, *args: str, home: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k not in ("BEACON_API", "BEACON_TOKEN")}
+    return subprocess.run([str(BIN / name), *args], cwd=ROOT, env={**env, "BEACON_HOME": str(home)},
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_up_submit_wait_error_map_down(tmp_path):
+    home = tmp_path / "home"
+    up = command("beacon-lab", "up", "--port", "0", home=home)
+    assert up.returncode == 0, up.stderr
+    try:
+        record = LocalService.read(home)
+        assert record is not None and record.api in up.stdout and len(record.alive()) == 2
+        assert stat.S_IMODE((home / "token").stat().st_mode) == 0o600
+        submitted = command("beacon-worker", "submit", "examples/learned_map1.json", "--preset", "smoke",
+                            "--set", "training.iterations=60", "--set", "evaluation.draws=1", "--wait", home=home)
+        assert submitted.returncode == 0, submitted.stdout + submitted.stderr
+        assert "succeeded" in submitted.stdout
+        assert "experiment 1: " in submitted.stderr  # plain progress lines: stderr is no terminal here
+        listed = command("beacon-worker", "runs", "list", home=home)
+        assert listed.returncode == 0 and "learned/learned" in listed.stdout
+        picture = tmp_path / "map.png"
+        fetched = command("beacon-worker", "runs", "error-map", "1", "-o", str(picture), home=home)
+        assert fetched.returncode == 0, fetched.stderr
+        assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        worker_log = (home / "worker-1.log").read_text()
+        assert "job 1 claimed" in worker_log and "job 1 finished: succeeded" in worker_log
+    finally:
+        down = command("beacon-lab", "down", home=home)
+    assert down.returncode == 0, down.stderr
+    assert not record.alive() and not (home / "local.json").exists() and not (home / "token").exists()
+    assert command("beacon-lab", "status", home=home).returncode == 1
+
+
+def test_a_second_up_is_refused_while_one_runs(tmp_path):
+    home = tmp_path / "home"
+    assert command("beacon-lab", "up", "--port", "0", "--workers", "0", home=home).returncode == 0
+    try:
+        again = command("beacon-lab", "up", "--port", "0", home=home)
+        assert again.returncode == 1 and "already running" in again.stderr
+    finally:
+        assert command("beacon-lab", "down", home=home).returncode == 0
+
+
+def test_token_problems_are_told_apart_with_the_services_reason(tmp_path):
+    home = tmp_path / "nobody"  # no local service, so no token to fall back on
+    with running_service(f"sqlite:///{tmp_path / 'db.sqlite'}", tmp_path / "art") as (url, _proc):
+        missing = command("beacon-worker", "maps", "list", "--api", url, home=home)
+        wrong = command("beacon-worker", "maps", "list", "--api", url, "--token", "not-a-token", home=home)
+        scope = command("beacon-worker", "maps", "list", "--api", url, "--token", "wrk-token", home=home)
+    assert (missing.returncode, wrong.returncode, scope.returncode) == (3, 3, 3)
+    assert "no token given" in missing.stderr
+    assert "refused the token: invalid token" in wrong.stderr
+    assert "token lacks the 'read' scope" in scope.stderr
+    for res in (missing, wrong, scope):
+        assert len(res.stderr.strip().splitlines()) == 1, res.stderr  # one line, never wrapped
+
+
+def test_an_unreachable_service_is_reported_at_once_and_counted_down(tmp_path):
+    res = command("beacon-worker", "submit", "examples/learned_map1.json", "--api", "http://127.0.0.1:9",
+                  "--token", "t", "--retry-seconds", "3", home=tmp_path)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 1 and "not answering" in lines[0] and "retrying for" in lines[0]
+    assert lines[-1].startswith("error: service at http://127.0.0.1:9 unreachable")
+    assert "Traceback" not in res.stderr

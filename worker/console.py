@@ -1,0 +1,56 @@
+"""What the command lines print: one-line errors on stderr (never wrapped, whatever the
+terminal's width), tables of runs, and plain progress lines when stderr is no terminal."""
+
+from __future__ import annotations
+
+import time
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+err = Console(stderr=True, soft_wrap=True)
+out = Console(soft_wrap=True)
+
+SUMMARY_METRICS = ("rmse", "max_error", "mean_error", "median_error", "p90_error", "num_beacons", "best_k")
+
+
+def fail(message: str, code: int = 2):
+    """``error: <message>`` as one line on stderr, then exit with ``code`` (2: bad input,
+    3: the token, 1: the run or the service)."""
+    err.print(f"[bold red]error:[/] {' '.join(str(message).split())}", highlight=False, markup=True)
+    raise typer.Exit(code)
+
+
+def fmt(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.4f}"
+    return str(value)
+
+
+def metrics_table(title: str, rows: list[dict]) -> Table:
+    table = Table(title=title)
+    keys = [k for k in ("run", "method", "state", *SUMMARY_METRICS) if any(k in r for r in rows)]
+    for k in keys:
+        table.add_column(k, justify="right" if k not in ("run", "method", "state") else "left",
+                         overflow="fold")
+    for r in rows:
+        table.add_row(*[fmt(r.get(k)) for k in keys])
+    return table
+
+
+class Ticker:
+    """A plain line every ``every`` seconds at most (for logs and pipes, where a live
+    progress bar would print nothing readable)."""
+
+    def __init__(self, every: float = 5.0):
+        self.every, self.last = every, float("-inf")
+
+    def due(self) -> bool:
+        now = time.monotonic()
+        if now - self.last < self.every:
+            return False
+        self.last = now
+        return True

@@ -1,0 +1,216 @@
+"""The commands that talk to a service: ``submit``, ``maps upload|list``, ``runs list|show|
+error-map``. ``--api`` and ``--token`` default to ``BEACON_API`` / ``BEACON_TOKEN``, then to
+the local service ``beacon-lab up`` started (``worker.local``). A service that does not
+answer is reported at once, with the retries counted down on one line."""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import sys
+import time
+from pathlib import Path
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from beaconlib import BeaconLabError, JobState, load_map, parse_value
+from worker.client import AuthRefused, ServiceClient, ServiceError
+from worker.console import Ticker, err, fail, metrics_table, out
+from worker.local import default_api, default_token
+from worker.specfile import SpecFileError, validate, with_overrides
+from worker.specfile import read_spec_data as read_data
+
+API_HELP = "service URL (default: $BEACON_API, else the local service of `beacon-lab up`, else 127.0.0.1:8000)"
+TOKEN_HELP = "bearer token (default: $BEACON_TOKEN, else the local service's submit token)"
+maps = typer.Typer(add_completion=False, help="Floor plans stored in the service.", no_args_is_help=True)
+runs = typer.Typer(add_completion=False, help="Runs stored in the service.", no_args_is_help=True)
+
+
+def connect(api: str | None, token: str | None, retry_seconds: float = 20.0) -> ServiceClient:
+    ticker = Ticker(1.0)
+
+    def on_retry(problem: str, left: float) -> None:
+        if ticker.due():
+            err.print(f"service at {base} not answering ({problem}); retrying for {max(left, 0):.0f} s",
+                      highlight=False)
+
+    base = default_api(api)
+    return ServiceClient(base, default_token(token), retry_seconds=retry_seconds, on_retry=on_retry)
+
+
+def guarded(fn):
+    """Run ``fn(client)``: a refused token exits 3, an unreachable or refusing service 1."""
+    def wrapper(client: ServiceClient, *args, **kwargs):
+        try:
+            return fn(client, *args, **kwargs)
+        except AuthRefused as exc:
+            fail(str(exc), 3)
+        except (ServiceError, OSError) as exc:
+            fail(str(exc), 1)
+        finally:
+            client.close()
+    return wrapper
+
+
+# -- maps --------------------------------------------------------------------------------------
+MAP_NAME = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+def upload_map(client: ServiceClient, path: Path, name: str | None = None) -> dict:
+    """Upload the map file at ``path`` (checked here first: errors name its line); with no
+    ``name``, the file's stem and the first 8 hex digits of its content's SHA-256, so the
+    same file uploaded again is the map already stored."""
+    try:
+        plan = load_map(path)
+    except BeaconLabError as exc:
+        fail(exc.message if exc.field == "map" else str(exc))
+    named = name is not None
+    if not named:
+        digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:8]
+        name = f"{MAP_NAME.sub('-', Path(path).stem).strip('-') or 'map'}-{digest}"
+        if name[0].isdigit():
+            name = "m" + name
+    res = client.send("POST", "/api/v1/maps", json={**plan.to_dict(), "name": name})
+    if res.status_code == 409 and not named:  # the name holds the content's hash: this very file
+        return client.request("GET", f"/api/v1/maps/{name}").json()
+    if res.status_code == 409:
+        fail(f"a map named {name!r} is stored already; choose another --name")
+    if res.status_code == 422:
+        fail(f"{path}: the service refused the map: {_problems(res)}")
+    return client.checked(res, "POST", "/api/v1/maps").json()
+
+
+@maps.command("upload")
+def maps_upload(file: Path = typer.Argument(..., help="a map: NBP .txt or .json"),
+                name: str = typer.Option(None, help="the stored name (default: the file's stem and content hash)"),
+                api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
+                token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP)):
+    """Store a floor plan in the service; a spec then names it by its name or id."""
+    stored = guarded(upload_map)(connect(api, token), file, name)
+    out.print(f"map {stored['id']}: {stored['name']} ({stored['num_walls']} walls, {stored['num_sites']} sites)")
+
+
+@maps.command("list")
+def maps_list(api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
+              token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP)):
+    """The stored floor plans."""
+    page = guarded(lambda c: c.request("GET", "/api/v1/maps", params={"limit": 500}).json())(connect(api, token))
+    for m in page["items"]:
+        out.print(f"{m['id']:>4}  {m['name']:<32} {m['width']:g} x {m['height']:g}  {m['num_walls']} walls  "
+                  f"{m['num_sites']} sites{'  (built-in)' if m['builtin'] else ''}", highlight=False)
+
+
+# -- runs --------------------------------------------------------------------------------------
+def _run_row(r: dict) -> dict:
+    return {"run": r["id"], "method": r["method"], "state": r["state"], "rmse": r.get("rmse"),
+            "max_error": r.get("max_error"), "num_beacons": r.get("num_beacons")}
+
+
+@runs.command("list")
+def runs_list(experiment: int = typer.Option(None, help="only this experiment's runs"),
+              limit: int = typer.Option(50, min=1, max=500),
+              api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
+              token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP)):
+    """Runs, newest first, with their state and headline metrics."""
+    params = {"limit": limit, **({"experiment_id": experiment} if experiment else {})}
+    page = guarded(lambda c: c.request("GET", "/api/v1/runs", params=params).json())(connect(api, token))
+    out.print(metrics_table("runs", [_run_row(r) for r in page["items"]]))
+
+
+@runs.command("error-map")
+def runs_error_map(run_id: int = typer.Argument(...),
+                   out_file: Path = typer.Option(None, "--out", "-o", help="default: run-<id>-error-map.png"),
+                   api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
+                   token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP)):
+    """Save a finished run's error map as a PNG (colour bar, scale and channel legend)."""
+    out_file = out_file or Path(f"run-{run_id}-error-map.png")
+    res = guarded(lambda c: c.request("GET", f"/api/v1/runs/{run_id}/error-map", params={"format": "png"}))(
+        connect(api, token))
+    out_file.write_bytes(res.content)
+    out.print(f"run {run_id}: error map written to {out_file}")
+
+
+# -- submit ------------------------------------------------------------------------------------
+def parse_sweeps(items: list[str]) -> dict:
+    sweeps = {}
+    for item in items or []:
+        key, sep, values = item.partition("=")
+        if not sep or not key:
+            fail(f"--sweep {item!r}: expected PATH=V1,V2")
+        sweeps[key] = [parse_value(v) for v in values.split(",")]
+    return sweeps
+
+
+def _problems(res) -> str:
+    try:
+        details = res.json()["detail"]
+    except (ValueError, KeyError, TypeError):
+        return res.text[:300]
+    if isinstance(details, list):
+        return "; ".join(f"{'.'.join(str(p) for p in d.get('loc', [])[1:]) or 'body'}: {d.get('msg')}" for d in details)
+    return str(details)
+
+
+def submit_spec(client: ServiceClient, spec_path: Path, data: dict, sweeps: dict, priority: int, wait: bool,
+                poll: float) -> None:
+    local_map = data.get("map")
+    if isinstance(local_map, str) and Path(local_map).is_file():
+        stored = upload_map(client, Path(local_map))
+        err.print(f"uploaded map {local_map} as {stored['name']!r} (map {stored['id']})", highlight=False)
+        data = {**data, "map": stored["name"]}
+    res = client.send("POST", "/api/v1/experiments", json={"spec": data, "sweep": sweeps or None,
+                                                            "priority": priority})
+    if res.status_code == 422:
+        fail(f"{spec_path}: the service refused the spec: {_problems(res)}")
+    experiment = client.checked(res, "POST", "/api/v1/experiments").json()
+    out.print(f"experiment {experiment['id']}: {len(experiment['runs'])} run(s) queued", highlight=False)
+    if wait:
+        experiment = follow(client, experiment["id"], poll)
+    out.print(metrics_table(f"experiment {experiment['id']}", [_run_row(r) for r in experiment["runs"]]))
+    if wait and any(r["state"] != JobState.SUCCEEDED for r in experiment["runs"]):
+        raise typer.Exit(1)
+
+
+def submit(
+    spec: Path = typer.Argument(..., help="spec file (JSON or YAML)"),
+    preset: str = typer.Option(None, help="smoke, quick or paper: the spec's top-level preset"),
+    set_: list[str] = typer.Option(None, "--set", help="PATH=VALUE, e.g. training.iterations=2000 (repeatable)"),
+    sweep: list[str] = typer.Option(None, help="PATH=V1,V2 (JSON values), repeatable: one run per combination"),
+    priority: int = typer.Option(0),
+    wait: bool = typer.Option(False, help="follow progress to the end and print the run table"),
+    poll: float = typer.Option(2.0),
+    retry_seconds: float = typer.Option(20.0, help="keep retrying an unreachable service this long"),
+    api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
+    token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP),
+):
+    """Submit a spec to the service (a local map file it names is uploaded first)."""
+    try:
+        data = with_overrides(read_data(spec), preset, set_ or ())
+        validate(data, spec)  # here first: the same one-line errors as a local run
+    except SpecFileError as exc:
+        fail(str(exc))
+    sweeps = parse_sweeps(sweep)
+    guarded(submit_spec)(connect(api, token, retry_seconds), spec, data, sweeps, priority, wait, poll)
+
+
+def follow(client: ServiceClient, experiment_id: int, poll: float) -> dict:
+    """Poll the experiment until every run is final: a progress bar on a terminal, a plain
+    line every few seconds otherwise."""
+    live = sys.stderr.isatty()
+    ticker = Ticker(5.0)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=err, disable=not live) as progress:
+        task = progress.add_task(f"experiment {experiment_id}", total=1.0)
+        while True:
+            exp = client.request("GET", f"/api/v1/experiments/{experiment_id}").json()
+            states = [JobState(r["state"]) for r in exp["runs"]]
+            done = sum(1.0 if s.final else r["progress"] for s, r in zip(states, exp["runs"], strict=True))
+            progress.update(task, completed=done / max(len(states), 1))
+            if not live and ticker.due():
+                counts = ", ".join(f"{sum(s == k for s in states)} {k}" for k in JobState if k in states)
+                err.print(f"experiment {experiment_id}: {100 * done / max(len(states), 1):.0f}% ({counts})",
+                          highlight=False)
+            if all(s.final for s in states):
+                return exp
+            time.sleep(poll)
