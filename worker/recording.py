@@ -45,6 +45,18 @@ SERIES_COLOURS = {"loss": (31, 119, 180), "mse": (255, 127, 14), "alpha": (44, 1
 OTHER_COLOURS = [(227, 119, 194), (188, 189, 34), (23, 190, 207), (140, 86, 75), (148, 103, 189),
                  (127, 127, 127), (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40)]
 METRIC_LABELS = {"rmse": "RMSE", "sqrt_crlb": "sqrt(CRLB)"}
+# a study's statistics of one series: the 95 % interval beside its mean, the median on its own
+STATISTICS = {"_ci_low": "", "_ci_high": "", "_median": "median "}
+
+
+def _plot_of(name: str) -> tuple[str, str]:
+    """(plot title, the series whose colour it takes): ``local-crlb_ci_low`` is drawn in
+    local-crlb's colour, in its plot; ``local-crlb_median`` in a plot of medians."""
+    for suffix, prefix in STATISTICS.items():
+        base = name.removesuffix(suffix)
+        if base != name and base in PLOTS:
+            return prefix + PLOTS[base], base
+    return PLOTS.get(name, name), name
 WALL, WALL_ON_MAP, SITE = (40, 40, 40), (255, 255, 255), (110, 110, 110)
 
 
@@ -169,7 +181,7 @@ class RunRecording:
         if name not in self._colours:
             taken = set(self._colours.values())
             free = [c for c in OTHER_COLOURS if c not in taken] or OTHER_COLOURS
-            self._colours[name] = SERIES_COLOURS.get(name) or free[0]
+            self._colours[name] = SERIES_COLOURS.get(_plot_of(name)[1]) or free[0]
         return self._colours[name]
 
     def _send(self, entity: str, name: str, colour, times: rr.TimeColumn, values: np.ndarray) -> None:
@@ -194,7 +206,7 @@ class RunRecording:
                     with np.errstate(divide="ignore", invalid="ignore"):
                         logged = np.where(arr > 0, np.log10(np.where(arr > 0, arr, 1.0)), np.nan)
                     self._send(entity, f"log10({name})", self._colour(name), times, logged)
-                self.contents.plots.setdefault(PLOTS.get(name, name), []).append(f"/{entity}")
+                self.contents.plots.setdefault(_plot_of(name)[0], []).append(f"/{entity}")
                 self.contents.timeline = self.contents.timeline or timeline
         self.seconds += time.perf_counter() - started
 
