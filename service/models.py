@@ -167,6 +167,5 @@ class Artifact(Base):
 
 
 # A claim takes the first queued job by (priority DESC, id): the index holds that order, so
-# the claim reads one entry instead of sorting every queued job (0.7 ms per claim at 3,000
-# queued on SQLite, growing with the queue).
+# the claim reads one entry instead of sorting every queued job (benchmarks/queue_claims.py).
 Index("ix_jobs_claim", Job.state, Job.priority.desc(), Job.id)
