@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
+import os
 import time
 from contextlib import asynccontextmanager
 
@@ -14,18 +15,20 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DataError, IntegrityError, StatementError
 from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 
-from service import crud, queue
+from service import crud
 from service.api import API_PREFIX, experiments, maps, misc, runs, worker
 from service.artifacts import ArtifactStore
 from service.auth import Authenticate, check_route_scopes
 from service.db import Database
+from service.docs import add_docs
 from service.edge import BodyDeadline, RejectNul, validation_error
 from service.errors import ServiceError
+from service.logs import event, requeue_expired, service_started
 from service.migrate import upgrade
 from service.render import PngCache
 from service.settings import Settings, get_settings
 
-log = logging.getLogger("beacon.service")
+log = logging.getLogger("beacon.service")  # the events' logger (service.logs)
 
 
 async def _maintain(app: FastAPI) -> None:
@@ -49,7 +52,7 @@ async def _maintain(app: FastAPI) -> None:
 
 def _expire_once(db: Database) -> None:
     with db.session() as session:
-        queue.requeue_expired(session)
+        requeue_expired(session)  # queue.requeue_expired, each job it moves logged
 
 
 def collect_artifacts(db: Database, store: ArtifactStore, grace_seconds: float) -> int:
@@ -59,7 +62,11 @@ def collect_artifacts(db: Database, store: ArtifactStore, grace_seconds: float) 
         with db.session() as session:
             return crud.referenced_digests(session)
 
-    return store.collect(referenced, grace_seconds)
+    deleted = store.collect(referenced, grace_seconds)
+    # a pass that deleted nothing is a debug line: one every artifact_gc_seconds otherwise
+    event("artifacts.collected", logging.INFO if deleted else logging.DEBUG, deleted=deleted,
+          grace_seconds=grace_seconds)
+    return deleted
 
 
 class BodyLimit:
@@ -104,13 +111,17 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         # stalls a request for tens of milliseconds
         gc.freeze()
         task = asyncio.create_task(_maintain(app))
+        service_started(settings)
         try:
             yield
         finally:
             task.cancel()
             app.state.db.dispose()
+            event("service.stopped", pid=os.getpid())
 
-    app = FastAPI(title="Beacon Lab", version="0.1.0", lifespan=lifespan,
+    # docs_url=None, redoc_url=None: FastAPI's pages load their scripts from a CDN; add_docs
+    # serves the same pages with the scripts from an installed package (service.docs)
+    app = FastAPI(title="Beacon Lab", version="0.1.0", lifespan=lifespan, docs_url=None, redoc_url=None,
                   generate_unique_id_function=lambda route: route.name,  # operation ids the links name
                   description="Experiment tracking and job queue for beacon placement and localization.")
     app.state.settings = settings
@@ -159,6 +170,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         check_route_scopes(router.routes, prefix=API_PREFIX)
     app.include_router(misc.health)
     app.include_router(api_router())
+    add_docs(app)
     return app
 
 

@@ -5,6 +5,7 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, Request, Response
 from sqlalchemy import func, select
 
+from beaconlib import JobState
 from service import crud, queue
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, SettingsDep
@@ -13,6 +14,7 @@ from service.auth import ReadAccess, SubmitAccess, token_of
 from service.clock import aware
 from service.edge import StrictRoute
 from service.errors import NotFound
+from service.logs import on_commit
 from service.models import Experiment, Job, MapRecord, Run
 from service.schemas import ExperimentIn, ExperimentOut, ExperimentSummary, Page
 
@@ -29,9 +31,12 @@ def _out(session, experiment: Experiment) -> ExperimentOut:
                          runs=[run_summary(*row) for row in rows])
 
 
-@router.post("", status_code=201, response_model=ExperimentOut,
+@router.post("", status_code=201, response_model=ExperimentOut, summary="Submit an experiment",
              responses={**links.EXPERIMENT, 200: {"description": "replayed (same Idempotency-Key and body)"},
-                        409: {}})
+                        **links.SUBMIT,
+                        **links.errors((409, "the Idempotency-Key was used with a different body, or a "
+                                             "submission with it is still in progress (retry)")),
+                        **links.BODY})
 def submit(body: ExperimentIn, request: Request, session: SessionDep, settings: SettingsDep, response: Response,
            _: SubmitAccess, idempotency_key: Annotated[str | None, Header(max_length=200)] = None):
     """Queue one run per sweep point. Each spec is validated and checked runnable (layouts,
@@ -47,9 +52,12 @@ def submit(body: ExperimentIn, request: Request, session: SessionDep, settings: 
     return _out(session, experiment)
 
 
-@router.get("", response_model=Page[ExperimentSummary])
+@router.get("", response_model=Page[ExperimentSummary], summary="List experiments",
+            responses={**links.READ, **links.PARAMETERS})
 def list_experiments(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 50,
                      offset: Offset = 0):
+    """Experiments newest first, each with how many runs it has: ``limit`` up to 500 (default
+    50) from ``offset``."""
     total = session.scalar(select(func.count()).select_from(Experiment))
     rows = session.scalars(select(Experiment).order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()
     items = [ExperimentSummary(id=e.id, name=e.name, priority=e.priority, created_at=aware(e.created_at),
@@ -66,17 +74,27 @@ def _get(session, experiment_id: int) -> Experiment:
     return experiment
 
 
-@router.get("/{experiment_id}", response_model=ExperimentOut)
+@router.get("/{experiment_id}", response_model=ExperimentOut, summary="Get an experiment",
+            responses={**links.READ, **links.errors((404, "no such experiment")), **links.PARAMETERS})
 def get_experiment(experiment_id: DbId, session: SessionDep, _: ReadAccess):
+    """The experiment: its normalised base spec, its sweep, and the summary of each run."""
     return _out(session, _get(session, experiment_id))
 
 
-@router.post("/{experiment_id}/cancel", response_model=ExperimentOut)
+@router.post("/{experiment_id}/cancel", response_model=ExperimentOut, summary="Cancel an experiment's runs",
+             responses={**links.SUBMIT, **links.errors((404, "no such experiment")), **links.PARAMETERS})
 def cancel_experiment(experiment_id: DbId, session: SessionDep, _: SubmitAccess):
+    """Cancel every run of the experiment: queued runs at once, running ones once their worker
+    sees the request (its next heartbeat answers ``cancel_requested``); finished runs stay."""
     experiment = _get(session, experiment_id)
     jobs = session.scalars(select(Job).join(Run, Run.id == Job.run_id).where(Run.experiment_id == experiment.id)
                            .with_for_update()).all()
+    before = {job.id: (job.state, job.cancel_requested) for job in jobs}
     for job in jobs:
         queue.cancel(job)
     session.flush()
+    cancelled = sum(job.state == JobState.CANCELLED and before[job.id][0] != JobState.CANCELLED for job in jobs)
+    requested = sum(job.cancel_requested and not before[job.id][1] for job in jobs)
+    on_commit(session, "experiment.cancelled", experiment_id=experiment.id, cancelled=cancelled,
+              cancel_requested=requested)
     return _out(session, experiment)

@@ -15,6 +15,7 @@ from service.artifacts import CHECKPOINT, PRIVATE, validate_name
 from service.auth import ReadAccess, SubmitAccess
 from service.edge import StrictRoute
 from service.errors import Conflict, Forbidden, NotFound
+from service.logs import on_commit
 from service.models import MAX_ID, Artifact, Job, MapRecord
 from service.render import RenderError, error_map_png
 from service.schemas import ArtifactOut, Page, RunOut, RunSummary
@@ -32,7 +33,9 @@ OrderBy = Literal["metrics.rmse", "-metrics.rmse", "metrics.max_error", "-metric
                   "metrics.num_beacons", "-metrics.num_beacons", "created_at", "-created_at", "id", "-id"]
 
 
-@router.get("", response_model=Page[RunSummary])
+@router.get("", response_model=Page[RunSummary], summary="List runs",
+            responses={**links.READ, **links.errors((404, "no map with the name or id given as map")),
+                       **links.PARAMETERS})
 def list_runs(
     session: SessionDep, _: ReadAccess,
     experiment_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None, map: Text = None, kind: Text = None,
@@ -41,28 +44,44 @@ def list_runs(
     order_by: OrderBy = "id", limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Offset = 0,
 ):
+    """Run summaries, filtered by ``experiment_id``, ``map`` (a name or an id), ``kind``,
+    ``method``, ``state``, ``channels`` and ``propagation``, ordered by ``order_by`` (a leading
+    ``-`` for descending; runs without the metric come last), ``limit`` up to 500 (default 50)
+    from ``offset``."""
     filters = {"experiment_id": experiment_id, "map": map, "kind": kind, "method": method, "state": state,
                "channels": channels, "propagation": propagation}
     rows, total = crud.list_runs(session, filters=filters, order_by=order_by, limit=limit, offset=offset)
     return Page[RunSummary].of([run_summary(*row) for row in rows], total=total, offset=offset, limit=limit)
 
 
-@router.get("/{run_id}", response_model=RunOut, responses=links.RUN)
+@router.get("/{run_id}", response_model=RunOut, summary="Get a run",
+            responses={**links.RUN, **links.READ, **links.errors((404, "no such run")), **links.PARAMETERS})
 def get_run(run_id: DbId, session: SessionDep, scopes: ReadAccess):
+    """The run: spec, state, progress, metrics, the first line of its error. Who ran it
+    (``worker``) is shown to submit and admin tokens only."""
     return run_out(*crud.get_run(session, run_id=run_id), show_worker=_trusted(scopes))
 
 
-@router.get("/{run_id}/placement")
+@router.get("/{run_id}/placement", summary="A run's beacon placement",
+            responses={**links.READ, **links.errors((404, "no such run, or it has no placement yet")),
+                       **links.PARAMETERS})
 def get_placement(run_id: DbId, session: SessionDep, _: ReadAccess):
+    """The placement the run found, ``{channels, beacons}``, once it has finished with one."""
     run, _job, _name = crud.get_run(session, run_id=run_id)
     if run.placement is None:
         raise NotFound("this run has no placement (yet)")
     return run.placement
 
 
-@router.get("/{run_id}/error-map", responses={200: {"content": {"image/png": {}}}})
+@router.get("/{run_id}/error-map", summary="A run's localization error map",
+            responses={200: {"content": {"image/png": {}}}, **links.READ,
+                       **links.errors((404, "no such run, or it has no error map yet"),
+                                      (409, "the stored error map cannot be drawn on its map")),
+                       **links.PARAMETERS})
 def get_error_map(run_id: DbId, request: Request, session: SessionDep, _: ReadAccess,
                   format: Literal["json", "png"] = "json"):
+    """The per-point RMSE grid (``format=json``), or a PNG of it drawn over the floor plan with
+    the beacons (``format=png``; drawn once per run and finish, then cached)."""
     run, _job, _name = crud.get_run(session, run_id=run_id)
     if run.error_map is None:
         raise NotFound("this run has no error map (yet)")
@@ -81,15 +100,19 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, _: ReadAc
     return Response(png, media_type="image/png")
 
 
-@router.get("/{run_id}/history")
+@router.get("/{run_id}/history", summary="A run's metric series",
+            responses={**links.READ, **links.errors((404, "no such run")), **links.PARAMETERS})
 def get_history(run_id: DbId, session: SessionDep, _: ReadAccess,
                 name: Annotated[list[Annotated[str, Query(max_length=100)]] | None, Query(max_length=50)] = None,
                 max_points: Annotated[int, Query(ge=2, le=100_000)] = 1000):
+    """The metrics the worker reported, one series per name (``name`` repeated to choose some),
+    each thinned to ``max_points`` (default 1000) keeping the last point."""
     crud.get_run(session, run_id=run_id)
     return crud.history(session, run_id=run_id, names=name, max_points=max_points)
 
 
-@router.get("/{run_id}/artifacts", response_model=list[ArtifactOut])
+@router.get("/{run_id}/artifacts", response_model=list[ArtifactOut], summary="List a run's files",
+            responses={**links.READ, **links.errors((404, "no such run")), **links.PARAMETERS})
 def list_artifacts(run_id: DbId, session: SessionDep, scopes: ReadAccess):
     """The run's files; checkpoints and tracebacks are listed to submit and admin tokens only."""
     crud.get_run(session, run_id=run_id)
@@ -97,7 +120,12 @@ def list_artifacts(run_id: DbId, session: SessionDep, scopes: ReadAccess):
             if a.name not in PRIVATE or _trusted(scopes)]
 
 
-@router.get("/{run_id}/artifacts/{name}")
+@router.get("/{run_id}/artifacts/{name}", summary="Download a file of a run",
+            responses={200: {"description": "the file, as the content type it was stored with"}, **links.READ,
+                       **links.errors((403, "a worker token, or a private file (checkpoint.pt, traceback.txt) "
+                                            "asked for without an admin token"),
+                                      (404, "the run has no file of this name"),
+                                      (422, "a parameter is invalid, or the name is not an artifact name"))})
 def download_artifact(run_id: DbId, name: str, session: SessionDep, store: StoreDep, scopes: ReadAccess):
     """Download a file of the run. ``checkpoint.pt`` and ``traceback.txt`` need an admin token."""
     validate_name(name)
@@ -116,18 +144,32 @@ def _job_for_update(session, run_id: int) -> Job:
     return job
 
 
-@router.post("/{run_id}/cancel", response_model=RunOut)
+@router.post("/{run_id}/cancel", response_model=RunOut, summary="Cancel a run",
+             responses={**links.SUBMIT, **links.errors((404, "no such run"), (409, "the run has already finished")),
+                        **links.PARAMETERS})
 def cancel_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
+    """A queued run is cancelled at once; a running one once its worker sees the request (its
+    next heartbeat answers ``cancel_requested``) and stops, or its lease expires."""
     job = _job_for_update(session, run_id)
     if JobState(job.state).final:
         raise Conflict(f"run {run_id} is already {job.state}")
     queue.cancel(job)
     session.flush()
+    fields = {"job_id": job.id, "run_id": run_id}
+    if job.state == JobState.CANCELLED:
+        on_commit(session, "job.cancelled", **fields, reason="cancelled while queued")
+    else:
+        on_commit(session, "job.cancel_requested", **fields, worker_id=job.lease_owner)
     return run_out(*crud.get_run(session, run_id=run_id), show_worker=True)
 
 
-@router.post("/{run_id}/retry", response_model=RunOut)
+@router.post("/{run_id}/retry", response_model=RunOut, summary="Retry a failed or cancelled run",
+             responses={**links.SUBMIT,
+                        **links.errors((404, "no such run"), (409, "the run is not failed or cancelled")),
+                        **links.PARAMETERS})
 def retry_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
+    """Queue the run again with its attempts at 0. It starts clean: the checkpoint of an
+    earlier attempt and the metric history are dropped."""
     job = _job_for_update(session, run_id)
     if not queue.retry(job):
         raise Conflict(f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")

@@ -6,6 +6,7 @@ Without it — or with the token of an earlier attempt — the answer is 409, wh
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import Annotated
 
@@ -32,6 +33,7 @@ from service.auth import WorkerAccess
 from service.clock import aware
 from service.edge import StrictRoute
 from service.errors import ArtifactError, Invalid, NotFound, PayloadTooLarge
+from service.logs import first_line, on_commit, previous_value, requeue_expired
 from service.models import Artifact, MapRecord, Run
 from service.schemas import (
     ArtifactOut,
@@ -58,8 +60,8 @@ def _claim_details_statement():
 _CLAIM_DETAILS = _claim_details_statement()
 
 
-@router.post("/claim", response_model=ClaimOut,
-             responses={**links.CLAIM, 204: {"description": "no job available"}})
+@router.post("/claim", response_model=ClaimOut, summary="Claim the next job",
+             responses={**links.CLAIM, 204: {"description": "no job available"}, **links.WORKER, **links.BODY})
 def claim(body: ClaimIn, request: Request, _: WorkerAccess):
     """Take the best queued job this worker can run. The reply's ``lease_token`` is the only
     proof of the lease: keep it private and send it as ``X-Lease-Token``."""
@@ -74,11 +76,15 @@ def claim(body: ClaimIn, request: Request, _: WorkerAccess):
     if due:
         state.last_claim_sweep = time.monotonic()
     with state.db.session() as session:  # committed when the block ends, before the reply
+        if due:  # what queue.claim(check_expired=True) does, each job it moves logged
+            requeue_expired(session)
         job = queue.claim(session, worker_id=body.worker_id, capabilities=body.capabilities,
-                          lease_seconds=settings.lease_seconds, check_expired=due)
+                          lease_seconds=settings.lease_seconds, check_expired=False)
         if job is None:
             return Response(status_code=204)
         run = session.connection().execute(_CLAIM_DETAILS, {"run_id": job.run_id}).one()
+        on_commit(session, "job.claimed", job_id=job.job_id, run_id=job.run_id, worker_id=body.worker_id,
+                  attempt=job.attempt)
     return JSONResponse({
         "job_id": job.job_id, "run_id": job.run_id, "attempt": job.attempt, "spec": run.spec,
         "map_id": run.map_id, "map_version": map_version(run.created_at),
@@ -88,7 +94,8 @@ def claim(body: ClaimIn, request: Request, _: WorkerAccess):
     })
 
 
-@router.get("/maps/{map_id}", response_model=WorkerMapOut)
+@router.get("/maps/{map_id}", response_model=WorkerMapOut, summary="Get a claimed job's map",
+            responses={**links.WORKER, **links.errors((404, "no such map")), **links.PARAMETERS})
 def worker_map(map_id: DbId, session: SessionDep, _: WorkerAccess):
     """A claimed job's map in the JSON map format, with the version the claim named."""
     record = session.get(MapRecord, map_id)
@@ -102,11 +109,14 @@ def map_version(created_at) -> str:
     return aware(created_at).isoformat()
 
 
-@router.post("/jobs/{job_id}/heartbeat", response_model=HeartbeatOut,
-             responses={413: {"description": "more metric points than max_heartbeat_points"}})
+@router.post("/jobs/{job_id}/heartbeat", response_model=HeartbeatOut, summary="Renew a lease, report progress",
+             responses={**links.WORKER, **links.errors(links.LEASE_LOST, 408),
+                        **links.errors((413, "more metric points than BEACON_MAX_HEARTBEAT_POINTS, or a body "
+                                             "larger than BEACON_MAX_BODY_BYTES"), 422)})
 def heartbeat(job_id: DbId, body: HeartbeatIn, lease_token: LeaseToken, session: SessionDep,
               settings: SettingsDep, _: WorkerAccess):
-    """Renew the lease, report progress (0..1) and append metric points (one statement)."""
+    """Renew the lease, report progress (0..1) and append metric points (one statement). The
+    answer's ``cancel_requested`` tells the worker to stop (then fail or release the job)."""
     if len(body.metrics) > settings.max_heartbeat_points:
         raise PayloadTooLarge(f"{len(body.metrics)} metric points in one heartbeat; at most "
                               f"{settings.max_heartbeat_points}: send them over several")
@@ -116,12 +126,21 @@ def heartbeat(job_id: DbId, body: HeartbeatIn, lease_token: LeaseToken, session:
     return HeartbeatOut(cancel_requested=job.cancel_requested, lease_expires_at=aware(job.lease_expires_at))
 
 
-@router.put("/jobs/{job_id}/artifacts/{name}", response_model=ArtifactOut, status_code=201)
+@router.put("/jobs/{job_id}/artifacts/{name}", response_model=ArtifactOut, status_code=201,
+            summary="Upload a file of a job's run",
+            responses={**links.WORKER, **links.errors(
+                links.LEASE_LOST, 408,
+                (413, "the body is larger than BEACON_MAX_ARTIFACT_BYTES"),
+                (422, "a parameter is invalid, the name is not an artifact name (or is traceback.txt), or the "
+                      "body does not match X-Checksum-Sha256"),
+                503)})
 async def upload_artifact(
     job_id: DbId, name: str, request: Request, lease_token: LeaseToken, _: WorkerAccess,
     checksum: Annotated[str, Header(alias="X-Checksum-Sha256", description="hex SHA-256 of the body")],
 ):
-    """Store a file of the job's run (streamed; the checksum is checked before it is kept)."""
+    """Store a file of the job's run (the raw body, streamed; its SHA-256 must match
+    ``X-Checksum-Sha256`` before it is kept). A file of the same name is replaced;
+    ``checkpoint.pt`` is what a later attempt resumes from."""
     app = request.app
     validate_name(name)
     if name == TRACEBACK:
@@ -150,7 +169,11 @@ def _record_artifact(db, job_id, lease_token, run_id, name, sha, size) -> Artifa
         return artifact_out(artifact)
 
 
-@router.get("/jobs/{job_id}/checkpoint")
+@router.get("/jobs/{job_id}/checkpoint", summary="Download the checkpoint to resume from",
+            responses={200: {"description": "the checkpoint's bytes; X-Checksum-Sha256 is their digest",
+                             "content": {"application/octet-stream": {}}},
+                       **links.WORKER, **links.errors((404, "the job's run has no checkpoint"), links.LEASE_LOST),
+                       **links.PARAMETERS})
 def download_checkpoint(job_id: DbId, lease_token: LeaseToken, session: SessionDep, store: StoreDep,
                         _: WorkerAccess):
     """The checkpoint to resume from; the claim's ``checkpoint_sha256`` is what it hashes to."""
@@ -162,7 +185,8 @@ def download_checkpoint(job_id: DbId, lease_token: LeaseToken, session: SessionD
                         headers={"X-Checksum-Sha256": artifact.sha256})
 
 
-@router.post("/jobs/{job_id}/complete", status_code=204)
+@router.post("/jobs/{job_id}/complete", status_code=204, summary="Complete a job with its result",
+             responses={**links.WORKER, **links.errors(links.LEASE_LOST), **links.BODY})
 def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: SessionDep, _: WorkerAccess):
     """Finish the job with its result document (checked against the result.json schema:
     finite, non-negative errors, increasing iterations) and store its metrics."""
@@ -172,6 +196,7 @@ def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: S
         raise Invalid([{"loc": ["body", "result", *err["loc"]], "msg": err["msg"], "type": err["type"]}
                        for err in exc.errors()]) from None
     job = queue.finish(session, job_id=job_id, lease_token=lease_token, state=JobState.SUCCEEDED)
+    worker_id = previous_value(job, "lease_owner")  # finish() has just cleared it
     run = session.get(Run, job.run_id)
     # attributable: the result is of the spec this run was queued with (raising here rolls
     # the job's transition back with everything else)
@@ -180,26 +205,44 @@ def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: S
     crud.store_result(session, run=run, result=result.model_dump(mode="json"))
     # the finished lease's digest: finish() has cleared it from the job, the token proved it
     crud.keep_artifacts_of_lease(session, run_id=run.id, lease_sha256=queue.token_digest(lease_token))
+    on_commit(session, "job.completed", job_id=job_id, run_id=run.id, worker_id=worker_id, attempt=job.attempts,
+              rmse=result.metrics.get("rmse"))
     return Response(status_code=204)
 
 
-@router.post("/jobs/{job_id}/fail", status_code=204)
+@router.post("/jobs/{job_id}/fail", status_code=204, summary="Fail a job's attempt",
+             responses={**links.WORKER, **links.errors(links.LEASE_LOST), **links.BODY,
+                        **links.errors((503, "the traceback cannot be written to the artifact store"))})
 def fail(job_id: DbId, body: FailIn, lease_token: LeaseToken, session: SessionDep, store: StoreDep,
          _: WorkerAccess):
     """Give up on this attempt: ``error`` (one line) is public; ``traceback`` is kept as the
     run's ``traceback.txt``, which only admin tokens can read. Retryable failures go back to
     the queue while attempts remain."""
     job = queue.fail(session, job_id=job_id, lease_token=lease_token, error=body.error, retryable=body.retryable)
+    fields = {"job_id": job_id, "run_id": job.run_id, "worker_id": previous_value(job, "lease_owner"),
+              "attempt": job.attempts}
     if body.traceback:
         sha, size = store.save_bytes(body.traceback.encode())
         crud.put_artifact(session, run_id=job.run_id, name=TRACEBACK, sha256=sha, size=size,
                           content_type=content_type(TRACEBACK), job=job)
+    if job.state == JobState.CANCELLED:
+        on_commit(session, "job.cancelled", **fields, reason="the worker stopped after a cancel request")
+    else:  # queued again while attempts remain, or failed for good
+        on_commit(session, "job.failed", logging.WARNING, **fields, retry=job.state == JobState.QUEUED,
+                  error=first_line(body.error))
     return Response(status_code=204)
 
 
-@router.post("/jobs/{job_id}/release", status_code=204)
+@router.post("/jobs/{job_id}/release", status_code=204, summary="Hand a job back to the queue",
+             responses={**links.WORKER, **links.errors(links.LEASE_LOST), **links.BODY})
 def release(job_id: DbId, body: WorkerIn, lease_token: LeaseToken, session: SessionDep, _: WorkerAccess):
-    """Hand the job back to the queue (e.g. on SIGTERM, after uploading a checkpoint)."""
-    queue.release(session, job_id=job_id, lease_token=lease_token)
+    """Hand the job back to the queue (e.g. on SIGTERM, after uploading a checkpoint); this
+    claim does not count against the attempts. A job whose cancel was requested is cancelled."""
+    job = queue.release(session, job_id=job_id, lease_token=lease_token)
+    fields = {"job_id": job_id, "run_id": job.run_id, "worker_id": previous_value(job, "lease_owner")}
+    if job.state == JobState.CANCELLED:
+        on_commit(session, "job.cancelled", **fields, reason="released after a cancel request")
+    else:
+        on_commit(session, "job.released", **fields)
     return Response(status_code=204)
 
