@@ -5,8 +5,10 @@ spec leaves out (``beaconlib.specs`` merges it; explicit values always win).
 - ``quick``: the CPU default, minutes on two cores. Its regulariser decays faster
   (``decay_fraction`` 0.06 T rather than the paper's 0.1 T), because at 40k iterations the
   paper's decay leaves more beacons than a localizer trained that briefly can use.
-- ``paper``: the seed-000 authors' reference code where the spec can express it; what
-  still differs is listed in docs/implementation-notes.md.
+- ``paper``: the seed-000 authors' reference code where the spec can express it (a fixed
+  set of uniform training locations, continuous phases, the staircase lambda decay, eta per
+  map, the reference localizer layers); what still differs is listed in
+  docs/implementation-notes.md.
 
 ``evaluation`` is chosen by the spec's ``evaluation.preset``; ``training``, ``inference``
 and ``regularizer`` (``placement.regularizer``) follow ``training.preset``; a top-level
@@ -24,31 +26,38 @@ PRESETS: dict[str, dict[str, dict]] = {
         "training": dict(iterations=300, batch_size=128, lr=0.01, momentum=0.9, clip=1.0,
                          placement_optimizer="adam", placement_lr=0.05, alpha_max=126.0, alpha_power=2.0,
                          hard_fraction=0.9, phases="per-beacon", lattice_step=0.01, log_every=10,
-                         snapshot_every=50, checkpoint_every=100, bn_recalibration=50),
+                         snapshot_every=50, checkpoint_every=100, bn_recalibration=50,
+                         locations="lattice", location_count=100_000, phase_draws="sliced"),
         "inference": dict(width=64, blocks=2, input_transform="none", layers="bias-before-bn"),
-        "regularizer": dict(decay_fraction=0.1),
-        "evaluation": dict(step=0.05, offset=0.025, draws=4, block=2),
+        "regularizer": dict(decay_fraction=0.1, decay="smooth"),
+        "evaluation": dict(step=0.05, offset=0.025, draws=4, block=2, phase_draws="sliced"),
     },
     "quick": {
         "training": dict(iterations=40_000, batch_size=256, lr=0.02, momentum=0.9, clip=1.0,
                          placement_optimizer="adam", placement_lr=0.01, alpha_max=126.0, alpha_power=2.0,
                          hard_fraction=0.8, lr_decay_start=0.8, phases="per-beacon", lattice_step=0.004,
                          log_every=200, snapshot_every=2000, checkpoint_every=4000, bn_recalibration=100,
-                         compile=True),
+                         compile=True, locations="lattice", location_count=100_000, phase_draws="sliced"),
         "inference": dict(width=256, blocks=6, input_transform="none", layers="bias-before-bn"),
-        "regularizer": dict(decay_fraction=0.06),
-        "evaluation": dict(step=0.01, offset=0.005, draws=20, block=20),
+        "regularizer": dict(decay_fraction=0.06, decay="smooth"),
+        "evaluation": dict(step=0.01, offset=0.005, draws=20, block=20, phase_draws="sliced"),
     },
     "paper": {
         "training": dict(iterations=1_000_000, batch_size=1000, lr=0.01, momentum=0.9, clip=1.0,
                          placement_optimizer="sgd", placement_lr=0.01, alpha_max=126.0, alpha_power=2.0,
                          hard_fraction=0.9, phases="per-channel", lattice_step=0.004, log_every=1000,
-                         snapshot_every=10_000, checkpoint_every=50_000, bn_recalibration=0),
+                         snapshot_every=10_000, checkpoint_every=50_000, bn_recalibration=0,
+                         locations="uniform", location_count=100_000, phase_draws="continuous"),
         "inference": dict(width=1024, blocks=6, input_transform="none", layers="reference"),
-        "regularizer": dict(decay_fraction=0.1),
-        "evaluation": dict(step=0.004, offset=0.001, draws=100, block=20),
+        "regularizer": dict(decay_fraction=0.1, decay="steps"),
+        "evaluation": dict(step=0.004, offset=0.001, draws=100, block=20, phase_draws="continuous"),
     },
 }
+
+
+# the reference code's regulariser decay per map (eta; NOTES.md: 0.25 on map 1, 0.5 on map 2),
+# which the paper preset takes for a built-in map unless the spec sets its own
+PAPER_ETA = {"map1": 0.25, "map2": 0.5}
 
 
 def is_preset(name: object) -> bool:

@@ -143,9 +143,12 @@ def _check_localization(spec: ExperimentSpec, plan: FloorPlan) -> None:
     points = _error_map(plan, e)
     _table("evaluation.step", points * beacons, LATTICE_BYTES_PER_ENTRY, "evaluation tables")
     if inf.kind == "learned":
-        lattice = _grid("training.lattice_step", plan, t.lattice_step)
         sites = plan.num_sites if p.kind == "learned" else beacons
-        _table("training.lattice_step", lattice * sites, LATTICE_BYTES_PER_ENTRY, "training lattice tables")
+        if t.locations == "uniform":
+            _table("training.location_count", t.location_count * sites, SAMPLE_BYTES_PER_ENTRY, "training location tables")
+        else:
+            lattice = _grid("training.lattice_step", plan, t.lattice_step)
+            _table("training.lattice_step", lattice * sites, LATTICE_BYTES_PER_ENTRY, "training lattice tables")
         logged = -(-t.iterations // t.log_every)
         if logged > MAX_HISTORY_POINTS:
             raise BeaconLabError("training.log_every", f"{t.iterations:,} iterations log {logged:,} history points; "

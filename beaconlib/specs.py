@@ -13,7 +13,7 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from beaconlib.presets import DEFAULT_PRESET, PresetName, is_preset, preset_values
+from beaconlib.presets import DEFAULT_PRESET, PAPER_ETA, PresetName, is_preset, preset_values
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -62,6 +62,9 @@ class RegularizerSpec(_Strict):
     lambda0: NonNegFloat = 0.2
     eta: Fraction = 0.25
     decay_fraction: PositiveFloat = 0.1
+    decay: Literal["smooth", "steps"] = Field(
+        "smooth", description="lambda0 eta^(t / (decay_fraction T)) as a smooth curve, or in steps "
+        "every decay_fraction T (the reference code: eta every 100,000 of 1e6 iterations)")
     floor: NonNegFloat = 0.0
 
 
@@ -143,6 +146,13 @@ class TrainingSpec(_Strict):
         description="soft-assignment phases: one per beacon shared across channels (fast), or one per "
         "beacon and channel (the reference code); identical once the assignment is hard")
     lattice_step: Annotated[float, Field(ge=0.001, le=0.1, allow_inf_nan=False)]
+    locations: Literal["lattice", "uniform"] = Field(
+        "lattice", description="training receivers: the lattice points lattice_step apart (exact "
+        "crossings, cheap), or a fixed set of location_count uniform draws (the reference code)")
+    location_count: Annotated[int, Field(ge=1000, le=2_000_000)] = 100_000
+    phase_draws: Literal["sliced", "continuous"] = Field(
+        "sliced", description="phases on 32,768 angles, four per random word (fast), or one float "
+        "draw each (the reference code)")
     log_every: Annotated[int, Field(ge=1)]
     snapshot_every: Annotated[int, Field(ge=0)]
     checkpoint_every: Annotated[int, Field(ge=0)]
@@ -167,6 +177,7 @@ class EvaluationSpec(_Strict):
     offset: NonNegFloat
     draws: Annotated[int, Field(ge=1, le=1000)]
     block: Annotated[int, Field(ge=1, le=1000)]
+    phase_draws: Literal["sliced", "continuous"] = "sliced"
 
     @model_validator(mode="before")
     @classmethod
@@ -273,7 +284,11 @@ class ExperimentSpec(_Strict):
         placement = data.get("placement") or {}
         regularizer = (placement.get("regularizer") or {}) if isinstance(placement, dict) else None
         if isinstance(regularizer, dict):
-            data["placement"] = {**placement, "regularizer": {**preset_values(name, "regularizer"), **regularizer}}
+            map_name = data.get("map")
+            per_map = {"eta": PAPER_ETA[map_name]} if name == "paper" and isinstance(map_name, str) \
+                and map_name in PAPER_ETA else {}
+            data["placement"] = {**placement,
+                                 "regularizer": {**preset_values(name, "regularizer"), **per_map, **regularizer}}
         return data
 
     @property

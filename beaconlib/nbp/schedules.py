@@ -26,6 +26,7 @@ class Schedule:
     eta: float
     decay_fraction: float
     lambda_floor: float
+    lambda_steps: bool  # eta applied in steps every decay_fraction T (the reference code)
     lr_decay_start: float | None  # None: constant learning rate (the paper)
 
     @classmethod
@@ -33,7 +34,8 @@ class Schedule:
         t, reg = spec.training, spec.placement.regularizer
         return cls(iterations=t.iterations, alpha_max=t.alpha_max, alpha_power=t.alpha_power,
                    hard_fraction=t.hard_fraction, lambda0=reg.lambda0, eta=reg.eta,
-                   decay_fraction=reg.decay_fraction, lambda_floor=reg.floor, lr_decay_start=t.lr_decay_start)
+                   decay_fraction=reg.decay_fraction, lambda_floor=reg.floor, lr_decay_start=t.lr_decay_start,
+                   lambda_steps=reg.decay == "steps")
 
     def progress(self, t: int) -> float:
         return min(max(t / max(self.iterations, 1), 0.0), 1.0)
@@ -46,7 +48,8 @@ class Schedule:
 
     def lam(self, t: int) -> float:
         decay_steps = max(self.decay_fraction * self.iterations, 1e-12)
-        return max(self.lambda0 * self.eta ** (t / decay_steps), self.lambda_floor)
+        exponent = math.floor(t / decay_steps) if self.lambda_steps else t / decay_steps
+        return max(self.lambda0 * self.eta**exponent, self.lambda_floor)
 
     def lr_factor(self, t: int) -> float:
         """Localizer learning-rate multiplier: 1, then a cosine to 0 from ``lr_decay_start`` T."""

@@ -21,7 +21,7 @@ from beaconlib import interrupt
 from beaconlib.nbp.beacon_layer import BeaconLayer, expected_beacon_fraction
 from beaconlib.nbp.localizer import Localizer
 from beaconlib.nbp.schedules import Schedule
-from beaconlib.sim.geometry import crossing_lattice
+from beaconlib.sim.geometry import count_crossings, crossing_eps, crossing_lattice
 from beaconlib.sim.layouts import Placement
 from beaconlib.sim.maps import FloorPlan
 from beaconlib.sim.propagation import RFModel
@@ -44,6 +44,9 @@ class TrainConfig:
     phases: str
     compile: bool
     lattice_step: float
+    locations: str  # "lattice" or "uniform"
+    location_count: int
+    phase_draws: str
     log_every: int
     snapshot_every: int
     checkpoint_every: int
@@ -54,9 +57,28 @@ class TrainConfig:
         t = spec.training
         return cls(iterations=t.iterations, batch_size=t.batch_size, lr=t.lr, momentum=t.momentum, clip=t.clip,
                    placement_optimizer=t.placement_optimizer, placement_lr=t.placement_lr, phases=t.phases,
-                   compile=t.compile, lattice_step=t.lattice_step, log_every=t.log_every,
+                   compile=t.compile, lattice_step=t.lattice_step, locations=t.locations,
+                   location_count=t.location_count, phase_draws=t.phase_draws, log_every=t.log_every,
                    snapshot_every=t.snapshot_every, checkpoint_every=t.checkpoint_every,
                    schedule=Schedule.from_spec(spec))
+
+
+LOCATION_SEED_OFFSET = 2_000_003  # the fixed location set never reuses the training stream
+
+
+def training_locations(plan: FloorPlan, config: TrainConfig, sites, lattice_sites, seed: int):
+    """The receivers training draws its batches from, and their wall crossings to ``sites``:
+    the lattice ``lattice_step`` apart (cached on the plan), or, with ``locations="uniform"``,
+    ``location_count`` points drawn once, uniformly on the map, from the run's seed (the
+    reference code's fixed set; its crossings are counted directly, once)."""
+    if config.locations == "lattice":
+        lattice = crossing_lattice(plan, config.lattice_step, sites=lattice_sites)
+        return lattice.points, lattice.counts
+    gen = torch.Generator().manual_seed(seed + LOCATION_SEED_OFFSET)
+    points = torch.rand((config.location_count, 2), generator=gen, dtype=torch.float64)
+    points *= torch.tensor([plan.width, plan.height], dtype=torch.float64)
+    counts = count_crossings(points, sites, plan.walls, crossing_eps(plan))
+    return points.float(), counts
 
 
 def resolve_device(requested: str | None) -> torch.device:
@@ -97,10 +119,10 @@ class Trainer:
         self.layer = beacon_layer.to(self.device) if beacon_layer is not None else None
         self.fixed = fixed
         sites = plan.sites if fixed is None else fixed.positions
-        lattice = crossing_lattice(plan, config.lattice_step, sites=None if fixed is None else sites)
-        self.lattice_points = lattice.points.to(self.device)
+        points, counts = training_locations(plan, config, sites, None if fixed is None else sites, seed)
+        self.lattice_points = points.to(self.device)
         self.sites = torch.as_tensor(np.array(sites), dtype=torch.float32, device=self.device)
-        self.lattice_amplitudes = self._amplitude_table(lattice.counts)
+        self.lattice_amplitudes = self._amplitude_table(counts)
         self.fixed_assignment = None if fixed is None else fixed.assignment().to(self.device)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         self.optimizer = torch.optim.SGD(localizer.parameters(), lr=config.lr, momentum=config.momentum)
@@ -133,7 +155,7 @@ class Trainer:
         # index_select: a row gather, faster than advanced indexing on the CPU
         amps = self.lattice_amplitudes.index_select(0, idx)
         points = self.lattice_points.index_select(0, idx)
-        return points, self.rf.powers(amps, assignment, self.generator, self.config.phases)
+        return points, self.rf.powers(amps, assignment, self.generator, self.config.phases, self.config.phase_draws)
 
     def step(self) -> dict[str, float]:
         t, sched = self.iteration, self.config.schedule

@@ -33,12 +33,13 @@ class EvalConfig:
     offset: float
     draws: int
     block: int
+    phase_draws: str = "sliced"  # or "continuous" (propagation.RFModel.powers)
     chunk_samples: int = 65_536  # points x draws per forward pass
 
     @classmethod
     def from_spec(cls, spec) -> EvalConfig:
         e = spec.evaluation
-        return cls(step=e.step, offset=e.offset, draws=e.draws, block=e.block)
+        return cls(step=e.step, offset=e.offset, draws=e.draws, block=e.block, phase_draws=e.phase_draws)
 
 
 def eval_generator(seed: int, device: str | torch.device = "cpu") -> torch.Generator:
@@ -95,7 +96,7 @@ def evaluate(
         for b in range(num_blocks):
             interrupt.check()
             reps = min(block, draws - b * block)
-            powers = rf.powers(amps.repeat(reps, 1), assignment, generator)
+            powers = rf.powers(amps.repeat(reps, 1), assignment, generator, draws=config.phase_draws)
             pred = predict(powers).double()
             sq = ((pred - pts.double().repeat(reps, 1)) ** 2).sum(-1).view(reps, -1)
             sq_sum[idx] += sq.sum(0)

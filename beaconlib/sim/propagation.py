@@ -27,6 +27,7 @@ _TABLE_CHUNK_ELEMENTS = 4_000_000  # (points x sites) per chunk of an amplitude 
 _MIN_TABLE_ROWS = 64  # rows per chunk at least (see RFModel.amplitude_table)
 _PHASE_STEP = 2 * math.pi / 32768
 PHASE_MODELS = ("per-beacon", "per-channel")
+PHASE_DRAWS = ("sliced", "continuous")
 
 PRESETS: dict[str, dict[str, float]] = {
     "standard": dict(p0=6.25e-4, zeta=2.0, beta=math.exp(-1.0), noise_std=0.01, saturation=1.0, dmin=0.001),
@@ -120,6 +121,7 @@ class RFModel:
         assignment: torch.Tensor,
         generator: torch.Generator | None = None,
         phases: str = "per-beacon",
+        draws: str = "sliced",
     ) -> torch.Tensor:
         """Channel powers (N, C) for amplitudes (N, L) and an (L, C) assignment.
 
@@ -129,9 +131,14 @@ class RFModel:
         ``phases="per-channel"``: an independent phase per (sample, beacon, channel), as the
         reference code draws them in the soft case (the ``paper`` preset); one-hot
         assignments give the same distribution, at C times the random draws.
+        ``draws="sliced"``: phases on 32,768 angles, four from each random word
+        (``uniform_phases``); ``"continuous"``: one float draw each, as the reference code.
         Noise is drawn per (sample, channel); everything from ``generator``."""
         if phases not in PHASE_MODELS:
             raise ValueError(f"unknown phase model {phases!r}; one of {PHASE_MODELS}")
+        if draws not in PHASE_DRAWS:
+            raise ValueError(f"unknown phase draws {draws!r}; one of {PHASE_DRAWS}")
+        draw = uniform_phases if draws == "sliced" else continuous_phases
         n, num_sites = amplitudes.shape
         per_sample = num_sites * (assignment.shape[1] if phases == "per-channel" else 2)
         # temporaries are chunked over samples so memory stays flat whatever the batch
@@ -140,11 +147,11 @@ class RFModel:
         step = max(4, _CHUNK_ELEMENTS // max(1, per_sample) // 4 * 4)
         field = self._field_per_channel if phases == "per-channel" else self._field_per_beacon
         if step >= n:
-            return self._detect(*field(amplitudes, assignment, generator), generator)
+            return self._detect(*field(amplitudes, assignment, generator, draw), generator)
         parts = []
         for i in range(0, n, step):
             interrupt.check()
-            parts.append(field(amplitudes[i : i + step], assignment, generator))
+            parts.append(field(amplitudes[i : i + step], assignment, generator, draw))
         in_phase = torch.cat([p[0] for p in parts])
         quadrature = torch.cat([p[1] for p in parts])
         return self._detect(in_phase, quadrature, generator)
@@ -154,20 +161,20 @@ class RFModel:
         return ((in_phase + noise[0]).square() + (quadrature + noise[1]).square()).clamp(max=self.saturation)
 
     @staticmethod
-    def _field_per_beacon(amplitudes, assignment, generator):
+    def _field_per_beacon(amplitudes, assignment, generator, draw):
         n = len(amplitudes)
-        phase = uniform_phases(amplitudes.shape, generator, amplitudes.device)
+        phase = draw(amplitudes.shape, generator, amplitudes.device)
         phasors = torch.cat([torch.cos(phase).mul_(amplitudes), torch.sin(phase).mul_(amplitudes)])
         field = phasors @ assignment  # (2N, C); the gradient to the assignment is one matmul too
         return field[:n], field[n:]
 
     @staticmethod
-    def _field_per_channel(amplitudes, assignment, generator):
+    def _field_per_channel(amplitudes, assignment, generator, draw):
         # (C, N, L) layout: per channel a matrix-vector product, so neither direction
         # materialises the (N, L, C) weighted amplitudes
         n, num_sites = amplitudes.shape
         channels = assignment.shape[1]
-        phase = uniform_phases((channels, n, num_sites), generator, amplitudes.device)
+        phase = draw((channels, n, num_sites), generator, amplitudes.device)
         weights = assignment.t().unsqueeze(-1)  # (C, L, 1)
         in_phase = torch.bmm(torch.cos(phase).mul_(amplitudes), weights).squeeze(-1).t()
         quadrature = torch.bmm(torch.sin(phase).mul_(amplitudes), weights).squeeze(-1).t()
@@ -186,3 +193,8 @@ def uniform_phases(shape, generator: torch.Generator | None, device=None) -> tor
     count = math.prod(shape)
     words = torch.empty((count + 3) // 4, dtype=torch.int64, device=device).random_(generator=generator)
     return words.view(torch.int16)[:count].view(shape).float().mul_(_PHASE_STEP)
+
+
+def continuous_phases(shape, generator: torch.Generator | None, device=None) -> torch.Tensor:
+    """Independent phases uniform on [0, 2 pi), one float32 draw each (the reference code's)."""
+    return torch.rand(shape, generator=generator, device=device).mul_(2 * math.pi)

@@ -4,6 +4,7 @@ every section, and anything it sets itself wins."""
 from __future__ import annotations
 
 import pytest
+from pydantic import ValidationError
 
 from beaconlib.presets import PRESETS, is_preset, preset_values
 from beaconlib.specs import parse_spec
@@ -56,3 +57,33 @@ def test_preset_values_are_copies_and_names_are_checked():
     values["iterations"] = 1
     assert PRESETS["quick"]["training"]["iterations"] != 1
     assert is_preset("paper") and not is_preset("fast") and not is_preset(["quick"])
+
+
+def test_the_paper_preset_is_the_reference_code():
+    """Each value as the seed-000 authors' code has it (their notes, docs/implementation-notes.md)."""
+    spec = parse_spec({"preset": "paper"})
+    t, inf, e, reg = spec.training, spec.inference, spec.evaluation, spec.placement.regularizer
+    # Training: 1,000,000 iterations, batches of 1000 from a fixed set of uniform locations
+    # (gen_train_data.py's default 100,000), phases fresh every batch; SGD lr 0.01, momentum
+    # 0.9; gradients clipped element-wise to [-1, 1]; a phase per beacon and channel
+    assert (t.iterations, t.batch_size, t.locations, t.location_count) == (1_000_000, 1000, "uniform", 100_000)
+    assert (t.lr, t.momentum, t.clip, t.placement_optimizer, t.placement_lr) == (0.01, 0.9, 1.0, "sgd", 0.01)
+    assert (t.phases, t.phase_draws, t.lr_decay_start, t.bn_recalibration) == ("per-channel", "continuous", None, 0)
+    # alpha_t = 1 + (sqrt(125)/1e6 t)^2, hard argmax after 900,000
+    assert (t.alpha_max, t.alpha_power, t.hard_fraction) == (126.0, 2.0, 0.9)
+    # lambda_t = 0.2 eta^floor(t / 100,000), eta 0.25 on map 1 and 0.5 on map 2
+    assert (reg.lambda0, reg.decay, reg.decay_fraction, reg.eta) == (0.2, "steps", 0.1, 0.25)
+    assert parse_spec({"preset": "paper", "map": "map2"}).placement.regularizer.eta == 0.5
+    assert parse_spec({"preset": "paper", "map": "map2",
+                       "placement": {"regularizer": {"eta": 0.3}}}).placement.regularizer.eta == 0.3
+    assert parse_spec({"map": "map2"}).placement.regularizer.eta == 0.25  # quick keeps its own
+    # 6 blocks of [FC 1024 -> BN -> ReLU] x 2 + max-out of 4; no bias before BN, sqrt(2) b after
+    assert (inf.width, inf.blocks, inf.input_transform, inf.layers) == (1024, 6, "none", "reference")
+    # evaluation: 0.001, 0.005, ... (step 0.004), 100 draws in blocks of 20, continuous phases
+    assert (e.step, e.offset, e.draws, e.block, e.phase_draws) == (0.004, 0.001, 100, 20, "continuous")
+
+
+def test_a_hostile_map_value_is_a_validation_error_not_a_crash():
+    with pytest.raises(ValidationError) as info:
+        parse_spec({"preset": "paper", "map": ["map2"]})
+    assert info.value.errors()[0]["loc"] == ("map",)

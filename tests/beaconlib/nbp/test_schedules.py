@@ -6,9 +6,10 @@ from beaconlib.nbp.schedules import Schedule
 from beaconlib.specs import parse_spec
 
 
-def schedule(iterations: int, preset: str = "paper", **training) -> Schedule:
+def schedule(iterations: int, preset: str = "paper", decay: str | None = None, **training) -> Schedule:
+    regularizer = {"eta": 0.25, **({"decay": decay} if decay else {})}
     return Schedule.from_spec(parse_spec({"training": {"preset": preset, "iterations": iterations, **training},
-                                          "placement": {"regularizer": {"eta": 0.25}}}))
+                                          "placement": {"regularizer": regularizer}}))
 
 
 def test_paper_schedule_values():
@@ -17,9 +18,18 @@ def test_paper_schedule_values():
     assert s.alpha(1_000_000) == pytest.approx(126.0)
     assert s.alpha(500_000) == pytest.approx(1 + (125**0.5 / 1e6 * 500_000) ** 2)
     assert not s.hard(899_999) and s.hard(900_000)
-    assert s.lam(0) == pytest.approx(0.2)
+    # the reference code's staircase: lambda_t = 0.2 eta^floor(t / 100,000) (NOTES.md)
+    assert s.lam(0) == s.lam(99_999) == pytest.approx(0.2)
     assert s.lam(100_000) == pytest.approx(0.05)
-    assert s.lam(250_000) == pytest.approx(0.2 * 0.25**2.5)
+    assert s.lam(250_000) == pytest.approx(0.2 * 0.25**2)
+
+
+def test_a_smooth_decay_meets_the_staircase_at_its_steps_and_lies_below_between():
+    smooth, steps = schedule(1_000_000, decay="smooth"), schedule(1_000_000)
+    assert smooth.lam(250_000) == pytest.approx(0.2 * 0.25**2.5)
+    for t in (0, 100_000, 500_000):
+        assert smooth.lam(t) == pytest.approx(steps.lam(t))
+    assert all(smooth.lam(t) < steps.lam(t) for t in (50_000, 150_000, 999_999))
 
 
 def test_schedules_scale_with_the_run_length():

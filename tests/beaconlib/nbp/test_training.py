@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -7,7 +9,10 @@ import torch
 from beaconlib.errors import Cancelled
 from beaconlib.experiments import run_experiment
 from beaconlib.nbp.run import build_trainer
+from beaconlib.nbp.training import TrainConfig, training_locations
+from beaconlib.sim.geometry import count_crossings, crossing_eps
 from beaconlib.sim.maps import load_map
+from beaconlib.sim.propagation import continuous_phases, uniform_phases
 from beaconlib.specs import parse_spec
 
 TINY = {"preset": "smoke", "training": {"iterations": 120, "log_every": 10, "checkpoint_every": 60}}
@@ -105,3 +110,30 @@ def test_compiled_training_forward_matches_eager():
     from torch._dynamo.utils import counters
 
     assert counters["stats"]["unique_graphs"] >= 1  # it did compile, not fall back
+
+
+def test_uniform_locations_are_a_fixed_set_with_exact_crossings(plan):
+    spec = parse_spec({"preset": "smoke", "training": {"locations": "uniform", "location_count": 2000,
+                                                       "iterations": 5}})
+    points, counts = training_locations(plan, TrainConfig.from_spec(spec), plan.sites, None, seed=3)
+    again, _ = training_locations(plan, TrainConfig.from_spec(spec), plan.sites, None, seed=3)
+    assert points.shape == (2000, 2) and torch.equal(points, again)  # drawn once, from the seed
+    assert (points[:, 0] >= 0).all() and (points[:, 0] <= plan.width).all()
+    assert (points[:, 1] >= 0).all() and (points[:, 1] <= plan.height).all()
+    # off any lattice: the points are not on a 0.004 grid
+    assert ((points / 0.004 - (points / 0.004).round()).abs() > 1e-3).float().mean() > 0.9
+    direct = count_crossings(points.double(), plan.sites, plan.walls, crossing_eps(plan))
+    assert torch.equal(counts, direct) and counts.max() > 0
+    trainer = build_trainer(spec, plan, torch.device("cpu"))
+    assert len(trainer.lattice_points) == 2000
+
+
+def test_continuous_phases_are_not_on_the_sliced_grid():
+    g = torch.Generator().manual_seed(0)
+    step = 2 * math.pi / 32768
+    sliced, continuous = uniform_phases((4000,), g), continuous_phases((4000,), g)
+    assert torch.allclose(sliced / step, (sliced / step).round(), atol=1e-3)
+    assert ((continuous / step - (continuous / step).round()).abs() > 1e-2).float().mean() > 0.9
+    assert 0 <= continuous.min() and continuous.max() < 2 * math.pi
+    # both uniform: the mean phasor vanishes
+    assert abs(torch.cos(continuous).mean()) < 0.05 and abs(torch.sin(continuous).mean()) < 0.05
