@@ -23,7 +23,7 @@ from service.db import Database
 from service.docs import add_docs
 from service.edge import BodyDeadline, RejectNul, validation_error
 from service.errors import ServiceError
-from service.logs import event, requeue_expired, service_started
+from service.logs import configure_logging, event, requeue_expired, service_started
 from service.migrate import upgrade
 from service.render import PngCache
 from service.settings import Settings, get_settings
@@ -175,5 +175,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
 
 
 def create_served_app() -> FastAPI:
-    """The app one of several server processes runs: ``beacon-service serve`` migrated first."""
+    """The app one of several server processes runs: ``beacon-service serve`` migrated first
+    and chose the log level (``BEACON_LOG_LEVEL`` / ``BEACON_LOG_JSON``)."""
+    configure_logging(os.environ.get("BEACON_LOG_LEVEL") or "info", bool(os.environ.get("BEACON_LOG_JSON")))
     return create_app(get_settings(), migrate=False)
