@@ -1,0 +1,168 @@
+"""`make demo` (examples/demo.py) as a new user meets it, with real processes: output that is
+not a terminal, an 80-column table, commands that work when printed, and Ctrl-C (#17).
+
+The demo runs from the repository root like `make demo`, but with its output folder in
+tmp_path (DEMO_OUT) and shortened to about a minute (smoke preset, a coarse kNN database)."""
+
+from __future__ import annotations
+
+import os
+import queue
+import re
+import shlex
+import signal
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+pytestmark = pytest.mark.slow  # real service and worker processes
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "examples" / "demo.py"
+LABELS = ("learned / learned", "nbp:beacon9 / learned", "nbp:beacon9 / kNN")
+PROGRESS = re.compile(r"^\[\s*\d+ s\] run (\d+) (.+?)\s+(queued|running|succeeded|failed|cancelled)\s+\d+%$")
+URL = re.compile(r"http://127\.0\.0\.1:(\d+)")
+
+
+def demo_env(out: Path, iterations: int) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("DEMO_", "BEACON_")) and k not in ("FORCE_COLOR", "TTY_COMPATIBLE", "TTY_INTERACTIVE")}
+    return dict(env, COLUMNS="80", DEMO_OUT=str(out), DEMO_ITERATIONS=str(iterations), DEMO_PRESET="smoke",
+                DEMO_KNN_STEP="0.02")
+
+
+def table_lines(lines: list[str]) -> list[str]:
+    start = next(i for i, line in enumerate(lines) if "Beacon Lab demo" in line)
+    end = next(i for i in range(start, len(lines)) if lines[i].startswith("└"))
+    return lines[start:end + 1]
+
+
+def leftover_processes(marker: str) -> list[str]:
+    """Command lines (from /proc) that name ``marker``: the demo's worker names its work dir."""
+    found = []
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if marker in cmdline:
+            found.append(cmdline)
+    return found
+
+
+def job_states(db: Path) -> list[str]:
+    with sqlite3.connect(db) as conn:
+        return [state for (state,) in conn.execute("SELECT state FROM jobs ORDER BY id")]
+
+
+def assert_stopped(stdout: str, out: Path) -> None:
+    port = URL.search(stdout).group(1)
+    with pytest.raises(httpx.TransportError):
+        httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=2)
+    if Path("/proc/self").exists():
+        assert leftover_processes(str(out / "work")) == []
+
+
+def test_demo_without_a_terminal_shows_progress_and_an_80_column_table(tmp_path):
+    out = (tmp_path / "demo-out").resolve()
+    started = time.monotonic()
+    proc = subprocess.run([sys.executable, str(DEMO)], cwd=ROOT, env=demo_env(out, 20), stdin=subprocess.DEVNULL,
+                          capture_output=True, text=True, timeout=300)
+    took = time.monotonic() - started
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stdout + proc.stderr
+    lines = proc.stdout.splitlines()
+
+    # progress while it runs, before the table
+    title = next(i for i, line in enumerate(lines) if "Beacon Lab demo" in line)
+    progress = [m for line in lines[:title] if (m := PROGRESS.match(line))]
+    assert {m.group(2) for m in progress} == set(LABELS)
+    assert any(m.group(3) == "running" for m in progress)
+    assert sum(m.group(3) == "succeeded" for m in progress) == 3
+
+    # the table: 80 columns, one row a method, told apart by label, numbers with 4 decimals
+    table = table_lines(lines)
+    assert all(len(line) <= 80 for line in table), "\n".join(table)
+    rows = [line for line in table if line.startswith("│")]
+    assert len(rows) == 3
+    for label in LABELS:
+        (row,) = [r for r in rows if f" {label} " in r]
+        assert "succeeded" in row
+        assert len(re.findall(r"\b\d+\.\d{4}\b", row)) == 2, row  # RMSE, max error
+
+    # what is printed works when printed: the venv's rerun on a file that is there; no
+    # service URL once the service has stopped; the worker's shutdown log stays in its log
+    commands = [shlex.split(line) for line in lines if "rerun" in line and line.strip().endswith(".rrd")]
+    assert len(commands) == 3
+    venv_rerun = Path(sys.executable).parent / "rerun"
+    for command in commands:
+        assert len(command) == 2
+        rerun, recording = (Path(os.path.join(ROOT, part)) for part in command)
+        assert os.path.abspath(rerun) == os.path.abspath(venv_rerun) and os.access(rerun, os.X_OK), command
+        assert recording.is_file() and recording.stat().st_size > 0 and recording.is_relative_to(out)
+    first_url = next(i for i, line in enumerate(lines) if "http://" in line)
+    assert first_url < title and all("http://" not in line for line in lines[first_url + 1:])
+    assert "leaderboard" not in proc.stdout
+    assert "draining" not in proc.stdout + proc.stderr and "signal 15" not in proc.stdout + proc.stderr
+    assert "draining" in (out / "worker.log").read_text()
+    assert any(str(out / "worker.log") in line for line in lines[title:])
+    assert job_states(out / "beacon-lab.db") == ["succeeded"] * 3
+    assert_stopped(proc.stdout, out)
+    print(f"demo took {took:.0f} s")
+
+
+def test_ctrl_c_cancels_the_demos_jobs_and_stops_cleanly(tmp_path):
+    out = (tmp_path / "demo-out").resolve()
+    # a stale database of an earlier demo with a job left queued: the demo must not run it
+    out.mkdir()
+    (out / ".beacon-lab-demo").write_text("")
+    (out / "beacon-lab.db").write_text("not a database")
+    (out / "run-9-stale.rrd").write_text("stale")
+    (out / "keep.txt").write_text("not the demo's")
+    # far more iterations than it gets to run: the first job is surely running when interrupted
+    proc = subprocess.Popen([sys.executable, str(DEMO)], cwd=ROOT, env=demo_env(out, 100_000),
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: queue.Queue[str | None] = queue.Queue()
+    seen: list[str] = []
+
+    def read():
+        for line in proc.stdout:
+            lines.put(line)
+        lines.put(None)
+
+    threading.Thread(target=read, daemon=True).start()
+    try:
+        deadline = time.monotonic() + 150
+        while True:  # until a job is running (the demo's own progress line says so)
+            line = lines.get(timeout=max(0.1, deadline - time.monotonic()))
+            assert line is not None, "the demo ended before a job ran:\n" + "".join(seen) + proc.stderr.read()
+            seen.append(line)
+            m = PROGRESS.match(line.rstrip("\n"))
+            if m and m.group(3) == "running":
+                break
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    while (line := lines.get(timeout=10)) is not None:
+        seen.append(line)
+    stdout, stderr = "".join(seen), proc.stderr.read()
+
+    assert code == 130, stdout + stderr
+    assert "Traceback" not in stdout + stderr
+    assert "KeyboardInterrupt" not in stdout + stderr
+    assert [line for line in stdout.splitlines() if line.startswith("interrupted")] == ["interrupted: cancelled 3 jobs"]
+    # read after the demo exited: nothing queued or running is left behind
+    assert job_states(out / "beacon-lab.db") == ["cancelled"] * 3
+    assert_stopped(stdout, out)
+    # the start cleaned only the demo's own files
+    assert (out / "keep.txt").read_text() == "not the demo's"
+    assert not (out / "run-9-stale.rrd").exists()
