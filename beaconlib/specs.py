@@ -307,6 +307,13 @@ class ExperimentSpec(_Strict):
         return 0
 
     @property
+    def evaluation_protocol(self) -> str:
+        """The error map's protocol as results are compared under it: ``grid 0.01+0.005,
+        20 draws, block 20`` (step and offset of the grid, noise draws per point, the block
+        of the max-error statistic), with ", continuous phases" where they are."""
+        return protocol_label(self.evaluation.model_dump())
+
+    @property
     def method_label(self) -> str:
         """The method as runs are grouped and listed: ``<placement>/<inference>`` for a
         localization (``learned``, ``nbp:beacon9``, ``grid(16)``, ``explicit``, with the
@@ -340,6 +347,13 @@ class ExperimentSpec(_Strict):
             if p.budget is not None and p.kind != "learned":
                 raise ValueError("placement.budget applies to learned placements only")
         return self
+
+
+def protocol_label(evaluation: dict) -> str:
+    """``ExperimentSpec.evaluation_protocol`` of an ``evaluation`` section as a dict."""
+    label = f"grid {evaluation['step']:g}+{evaluation['offset']:g}, {evaluation['draws']} draws, " \
+            f"block {evaluation['block']}"
+    return label + (", continuous phases" if evaluation.get("phase_draws") == "continuous" else "")
 
 
 def parse_spec(data: Any) -> ExperimentSpec:

@@ -7,7 +7,7 @@ import json
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import Integer, delete, func, literal, select, text
+from sqlalchemy import Integer, and_, delete, func, literal, select, text
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, defer
 
@@ -165,7 +165,8 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
         run = Run(
             experiment_id=experiment.id, map_id=record.id, sweep_point=point,
             spec=normalised, kind=spec.kind, method=spec.method_label,
-            propagation=spec.propagation.preset, channels=spec.channels, created_at=t,
+            propagation=spec.propagation.preset, channels=spec.channels, seed=spec.seed,
+            training_preset=spec.training.preset, protocol=spec.evaluation_protocol, created_at=t,
         )
         session.add(run)
         session.flush()
@@ -355,27 +356,44 @@ def drop_artifact(session: Session, *, run_id: int, name: str) -> None:
     session.execute(delete(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
 
 
+LEADERBOARD_GROUP = ("map_id", "propagation", "channels", "training_preset", "protocol", "method")
+
+
 def leaderboard(session: Session, *, map_ref: str | None, propagation: str | None, channels: int | None):
-    best = (
-        select(Run.map_id, Run.propagation, Run.channels, Run.method, func.min(Run.rmse).label("best"))
-        .join(Job, Job.run_id == Run.id)
+    """Per (map, propagation, channels, training preset, evaluation protocol, method): the
+    succeeded ``localization`` runs' count, seeds, RMSE sum and sum of squares (the mean and
+    standard deviation are the caller's arithmetic, the same on every database) and the best
+    single run (lowest RMSE, the lowest id on a tie)."""
+    runs = (
+        select(Run).join(Job, Job.run_id == Run.id)
         .where(Job.state == JobState.SUCCEEDED, Run.rmse.is_not(None), Run.kind == "localization")
     )
     if map_ref:
-        best = best.where(Run.map_id == resolve_map(session, ref=map_ref).id)
+        runs = runs.where(Run.map_id == resolve_map(session, ref=map_ref).id)
     if propagation:
-        best = best.where(Run.propagation == propagation)
+        runs = runs.where(Run.propagation == propagation)
     if channels:
-        best = best.where(Run.channels == channels)
-    best = best.group_by(Run.map_id, Run.propagation, Run.channels, Run.method).subquery()
+        runs = runs.where(Run.channels == channels)
+    done = runs.subquery()
+    keys = [done.c[k] for k in LEADERBOARD_GROUP]
+    stats = (
+        select(*keys, func.count().label("runs"), func.count(done.c.seed.distinct()).label("seeds"),
+               func.sum(done.c.rmse).label("total"), func.sum(done.c.rmse * done.c.rmse).label("squares"),
+               func.min(done.c.rmse).label("best"), func.avg(done.c.num_beacons).label("beacons"))
+        .group_by(*keys).subquery()
+    )
+    best = (
+        select(done.c.map_id, *[done.c[k] for k in LEADERBOARD_GROUP[1:]], func.min(done.c.id).label("run_id"))
+        .join(stats, and_(*[stats.c[k] == done.c[k] for k in LEADERBOARD_GROUP], stats.c.best == done.c.rmse))
+        .group_by(*keys).subquery()
+    )
     query = (
-        select(MapRecord.name, Run.propagation, Run.channels, Run.method, func.min(Run.id), Run.rmse,
-               func.min(Run.max_error), func.min(Run.num_beacons))
-        .join(best, (best.c.map_id == Run.map_id) & (best.c.propagation == Run.propagation)
-              & (best.c.channels == Run.channels) & (best.c.method == Run.method) & (best.c.best == Run.rmse))
-        .join(MapRecord, MapRecord.id == Run.map_id)
-        .join(Job, Job.run_id == Run.id).where(Job.state == JobState.SUCCEEDED)
-        .group_by(MapRecord.name, Run.propagation, Run.channels, Run.method, Run.rmse)
-        .order_by(MapRecord.name, Run.propagation, Run.channels, Run.rmse)
+        select(MapRecord.name, *[stats.c[k] for k in LEADERBOARD_GROUP[1:]], stats.c.runs, stats.c.seeds,
+               stats.c.total, stats.c.squares, stats.c.beacons, Run.id, Run.rmse, Run.max_error, Run.num_beacons)
+        .join(best, and_(*[best.c[k] == stats.c[k] for k in LEADERBOARD_GROUP]))
+        .join(Run, Run.id == best.c.run_id)
+        .join(MapRecord, MapRecord.id == stats.c.map_id)
+        .order_by(MapRecord.name, stats.c.propagation, stats.c.channels, stats.c.training_preset, stats.c.protocol,
+                  stats.c.total / stats.c.runs)
     )
     return session.execute(query).all()

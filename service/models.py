@@ -83,6 +83,10 @@ class Run(Base):
     method: Mapped[str] = mapped_column(String(200))
     propagation: Mapped[str] = mapped_column(String(40))
     channels: Mapped[int] = mapped_column(Integer)
+    # set at submit; nullable only as migration 0004 left them (a NOT NULL would copy the table)
+    seed: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    training_preset: Mapped[str | None] = mapped_column(String(20), nullable=True)
+    protocol: Mapped[str | None] = mapped_column(String(200), nullable=True)  # ExperimentSpec.evaluation_protocol
     rmse: Mapped[float | None] = mapped_column(Float, nullable=True)
     max_error: Mapped[float | None] = mapped_column(Float, nullable=True)
     num_beacons: Mapped[int | None] = mapped_column(Integer, nullable=True)
@@ -99,7 +103,8 @@ class Run(Base):
         Index("ix_runs_map_rmse", "map_id", "rmse", "id"),
         Index("ix_runs_rmse", "rmse", "id"),
         Index("ix_runs_experiment", "experiment_id"),
-        Index("ix_runs_leaderboard", "map_id", "propagation", "channels", "method", "rmse"),
+        Index("ix_runs_leaderboard", "map_id", "propagation", "channels", "training_preset", "protocol", "method",
+              "rmse"),
     )
 
 

@@ -191,11 +191,20 @@ class ArtifactOut(BaseModel):
 
 
 class LeaderboardRow(BaseModel):
+    """One method under one set-up: its runs over seeds, and its best single run."""
+
     map: str
     propagation: str
     channels: int
+    training_preset: str
+    protocol: str = Field(description="the evaluation protocol (ExperimentSpec.evaluation_protocol)")
     method: str
-    run_id: int
-    rmse: float
-    max_error: float | None
-    num_beacons: int | None
+    runs: int
+    seeds: int = Field(description="distinct seeds among the runs")
+    rmse_mean: float
+    rmse_std: float | None = Field(description="sample standard deviation over the runs (null for one run)")
+    num_beacons_mean: float | None
+    best_run_id: int
+    best_rmse: float
+    best_max_error: float | None
+    best_num_beacons: int | None

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import math
 from typing import Annotated
 
 from fastapi import APIRouter, Query
@@ -32,14 +33,26 @@ def experiment_schema():
     return spec_json_schema()
 
 
-@router.get("/leaderboard", response_model=list[LeaderboardRow], summary="The best run of each method",
+@router.get("/leaderboard", response_model=list[LeaderboardRow], summary="Each method's RMSE over seeds, per set-up",
             responses={**links.READ, **links.errors((404, "no map with the name or id given as map")),
                        **links.PARAMETERS})
 def leaderboard(session: SessionDep, _: ReadAccess, map: Text = None, propagation: Text = None,
                 channels: Annotated[int | None, Query(ge=1, le=64)] = None):
-    """For each (map, propagation, channels), the succeeded ``localization`` run with the lowest
-    RMSE of each method: the paper's tables, kept up to date. ``map`` (a name or an id),
+    """For each set-up (map, propagation, channels, training preset, evaluation protocol) and
+    method: the mean and standard deviation of the RMSE over its succeeded ``localization``
+    runs, how many runs and seeds that is, and the best single run as its own columns. Runs
+    of different presets or protocols are never mixed in one row. ``map`` (a name or an id),
     ``propagation`` and ``channels`` filter the rows."""
     rows = crud.leaderboard(session, map_ref=map, propagation=propagation, channels=channels)
-    return [LeaderboardRow(map=r[0], propagation=r[1], channels=r[2], method=r[3], run_id=r[4], rmse=r[5],
-                           max_error=r[6], num_beacons=r[7]) for r in rows]
+    return [leaderboard_row(r) for r in rows]
+
+
+def leaderboard_row(r) -> LeaderboardRow:
+    (name, propagation, channels, preset, protocol, method, runs, seeds, total, squares, beacons,
+     run_id, rmse, max_error, num_beacons) = r
+    mean = total / runs
+    std = math.sqrt(max(squares - runs * mean * mean, 0.0) / (runs - 1)) if runs > 1 else None
+    return LeaderboardRow(map=name, propagation=propagation, channels=channels, training_preset=preset,
+                          protocol=protocol, method=method, runs=runs, seeds=seeds, rmse_mean=mean, rmse_std=std,
+                          num_beacons_mean=None if beacons is None else float(beacons), best_run_id=run_id,
+                          best_rmse=rmse, best_max_error=max_error, best_num_beacons=num_beacons)

@@ -10,9 +10,11 @@ def insert_experiment_and_run(conn) -> None:
     """Experiment 1 with run 1 on map 1, in raw SQL (the schema as the migrations left it)."""
     conn.execute(text("INSERT INTO experiments (name, submitted, spec, priority, body_sha256, created_at) "
                       "VALUES ('e', '{}', '{}', 0, 'x', CURRENT_TIMESTAMP)"))
-    conn.execute(text("INSERT INTO runs (experiment_id, map_id, sweep_point, spec, kind, method, propagation, "
-                      "channels, created_at) VALUES (1, 1, '{}', '{}', 'localization', 'm', 'standard', 8, "
-                      "CURRENT_TIMESTAMP)"))
+    recorded = {c["name"] for c in inspect(conn).get_columns("runs")} >= {"seed", "training_preset", "protocol"}
+    extra = (", seed, training_preset, protocol", ", 0, 'quick', 'p'") if recorded else ("", "")
+    conn.execute(text(f"INSERT INTO runs (experiment_id, map_id, sweep_point, spec, kind, method, propagation, "
+                      f"channels, created_at{extra[0]}) VALUES (1, 1, '{{}}', '{{}}', 'localization', 'm', 'standard', "
+                      f"8, CURRENT_TIMESTAMP{extra[1]})"))
 
 
 def test_upgrade_from_empty_has_no_drift(database_url):
@@ -90,4 +92,36 @@ def test_a_running_job_without_a_lease_token_is_refused_by_the_database(database
             conn.execute(text(insert), {"state": state, "owner": owner, "expires": expires, "token": token})
     with engine.begin() as conn:  # the legal form
         conn.execute(text(insert), {"state": "running", "owner": "w", "expires": t, "token": "f" * 64})
+    engine.dispose()
+
+
+def test_0004_records_seed_preset_and_protocol_of_the_runs_already_stored(database_url):
+    upgrade(database_url, "0003")
+    engine = create_engine(database_url)
+    spec = ('{"seed": 7, "training": {"preset": "paper"}, "evaluation": {"step": 0.004, "offset": 0.001, '
+            '"draws": 100, "block": 20, "phase_draws": "continuous"}}')
+    with engine.begin() as conn:
+        insert_experiment_and_run(conn)
+        conn.execute(text("UPDATE runs SET spec = :s WHERE id = 1"), {"s": spec})
+    engine.dispose()
+    upgrade(database_url)
+    engine = create_engine(database_url)
+    with engine.connect() as conn:
+        row = conn.execute(text("SELECT seed, training_preset, protocol FROM runs WHERE id = 1")).one()
+    engine.dispose()
+    assert tuple(row) == (7, "paper", "grid 0.004+0.001, 100 draws, block 20, continuous phases")
+
+
+def test_0004_keeps_every_job_of_the_runs_it_extends(database_url):
+    """Adding the columns must not copy the runs table: on SQLite dropping the old copy
+    cascades to the jobs (the runs' foreign keys), which a migration must never lose."""
+    upgrade(database_url, "0003")
+    engine = create_engine(database_url)
+    with engine.begin() as conn:
+        insert_experiment_and_run(conn)
+        conn.execute(text("INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, cancel_requested, "
+                          "progress, created_at) VALUES (1, 'queued', 0, 0, 3, false, 0, CURRENT_TIMESTAMP)"))
+    upgrade(database_url)
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT count(*) FROM jobs")).scalar() == 1
     engine.dispose()

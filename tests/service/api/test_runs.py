@@ -41,7 +41,14 @@ def test_run_filters_ordering_and_leaderboard(client):
     page = client.get(f"/api/v1/runs?experiment_id={exp['id']}&limit=2", headers=SUBMIT).json()
     assert len(page["items"]) == 2 and page["next_offset"] == 2 and page["total"] == 3
     board = client.get("/api/v1/leaderboard?map=map1", headers=SUBMIT).json()
-    assert {(r["method"], r["rmse"]) for r in board} == {("learned/learned", 0.1), ("nbp:beacon9/knn", 0.15)}
+    rows = {r["method"]: r for r in board}
+    assert set(rows) == {"learned/learned", "nbp:beacon9/knn"}
+    learned = rows["learned/learned"]
+    assert (learned["runs"], learned["seeds"], learned["best_rmse"]) == (3, 3, 0.1)
+    assert learned["rmse_mean"] == pytest.approx(0.2) and learned["rmse_std"] == pytest.approx(0.1)
+    assert learned["training_preset"] == "smoke" and learned["protocol"] == "grid 0.05+0.025, 4 draws, block 2"
+    assert learned["best_run_id"] == exp["runs"][1]["id"]
+    assert (rows["nbp:beacon9/knn"]["runs"], rows["nbp:beacon9/knn"]["rmse_std"]) == (1, None)
     assert client.get("/api/v1/runs?order_by=metrics.bogus", headers=SUBMIT).status_code == 422
 
 
@@ -81,3 +88,21 @@ def test_metric_ordering_pages_through_runs_without_the_metric_last(client):
 def test_an_offset_past_any_database_integer_is_a_422(client, path):
     res = client.get(f"{path}?offset={2**63}", headers=SUBMIT)  # found by schemathesis: was a 500
     assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["query", "offset"]
+
+
+def test_the_leaderboard_never_mixes_presets_or_protocols(client):
+    """Runs of another evaluation protocol or training preset are their own rows, each with
+    its own mean, seeds and best run."""
+    specs = [SMOKE, {**SMOKE, "evaluation": {"draws": 2}}, {**SMOKE, "training": {"preset": "quick", "iterations": 10}}]
+    for spec in specs:
+        submit(client, {"spec": spec, "sweep": {"seed": [0, 1]}})
+    rmse = iter([0.1, 0.3, 0.2, 0.4, 0.5, 0.7])
+    while (res := claim(client)).status_code == 200:
+        job = res.json()
+        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
+                    json={"worker_id": "w1", "result": result_doc(job, {"rmse": next(rmse)})})
+    board = client.get("/api/v1/leaderboard", headers=SUBMIT).json()
+    got = sorted((r["training_preset"], r["protocol"], r["runs"], r["seeds"], round(r["rmse_mean"], 6)) for r in board)
+    assert got == [("quick", "grid 0.05+0.025, 4 draws, block 2", 2, 2, 0.6),  # the top-level smoke sets it
+                   ("smoke", "grid 0.05+0.025, 2 draws, block 2", 2, 2, 0.3),
+                   ("smoke", "grid 0.05+0.025, 4 draws, block 2", 2, 2, 0.2)]
