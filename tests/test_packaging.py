@@ -45,5 +45,6 @@ def test_an_installed_wheel_migrates_a_database(tmp_path):
     import sqlite3
 
     with sqlite3.connect(db) as conn:
-        assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == "0003"
+        head = max(p.name.split("_")[0] for p in (ROOT / "service/migrations/versions").glob("0*.py"))
+        assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == head
         assert conn.execute("SELECT count(*) FROM maps WHERE builtin").fetchone()[0] == 3

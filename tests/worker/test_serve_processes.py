@@ -206,7 +206,9 @@ def test_submit_cli_waits_and_explains_errors(sqlite_url, tmp_path):
         refused = cli(str(spec), "--api", url, "--token", "wrk-token")
         assert refused.returncode == 3 and "refused" in refused.stderr
         invalid = cli(str(bad), "--api", url, "--token", "sub-token")
-        assert invalid.returncode == 2 and "spec.channels" in invalid.stderr
+        # checked before it is sent: one line naming the file and the field
+        assert invalid.returncode == 2 and invalid.stderr.count("\n") == 1
+        assert "bad.json: channels: Input should be greater than or equal to 1" in invalid.stderr
         worker = start_worker(url, tmp_path, "w-cli")
         try:
             done = cli(str(spec), "--api", url, "--token", "sub-token", "--sweep", "seed=1,2", "--wait", "--poll", "0.5")

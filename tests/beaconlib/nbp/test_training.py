@@ -14,6 +14,7 @@ from beaconlib.sim.geometry import count_crossings, crossing_eps
 from beaconlib.sim.maps import load_map
 from beaconlib.sim.propagation import continuous_phases, uniform_phases
 from beaconlib.specs import parse_spec
+from tests.beaconlib.conftest import small_plan
 
 TINY = {"preset": "smoke", "training": {"iterations": 120, "log_every": 10, "checkpoint_every": 60}}
 
@@ -112,7 +113,8 @@ def test_compiled_training_forward_matches_eager():
     assert counters["stats"]["unique_graphs"] >= 1  # it did compile, not fall back
 
 
-def test_uniform_locations_are_a_fixed_set_with_exact_crossings(plan):
+def test_uniform_locations_are_a_fixed_set_with_exact_crossings():
+    plan = small_plan()
     spec = parse_spec({"preset": "smoke", "training": {"locations": "uniform", "location_count": 2000,
                                                        "iterations": 5}})
     points, counts = training_locations(plan, TrainConfig.from_spec(spec), plan.sites, None, seed=3)
