@@ -31,7 +31,7 @@ import numpy as np
 from beaconlib.baselines.ranging import check_one_beacon_per_channel
 from beaconlib.baselines.sizes import VALIDATION_STEP_FACTOR, check_database_sizes
 from beaconlib.errors import BeaconLabError
-from beaconlib.network.sensors import in_region, perturbed_grid, region_centre
+from beaconlib.network.sensors import base_positions, in_region, region_centre
 from beaconlib.results import MAX_GRID_SIDE, MAX_HISTORY_POINTS
 from beaconlib.sim.layouts import GENERATORS, Placement, fixed_placement, handcrafted_layouts
 from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, lattice_shape, load_map
@@ -212,7 +212,8 @@ def _check_network(spec: ExperimentSpec) -> None:
     if side * side != net.base_sensors:
         raise BeaconLabError("network.base_sensors", "must be a perfect square (grid layout)")
     if net.study == "coarse":
-        base = perturbed_grid(net.base_sensors, net.field_size, np.random.default_rng(spec.seed))
+        base = base_positions("coarse", net.base_sensors, net.field_size, np.random.default_rng(spec.seed),
+                              net.base_noise, net.base_grid)
         labels = in_region(base, region_centre(net.field_size), net.region_radius)
         if labels.all() or not labels.any():
             raise BeaconLabError("network.region_radius", "the region holds all or none of the base sensors")

@@ -241,7 +241,20 @@ class NetworkSpec(_Strict):
     radius: PositiveFloat | None = None
     C: PositiveFloat = 10.0
     gamma: PositiveFloat | None = Field(None, description="third-tier Gaussian width; default 1/median sq. distance")
-    delta: NonNegFloat = 1.0
+    delta: NonNegFloat | None = Field(None, description="first-tier shift (S+S^T)/2 + delta I; null = the "
+                                      "smallest that makes the training block PSD")
+    intercept: bool = Field(False, description="fit an SVM bias (scikit-learn SVC); the paper's "
+                            "f = sum alpha K has none")
+    unclaimed: Literal["largest-decision", "grid-centre"] = Field(
+        "largest-decision", description="estimate of a sensor no disc claims: the centre of the disc with "
+        "the largest decision value, or the centre of the disc grid")
+    base_noise: NonNegFloat | None = Field(None, description="std of the base-grid perturbation; null = the "
+                                           "paper's: none (coarse), L/(2 sqrt n) (fine)")
+    base_grid: Literal["cell-centres", "field-edges"] = Field(
+        "cell-centres", description="the base grid: at the centres of its cells, or from edge to edge of the field")
+    disc_area: Literal["base-box", "field"] = Field(
+        "base-box", description="where the disc grid lies: the base sensors' bounding box (Fig. 2) or the "
+        "field [0, field_size]^2 (Sec. 3.3)")
     signal_csv: FilePath | None = Field(None, description="real signal matrix (m+n x m+n) CSV")
     base_positions_csv: FilePath | None = Field(None, description="CSV of x,y for the n base sensors")
 

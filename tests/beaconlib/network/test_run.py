@@ -2,11 +2,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sklearn.svm import SVC
 
 from beaconlib.experiments import run_experiment
-from beaconlib.network.kernels import signal_matrix, tier_kernels
-from beaconlib.network.sensors import in_region, unit_grid
+from beaconlib.network.kernels import SimulatedSignals, kernel_blocks, signal_matrix
+from beaconlib.network.sensors import base_noise, base_positions, in_region, unit_grid
+from beaconlib.network.svm import solve_no_bias
 from beaconlib.results import result_document, validate_result
 from beaconlib.specs import parse_spec
 
@@ -14,14 +14,43 @@ from beaconlib.specs import parse_spec
 def test_coarse_classifier_separates_an_easy_region():
     rng = np.random.default_rng(1)
     base, test = unit_grid(15, 10.0), unit_grid(40, 10.0)
-    S = signal_matrix(np.vstack([base, test]), "gaussian", 1.0, 0.0, rng)
-    K = tier_kernels(S, "first-tier")
+    K = kernel_blocks(SimulatedSignals(np.vstack([base, test]), "gaussian", 1.0, 0.0, rng), 225, "first-tier")
+    assert K.delta < 1e-10  # tau = 0: S is a Gaussian kernel matrix, PSD up to rounding
     centre = np.array([5.0, 5.0])
     labels = in_region(base, centre, 4.0)
-    svm = SVC(C=100.0, kernel="precomputed").fit(K[:225, :225], labels.astype(int))
+    coef = solve_no_bias(K.train, np.where(labels, 1.0, -1.0), 1.0).coef[:, 0]
     truth = in_region(test, centre, 4.0)
-    wrong = (svm.predict(K[225:, :225]).astype(bool) != truth).sum()
+    wrong = ((K.test @ coef > 0) != truth).sum()
     assert wrong / truth.sum() < 0.25 and truth.sum() > 50
+
+
+def test_base_grid_is_exact_in_the_coarse_study_and_perturbed_in_the_fine():
+    exact = unit_grid(5, 10.0)
+    coarse = run_experiment(parse_spec({"kind": "network-localization", "network": {
+        "study": "coarse", "base_sensors": 25, "unknown_per_side": 10, "region_radius": 4.0}}))
+    assert np.array_equal(np.array(coarse["estimates"]["base"]), exact)
+    rng = np.random.default_rng(0)
+    fine = base_positions("fine", 25, 10.0, rng)
+    assert np.array_equal(fine, exact + np.random.default_rng(0).normal(0.0, 10.0 / (2 * 5), size=(25, 2)))
+    assert base_noise(64, 10.0) == pytest.approx(10.0 / 16)
+    run = run_experiment(parse_spec({"kind": "network-localization", "network": {"base_sensors": 25, "unknown_per_side": 5}}))
+    assert np.array_equal(np.array(run["estimates"]["base"]), fine)
+    # an explicit perturbation overrides the paper's, in either study
+    assert np.array_equal(base_positions("fine", 25, 10.0, rng, std=0.0), exact)
+
+
+def test_fine_spec_runs_the_paper_svm_without_intercept_and_the_smallest_delta():
+    spec = {"kind": "network-localization", "network": {"base_sensors": 25, "unknown_per_side": 6,
+                                                       "kernel": "first-tier", "radius": 2.5}}
+    m = run_experiment(parse_spec(spec))["metrics"]
+    rng = np.random.default_rng(0)
+    base = base_positions("fine", 25, 10.0, rng)
+    S = signal_matrix(np.vstack([base, unit_grid(6, 10.0)]), "gaussian", 2.0, 0.2, rng)
+    lam = np.linalg.eigvalsh((S[:25, :25] + S[:25, :25].T) / 2)[0]
+    assert m["delta"] == pytest.approx(-lam, rel=1e-10) and m["solver_converged"] == 1
+    assert m["solver_max_violation"] < 1e-6
+    with_bias = run_experiment(parse_spec({**spec, "network": {**spec["network"], "intercept": True, "delta": 1.0}}))
+    assert with_bias["metrics"]["delta"] == 1.0 and "solver_sweeps" not in with_bias["metrics"]
 
 
 def test_fine_grained_simulation_from_a_spec():
@@ -30,6 +59,8 @@ def test_fine_grained_simulation_from_a_spec():
     m = result["metrics"]
     assert m["num_unknown"] == 100 and m["mean_error"] < 1.5  # field is 10 x 10
     assert len(result["estimates"]["estimated"]) == 100
+    assert 0 <= m["unclaimed"] <= 100 and m["mean_error_claimed"] is not None
+    validate_result(result_document(result))
 
 
 def test_real_signal_matrix_from_csv(tmp_path):
@@ -81,3 +112,23 @@ def test_coarse_simulation_reports_errors_against_the_truth():
     m = result["metrics"]
     assert m["failure_rate"] < 0.1 and m["misclassified"] == round(m["failure_rate"] * 400)
     assert len(result["estimates"]["true"]) == len(result["estimates"]["inside_predicted"]) == 400
+
+
+def test_coarse_run_with_many_sensors_stays_within_a_memory_bound():
+    """225 base and 3,600 unknown sensors: the N x N signal matrix alone would take 117 MB
+    (and the old eigendecomposition several times that); the run holds the two kernel
+    blocks and a chunk of rows. (The 15 x 15 / 100 x 100 example: benchmarks/kernel_coarse.py.)"""
+    import tracemalloc
+
+    spec = parse_spec({"kind": "network-localization", "network": {
+        "study": "coarse", "base_sensors": 225, "unknown_per_side": 60, "sigma": 1.0, "tau": 0.0,
+        "kernel": "first-tier", "region_radius": 2.0}})
+    whole = 8 * (225 + 3600) ** 2
+    tracemalloc.start()
+    try:
+        result = run_experiment(spec)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 0.4 * whole, f"peak {peak / 1e6:.0f} MB"
+    assert result["metrics"]["num_unknown"] == 3600 and result["metrics"]["test_error"] < 0.5
