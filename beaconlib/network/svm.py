@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from sklearn.svm import SVC
 
 from beaconlib import interrupt
 
@@ -145,8 +146,6 @@ def solve_mirrored(K: np.ndarray, y: np.ndarray, C: float, *, tol: float = 1e-8)
     a = a' = alpha / 2, so it constrains nothing. Hence alpha = a + a' solves the no-bias
     dual, and the SVC's own intercept (0 is among its optimal values, by symmetry) is
     dropped. Returns (alpha, coef)."""
-    from sklearn.svm import SVC
-
     n = len(y)
     Km = np.block([[K, -K], [-K, K]])
     ym = np.concatenate([y, -y])

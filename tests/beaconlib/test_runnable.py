@@ -233,7 +233,8 @@ def test_the_floorplan_study_needs_a_placement():
 
 def test_network_checks():
     assert refused({"kind": "network-localization", "network": {"base_sensors": 20}}).field == "network.base_sensors"
-    err = refused({"kind": "network-localization", "network": {"study": "coarse", "region_radius": 1e-6}})
+    # a region that holds every base sensor (or none) leaves nothing to classify
+    err = refused({"kind": "network-localization", "network": {"study": "coarse", "region_radius": 100.0}})
     assert err.field == "network.region_radius"
     err = refused({"kind": "network-localization", "network": {"signal_csv": "s.csv"}})
     assert err.field == "network.base_positions_csv"
