@@ -9,14 +9,19 @@ import numpy as np
 from beaconlib import interrupt
 from beaconlib.selection.batch import batch_min_crlbs, batch_orders, prefix_crlbs
 from beaconlib.selection.crlb import crlb_map, crlb_subsets, pair_terms, rss_constant
+from beaconlib.selection.rf_crlb import rf_crlb_map
 from beaconlib.selection.rules import selection_orders
 from beaconlib.selection.subsets import best_subset
 from beaconlib.sim.layouts import fixed_placement
 from beaconlib.sim.maps import FloorPlan
+from beaconlib.sim.propagation import RFModel
 
 BOOTSTRAP_STREAM = 0xB007  # the bootstrap's random stream: default_rng((seed, BOOTSTRAP_STREAM))
 CONFIDENCE = 0.95
 
+
+# the bound of all beacons under the map's own RF model, beside the log-normal ones
+RF_MAP = "rf-model-all-beacons"
 
 def fig3_study(
     *, nodes: int, r_tx: float, trials: int, c_min: int, c_max: int | None, algorithms, a: float,
@@ -160,9 +165,12 @@ def _deployments(rng, count: int, nodes: int, r_tx: float, beacons_in_range: int
 
 
 def floorplan_study(plan: FloorPlan, placement, *, algorithms, c: int, candidates: int,
-                    grid_step: float, r_tx: float, a: float, seed: int, tdma: str = "slot") -> dict:
+                    grid_step: float, r_tx: float, a: float, seed: int, tdma: str = "slot",
+                    rf: RFModel | None = None) -> dict:
     """sqrt(CRLB) over the map with all beacons, and with each algorithm's c beacons chosen
-    among the ``candidates`` nearest (the beacons "in range" of each grid point)."""
+    among the ``candidates`` nearest (the beacons "in range" of each grid point), under
+    log-normal shadowing (seed 002's model, which walls do not change); with ``rf``, also
+    the bound of all beacons under the map's own RF model, walls crossed (``rf_crlb``)."""
     rng = np.random.default_rng(seed)
     xs = np.arange(grid_step / 2, plan.width, grid_step)
     ys = np.arange(grid_step / 2, plan.height, grid_step)
@@ -186,7 +194,8 @@ def floorplan_study(plan: FloorPlan, placement, *, algorithms, c: int, candidate
                 else:
                     value = crlb_subsets(v, w, orders[alg][:c][None], a)[0]
                 maps[alg][iy, ix] = np.sqrt(value)
-    return {"xs": xs, "ys": ys, "full": full, "maps": maps}
+    rf_map = None if rf is None else rf_crlb_map(plan, beacons, rf, xs, ys)
+    return {"xs": xs, "ys": ys, "full": full, "maps": maps, "rf": rf_map}
 
 
 def _finite_mean(x: np.ndarray) -> float:
@@ -216,8 +225,10 @@ def run_selection(spec, plan: FloorPlan | None, *, callback=None, resume=None, d
     placement = fixed_placement(spec, plan)
     r_tx = min(sel.r_tx, float(np.hypot(plan.width, plan.height)))
     out = floorplan_study(plan, placement, algorithms=algorithms, c=sel.c, candidates=sel.candidates,
-                          grid_step=sel.grid_step, r_tx=r_tx, a=a, seed=spec.seed, tdma=sel.tdma)
-    metrics = {"mean_sqrt_crlb_all": _finite_mean(out["full"]), "num_beacons": len(placement)}
+                          grid_step=sel.grid_step, r_tx=r_tx, a=a, seed=spec.seed, tdma=sel.tdma,
+                          rf=RFModel.from_spec(spec))
+    metrics = {"mean_sqrt_crlb_all": _finite_mean(out["full"]), "num_beacons": len(placement),
+               "mean_sqrt_crlb_rf_model": _finite_mean(out["rf"])}
     for alg, m in out["maps"].items():
         metrics[f"mean_sqrt_crlb_{alg}"] = _finite_mean(m)
     grid = {"x": out["xs"].tolist(), "y": out["ys"].tolist()}
@@ -225,8 +236,9 @@ def run_selection(spec, plan: FloorPlan | None, *, callback=None, resume=None, d
         "metrics": metrics,
         "placement": placement.to_dict(),
         "error_map": {**grid, "values": out["full"].tolist(), "metric": "sqrt_crlb"},
-        "crlb_maps": {alg: {**grid, "values": m.tolist(), "metric": "sqrt_crlb", "c": sel.c}
-                      for alg, m in out["maps"].items()},
+        "crlb_maps": {**{alg: {**grid, "values": m.tolist(), "metric": "sqrt_crlb", "c": sel.c}
+                         for alg, m in out["maps"].items()},
+                      RF_MAP: {**grid, "values": out["rf"].tolist(), "metric": "sqrt_crlb", "c": len(placement)}},
         "history": {},
         "timing": {"study_seconds": time.perf_counter() - started},
     }

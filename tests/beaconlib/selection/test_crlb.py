@@ -15,6 +15,7 @@ from beaconlib.selection.crlb import (
     pair_terms,
     rss_constant,
 )
+from beaconlib.selection.study import RF_MAP
 from beaconlib.specs import parse_spec
 
 
@@ -59,6 +60,8 @@ def test_crlb_map_on_a_floor_plan():
     assert full.shape == (7, 10) and np.isfinite(full).all()
     optimum = np.array(result["crlb_maps"]["global-crlb"]["values"])
     for alg, m in result["crlb_maps"].items():
+        if alg == RF_MAP:  # another model's bound (test_rf_crlb.py)
+            continue
         # null: an infinite bound (e.g. local-nearest drew three beacons on a line through the point)
         values = np.array([[np.inf if x is None else x for x in row] for row in m["values"]])
         assert (values >= optimum - 1e-12).all(), alg

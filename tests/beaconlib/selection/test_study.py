@@ -6,7 +6,13 @@ import pytest
 from beaconlib.experiments import run_experiment
 from beaconlib.results import validate_result
 from beaconlib.selection.crlb import rss_constant
-from beaconlib.selection.study import BOOTSTRAP_STREAM, bootstrap_ratios, fig3_curve, fig3_study
+from beaconlib.selection.study import (
+    BOOTSTRAP_STREAM,
+    RF_MAP,
+    bootstrap_ratios,
+    fig3_curve,
+    fig3_study,
+)
 from beaconlib.specs import parse_spec
 
 ALGS = ("global-crlb", "global-nearest", "local-nearest", "local-crlb")
@@ -87,3 +93,13 @@ def test_fig3_without_a_fixed_beacon_count_leaves_small_deployments_out_of_large
     assert len(curve["trials_per_c"]) == len(curve["c"]) == len(curve["local-crlb_ci_high"])
     assert curve["trials_per_c"] == sorted(curve["trials_per_c"], reverse=True)
     assert curve["global-crlb"] == pytest.approx([1.0] * len(curve["c"]))
+
+
+def test_the_floorplan_study_adds_the_bound_of_the_maps_rf_model():
+    doc = run_experiment(parse_spec({"kind": "beacon-selection", "map": "map3",
+                                     "selection": {"study": "floorplan", "grid_step": 0.1},
+                                     "placement": {"kind": "fixed", "layout": "grid", "count": 9}}))
+    validate_result(doc)
+    rf_map = doc["crlb_maps"][RF_MAP]
+    assert rf_map["c"] == 9 and rf_map["metric"] == "sqrt_crlb"
+    assert doc["metrics"]["mean_sqrt_crlb_rf_model"] > 0
