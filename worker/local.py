@@ -54,7 +54,7 @@ class LocalService:
         (folder / STATE_FILE).write_text(json.dumps(asdict(self), indent=1))
 
     def alive(self) -> list[int]:
-        return [pid for pid in (self.service_pid, *self.worker_pids) if _alive(pid)]
+        return [pid for pid in (self.service_pid, *self.worker_pids) if _ours(pid)]
 
 
 def default_api(api: str | None) -> str:
@@ -83,6 +83,19 @@ def _alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def _ours(pid: int) -> bool:
+    """``pid`` is alive and still one of the processes ``up`` starts (``python -m service``
+    or ``-m worker``): a stale ``local.json`` after a reboot must not make ``down`` signal
+    whatever process now has that id. Where /proc is missing, alive is all it can tell."""
+    if not _alive(pid):
+        return False
+    try:
+        args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return not Path("/proc").is_dir()
+    return any(a == b"-m" and b in (b"service", b"worker") for a, b in zip(args, args[1:], strict=False))
 
 
 def _free_port(preferred: int) -> int:
@@ -119,7 +132,7 @@ def start(workers: int = 1, port: int = 8000, threads: int | None = None, timeou
     """Start the service and ``workers`` workers; returns the record and the submit token.
     Refuses (``RuntimeError``) when one is running already or the service does not come up."""
     folder = home()
-    folder.mkdir(parents=True, exist_ok=True)
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)  # the database and logs are the user's alone
     running = LocalService.read(folder)
     if running is not None and running.alive():
         raise RuntimeError(f"a local service is already running at {running.api} (beacon-lab down stops it)")
@@ -167,16 +180,17 @@ def _wait_healthy(api: str, proc: subprocess.Popen, timeout: float, on_wait) -> 
 def _stop(pids: list[int], timeout: float) -> list[int]:
     """SIGTERM each (workers checkpoint and hand their jobs back), then SIGKILL what is
     left after ``timeout`` seconds; returns the ids that had to be killed."""
+    pids = [pid for pid in pids if _ours(pid)]
     for pid in pids:
         try:
             os.kill(pid, signal.SIGTERM)
         except ProcessLookupError:
             pass
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and any(_alive(p) for p in pids):
+    while time.monotonic() < deadline and any(_ours(p) for p in pids):
         _reap(pids)
         time.sleep(0.1)
-    killed = [p for p in pids if _alive(p)]
+    killed = [p for p in pids if _ours(p)]
     for pid in killed:
         os.kill(pid, signal.SIGKILL)
     _reap(pids)

@@ -34,6 +34,7 @@ def test_up_submit_wait_error_map_down(tmp_path):
         record = LocalService.read(home)
         assert record is not None and record.api in up.stdout and len(record.alive()) == 2
         assert stat.S_IMODE((home / "token").stat().st_mode) == 0o600
+        assert stat.S_IMODE(home.stat().st_mode) == 0o700  # the database and logs too
         submitted = command("beacon-worker", "submit", "examples/learned_map1.json", "--preset", "smoke",
                             "--set", "training.iterations=60", "--set", "evaluation.draws=1", "--wait", home=home)
         assert submitted.returncode == 0, submitted.stdout + submitted.stderr
@@ -85,3 +86,19 @@ def test_an_unreachable_service_is_reported_at_once_and_counted_down(tmp_path):
     assert res.returncode == 1 and "not answering" in lines[0] and "retrying for" in lines[0]
     assert lines[-1].startswith("error: service at http://127.0.0.1:9 unreachable")
     assert "Traceback" not in res.stderr
+
+
+def test_a_stale_record_never_signals_a_process_that_is_not_ours(tmp_path):
+    """After a reboot the ids in local.json may belong to anything: down must leave them be."""
+    home = tmp_path / "home"
+    home.mkdir()
+    stranger = subprocess.Popen(["sleep", "60"])
+    try:
+        LocalService(api="http://127.0.0.1:9", service_pid=stranger.pid, worker_pids=[stranger.pid],
+                     started=0.0).write(home)
+        assert command("beacon-lab", "down", "--timeout", "1", home=home).returncode == 0
+        assert stranger.poll() is None  # still running
+        assert LocalService.read(home) is None
+    finally:
+        stranger.kill()
+        stranger.wait()
