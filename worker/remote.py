@@ -14,7 +14,7 @@ from pathlib import Path
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from beaconlib import BeaconLabError, JobState, load_map, parse_value
+from beaconlib import BUILTIN_MAPS, BeaconLabError, JobState, load_map, parse_value
 from worker.client import AuthRefused, ServiceClient, ServiceError
 from worker.console import Ticker, err, fail, metrics_table, out
 from worker.local import default_api, default_token
@@ -155,7 +155,7 @@ def _problems(res) -> str:
 def submit_spec(client: ServiceClient, spec_path: Path, data: dict, sweeps: dict, priority: int, wait: bool,
                 poll: float) -> None:
     local_map = data.get("map")
-    if isinstance(local_map, str) and Path(local_map).is_file():
+    if isinstance(local_map, str) and local_map not in BUILTIN_MAPS and Path(local_map).is_file():
         stored = upload_map(client, Path(local_map))
         err.print(f"uploaded map {local_map} as {stored['name']!r} (map {stored['id']})", highlight=False)
         data = {**data, "map": stored["name"]}
