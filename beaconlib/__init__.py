@@ -40,7 +40,9 @@ from beaconlib.results import (
     validate_result,
 )
 from beaconlib.runnable import check_runnable
+from beaconlib.sim.drawings import from_svg
 from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, from_dict, load_map, parse_nbp
+from beaconlib.sim.occupancy import from_occupancy, read_occ
 from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec, spec_json_schema
 from beaconlib.states import JobState
 from beaconlib.version import __version__
@@ -55,6 +57,7 @@ __all__ = [
     "load_map", "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "result_document", "result_json_schema",
     "run_experiment", "set_path",
     "spec_json_schema", "stop_when", "validate_result",
+    "from_svg", "from_occupancy", "read_occ",
 ]
 _LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experiments",
          "run_experiment": "beaconlib.experiments"}

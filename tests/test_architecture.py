@@ -29,7 +29,12 @@ LOCAL_IMPORTS = {
     ("beaconlib.sim.layouts", "torch"): "the service reads layouts and never needs torch",
     ("beaconlib.nbp.training", "torch._dynamo"): "only when training.compile is on",
 }
-SCIENCE_LIBRARIES = {"numpy", "torch", "scipy", "sklearn", "pydantic", "pydantic_core", "beaconlib"}
+SCIENCE_LIBRARIES = {
+    "numpy", "torch", "scipy", "sklearn", "pydantic", "pydantic_core", "beaconlib",
+    # floor plans from SVG drawings (beaconlib.sim.drawings): paths, shapes, transforms and the
+    # viewBox, pure Python, MIT; no SVG parser of our own
+    "svgelements",
+}
 
 
 def module_name(path: Path) -> str:
