@@ -17,7 +17,8 @@ Dependencies point one way: ``sim`` imports no method package, the method packag
 
 The service never needs torch (~250 MB, seconds to import), so the names that run
 experiments (``run_experiment``, ``RUNNERS``, ``environment``) are loaded on first use; all
-others are imported here. Depends on numpy, torch, scipy and scikit-learn only."""
+others are imported here. Depends on numpy, torch, scipy, scikit-learn, pydantic and
+svgelements (drawings) only."""
 
 from __future__ import annotations
 
