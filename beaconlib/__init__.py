@@ -8,6 +8,7 @@ subpackages show the design:
 - ``beaconlib.baselines``: kNN fingerprints, kernel-SVM discs and ranging on a fixed layout;
 - ``beaconlib.selection``: seed 002, beacon subsets chosen by the Cramér-Rao bound;
 - ``beaconlib.network``: seed 003, kernel localization of sensor networks;
+- ``beaconlib.survey``: real buildings, surveys of RSS at known points;
 - top level: specs and presets, the result contract, the submit-time checks
   (``runnable``), errors, cooperative stops (``interrupt``) and the runner registry
   (``experiments``).
@@ -46,19 +47,21 @@ from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, from_dict, load_map, par
 from beaconlib.sim.occupancy import from_occupancy, read_occ
 from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec, spec_json_schema
 from beaconlib.states import JobState
+from beaconlib.survey.csv_format import read_survey
+from beaconlib.survey.dataset import Survey
 from beaconlib.version import __version__
 
 if TYPE_CHECKING:
     from beaconlib.experiments import RUNNERS, environment, run_experiment
 
 __all__ = [
-    "BUILTIN_MAPS", "CHANNEL_COLOURS", "PRESETS", "RUNNERS", "BeaconLabError", "BeaconOut", "Cancelled",
-    "ExperimentSpec", "FloorPlan", "GridOut", "JobState", "PlacementOut", "ResultDocument", "__version__",
-    "channel_colour", "check_runnable", "clean", "environment", "format_validation_error", "from_dict",
-    "load_map", "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "result_document", "result_json_schema",
-    "run_experiment", "set_path",
-    "spec_json_schema", "stop_when", "validate_result",
-    "from_svg", "from_occupancy", "read_occ",
+    "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
+    "FloorPlan", "GridOut", "JobState", "PlacementOut", "PRESETS", "ResultDocument", "RUNNERS",
+    "Survey", "__version__", "channel_colour", "check_runnable", "clean", "environment",
+    "format_validation_error", "from_dict", "from_occupancy", "from_svg", "load_map",
+    "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey",
+    "result_document", "result_json_schema", "run_experiment", "set_path", "spec_json_schema",
+    "stop_when", "validate_result",
 ]
 _LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experiments",
          "run_experiment": "beaconlib.experiments"}

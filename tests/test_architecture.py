@@ -22,7 +22,7 @@ import pytest
 import beaconlib
 
 ROOT = Path(__file__).resolve().parents[1]
-METHODS = ("nbp", "baselines", "selection", "network")
+METHODS = ("nbp", "baselines", "selection", "network", "survey")
 ALLOWED_METHOD_EDGES = {("baselines", "network")}
 # (module, imported module): why it is imported in a function
 LOCAL_IMPORTS = {

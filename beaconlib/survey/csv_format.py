@@ -1,0 +1,122 @@
+"""The common survey CSV shape: a transmitters file (``id,x,y`` and optional ``z,floor``)
+and a points file (``x,y``, optional ``z``, ``floor`` and ``group``, then one column per
+transmitter id; a reading is dBm, and empty, ``100`` or ``NaN`` is "not heard", as in
+UJIIndoorLoc). Other names for the coordinate columns (UJIIndoorLoc's ``LONGITUDE``,
+``LATITUDE``, ``FLOOR``, ...) are given with ``columns``; columns to skip with ``ignore``.
+
+Files are read row by row (``csv``), so a large survey is never held as text. Every bad
+row is a one-line ``BeaconLabError`` naming the file, its line and the column: a coordinate
+that is not a finite number, a reading outside [-130, 0] dBm, a transmitter column that
+names no transmitter, a missing column or a short row."""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from beaconlib.errors import BeaconLabError
+from beaconlib.survey.dataset import RSSI_RANGE, Survey
+
+NOT_HEARD = {"", "100", "nan", "NaN", "NAN"}
+POINT_FIELDS = ("x", "y", "z", "floor", "group")
+
+
+def _fail(path: Path, line: int, column: str, message: str):
+    raise BeaconLabError("survey", f"{path} line {line}, column {column!r}: {message}")
+
+
+def _number(path: Path, line: int, column: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        _fail(path, line, column, f"not a number: {text!r}")
+    if not math.isfinite(value):
+        _fail(path, line, column, f"must be a finite number, got {text!r}")
+    return value
+
+
+def read_transmitters(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """(ids, xy (T, 2), z or None, floor or None) from ``id,x,y[,z][,floor]``."""
+    path = Path(path)
+    ids, xy, z, floor = [], [], [], []
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        missing = {"id", "x", "y"} - set(reader.fieldnames or [])
+        if missing:
+            _fail(path, 1, sorted(missing)[0], "required column missing (id, x, y)")
+        for row in reader:
+            line = reader.line_num
+            ident = (row["id"] or "").strip()
+            if not ident:
+                _fail(path, line, "id", "empty transmitter id")
+            if ident in ids:
+                _fail(path, line, "id", f"transmitter {ident!r} listed twice")
+            ids.append(ident)
+            xy.append([_number(path, line, c, row[c] or "") for c in ("x", "y")])
+            if "z" in row:
+                z.append(_number(path, line, "z", row["z"] or ""))
+            if "floor" in row:
+                floor.append(_number(path, line, "floor", row["floor"] or ""))
+    if not ids:
+        _fail(path, 2, "id", "no transmitters")
+    return ids, np.array(xy, dtype=np.float64), np.array(z) if z else None, np.array(floor) if floor else None
+
+
+def read_survey(points: str | Path, transmitters: str | Path, *, columns: dict[str, str] | None = None,
+                ignore: Iterable[str] = (), group: str | None = None) -> Survey:
+    """The survey of a points CSV and a transmitters CSV. ``columns`` maps ``x``, ``y``,
+    ``z``, ``floor``, ``group`` to the file's own names; ``group`` (a string) names every
+    point's group when the file has no group column (default: the file's stem)."""
+    points = Path(points)
+    names = {field: field for field in POINT_FIELDS} | dict(columns or {})
+    ids, txy, tz, tfloor = read_transmitters(transmitters)
+    index = {t: i for i, t in enumerate(ids)}
+    skip = set(ignore)
+    xy, z, floor, groups, rows = [], [], [], [], []
+    with open(points, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None:
+            _fail(points, 1, "x", "empty file")
+        header = [h.strip() for h in header]
+        where = {h: i for i, h in enumerate(header)}
+        for field in ("x", "y"):
+            if names[field] not in where:
+                _fail(points, 1, names[field], "required coordinate column missing")
+        reserved = {names[f] for f in POINT_FIELDS}
+        readings = [(i, h) for i, h in enumerate(header) if h not in reserved and h not in skip]
+        for _, h in readings:
+            if h not in index:
+                _fail(points, 1, h, f"names no transmitter of {Path(transmitters).name}")
+        has = {f: names[f] in where for f in ("z", "floor", "group")}
+        for row in reader:
+            line = reader.line_num
+            if not any(cell.strip() for cell in row):
+                continue
+            if len(row) != len(header):
+                _fail(points, line, header[min(len(row), len(header) - 1)],
+                      f"{len(row)} values for {len(header)} columns")
+            xy.append([_number(points, line, names[c], row[where[names[c]]]) for c in ("x", "y")])
+            if has["z"]:
+                z.append(_number(points, line, names["z"], row[where[names["z"]]]))
+            if has["floor"]:
+                floor.append(_number(points, line, names["floor"], row[where[names["floor"]]]))
+            groups.append(row[where[names["group"]]].strip() if has["group"] else (group or points.stem))
+            values = np.full(len(ids), np.nan)
+            for i, h in readings:
+                text = row[i].strip()
+                if text in NOT_HEARD:
+                    continue
+                dbm = _number(points, line, h, text)
+                if not RSSI_RANGE[0] <= dbm <= RSSI_RANGE[1]:
+                    _fail(points, line, h, f"RSSI {dbm:g} dBm outside [{RSSI_RANGE[0]:g}, {RSSI_RANGE[1]:g}]")
+                values[index[h]] = dbm
+            rows.append(values)
+    if not rows:
+        _fail(points, 2, names["x"], "no measurement points")
+    return Survey(ids, txy, tz, tfloor, np.array(xy), np.array(z) if z else None,
+                  np.array(floor) if floor else None, np.array(groups, dtype=object), np.vstack(rows))

@@ -1,0 +1,71 @@
+"""A survey: transmitters (access points or beacons) at known positions, and points where
+the RSS from each was measured (or not heard).
+
+``rssi`` is a (points x transmitters) float array in dBm with NaN for "not heard"; ``group``
+names what splits use (a survey set, a track, a day). The reciprocal case (one moving
+emitter, fixed receivers) is the same structure with the receivers as "transmitters"."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from beaconlib.errors import BeaconLabError
+
+RSSI_RANGE = (-130.0, 0.0)  # dBm a reading may have
+
+
+def _pick(values: np.ndarray | None, mask: np.ndarray) -> np.ndarray | None:
+    return None if values is None else values[mask]
+
+
+@dataclass(frozen=True, eq=False)
+class Survey:
+    transmitters: list[str]  # ids, in the column order of ``rssi``
+    transmitter_xy: np.ndarray  # (T, 2)
+    transmitter_z: np.ndarray | None  # (T,) or None
+    transmitter_floor: np.ndarray | None  # (T,) or None
+    xy: np.ndarray  # (N, 2) measurement points
+    z: np.ndarray | None
+    floor: np.ndarray | None
+    group: np.ndarray  # (N,) strings
+    rssi: np.ndarray  # (N, T) dBm, NaN = not heard
+
+    def __post_init__(self):
+        t, n = len(self.transmitters), len(self.xy)
+        if len(set(self.transmitters)) != t:
+            raise BeaconLabError("transmitters", "transmitter ids must be unique")
+        if self.transmitter_xy.shape != (t, 2) or self.rssi.shape != (n, t) or self.group.shape != (n,):
+            raise BeaconLabError("survey", "inconsistent shapes")
+        heard = self.rssi[np.isfinite(self.rssi)]
+        if heard.size and (heard.min() < RSSI_RANGE[0] or heard.max() > RSSI_RANGE[1]):
+            raise BeaconLabError("rssi", f"readings must lie in [{RSSI_RANGE[0]:g}, {RSSI_RANGE[1]:g}] dBm")
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    @property
+    def groups(self) -> list[str]:
+        return sorted(set(self.group.tolist()))
+
+    def subset(self, mask: np.ndarray) -> Survey:
+        """The points where ``mask`` holds (all transmitters kept)."""
+        return Survey(self.transmitters, self.transmitter_xy, self.transmitter_z, self.transmitter_floor,
+                      self.xy[mask], _pick(self.z, mask), _pick(self.floor, mask), self.group[mask],
+                      self.rssi[mask])
+
+    def split(self, train: list[str], test: list[str]) -> tuple[Survey, Survey]:
+        """(train, test) by group; a group named in neither is left out, one in both refused."""
+        unknown = (set(train) | set(test)) - set(self.groups)
+        if unknown:
+            raise BeaconLabError("split", f"unknown group(s) {sorted(unknown)}; the survey has {self.groups}")
+        if set(train) & set(test):
+            raise BeaconLabError("split", f"group(s) {sorted(set(train) & set(test))} in both train and test")
+        return self.subset(np.isin(self.group, train)), self.subset(np.isin(self.group, test))
+
+    def summary(self) -> dict:
+        heard = np.isfinite(self.rssi)
+        return {"transmitters": len(self.transmitters), "points": len(self), "groups": self.groups,
+                "heard_fraction": float(heard.mean()) if heard.size else 0.0,
+                "extent": [float(v) for v in (*self.xy.min(0), *self.xy.max(0))] if len(self) else None}
