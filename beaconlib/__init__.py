@@ -49,6 +49,7 @@ from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec,
 from beaconlib.states import JobState
 from beaconlib.survey.csv_format import read_survey
 from beaconlib.survey.dataset import Survey
+from beaconlib.survey.tetam import read_tetam
 from beaconlib.version import __version__
 
 if TYPE_CHECKING:

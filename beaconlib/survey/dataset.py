@@ -31,6 +31,7 @@ class Survey:
     floor: np.ndarray | None
     group: np.ndarray  # (N,) strings
     rssi: np.ndarray  # (N, T) dBm, NaN = not heard
+    dropped: int = 0  # readings a lenient reader left out (e.g. RSSI outside the range)
 
     def __post_init__(self):
         t, n = len(self.transmitters), len(self.xy)
@@ -53,7 +54,7 @@ class Survey:
         """The points where ``mask`` holds (all transmitters kept)."""
         return Survey(self.transmitters, self.transmitter_xy, self.transmitter_z, self.transmitter_floor,
                       self.xy[mask], _pick(self.z, mask), _pick(self.floor, mask), self.group[mask],
-                      self.rssi[mask])
+                      self.rssi[mask], self.dropped)
 
     def split(self, train: list[str], test: list[str]) -> tuple[Survey, Survey]:
         """(train, test) by group; a group named in neither is left out, one in both refused."""
@@ -67,5 +68,5 @@ class Survey:
     def summary(self) -> dict:
         heard = np.isfinite(self.rssi)
         return {"transmitters": len(self.transmitters), "points": len(self), "groups": self.groups,
-                "heard_fraction": float(heard.mean()) if heard.size else 0.0,
+                "heard_fraction": float(heard.mean()) if heard.size else 0.0, "dropped_readings": self.dropped,
                 "extent": [float(v) for v in (*self.xy.min(0), *self.xy.max(0))] if len(self) else None}
