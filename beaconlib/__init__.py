@@ -60,7 +60,7 @@ __all__ = [
     "FloorPlan", "GridOut", "JobState", "PlacementOut", "PRESETS", "ResultDocument", "RUNNERS",
     "Survey", "__version__", "channel_colour", "check_runnable", "clean", "environment",
     "format_validation_error", "from_dict", "from_occupancy", "from_svg", "load_map",
-    "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey",
+    "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey", "read_tetam",
     "result_document", "result_json_schema", "run_experiment", "set_path", "spec_json_schema",
     "stop_when", "validate_result",
 ]
