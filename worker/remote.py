@@ -127,7 +127,10 @@ def runs_error_map(run_id: int = typer.Argument(...),
     out_file = out_file or Path(f"run-{run_id}-error-map.png")
     res = guarded(lambda c: c.request("GET", f"/api/v1/runs/{run_id}/error-map", params={"format": "png"}))(
         connect(api, token))
-    out_file.write_bytes(res.content)
+    try:
+        out_file.write_bytes(res.content)
+    except OSError as exc:
+        fail(f"--out {out_file}: cannot be written ({exc.strerror or type(exc).__name__})")
     out.print(f"run {run_id}: error map written to {out_file}")
 
 

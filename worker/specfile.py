@@ -5,6 +5,7 @@ overrides, and validate it: every problem is one line that names the file and th
 
 from __future__ import annotations
 
+import copy
 import json
 from collections.abc import Iterable
 from pathlib import Path
@@ -46,7 +47,7 @@ def read_spec_data(path: str | Path) -> dict:
 def with_overrides(data: dict, preset: str | None = None, sets: Iterable[str] = ()) -> dict:
     """``data`` with ``--preset`` (the top-level preset) and each ``--set PATH=VALUE``
     applied, in that order; a malformed ``--set`` is a one-line error naming the option."""
-    data = json.loads(json.dumps(data))  # a copy: the caller's dict is left alone
+    data = copy.deepcopy(data)  # the caller's dict is left alone (YAML may hold dates: no JSON round trip)
     if preset is not None:
         if preset not in PRESETS:
             raise SpecFileError(f"--preset {preset!r}: one of {', '.join(PRESETS)}")

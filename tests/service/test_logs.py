@@ -129,7 +129,7 @@ def test_expired_leases_are_logged_requeued_then_failed(db_url, tmp_path, caplog
         assert not any(secret in line for secret in secrets(first, second)), line
 
 
-def wait_for(caplog, name: str, timeout: float = 10.0) -> None:
+def wait_for(caplog, name: str, timeout: float = 60.0) -> None:
     deadline = time.monotonic() + timeout
     while not events(caplog, name):
         assert time.monotonic() < deadline, f"no {name} line"

@@ -46,6 +46,8 @@ def test_up_submit_wait_error_map_down(tmp_path):
         fetched = command("beacon-worker", "runs", "error-map", "1", "-o", str(picture), home=home)
         assert fetched.returncode == 0, fetched.stderr
         assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        nowhere = command("beacon-worker", "runs", "error-map", "1", "-o", str(tmp_path / "no" / "map.png"), home=home)
+        assert nowhere.returncode == 2 and "cannot be written" in nowhere.stderr and "Traceback" not in nowhere.stderr
         worker_log = (home / "worker-1.log").read_text()
         assert "job 1 claimed" in worker_log and "job 1 finished: succeeded" in worker_log
     finally:

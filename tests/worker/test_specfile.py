@@ -52,3 +52,11 @@ def test_an_unknown_preset_and_unreadable_files_are_one_line(tmp_path, spec_file
     assert str(info.value).startswith(f"{bad}: not valid YAML") and "\n" not in str(info.value)
     with pytest.raises(SpecFileError, match="no such spec file"):
         load_spec(tmp_path / "missing.json")
+
+
+def test_a_yaml_date_is_a_field_error_not_a_crash(tmp_path):
+    path = tmp_path / "spec.yaml"
+    path.write_text("name: 2024-01-01\npreset: smoke\n")
+    with pytest.raises(SpecFileError) as info:
+        load_spec(path, sets=["channels=4"])
+    assert str(info.value).startswith(f"{path}: name: ") and "\n" not in str(info.value)
