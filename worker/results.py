@@ -1,25 +1,14 @@
-"""result.json: the same document for local and served runs, with its JSON Schema.
-
-The schema itself is ``beaconlib.results`` (the service validates completions with it)."""
+"""result.json: the same document for local and served runs (its schema is
+``beaconlib.results``, which the service validates completions with)."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from beaconlib import (
-    BeaconOut,
-    GridOut,
-    PlacementOut,
-    ResultDocument,
-    clean,
-    result_document,
-    result_json_schema,
-    validate_result,
-)
+from beaconlib import result_document, validate_result
 
-__all__ = ["BeaconOut", "GridOut", "PlacementOut", "ResultDocument", "clean", "result_json_schema",
-           "validate_result", "write_result"]
+__all__ = ["write_result"]
 
 
 def write_result(path: Path, result: dict) -> dict:

@@ -5,8 +5,8 @@ import json
 import pytest
 import torch
 
+from beaconlib import ResultDocument
 from tests.worker.helpers import Exploit, run_cli
-from worker.results import ResultDocument
 from worker.threads import available_cpus
 
 
