@@ -69,6 +69,19 @@ class _Counter:
         self.count += 1
 
 
+def _readings(path: Path, index: dict[str, int], columns: int, counter: _Counter):
+    """(line number, fields, timestamp, receiver index, rssi) of every usable line of
+    ``path``: malformed lines and unknown receivers refused, out-of-range readings counted."""
+    for number, fields in _lines(path):
+        reading = _reading(path, number, fields, columns, counter)
+        if reading is None:
+            continue
+        t, mac, rssi = reading
+        if mac not in index:
+            raise BeaconLabError("survey", f"{path} line {number}: unknown receiver {mac!r}")
+        yield number, fields, t, index[mac], rssi
+
+
 def _reading(path: Path, number: int, fields: list[str], columns: int,
              counter: _Counter) -> tuple[float, str, float] | None:
     if len(fields) < columns:
@@ -114,13 +127,7 @@ def read_fingerprints(folder: str | Path, macs: list[str], aliases: dict[str, st
         if m["alias"] not in aliases:
             raise BeaconLabError("survey", f"{path}: receiver {m['alias']!r} is not in tetam.dev")
         point = (float(m["x"]), float(m["y"]), float(m["z"]))
-        for number, fields in _lines(path):
-            if (reading := _reading(path, number, fields, 4, counter)) is None:
-                continue
-            t, mac, rssi = reading
-            if mac not in index:
-                raise BeaconLabError("survey", f"{path} line {number}: unknown receiver {mac!r}")
-            by_point[point].append((t, index[mac], rssi))
+        by_point[point].extend((t, receiver, rssi) for _, _, t, receiver, rssi in _readings(path, index, 4, counter))
     xy, z, rows = [], [], []
     for point, readings in sorted(by_point.items()):
         data = np.array(readings)
@@ -138,12 +145,7 @@ def read_track(path: str | Path, macs: list[str], period: float = 1.0, counter: 
     counter = counter or _Counter(strict=True)
     index = {m: i for i, m in enumerate(macs)}
     times, receivers, rssi, positions = [], [], [], []
-    for number, fields in _lines(path):
-        if (reading := _reading(path, number, fields, 7, counter)) is None:
-            continue
-        t, mac, value = reading
-        if mac not in index:
-            raise BeaconLabError("survey", f"{path} line {number}: unknown receiver {mac!r}")
+    for number, fields, t, receiver, value in _readings(path, index, 7, counter):
         try:
             xyz = [float(v) for v in fields[4:7]]
         except ValueError:
@@ -151,7 +153,7 @@ def read_track(path: str | Path, macs: list[str], period: float = 1.0, counter: 
         if not all(math.isfinite(v) for v in xyz):
             raise BeaconLabError("survey", f"{path} line {number}: a non-finite position")
         times.append(t)
-        receivers.append(index[mac])
+        receivers.append(receiver)
         rssi.append(value)
         positions.append(xyz)
     if not times:
