@@ -59,8 +59,8 @@ def pg_url():
 @pytest.fixture(scope="session")
 def pg_template():
     """A database migrated to head once per session: each test that wants a migrated
-    PostgreSQL gets a copy (``CREATE DATABASE ... TEMPLATE``, ~0.05 s against ~0.5 s for
-    running the migrations again)."""
+    PostgreSQL gets a copy (``CREATE DATABASE ... TEMPLATE``: a file copy on the server,
+    not the migrations run again)."""
     _require_postgres()
     with scratch_database("beacon_template") as url:
         upgrade(url)
