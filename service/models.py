@@ -117,6 +117,9 @@ class Job(Base):
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     max_attempts: Mapped[int] = mapped_column(Integer, default=3)
     requires: Mapped[str | None] = mapped_column(String(40), nullable=True)  # e.g. "cuda"
+    # "<experiment id>:<beaconlib.group_key(spec)>": the jobs of one sweep that can train as one
+    # model (NULL: claimed alone)
+    group_key: Mapped[str | None] = mapped_column(String(80), nullable=True)
     lease_owner: Mapped[str | None] = mapped_column(String(200), nullable=True)  # a label, not a proof
     # the proof: SHA-256 of the random lease token the claim handed out (new for each attempt)
     lease_token_sha256: Mapped[str | None] = mapped_column(String(64), nullable=True)
@@ -139,6 +142,7 @@ class Job(Base):
         CheckConstraint(f"(state = {sql_states(JobState.RUNNING)}) = (lease_token_sha256 IS NOT NULL)", name="ck_jobs_token_iff_running"),
         Index("ix_jobs_lease", "state", "lease_expires_at"),
         Index("ix_jobs_run_state", "run_id", "state"),  # covers the state filter of run listings
+        Index("ix_jobs_group", "group_key", "state", "priority", "id"),  # a group claim's second statement
     )
 
 
