@@ -47,7 +47,7 @@ from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, from_dict, load_map, par
 from beaconlib.sim.occupancy import from_occupancy, read_occ
 from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec, spec_json_schema
 from beaconlib.states import JobState
-from beaconlib.survey.csv_format import read_survey
+from beaconlib.survey.csv_format import read_survey, write_survey
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.tetam import read_tetam
 from beaconlib.version import __version__
@@ -62,7 +62,7 @@ __all__ = [
     "format_validation_error", "from_dict", "from_occupancy", "from_svg", "load_map",
     "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey", "read_tetam",
     "result_document", "result_json_schema", "run_experiment", "set_path", "spec_json_schema",
-    "stop_when", "validate_result",
+    "stop_when", "validate_result", "write_survey",
 ]
 _LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experiments",
          "run_experiment": "beaconlib.experiments"}

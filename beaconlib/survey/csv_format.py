@@ -120,3 +120,40 @@ def read_survey(points: str | Path, transmitters: str | Path, *, columns: dict[s
         _fail(points, 2, names["x"], "no measurement points")
     return Survey(ids, txy, tz, tfloor, np.array(xy), np.array(z) if z else None,
                   np.array(floor) if floor else None, np.array(groups, dtype=object), np.vstack(rows))
+
+
+def _cell(value: float) -> str:
+    """A number as the reader reads it back exactly (``repr``: the shortest round trip)."""
+    return repr(float(value))
+
+
+def write_survey(survey: Survey, points: str | Path, transmitters: str | Path) -> None:
+    """``survey`` as the generic CSV pair ``read_survey`` reads back to the same survey:
+    transmitters ``id,x,y[,z][,floor]``; points ``x,y[,z][,floor],group`` then a column per
+    transmitter in ``survey.transmitters`` order, not heard as an empty cell. Numbers are
+    written as their shortest exact form, a row at a time. ``dropped`` is not part of the
+    files. A transmitter id that is a points column's name (``x``, ``y``, ``z``, ``floor``,
+    ``group``) cannot be a reading's column and is refused."""
+    clash = sorted(set(survey.transmitters) & set(POINT_FIELDS))
+    if clash:
+        raise BeaconLabError("transmitters", f"transmitter id(s) {clash} are names of the points file's own "
+                                             f"columns ({', '.join(POINT_FIELDS)}); rename them to write the survey")
+    with open(transmitters, "w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        extra = [name for name, values in (("z", survey.transmitter_z), ("floor", survey.transmitter_floor))
+                 if values is not None]
+        writer.writerow(["id", "x", "y", *extra])
+        for i, ident in enumerate(survey.transmitters):
+            cells = [_cell(v) for v in survey.transmitter_xy[i]]
+            cells += [_cell(values[i]) for values in (survey.transmitter_z, survey.transmitter_floor)
+                      if values is not None]
+            writer.writerow([ident, *cells])
+    with open(points, "w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        extra = [name for name, values in (("z", survey.z), ("floor", survey.floor)) if values is not None]
+        writer.writerow(["x", "y", *extra, "group", *survey.transmitters])
+        for i in range(len(survey)):
+            cells = [_cell(v) for v in survey.xy[i]]
+            cells += [_cell(values[i]) for values in (survey.z, survey.floor) if values is not None]
+            readings = ["" if not math.isfinite(v) else _cell(v) for v in survey.rssi[i]]
+            writer.writerow([*cells, str(survey.group[i]), *readings])

@@ -1,12 +1,19 @@
-"""The common survey CSV shape, UJIIndoorLoc's names included, and its one-line errors."""
+"""The common survey CSV shape, UJIIndoorLoc's names included, its one-line errors, and the
+writer that gives the same survey back."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from beaconlib.errors import BeaconLabError
-from beaconlib.survey.csv_format import read_survey
+from beaconlib.survey.csv_format import read_survey, write_survey
+from beaconlib.survey.dataset import Survey
+from beaconlib.survey.tetam import read_tetam
+
+TETAM = Path(__file__).resolve().parents[2] / "data" / "tetam"
 
 
 @pytest.fixture
@@ -70,3 +77,50 @@ def test_bad_transmitter_files_and_splits_are_refused(tmp_path, files):
         survey.split(["day3"], ["day2"])
     with pytest.raises(BeaconLabError, match="in both train and test"):
         survey.split(["day1"], ["day1"])
+
+
+def assert_same_survey(a: Survey, b: Survey) -> None:
+    assert a.transmitters == b.transmitters and np.array_equal(a.transmitter_xy, b.transmitter_xy)
+    for left, right in ((a.transmitter_z, b.transmitter_z), (a.transmitter_floor, b.transmitter_floor),
+                        (a.z, b.z), (a.floor, b.floor)):
+        assert (left is None) == (right is None) and (left is None or np.array_equal(left, right))
+    assert np.array_equal(a.xy, b.xy) and a.group.tolist() == b.group.tolist()
+    assert np.array_equal(a.rssi, b.rssi, equal_nan=True)
+
+
+def test_a_written_survey_reads_back_the_same(tmp_path, files):
+    original = read_survey(*files)
+    write_survey(original, tmp_path / "p.csv", tmp_path / "t.csv")
+    again = read_survey(tmp_path / "p.csv", tmp_path / "t.csv")
+    assert_same_survey(original, again)
+    assert (tmp_path / "t.csv").read_text().splitlines()[0] == "id,x,y,z"
+    assert (tmp_path / "p.csv").read_text().splitlines()[:2] == ["x,y,group,ap1,ap2,ap3", "1.0,1.0,day1,-40.0,-70.0,"]
+
+
+def test_floors_awkward_ids_and_exact_floats_survive_the_round_trip(tmp_path):
+    rng = np.random.default_rng(4)
+    n = 7
+    rssi = rng.uniform(-130, 0, (n, 3))
+    rssi[rng.random((n, 3)) < 0.3] = np.nan
+    survey = Survey(["ap,1", 'ap"2', " WAP 3"], rng.normal(size=(3, 2)), None, np.array([0.0, 1.0, 2.0]),
+                    rng.normal(size=(n, 2)) * 1e3, rng.normal(size=n), np.array([0.0, 1.0] * 3 + [2.0]),
+                    np.array(["a b", "1", "x,y"] * 2 + ["g"], dtype=object), rssi)
+    write_survey(survey, tmp_path / "p.csv", tmp_path / "t.csv")
+    again = read_survey(tmp_path / "p.csv", tmp_path / "t.csv")
+    # ids are stripped by the reader (" WAP 3" -> "WAP 3"); everything else comes back bit for bit
+    assert again.transmitters == ["ap,1", 'ap"2', "WAP 3"]
+    assert_same_survey(Survey(again.transmitters, *[getattr(survey, f) for f in (
+        "transmitter_xy", "transmitter_z", "transmitter_floor", "xy", "z", "floor", "group", "rssi")]), again)
+
+
+def test_a_tetam_survey_written_out_reads_back_the_same(tmp_path):
+    survey = read_tetam(TETAM, sets=("set_1",))
+    write_survey(survey, tmp_path / "p.csv", tmp_path / "t.csv")
+    assert_same_survey(survey, read_survey(tmp_path / "p.csv", tmp_path / "t.csv"))
+
+
+def test_a_transmitter_named_like_a_points_column_is_refused(tmp_path):
+    survey = Survey(["x"], np.zeros((1, 2)), None, None, np.zeros((1, 2)), None, None,
+                    np.array(["g"], dtype=object), np.full((1, 1), -50.0))
+    with pytest.raises(BeaconLabError, match=r"transmitter id\(s\) \['x'\]"):
+        write_survey(survey, tmp_path / "p.csv", tmp_path / "t.csv")
