@@ -18,8 +18,8 @@ Dependencies point one way: ``sim`` imports no method package, the method packag
 
 The service never needs torch (~250 MB, seconds to import), so the names that run
 experiments (``run_experiment``, ``RUNNERS``, ``environment``) are loaded on first use; all
-others are imported here. Depends on numpy, torch, scipy, scikit-learn, pydantic and
-svgelements (drawings) only."""
+others are imported here. Depends on numpy, torch, scipy, scikit-learn, pydantic,
+svgelements and ezdxf (drawings) and Pillow (PNG masks) only."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ from beaconlib.results import (
     validate_result,
 )
 from beaconlib.runnable import check_runnable
-from beaconlib.sim.drawings import from_svg
+from beaconlib.sim.drawings import from_dxf, from_svg
 from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, from_dict, load_map, parse_nbp
 from beaconlib.sim.occupancy import from_occupancy, read_occ
 from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec, spec_json_schema
@@ -59,7 +59,7 @@ __all__ = [
     "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
     "FloorPlan", "GridOut", "JobState", "PlacementOut", "PRESETS", "ResultDocument", "RUNNERS",
     "Survey", "__version__", "channel_colour", "check_runnable", "clean", "environment",
-    "format_validation_error", "from_dict", "from_occupancy", "from_svg", "load_map",
+    "format_validation_error", "from_dict", "from_dxf", "from_occupancy", "from_svg", "load_map",
     "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey", "read_tetam",
     "result_document", "result_json_schema", "run_experiment", "set_path", "spec_json_schema",
     "stop_when", "validate_result", "write_survey",

@@ -34,6 +34,9 @@ SCIENCE_LIBRARIES = {
     # floor plans from SVG drawings (beaconlib.sim.drawings): paths, shapes, transforms and the
     # viewBox, pure Python, MIT; no SVG parser of our own
     "svgelements",
+    # floor plans from DXF drawings (beaconlib.sim.drawings) and PNG masks (beaconlib.sim.masks):
+    # file parsers only, no web, database or recording
+    "ezdxf", "PIL",
 }
 
 

@@ -9,6 +9,15 @@ closing segment is a wall; curves (arcs, Béziers) become ``curve_segments`` cho
 zero-length pieces are dropped. Coordinates are the drawing's px (its user units when width
 and height carry no unit; CSS units are converted at 96 px per inch), times ``scale``. The
 SVG y axis points down and is kept as it is, as in the built-in maps.
+
+``from_dxf`` reads CAD drawings (ASCII DXF, any version) with ``ezdxf``: LINE, LWPOLYLINE and
+2-D / 3-D POLYLINE entities of the model space on the chosen layers (all by default; layer
+names are case-insensitive, as in CAD) become walls, one per straight piece; a closed
+polyline's closing segment is a wall and a bulge (an arc) becomes ``curve_segments`` chords.
+Z is dropped. A DXF drawing has no page size: the map is the rectangle ``bounds`` (xmin, ymin,
+xmax, ymax) of the drawing, by default the walls' bounding box, moved to (0, 0) and times
+``scale``; the DXF y axis (pointing up) is kept. Other entities (text, blocks, hatches) are
+not read.
 """
 
 from __future__ import annotations
@@ -18,14 +27,19 @@ import math
 from pathlib import Path
 from xml.etree.ElementTree import ParseError
 
+import ezdxf
 import numpy as np
 import svgelements
+from ezdxf.filemanagement import dxf_stream_info
 
 from beaconlib.errors import BeaconLabError
 from beaconlib.sim.maps import MAX_WALLS, NBP_SCALE, FloorPlan, _check_grid, grid_sites
 
 MAX_SVG_CHARS = 20_000_000
+MAX_DXF_BYTES = 20_000_000
 MAX_CURVE_SEGMENTS = 64
+DXF_ENTITIES = ("LINE", "LWPOLYLINE", "POLYLINE")
+Wall = tuple[float, float, float, float]
 
 
 def _read(source: str | Path) -> tuple[str, str | None]:
@@ -112,22 +126,161 @@ def from_svg(
                     raise BeaconLabError("walls", f"the drawing has more than {MAX_WALLS} walls")
     if not walls:
         raise BeaconLabError("svg", "the drawing has no walls: no path, line, polyline, polygon or rect of non-zero length")
+    drawing = f"({float(svg.width):g} x {float(svg.height):g})"
+    return _plan(name, (width, height), np.array(walls, dtype=np.float64) * scale, site_grid,
+                 lambda bad: (f"svg {owners[bad]}", walls[bad], f"lies outside the drawing {drawing}"))
+
+
+def _plan(name: str, size: tuple[float, float], walls: np.ndarray, site_grid: tuple[int, int],
+          blame) -> FloorPlan:
+    """The plan, a wall it refuses named by ``blame(index)``: (field, drawing's wall, where)."""
+    nx, ny = site_grid
     try:
-        return FloorPlan(
-            name=name,
-            width=width,
-            height=height,
-            walls=np.array(walls, dtype=np.float64) * scale,
-            sites=grid_sites(width, height, nx, ny),
-            site_grid=(nx, ny),
-        )
+        return FloorPlan(name=name, width=size[0], height=size[1], walls=walls,
+                         sites=grid_sites(size[0], size[1], nx, ny), site_grid=(nx, ny))
     except BeaconLabError as exc:
         if not exc.field.startswith("walls."):
             raise
-        bad = int(exc.field.split(".")[1])
-        wall = ", ".join(f"{v:g}" for v in walls[bad])
-        raise BeaconLabError(
-            f"svg {owners[bad]}",
-            f"wall ({wall}) {'has zero length' if 'zero length' in exc.message else 'lies outside the drawing'}"
-            f" ({float(svg.width):g} x {float(svg.height):g})",
-        ) from None
+        field, wall, where = blame(int(exc.field.split(".")[1]))
+        ends = ", ".join(f"{v:g}" for v in wall)
+        raise BeaconLabError(field, f"wall ({ends}) {'has zero length' if 'zero length' in exc.message else where}") from None
+
+
+def _dxf_bytes(source: str | Path | bytes) -> tuple[bytes, str | None]:
+    """(contents, file stem or None): bytes, or a str with a newline, are the drawing itself."""
+    if isinstance(source, bytes):
+        return source, None
+    if isinstance(source, str) and "\n" in source:
+        return source.encode("utf-8"), None
+    path = Path(source)
+    if not path.is_file():
+        raise BeaconLabError("dxf", f"{str(source)[:200]!r} is neither DXF text nor a file")
+    if path.stat().st_size > MAX_DXF_BYTES:
+        raise BeaconLabError("dxf", f"{path}: larger than {MAX_DXF_BYTES} bytes")
+    try:
+        return path.read_bytes(), path.stem
+    except OSError as exc:
+        raise BeaconLabError("dxf", f"{path}: cannot be read ({type(exc).__name__})") from None
+
+
+def _dxf_document(data: bytes):
+    """The parsed drawing: UTF-8 text, or text in the encoding its $DWGCODEPAGE names."""
+    if len(data) > MAX_DXF_BYTES:
+        raise BeaconLabError("dxf", f"larger than {MAX_DXF_BYTES} bytes")
+    if data.startswith(b"AutoCAD Binary DXF"):
+        raise BeaconLabError("dxf", "a binary DXF: save the drawing as ASCII DXF")
+    try:
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError:
+            text = data.decode(dxf_stream_info(io.StringIO(data.decode("latin-1"))).encoding)
+        return ezdxf.read(io.StringIO(text))
+    except (ezdxf.DXFError, UnicodeDecodeError, LookupError, ValueError, IndexError, KeyError,
+            TypeError, AttributeError, EOFError) as exc:
+        reason = str(exc).splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise BeaconLabError("dxf", f"not a readable DXF drawing ({reason})") from None
+
+
+def _dxf_pieces(entity, curve_segments: int) -> list[Wall]:
+    """The straight walls (drawing units, z dropped) of one LINE, LWPOLYLINE or POLYLINE."""
+    if entity.dxftype() == "LINE":
+        parts = [entity]
+    elif entity.dxftype() == "POLYLINE" and not (entity.is_2d_polyline or entity.is_3d_polyline):
+        return []  # polyface and polygon meshes are surfaces, not walls
+    else:
+        parts = list(entity.virtual_entities())  # LINEs and ARCs (bulges), in world coordinates
+    walls = []
+    for part in parts:
+        if part.dxftype() == "ARC":
+            points = list(part.vertices(part.angles(curve_segments + 1)))
+        elif part.dxftype() == "LINE":
+            points = [part.dxf.start, part.dxf.end]
+        else:
+            continue
+        walls.extend((a.x, a.y, b.x, b.y) for a, b in zip(points[:-1], points[1:], strict=True))
+    return walls
+
+
+def _check_bounds(bounds) -> tuple[float, float, float, float]:
+    if not (isinstance(bounds, (tuple, list)) and len(bounds) == 4 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in bounds)):
+        raise BeaconLabError("bounds", "must be four finite numbers (xmin, ymin, xmax, ymax)")
+    xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+    if not (xmax > xmin and ymax > ymin):
+        raise BeaconLabError("bounds", f"xmax > xmin and ymax > ymin are needed, got {xmin:g}, {ymin:g}, {xmax:g}, {ymax:g}")
+    return xmin, ymin, xmax, ymax
+
+
+def from_dxf(
+    source: str | Path | bytes,
+    name: str | None = None,
+    scale: float = 1.0,
+    layers: list[str] | tuple[str, ...] | None = None,
+    bounds: tuple[float, float, float, float] | None = None,
+    site_grid: tuple[int, int] = (25, 25),
+    curve_segments: int = 8,
+) -> FloorPlan:
+    """A floor plan from a DXF drawing (a file's path, or its contents as bytes or as text):
+    the LINE, LWPOLYLINE and POLYLINE entities on ``layers`` (None: all) become walls (see
+    the module); the map is the drawing's rectangle ``bounds`` (xmin, ymin, xmax, ymax; by
+    default the walls' bounding box) moved to (0, 0), times ``scale`` (map units per drawing
+    unit); ``site_grid`` (nx, ny) candidate sites. Errors name the entity (type and handle)."""
+    data, stem = _dxf_bytes(source)
+    name = name or stem or "drawing"
+    if not (isinstance(scale, (int, float)) and not isinstance(scale, bool) and math.isfinite(scale) and scale > 0):
+        raise BeaconLabError("scale", "must be a positive finite number")
+    if not (isinstance(curve_segments, int) and 1 <= curve_segments <= MAX_CURVE_SEGMENTS):
+        raise BeaconLabError("curve_segments", f"must be an integer in [1, {MAX_CURVE_SEGMENTS}]")
+    if layers is not None and (isinstance(layers, str) or not layers or not all(
+            isinstance(layer, str) and layer for layer in layers)):
+        raise BeaconLabError("layers", "must be a non-empty list of layer names")
+    box = None if bounds is None else _check_bounds(bounds)
+    nx, ny = site_grid
+    _check_grid(nx, ny, "site_grid")
+    doc = _dxf_document(data)
+    modelspace = list(doc.modelspace())
+    known = {layer.dxf.name.lower(): layer.dxf.name for layer in doc.layers}
+    known.update({e.dxf.layer.lower(): e.dxf.layer for e in modelspace if e.dxf.hasattr("layer")})
+    chosen = None if layers is None else {layer.lower() for layer in layers}
+    unknown = sorted(set() if chosen is None else chosen - set(known))
+    if unknown:
+        raise BeaconLabError("layers", f"no layer {unknown[0]!r} in the drawing (its layers: {', '.join(sorted(known.values()))[:300]})")
+
+    walls: list[Wall] = []
+    owners: list[str] = []
+    for entity in modelspace:
+        if entity.dxftype() not in DXF_ENTITIES or (chosen is not None and entity.dxf.layer.lower() not in chosen):
+            continue
+        label = f"{entity.dxftype()} {entity.dxf.handle}"
+        try:
+            pieces = _dxf_pieces(entity, curve_segments)
+        except (ezdxf.DXFError, ValueError, TypeError, IndexError, ZeroDivisionError, AttributeError):
+            raise BeaconLabError(f"dxf {label}", "geometry cannot be read") from None
+        for wall in pieces:
+            if not all(math.isfinite(v) for v in wall):
+                raise BeaconLabError(f"dxf {label}", "coordinates must be finite numbers")
+            if wall[0] == wall[2] and wall[1] == wall[3]:
+                continue
+            walls.append(wall)
+            owners.append(label)
+            if len(walls) > MAX_WALLS:
+                raise BeaconLabError("walls", f"the drawing has more than {MAX_WALLS} walls")
+    if not walls:
+        where = "the drawing" if layers is None else f"layer{'s' if len(layers) > 1 else ''} {', '.join(layers)}"
+        raise BeaconLabError("dxf" if layers is None else "layers",
+                             f"no LINE, LWPOLYLINE or POLYLINE of non-zero length on {where}")
+    raw = np.array(walls, dtype=np.float64)
+    if box is None:
+        box = (raw[:, [0, 2]].min(), raw[:, [1, 3]].min(), raw[:, [0, 2]].max(), raw[:, [1, 3]].max())
+        if box[2] <= box[0] or box[3] <= box[1]:
+            raise BeaconLabError("bounds", "the walls lie on one line: give the map's bounds")
+    xmin, ymin, xmax, ymax = box
+    length = np.hypot(raw[:, 2] - raw[:, 0], raw[:, 3] - raw[:, 1])
+    keep = length > 1e-9 * max(xmax - xmin, ymax - ymin)  # as from_svg: zero-length pieces dropped
+    if not keep.any():
+        raise BeaconLabError("dxf", "every wall has zero length at the drawing's extent")
+    walls, owners = [w for w, k in zip(walls, keep, strict=True) if k], [o for o, k in zip(owners, keep, strict=True) if k]
+    size = ((xmax - xmin) * scale, (ymax - ymin) * scale)
+    shifted = (raw[keep] - np.array([xmin, ymin, xmin, ymin])) * scale
+    return _plan(name, size, shifted, site_grid,
+                 lambda bad: (f"dxf {owners[bad]}", walls[bad], f"lies outside the bounds ({xmin:g}, {ymin:g}, {xmax:g}, {ymax:g})"))

@@ -1,16 +1,19 @@
-"""SVG drawings to floor plans: the seed-000 authors' drawings give their text maps' walls."""
+"""SVG and DXF drawings to floor plans: the seed-000 authors' drawings give their text maps'
+walls, and map 1 drawn as DXF lines on a layer reads back to its walls."""
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
+import ezdxf
 import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
 from beaconlib.errors import BeaconLabError
-from beaconlib.sim.drawings import from_svg
+from beaconlib.sim.drawings import from_dxf, from_svg
 from beaconlib.sim.maps import MAX_WALLS, load_map
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "nbp"
@@ -114,3 +117,120 @@ def test_bad_drawings_name_the_problem(text, field, message):
 def test_a_missing_file_is_refused(tmp_path):
     with pytest.raises(BeaconLabError, match="neither SVG text nor a file"):
         from_svg(tmp_path / "none.svg")
+
+
+# --- DXF drawings (the files are made with ezdxf here) ---------------------------------------
+
+
+def dxf_bytes(build, version: str = "R2010") -> bytes:
+    """The DXF text of a new drawing that ``build(modelspace, document)`` fills."""
+    doc = ezdxf.new(version)
+    build(doc.modelspace(), doc)
+    stream = io.StringIO()
+    doc.write(stream)
+    return stream.getvalue().encode(doc.encoding)
+
+
+def map1_with_junk(msp, doc):
+    doc.layers.add("walls")
+    doc.layers.add("furniture")
+    for x1, y1, x2, y2 in load_map("map1").walls:
+        msp.add_line((x1, y1), (x2, y2), dxfattribs={"layer": "walls"})
+    msp.add_line((-5, -5), (9, 9), dxfattribs={"layer": "furniture"})
+    msp.add_lwpolyline([(2, 2), (3, 2), (3, 3)], close=True, dxfattribs={"layer": "furniture"})
+    msp.add_text("office", dxfattribs={"layer": "walls"})
+
+
+def test_map1_as_lines_on_a_layer_reads_back_to_map1(tmp_path):
+    path = tmp_path / "office.dxf"
+    path.write_bytes(dxf_bytes(map1_with_junk))
+    plan, reference = from_dxf(path, layers=["walls"]), load_map("map1")
+    assert plan.name == "office"
+    assert len(plan.walls) == len(reference.walls)
+    assert matching(plan.walls, reference.walls).max() <= 0.01
+    assert plan.width == pytest.approx(reference.width) and plan.height == pytest.approx(reference.height)
+    assert np.allclose(plan.sites, reference.sites)
+    assert len(from_dxf(path, layers=["WALLS"]).walls) == len(reference.walls)  # case-insensitive, as in CAD
+
+
+def test_all_layers_by_default_and_the_bounding_box_is_the_map(tmp_path):
+    plan = from_dxf(dxf_bytes(map1_with_junk))
+    assert len(plan.walls) == len(load_map("map1").walls) + 1 + 3
+    assert plan.width == pytest.approx(14) and plan.height == pytest.approx(14)  # (-5, -5) .. (9, 9)
+    assert plan.walls.min() == pytest.approx(0)  # moved to the origin
+
+
+def test_scale_and_bounds(tmp_path):
+    def build(msp, doc):
+        msp.add_line((1000, 2000), (4000, 2000))  # mm
+        msp.add_line((4000, 2000), (4000, 3000))
+    plan = from_dxf(dxf_bytes(build), scale=0.001, bounds=(0, 0, 5000, 4000))
+    assert plan.width == pytest.approx(5) and plan.height == pytest.approx(4)
+    assert np.allclose(plan.walls, [[1, 2, 4, 2], [4, 2, 4, 3]])
+    tight = from_dxf(dxf_bytes(build), scale=0.001)
+    assert np.allclose(tight.walls, [[0, 0, 3, 0], [3, 0, 3, 1]]) and tight.width == pytest.approx(3)
+
+
+def test_polylines_closed_open_with_bulges_and_3d():
+    def build(msp, doc):
+        msp.add_lwpolyline([(0, 0), (10, 0), (10, 5)], close=True)  # 3 walls, the closing one included
+        msp.add_lwpolyline([(20, 0), (30, 0)])  # open: 1
+        msp.add_lwpolyline([(40, 0, 0, 0, 1), (50, 0, 0, 0, 0)], format="xyseb")  # a half circle: 4 chords
+        msp.add_polyline2d([(0, 10), (5, 10), (5, 15)])  # 2
+        msp.add_polyline3d([(0, 20, 0), (5, 20, 7), (5, 25, 1)])  # 2, z dropped
+        msp.add_line((60, 0, 0), (60, 0, 3))  # vertical in z: no length in the plan
+    plan = from_dxf(dxf_bytes(build), curve_segments=4, bounds=(0, -10, 60, 30))
+    assert len(plan.walls) == 3 + 1 + 4 + 2 + 2
+    arc = plan.walls[4:8] - [0, 10, 0, 10]  # back to drawing y (ymin = -10)
+    radius = np.hypot(arc[:, [0, 2]] - 45, arc[:, [1, 3]])
+    assert np.allclose(radius, 5)
+    assert np.allclose(plan.walls[3], [20, 10, 30, 10])
+
+
+def test_an_old_drawing_in_its_codepage_reads():
+    def build(msp, doc):
+        doc.layers.add("Wände")
+        msp.add_line((0, 0), (1, 1), dxfattribs={"layer": "Wände"})
+    data = dxf_bytes(build, version="R12")
+    assert "Wände".encode("cp1252") in data
+    assert len(from_dxf(data, layers=["wände"]).walls) == 1
+
+
+def test_a_dxf_drawing_over_max_walls_is_refused():
+    def build(msp, doc):
+        msp.add_lwpolyline([((i % 2) * 10, i * 0.01) for i in range(MAX_WALLS + 2)])
+    with pytest.raises(BeaconLabError, match=f"more than {MAX_WALLS} walls") as caught:
+        from_dxf(dxf_bytes(build))
+    assert caught.value.field == "walls"
+
+
+@pytest.mark.parametrize("data, options, field, message", [
+    (b"hello, this is no drawing", {}, "dxf", "not a readable DXF"),
+    (b"AutoCAD Binary DXF\r\n\x1a\x00" + bytes(40), {}, "dxf", "binary DXF"),
+    ("map1", {"layers": ["doors"]}, "layers", "no layer 'doors'"),
+    ("map1", {"layers": ["0"]}, "layers", "no LINE, LWPOLYLINE or POLYLINE"),
+    ("empty", {}, "dxf", "no LINE, LWPOLYLINE or POLYLINE"),
+    ("map1", {"layers": ["walls"], "bounds": (0, 0, 0.5, 0.5)}, "dxf LINE", "outside the bounds"),
+    ("map1", {"bounds": (0, 0, -1, 1)}, "bounds", "xmax > xmin"),
+    ("map1", {"scale": 0}, "scale", "positive"),
+    ("map1", {"layers": "walls"}, "layers", "list of layer names"),
+    ("map1", {"site_grid": (0, 3)}, "site_grid.nx", "positive integer"),
+])
+def test_bad_drawings_and_options_name_the_field(data, options, field, message):
+    drawings = {"map1": dxf_bytes(map1_with_junk), "empty": dxf_bytes(lambda msp, doc: msp.add_text("x"))}
+    with pytest.raises(BeaconLabError, match=message) as caught:
+        from_dxf(drawings.get(data, data), **options)
+    assert caught.value.field.startswith(field)
+    assert "\n" not in str(caught.value)
+
+
+def test_a_truncated_drawing_is_refused():
+    data = dxf_bytes(map1_with_junk)
+    with pytest.raises(BeaconLabError, match="not a readable DXF") as caught:
+        from_dxf(data[: len(data) // 2] + b"\n  0\nXYZ\n")
+    assert caught.value.field == "dxf"
+
+
+def test_a_missing_dxf_file_is_refused(tmp_path):
+    with pytest.raises(BeaconLabError, match="neither DXF text nor a file"):
+        from_dxf(tmp_path / "none.dxf")
