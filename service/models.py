@@ -175,6 +175,44 @@ class Artifact(Base):
     )
 
 
+
+DATASET_FORMATS = ("csv", "tetam")  # what was uploaded; the stored files are the generic CSV pair either way
+
+
+class DatasetRecord(Base):
+    """A survey dataset: its summary, and the digests of its two files in the artifact store
+    (``points.csv``, ``transmitters.csv``: the generic CSV pair, written by
+    ``beaconlib.write_survey`` from the validated upload)."""
+
+    __tablename__ = "datasets"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    format: Mapped[str] = mapped_column(String(20))
+    transmitters: Mapped[int] = mapped_column(Integer)
+    points: Mapped[int] = mapped_column(Integer)
+    groups: Mapped[list] = mapped_column(JSON)
+    dropped_readings: Mapped[int] = mapped_column(Integer)  # left out by a lenient reader (tetam)
+    heard_fraction: Mapped[float] = mapped_column(Float)
+    has_floors: Mapped[bool] = mapped_column(Boolean)
+    # the measurement points' bounding box
+    x_min: Mapped[float] = mapped_column(Float)
+    y_min: Mapped[float] = mapped_column(Float)
+    x_max: Mapped[float] = mapped_column(Float)
+    y_max: Mapped[float] = mapped_column(Float)
+    points_sha256: Mapped[str] = mapped_column(String(64))
+    points_size: Mapped[int] = mapped_column(BigInteger)
+    transmitters_sha256: Mapped[str] = mapped_column(String(64))
+    transmitters_size: Mapped[int] = mapped_column(BigInteger)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    __table_args__ = (
+        CheckConstraint(f"format IN ({', '.join(repr(f) for f in DATASET_FORMATS)})", name="ck_datasets_format"),
+        CheckConstraint("transmitters >= 1 AND points >= 1 AND dropped_readings >= 0", name="ck_datasets_counts"),
+        CheckConstraint("heard_fraction >= 0 AND heard_fraction <= 1", name="ck_datasets_heard_fraction"),
+        CheckConstraint("x_min <= x_max AND y_min <= y_max", name="ck_datasets_bounding_box"),
+        CheckConstraint("points_size >= 0 AND transmitters_size >= 0", name="ck_datasets_sizes"),
+        CheckConstraint("length(points_sha256) = 64 AND length(transmitters_sha256) = 64", name="ck_datasets_digests"),
+    )
+
 # A claim takes the first queued job by (priority DESC, id): the index holds that order, so
 # the claim reads one entry instead of sorting every queued job (benchmarks/queue_claims.py).
 Index("ix_jobs_claim", Job.state, Job.priority.desc(), Job.id)

@@ -1,6 +1,8 @@
+import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import create_engine, inspect, text
+from sqlalchemy.exc import IntegrityError
 
 from service.migrate import upgrade
 from service.models import Base
@@ -124,4 +126,49 @@ def test_0004_keeps_every_job_of_the_runs_it_extends(database_url):
     upgrade(database_url)
     with engine.connect() as conn:
         assert conn.execute(text("SELECT count(*) FROM jobs")).scalar() == 1
+    engine.dispose()
+
+
+DATASET_COLUMNS = ("name, format, transmitters, points, groups, dropped_readings, heard_fraction, has_floors, "
+                   "x_min, y_min, x_max, y_max, points_sha256, points_size, transmitters_sha256, transmitters_size, "
+                   "created_at")
+GOOD_DATASET = {"name": "d", "format": "csv", "transmitters": 3, "points": 10, "groups": '["a"]', "dropped": 0,
+                "heard": 0.5, "floors": False, "x0": 0.0, "y0": 0.0, "x1": 1.0, "y1": 2.0, "psha": "a" * 64,
+                "psize": 100, "tsha": "b" * 64, "tsize": 20}
+INSERT_DATASET = text(f"INSERT INTO datasets ({DATASET_COLUMNS}) VALUES (:name, :format, :transmitters, :points, "
+                      ":groups, :dropped, :heard, :floors, :x0, :y0, :x1, :y1, :psha, :psize, :tsha, :tsize, "
+                      "CURRENT_TIMESTAMP)")
+
+
+def test_0006_adds_datasets_and_keeps_what_0005_stored(database_url):
+    upgrade(database_url, "0005")
+    engine = create_engine(database_url)
+    with engine.begin() as conn:
+        insert_experiment_and_run(conn)
+        conn.execute(text("INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, cancel_requested, "
+                          "progress, created_at, group_key) VALUES (1, 'queued', 0, 0, 3, false, 0, "
+                          "CURRENT_TIMESTAMP, '1:k')"))
+    upgrade(database_url)
+    with engine.connect() as conn:
+        counts = [conn.execute(text(f"SELECT count(*) FROM {t}")).scalar() for t in ("experiments", "runs", "jobs")]
+        assert counts == [1, 1, 1]
+        assert conn.execute(text("SELECT group_key FROM jobs")).scalar() == "1:k"
+        assert conn.execute(text("SELECT count(*) FROM datasets")).scalar() == 0
+        assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
+    engine.dispose()
+
+
+@pytest.mark.parametrize("bad", [
+    {"format": "xlsx"}, {"transmitters": 0}, {"points": 0}, {"dropped": -1}, {"heard": 1.5}, {"heard": -0.1},
+    {"x0": 2.0}, {"y1": -1.0}, {"psize": -1}, {"tsha": "short"},
+])
+def test_the_database_refuses_a_dataset_row_that_breaks_an_invariant(database_url, bad):
+    upgrade(database_url)
+    engine = create_engine(database_url)
+    with engine.begin() as conn:
+        conn.execute(INSERT_DATASET, GOOD_DATASET)  # the legal form
+    with pytest.raises(IntegrityError), engine.begin() as conn:
+        conn.execute(INSERT_DATASET, {**GOOD_DATASET, "name": "other", **bad})
+    with pytest.raises(IntegrityError), engine.begin() as conn:  # names are unique
+        conn.execute(INSERT_DATASET, GOOD_DATASET)
     engine.dispose()
