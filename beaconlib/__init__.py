@@ -44,6 +44,7 @@ from beaconlib.results import (
 from beaconlib.runnable import check_runnable
 from beaconlib.sim.drawings import from_dxf, from_svg
 from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, from_dict, load_map, parse_nbp
+from beaconlib.sim.masks import from_png
 from beaconlib.sim.occupancy import from_occupancy, read_occ
 from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec, spec_json_schema
 from beaconlib.states import JobState
@@ -59,7 +60,7 @@ __all__ = [
     "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
     "FloorPlan", "GridOut", "JobState", "PlacementOut", "PRESETS", "ResultDocument", "RUNNERS",
     "Survey", "__version__", "channel_colour", "check_runnable", "clean", "environment",
-    "format_validation_error", "from_dict", "from_dxf", "from_occupancy", "from_svg", "load_map",
+    "format_validation_error", "from_dict", "from_dxf", "from_occupancy", "from_png", "from_svg", "load_map",
     "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey", "read_tetam",
     "result_document", "result_json_schema", "run_experiment", "set_path", "spec_json_schema",
     "stop_when", "validate_result", "write_survey",

@@ -1,0 +1,106 @@
+"""Floor plans from PNG masks: an image whose dark (or light) pixels are walls, read with
+Pillow into the boolean grid of ``beaconlib.sim.occupancy`` and given the same merged
+boundary walls (``from_occupancy``).
+
+Each pixel is a square cell of ``scale`` map units (metres per pixel, say). A pixel is
+blocked when its grey level (0 black .. 255 white; colours by ITU-R 601 luma, 16-bit greys
+taken to 8 bits, transparent pixels over white) is below ``threshold`` with ``blocked="dark"``
+(the default), or at least ``threshold`` with ``blocked="light"``. Image rows run down from
+the top, so the top row is y = 0 and y points down, as in the SVG drawings and the built-in
+maps; ``y_up=True`` puts the bottom row at y = 0 instead (a plot of a grid whose y points
+up). Only PNG is read, of at most ``MAX_CELLS`` pixels, checked before the pixels are decoded.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from beaconlib.errors import BeaconLabError
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.sim.occupancy import MAX_CELLS, from_occupancy
+
+MAX_PNG_BYTES = 20_000_000
+BLOCKED = ("dark", "light")
+
+
+def _png_bytes(source: str | Path | bytes) -> tuple[bytes, str | None]:
+    """(contents, file stem or None): bytes are the image itself."""
+    if isinstance(source, bytes):
+        return source, None
+    path = Path(source)
+    if not path.is_file():
+        raise BeaconLabError("png", f"{str(source)[:200]!r} is neither PNG bytes nor a file")
+    if path.stat().st_size > MAX_PNG_BYTES:
+        raise BeaconLabError("png", f"{path}: larger than {MAX_PNG_BYTES} bytes")
+    try:
+        return path.read_bytes(), path.stem
+    except OSError as exc:
+        raise BeaconLabError("png", f"{path}: cannot be read ({type(exc).__name__})") from None
+
+
+def _grey(image: Image.Image) -> np.ndarray:
+    """The image's grey levels in [0, 255] as floats, (rows, columns)."""
+    if image.mode in ("I;16", "I;16B", "I;16L", "I"):
+        return np.asarray(image, dtype=np.float64) / 257.0
+    if image.mode in ("RGBA", "LA", "PA") or (image.mode == "P" and "transparency" in image.info):
+        rgba = image.convert("RGBA")
+        white = Image.new("RGBA", rgba.size, (255, 255, 255, 255))
+        image = Image.alpha_composite(white, rgba)
+    return np.asarray(image.convert("L"), dtype=np.float64)
+
+
+def mask_grid(source: str | Path | bytes, blocked: str = "dark", threshold: int = 128,
+              y_up: bool = False) -> np.ndarray:
+    """``blocked[iy, ix]`` of a PNG mask (a file's path, or its bytes); see the module."""
+    if blocked not in BLOCKED:
+        raise BeaconLabError("blocked", f"must be 'dark' or 'light', got {str(blocked)[:40]!r}")
+    if isinstance(threshold, bool) or not isinstance(threshold, int) or not 1 <= threshold <= 255:
+        raise BeaconLabError("threshold", "must be an integer grey level in [1, 255]")
+    data, _ = _png_bytes(source)
+    if len(data) > MAX_PNG_BYTES:
+        raise BeaconLabError("png", f"larger than {MAX_PNG_BYTES} bytes")
+    try:
+        image = Image.open(io.BytesIO(data), formats=["PNG"])
+    except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError):
+        raise BeaconLabError("png", "not a PNG image (or one past Pillow's decompression-bomb limit)") from None
+    with image:
+        columns, rows = image.size
+        if columns * rows > MAX_CELLS:
+            raise BeaconLabError("png", f"{columns} x {rows} pixels, more than {MAX_CELLS}: use a coarser mask")
+        try:
+            image.load()
+            grey = _grey(image)
+        except (OSError, ValueError, SyntaxError, Image.DecompressionBombError):
+            raise BeaconLabError("png", "the PNG's pixels cannot be decoded (truncated or damaged)") from None
+    grid = grey < threshold if blocked == "dark" else grey >= threshold
+    return grid[::-1] if y_up else grid
+
+
+def from_png(
+    source: str | Path | bytes,
+    scale: float,
+    name: str | None = None,
+    blocked: str = "dark",
+    threshold: int = 128,
+    y_up: bool = False,
+    site_grid: tuple[int, int] = (25, 25),
+) -> FloorPlan:
+    """A floor plan from a PNG mask (a file's path, or its bytes) with square pixels of
+    ``scale`` map units: the walls are the merged boundaries between blocked and free pixels,
+    as for an occupancy grid (see the module for ``blocked``, ``threshold`` and ``y_up``);
+    ``site_grid`` (nx, ny) candidate sites. The map is columns x rows pixels times ``scale``."""
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
+        raise BeaconLabError("scale", "map units per pixel: must be a positive finite number")
+    grid = mask_grid(source, blocked=blocked, threshold=threshold, y_up=y_up)
+    stem = Path(source).stem if isinstance(source, (str, Path)) else None
+    try:
+        return from_occupancy(grid, cell=float(scale), name=name or stem or "mask", site_grid=site_grid)
+    except BeaconLabError as exc:
+        if exc.field == "cell":  # the map's size: the pixel size makes it
+            raise BeaconLabError("scale", exc.message) from None
+        raise
