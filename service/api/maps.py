@@ -1,11 +1,22 @@
 from __future__ import annotations
 
-from typing import Annotated
+import math
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, File, Path, Query, Response, UploadFile
 from sqlalchemy import func, select
 
-from beaconlib import BeaconLabError, from_dict, parse_nbp
+from beaconlib import (
+    BeaconLabError,
+    FloorPlan,
+    from_dict,
+    from_dxf,
+    from_occupancy,
+    from_png,
+    from_svg,
+    parse_nbp,
+    read_occ,
+)
 from service import crud
 from service.api import links
 from service.api.deps import Offset, SessionDep
@@ -19,6 +30,20 @@ from service.schemas import MAP_NAME_PATTERN, MapIn, MapOut, MapSummary, Page
 router = APIRouter(prefix="/maps", tags=["maps"], route_class=StrictRoute)
 MapRef = Annotated[str, Path(max_length=200, description="a map's name, or its id (digits)")]
 MAX_NBP_BYTES = 5 * 1024 * 1024
+MAX_DRAWING_BYTES = 8 * 1024 * 1024  # SVG, DXF, .occ and PNG files (the body limit is 10 MB by default)
+Format = Literal["nbp", "svg", "dxf", "occ", "png"]
+# the options each format takes (query parameters beyond format and name)
+OPTIONS: dict[str, set[str]] = {
+    "nbp": set(),
+    "svg": {"scale", "nx", "ny", "curve_segments"},
+    "dxf": {"scale", "nx", "ny", "curve_segments", "layers", "bounds"},
+    "occ": {"scale", "nx", "ny", "blocked_value"},
+    "png": {"scale", "nx", "ny", "blocked", "threshold", "y_up"},
+}
+# library fields that are the request's options (the rest are places in the file)
+QUERY_FIELDS = {"scale": "scale", "cell": "scale", "layers": "layers", "bounds": "bounds", "blocked": "blocked",
+                "threshold": "threshold", "blocked_value": "blocked_value", "curve_segments": "curve_segments",
+                "site_grid": "nx", "site_grid.nx": "nx", "site_grid.ny": "ny"}
 
 
 def _invalid(exc: BeaconLabError, prefix: list[str]) -> Invalid:
@@ -39,21 +64,100 @@ def create_map(body: MapIn, session: SessionDep, _: SubmitAccess):
     return map_out(crud.create_map(session, plan=plan))
 
 
-@router.post("/upload", status_code=201, response_model=MapOut, summary="Create a map from an NBP text file",
-             responses={**links.SUBMIT, **links.errors((409, "a map with this name exists"), 408,
-                                                       (413, "the file is larger than 5 MB, or the body "
-                                                             "than BEACON_MAX_BODY_BYTES"), 422)})
-def upload_map(session: SessionDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
-                     name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)]):
-    """The map file of the original NBP code (multipart ``file``, UTF-8 text, up to 5 MB),
-    stored under ``name``; a line it cannot read is a 422 naming it."""
-    data = file.file.read(MAX_NBP_BYTES + 1)  # sync endpoint: runs in the thread pool
-    if len(data) > MAX_NBP_BYTES:
-        raise PayloadTooLarge("map file larger than 5 MB")
+def _file_error(exc: BeaconLabError, fmt: str) -> Invalid:
+    """A refused drawing or grid: an option's error at ["query", option], the file's at
+    ["body", "file", place in the file]."""
+    if exc.field in QUERY_FIELDS:
+        return Invalid.at(["query", QUERY_FIELDS[exc.field]], exc.message)
+    head, _, rest = exc.field.partition(" ")
+    place = rest if head == fmt else exc.field
+    return Invalid.at(["body", "file", *[p for p in place.replace(" ", "_").split(".") if p]], exc.message)
+
+
+def _bounds(text: str) -> tuple[float, float, float, float]:
     try:
-        plan = parse_nbp(data.decode("utf-8", errors="replace"), name=name)
-    except BeaconLabError as exc:
-        raise _invalid(exc, ["body", "file"]) from None
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4 or not all(math.isfinite(v) for v in values):
+        raise Invalid.at(["query", "bounds"], "expected four numbers 'xmin,ymin,xmax,ymax' (drawing units)")
+    return values
+
+
+def _read_plan(fmt: str, data: bytes, name: str, options: dict) -> FloorPlan:
+    """The map the library reader gives for the file in ``fmt`` (options already checked)."""
+    site_grid = (options.get("nx") or 25, options.get("ny") or 25)
+    given = {k: v for k, v in options.items() if v is not None and k not in ("nx", "ny")}
+    if fmt == "svg":
+        text = data.decode("utf-8", errors="replace").lstrip("\ufeff")
+        if not text.lstrip().startswith("<"):  # from_svg would read any other string as a path
+            raise BeaconLabError("svg", "not an SVG drawing: expected XML text starting with '<'")
+        return from_svg(text, name=name, site_grid=site_grid, **given)
+    if fmt == "dxf":
+        if "bounds" in given:
+            given["bounds"] = _bounds(given["bounds"])
+        return from_dxf(data, name=name, site_grid=site_grid, **given)
+    if fmt == "occ":
+        text = data.decode("utf-8", errors="replace")
+        grid = read_occ(text if "\n" in text else text + "\n", blocked_value=given.get("blocked_value", 1))
+        return from_occupancy(grid, cell=grid.cell * given.get("scale", 1.0), name=name, site_grid=site_grid)
+    if "scale" not in given:
+        raise Invalid.at(["query", "scale"], "a PNG mask needs scale: map units per pixel")
+    return from_png(data, name=name, site_grid=site_grid, **given)
+
+
+@router.post("/upload", status_code=201, response_model=MapOut,
+             summary="Create a map from a file: NBP text, SVG or DXF drawing, occupancy grid, PNG mask",
+             responses={**links.SUBMIT, **links.errors((409, "a map with this name exists"), 408,
+                                                       (413, "the file is larger than 5 MB (NBP) or 8 MB (the "
+                                                             "others), or the body than BEACON_MAX_BODY_BYTES"),
+                                                       422)})
+def upload_map(
+    session: SessionDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
+    name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)],
+    format: Annotated[Format, Query(description="the file's format")] = "nbp",
+    scale: Annotated[float | None, Query(gt=0, allow_inf_nan=False, description=(
+        "map units per drawing unit (svg: default 1/1000, dxf: 1), per grid unit (occ: 1) or per pixel "
+        "(png: required)"))] = None,
+    nx: Annotated[int | None, Query(ge=1, le=10_000, description="candidate-site grid columns (default 25)")] = None,
+    ny: Annotated[int | None, Query(ge=1, le=10_000, description="candidate-site grid rows (default 25)")] = None,
+    curve_segments: Annotated[int | None, Query(ge=1, le=64, description="chords per curve (svg, dxf)")] = None,
+    layers: Annotated[list[str] | None, Query(max_length=100, description=(
+        "dxf: the layers whose entities are walls, repeated (default: all)"))] = None,
+    bounds: Annotated[str | None, Query(max_length=200, description=(
+        "dxf: the map's rectangle 'xmin,ymin,xmax,ymax' in drawing units (default: the walls' bounding box)"))] = None,
+    blocked_value: Annotated[int | None, Query(ge=0, le=1, description="occ: the value of blocked cells, 0 or 1 (default 1)")] = None,
+    blocked: Annotated[Literal["dark", "light"] | None, Query(description="png: which pixels are walls (default dark)")] = None,
+    threshold: Annotated[int | None, Query(ge=1, le=255, description="png: grey level between dark and light (default 128)")] = None,
+    y_up: Annotated[bool | None, Query(description="png: the bottom row is y = 0 (default: the top row)")] = None,
+):
+    """A map from a file (multipart ``file``) stored under ``name``, read as ``format``: ``nbp``
+    (the NBP code's text, up to 5 MB; the default), ``svg`` or ``dxf`` (drawings: every shape,
+    or LINE / LWPOLYLINE / POLYLINE on ``layers``), ``occ`` (an occupancy grid) or ``png`` (a
+    mask); the last four up to 8 MB, with the options above (an option another format takes is
+    a 422). The map is what the library's reader gives (``parse_nbp``, ``from_svg``,
+    ``from_dxf``, ``read_occ`` + ``from_occupancy``, ``from_png``); a file it refuses is a 422
+    naming the place (``["body", "file", ...]``), a bad option one naming it (``["query", ...]``)."""
+    options = {"scale": scale, "nx": nx, "ny": ny, "curve_segments": curve_segments, "layers": layers,
+               "bounds": bounds, "blocked_value": blocked_value, "blocked": blocked, "threshold": threshold,
+               "y_up": y_up}
+    foreign = [k for k, v in options.items() if v is not None and k not in OPTIONS[format]]
+    if foreign:
+        raise Invalid.at(["query", foreign[0]], f"does not apply to format {format!r}")
+    limit = MAX_NBP_BYTES if format == "nbp" else MAX_DRAWING_BYTES
+    data = file.file.read(limit + 1)  # sync endpoint: runs in the thread pool
+    if len(data) > limit:
+        raise PayloadTooLarge(f"map file larger than {limit // (1024 * 1024)} MB")
+    if format == "nbp":
+        try:
+            plan = parse_nbp(data.decode("utf-8", errors="replace"), name=name)
+        except BeaconLabError as exc:
+            raise _invalid(exc, ["body", "file"]) from None
+    else:
+        try:
+            plan = _read_plan(format, data, name, options)
+        except BeaconLabError as exc:
+            raise _file_error(exc, format) from None
     return map_out(crud.create_map(session, plan=plan))
 
 
