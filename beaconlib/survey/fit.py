@@ -1,0 +1,278 @@
+"""The log-distance path-loss model with per-wall attenuation, fitted to a survey:
+
+    RSS_dBm = P0 - 10 n log10(max(d, d0)) - W * walls(point, transmitter)
+
+``d`` in metres (3-D where the survey gives both the points' and the transmitters' heights,
+else on the plan), ``walls`` the plan's walls the segment point -> transmitter crosses
+(``beaconlib.sim.geometry.count_crossings``; without a plan there is no W). ``shared``: one
+(P0, n, W) for every transmitter; otherwise P0_t and n_t per transmitter and one W. Every
+heard reading of the training part is one residual; readings not heard are left out.
+
+The fit: the model is linear in its parameters, so ordinary least squares gives the start;
+``scipy.optimize.least_squares(loss="huber", f_scale=c)`` then gives the robust solution,
+with ``c = 1.345 s`` (``s`` = 1.4826 x the median absolute deviation of the start's
+residuals: Huber's 95 %-efficiency tuning) unless ``f_scale`` is given. ``loss="linear"``
+is plain least squares.
+
+Confidence intervals (95 %): Huber's asymptotic covariance of an M-estimator (Huber 1981,
+Sec. 7.6), from the Jacobian J at the solution and the Huber psi of the residuals r,
+
+    cov = K^2 [sum psi(r)^2 / (m - p)] / [mean psi'(r)]^2 (J^T J)^-1,
+    K = 1 + (p / m) var(psi') / mean(psi')^2,
+
+(m readings, p parameters; for plain least squares psi(r) = r and this is s^2 (J^T J)^-1),
+and value +- t_{0.975, m-p} sqrt(cov_ii). They assume independent readings: windows of one
+surveyed point share its shadowing, so on real surveys the intervals are optimistic.
+``sigma_db``, the robust noise sigma, is 1.4826 x the MAD of the solution's residuals."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy import stats
+from scipy.optimize import least_squares
+
+from beaconlib.errors import BeaconLabError
+from beaconlib.sim.geometry import count_crossings, crossing_eps
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.sim.propagation import RFModel
+from beaconlib.survey.dataset import Survey
+
+HUBER_TUNING = 1.345  # x the robust sigma: 95 % efficiency at Gaussian noise
+MAD_TO_SIGMA = 1.4826
+RESIDUAL_MAP_CELLS = 24  # cells along the map's longer side
+LOSSES = ("huber", "linear")
+
+
+@dataclass(frozen=True)
+class Readings:
+    """Every heard reading: its point, transmitter, log10 distance, walls crossed, dBm."""
+
+    point: np.ndarray  # (m,) point index
+    transmitter: np.ndarray  # (m,) transmitter index
+    log_d: np.ndarray  # (m,) log10(max(d, d0))
+    walls: np.ndarray  # (m,) walls crossed
+    dbm: np.ndarray  # (m,)
+
+
+def distances(survey: Survey, xy: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
+    """(N, T) point -> transmitter distances: 3-D where both heights are known."""
+    d = xy[:, None, :] - survey.transmitter_xy[None]
+    sq = (d**2).sum(-1)
+    if z is not None and survey.transmitter_z is not None:
+        sq = sq + (z[:, None] - survey.transmitter_z[None]) ** 2
+    return np.sqrt(sq)
+
+
+def wall_counts(plan: FloorPlan | None, xy: np.ndarray, transmitter_xy: np.ndarray) -> np.ndarray:
+    """(N, T) walls of ``plan`` crossed by each point -> transmitter segment (0 without one)."""
+    if plan is None or len(plan.walls) == 0 or len(xy) == 0:
+        return np.zeros((len(xy), len(transmitter_xy)))
+    counts = count_crossings(np.asarray(xy, dtype=np.float64), np.asarray(transmitter_xy, dtype=np.float64),
+                             plan.walls, crossing_eps(plan))
+    return counts.numpy().astype(np.float64)
+
+
+def readings(survey: Survey, plan: FloorPlan | None, d0: float) -> Readings:
+    heard = np.isfinite(survey.rssi)
+    point, transmitter = np.nonzero(heard)
+    d = np.maximum(distances(survey, survey.xy, survey.z), d0)
+    walls = wall_counts(plan, survey.xy, survey.transmitter_xy)
+    return Readings(point, transmitter, np.log10(d[heard]), walls[heard], survey.rssi[heard])
+
+
+def _design(r: Readings, count: int, shared: bool, with_walls: bool) -> tuple[np.ndarray, list[tuple[str, int | None]]]:
+    """The (m, p) design matrix (model = X @ theta) and each column's (parameter, transmitter)."""
+    m = len(r.dbm)
+    if shared:
+        columns = [np.ones(m), -10 * r.log_d]
+        names: list[tuple[str, int | None]] = [("p0_dbm", None), ("n", None)]
+    else:
+        onehot = np.zeros((m, count))
+        onehot[np.arange(m), r.transmitter] = 1.0
+        columns = [*onehot.T, *(-10 * r.log_d[:, None] * onehot).T]
+        names = [("p0_dbm", t) for t in range(count)] + [("n", t) for t in range(count)]
+    if with_walls:
+        columns.append(-r.walls)
+        names.append(("wall_db", None))
+    return np.stack(columns, 1), names
+
+
+def robust_sigma(residuals: np.ndarray) -> float:
+    if residuals.size == 0:
+        return 0.0
+    return float(MAD_TO_SIGMA * np.median(np.abs(residuals - np.median(residuals))))
+
+
+def huber_covariance(J: np.ndarray, residuals: np.ndarray, c: float | None) -> np.ndarray:
+    """Huber's asymptotic covariance of the estimate (see the module); ``c=None``: least squares."""
+    m, p = J.shape
+    if c is None:
+        psi, dpsi = residuals, np.ones(m)
+    else:
+        psi, dpsi = np.clip(residuals, -c, c), (np.abs(residuals) <= c).astype(np.float64)
+    mean_d = max(float(dpsi.mean()), 1e-12)
+    k = 1.0 + (p / m) * float(dpsi.var()) / mean_d**2
+    scale = k**2 * float((psi**2).sum()) / max(m - p, 1) / mean_d**2
+    return scale * np.linalg.pinv(J.T @ J)
+
+
+@dataclass(frozen=True, eq=False)
+class PathLossFit:
+    """A fitted model; ``parameters``: (name, transmitter id or None, value, ci_low, ci_high)."""
+
+    transmitters: list[str]
+    transmitter_xy: np.ndarray
+    transmitter_z: np.ndarray | None
+    shared: bool
+    loss: str
+    d0: float
+    p0_dbm: np.ndarray  # (T,) at 1 m
+    n: np.ndarray  # (T,)
+    wall_db: float | None  # None: no plan, no walls fitted
+    parameters: list[tuple[str, str | None, float, float, float]]
+    rms_db: float
+    rms_db_per_transmitter: dict[str, float | None]
+    sigma_db: float
+    median_dbm: float  # of the training readings (the noise mapping's reference)
+    readings: int
+    f_scale: float | None
+    plan: FloorPlan | None = field(default=None, repr=False)
+    residual_map: dict | None = None
+
+    def predict_dbm(self, xy: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
+        """(N, T) predicted RSS in dBm at ``xy`` (N, 2) (heights ``z`` as in the fit, optional)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        d = xy[:, None, :] - self.transmitter_xy[None]
+        sq = (d**2).sum(-1)
+        if z is not None and self.transmitter_z is not None:
+            sq = sq + (np.asarray(z)[:, None] - self.transmitter_z[None]) ** 2
+        log_d = np.log10(np.maximum(np.sqrt(sq), self.d0))
+        out = self.p0_dbm[None] - 10 * self.n[None] * log_d
+        if self.wall_db is not None:
+            out = out - self.wall_db * wall_counts(self.plan, xy, self.transmitter_xy)
+        return out
+
+    def to_dict(self) -> dict:
+        return {
+            "shared": self.shared, "loss": self.loss, "d0": self.d0, "readings": self.readings,
+            "f_scale": self.f_scale, "rms_db": self.rms_db, "sigma_db": self.sigma_db,
+            "rms_db_per_transmitter": dict(self.rms_db_per_transmitter),
+            "parameters": [{"name": n, "transmitter": t, "value": v, "ci_low": lo, "ci_high": hi}
+                           for n, t, v, lo, hi in self.parameters],
+            "residual_map": self.residual_map,
+        }
+
+
+def fit_path_loss(survey: Survey, plan: FloorPlan | None = None, *, shared: bool = True, loss: str = "huber",
+                  f_scale: float | None = None, d0: float = 1.0, residual_cells: int = RESIDUAL_MAP_CELLS) -> PathLossFit:
+    """Fit the model to every heard reading of ``survey`` (see the module)."""
+    if loss not in LOSSES:
+        raise BeaconLabError("fit.loss", f"must be one of {LOSSES}, got {loss!r}")
+    if not d0 > 0:
+        raise BeaconLabError("fit.d0", f"must be positive, got {d0}")
+    count = len(survey.transmitters)
+    r = readings(survey, plan, d0)
+    with_walls = plan is not None
+    X, names = _design(r, count, shared, with_walls)
+    if not shared:
+        heard = np.bincount(r.transmitter, minlength=count)
+        if (heard < 3).any():
+            bad = survey.transmitters[int(np.argmax(heard < 3))]
+            raise BeaconLabError("fit.shared", f"transmitter {bad!r} has {int(heard.min())} readings; a per-transmitter "
+                                 "fit needs 3 or more each (use shared: true)")
+    if len(r.dbm) <= X.shape[1]:
+        raise BeaconLabError("survey", f"{len(r.dbm)} heard readings cannot fit {X.shape[1]} parameters")
+    start = np.linalg.lstsq(X, r.dbm, rcond=None)[0]
+    if loss == "huber":
+        scale = f_scale if f_scale is not None else HUBER_TUNING * max(robust_sigma(r.dbm - X @ start), 1e-6)
+        solution = least_squares(lambda theta: X @ theta - r.dbm, start, jac=lambda theta: X, loss="huber",
+                                 f_scale=scale, method="trf", x_scale="jac")
+        theta = solution.x
+    else:
+        scale, theta = None, start
+    residuals = r.dbm - X @ theta
+    cov = huber_covariance(X, residuals, scale)
+    half = stats.t.ppf(0.975, max(len(r.dbm) - X.shape[1], 1)) * np.sqrt(np.clip(np.diag(cov), 0, None))
+    parameters = [(name, None if t is None else survey.transmitters[t], float(v), float(v - h), float(v + h))
+                  for (name, t), v, h in zip(names, theta, half, strict=True)]
+    p0 = theta[:1].repeat(count) if shared else theta[:count]
+    n = theta[1:2].repeat(count) if shared else theta[count:2 * count]
+    per_tx = {}
+    for t, ident in enumerate(survey.transmitters):
+        mine = residuals[r.transmitter == t]
+        per_tx[ident] = float(np.sqrt((mine**2).mean())) if mine.size else None
+    fit = PathLossFit(
+        transmitters=list(survey.transmitters), transmitter_xy=survey.transmitter_xy,
+        transmitter_z=survey.transmitter_z if survey.z is not None else None, shared=shared, loss=loss, d0=float(d0),
+        p0_dbm=np.asarray(p0, dtype=np.float64), n=np.asarray(n, dtype=np.float64),
+        wall_db=float(theta[-1]) if with_walls else None, parameters=parameters,
+        rms_db=float(np.sqrt((residuals**2).mean())), rms_db_per_transmitter=per_tx,
+        sigma_db=robust_sigma(residuals), median_dbm=float(np.median(r.dbm)), readings=len(r.dbm),
+        f_scale=None if scale is None else float(scale), plan=plan,
+    )
+    grid = residual_map(survey.xy[r.point], residuals, _extent(survey, plan), residual_cells)
+    return replace(fit, residual_map=grid)
+
+
+def _extent(survey: Survey, plan: FloorPlan | None) -> tuple[float, float, float, float]:
+    if plan is not None:
+        return 0.0, 0.0, float(plan.width), float(plan.height)
+    both = np.vstack([survey.xy, survey.transmitter_xy])
+    return (*both.min(0).tolist(), *both.max(0).tolist())
+
+
+def residual_map(xy: np.ndarray, residuals: np.ndarray, extent: tuple[float, float, float, float],
+                 cells: int = RESIDUAL_MAP_CELLS) -> dict:
+    """The mean residual (measured - model, dB; signed) of the readings in each cell of a
+    grid over ``extent`` (x0, y0, x1, y1), ``cells`` along its longer side; None where a
+    cell has no reading. ``{"x", "y", "values", "metric"}``, values[iy][ix] at the cell
+    centres (x[ix], y[iy])."""
+    x0, y0, x1, y1 = extent
+    step = max(x1 - x0, y1 - y0, 1e-9) / cells
+    nx, ny = max(1, int(np.ceil((x1 - x0) / step))), max(1, int(np.ceil((y1 - y0) / step)))
+    ix = np.clip(((xy[:, 0] - x0) / step).astype(np.int64), 0, nx - 1)
+    iy = np.clip(((xy[:, 1] - y0) / step).astype(np.int64), 0, ny - 1)
+    total, seen = np.zeros((ny, nx)), np.zeros((ny, nx))
+    np.add.at(total, (iy, ix), residuals)
+    np.add.at(seen, (iy, ix), 1)
+    values = [[float(total[j, i] / seen[j, i]) if seen[j, i] else None for i in range(nx)] for j in range(ny)]
+    return {"x": (x0 + step * (np.arange(nx) + 0.5)).tolist(), "y": (y0 + step * (np.arange(ny) + 0.5)).tolist(),
+            "values": values, "metric": "mean_residual_db"}
+
+
+def rf_model(fit: PathLossFit, ref_dbm: float | None = None, saturation: float = 1.0) -> RFModel:
+    """The seed-000 ``RFModel`` of a shared fit, on the map in metres.
+
+    Units: model power = 10^((dBm - ref_dbm) / 10), so the model's
+    ``P = p0 max(d, dmin)^-zeta beta^walls`` is the fit's dBm exactly with
+    ``p0 = 10^((P0 - ref_dbm) / 10)`` (P0: the dBm at 1 m), ``zeta = n``,
+    ``beta = 10^(-W / 10)`` (1 without walls) and ``dmin = d0``. ``ref_dbm`` defaults to the
+    strongest the model gives, P0 - 10 n log10(d0) (the dBm at d0), which is then power 1 =
+    ``saturation``. Noise: the model adds Gaussian noise of std s to the field's two
+    components, which at power P spreads the reading by about 20 s / (ln 10 sqrt(P)) dB; s
+    is set so that this equals the fit's sigma_db at the median training reading. (Real
+    shadowing is log-normal: the simulator's dB spread is smaller for strong readings and
+    larger for weak ones.) A per-transmitter fit has no single model: refused."""
+    if not fit.shared:
+        raise BeaconLabError("fit.shared", "the RF model has one p0, zeta and beta: it needs a shared fit")
+    p0, n = float(fit.p0_dbm[0]), float(fit.n[0])
+    ref = p0 - 10 * n * np.log10(fit.d0) if ref_dbm is None else float(ref_dbm)
+    median_power = 10 ** ((fit.median_dbm - ref) / 10)
+    noise = fit.sigma_db * np.log(10) / 20 * np.sqrt(median_power)
+    beta = 1.0 if fit.wall_db is None else float(min(10 ** (-fit.wall_db / 10), 1.0))
+    return RFModel("standard", p0=float(10 ** ((p0 - ref) / 10)), zeta=max(n, 0.0), beta=beta,
+                   noise_std=float(noise), saturation=saturation, dmin=fit.d0)
+
+
+def model_power(dbm: np.ndarray, ref_dbm: float, saturation: float = 1.0) -> np.ndarray:
+    """Real readings in the RF model's power units (see ``rf_model``): not heard (NaN) -> 0."""
+    with np.errstate(invalid="ignore"):
+        power = np.minimum(10 ** ((np.asarray(dbm, dtype=np.float64) - ref_dbm) / 10), saturation)
+    return np.where(np.isfinite(dbm), power, 0.0)
+
+
+def reference_dbm(fit: PathLossFit) -> float:
+    """The ``ref_dbm`` that ``rf_model(fit)`` uses by default."""
+    return float(fit.p0_dbm[0] - 10 * fit.n[0] * np.log10(fit.d0))

@@ -1,0 +1,172 @@
+"""Localization methods on real survey points, trained on the training part and asked for
+the test points' positions: kNN and weighted kNN fingerprinting, seed 003's kernel-SVM
+discs on fingerprints, two-step ranging with the fitted path-loss model, and an MLP. Each
+returns an (N, 2) estimate per test point; ``beaconlib.survey.metrics`` scores them.
+(Sim-to-real, the seed-000 localizer trained on the fitted simulator, is ``sim_to_real``.)
+
+Missing readings: a fingerprint (kNN, SVM, MLP) reads a transmitter not heard as
+``missing_dbm`` (-110 dBm by default: the weakest reading the tetam receivers report, so
+"not heard" is "as weak as it gets"); ranging leaves it out of the position fit.
+
+Validation: k (kNN) is chosen on a validation part of the training set, a random 20 % of
+its distinct positions (``validation_positions``, from the spec's seed) held out whole, so
+that windows recorded at one surveyed point never sit on both sides (a random part of the
+windows would always pick k = 1: the point's own other windows). Then the model is refitted
+on the whole training set."""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.neighbors import KNeighborsRegressor
+from sklearn.neural_network import MLPRegressor
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import StandardScaler
+
+from beaconlib import interrupt
+from beaconlib.errors import BeaconLabError
+from beaconlib.network.discs import DiscLocalizer
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.survey.dataset import Survey
+from beaconlib.survey.fit import PathLossFit, wall_counts
+
+MISSING_DBM = -110.0
+DEFAULT_KS = (1, 2, 3, 5, 8, 12, 20, 30)
+VALIDATION_FRACTION = 0.2
+MIN_RANGES = 3  # heard transmitters a position fit needs; fewer: the centroid of those heard
+
+
+def fingerprints(survey: Survey, missing_dbm: float = MISSING_DBM) -> np.ndarray:
+    """(N, T) dBm with "not heard" as ``missing_dbm``."""
+    return np.where(np.isfinite(survey.rssi), survey.rssi, missing_dbm)
+
+
+def validation_positions(xy: np.ndarray, seed: int, fraction: float = VALIDATION_FRACTION) -> np.ndarray:
+    """A mask of the samples whose position is among a random ``fraction`` of the distinct
+    positions (at least one held out, at least one kept)."""
+    unique, inverse = np.unique(np.round(xy, 6), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    if len(unique) < 2:
+        raise BeaconLabError("survey.split", "the training part needs two or more distinct positions")
+    rng = np.random.default_rng(seed)
+    held = rng.permutation(len(unique))[:min(max(1, round(fraction * len(unique))), len(unique) - 1)]
+    return np.isin(inverse, held)
+
+
+def knn(train: Survey, test: Survey, *, weighted: bool = False, ks=DEFAULT_KS, seed: int = 0,
+        missing_dbm: float = MISSING_DBM) -> tuple[np.ndarray, dict]:
+    """kNN fingerprinting (``weighted``: neighbours weighted by 1 / fingerprint distance);
+    returns (estimates, {"best_k", "validation_mean_error_k<k>"...})."""
+    X, y = fingerprints(train, missing_dbm), train.xy
+    held = validation_positions(y, seed)
+    weights = "distance" if weighted else "uniform"
+    table = {}
+    for k in sorted(set(ks)):
+        if k > (~held).sum():
+            continue
+        interrupt.check()
+        model = KNeighborsRegressor(n_neighbors=k, weights=weights).fit(X[~held], y[~held])
+        table[k] = float(np.linalg.norm(model.predict(X[held]) - y[held], axis=1).mean())
+    if not table:
+        raise BeaconLabError("survey.knn.ks", f"every k exceeds the {(~held).sum()} training samples")
+    best = min(table, key=table.get)
+    model = KNeighborsRegressor(n_neighbors=min(best, len(X)), weights=weights).fit(X, y)
+    extras = {"best_k": best, **{f"validation_mean_error_k{k}": v for k, v in table.items()}}
+    return model.predict(fingerprints(test, missing_dbm)), extras
+
+
+def subsample(count: int, limit: int, seed: int) -> np.ndarray:
+    """Indices of at most ``limit`` of ``count`` samples, drawn without replacement."""
+    if count <= limit:
+        return np.arange(count)
+    return np.sort(np.random.default_rng(seed).choice(count, limit, replace=False))
+
+
+def kernel_svm(train: Survey, test: Survey, *, discs_per_side: int = 10, radius: float | None = None, C: float = 10.0,
+               gamma: float | str = "scale", samples: int = 4000, seed: int = 0,
+               missing_dbm: float = MISSING_DBM) -> tuple[np.ndarray, dict]:
+    """Seed 003's disc classifiers (``beaconlib.network.discs.DiscLocalizer``, RBF kernel on
+    the fingerprints, with an intercept as the simulated baseline) on at most ``samples``
+    training samples drawn at random."""
+    keep = subsample(len(train), samples, seed)
+    model = DiscLocalizer(discs_per_side=discs_per_side, radius=radius, C=C, kernel="rbf", gamma=gamma)
+    model.fit(fingerprints(train, missing_dbm)[keep], train.xy[keep])
+    return model.predict(fingerprints(test, missing_dbm)), {"discs": len(model.centres_), "disc_radius": model.radius_,
+                                                           "svm_training_samples": len(keep)}
+
+
+def mlp(train: Survey, test: Survey, *, hidden: tuple[int, ...] = (64, 64), iterations: int = 500, seed: int = 0,
+        missing_dbm: float = MISSING_DBM) -> tuple[np.ndarray, dict]:
+    """scikit-learn's ``MLPRegressor`` (ReLU, Adam, early stopping on 10 % of the training
+    samples) on standardised fingerprints."""
+    model = make_pipeline(StandardScaler(), MLPRegressor(hidden_layer_sizes=hidden, max_iter=iterations,
+                                                         early_stopping=True, random_state=seed))
+    model.fit(fingerprints(train, missing_dbm), train.xy)
+    return model.predict(fingerprints(test, missing_dbm)), {"mlp_epochs": int(model[-1].n_iter_)}
+
+
+def ranges(fit: PathLossFit, dbm: np.ndarray, walls: np.ndarray | None = None) -> np.ndarray:
+    """(N, T) distances in metres that invert the fit: 10^((P0_t - RSS - W walls) / (10 n_t))
+    (NaN where not heard; ``walls`` None: none counted)."""
+    loss = fit.p0_dbm[None] - dbm
+    if walls is not None and fit.wall_db is not None:
+        loss = loss - fit.wall_db * walls
+    with np.errstate(invalid="ignore", over="ignore"):
+        return 10 ** (loss / (10 * np.maximum(fit.n[None], 0.1)))
+
+
+def multilaterate_masked(anchors: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                         iterations: int = 40) -> np.ndarray:
+    """Batched Levenberg-Marquardt for argmin_p sum_t [(|p - z_t| - d_t) / d_t]^2 over the
+    finite d_t (relative range errors: a dB error scales the range), inside [lo, hi];
+    rows with fewer than ``MIN_RANGES`` ranges get the centroid of the anchors they have
+    (all anchors when none)."""
+    mask = np.isfinite(d)
+    d = np.where(mask, np.maximum(d, 1e-3), 1.0)
+    w = np.where(mask, 1.0 / d, 0.0)
+    counts = mask.sum(1, keepdims=True)
+    centroid = np.where(counts > 0, (mask[..., None] * anchors[None]).sum(1) / np.maximum(counts, 1), anchors.mean(0))
+    p, damping = centroid.copy(), np.full(len(d), 1e-2)
+
+    def cost(q):
+        return ((w * (np.linalg.norm(q[:, None] - anchors[None], axis=-1) - d)) ** 2).sum(1)
+
+    current = cost(p)
+    for _ in range(iterations):
+        interrupt.check()
+        diff = p[:, None, :] - anchors[None]
+        dist = np.maximum(np.linalg.norm(diff, axis=-1), 1e-9)
+        r = w * (dist - d)
+        J = w[..., None] * diff / dist[..., None]
+        A = np.einsum("nti,ntj->nij", J, J) + damping[:, None, None] * np.eye(2)
+        step = np.linalg.solve(A, -np.einsum("nti,nt->ni", J, r)[..., None])[..., 0]
+        candidate = np.clip(p + step, lo, hi)
+        new = cost(candidate)
+        better = new < current
+        p = np.where(better[:, None], candidate, p)
+        current = np.where(better, new, current)
+        damping = np.where(better, damping * 0.3, damping * 10)
+    return np.where(counts >= MIN_RANGES, p, centroid)
+
+
+def on_plan(fit: PathLossFit, d: np.ndarray, height: float | None) -> np.ndarray:
+    """3-D ranges (a fit with heights) to distances on the plan, for a receiver at
+    ``height``; unchanged without heights."""
+    if height is None or fit.transmitter_z is None:
+        return d
+    return np.sqrt(np.maximum(d**2 - (height - fit.transmitter_z[None]) ** 2, 0.0))
+
+
+def ranging(fit: PathLossFit, test: Survey, plan: FloorPlan | None, bounds: tuple[np.ndarray, np.ndarray],
+            height: float | None = None) -> tuple[np.ndarray, dict]:
+    """Two-step ranging: each heard reading -> a distance by inverting the fit, then the
+    position by least squares. The walls between a point and a transmitter are unknown
+    before the position is: the first pass counts none, the second counts those from the
+    first estimate to each transmitter. A fit with heights gives 3-D ranges, taken to the
+    plan for a receiver at ``height`` (the training points' median height, say)."""
+    lo, hi = bounds
+    first = multilaterate_masked(fit.transmitter_xy, on_plan(fit, ranges(fit, test.rssi), height), lo, hi)
+    if fit.wall_db is None or plan is None:
+        return first, {"ranging_passes": 1}
+    walls = wall_counts(plan, first, fit.transmitter_xy)
+    second = on_plan(fit, ranges(fit, test.rssi, walls), height)
+    return multilaterate_masked(fit.transmitter_xy, second, lo, hi), {"ranging_passes": 2}

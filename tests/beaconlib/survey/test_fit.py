@@ -1,0 +1,102 @@
+"""The path-loss fit on synthetic surveys drawn from known parameters: its 95 % intervals
+hold the truth, Huber resists outliers that pull plain least squares off, per-transmitter
+parameters come back, and the RF model of a fit reproduces its dBm."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from beaconlib.errors import BeaconLabError
+from beaconlib.sim.geometry import as_tensor64
+from beaconlib.survey.fit import fit_path_loss, model_power, reference_dbm, rf_model
+from tests.beaconlib.survey.conftest import TRANSMITTERS, TRUE, synthetic_plan, synthetic_survey
+
+SEEDS = range(20)
+
+
+def _value(fit, name, transmitter=None):
+    return next(p for p in fit.parameters if p[0] == name and p[1] == transmitter)
+
+
+def test_the_intervals_hold_the_true_parameters_over_20_seeds():
+    plan = synthetic_plan()
+    covered = {"p0_dbm": 0, "n": 0, "wall_db": 0}
+    for seed in SEEDS:
+        fit = fit_path_loss(synthetic_survey(seed, outliers=0.02), plan)
+        for name in covered:
+            _, _, value, lo, hi = _value(fit, name)
+            covered[name] += lo <= TRUE[name] <= hi
+            assert hi - lo < 3.0  # informative, not a wide-open interval
+    assert all(c >= 18 for c in covered.values()), covered  # 95 % nominal: 19 of 20 expected
+
+
+def test_the_robust_sigma_and_rms_are_the_noise():
+    fit = fit_path_loss(synthetic_survey(1, points=600), synthetic_plan())
+    assert fit.sigma_db == pytest.approx(TRUE["sigma_db"], rel=0.1)
+    assert fit.rms_db == pytest.approx(TRUE["sigma_db"], rel=0.1)
+    assert set(fit.rms_db_per_transmitter) == {f"tx{i}" for i in range(len(TRANSMITTERS))}
+    assert fit.readings == int(np.isfinite(synthetic_survey(1, points=600).rssi).sum())
+
+
+def test_huber_beats_least_squares_with_outliers():
+    plan = synthetic_plan()
+    huber, plain = [], []
+    for seed in range(8):
+        survey = synthetic_survey(seed, outliers=0.1, one_sided=True, outlier_db=25.0)
+        for loss, out in (("huber", huber), ("linear", plain)):
+            fit = fit_path_loss(survey, plan, loss=loss)
+            out.append(abs(fit.p0_dbm[0] - TRUE["p0_dbm"]) + 10 * abs(fit.n[0] - TRUE["n"]))
+    assert np.mean(huber) < 0.5 * np.mean(plain), (np.mean(huber), np.mean(plain))
+
+
+def test_a_per_transmitter_fit_recovers_each_transmitter():
+    p0 = np.array([-40.0, -45.0, -50.0, -42.0, -48.0, -44.0])
+    n = np.array([2.0, 2.5, 1.8, 2.2, 3.0, 2.4])
+    survey = synthetic_survey(3, points=800, per_transmitter={"p0_dbm": p0, "n": n}, missing=0.0)
+    fit = fit_path_loss(survey, synthetic_plan(), shared=False)
+    inside = [lo <= p0[t] <= hi for t in range(6) for _, _, _, lo, hi in [_value(fit, "p0_dbm", f"tx{t}")]]
+    assert sum(inside) >= 5
+    assert np.abs(fit.n - n).max() < 0.4
+    _, _, w, lo, hi = _value(fit, "wall_db")
+    assert lo <= TRUE["wall_db"] <= hi
+
+
+def test_without_a_plan_no_wall_term_and_predictions_match_the_formula():
+    survey = synthetic_survey(4, true={"wall_db": 0.0})
+    fit = fit_path_loss(survey)
+    assert fit.wall_db is None and {p[0] for p in fit.parameters} == {"p0_dbm", "n"}
+    xy = np.array([[5.0, 5.0], [15.0, 2.0]])
+    d = np.maximum(np.linalg.norm(xy[:, None] - TRANSMITTERS[None], axis=-1), 1.0)
+    assert np.allclose(fit.predict_dbm(xy), fit.p0_dbm[0] - 10 * fit.n[0] * np.log10(d))
+
+
+def test_the_residual_map_is_a_grid_of_signed_means():
+    fit = fit_path_loss(synthetic_survey(5), synthetic_plan())
+    grid = fit.residual_map
+    assert len(grid["values"]) == len(grid["y"]) and all(len(r) == len(grid["x"]) for r in grid["values"])
+    values = np.array([v for row in grid["values"] for v in row if v is not None])
+    assert (values < 0).any() and (values > 0).any() and abs(values.mean()) < 1.5
+
+
+def test_bad_options_name_their_field():
+    survey = synthetic_survey(0, points=30)
+    with pytest.raises(BeaconLabError) as err:
+        fit_path_loss(survey, loss="cauchy")
+    assert err.value.field == "fit.loss"
+    with pytest.raises(BeaconLabError) as err:
+        rf_model(fit_path_loss(survey, synthetic_plan(), shared=False))
+    assert err.value.field == "fit.shared"
+
+
+def test_the_rf_model_of_a_fit_gives_its_dbm_in_model_power():
+    plan = synthetic_plan()
+    fit = fit_path_loss(synthetic_survey(6), plan)
+    rf = rf_model(fit)
+    assert rf.zeta == pytest.approx(fit.n[0]) and rf.beta == pytest.approx(10 ** (-fit.wall_db / 10))
+    xy = np.array([[3.0, 4.0], [15.0, 12.0], [9.0, 2.0]])
+    amplitudes = rf.amplitudes(plan, torch.as_tensor(xy), as_tensor64(TRANSMITTERS)).double().numpy()
+    expected = model_power(fit.predict_dbm(xy), reference_dbm(fit))
+    assert np.allclose(amplitudes**2, expected, rtol=1e-4)
+    assert model_power(np.array([np.nan, reference_dbm(fit) + 3]), reference_dbm(fit)).tolist() == [0.0, 1.0]
