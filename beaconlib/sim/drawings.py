@@ -175,8 +175,8 @@ def _dxf_document(data: bytes):
         except UnicodeDecodeError:
             text = data.decode(dxf_stream_info(io.StringIO(data.decode("latin-1"))).encoding)
         return ezdxf.read(io.StringIO(text))
-    except (ezdxf.DXFError, UnicodeDecodeError, LookupError, ValueError, IndexError, KeyError,
-            TypeError, AttributeError, EOFError) as exc:
+    except Exception as exc:  # on hostile bytes ezdxf raises DXFError, ValueError,
+        # IndexError, StopIteration, ... (found by fuzzing): any of them means "not a DXF we can read"
         reason = str(exc).splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
         raise BeaconLabError("dxf", f"not a readable DXF drawing ({reason})") from None
 
@@ -254,7 +254,7 @@ def from_dxf(
         label = f"{entity.dxftype()} {entity.dxf.handle}"
         try:
             pieces = _dxf_pieces(entity, curve_segments)
-        except (ezdxf.DXFError, ValueError, TypeError, IndexError, ZeroDivisionError, AttributeError):
+        except (ezdxf.DXFError, ValueError, TypeError, IndexError, ZeroDivisionError, AttributeError, StopIteration):
             raise BeaconLabError(f"dxf {label}", "geometry cannot be read") from None
         for wall in pieces:
             if not all(math.isfinite(v) for v in wall):

@@ -206,6 +206,7 @@ def test_a_dxf_drawing_over_max_walls_is_refused():
 
 @pytest.mark.parametrize("data, options, field, message", [
     (b"hello, this is no drawing", {}, "dxf", "not a readable DXF"),
+    (b"  0\nSECTION\n  2\nHEADER\n  9\n\xff", {}, "dxf", "not a readable DXF"),  # was StopIteration (fuzzing)
     (b"AutoCAD Binary DXF\r\n\x1a\x00" + bytes(40), {}, "dxf", "binary DXF"),
     ("map1", {"layers": ["doors"]}, "layers", "no layer 'doors'"),
     ("map1", {"layers": ["0"]}, "layers", "no LINE, LWPOLYLINE or POLYLINE"),
