@@ -16,7 +16,7 @@ from sqlalchemy.exc import DataError, IntegrityError, StatementError
 from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 
 from service import crud
-from service.api import API_PREFIX, experiments, maps, misc, runs, worker
+from service.api import API_PREFIX, datasets, experiments, maps, misc, runs, worker
 from service.artifacts import ArtifactStore
 from service.auth import Authenticate, check_route_scopes
 from service.db import Database
@@ -88,7 +88,8 @@ def _problem(status: int, detail: str) -> JSONResponse:
 
 
 # the API's areas, each a router whose paths are relative to the one API prefix
-AREAS = (misc.router, maps.router, experiments.router, runs.router, worker.router)
+AREAS = (misc.router, maps.router, datasets.router, experiments.router, runs.router, worker.router,
+         datasets.worker_router)
 
 
 def api_router() -> APIRouter:

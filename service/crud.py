@@ -21,7 +21,7 @@ from beaconlib import (
     from_dict,
     parse_spec,
 )
-from service import sweeps
+from service import surveys, sweeps
 from service.artifacts import TRACEBACK
 from service.clock import now
 from service.errors import Conflict, NotFound, SpecInvalid
@@ -131,6 +131,9 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
         prefix = ("body", "sweep", *next(iter(point), "spec").split(".")) if point else ("body", "spec")
         spec = _validate(spec_dict, prefix)
         normalised = spec.model_dump(mode="json")  # what the run stores
+        if spec.kind == "survey":  # a stored dataset's id or name, kept as its id
+            normalised["survey"]["dataset"] = surveys.spec_dataset(session, survey=spec.survey, prefix=prefix,
+                                                                   swept=bool(point))
         stored += len(json.dumps(normalised))
         _check_stored_size(stored, len(points))
         if spec.network.signal_csv is not None or spec.network.base_positions_csv is not None:
@@ -299,7 +302,7 @@ def clear_metrics(session: Session, *, run_id: int) -> None:
 
 
 def referenced_digests(session: Session) -> set[str]:
-    return set(session.scalars(select(Artifact.sha256).distinct()))
+    return set(session.scalars(select(Artifact.sha256).distinct())) | surveys.dataset_digests(session)
 
 
 def history(session: Session, *, run_id: int, names: list[str] | None, max_points: int) -> dict:

@@ -208,3 +208,30 @@ class LeaderboardRow(BaseModel):
     best_rmse: float
     best_max_error: float | None
     best_num_beacons: int | None
+
+
+class DatasetFile(BaseModel):
+    name: str = Field(description="points or transmitters: GET /datasets/{ref}/files/{name}")
+    sha256: str
+    size: int
+
+
+class DatasetSummary(BaseModel):
+    """A survey dataset as stored: the generic CSV pair, whatever format was uploaded."""
+
+    id: int
+    name: str
+    format: str = Field(description="what was uploaded: csv (the generic pair) or tetam (an archive)")
+    transmitters: int
+    points: int
+    num_groups: int
+    dropped_readings: int = Field(description="readings the reader left out (tetam: RSSI outside [-130, 0] dBm)")
+    heard_fraction: float = Field(description="the share of (point, transmitter) pairs with a reading")
+    has_floors: bool
+    bounding_box: list[float] = Field(description="[x_min, y_min, x_max, y_max] of the measurement points")
+    created_at: datetime
+
+
+class DatasetOut(DatasetSummary):
+    groups: list[str]
+    files: list[DatasetFile]

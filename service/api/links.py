@@ -106,6 +106,13 @@ MAP = responses(
     DeleteMap=_link("delete_map", ref="$response.body#/name"),
     ListRunsOnIt=_link("list_runs", map="$response.body#/name"),
 )
+DATASET = responses(
+    201, "created (committed before this answer)",
+    GetDataset=_link("get_dataset", ref="$response.body#/name"),
+    DownloadPoints=_link("download_dataset_file", ref="$response.body#/name", name="points"),
+    DownloadTransmitters=_link("download_dataset_file", ref="$response.body#/name", name="transmitters"),
+    DeleteDataset=_link("delete_dataset", ref="$response.body#/name"),
+)
 RUN = responses(
     200, "the run",
     GetPlacement=_link("get_placement", run_id="$response.body#/id"),

@@ -1,0 +1,111 @@
+"""Survey datasets in the database, keyword-only like ``service.crud``: create, find by name
+or id, list, delete (unused ones only), and the reference a ``survey`` spec makes.
+
+A run uses a dataset when its stored spec's ``survey.dataset`` is the dataset's id (submit
+resolves a name to the id, ``spec_dataset``). The reference is checked under a row lock on
+PostgreSQL (a shared one at submit, an exclusive one at delete), so a submit and a delete
+of the same dataset cannot both succeed; SQLite's writers take turns anyway."""
+
+from __future__ import annotations
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from service.clock import now
+from service.errors import Conflict, NotFound, SpecInvalid
+from service.models import MAX_ID, DatasetRecord, Run
+from service.survey_files import StoredSurvey
+
+
+def create_dataset(session: Session, *, name: str, format: str, stored: StoredSurvey) -> DatasetRecord:
+    if dataset_named(session, name=name) is not None:
+        raise Conflict(f"a dataset named {name!r} exists")
+    summary = stored.survey.summary()
+    x_min, y_min, x_max, y_max = summary["extent"]
+    record = DatasetRecord(
+        name=name, format=format, transmitters=summary["transmitters"], points=summary["points"],
+        groups=summary["groups"], dropped_readings=summary["dropped_readings"],
+        heard_fraction=summary["heard_fraction"], has_floors=stored.survey.floor is not None,
+        x_min=x_min, y_min=y_min, x_max=x_max, y_max=y_max,
+        points_sha256=stored.files["points"][0], points_size=stored.files["points"][1],
+        transmitters_sha256=stored.files["transmitters"][0], transmitters_size=stored.files["transmitters"][1],
+        created_at=now(),
+    )
+    session.add(record)
+    session.flush()
+    return record
+
+
+def dataset_named(session: Session, *, name: str) -> int | None:
+    return session.scalar(select(DatasetRecord.id).where(DatasetRecord.name == name))
+
+
+def resolve_dataset(session: Session, *, ref: str, lock: str | None = None) -> DatasetRecord:
+    """A dataset by name, or by id when ``ref`` is ASCII digits (names are never all
+    digits, as map names). ``lock``: ``"share"`` or ``"update"`` locks the row (PostgreSQL)."""
+    query = select(DatasetRecord)
+    if ref.isascii() and ref.isdigit():
+        query = query.where(DatasetRecord.id == int(ref)) if len(ref) <= 10 and int(ref) <= MAX_ID else None
+    else:
+        query = query.where(DatasetRecord.name == ref)
+    if query is not None and lock is not None:
+        query = query.with_for_update(read=lock == "share")
+    record = session.scalars(query).first() if query is not None else None
+    if record is None:
+        raise NotFound(f"dataset {ref!r} not found")
+    return record
+
+
+def list_datasets(session: Session, *, limit: int, offset: int) -> tuple[list[DatasetRecord], int]:
+    total = session.scalar(select(func.count()).select_from(DatasetRecord))
+    rows = session.scalars(select(DatasetRecord).order_by(DatasetRecord.id).limit(limit).offset(offset)).all()
+    return list(rows), total
+
+
+def runs_using(dataset_id: int):
+    """The runs whose stored spec names ``dataset_id`` (a statement of their ids)."""
+    return select(Run.id).where(Run.kind == "survey", Run.spec["survey"]["dataset"].as_integer() == dataset_id)
+
+
+def delete_dataset(session: Session, *, ref: str) -> None:
+    record = resolve_dataset(session, ref=ref, lock="update")
+    if session.scalar(runs_using(record.id).limit(1)) is not None:
+        raise Conflict(f"dataset {record.name!r} is used by runs")
+    session.delete(record)
+    session.flush()
+
+
+def spec_dataset(session: Session, *, survey, prefix: tuple, swept: bool) -> int:
+    """The id of the stored dataset a submitted ``survey`` section names (``dataset``: an id,
+    or a dataset's name), locked against a concurrent delete until the submit commits. A 422
+    (at ``prefix`` + ``survey.<field>``, or at the sweep value when ``swept``) for a dataset
+    that is not stored (a path is for local runs: the service reads no files of the
+    submitter's), a ``window`` (a stored dataset is used as it was stored), or split
+    groups the dataset does not have."""
+
+    def refuse(field: str, msg: str):
+        loc = list(prefix) if swept else [*prefix[:2], "survey", *field.split(".")]
+        return SpecInvalid([{"loc": loc, "msg": msg, "type": "value_error"}])
+
+    ref = survey.dataset
+    try:
+        record = resolve_dataset(session, ref=str(ref), lock="share")
+    except NotFound:
+        raise refuse("dataset", f"unknown dataset {ref!r}: the service takes a stored dataset's id or name "
+                                "(upload it with POST /api/v1/datasets); file paths are for local runs") from None
+    if survey.window is not None:
+        raise refuse("window", "a stored dataset is used as it was stored (a tetam upload is cut into 1 s "
+                               "windows); window is for local tetam folders")
+    split = survey.split
+    for side in ("train", "test") if split.by == "group" else ():
+        unknown = sorted(set(getattr(split, side)) - set(record.groups))
+        if unknown:
+            raise refuse(f"split.{side}", f"group(s) {unknown[:20]} are not in dataset {record.name!r}, whose "
+                                          f"groups are {record.groups[:50]}")
+    return record.id
+
+
+def dataset_digests(session: Session) -> set[str]:
+    """Every file digest a dataset keeps (the artifact collector must not take them)."""
+    rows = session.execute(select(DatasetRecord.points_sha256, DatasetRecord.transmitters_sha256)).all()
+    return {digest for row in rows for digest in row}
