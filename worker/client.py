@@ -184,6 +184,23 @@ class ServiceClient:
         Path(dest).write_bytes(res.content)
         return Path(dest)
 
+    def dataset_files(self, lease: Lease, dataset_id: int, dest_dir: Path) -> tuple[Path, Path]:
+        """The held job's survey dataset as ``dest_dir/points.csv`` and
+        ``dest_dir/transmitters.csv`` (the generic CSV pair), each checked against the digest
+        the service sends (``X-Checksum-Sha256``)."""
+        dest_dir = Path(dest_dir)
+        dest_dir.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for name in ("points", "transmitters"):
+            res = self.request("GET", lease.path(f"datasets/{int(dataset_id)}/files/{name}"), headers=lease.headers)
+            expected = res.headers.get("X-Checksum-Sha256")
+            if expected != hashlib.sha256(res.content).hexdigest():
+                raise ServiceError(f"dataset {dataset_id}'s {name} file does not match its checksum ({expected})")
+            path = dest_dir / f"{name}.csv"
+            path.write_bytes(res.content)
+            paths.append(path)
+        return paths[0], paths[1]
+
     def complete(self, lease: Lease, result: dict) -> None:
         self.request("POST", lease.path("complete"), headers=lease.headers,
                      json={"worker_id": lease.worker_id, "result": result})
