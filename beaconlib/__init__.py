@@ -51,22 +51,28 @@ from beaconlib.states import JobState
 from beaconlib.survey.csv_format import read_survey, write_survey
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.tetam import read_tetam
+from beaconlib.survey_spec import SurveySpec
 from beaconlib.version import __version__
 
 if TYPE_CHECKING:
     from beaconlib.experiments import RUNNERS, environment, run_experiment
+    from beaconlib.survey.fit import PathLossFit, fit_path_loss, rf_model
+    from beaconlib.survey.run import load_dataset
 
 __all__ = [
     "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
-    "FloorPlan", "GridOut", "JobState", "PlacementOut", "PRESETS", "ResultDocument", "RUNNERS",
-    "Survey", "__version__", "channel_colour", "check_runnable", "clean", "environment",
+    "FloorPlan", "GridOut", "JobState", "PathLossFit", "PlacementOut", "PRESETS", "ResultDocument", "RUNNERS",
+    "Survey", "SurveySpec", "__version__", "channel_colour", "check_runnable", "clean", "environment",
+    "fit_path_loss", "load_dataset", "rf_model",
     "format_validation_error", "from_dict", "from_dxf", "from_occupancy", "from_png", "from_svg", "load_map",
     "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey", "read_tetam",
     "result_document", "result_json_schema", "run_experiment", "set_path", "spec_json_schema",
     "stop_when", "validate_result", "write_survey",
 ]
 _LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experiments",
-         "run_experiment": "beaconlib.experiments"}
+         "run_experiment": "beaconlib.experiments", "PathLossFit": "beaconlib.survey.fit",
+         "fit_path_loss": "beaconlib.survey.fit", "rf_model": "beaconlib.survey.fit",
+         "load_dataset": "beaconlib.survey.run"}
 
 
 def __getattr__(name: str):

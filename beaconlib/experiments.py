@@ -19,6 +19,7 @@ import sklearn
 import torch
 
 from beaconlib.baselines.runner import run_baselines
+from beaconlib.errors import BeaconLabError
 from beaconlib.nbp.run import run_localization
 from beaconlib.network.run import run_network
 from beaconlib.results import result_document
@@ -26,6 +27,8 @@ from beaconlib.runnable import check_runnable
 from beaconlib.selection.study import run_selection
 from beaconlib.sim.maps import FloorPlan, load_map
 from beaconlib.specs import ExperimentSpec
+from beaconlib.survey.dataset import Survey
+from beaconlib.survey.run import run_survey
 from beaconlib.version import __version__
 
 __all__ = ["RUNNERS", "Callback", "Runner", "environment", "run_experiment", "runner_name"]
@@ -49,6 +52,7 @@ RUNNERS: dict[str, Runner] = {
     "baselines": run_baselines,  # kNN, kernel SVM or ranging on a fixed placement
     "selection": run_selection,  # seed 002
     "network": run_network,  # seed 003
+    "survey": run_survey,  # real surveys (#14); also takes ``survey=`` (a pre-loaded dataset)
 }
 
 
@@ -56,7 +60,7 @@ def runner_name(spec: ExperimentSpec) -> str:
     """The ``RUNNERS`` entry that runs ``spec``."""
     if spec.kind == "localization":
         return "nbp" if spec.inference.kind == "learned" else "baselines"
-    return {"beacon-selection": "selection", "network-localization": "network"}[spec.kind]
+    return {"beacon-selection": "selection", "network-localization": "network", "survey": "survey"}[spec.kind]
 
 
 def environment(seed: int, device: str = "cpu") -> dict:
@@ -80,14 +84,20 @@ def run_experiment(
     callback: Callback | None = None,
     resume: dict | None = None,
     device: str | None = None,
+    survey: Survey | None = None,
 ) -> dict:
     """Run ``spec``; ``plan`` overrides ``spec.map`` (e.g. a map fetched from the service),
-    ``resume`` is a training state from a checkpoint callback."""
+    ``resume`` is a training state from a checkpoint callback, ``survey`` the dataset of a
+    survey spec when it is already loaded (the worker's download of a stored dataset)."""
     started = time.perf_counter()
     if plan is None and spec.needs_map:
         plan = load_map(spec.map)
     check_runnable(spec, plan)  # the service's check at submit: refused here too, before any work
-    result = RUNNERS[runner_name(spec)](spec, plan, callback=callback, resume=resume, device=device)
+    name = runner_name(spec)
+    if survey is not None and name != "survey":
+        raise BeaconLabError("survey", f"a survey dataset was given to a {spec.kind} spec")
+    extra = {"survey": survey} if name == "survey" else {}
+    result = RUNNERS[name](spec, plan, callback=callback, resume=resume, device=device, **extra)
     chosen = result.pop("environment", {})
     result.setdefault("history", {})
     result["timing"] = {**result.get("timing", {}), "total_seconds": time.perf_counter() - started}

@@ -144,6 +144,77 @@ class EstimatesOut(_Strict):
     inside_predicted: Annotated[list[StrictBool], Field(max_length=MAX_ESTIMATES)] | None = None
 
 
+class SignedGridOut(_Strict):
+    """A grid of signed values (a fit's mean residual in dB): ``values[iy][ix]``, null where empty."""
+
+    x: Annotated[list[Finite], Field(min_length=1, max_length=MAX_GRID_SIDE)]
+    y: Annotated[list[Finite], Field(min_length=1, max_length=MAX_GRID_SIDE)]
+    values: Annotated[list[Annotated[list[Finite | None], Field(max_length=MAX_GRID_SIDE)]],
+                      Field(max_length=MAX_GRID_SIDE)]
+    metric: Name
+
+    @model_validator(mode="after")
+    def _shape(self):
+        return GridOut._shape(self)
+
+
+class FitParameterOut(_Strict):
+    name: Name
+    transmitter: Short | None = None
+    value: Finite
+    ci_low: Finite
+    ci_high: Finite
+
+
+class SurveyFitOut(_Strict):
+    """The path-loss fit of a survey run (``beaconlib.survey.fit``)."""
+
+    shared: StrictBool
+    loss: Name
+    d0: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    readings: Annotated[StrictInt, Field(ge=0, le=MAX_INT)]
+    f_scale: NonNegFinite | None = None
+    rms_db: NonNegFinite
+    sigma_db: NonNegFinite
+    rms_db_per_transmitter: Annotated[dict[Name, NonNegFinite | None], Field(max_length=MAX_BEACONS)]
+    parameters: Annotated[list[FitParameterOut], Field(max_length=2 * MAX_BEACONS + 1)]
+    residual_map: SignedGridOut | None = None
+
+
+class TransmitterOut(_Strict):
+    id: Name
+    x: Finite
+    y: Finite
+
+
+class SurveyPointsOut(_Strict):
+    """The test points (true positions, groups) and each method's error at each, in metres."""
+
+    xy: Annotated[list[Point], Field(max_length=MAX_ESTIMATES)]
+    group: Annotated[list[Short], Field(max_length=MAX_ESTIMATES)]
+    errors: Annotated[dict[Name, Annotated[list[NonNegFinite], Field(max_length=MAX_ESTIMATES)]], Field(max_length=16)]
+
+    @model_validator(mode="after")
+    def _lengths(self):
+        if len(self.group) != len(self.xy):
+            raise ValueError(f"group has {len(self.group)} entries for {len(self.xy)} points")
+        for name, errors in self.errors.items():
+            if len(errors) != len(self.xy):
+                raise ValueError(f"errors.{name} has {len(errors)} values for {len(self.xy)} points")
+        return self
+
+
+class SurveyOut(_Strict):
+    """A survey run: the dataset's summary, its transmitters, the fit, each method's
+    summary (mean, median, rmse, p75, p95 in metres; floor_hit_rate) and the test points."""
+
+    dataset: Annotated[dict[Name, Short | StrictBool | StrictInt | Finite | None], Field(max_length=100)]
+    transmitters: Annotated[list[TransmitterOut], Field(max_length=MAX_BEACONS)]
+    fit: SurveyFitOut | None = None
+    methods: Annotated[dict[Name, dict[Name, NonNegFinite | None]], Field(max_length=16)]
+    test_points: SurveyPointsOut
+
+
 Scalar = Short | StrictBool | StrictInt | Annotated[StrictFloat, Field(allow_inf_nan=False)] | None
 
 
@@ -170,7 +241,7 @@ class ResultDocument(BaseModel):
     """What every run writes to ``result.json`` and a worker sends on completion."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    kind: Literal["localization", "beacon-selection", "network-localization"]
+    kind: Literal["localization", "beacon-selection", "network-localization", "survey"]
     spec: dict[str, Any] = Field(description="the normalised ExperimentSpec that ran")
     metrics: dict[str, Any] = Field(description="name -> finite number or null; error metrics >= 0; "
                                     "num_beacons an integer in [0, 2**31 - 1]")
@@ -181,6 +252,7 @@ class ResultDocument(BaseModel):
                                           "increasing integers in [0, 2**62]")
     curve: dict[str, list[Any]] | None = Field(None, description="series of equal length")
     estimates: EstimatesOut | None = None
+    survey: SurveyOut | None = None
     timing: Annotated[dict[Name, Annotated[NonNegFinite, Field(strict=True)]], Field(max_length=100)]
     environment: EnvironmentOut
 

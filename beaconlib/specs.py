@@ -1,7 +1,7 @@
 """Experiment specs: the pydantic models shared by the service and the worker.
 
-A spec names a ``kind`` (``localization``, ``beacon-selection``, ``network-localization``)
-and its sections. Presets fill every field the user leaves out, so a validated spec is
+A spec names a ``kind`` (``localization``, ``beacon-selection``, ``network-localization``,
+``survey``: see ``beaconlib.survey_spec``) and its sections. Presets fill every field the user leaves out, so a validated spec is
 the normalised, fully explicit form that is stored and run. Unknown fields are rejected
 and every error names its field path."""
 
@@ -14,6 +14,7 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from beaconlib.presets import DEFAULT_PRESET, PAPER_ETA, PresetName, is_preset, preset_values
+from beaconlib.survey_spec import NO_MAP, SurveySpec
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -260,7 +261,7 @@ class NetworkSpec(_Strict):
 
 
 class ExperimentSpec(_Strict):
-    kind: Literal["localization", "beacon-selection", "network-localization"] = "localization"
+    kind: Literal["localization", "beacon-selection", "network-localization", "survey"] = "localization"
     name: Annotated[str, Field(min_length=1, max_length=200)] = "experiment"
     preset: PresetName | None = Field(None, description="default for training/evaluation presets")
     map: Annotated[str, Field(min_length=1, max_length=500)] = "map1"
@@ -273,6 +274,7 @@ class ExperimentSpec(_Strict):
     evaluation: EvaluationSpec = Field(default_factory=lambda: EvaluationSpec.model_validate({}))
     selection: SelectionSpec = SelectionSpec()
     network: NetworkSpec = NetworkSpec()
+    survey: SurveySpec | None = None
 
     @model_validator(mode="before")
     @classmethod
@@ -282,6 +284,8 @@ class ExperimentSpec(_Strict):
         if not isinstance(data, dict):
             return data
         data = dict(data)
+        if data.get("kind") == "survey" and "map" not in data:  # a survey's floor plan is optional
+            data["map"] = NO_MAP
         if is_preset(data.get("preset")):
             for section in ("training", "evaluation"):
                 value = data.get(section) or {}
@@ -306,7 +310,10 @@ class ExperimentSpec(_Strict):
 
     @property
     def needs_map(self) -> bool:
-        """A localization run and the floor-plan selection study run on a floor plan."""
+        """A localization run and the floor-plan selection study run on a floor plan; a
+        survey does when it names one (``map`` other than "none")."""
+        if self.kind == "survey":
+            return self.map != NO_MAP
         return self.kind == "localization" or (self.kind == "beacon-selection" and self.selection.study == "floorplan")
 
     @property
@@ -317,6 +324,8 @@ class ExperimentSpec(_Strict):
             return self.training.iterations
         if self.kind == "beacon-selection" and self.selection.study == "fig3":
             return self.selection.trials
+        if self.kind == "survey" and "sim-to-real" in self.survey.methods:
+            return self.training.iterations
         return 0
 
     @property
@@ -336,6 +345,8 @@ class ExperimentSpec(_Strict):
             return f"selection:{self.selection.study}"
         if self.kind == "network-localization":
             return f"network:{self.network.kernel}"
+        if self.kind == "survey":
+            return f"survey:{self.survey.label}"[:200]
         p = self.placement
         if p.kind == "learned":
             placement = "learned" if p.relaxation == "softmax-anneal" else f"learned[{p.relaxation}]"
@@ -350,6 +361,8 @@ class ExperimentSpec(_Strict):
     @model_validator(mode="after")
     def _consistent(self):
         p, inf = self.placement, self.inference
+        if (self.kind == "survey") != (self.survey is not None):
+            raise ValueError("a survey spec needs a 'survey' section, and only a survey spec has one")
         if self.kind == "localization":
             if inf.kind != "learned" and p.kind != "fixed":
                 raise ValueError(f"inference.kind {inf.kind!r} needs placement.kind 'fixed'")

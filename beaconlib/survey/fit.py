@@ -212,11 +212,12 @@ def fit_path_loss(survey: Survey, plan: FloorPlan | None = None, *, shared: bool
         sigma_db=robust_sigma(residuals), median_dbm=float(np.median(r.dbm)), readings=len(r.dbm),
         f_scale=None if scale is None else float(scale), plan=plan,
     )
-    grid = residual_map(survey.xy[r.point], residuals, _extent(survey, plan), residual_cells)
+    grid = residual_map(survey.xy[r.point], residuals, map_extent(survey, plan), residual_cells)
     return replace(fit, residual_map=grid)
 
 
-def _extent(survey: Survey, plan: FloorPlan | None) -> tuple[float, float, float, float]:
+def map_extent(survey: Survey, plan: FloorPlan | None) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1): the plan, else the box of the survey's points and transmitters."""
     if plan is not None:
         return 0.0, 0.0, float(plan.width), float(plan.height)
     both = np.vstack([survey.xy, survey.transmitter_xy])

@@ -16,7 +16,11 @@ on the whole training set."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
+from sklearn.compose import TransformedTargetRegressor
+from sklearn.exceptions import ConvergenceWarning
 from sklearn.neighbors import KNeighborsRegressor
 from sklearn.neural_network import MLPRegressor
 from sklearn.pipeline import make_pipeline
@@ -97,11 +101,13 @@ def kernel_svm(train: Survey, test: Survey, *, discs_per_side: int = 10, radius:
 def mlp(train: Survey, test: Survey, *, hidden: tuple[int, ...] = (64, 64), iterations: int = 500, seed: int = 0,
         missing_dbm: float = MISSING_DBM) -> tuple[np.ndarray, dict]:
     """scikit-learn's ``MLPRegressor`` (ReLU, Adam, early stopping on 10 % of the training
-    samples) on standardised fingerprints."""
-    model = make_pipeline(StandardScaler(), MLPRegressor(hidden_layer_sizes=hidden, max_iter=iterations,
-                                                         early_stopping=True, random_state=seed))
-    model.fit(fingerprints(train, missing_dbm), train.xy)
-    return model.predict(fingerprints(test, missing_dbm)), {"mlp_epochs": int(model[-1].n_iter_)}
+    samples) from standardised fingerprints to standardised positions."""
+    net = MLPRegressor(hidden_layer_sizes=hidden, max_iter=iterations, early_stopping=True, random_state=seed)
+    model = TransformedTargetRegressor(make_pipeline(StandardScaler(), net), transformer=StandardScaler())
+    with warnings.catch_warnings():  # early stopping or max_iter ends the fit; the epochs are reported
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit(fingerprints(train, missing_dbm), train.xy)
+    return model.predict(fingerprints(test, missing_dbm)), {"mlp_epochs": int(model.regressor_[-1].n_iter_)}
 
 
 def ranges(fit: PathLossFit, dbm: np.ndarray, walls: np.ndarray | None = None) -> np.ndarray:

@@ -1,0 +1,208 @@
+"""Kind ``survey``: read (or take) a survey, split it, fit the path-loss model to the
+training part, run the spec's localization methods on the test points and score them.
+
+``run_survey(spec, plan, survey=None, ...)`` returns the runner's part of the result
+document (``beaconlib.results``): flat ``metrics`` (``<method>_mean_error``,
+``_median_error``, ``_p75_error``, ``_p95_error``, ``_rmse`` in metres, the fit's
+``fit_rms_db``, ``fit_sigma_db`` and shared parameters), an ``error_map`` (the best
+method's mean error per cell of the test points), the ``survey`` section (dataset summary,
+transmitters, the fit with its intervals and residual map, each method's summary, the test
+points with every method's error at each) and, with sim-to-real, the training history.
+
+A dataset given as a path is read here (``load_dataset``); a stored dataset's id needs the
+survey passed in (the worker downloads it from the service)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from beaconlib.errors import BeaconLabError
+from beaconlib.nbp.training import resolve_device
+from beaconlib.sim.maps import FloorPlan
+from beaconlib.specs import ExperimentSpec
+from beaconlib.survey.csv_format import read_survey
+from beaconlib.survey.dataset import Survey
+from beaconlib.survey.fit import PathLossFit, fit_path_loss, map_extent, residual_map
+from beaconlib.survey.methods import kernel_svm, knn, mlp, ranging
+from beaconlib.survey.metrics import point_errors, summary
+from beaconlib.survey.sim_to_real import sim_to_real
+from beaconlib.survey.tetam import read_tetam
+
+__all__ = ["load_dataset", "run_survey", "split_survey", "thin"]
+MARGIN = 1.0  # metres around the survey's extent that ranging may place a point in, without a plan
+
+
+def load_dataset(path: str | Path, format: str = "auto", window: float | None = None) -> Survey:
+    """A local dataset: a folder with ``points.csv`` and ``transmitters.csv`` (``csv``) or a
+    tetam root (``tetam``: it has ``cnf/tetam.dev``); ``auto`` tells them apart."""
+    root = Path(path)
+    if not root.is_dir():
+        raise BeaconLabError("survey.dataset", f"{str(path)[:300]!r} is not a folder")
+    is_tetam = (root / "cnf" / "tetam.dev").is_file()
+    if format == "auto":
+        format = "tetam" if is_tetam else "csv"
+    if format == "tetam":
+        if not is_tetam:
+            raise BeaconLabError("survey.dataset", f"{root}: no cnf/tetam.dev, not a tetam layout")
+        return read_tetam(root, window=window or 1.0, period=window or 1.0)
+    if window is not None:
+        raise BeaconLabError("survey.window", "window applies to the tetam layout only")
+    points, transmitters = root / "points.csv", root / "transmitters.csv"
+    for file in (points, transmitters):
+        if not file.is_file():
+            raise BeaconLabError("survey.dataset", f"{root}: no {file.name} (a CSV dataset is points.csv + "
+                                 "transmitters.csv)")
+    return read_survey(points, transmitters)
+
+
+def thin(survey: Survey, limit: int | None) -> Survey:
+    """At most ``limit`` samples per (group, position), evenly spread over each one's samples."""
+    if limit is None:
+        return survey
+    keys = np.array([f"{g}\x00{x:.6f}\x00{y:.6f}" for g, (x, y) in zip(survey.group, survey.xy, strict=True)])
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    order = np.argsort(inverse, kind="stable")
+    rank = np.empty(len(keys), dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank[order] = np.arange(len(keys)) - np.repeat(starts, counts)
+    total = counts[inverse]
+    step = np.maximum(total / limit, 1.0)
+    keep = (total <= limit) | (np.floor(rank / step) != np.floor((rank - 1) / step))
+    return survey.subset(keep)
+
+
+def split_survey(spec: ExperimentSpec, survey: Survey) -> tuple[Survey, Survey]:
+    """(train, test): by group, or a random ``test_fraction`` of the distinct (group,
+    position)s held out whole (seed: the split's, else the spec's)."""
+    split = spec.survey.split
+    if split.by == "group":
+        try:
+            train, test = survey.split(split.train, split.test)
+        except BeaconLabError as exc:
+            raise BeaconLabError("survey.split", exc.message) from None
+    else:
+        keys = np.array([f"{g}\x00{x:.6f}\x00{y:.6f}" for g, (x, y) in zip(survey.group, survey.xy, strict=True)])
+        unique, inverse = np.unique(keys, return_inverse=True)
+        rng = np.random.default_rng(spec.seed if split.seed is None else split.seed)
+        held = rng.permutation(len(unique))[:round(split.test_fraction * len(unique))]
+        test_mask = np.isin(inverse.reshape(-1), held)
+        train, test = survey.subset(~test_mask), survey.subset(test_mask)
+    if len(train) < 2 or len(test) < 1:
+        raise BeaconLabError("survey.split", f"{len(train)} training and {len(test)} test samples: too few")
+    return train, test
+
+
+def _bounds(train: Survey, plan: FloorPlan | None) -> tuple[np.ndarray, np.ndarray]:
+    if plan is not None:
+        return np.zeros(2), np.array([plan.width, plan.height])
+    both = np.vstack([train.xy, train.transmitter_xy])
+    return both.min(0) - MARGIN, both.max(0) + MARGIN
+
+
+def _check_on_plan(survey: Survey, plan: FloorPlan | None) -> None:
+    if plan is None:
+        return
+    txy = survey.transmitter_xy
+    outside = (txy < 0).any(1) | (txy[:, 0] > plan.width) | (txy[:, 1] > plan.height)
+    if outside.any():
+        bad = int(np.argmax(outside))
+        raise BeaconLabError("map", f"transmitter {survey.transmitters[bad]!r} at {txy[bad].tolist()} lies outside "
+                             f"the floor plan ({plan.width:g} x {plan.height:g}): the survey and the map need one frame")
+
+
+def _fit_metrics(fit: PathLossFit) -> dict:
+    out = {"fit_rms_db": fit.rms_db, "fit_sigma_db": fit.sigma_db, "fit_readings": fit.readings}
+    for name, transmitter, value, lo, hi in fit.parameters:
+        if transmitter is None:
+            out.update({f"fit_{name}": value, f"fit_{name}_ci_low": lo, f"fit_{name}_ci_high": hi})
+    return out
+
+
+def _method(name: str, spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Survey, plan: FloorPlan | None,
+            **training) -> tuple[np.ndarray, dict, dict]:
+    """(estimates, extra metrics, history) of one method."""
+    s, seed = spec.survey, spec.seed
+    if name in ("knn", "weighted-knn"):
+        return (*knn(train, test, weighted=name == "weighted-knn", ks=s.knn.ks, seed=seed,
+                     missing_dbm=s.missing_dbm), {})
+    if name == "kernel-svm":
+        return (*kernel_svm(train, test, discs_per_side=s.svm.discs_per_side, radius=s.svm.radius, C=s.svm.C,
+                            gamma=s.svm.gamma, samples=s.svm.samples, seed=seed, missing_dbm=s.missing_dbm), {})
+    if name == "mlp":
+        return (*mlp(train, test, hidden=tuple(s.mlp.hidden), iterations=s.mlp.iterations, seed=seed,
+                     missing_dbm=s.missing_dbm), {})
+    if name == "ranging":
+        height = float(np.median(train.z)) if train.z is not None else None
+        return (*ranging(fit, test, plan, _bounds(train, plan), height), {})
+    if name == "sim-to-real":  # one RF model: a per-transmitter fit is refitted shared for the simulator
+        shared = fit if fit.shared else fit_path_loss(train, plan, shared=True, loss=s.fit.loss,
+                                                      f_scale=s.fit.f_scale, d0=s.fit.d0)
+        return sim_to_real(spec, shared, test, plan, **training)
+    raise ValueError(name)  # pragma: no cover (the spec's Literal)
+
+
+def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey | None = None, callback=None,
+               resume: dict | None = None, device: str | None = None) -> dict:
+    """A ``survey`` spec on ``plan`` (None: no walls); ``survey`` a pre-loaded dataset,
+    else ``spec.survey.dataset`` is read as a local path."""
+    s = spec.survey
+    if survey is None:
+        if isinstance(s.dataset, int):
+            raise BeaconLabError("survey.dataset", "a dataset id needs the service: the worker passes the survey it "
+                                 "downloads; for a local run give the dataset's path")
+        survey = load_dataset(s.dataset, s.format, s.window)
+    started = time.perf_counter()
+    _check_on_plan(survey, plan)
+    train, test = split_survey(spec, thin(survey, s.max_per_point))
+    fit = fit_path_loss(train, plan, shared=s.fit.shared, loss=s.fit.loss, f_scale=s.fit.f_scale, d0=s.fit.d0)
+    timing = {"fit_seconds": time.perf_counter() - started}
+    metrics: dict = {"train_points": len(train), "test_points": len(test), **_fit_metrics(fit)}
+    methods, errors, history, environment = {}, {}, {}, {}
+    for name in s.methods:
+        started = time.perf_counter()
+        estimates, extras, trained = _method(name, spec, fit, train, test, plan, callback=callback, resume=resume,
+                                             device=device)
+        prefix = name.replace("-", "_")
+        errors[name] = point_errors(estimates, test.xy)
+        floors = (None, None) if test.floor is None or train.floor is None else (_nearest_floor(train, estimates), test.floor)
+        methods[name] = summary(errors[name], *floors)
+        for stat, value in methods[name].items():
+            metrics[f"{prefix}_{stat}" if stat in ("rmse", "floor_hit_rate") else f"{prefix}_{stat}_error"] = value
+        metrics.update({k if k.startswith(prefix) else f"{prefix}_{k}": v for k, v in extras.items()})
+        timing[f"{prefix}_seconds"] = time.perf_counter() - started
+        if trained:
+            history, environment = trained, {"device": str(resolve_device(device or spec.training.device))}
+    best = min(methods, key=lambda m: methods[m]["mean"])
+    metrics["best_method_mean_error"] = methods[best]["mean"]
+    fit_doc = fit.to_dict()
+    result = {
+        "metrics": metrics,
+        "error_map": {**residual_map(test.xy, errors[best], map_extent(train, plan)), "metric": "mean_error"},
+        "history": history,
+        "survey": {
+            "dataset": {"source": str(s.dataset)[:100], "transmitters": len(survey.transmitters), "points": len(survey),
+                        "train_points": len(train), "test_points": len(test), "groups": len(survey.groups),
+                        "heard_fraction": survey.summary()["heard_fraction"], "dropped_readings": survey.dropped,
+                        "best_method": best},
+            "transmitters": [{"id": t, "x": float(x), "y": float(y)}
+                             for t, (x, y) in zip(survey.transmitters, survey.transmitter_xy, strict=True)],
+            "fit": fit_doc,
+            "methods": methods,
+            "test_points": {"xy": test.xy.tolist(), "group": [str(g)[:100] for g in test.group],
+                            "errors": {m: e.tolist() for m, e in errors.items()}},
+        },
+        "timing": timing,
+    }
+    if environment:
+        result["environment"] = environment
+    return result
+
+
+def _nearest_floor(train: Survey, estimates: np.ndarray) -> np.ndarray:
+    """The floor of the training sample nearest each estimate (the methods give positions
+    only; a floor is the one the nearest surveyed position is on)."""
+    return train.floor[cKDTree(train.xy).query(estimates)[1]]

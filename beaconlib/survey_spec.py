@@ -1,0 +1,112 @@
+"""The ``survey`` section of an experiment spec (kind ``survey``): which dataset, how it is
+read and split, the model fit, and the localization methods scored on its test points.
+Kept apart from ``beaconlib.specs`` (which imports it) to keep that module readable;
+pydantic only.
+
+- ``dataset``: a path (local runs: a folder with ``points.csv`` + ``transmitters.csv``, or
+  a tetam root) or a stored dataset's id (the service's; a run needs the dataset passed in);
+- ``format``: ``auto`` (a folder with ``cnf/tetam.dev`` is tetam, else the CSV pair), ``csv``
+  or ``tetam``; ``window``: the tetam windows and track period in seconds (default 1);
+- ``max_per_point``: keep at most this many samples per (group, position), evenly spread
+  (a tetam fingerprint set has ~1,800 one-second windows per surveyed point);
+- ``split``: ``{by: group, train: [...], test: [...]}`` or ``{by: random, test_fraction,
+  seed}`` (seed null: the spec's seed);
+- ``methods``: any of ``knn``, ``weighted-knn``, ``kernel-svm``, ``ranging``, ``mlp``,
+  ``sim-to-real`` (the last trains with the spec's ``training`` and ``inference``);
+- ``fit``: ``shared`` (one P0, n, W) or per transmitter (P0_t, n_t, one W), the loss, its
+  scale and d0 (``beaconlib.survey.fit``); ``missing_dbm``: "not heard" in a fingerprint."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, get_args
+
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
+
+Method = Literal["knn", "weighted-knn", "kernel-svm", "ranging", "mlp", "sim-to-real"]
+METHODS = get_args(Method)
+DEFAULT_METHODS = ["knn", "weighted-knn", "kernel-svm", "ranging", "mlp"]
+NO_MAP = "none"  # a survey spec's map when it has no floor plan (no walls in the fit)
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+GroupName = Annotated[str, Field(min_length=1, max_length=200)]
+Groups = Annotated[list[GroupName], Field(min_length=1, max_length=10_000)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class SurveySplitSpec(_Strict):
+    by: Literal["group", "random"] = "group"
+    train: Groups | None = None
+    test: Groups | None = None
+    test_fraction: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = 0.3
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = None
+
+    @model_validator(mode="after")
+    def _groups(self):
+        if self.by == "group":
+            if not self.train or not self.test:
+                raise ValueError("a split by group needs 'train' and 'test' groups")
+            both = sorted(set(self.train) & set(self.test))
+            if both:
+                raise ValueError(f"group(s) {both} in both train and test")
+        elif self.train is not None or self.test is not None:
+            raise ValueError("a random split takes test_fraction and seed, not train / test groups")
+        return self
+
+
+class SurveyFitSpec(_Strict):
+    shared: bool = True
+    loss: Literal["huber", "linear"] = "huber"
+    f_scale: PositiveFloat | None = Field(None, description="Huber scale in dB; null: 1.345 x the robust "
+                                          "sigma of a least-squares start")
+    d0: PositiveFloat = Field(1.0, description="metres: distances below count as d0")
+
+
+class SurveyKnnSpec(_Strict):
+    ks: Annotated[list[Annotated[int, Field(ge=1, le=1000)]], Field(min_length=1, max_length=100)] = [
+        1, 2, 3, 5, 8, 12, 20, 30]
+
+
+class SurveySvmSpec(_Strict):
+    discs_per_side: Annotated[int, Field(ge=2, le=40)] = 10
+    radius: PositiveFloat | None = Field(None, description="metres; default 1.5 x disc spacing")
+    C: PositiveFloat = 10.0
+    gamma: PositiveFloat | Literal["scale"] = "scale"
+    samples: Annotated[int, Field(ge=10, le=50_000)] = 4000
+
+
+class SurveyMlpSpec(_Strict):
+    hidden: Annotated[list[Annotated[int, Field(ge=1, le=4096)]], Field(min_length=1, max_length=8)] = [64, 64]
+    iterations: Annotated[int, Field(ge=1, le=10_000)] = 500
+
+
+class SurveySpec(_Strict):
+    dataset: Annotated[StrictInt, Field(ge=1)] | Annotated[str, Field(min_length=1, max_length=1000)]
+    format: Literal["auto", "csv", "tetam"] = "auto"
+    window: PositiveFloat | None = Field(None, description="tetam: seconds per window (default 1)")
+    max_per_point: Annotated[int, Field(ge=1, le=1_000_000)] | None = None
+    split: SurveySplitSpec
+    methods: Annotated[list[Method], Field(min_length=1, max_length=len(METHODS))] = Field(
+        default_factory=lambda: list(DEFAULT_METHODS))
+    fit: SurveyFitSpec = SurveyFitSpec()
+    missing_dbm: Annotated[float, Field(ge=-200, le=0, allow_inf_nan=False)] = -110.0
+    knn: SurveyKnnSpec = SurveyKnnSpec()
+    svm: SurveySvmSpec = SurveySvmSpec()
+    mlp: SurveyMlpSpec = SurveyMlpSpec()
+
+    @model_validator(mode="after")
+    def _checks(self):
+        if len(set(self.methods)) != len(self.methods):
+            raise ValueError("methods are listed once each")
+        if self.window is not None and self.format == "csv":
+            raise ValueError("window applies to the tetam layout only")
+        return self
+
+    @property
+    def label(self) -> str:
+        split = self.split
+        if split.by == "random":
+            return f"random {split.test_fraction:g}"
+        return f"{'+'.join(split.train)}->{'+'.join(split.test)}"

@@ -1,0 +1,102 @@
+"""Kind ``survey`` end to end on a synthetic survey: the spec validates (errors name the
+field), ``run_experiment`` takes a pre-loaded survey or reads a dataset folder, and the
+result document passes ``validate_result`` with the fit, per-method metrics and per-point
+errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from beaconlib.errors import BeaconLabError
+from beaconlib.experiments import run_experiment
+from beaconlib.results import validate_result
+from beaconlib.specs import format_validation_error, parse_spec
+from beaconlib.survey.csv_format import write_survey
+from beaconlib.survey.run import split_survey, thin
+from tests.beaconlib.survey.conftest import TRUE, synthetic_survey
+
+FAST = {"svm": {"discs_per_side": 5, "samples": 300}, "mlp": {"hidden": [16], "iterations": 200}}
+
+
+def survey_spec(**survey) -> dict:
+    return {"kind": "survey", "seed": 1,
+            "survey": {"dataset": "unused", "split": {"by": "group", "train": ["day1"], "test": ["day2"]},
+                       **FAST, **survey}}
+
+
+def test_a_survey_run_gives_a_valid_result(survey_plan):
+    survey = synthetic_survey(0, points=300, plan=survey_plan)
+    spec = parse_spec({**survey_spec(), "map": "synthetic"})
+    result = run_experiment(spec, plan=survey_plan, survey=survey)
+    doc = validate_result(result)
+    assert doc.kind == "survey" and doc.survey is not None
+    assert set(doc.survey.methods) == {"knn", "weighted-knn", "kernel-svm", "ranging", "mlp"}
+    assert len(doc.survey.test_points.xy) == 150 and len(doc.survey.test_points.errors["ranging"]) == 150
+    m = result["metrics"]
+    for method in ("knn", "weighted_knn", "kernel_svm", "ranging", "mlp"):
+        assert 0 < m[f"{method}_median_error"] <= m[f"{method}_p75_error"] <= m[f"{method}_p95_error"]
+        assert m[f"{method}_mean_error"] < 8.0  # the map is 20 x 15 m
+    assert m["fit_wall_db_ci_low"] <= TRUE["wall_db"] <= m["fit_wall_db_ci_high"]
+    assert doc.survey.fit.residual_map is not None and doc.error_map is not None
+    assert spec.method_label == "survey:day1->day2"
+
+
+def test_a_dataset_folder_is_read_and_a_random_split_holds_out_positions(tmp_path):
+    write_survey(synthetic_survey(1, points=120), tmp_path / "points.csv", tmp_path / "transmitters.csv")
+    spec = parse_spec({"kind": "survey", "survey": {"dataset": str(tmp_path), "methods": ["knn", "ranging"],
+                                                   "split": {"by": "random", "test_fraction": 0.25, "seed": 3}}})
+    assert not spec.needs_map and spec.map == "none"
+    result = run_experiment(spec)
+    validate_result(result)
+    assert result["metrics"]["test_points"] == 30 and "fit_wall_db" not in result["metrics"]
+
+
+def test_a_dataset_id_without_the_survey_is_refused():
+    spec = parse_spec({**survey_spec(), "survey": {**survey_spec()["survey"], "dataset": 7}})
+    with pytest.raises(BeaconLabError) as err:
+        run_experiment(spec)
+    assert err.value.field == "survey.dataset" and "service" in err.value.message
+
+
+def test_unknown_groups_and_missing_folders_name_the_field(tmp_path):
+    survey = synthetic_survey(0, points=20)
+    spec = parse_spec(survey_spec(split={"by": "group", "train": ["day1"], "test": ["day9"]}))
+    with pytest.raises(BeaconLabError) as err:
+        split_survey(spec, survey)
+    assert err.value.field == "survey.split" and "day9" in err.value.message
+    spec = parse_spec(survey_spec(dataset=str(tmp_path / "nowhere")))
+    with pytest.raises(BeaconLabError) as err:
+        run_experiment(spec)
+    assert err.value.field == "survey.dataset"
+
+
+@pytest.mark.parametrize("change, path", [
+    ({"split": {"by": "group", "train": ["a"]}}, "survey.split"),
+    ({"split": {"by": "random", "train": ["a"]}}, "survey.split"),
+    ({"methods": ["knn", "knn"]}, "survey"),
+    ({"methods": ["nearest"]}, "survey.methods.0"),
+    ({"format": "csv", "window": 2.0}, "survey"),
+    ({"fit": {"loss": "cauchy"}}, "survey.fit.loss"),
+    ({"dataset": 0}, "survey.dataset"),
+])
+def test_bad_survey_specs_name_the_field(change, path):
+    with pytest.raises(ValidationError) as err:
+        parse_spec({**survey_spec(), "survey": {**survey_spec()["survey"], **change}})
+    assert format_validation_error(err.value).startswith(path), format_validation_error(err.value)
+
+
+def test_a_survey_section_belongs_to_survey_specs_only():
+    with pytest.raises(ValidationError):
+        parse_spec({"kind": "survey"})
+    with pytest.raises(ValidationError):
+        parse_spec({"kind": "localization", "survey": survey_spec()["survey"]})
+
+
+def test_thin_keeps_evenly_spread_samples_per_position():
+    survey = synthetic_survey(0, points=4)
+    many = survey.subset(np.repeat(np.arange(4), 10))  # 10 windows at each of 4 positions
+    kept = thin(many, 3)
+    assert len(kept) == 12 and len(np.unique(kept.xy, axis=0)) == 4
+    assert len(thin(many, 20)) == 40 and thin(many, None) is many

@@ -1,0 +1,57 @@
+"""Sim-to-real: the scaled simulator gives the fit's powers, and the seed-000 localizer
+trained on it places real (here: synthetic) points far better than a guess."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from beaconlib.errors import BeaconLabError
+from beaconlib.sim.geometry import as_tensor64
+from beaconlib.specs import parse_spec
+from beaconlib.survey.fit import fit_path_loss, model_power, reference_dbm, rf_model
+from beaconlib.survey.metrics import point_errors
+from beaconlib.survey.sim_to_real import frame, scaled_model, sim_to_real
+from tests.beaconlib.survey.conftest import TRANSMITTERS, synthetic_survey
+
+
+def test_the_unit_frame_changes_no_power(survey_plan):
+    fit = fit_path_loss(synthetic_survey(0, plan=survey_plan), survey_plan)
+    unit, origin, s = frame(synthetic_survey(0), survey_plan)
+    assert s == 20.0 and unit.width == 1.0 and len(unit.walls) == len(survey_plan.walls)
+    xy = np.array([[3.0, 4.0], [15.0, 12.0]])
+    rf = scaled_model(rf_model(fit), s)
+    amps = rf.amplitudes(unit, torch.as_tensor((xy - origin) / s), as_tensor64((TRANSMITTERS - origin) / s))
+    assert np.allclose(amps.double().numpy() ** 2, model_power(fit.predict_dbm(xy), reference_dbm(fit)), rtol=1e-4)
+
+
+def test_without_a_plan_the_frame_covers_the_survey():
+    survey = synthetic_survey(0, points=50)
+    unit, origin, s = frame(survey, None)
+    inside = (survey.xy - origin) / s
+    assert len(unit.walls) == 0 and (inside >= 0).all() and (inside <= [unit.width, unit.height]).all()
+
+
+def _spec(iterations: int):
+    return parse_spec({"kind": "survey", "preset": "smoke", "training": {"iterations": iterations, "device": "cpu"},
+                       "survey": {"dataset": "x", "split": {"train": ["day1"], "test": ["day2"]},
+                                  "methods": ["sim-to-real"]}})
+
+
+def test_a_per_transmitter_fit_is_refused(survey_plan):
+    fit = fit_path_loss(synthetic_survey(0, points=200, plan=survey_plan), survey_plan, shared=False)
+    with pytest.raises(BeaconLabError) as err:
+        sim_to_real(_spec(1), fit, synthetic_survey(1, points=10), survey_plan)
+    assert err.value.field == "fit.shared"
+
+
+@pytest.mark.slow
+def test_the_localizer_trained_on_the_fitted_simulator_beats_a_guess(survey_plan):
+    train = synthetic_survey(10, points=400, plan=survey_plan)
+    test = synthetic_survey(11, points=150, plan=survey_plan)
+    fit = fit_path_loss(train, survey_plan)
+    estimates, metrics, history = sim_to_real(_spec(300), fit, test, survey_plan)
+    guess = point_errors(np.tile(train.xy.mean(0), (len(test), 1)), test.xy).mean()
+    assert point_errors(estimates, test.xy).mean() < 0.6 * guess
+    assert metrics["sim_to_real_iterations"] == 300 and history["iteration"][-1] == 300
