@@ -14,6 +14,8 @@ from typing import get_args
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from sqlalchemy import select
 
 from beaconlib import ExperimentSpec, read_survey, read_tetam, write_survey
@@ -138,6 +140,34 @@ def test_a_bad_csv_is_a_422_at_its_field_and_nothing_is_stored(client, given, lo
     assert error["loc"] == loc and needle in error["msg"] and "\n" not in error["msg"], error
     assert "/tmp" not in error["msg"] and "beacon-dataset-" not in error["msg"]  # no server path shown
     assert stored_nothing(client)
+
+
+NEAR_CSV = st.sampled_from(list(",\n\r\"x-.0123456789eEnaNif\x00 \u9577"))
+
+
+def _mutated(text: str):
+    """``text`` with a few characters cut and a few inserted somewhere."""
+    return st.tuples(st.integers(0, len(text)), st.integers(0, 5), st.text(NEAR_CSV, max_size=6)).map(
+        lambda t: text[:t[0]] + t[2] + text[t[0] + t[1]:])
+
+
+def test_a_damaged_csv_is_stored_whole_or_refused_at_its_field(client):
+    """Random damage to a valid pair: a 201 (and the survey the reader makes of it), or a 422
+    naming points or transmitters with nothing stored; never a 5xx."""
+
+    @given(points=_mutated("x,y,z,floor,group,ap1,ap2\n1,1,0,1,day1,-40,-70\n9,1,0,2,day1,-72,100\n"),
+           transmitters=_mutated("id,x,y,z,floor\nap1,0,0,2.5,1\nap2,10,0,2.5,2\n"))
+    @settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+    def check(points, transmitters):
+        res = upload(client, "damaged", points=points, transmitters=transmitters)
+        assert res.status_code in (201, 422), res.text
+        if res.status_code == 422:
+            assert res.json()["detail"][0]["loc"] in (["body", "points"], ["body", "transmitters"])
+            assert client.get("/api/v1/datasets", headers=SUBMIT).json()["total"] == 0
+        else:
+            assert client.delete("/api/v1/datasets/damaged", headers=SUBMIT).status_code == 204
+
+    check()
 
 
 @pytest.mark.parametrize("params, loc", [
