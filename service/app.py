@@ -69,17 +69,20 @@ def collect_artifacts(db: Database, store: ArtifactStore, grace_seconds: float) 
     return deleted
 
 
+DATASET_UPLOAD = f"{API_PREFIX}/datasets"
+
+
 class BodyLimit:
     """Caps request bodies on the bytes actually read, chunked ones included (Starlette's
     limiter counts what the app receives): ``max_bytes`` in general, ``max_artifact_bytes``
-    for artifact uploads."""
+    for artifact uploads and survey dataset uploads (the real tetam set is a 44 MB archive)."""
 
     def __init__(self, app, max_bytes: int, max_artifact_bytes: int):
         self.small = RequestBodyLimitMiddleware(app, max_body_size=max_bytes)
         self.large = RequestBodyLimitMiddleware(app, max_body_size=max_artifact_bytes)
 
     async def __call__(self, scope, receive, send):
-        large = scope["type"] == "http" and "/artifacts/" in scope["path"]
+        large = scope["type"] == "http" and ("/artifacts/" in scope["path"] or scope["path"] == DATASET_UPLOAD)
         return await (self.large if large else self.small)(scope, receive, send)
 
 

@@ -68,7 +68,7 @@ def _expect(files: dict[str, UploadFile | None], wanted: tuple[str, ...], format
              responses={**links.DATASET, **links.SUBMIT,
                         **links.errors((409, "a dataset with this name exists"), 408,
                                        (413, "a file is larger than its cap, an archive unpacks to more, or the "
-                                             "body is larger than BEACON_MAX_BODY_BYTES"),
+                                             "body is larger than BEACON_MAX_ARTIFACT_BYTES"),
                                        (422, "a parameter is invalid, or a file is not a survey: the reader's "
                                              "line naming the file, row and column, at the file's field")),
                         503: links.ERRORS[503]})

@@ -194,15 +194,18 @@ def test_a_file_of_the_other_format_is_refused(client):
     assert stored_nothing(client)
 
 
-def test_a_file_over_its_cap_is_a_413_and_so_is_a_body_over_the_limit(client, monkeypatch, migrated_url, tmp_path):
+def test_a_file_over_its_cap_is_a_413_and_so_is_a_body_over_the_artifact_limit(client, monkeypatch, migrated_url, tmp_path):
     monkeypatch.setattr(survey_files, "MAX_FILE_BYTES", len(POINTS) - 1)
     res = upload(client)
     assert res.status_code == 413 and "points" in res.json()["detail"]
     assert stored_nothing(client)
     monkeypatch.undo()
-    with make_client(migrated_url, tmp_path / "small", max_body_bytes=200) as small:
+    # an upload's body is capped by BEACON_MAX_ARTIFACT_BYTES, not the general body limit
+    with make_client(migrated_url, tmp_path / "small", max_artifact_bytes=200) as small:
         assert upload(small).status_code == 413
         assert stored_nothing(small)
+    with make_client(migrated_url, tmp_path / "large", max_body_bytes=200) as large:
+        assert upload(large, "large").status_code == 201
 
 
 def test_a_taken_name_is_a_409_and_the_first_dataset_stays(client):
