@@ -27,6 +27,8 @@ from importlib import import_module
 from typing import TYPE_CHECKING
 
 from beaconlib.errors import BeaconLabError, Cancelled
+from beaconlib.grouping import group_key
+from beaconlib.grouping import partition as group_specs
 from beaconlib.interrupt import stop_when
 from beaconlib.overrides import parse_assignment, parse_value, set_path
 from beaconlib.palette import CHANNEL_COLOURS, channel_colour
@@ -52,14 +54,18 @@ from beaconlib.survey.csv_format import read_survey, write_survey
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.tetam import read_tetam
 from beaconlib.survey_spec import SurveySpec
+from beaconlib.sweeps import MAX_SWEEP_POINTS
+from beaconlib.sweeps import count as sweep_points
+from beaconlib.sweeps import expand as expand_sweep
 from beaconlib.version import __version__
 
 if TYPE_CHECKING:
-    from beaconlib.experiments import RUNNERS, environment, run_experiment
+    from beaconlib.experiments import RUNNERS, environment, run_experiment, run_group
     from beaconlib.survey.fit import PathLossFit, fit_path_loss, rf_model
     from beaconlib.survey.run import load_dataset
 
 __all__ = [
+    "MAX_SWEEP_POINTS", "expand_sweep", "group_key", "group_specs", "run_group", "sweep_points",
     "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
     "FloorPlan", "GridOut", "JobState", "PathLossFit", "PlacementOut", "PRESETS", "ResultDocument", "RUNNERS",
     "Survey", "SurveySpec", "__version__", "channel_colour", "check_runnable", "clean", "environment",
@@ -70,7 +76,7 @@ __all__ = [
     "stop_when", "validate_result", "write_survey",
 ]
 _LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experiments",
-         "run_experiment": "beaconlib.experiments", "PathLossFit": "beaconlib.survey.fit",
+         "run_experiment": "beaconlib.experiments", "run_group": "beaconlib.experiments", "PathLossFit": "beaconlib.survey.fit",
          "fit_path_loss": "beaconlib.survey.fit", "rf_model": "beaconlib.survey.fit",
          "load_dataset": "beaconlib.survey.run"}
 

@@ -19,8 +19,9 @@ import sklearn
 import torch
 
 from beaconlib.baselines.runner import run_baselines
-from beaconlib.errors import BeaconLabError
-from beaconlib.nbp.run import run_localization
+from beaconlib.errors import BeaconLabError, Cancelled
+from beaconlib.grouping import group_key
+from beaconlib.nbp.run import run_localization, run_localization_group
 from beaconlib.network.run import run_network
 from beaconlib.results import result_document
 from beaconlib.runnable import check_runnable
@@ -31,7 +32,7 @@ from beaconlib.survey.dataset import Survey
 from beaconlib.survey.run import run_survey
 from beaconlib.version import __version__
 
-__all__ = ["RUNNERS", "Callback", "Runner", "environment", "run_experiment", "runner_name"]
+__all__ = ["RUNNERS", "Callback", "Runner", "environment", "run_experiment", "run_group", "runner_name"]
 
 Callback = Callable[[str, int, dict], bool | None]
 
@@ -63,8 +64,9 @@ def runner_name(spec: ExperimentSpec) -> str:
     return {"beacon-selection": "selection", "network-localization": "network", "survey": "survey"}[spec.kind]
 
 
-def environment(seed: int, device: str = "cpu") -> dict:
-    return {
+def environment(seed: int, device: str = "cpu", group_size: int | None = None) -> dict:
+    """Versions, device and seed; ``group_size`` for a run trained in a group of that many."""
+    env = {
         "versions": {
             "beaconlib": __version__,
             "python": platform.python_version(),
@@ -75,6 +77,9 @@ def environment(seed: int, device: str = "cpu") -> dict:
         "device": device,
         "seed": seed,
     }
+    if group_size is not None:
+        env["group_size"] = group_size
+    return env
 
 
 def run_experiment(
@@ -98,6 +103,38 @@ def run_experiment(
         raise BeaconLabError("survey", f"a survey dataset was given to a {spec.kind} spec")
     extra = {"survey": survey} if name == "survey" else {}
     result = RUNNERS[name](spec, plan, callback=callback, resume=resume, device=device, **extra)
+    return _document(spec, result, started)
+
+
+def run_group(
+    specs: list[ExperimentSpec],
+    *,
+    plan: FloorPlan | None = None,
+    callbacks: list[Callback | None] | None = None,
+    resumes: list[dict | None] | None = None,
+    stops: list[Callable[[], bool] | None] | None = None,
+    device: str | None = None,
+) -> list[dict | Cancelled]:
+    """Specs that share a ``group_key`` trained as one model (``beaconlib.nbp.group``): per
+    spec, the result document ``run_experiment`` gives it alone (with
+    ``environment.group_size``; its timings are its share) or the ``Cancelled``, with the
+    training state, that stopped it. ``stops``: per spec, a predicate that stops its
+    evaluation; its callback stops its training."""
+    started = time.perf_counter()
+    keys = {group_key(spec) for spec in specs}
+    if not specs or None in keys or len(keys) != 1:
+        raise ValueError("run_group needs specs that share one group key (beaconlib.group_key)")
+    if plan is None:
+        plan = load_map(specs[0].map)
+    for spec in specs:
+        check_runnable(spec, plan)
+    parts = run_localization_group(specs, plan, callbacks=callbacks, resumes=resumes, stops=stops, device=device)
+    return [part if isinstance(part, Cancelled) else _document(spec, part, started)
+            for spec, part in zip(specs, parts, strict=True)]
+
+
+def _document(spec: ExperimentSpec, result: dict, started: float) -> dict:
+    """A runner's part completed with what every run has: kind, spec, total time, versions."""
     chosen = result.pop("environment", {})
     result.setdefault("history", {})
     result["timing"] = {**result.get("timing", {}), "total_seconds": time.perf_counter() - started}

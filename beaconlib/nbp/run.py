@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import time
+from contextlib import nullcontext
 
 import torch
 
 from beaconlib.errors import Cancelled
+from beaconlib.interrupt import stop_when
 from beaconlib.nbp.beacon_layer import BeaconLayer
+from beaconlib.nbp.group import GroupTrainer
 from beaconlib.nbp.localizer import Localizer
 from beaconlib.nbp.training import TrainConfig, Trainer, resolve_device
 from beaconlib.sim.evaluation import EvalConfig, eval_generator, evaluate
@@ -16,7 +19,7 @@ from beaconlib.sim.maps import FloorPlan
 from beaconlib.sim.propagation import RFModel
 from beaconlib.specs import ExperimentSpec
 
-__all__ = ["build_trainer", "run_localization"]
+__all__ = ["build_trainer", "run_localization", "run_localization_group"]
 
 
 def build_trainer(spec: ExperimentSpec, plan: FloorPlan, device: torch.device) -> Trainer:
@@ -46,6 +49,46 @@ def run_localization(spec: ExperimentSpec, plan: FloorPlan, *, callback=None, re
     finished = trainer.run(callback)
     if not finished:
         raise Cancelled(trainer.state_dict())
+    return _evaluated(spec, plan, trainer, dev)
+
+
+def run_localization_group(specs: list[ExperimentSpec], plan: FloorPlan, *, callbacks=None, resumes=None,
+                           stops=None, device=None) -> list[dict | Cancelled]:
+    """Several ``localization`` specs with a learned localizer, trained as one
+    (``beaconlib.nbp.group``): per spec, its result document part (the same as
+    ``run_localization`` gives it alone, plus ``environment.group_size``) or the
+    ``Cancelled`` (with its state) that stopped it. Members resumed from checkpoints must be
+    at the same iteration. ``stops``: per member, a predicate that stops its evaluation
+    (training stops through its callback)."""
+    if not specs:
+        return []
+    callbacks = list(callbacks) if callbacks is not None else [None] * len(specs)
+    resumes = list(resumes) if resumes is not None else [None] * len(specs)
+    stops = list(stops) if stops is not None else [None] * len(specs)
+    dev = resolve_device(device or specs[0].training.device)
+    trainers = [build_trainer(spec, plan, dev) for spec in specs]
+    for trainer, state in zip(trainers, resumes, strict=True):
+        if state is not None:
+            trainer.load_state_dict(state)
+    finished = GroupTrainer(trainers).run(callbacks)
+    out: list[dict | Cancelled] = []
+    for spec, trainer, done, stop in zip(specs, trainers, finished, stops, strict=True):
+        if not done:
+            out.append(Cancelled(trainer.state_dict()))
+            continue
+        try:
+            with stop_when(stop) if stop is not None else nullcontext():
+                result = _evaluated(spec, plan, trainer, dev)
+        except Cancelled as stop:
+            out.append(stop)
+            continue
+        result["environment"]["group_size"] = len(specs)
+        out.append(result)
+    return out
+
+
+def _evaluated(spec: ExperimentSpec, plan: FloorPlan, trainer: Trainer, dev: torch.device) -> dict:
+    """The trained run's evaluation and its part of the result document."""
     placement = trainer.placement()
     started = time.perf_counter()
     try:

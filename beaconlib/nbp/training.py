@@ -63,6 +63,18 @@ class TrainConfig:
                    schedule=Schedule.from_spec(spec))
 
 
+@dataclass(frozen=True)
+class StepBatch:
+    """What one step trains on: the schedule's values, the regulariser and a simulated batch."""
+
+    alpha: float
+    hard: bool
+    lam: float
+    reg: torch.Tensor
+    points: torch.Tensor
+    powers: torch.Tensor
+
+
 LOCATION_SEED_OFFSET = 2_000_003  # the fixed location set never reuses the training stream
 
 
@@ -96,6 +108,17 @@ def _compiled(module: nn.Module):
 
     torch._dynamo.config.suppress_errors = True
     return torch.compile(module, dynamic=False)
+
+
+def _copied(value):
+    """``value`` with every tensor in it cloned (dicts and lists rebuilt, the rest as is)."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().clone()
+    if isinstance(value, dict):
+        return {k: _copied(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_copied(v) for v in value)
+    return value
 
 
 class Trainer:
@@ -158,6 +181,19 @@ class Trainer:
         return points, self.rf.powers(amps, assignment, self.generator, self.config.phases, self.config.phase_draws)
 
     def step(self) -> dict[str, float]:
+        batch = self.prepare_step()
+        mse = ((self._train_forward(batch.powers) - batch.points) ** 2).sum(-1).mean()
+        self.zero_grad()
+        (mse + batch.reg).backward()
+        nn.utils.clip_grad_value_(self.trained_parameters(), self.config.clip)
+        self.optimizer.step()
+        return self.finish_step(batch, mse)
+
+    # the phases of a step, shared with ``beaconlib.nbp.group.GroupTrainer`` (which runs the
+    # localizer of K trainers as one batched model between ``prepare_step`` and ``finish_step``)
+    def prepare_step(self) -> StepBatch:
+        """The schedule's values at this iteration, the learning rate set from them, the
+        placement's assignment and regulariser, and a fresh simulated batch."""
         t, sched = self.iteration, self.config.schedule
         alpha, hard, lam = sched.alpha(t), sched.hard(t), sched.lam(t)
         for group in self.optimizer.param_groups:
@@ -169,22 +205,29 @@ class Trainer:
         else:
             assignment, reg = self.fixed_assignment, torch.zeros((), device=self.device)
         points, powers = self._simulate(assignment)
-        mse = ((self._train_forward(powers) - points) ** 2).sum(-1).mean()
-        loss = mse + reg
+        return StepBatch(alpha, hard, lam, reg, points, powers)
+
+    def zero_grad(self) -> None:
         self.optimizer.zero_grad(set_to_none=True)
         if self.placement_optimizer is not None:
             self.placement_optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+
+    def trained_parameters(self) -> list[nn.Parameter]:
         params = list(self.localizer.parameters())
         if self.layer is not None:
             params += list(self.layer.parameters())
-        nn.utils.clip_grad_value_(params, self.config.clip)
-        self.optimizer.step()
-        # After the hard switch the placement is frozen and the localizer fine-tunes to it.
-        if self.placement_optimizer is not None and not hard:
+        return params
+
+    def finish_step(self, batch: StepBatch, mse: torch.Tensor) -> dict[str, float]:
+        """After the localizer's update: the placement's (until the hard switch: after it the
+        placement is frozen and the localizer fine-tunes to it), the iteration count and
+        the step's numbers."""
+        if self.placement_optimizer is not None and not batch.hard:
             self.placement_optimizer.step()
         self.iteration += 1
-        return {"loss": float(loss.detach()), "mse": float(mse.detach()), "alpha": alpha, "lambda": lam if self.layer is not None else 0.0}
+        loss = mse.detach() + batch.reg.detach()
+        return {"loss": float(loss), "mse": float(mse.detach()), "alpha": batch.alpha,
+                "lambda": batch.lam if self.layer is not None else 0.0}
 
     # -- the loop -----------------------------------------------------------------------
     def num_beacons(self) -> int:
@@ -205,55 +248,68 @@ class Trainer:
         """Train to the end; returns False when a callback cancelled the run or a
         ``beaconlib.interrupt.stop_when`` predicate asked to stop (the state is then the
         one after the last whole step, to resume from)."""
-        cfg = self.config
-        window: list[float] = []
-        while self.iteration < cfg.iterations:
+        self.begin_run()
+        while not self.done():
             if interrupt.stop_requested():
                 return False
             started = time.perf_counter()
             info = self.step()
             self.train_seconds += time.perf_counter() - started
-            window.append(info["mse"])
-            t = self.iteration
-            cancel = False
-            if t % cfg.log_every == 0 or t == cfg.iterations:
-                metrics = {
-                    "loss": info["loss"],
-                    "mse": float(np.mean(window)),
-                    "alpha": info["alpha"],
-                    "lambda": info["lambda"],
-                    "beacons": float(self.num_beacons()),
-                }
-                if self.layer is not None:
-                    metrics["entropy"] = self.layer.mean_entropy(info["alpha"])
-                window = []
-                self.history.setdefault("iteration", []).append(int(t))
-                for key, value in metrics.items():
-                    self._record(key, value)
-                if callback:
-                    cancel = bool(callback("metrics", t, metrics)) or cancel
-            if callback and cfg.snapshot_every and (t % cfg.snapshot_every == 0 or t == cfg.iterations):
-                cancel = bool(callback("snapshot", t, self.placement().to_dict())) or cancel
-            if callback and cfg.checkpoint_every and t % cfg.checkpoint_every == 0 and t < cfg.iterations:
-                cancel = bool(callback("checkpoint", t, self.state_dict())) or cancel
-            if cancel:
+            if self.after_step(info, callback):
                 return False
         return True
 
+    def begin_run(self) -> None:
+        self._window: list[float] = []  # the step MSEs since the last logged point
+
+    def done(self) -> bool:
+        return self.iteration >= self.config.iterations
+
+    def after_step(self, info: dict[str, float], callback: Callback | None) -> bool:
+        """Log, snapshot and checkpoint as the config says after a step; True when a
+        callback asked to stop."""
+        cfg = self.config
+        self._window.append(info["mse"])
+        t = self.iteration
+        cancel = False
+        if t % cfg.log_every == 0 or t == cfg.iterations:
+            metrics = {
+                "loss": info["loss"],
+                "mse": float(np.mean(self._window)),
+                "alpha": info["alpha"],
+                "lambda": info["lambda"],
+                "beacons": float(self.num_beacons()),
+            }
+            if self.layer is not None:
+                metrics["entropy"] = self.layer.mean_entropy(info["alpha"])
+            self._window = []
+            self.history.setdefault("iteration", []).append(int(t))
+            for key, value in metrics.items():
+                self._record(key, value)
+            if callback:
+                cancel = bool(callback("metrics", t, metrics)) or cancel
+        if callback and cfg.snapshot_every and (t % cfg.snapshot_every == 0 or t == cfg.iterations):
+            cancel = bool(callback("snapshot", t, self.placement().to_dict())) or cancel
+        if callback and cfg.checkpoint_every and t % cfg.checkpoint_every == 0 and t < cfg.iterations:
+            cancel = bool(callback("checkpoint", t, self.state_dict())) or cancel
+        return cancel
+
     # -- checkpoints --------------------------------------------------------------------
     def state_dict(self) -> dict:
+        """The state to resume from, in copies: a grouped member's tensors are views into
+        the group's stacked storage, which a saved view would carry whole."""
         state = {
             "iteration": self.iteration,
-            "localizer": self.localizer.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
+            "localizer": _copied(self.localizer.state_dict()),
+            "optimizer": _copied(self.optimizer.state_dict()),
             "generator": self.generator.get_state(),
             "history": {k: list(v) for k, v in self.history.items()},
             "train_seconds": self.train_seconds,
             "config": asdict(self.config),
         }
         if self.layer is not None:
-            state["layer"] = self.layer.state_dict()
-            state["placement_optimizer"] = self.placement_optimizer.state_dict()
+            state["layer"] = _copied(self.layer.state_dict())
+            state["placement_optimizer"] = _copied(self.placement_optimizer.state_dict())
         return state
 
     def load_state_dict(self, state: dict) -> None:
