@@ -62,14 +62,19 @@ def list_datasets(session: Session, *, limit: int, offset: int) -> tuple[list[Da
     return list(rows), total
 
 
-def runs_using(dataset_id: int):
-    """The runs whose stored spec names ``dataset_id`` (a statement of their ids)."""
-    return select(Run.id).where(Run.kind == "survey", Run.spec["survey"]["dataset"].as_integer() == dataset_id)
+def runs_using(session: Session, dataset_id: int):
+    """The runs whose stored spec names ``dataset_id`` (a statement of their ids). Compared
+    as text on PostgreSQL, where a cast of a value that is no number would be an error;
+    SQLite's ``json_extract`` gives the number itself."""
+    value = Run.spec["survey"]["dataset"]
+    if session.get_bind().dialect.name == "postgresql":
+        return select(Run.id).where(Run.kind == "survey", value.as_string() == str(dataset_id))
+    return select(Run.id).where(Run.kind == "survey", value.as_integer() == dataset_id)
 
 
 def delete_dataset(session: Session, *, ref: str) -> None:
     record = resolve_dataset(session, ref=ref, lock="update")
-    if session.scalar(runs_using(record.id).limit(1)) is not None:
+    if session.scalar(runs_using(session, record.id).limit(1)) is not None:
         raise Conflict(f"dataset {record.name!r} is used by runs")
     session.delete(record)
     session.flush()

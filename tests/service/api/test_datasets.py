@@ -282,7 +282,7 @@ def test_an_archive_that_unpacks_past_the_cap_is_a_413(client, monkeypatch):
     assert stored_nothing(client)
 
 
-def _survey_run(client, dataset_id: int) -> int:
+def _survey_run(client, dataset_id: int | str) -> int:
     """A run whose stored spec names the dataset, written as submit stores one."""
     with client.app.state.db.session() as session:
         experiment = Experiment(name="s", submitted={}, spec={}, priority=0, body_sha256="x",
@@ -301,6 +301,7 @@ def test_delete_an_unused_dataset_and_not_a_used_one(client):
     used = upload(client, "used").json()
     unused = upload(client, "unused").json()
     _survey_run(client, used["id"])
+    _survey_run(client, "data/office")  # a path, as no submit stores one: no error, no match
     assert client.delete("/api/v1/datasets/used", headers=SUBMIT).status_code == 409
     assert client.delete(f"/api/v1/datasets/{used['id']}", headers=SUBMIT).status_code == 409
     assert client.get("/api/v1/datasets/used", headers=SUBMIT).status_code == 200
