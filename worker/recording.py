@@ -72,6 +72,7 @@ class Contents:
 
     plan: bool = False
     beacons: bool = False
+    survey: bool = False  # a survey run's transmitters and test points
     images: list[tuple[str, str]] = field(default_factory=list)  # (entity, view name)
     plots: dict[str, list[str]] = field(default_factory=dict)  # plot title -> series entities
     timeline: str | None = None  # the one the viewer opens on
@@ -80,8 +81,9 @@ class Contents:
 def blueprint(contents: Contents) -> rrb.Blueprint:
     """Views for what ``contents`` holds only; one time-series plot per scale."""
     placement = ["/map/beacons", "/map/channel_legend"] if contents.beacons else []
+    placement += ["/map/transmitters", "/map/test_points"] if contents.survey else []
     spatial: list[rrb.View] = []
-    if contents.plan or contents.beacons:
+    if contents.plan or contents.beacons or contents.survey:
         spatial.append(rrb.Spatial2DView(
             name="Floor plan & placement", origin="/", background=(255, 255, 255),
             contents=["/map/walls", "/map/sites", "/map/bounds", *placement]))
@@ -249,7 +251,29 @@ class RunRecording:
                                                   colors=[(200, 200, 200)], labels=[title], show_labels=True),
                      static=True)
 
+    def survey(self, survey: dict, grid: dict | None) -> None:
+        """A survey run: its transmitters (labelled) and its test points coloured by the best
+        method's error (blue: the smallest, red: the largest), on the floor plan."""
+        started = time.perf_counter()
+        width, height = self._extent(grid) if (self.plan is not None or grid) else (1.0, 1.0)
+        best = survey["dataset"].get("best_method")
+        tx = survey["transmitters"]
+        self.rec.log("map/transmitters", rr.Points2D(_flip(height, [[t["x"], t["y"]] for t in tx]), radii=0.012 * width,
+                                                     colors=[(0, 0, 0)], labels=[t["id"] for t in tx]), static=True)
+        points = survey["test_points"]
+        errors = np.asarray(points["errors"].get(best, []), dtype=np.float64)
+        if len(errors) == len(points["xy"]) and len(errors):
+            share = (errors - errors.min()) / max(float(errors.max() - errors.min()), 1e-12)
+            colours = np.stack([255 * share, 64 + 0 * share, 255 * (1 - share)], 1).astype(np.uint8)
+            self.rec.log("map/test_points", rr.Points2D(_flip(height, points["xy"]), radii=0.006 * width, colors=colours,
+                                                        labels=[f"{best}: {e:.2f}" for e in errors], show_labels=False),
+                         static=True)
+        self.contents.survey = True
+        self.seconds += time.perf_counter() - started
+
     def result(self, result: dict, snapshots: list[tuple[int, dict]]) -> None:
+        if result.get("survey"):
+            self.survey(result["survey"], result.get("error_map"))
         learned = (result.get("spec") or {}).get("placement", {}).get("kind") == "learned"
         if learned:
             for iteration, placement in snapshots:

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 import rerun.chunk as rrc
 
-from beaconlib import channel_colour, from_dict, parse_spec
+from beaconlib import channel_colour, from_dict, parse_spec, write_survey
+from tests.beaconlib.survey.conftest import synthetic_survey
 from tests.worker.helpers import run_cli
 from worker.runner import run_spec
 
@@ -239,3 +240,16 @@ def test_beacons_and_legend_take_the_channel_colours_of_the_pictures(runs):
     ((context,),) = column(chunks(path)["/map"], "AnnotationContext:context")
     colours = {entry["class_id"]: entry["class_description"]["info"]["color"] for entry in context}
     assert colours == {c: rgba(channel_colour(c)) for c in range(3)}
+
+
+def test_a_survey_recording_has_the_transmitters_and_test_points_coloured_by_error(tmp_path):
+    write_survey(synthetic_survey(0, points=60), tmp_path / "points.csv", tmp_path / "transmitters.csv")
+    spec = parse_spec({"kind": "survey", "survey": {"dataset": str(tmp_path), "methods": ["knn"],
+                                                   "split": {"by": "group", "train": ["day1"], "test": ["day2"]}}})
+    outcome = run_spec(spec, tmp_path / "run")
+    found = chunks(outcome.recording_path)
+    assert len(column(found["/map/transmitters"], "Points2D:positions")[0]) == 6
+    colours = column(found["/map/test_points"], "Points2D:colors")[0]
+    assert len(colours) == 30 and len(set(colours)) > 5  # one colour per error, not one for all
+    (plan_view,) = [v for v in views(outcome.recording_path) if v["name"] == "Floor plan & placement"]
+    assert "/map/test_points" in plan_view["contents"]

@@ -5,6 +5,9 @@ errors."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pydantic import ValidationError
@@ -100,3 +103,19 @@ def test_thin_keeps_evenly_spread_samples_per_position():
     kept = thin(many, 3)
     assert len(kept) == 12 and len(np.unique(kept.xy, axis=0)) == 4
     assert len(thin(many, 20)) == 40 and thin(many, None) is many
+
+
+EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
+
+
+@pytest.mark.parametrize("name", ["survey_tetam.json", "survey_tetam_tracks.json"])
+def test_the_tetam_examples_run_on_the_example_data(name, monkeypatch):
+    monkeypatch.chdir(EXAMPLES.parent)  # the examples name their files from the repository root
+    spec = parse_spec({**json.loads((EXAMPLES / name).read_text()), "survey": {
+        **json.loads((EXAMPLES / name).read_text())["survey"], "methods": ["knn", "ranging"]}})
+    assert spec.needs_map
+    result = run_experiment(spec)
+    validate_result(result)
+    m = result["metrics"]
+    assert m["train_points"] == 1620 and m["test_points"] == (900 if name == "survey_tetam.json" else 698)
+    assert m["knn_mean_error"] < 6.0 and m["fit_n"] > 1.0  # a 21 x 18 m floor: a guess is off by 8 m
