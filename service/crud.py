@@ -19,6 +19,7 @@ from beaconlib import (
     JobState,
     check_runnable,
     from_dict,
+    group_key,
     parse_spec,
 )
 from service import surveys, sweeps
@@ -174,8 +175,10 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
         session.add(run)
         session.flush()
         requires = "cuda" if spec.training.device == "cuda" else None
+        key = group_key(spec)  # the jobs of this sweep that a worker may train as one model
         session.add(Job(run_id=run.id, state=JobState.QUEUED, priority=experiment.priority, attempts=0,
-                        max_attempts=max_attempts, requires=requires, progress=0.0, created_at=t))
+                        max_attempts=max_attempts, requires=requires, progress=0.0, created_at=t,
+                        group_key=f"{experiment.id}:{key}" if key else None))
     session.flush()
     return experiment, True
 

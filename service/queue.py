@@ -60,6 +60,7 @@ class Claimed:
     attempt: int
     lease_expires_at: datetime
     lease_token: str
+    group_key: str | None = None
 
 
 def _claim_statement():
@@ -81,11 +82,38 @@ def _claim_statement():
         .values(state=JobState.RUNNING, attempts=jobs.c.attempts + 1, lease_owner=bindparam("owner"),
                 lease_token_sha256=bindparam("token_sha256"), lease_expires_at=bindparam("expires"), error=None,
                 started_at=func.coalesce(jobs.c.started_at, bindparam("now", type_=jobs.c.started_at.type)))
-        .returning(jobs.c.id, jobs.c.run_id, jobs.c.attempts)
+        .returning(jobs.c.id, jobs.c.run_id, jobs.c.attempts, jobs.c.group_key)
+    )
+
+
+def _members_statement():
+    """The group's other queued jobs, best first, locked (``ix_jobs_group``)."""
+    jobs = Job.__table__
+    return (
+        select(jobs.c.id, jobs.c.run_id, jobs.c.attempts)
+        .where(jobs.c.state == JobState.QUEUED, jobs.c.group_key == bindparam("group_key"),
+               or_(jobs.c.requires.is_(None), jobs.c.requires.in_(bindparam("capabilities", expanding=True))))
+        .order_by(jobs.c.priority.desc(), jobs.c.id)
+        .limit(bindparam("limit"))
+        .with_for_update(skip_locked=True)
+    )
+
+
+def _lease_statement():
+    """One member's lease (executed for all members at once: one statement, many rows)."""
+    jobs = Job.__table__
+    return (
+        update(jobs)
+        .where(jobs.c.id == bindparam("job_id"), jobs.c.state == JobState.QUEUED)
+        .values(state=JobState.RUNNING, attempts=jobs.c.attempts + 1, lease_owner=bindparam("owner"),
+                lease_token_sha256=bindparam("token_sha256"), lease_expires_at=bindparam("expires"), error=None,
+                started_at=func.coalesce(jobs.c.started_at, bindparam("now", type_=jobs.c.started_at.type)))
     )
 
 
 _CLAIM = _claim_statement()
+_MEMBERS = _members_statement()
+_LEASE = _lease_statement()
 
 
 def claim(session: Session, *, worker_id: str, capabilities: list[str], lease_seconds: float,
@@ -104,7 +132,33 @@ def claim(session: Session, *, worker_id: str, capabilities: list[str], lease_se
     if row is None:
         return None
     return Claimed(job_id=row.id, run_id=row.run_id, attempt=row.attempts, lease_expires_at=expires,
-                   lease_token=token)
+                   lease_token=token, group_key=row.group_key)
+
+
+def claim_group(session: Session, *, worker_id: str, capabilities: list[str], lease_seconds: float,
+                max_jobs: int, check_expired: bool = True) -> list[Claimed]:
+    """The best queued job (``claim``) and up to ``max_jobs - 1`` more queued jobs of its group
+    key (the same sweep, able to train as one model), each leased on its own with its own
+    token: three statements whatever the group's size (the claim, the locked selection of the
+    others, one executemany update). [] when nothing is queued."""
+    first = claim(session, worker_id=worker_id, capabilities=capabilities, lease_seconds=lease_seconds,
+                  check_expired=check_expired)
+    if first is None:
+        return []
+    if max_jobs <= 1 or first.group_key is None:
+        return [first]
+    conn = session.connection()
+    rows = conn.execute(_MEMBERS, {"group_key": first.group_key, "capabilities": capabilities or ["-"],
+                                   "limit": max_jobs - 1}).all()
+    if not rows:
+        return [first]
+    t = now()
+    tokens = [new_lease_token() for _ in rows]
+    conn.execute(_LEASE, [{"job_id": row.id, "owner": worker_id, "token_sha256": digest,
+                           "expires": first.lease_expires_at, "now": t} for row, (_, digest) in zip(rows, tokens, strict=True)])
+    return [first, *(Claimed(job_id=row.id, run_id=row.run_id, attempt=row.attempts + 1,
+                             lease_expires_at=first.lease_expires_at, lease_token=token, group_key=first.group_key)
+                     for row, (token, _) in zip(rows, tokens, strict=True))]
 
 
 def held_job(session: Session, job_id: int, lease_token: str | None) -> Job:

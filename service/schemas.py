@@ -119,9 +119,15 @@ WorkerId = Annotated[str, Field(min_length=1, max_length=200, description="a lab
 OneLine = Annotated[str, Field(min_length=1, max_length=1000, pattern=r"^[^\r\n]*$")]
 
 
+MAX_GROUP_CLAIM = 64
+
+
 class ClaimIn(_Body):
     worker_id: WorkerId
     capabilities: Annotated[list[Annotated[str, Field(max_length=40)]], Field(max_length=20)] = []
+    max_jobs: Annotated[int, Field(strict=True, ge=1, le=MAX_GROUP_CLAIM, description=(
+        "up to this many jobs of one sweep that can train as one model (the first job's group "
+        "key); the others come in ``group``, each with its own lease"))] = 1
 
 
 class ClaimOut(BaseModel):
@@ -137,6 +143,13 @@ class ClaimOut(BaseModel):
     lease_token: str
     checkpoint: str | None  # artifact name to resume from
     checkpoint_sha256: str | None  # what the downloaded checkpoint must hash to
+
+
+class GroupClaimOut(ClaimOut):
+    """The first claimed job, and the other members of its group (``max_jobs`` > 1), each a
+    whole claim of its own: its own lease, token and checkpoint."""
+
+    group: list[ClaimOut] = []
 
 
 class WorkerMapOut(BaseModel):

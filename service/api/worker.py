@@ -38,9 +38,9 @@ from service.models import Artifact, MapRecord, Run
 from service.schemas import (
     ArtifactOut,
     ClaimIn,
-    ClaimOut,
     CompleteIn,
     FailIn,
+    GroupClaimOut,
     HeartbeatIn,
     HeartbeatOut,
     WorkerIn,
@@ -60,14 +60,17 @@ def _claim_details_statement():
 _CLAIM_DETAILS = _claim_details_statement()
 
 
-@router.post("/claim", response_model=ClaimOut, summary="Claim the next job",
+@router.post("/claim", response_model=GroupClaimOut, summary="Claim the next job (or a group of them)",
              responses={**links.CLAIM, 204: {"description": "no job available"}, **links.WORKER, **links.BODY})
 def claim(body: ClaimIn, request: Request, _: WorkerAccess):
-    """Take the best queued job this worker can run. The reply's ``lease_token`` is the only
-    proof of the lease: keep it private and send it as ``X-Lease-Token``."""
+    """Take the best queued job this worker can run; with ``max_jobs`` > 1, also up to
+    ``max_jobs - 1`` queued jobs of the same sweep that can train with it as one model (its
+    group key), in ``group``. Every claimed job has its own lease: its ``lease_token`` is the
+    only proof of it — keep it private and send it as ``X-Lease-Token``."""
     # the queue's hot path: one thread-pool hop (the session is opened here, not by a
-    # generator dependency), two statements, the map by reference (workers cache it by id
-    # and version), and the reply serialised directly rather than re-validated
+    # generator dependency), two statements for one job (three for a group), the map by
+    # reference (workers cache it by id and version), and the reply serialised directly
+    # rather than re-validated
     state = request.app.state
     settings = state.settings
     # expired leases are swept at most once per expiry interval by claims (and by the
@@ -78,20 +81,27 @@ def claim(body: ClaimIn, request: Request, _: WorkerAccess):
     with state.db.session() as session:  # committed when the block ends, before the reply
         if due:  # what queue.claim(check_expired=True) does, each job it moves logged
             requeue_expired(session)
-        job = queue.claim(session, worker_id=body.worker_id, capabilities=body.capabilities,
-                          lease_seconds=settings.lease_seconds, check_expired=False)
-        if job is None:
+        jobs = queue.claim_group(session, worker_id=body.worker_id, capabilities=body.capabilities,
+                                 lease_seconds=settings.lease_seconds, max_jobs=body.max_jobs, check_expired=False)
+        if not jobs:
             return Response(status_code=204)
-        run = session.connection().execute(_CLAIM_DETAILS, {"run_id": job.run_id}).one()
-        on_commit(session, "job.claimed", job_id=job.job_id, run_id=job.run_id, worker_id=body.worker_id,
-                  attempt=job.attempt)
-    return JSONResponse({
+        claimed = []
+        for job in jobs:
+            run = session.connection().execute(_CLAIM_DETAILS, {"run_id": job.run_id}).one()
+            on_commit(session, "job.claimed", job_id=job.job_id, run_id=job.run_id, worker_id=body.worker_id,
+                      attempt=job.attempt, group_size=len(jobs))
+            claimed.append(_claim_reply(job, run, settings.lease_seconds))
+    return JSONResponse({**claimed[0], "group": claimed[1:]})
+
+
+def _claim_reply(job: queue.Claimed, run, lease_seconds: float) -> dict:
+    return {
         "job_id": job.job_id, "run_id": job.run_id, "attempt": job.attempt, "spec": run.spec,
         "map_id": run.map_id, "map_version": map_version(run.created_at),
-        "lease_expires_at": aware(job.lease_expires_at).isoformat(), "lease_seconds": settings.lease_seconds,
+        "lease_expires_at": aware(job.lease_expires_at).isoformat(), "lease_seconds": lease_seconds,
         "lease_token": job.lease_token,
         "checkpoint": CHECKPOINT if run.checkpoint_sha256 else None, "checkpoint_sha256": run.checkpoint_sha256,
-    })
+    }
 
 
 @router.get("/maps/{map_id}", response_model=WorkerMapOut, summary="Get a claimed job's map",

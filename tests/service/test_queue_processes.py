@@ -15,14 +15,15 @@ pytestmark = pytest.mark.slow  # real processes end to end
 CLAIMER = str(Path(__file__).with_name("claimer.py"))
 
 
-@pytest.mark.parametrize("server_processes", [1, 2])
-def test_every_job_claimed_exactly_once(database_url, tmp_path, server_processes):
-    """Four claiming processes against one or two server processes (BEACON_WORKERS)."""
+@pytest.mark.parametrize(("server_processes", "max_jobs"), [(1, 1), (2, 1), (2, 8)])
+def test_every_job_claimed_exactly_once(database_url, tmp_path, server_processes, max_jobs):
+    """Four claiming processes against one or two server processes (BEACON_WORKERS), claiming
+    one job at a time or groups of up to 8."""
     with running_service(database_url, tmp_path / "art", BEACON_WORKERS=server_processes) as (url, _proc):
         body = {"spec": {"preset": "smoke"}, "sweep": {"seed": list(range(60))}}
         exp = httpx.post(url + "/api/v1/experiments", json=body, headers=SUBMIT, timeout=60).json()
         expected = len(exp["runs"])
-        procs = [subprocess.Popen([sys.executable, CLAIMER, url, f"claimer-{i}"], stdout=subprocess.PIPE)
+        procs = [subprocess.Popen([sys.executable, CLAIMER, url, f"claimer-{i}", str(max_jobs)], stdout=subprocess.PIPE)
                  for i in range(4)]
         claimed = []
         for p in procs:

@@ -107,3 +107,53 @@ def test_capabilities_route_cuda_jobs(client):
     submit(client, {"spec": {**SMOKE, "training": {"device": "cuda"}}})
     assert claim(client, caps=[]).status_code == 204
     assert claim(client, caps=["cuda"]).status_code == 200
+
+
+def group_claim(client, max_jobs, worker="w1"):
+    return client.post("/api/v1/worker/claim", json={"worker_id": worker, "capabilities": [], "max_jobs": max_jobs},
+                       headers=WORKER)
+
+
+def beat(client, job):
+    return client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", headers=held(job), json={"worker_id": "w1"})
+
+
+def test_a_group_claim_hands_out_the_compatible_jobs_of_one_sweep_each_with_its_own_lease(client):
+    seeds = submit(client, {"spec": SMOKE, "sweep": {"seed": [0, 1, 2], "training.lr": [0.01]}}).json()
+    other_sweep = submit(client, {"spec": SMOKE, "sweep": {"seed": [5, 6]}}).json()
+    lengths = submit(client, {"spec": SMOKE, "sweep": {"training.iterations": [100, 200]}}).json()
+    first = group_claim(client, 8).json()
+    members = [first, *first["group"]]
+    assert sorted(m["run_id"] for m in members) == sorted(r["id"] for r in seeds["runs"])
+    assert len({m["lease_token"] for m in members}) == 3 and all(m["attempt"] == 1 for m in members)
+    assert all("group" not in m for m in first["group"])
+    for m in members:  # each lease is its own: its token holds its job and no other
+        assert beat(client, m).status_code == 200
+    assert beat(client, {**members[1], "lease_token": members[2]["lease_token"]}).status_code == 409
+    # a cancel reaches one member; the others go on
+    client.post(f"/api/v1/runs/{members[1]['run_id']}/cancel", headers=SUBMIT)
+    assert [beat(client, m).json()["cancel_requested"] for m in members] == [False, True, False]
+    # another sweep with the same set-up is another group; a different iteration count is too
+    second = group_claim(client, 8).json()
+    assert sorted([second["run_id"], *(m["run_id"] for m in second["group"])]) == \
+        sorted(r["id"] for r in other_sweep["runs"])
+    third, fourth = group_claim(client, 8).json(), group_claim(client, 8).json()
+    assert third["group"] == [] and fourth["group"] == []
+    assert {third["run_id"], fourth["run_id"]} == {r["id"] for r in lengths["runs"]}
+    assert group_claim(client, 8).status_code == 204
+
+
+def test_a_group_claim_takes_no_more_than_asked_and_baselines_one_at_a_time(client):
+    submit(client, {"spec": SMOKE, "sweep": {"seed": [0, 1, 2, 3, 4]}})
+    knn = {"preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon9"}, "inference": {"kind": "knn"}}
+    submit(client, {"spec": knn, "sweep": {"seed": [0, 1]}})
+    sizes = [1 + len(group_claim(client, 2).json()["group"]) for _ in range(3)]
+    assert sizes == [2, 2, 1]
+    assert group_claim(client, 8).json()["group"] == [] and group_claim(client, 8).json()["group"] == []
+    assert claim(client).status_code == 204
+
+
+def test_max_jobs_out_of_range_is_a_field_error(client):
+    for bad in (0, 65, "2", 1.5):
+        r = group_claim(client, bad)
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "max_jobs"], bad
