@@ -95,7 +95,7 @@ def kernel_svm(train: Survey, test: Survey, *, discs_per_side: int = 10, radius:
     model = DiscLocalizer(discs_per_side=discs_per_side, radius=radius, C=C, kernel="rbf", gamma=gamma)
     model.fit(fingerprints(train, missing_dbm)[keep], train.xy[keep])
     return model.predict(fingerprints(test, missing_dbm)), {"discs": len(model.centres_), "disc_radius": model.radius_,
-                                                           "svm_training_samples": len(keep)}
+                                                           "training_samples": len(keep)}
 
 
 def mlp(train: Survey, test: Survey, *, hidden: tuple[int, ...] = (64, 64), iterations: int = 500, seed: int = 0,

@@ -192,8 +192,9 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
                              for t, (x, y) in zip(survey.transmitters, survey.transmitter_xy, strict=True)],
             "fit": fit_doc,
             "methods": methods,
-            "test_points": {"xy": test.xy.tolist(), "group": [str(g)[:100] for g in test.group],
-                            "errors": {m: e.tolist() for m, e in errors.items()}},
+            # to 0.1 mm: a test set of tens of thousands of windows stays a few MB
+            "test_points": {"xy": np.round(test.xy, 4).tolist(), "group": [str(g)[:100] for g in test.group],
+                            "errors": {m: np.round(e, 4).tolist() for m, e in errors.items()}},
         },
         "timing": timing,
     }

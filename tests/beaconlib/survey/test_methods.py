@@ -41,7 +41,7 @@ def test_fingerprint_methods_beat_a_guess(parts, method):
         assert extras["best_k"] in (1, 2, 3, 5, 8, 12, 20, 30)
     elif method == "kernel-svm":
         estimates, extras = kernel_svm(train, test, discs_per_side=6, samples=400)
-        assert extras["svm_training_samples"] == 400
+        assert extras["training_samples"] == 400
     else:
         estimates, extras = mlp(train, test, hidden=(32, 32), iterations=300)
     error = point_errors(estimates, test.xy).mean()
