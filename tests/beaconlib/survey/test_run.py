@@ -119,3 +119,26 @@ def test_the_tetam_examples_run_on_the_example_data(name, monkeypatch):
     m = result["metrics"]
     assert m["train_points"] == 1620 and m["test_points"] == (900 if name == "survey_tetam.json" else 698)
     assert m["knn_mean_error"] < 6.0 and m["fit_n"] > 1.0  # a 21 x 18 m floor: a guess is off by 8 m
+
+
+@pytest.fixture(scope="module")
+def survey_document():
+    survey = synthetic_survey(2, points=80)
+    return json.loads(json.dumps(run_experiment(parse_spec(survey_spec(methods=["knn", "ranging"])), survey=survey)))
+
+
+@pytest.mark.parametrize("change, path", [
+    (lambda s: s["test_points"]["errors"]["knn"].pop(), "survey.test_points"),
+    (lambda s: s["test_points"]["errors"]["knn"].__setitem__(0, -1.0), "survey.test_points.errors.knn.0"),
+    (lambda s: s["fit"].__setitem__("rms_db", -0.1), "survey.fit.rms_db"),
+    (lambda s: s["fit"]["residual_map"]["values"][0].pop(), "survey.fit.residual_map"),
+    (lambda s: s["methods"]["knn"].__setitem__("mean", float("nan")), "survey.methods.knn.mean"),
+    (lambda s: s.__setitem__("extra", 1), "survey.extra"),
+])
+def test_forged_survey_sections_are_refused(survey_document, change, path):
+    validate_result(survey_document)
+    doc = json.loads(json.dumps(survey_document))
+    change(doc["survey"])
+    with pytest.raises(ValidationError) as err:
+        validate_result(doc)
+    assert [".".join(map(str, e["loc"])) for e in err.value.errors()] == [path]
