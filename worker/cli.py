@@ -97,8 +97,10 @@ def run(
 def serve(
     api: str = typer.Option(None, envvar="BEACON_API", help=remote.API_HELP),
     token: str = typer.Option(None, envvar="BEACON_TOKEN", help="a token with the worker scope"),
-    concurrency: int = typer.Option(1, min=1, max=64, help="jobs run in parallel"),
-    once: bool = typer.Option(False, help="process one job (or none) and exit"),
+    concurrency: int = typer.Option(1, min=1, max=64, help="jobs (or groups) run in parallel"),
+    group: int = typer.Option(None, min=1, max=64, help="claim up to this many jobs of one sweep and train "
+                              "them as one model (default: 4 on a CPU, 32 on a GPU; 1: one job at a time)"),
+    once: bool = typer.Option(False, help="process one claim (a job or a group, or none) and exit"),
     device: str = typer.Option(None, help="cpu or cuda"),
     worker_id: str = typer.Option(None, help="default: host-pid-random"),
     work_dir: Path = typer.Option(None, help="scratch directory for job outputs"),
@@ -118,7 +120,7 @@ def serve(
     client = ServiceClient(default_api(api), token)  # a worker token: never the local submit token
     workers = [QueueWorker(client, worker_id=f"{worker_id}-{i}" if worker_id and concurrency > 1 else worker_id,
                            device=device, work_dir=work_dir, heartbeat_seconds=heartbeat, grace_seconds=grace,
-                           progress_seconds=progress_every)
+                           progress_seconds=progress_every, group=group)
                for i in range(concurrency)]
     primary = workers[0]
     primary.install_signal_handlers()

@@ -154,8 +154,22 @@ class ServiceClient:
         if res.status_code == 204:
             return None
         job = res.json()
+        job.pop("group", None)
         job["lease"] = Lease.of(job, worker_id)
         return job
+
+    def claim_group(self, worker_id: str, capabilities: list[str], max_jobs: int) -> list[dict]:
+        """Up to ``max_jobs`` jobs of one sweep that can train as one model (the first is
+        the best queued job), each with its own :class:`Lease`; [] when none is queued."""
+        res = self.request("POST", "/api/v1/worker/claim",
+                           json={"worker_id": worker_id, "capabilities": capabilities, "max_jobs": max_jobs})
+        if res.status_code == 204:
+            return []
+        first = res.json()
+        jobs = [first, *first.pop("group", [])]
+        for job in jobs:
+            job["lease"] = Lease.of(job, worker_id)
+        return jobs
 
     def map(self, map_id: int, version: str) -> dict:
         """A map in the JSON map format, fetched once per map version."""

@@ -16,7 +16,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from beaconlib import Cancelled, ExperimentSpec, FloorPlan, load_map, run_experiment, stop_when
+from beaconlib import (
+    Cancelled,
+    ExperimentSpec,
+    FloorPlan,
+    Survey,
+    load_map,
+    run_experiment,
+    run_group,
+    stop_when,
+)
 from worker.client import file_sha256, one_line
 from worker.recording import RunRecording
 from worker.results import write_result
@@ -125,57 +134,99 @@ def threading_environment() -> dict:
             "mkl_dynamic": os.environ.get("MKL_DYNAMIC")}
 
 
+class _RunFiles:
+    """One run's outputs while it goes: snapshots kept, checkpoints written (and announced
+    to ``hooks``), metrics and progress passed on; then ``finish`` writes the recording and
+    ``result.json``."""
+
+    def __init__(self, spec: ExperimentSpec, out_dir: Path, hooks: RunHooks, resume: Path | dict | None):
+        self.spec, self.out_dir, self.hooks = spec, Path(out_dir), hooks
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.state, self.snapshots = None, []
+        if resume is not None:
+            saved = resume if isinstance(resume, dict) else load_checkpoint(resume)
+            self.state, self.snapshots = saved["trainer"], list(saved["snapshots"])
+        self.total = spec.progress_total
+
+    def callback(self, kind: str, iteration: int, payload: dict):
+        hooks = self.hooks
+        if kind == "snapshot":
+            self.snapshots.append((iteration, payload))
+        elif kind == "checkpoint":
+            self.checkpoint(payload)
+        elif kind == "metrics":
+            if hooks.metrics:
+                hooks.metrics(iteration, payload)
+            if hooks.progress:
+                hooks.progress(iteration, self.total, payload)
+        return self.should_stop()
+
+    def should_stop(self) -> bool:
+        return bool(self.hooks.should_stop and self.hooks.should_stop())
+
+    def checkpoint(self, state: dict) -> None:
+        path = save_checkpoint(self.out_dir / CHECKPOINT, state, self.snapshots)
+        if self.hooks.checkpoint:
+            self.hooks.checkpoint(path)
+
+    def cancelled(self, stop: Cancelled) -> Cancelled:
+        """Write the checkpoint a stop carries (when it has training state); the stop back."""
+        if stop.state is not None:
+            self.checkpoint(stop.state)
+        return stop
+
+    def finish(self, result: dict, plan: FloorPlan | None, provenance: dict | None) -> RunOutcome:
+        result["environment"] = {**result.get("environment", {}), **threading_environment(), **(provenance or {})}
+        started = time.perf_counter()
+        recording = RunRecording(self.out_dir / "recording.rrd", name=self.spec.name, plan=plan,
+                                 channels=self.spec.channels)
+        recording.result(result, self.snapshots)
+        recording.close()
+        result["timing"]["logging_seconds"] = recording.seconds
+        result["timing"]["recording_write_seconds"] = time.perf_counter() - started
+        doc = write_result(self.out_dir / "result.json", result)
+        return RunOutcome(doc, self.out_dir / "result.json", self.out_dir / "recording.rrd", recording.seconds,
+                          self.snapshots)
+
+
 def run_spec(
     spec: ExperimentSpec, out_dir: Path, *, plan: FloorPlan | None = None, device: str | None = None,
     resume: Path | dict | None = None, hooks: RunHooks | None = None, provenance: dict | None = None,
+    survey: Survey | None = None,
 ) -> RunOutcome:
     """Run ``spec``; raises ``Cancelled`` when ``hooks.should_stop`` says so, at the next
     callback or ``beaconlib.interrupt.check()``, after writing a checkpoint when there is
     training state. ``resume``: a checkpoint file, or one ``load_checkpoint``
     already read. ``provenance``: short scalars added to the result's ``environment`` (e.g.
-    the digest of the checkpoint a served run resumed from)."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    hooks = hooks or RunHooks()
+    the digest of the checkpoint a served run resumed from). ``survey``: a survey spec's
+    dataset, already loaded (the worker's download of a stored one)."""
+    files = _RunFiles(spec, out_dir, hooks or RunHooks(), resume)
     if plan is None and spec.needs_map:
         plan = load_map(spec.map)
-    state, snapshots = None, []
-    if resume is not None:
-        saved = resume if isinstance(resume, dict) else load_checkpoint(resume)
-        state, snapshots = saved["trainer"], list(saved["snapshots"])
-    total = spec.progress_total
-
-    def callback(kind: str, iteration: int, payload: dict):
-        if kind == "snapshot":
-            snapshots.append((iteration, payload))
-        elif kind == "checkpoint":
-            path = save_checkpoint(out_dir / CHECKPOINT, payload, snapshots)
-            if hooks.checkpoint:
-                hooks.checkpoint(path)
-        elif kind == "metrics":
-            if hooks.metrics:
-                hooks.metrics(iteration, payload)
-            if hooks.progress:
-                hooks.progress(iteration, total, payload)
-        return bool(hooks.should_stop and hooks.should_stop())
-
     # the predicate also reaches long builds (geometry, kNN databases) that have no callback
-    stopping = stop_when(hooks.should_stop) if hooks.should_stop else nullcontext()
+    stopping = stop_when(files.should_stop) if files.hooks.should_stop else nullcontext()
     try:
         with stopping:
-            result = run_experiment(spec, plan=plan, callback=callback, resume=state, device=device)
+            result = run_experiment(spec, plan=plan, callback=files.callback, resume=files.state, device=device,
+                                    survey=survey)
     except Cancelled as stop:
-        if stop.state is not None:
-            path = save_checkpoint(out_dir / CHECKPOINT, stop.state, snapshots)
-            if hooks.checkpoint:
-                hooks.checkpoint(path)
-        raise
-    result["environment"] = {**result.get("environment", {}), **threading_environment(), **(provenance or {})}
-    started = time.perf_counter()
-    recording = RunRecording(out_dir / "recording.rrd", name=spec.name, plan=plan, channels=spec.channels)
-    recording.result(result, snapshots)
-    recording.close()
-    result["timing"]["logging_seconds"] = recording.seconds
-    result["timing"]["recording_write_seconds"] = time.perf_counter() - started
-    doc = write_result(out_dir / "result.json", result)
-    return RunOutcome(doc, out_dir / "result.json", out_dir / "recording.rrd", recording.seconds, snapshots)
+        raise files.cancelled(stop) from None
+    return files.finish(result, plan, provenance)
+
+
+def run_group_specs(
+    specs: list[ExperimentSpec], out_dirs: list[Path], *, plan: FloorPlan | None = None, device: str | None = None,
+    hooks: list[RunHooks] | None = None, provenances: list[dict | None] | None = None,
+) -> list[RunOutcome | Cancelled]:
+    """``run_spec`` for specs of one group key (``beaconlib.group_key``), trained as one
+    (``beaconlib.run_group``): per spec its outcome, or the ``Cancelled`` that stopped it
+    (its checkpoint written first). A member's hooks stop only that member."""
+    hooks = hooks or [RunHooks() for _ in specs]
+    provenances = provenances or [None] * len(specs)
+    files = [_RunFiles(spec, out, h, None) for spec, out, h in zip(specs, out_dirs, hooks, strict=True)]
+    if plan is None:
+        plan = load_map(specs[0].map)
+    parts = run_group(specs, plan=plan, callbacks=[f.callback for f in files],
+                      stops=[f.should_stop if f.hooks.should_stop else None for f in files], device=device)
+    return [f.cancelled(part) if isinstance(part, Cancelled) else f.finish(part, plan, provenance)
+            for f, part, provenance in zip(files, parts, provenances, strict=True)]

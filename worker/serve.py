@@ -19,16 +19,40 @@ import threading
 import time
 import traceback
 import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
+from typing import TypeVar
 
 import torch
 from pydantic import ValidationError
 
-from beaconlib import BeaconLabError, Cancelled, format_validation_error, from_dict, parse_spec
+from beaconlib import (
+    BeaconLabError,
+    Cancelled,
+    ExperimentSpec,
+    FloorPlan,
+    Survey,
+    format_validation_error,
+    from_dict,
+    group_key,
+    parse_spec,
+)
 from worker.client import AuthRefused, Lease, LeaseLost, ServiceClient, ServiceError, Unreachable
-from worker.runner import CHECKPOINT, CheckpointError, RunHooks, load_checkpoint, run_spec
+from worker.datasets import load_job_survey
+from worker.runner import (
+    CHECKPOINT,
+    CheckpointError,
+    RunHooks,
+    RunOutcome,
+    load_checkpoint,
+    run_group_specs,
+    run_spec,
+)
 
 log = logging.getLogger("beacon.worker")
+T = TypeVar("T")
 
 
 class JobControl:
@@ -63,11 +87,35 @@ class JobControl:
             self.pending = batch + self.pending
 
 
+@dataclass
+class _Member:
+    """A claimed job ready to run: its lease and controls, spec, map, dataset and checkpoint."""
+
+    job: dict
+    lease: Lease
+    control: JobControl
+    out_dir: Path
+    spec: ExperimentSpec
+    plan: FloorPlan
+    survey: Survey | None
+    resume: dict | None
+    hooks: RunHooks | None = None
+
+
+def default_group_size() -> int:
+    """How many compatible jobs a worker claims at once unless told: a few on a CPU (two
+    cores are busy with one run's matmuls already), many on a GPU (one small run leaves it
+    mostly idle)."""
+    return 32 if torch.cuda.is_available() else 4
+
+
 class QueueWorker:
     def __init__(self, client: ServiceClient, *, worker_id: str | None = None, capabilities: list[str] | None = None,
                  device: str | None = None, work_dir: Path | None = None, poll_seconds: float = 2.0,
-                 heartbeat_seconds: float = 5.0, grace_seconds: float = 10.0, progress_seconds: float = 30.0):
+                 heartbeat_seconds: float = 5.0, grace_seconds: float = 10.0, progress_seconds: float = 30.0,
+                 group: int | None = None):
         self.client = client
+        self.group = group or default_group_size()  # jobs of one sweep claimed (and trained) together
         self.progress_seconds = progress_seconds  # a log line of a running job's progress this often
         self.worker_id = worker_id or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.capabilities = capabilities if capabilities is not None else (["cuda"] if torch.cuda.is_available() else [])
@@ -94,59 +142,120 @@ class QueueWorker:
     # -- the loop ---------------------------------------------------------------------------
     def serve(self, once: bool = False) -> int:
         """Returns the number of jobs processed. Raises only for a refused token, or (with
-        ``once``) when the service cannot be reached to claim."""
+        ``once``) when the service cannot be reached to claim (``once``: one claim, which
+        may be a group)."""
         done = 0
-        log.info("worker %s serving %s (device %s, capabilities %s)", self.worker_id, self.client.http.base_url,
-                 self.device or "auto", ",".join(self.capabilities) or "none")
+        log.info("worker %s serving %s (device %s, capabilities %s, groups of up to %d)", self.worker_id,
+                 self.client.http.base_url, self.device or "auto", ",".join(self.capabilities) or "none", self.group)
         while not self.draining.is_set():
             try:
-                job = self.client.claim(self.worker_id, self.capabilities)
+                jobs = self.client.claim_group(self.worker_id, self.capabilities, self.group)
             except Unreachable as exc:
                 if once:
                     raise
                 log.warning("claim failed: %s; trying again in %.0f s", exc, self.poll_seconds)
                 self.draining.wait(self.poll_seconds)
                 continue
-            if job is None:
+            if not jobs:
                 if once:
                     break
                 self.draining.wait(self.poll_seconds)
                 continue
-            self.process(job)
-            done += 1
+            if len(jobs) == 1:
+                self.process(jobs[0])
+            else:
+                self.process_group(jobs)
+            done += len(jobs)
             if once:
                 break
         return done
 
-    def process(self, job: dict) -> str:
-        """Run one claimed job to an outcome: succeeded, failed, cancelled, released, lost or
-        abandoned (the service could not be told; the lease expires and requeues it)."""
-        job_id = job["job_id"]
+    def _start(self, job: dict) -> tuple[Lease, JobControl, threading.Thread]:
         lease = job.get("lease") or Lease.of(job, self.worker_id)
-        log.info("job %s claimed: run %s, %s, attempt %s", job_id, job.get("run_id"),
+        log.info("job %s claimed: run %s, %s, attempt %s", job["job_id"], job.get("run_id"),
                  job.get("spec", {}).get("name", "?"), job.get("attempt"))
         control = JobControl()
         beat = threading.Thread(target=self._heartbeats, args=(lease, control, job["lease_seconds"]), daemon=True)
         beat.start()
-        out_dir = self.work_dir / f"job-{job_id}-attempt-{job['attempt']}"
+        return lease, control, beat
+
+    def _out_dir(self, job: dict) -> Path:
+        return self.work_dir / f"job-{job['job_id']}-attempt-{job['attempt']}"
+
+    def _guarded(self, lease: Lease, step: Callable[[], T]) -> T | str:
+        """``step()``'s outcome, with trouble reaching the service or around the run turned
+        into this job's outcome (only a refused token goes further)."""
         try:
-            outcome = self._run(job, lease, control, out_dir)
+            return step()
         except LeaseLost as exc:
-            log.warning("job %s: lease lost (%s); dropping it", job_id, exc)
-            outcome = "lost"
+            log.warning("job %s: lease lost (%s); dropping it", lease.job_id, exc)
+            return "lost"
         except AuthRefused:
             raise
         except ServiceError as exc:
-            log.error("job %s: could not report to the service (%s); its lease will expire", job_id, exc)
-            outcome = "abandoned"
+            log.error("job %s: could not report to the service (%s); its lease will expire", lease.job_id, exc)
+            return "abandoned"
         except Exception as exc:  # a worker-side fault around the run: fail this job, keep serving
-            log.exception("job %s: worker error", job_id)
-            outcome = self._fail(lease, exc, retryable=True)
+            log.exception("job %s: worker error", lease.job_id)
+            return self._fail(lease, exc, retryable=True)
+
+    def process(self, job: dict) -> str:
+        """Run one claimed job to an outcome: succeeded, failed, cancelled, released, lost or
+        abandoned (the service could not be told; the lease expires and requeues it)."""
+        lease, control, beat = self._start(job)
+        try:
+            outcome = self._guarded(lease, lambda: self._run(job, lease, control, self._out_dir(job)))
         finally:
             control.done.set()
             beat.join(timeout=30)
-        log.info("job %s finished: %s after %.0f s", job_id, outcome, time.monotonic() - control.started)
+        log.info("job %s finished: %s after %.0f s", job["job_id"], outcome, time.monotonic() - control.started)
         return outcome
+
+    def process_group(self, jobs: list[dict]) -> list[str]:
+        """Run claimed jobs of one group: the fresh ones of one map trained as one model
+        (``run_group_specs``), any other (a checkpoint to resume, a spec without a group key)
+        alone after them. Every job keeps its own lease, heartbeats, checkpoints and outcome:
+        a cancel, failure or lost lease of one leaves the others running."""
+        started = [self._start(job) for job in jobs]
+        outcomes: dict[int, str] = {}
+        members: list[_Member] = []
+        try:
+            for job, (lease, control, _beat) in zip(jobs, started, strict=True):
+                got = self._guarded(lease, partial(self._prepare, job, lease, control, self._out_dir(job)))
+                if isinstance(got, _Member):
+                    members.append(got)
+                else:
+                    outcomes[job["job_id"]] = got
+            together = [m for m in members if m.resume is None and group_key(m.spec) is not None
+                        and m.job["map_id"] == members[0].job["map_id"]]
+            if len(together) < 2 or len({group_key(m.spec) for m in together}) != 1:
+                together = []
+            alone = [m for m in members if m not in together]
+            if together:
+                log.info("jobs %s: training as one group", ",".join(str(m.lease.job_id) for m in together))
+                for m, result in zip(together, self._execute_group(together), strict=True):
+                    outcomes[m.lease.job_id] = self._guarded(m.lease, partial(self._settle, m, result))
+            for m in alone:
+                outcomes[m.lease.job_id] = self._guarded(m.lease, partial(self._run_member, m))
+        finally:
+            for _lease, control, beat in started:
+                control.done.set()
+                beat.join(timeout=30)
+        for job, (_lease, control, _beat) in zip(jobs, started, strict=True):
+            log.info("job %s finished: %s after %.0f s", job["job_id"], outcomes.get(job["job_id"], "abandoned"),
+                     time.monotonic() - control.started)
+        return [outcomes.get(job["job_id"], "abandoned") for job in jobs]
+
+    def _execute_group(self, members: list[_Member]) -> list[RunOutcome | BaseException]:
+        """Train ``members`` as one; per member its outcome or what stopped it. An error of the
+        group as a whole is every member's."""
+        try:
+            return run_group_specs([m.spec for m in members], [m.out_dir for m in members], plan=members[0].plan,
+                                   device=self.device, hooks=[m.hooks for m in members])
+        except AuthRefused:
+            raise
+        except Exception as exc:
+            return [exc] * len(members)
 
     def _fail(self, lease: Lease, exc: BaseException, *, retryable: bool, prefix: str = "") -> str:
         """Report ``exc`` (one line, the traceback aside); "abandoned" when that fails too."""
@@ -179,8 +288,8 @@ class QueueWorker:
             log.warning("job %s: %s; starting from scratch", lease.job_id, exc)
             return None
 
-    def _run(self, job: dict, lease: Lease, control: JobControl, out_dir: Path) -> str:
-        job_id = job["job_id"]
+    def _prepare(self, job: dict, lease: Lease, control: JobControl, out_dir: Path) -> _Member | str:
+        """The job's spec, map, dataset and checkpoint, or the outcome when they cannot be had."""
         try:
             spec = parse_spec(job["spec"])
         except ValidationError as exc:
@@ -192,8 +301,10 @@ class QueueWorker:
             return "failed"
         try:
             plan = from_dict(job["map"] if "map" in job else self.client.map(job["map_id"], job["map_version"]))
+            survey = load_job_survey(self.client, lease, spec)
         except BeaconLabError as exc:
-            self.client.fail(lease, f"invalid map: {exc}", retryable=False)
+            self.client.fail(lease, f"invalid {'map' if 'survey' not in exc.field else 'dataset'}: {exc}",
+                             retryable=False)
             return "failed"
         except (LeaseLost, AuthRefused, Unreachable):
             raise
@@ -201,6 +312,12 @@ class QueueWorker:
             return self._fail(lease, exc, retryable=True, prefix="map unavailable: ")
         out_dir.mkdir(parents=True, exist_ok=True)
         resume = self._resume(job, lease, out_dir) if job.get("checkpoint") else None
+        member = _Member(job, lease, control, out_dir, spec, plan, survey, resume)
+        member.hooks = self._hooks(member)
+        return member
+
+    def _hooks(self, member: _Member) -> RunHooks:
+        control, lease = member.control, member.lease
 
         def should_stop() -> bool:
             if control.cancel_requested or control.lease_lost:
@@ -220,29 +337,49 @@ class QueueWorker:
             except AuthRefused:
                 raise
             except ServiceError as exc:  # a missed checkpoint costs a longer resume, not the run
-                log.warning("job %s: checkpoint upload failed: %s", job_id, exc)
+                log.warning("job %s: checkpoint upload failed: %s", lease.job_id, exc)
 
-        hooks = RunHooks(progress=lambda it, total, _m: control.set_progress(it, total), checkpoint=upload_checkpoint,
-                         should_stop=should_stop, metrics=control.add_metrics)
+        return RunHooks(progress=lambda it, total, _m: control.set_progress(it, total), checkpoint=upload_checkpoint,
+                        should_stop=should_stop, metrics=control.add_metrics)
+
+    def _run(self, job: dict, lease: Lease, control: JobControl, out_dir: Path) -> str:
+        member = self._prepare(job, lease, control, out_dir)
+        return member if isinstance(member, str) else self._run_member(member)
+
+    def _run_member(self, member: _Member) -> str:
+        return self._settle(member, self._execute(member))
+
+    def _execute(self, m: _Member) -> RunOutcome | BaseException:
+        """Run one member alone: its outcome, or what stopped it (``Cancelled`` or an error)."""
+        # a resumed run says what it resumed from: another attempt's checkpoint is part of
+        # how the result came about
+        provenance = {"resumed_from_checkpoint": m.job["checkpoint_sha256"]} if m.resume is not None else None
         try:
             try:
-                # a resumed run says what it resumed from: another attempt's checkpoint is
-                # part of how the result came about
-                provenance = {"resumed_from_checkpoint": job["checkpoint_sha256"]} if resume is not None else None
-                outcome = run_spec(spec, out_dir, plan=plan, device=self.device, resume=resume, hooks=hooks,
-                                   provenance=provenance)
+                return run_spec(m.spec, m.out_dir, plan=m.plan, device=self.device, resume=m.resume, hooks=m.hooks,
+                                provenance=provenance, survey=m.survey)
             except (Cancelled, AuthRefused):
                 raise
             except Exception as exc:
-                if resume is None:
+                if m.resume is None:
                     raise
                 # a checkpoint that loads but cannot be resumed (it does not fit the spec, or
                 # an earlier holder left nonsense) is discarded like one that fails to load
                 log.warning("job %s: the checkpoint could not be resumed (%s: %s); starting from scratch",
-                            job_id, type(exc).__name__, exc)
-                resume = None
-                outcome = run_spec(spec, out_dir, plan=plan, device=self.device, resume=None, hooks=hooks)
-        except Cancelled:
+                            m.lease.job_id, type(exc).__name__, exc)
+                m.resume = None
+                return run_spec(m.spec, m.out_dir, plan=m.plan, device=self.device, resume=None, hooks=m.hooks,
+                                survey=m.survey)
+        except AuthRefused:
+            raise
+        except Exception as exc:  # Cancelled included: _settle says what it means
+            return exc
+
+    def _settle(self, m: _Member, outcome: RunOutcome | BaseException) -> str:
+        """Tell the service how the member's run ended: hand in its result, or fail, cancel,
+        release or drop its job."""
+        job_id, lease, control = m.lease.job_id, m.lease, m.control
+        if isinstance(outcome, Cancelled):
             if control.lease_lost:
                 log.warning("job %s: lease lost; dropping it", job_id)
                 return "lost"
@@ -252,13 +389,11 @@ class QueueWorker:
             self.client.release(lease)
             log.warning("job %s: checkpointed and handed back to the queue", job_id)
             return "released"
-        except AuthRefused:
-            raise
-        except (BeaconLabError, ValueError) as exc:
-            return self._fail(lease, exc, retryable=False)
-        except Exception as exc:  # anything else may be transient: let another attempt try
-            log.exception("job %s failed", job_id)
-            return self._fail(lease, exc, retryable=True)
+        if isinstance(outcome, BeaconLabError | ValueError):
+            return self._fail(lease, outcome, retryable=False)
+        if isinstance(outcome, BaseException):  # anything else may be transient: let another attempt try
+            log.error("job %s failed", job_id, exc_info=outcome)
+            return self._fail(lease, outcome, retryable=True)
         try:
             self._flush_metrics(lease, control)
             self.client.upload(lease, "recording.rrd", outcome.recording_path)

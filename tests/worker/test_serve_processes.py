@@ -217,3 +217,36 @@ def test_submit_cli_waits_and_explains_errors(sqlite_url, tmp_path):
             worker.wait(30)
         assert done.returncode == 0, done.stderr
         assert done.stdout.count("succeeded") == 2 and "2 run(s) queued" in done.stdout
+
+
+def test_a_served_sweep_trains_in_groups_and_a_cancelled_member_leaves_the_others_running(sqlite_url, tmp_path):
+    import torch
+
+    from beaconlib.experiments import run_experiment
+    from beaconlib.specs import parse_spec
+
+    spec = {**LONG_SPEC, "name": "grouped", "training": {**LONG_SPEC["training"], "iterations": 1500}}
+    with running_service(sqlite_url, tmp_path / "art") as (url, _):
+        exp = httpx.post(url + "/api/v1/experiments", json={"spec": spec, "sweep": {"seed": [0, 1, 2]}},
+                         headers=SUBMIT, timeout=30).json()
+        run_ids = [r["id"] for r in exp["runs"]]
+        worker = start_worker(url, tmp_path, "w-group", "--group", "3", "--once", "--threads", "1")
+        wait_for(lambda: all(get_run(url, r)["state"] == "running" and get_run(url, r)["progress"] > 0
+                             for r in run_ids), 120, "the group claimed and training")
+        httpx.post(f"{url}/api/v1/runs/{run_ids[1]}/cancel", headers=SUBMIT, timeout=30).raise_for_status()
+        assert worker.wait(300) == 0
+        stderr = worker.stderr.read().decode()
+        assert "training as one group" in stderr, stderr
+        runs = [get_run(url, r) for r in run_ids]
+        assert [r["state"] for r in runs] == ["succeeded", "cancelled", "succeeded"], stderr
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            for run in (runs[0], runs[2]):
+                doc = httpx.get(f"{url}/api/v1/runs/{run['id']}/artifacts/result.json", headers=SUBMIT).json()
+                assert doc["environment"]["group_size"] == 3
+                alone = run_experiment(parse_spec(doc["spec"]))
+                assert doc["metrics"] == alone["metrics"] and doc["history"] == alone["history"]
+        finally:
+            torch.set_num_threads(threads)
+        full_history_is_intact(url, run_ids[0], 1500, 50)
