@@ -21,8 +21,9 @@ from worker.client import AuthRefused, ServiceClient
 from worker.console import Ticker, err, fail, metrics_table, out
 from worker.local import default_api
 from worker.runner import CheckpointError, RunHooks, run_spec
-from worker.serve import QueueWorker
-from worker.specfile import SpecFileError, load_spec
+from worker.serve import QueueWorker, default_group_size
+from worker.specfile import SpecFileError, read_spec_data, validate, with_overrides
+from worker.sweep import run_sweep, sweep_specs
 from worker.threads import THREADS_ENV, default_threads, pin_environment
 
 cli = typer.Typer(add_completion=False, help="Beacon Lab worker: local runs, queue serving, submissions.")
@@ -51,13 +52,25 @@ def run(
     resume: Path = typer.Option(None, help="checkpoint.pt to resume from"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar or table"),
     threads: int = typer.Option(None, min=1, envvar=THREADS_ENV, help=THREADS_HELP),
+    sweep: list[str] = typer.Option(None, help="PATH=V1,V2 (JSON values), repeatable: one run per combination, "
+                                    "in <out>/point-NNN (a 'sweep' section in the file works too)"),
+    group: int = typer.Option(None, min=1, max=64, help="a sweep's points that can train as one model run in "
+                              "groups of up to this many (default: 4 on a CPU, 32 on a GPU; 1: one at a time)"),
 ):
-    """Run a spec locally, no service needed."""
+    """Run a spec (or a sweep of it) locally, no service needed."""
     use_threads(threads or default_threads())
     if device not in (None, "cpu", "cuda", "auto"):
         fail(f"--device must be cpu or cuda, got {device!r}")
     try:
-        parsed = load_spec(spec, preset, set_ or ())
+        data = with_overrides(read_spec_data(spec), preset, set_ or ())
+        sweeps = {**(data.pop("sweep", None) or {}), **remote.parse_sweeps(sweep)}
+        if sweeps:
+            if resume is not None:
+                fail("--resume: resumes one run, not a sweep")
+            points = sweep_specs(data, sweeps, spec)
+            run_points(points, out_dir, group or default_group_size(), device, quiet)
+            return
+        parsed = validate(data, spec)
     except SpecFileError as exc:
         fail(str(exc))
     if resume is not None and not resume.is_file():
@@ -91,6 +104,29 @@ def run(
         viewer = Path(sys.executable).with_name("rerun")
         out.print(f"result:    {outcome.result_path}\nrecording: {outcome.recording_path}\n"
                   f"open it:   {viewer if viewer.exists() else 'rerun'} {outcome.recording_path}", highlight=False)
+
+
+def run_points(points: list, out_dir: Path, group: int, device: str | None, quiet: bool) -> None:
+    """A sweep's points, grouped (``worker.sweep``), with a line per point and a table."""
+    specs = [spec for _, spec in points]
+    ticker = Ticker(5.0)
+
+    def on_progress(point, iteration, total, metrics):
+        if not quiet and total and (ticker.due() or iteration == total):
+            err.print(f"point {point}: iteration {iteration}/{total}, mse {metrics.get('mse', float('nan')):.4f}",
+                      highlight=False)
+
+    try:
+        outcomes = run_sweep(specs, out_dir, group=group, device=device, progress=on_progress)
+    except (BeaconLabError, ValueError) as exc:
+        fail(str(exc))
+    except Cancelled:
+        fail("sweep cancelled", 1)
+    if not quiet:
+        rows = [{"run": f"point-{i:03d} " + ", ".join(f"{k}={v}" for k, v in point.items()), **o.result["metrics"]}
+                for i, ((point, _), o) in enumerate(zip(points, outcomes, strict=True))]
+        out.print(metrics_table(f"sweep of {len(points)} points", rows))
+        out.print(f"results:   {out_dir}/point-*/result.json", highlight=False)
 
 
 @cli.command()

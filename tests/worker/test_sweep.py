@@ -1,0 +1,63 @@
+"""Local sweeps: points expanded and validated one line each, grouped where they can train as
+one model, each point's numbers those of its run alone."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from beaconlib import parse_spec, run_experiment
+from tests.worker.helpers import run_cli
+from worker.specfile import SpecFileError
+from worker.sweep import run_sweep, sweep_specs
+
+FIXED = {"preset": "smoke", "placement": {"kind": "fixed", "layout": "grid", "count": 9},
+         "training": {"iterations": 60, "log_every": 10}}
+
+
+@pytest.fixture
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_points_are_validated_with_their_path():
+    with pytest.raises(SpecFileError, match=r"s\.json: sweep\.training\.: must be a dotted spec path"):
+        sweep_specs(FIXED, {"training.": [1]}, "s.json")
+    with pytest.raises(SpecFileError, match=r"s\.json: sweep point channels=0: channels"):
+        sweep_specs(FIXED, {"channels": [4, 0]}, "s.json")
+    with pytest.raises(SpecFileError, match="non-empty list"):
+        sweep_specs(FIXED, {"seed": []}, "s.json")
+    points = sweep_specs(FIXED, {"seed": [0, 1], "training.lr": [0.01, 0.02]}, "s.json")
+    assert [p for p, _ in points] == [{"seed": s, "training.lr": lr} for s in (0, 1) for lr in (0.01, 0.02)]
+
+
+def test_a_sweep_runs_grouped_with_each_point_as_alone(tmp_path, one_thread):
+    points = sweep_specs(FIXED, {"seed": [0, 1, 2], "training.iterations": [60, 70]}, "s.json")
+    specs = [s for _, s in points]
+    outcomes = run_sweep(specs, tmp_path, group=2)
+    sizes = [o.result["environment"].get("group_size") for o in outcomes]
+    # six points, two iteration counts: the three of each count in a group of two and one alone
+    assert sorted(sizes, key=str) == sorted([2, 2, 2, 2, None, None], key=str)
+    for spec, outcome in zip(specs, outcomes, strict=True):
+        alone = run_experiment(spec)
+        assert outcome.result["metrics"] == alone["metrics"] and outcome.result["history"] == alone["history"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"point-{i:03d}" for i in range(6)]
+
+
+@pytest.mark.slow  # a real process
+def test_the_cli_runs_a_sweep_section_in_groups(tmp_path):
+    spec = tmp_path / "sweep.json"
+    spec.write_text(json.dumps({**FIXED, "sweep": {"seed": [0, 1]}}))
+    res = run_cli("run", str(spec), "--out", str(tmp_path / "out"), "--group", "2", "--threads", "1", "--quiet")
+    assert res.returncode == 0, res.stderr
+    docs = [json.loads((tmp_path / "out" / f"point-{i:03d}" / "result.json").read_text()) for i in (0, 1)]
+    assert [d["environment"]["group_size"] for d in docs] == [2, 2]
+    assert [parse_spec(d["spec"]).seed for d in docs] == [0, 1]
+    bad = run_cli("run", str(spec), "--sweep", "channels=0", "--quiet")
+    assert bad.returncode != 0 and "sweep point" in bad.stderr and "channels" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1
