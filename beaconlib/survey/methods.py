@@ -21,7 +21,7 @@ import warnings
 import numpy as np
 from sklearn.compose import TransformedTargetRegressor
 from sklearn.exceptions import ConvergenceWarning
-from sklearn.neighbors import KNeighborsRegressor
+from sklearn.neighbors import KNeighborsRegressor, NearestNeighbors
 from sklearn.neural_network import MLPRegressor
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
@@ -56,24 +56,38 @@ def validation_positions(xy: np.ndarray, seed: int, fraction: float = VALIDATION
     return np.isin(inverse, held)
 
 
+def neighbour_means(distance: np.ndarray, positions: np.ndarray, k: int, weighted: bool) -> np.ndarray:
+    """The (weighted) mean of the first ``k`` neighbours' positions (N, kmax, 2), as
+    ``KNeighborsRegressor`` gives it: weights 1 / distance, a neighbour at distance 0 taking
+    all the weight (shared among those at 0)."""
+    d, p = distance[:, :k], positions[:, :k]
+    if not weighted:
+        return p.mean(1)
+    with np.errstate(divide="ignore"):
+        w = 1.0 / d
+    exact = d == 0
+    w = np.where(exact.any(1, keepdims=True), exact.astype(np.float64), w)
+    return (w[..., None] * p).sum(1) / w.sum(1, keepdims=True)
+
+
 def knn(train: Survey, test: Survey, *, weighted: bool = False, ks=DEFAULT_KS, seed: int = 0,
         missing_dbm: float = MISSING_DBM) -> tuple[np.ndarray, dict]:
     """kNN fingerprinting (``weighted``: neighbours weighted by 1 / fingerprint distance);
-    returns (estimates, {"best_k", "validation_mean_error_k<k>"...})."""
+    returns (estimates, {"best_k", "validation_mean_error_k<k>"...}). The validation table
+    comes from one neighbour query for the largest k."""
     X, y = fingerprints(train, missing_dbm), train.xy
     held = validation_positions(y, seed)
-    weights = "distance" if weighted else "uniform"
-    table = {}
-    for k in sorted(set(ks)):
-        if k > (~held).sum():
-            continue
-        interrupt.check()
-        model = KNeighborsRegressor(n_neighbors=k, weights=weights).fit(X[~held], y[~held])
-        table[k] = float(np.linalg.norm(model.predict(X[held]) - y[held], axis=1).mean())
-    if not table:
+    usable = sorted(k for k in set(ks) if k <= (~held).sum())
+    if not usable:
         raise BeaconLabError("survey.knn.ks", f"every k exceeds the {(~held).sum()} training samples")
+    search = NearestNeighbors(n_neighbors=usable[-1]).fit(X[~held])
+    interrupt.check()
+    distance, index = search.kneighbors(X[held])
+    neighbours = y[~held][index]
+    table = {k: float(np.linalg.norm(neighbour_means(distance, neighbours, k, weighted) - y[held], axis=1).mean())
+             for k in usable}
     best = min(table, key=table.get)
-    model = KNeighborsRegressor(n_neighbors=min(best, len(X)), weights=weights).fit(X, y)
+    model = KNeighborsRegressor(n_neighbors=min(best, len(X)), weights="distance" if weighted else "uniform").fit(X, y)
     extras = {"best_k": best, **{f"validation_mean_error_k{k}": v for k, v in table.items()}}
     return model.predict(fingerprints(test, missing_dbm)), extras
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sklearn.neighbors import KNeighborsRegressor
 
 from beaconlib.survey.fit import fit_path_loss, wall_counts
 from beaconlib.survey.methods import (
@@ -86,3 +87,16 @@ def test_not_heard_is_the_floor_value_and_validation_holds_out_whole_positions()
     held = validation_positions(xy, seed=0)
     assert held.sum() == 10 and len(np.unique(xy[held], axis=0)) == 2
     assert not set(map(tuple, xy[held])) & set(map(tuple, xy[~held]))
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_the_validation_table_agrees_with_scikit_learn(parts, weighted):
+    train, _ = parts
+    held = validation_positions(train.xy, seed=0)
+    X = fingerprints(train)
+    _, extras = knn(train, train.subset(held), weighted=weighted, ks=(1, 4, 9), seed=0)
+    for k in (1, 4, 9):
+        model = KNeighborsRegressor(n_neighbors=k, weights="distance" if weighted else "uniform")
+        model.fit(X[~held], train.xy[~held])
+        expected = np.linalg.norm(model.predict(X[held]) - train.xy[held], axis=1).mean()
+        assert extras[f"validation_mean_error_k{k}"] == pytest.approx(expected)
