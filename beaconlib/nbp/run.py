@@ -19,7 +19,7 @@ from beaconlib.sim.maps import FloorPlan
 from beaconlib.sim.propagation import RFModel
 from beaconlib.specs import ExperimentSpec
 
-__all__ = ["build_trainer", "run_localization", "run_localization_group"]
+__all__ = ["build_trainer", "evaluate_trained", "run_localization", "run_localization_group"]
 
 
 def build_trainer(spec: ExperimentSpec, plan: FloorPlan, device: torch.device) -> Trainer:
@@ -49,7 +49,7 @@ def run_localization(spec: ExperimentSpec, plan: FloorPlan, *, callback=None, re
     finished = trainer.run(callback)
     if not finished:
         raise Cancelled(trainer.state_dict())
-    return _evaluated(spec, plan, trainer, dev)
+    return evaluate_trained(spec, plan, trainer, dev)
 
 
 def run_localization_group(specs: list[ExperimentSpec], plan: FloorPlan, *, callbacks=None, resumes=None,
@@ -78,7 +78,7 @@ def run_localization_group(specs: list[ExperimentSpec], plan: FloorPlan, *, call
             continue
         try:
             with stop_when(stop) if stop is not None else nullcontext():
-                result = _evaluated(spec, plan, trainer, dev)
+                result = evaluate_trained(spec, plan, trainer, dev)
         except Cancelled as stop:
             out.append(stop)
             continue
@@ -87,7 +87,7 @@ def run_localization_group(specs: list[ExperimentSpec], plan: FloorPlan, *, call
     return out
 
 
-def _evaluated(spec: ExperimentSpec, plan: FloorPlan, trainer: Trainer, dev: torch.device) -> dict:
+def evaluate_trained(spec: ExperimentSpec, plan: FloorPlan, trainer: Trainer, dev: torch.device) -> dict:
     """The trained run's evaluation and its part of the result document."""
     placement = trainer.placement()
     started = time.perf_counter()
