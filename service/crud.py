@@ -7,7 +7,7 @@ import json
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import Integer, and_, delete, func, literal, select, text
+from sqlalchemy import and_, delete, func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, defer
 
@@ -22,11 +22,12 @@ from beaconlib import (
     group_key,
     parse_spec,
 )
-from service import surveys, sweeps
+from service import metric_points, surveys, sweeps
 from service.artifacts import TRACEBACK
 from service.clock import now
 from service.errors import Conflict, NotFound, SpecInvalid
-from service.models import MAX_ID, Artifact, Experiment, Job, MapRecord, MetricPoint, Run
+from service.metric_points import finite
+from service.models import MAX_ID, Artifact, Experiment, Job, MapRecord, Run
 
 
 # -- maps -----------------------------------------------------------------------------------
@@ -245,15 +246,15 @@ def store_result(session: Session, *, run: Run, result: dict) -> None:
     (``beaconlib.results.validate_result``): finite metrics, increasing iterations."""
     metrics = result.get("metrics") or {}
     run.metrics = metrics
-    run.rmse = _number(metrics.get("rmse"))
-    run.max_error = _number(metrics.get("max_error"))
+    run.rmse = finite(metrics.get("rmse"))
+    run.max_error = finite(metrics.get("max_error"))
     nb = metrics.get("num_beacons")
     run.num_beacons = nb if isinstance(nb, int) and not isinstance(nb, bool) else None
     run.placement = result.get("placement")
     run.error_map = result.get("error_map")
     # the stored history becomes the result's own: points an earlier lease (or this one's
     # heartbeats) sent are live progress, not the run's record
-    clear_metrics(session, run_id=run.id)
+    metric_points.clear(session, run_id=run.id)
     history = result.get("history") or {}
     iterations = history.get("iteration")
     if iterations:
@@ -261,77 +262,12 @@ def store_result(session: Session, *, run: Run, result: dict) -> None:
             {"name": name, "iteration": it, "value": v}
             for name, values in history.items() if name != "iteration"
             for it, v in zip(iterations, values, strict=True)
-        ]  # add_metrics leaves out the nulls
-        add_metrics(session, run_id=run.id, points=points)
-
-
-def _number(value) -> float | None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return None
-    value = float(value)
-    return value if value == value and abs(value) != float("inf") else None
-
-
-def add_metrics(session: Session, *, run_id: int, points: list[dict]) -> None:
-    """Insert metric points in one statement whatever their number (PostgreSQL: three arrays
-    through ``unnest``; SQLite: one JSON array through ``json_each``), leaving out points
-    without a finite value; a point already stored (a retried heartbeat, a resumed run) is
-    kept as it was."""
-    rows = [(p["name"], p["iteration"], p["value"]) for p in points if _number(p["value"]) is not None]
-    if not rows:
-        return
-    if session.get_bind().dialect.name == "postgresql":
-        names, iterations, values = (list(column) for column in zip(*rows, strict=True))
-        params = {"run_id": run_id, "names": names, "iterations": iterations, "values": values}
-        session.execute(_INSERT_METRICS_PG, params)
-    else:
-        session.execute(_INSERT_METRICS_SQLITE, {"run_id": run_id, "rows": json.dumps(rows)})
-
-
-_INSERT_METRICS_PG = text(
-    "INSERT INTO metric_points (run_id, name, iteration, value) "
-    "SELECT :run_id, t.n, t.i, t.v FROM unnest(CAST(:names AS text[]), CAST(:iterations AS bigint[]), "
-    "CAST(:values AS double precision[])) AS t(n, i, v) "
-    "ON CONFLICT (run_id, name, iteration) DO NOTHING")
-_INSERT_METRICS_SQLITE = text(
-    "INSERT INTO metric_points (run_id, name, iteration, value) "
-    "SELECT :run_id, json_extract(j.value, '$[0]'), json_extract(j.value, '$[1]'), json_extract(j.value, '$[2]') "
-    "FROM json_each(:rows) AS j WHERE true "  # "WHERE true": SQLite's upsert-after-SELECT rule
-    "ON CONFLICT (run_id, name, iteration) DO NOTHING")
-
-
-def clear_metrics(session: Session, *, run_id: int) -> None:
-    session.execute(delete(MetricPoint).where(MetricPoint.run_id == run_id))
+        ]  # metric_points.add leaves out the nulls
+        metric_points.add(session, run_id=run.id, points=points)
 
 
 def referenced_digests(session: Session) -> set[str]:
     return set(session.scalars(select(Artifact.sha256).distinct())) | surveys.dataset_digests(session)
-
-
-def history(session: Session, *, run_id: int, names: list[str] | None, max_points: int) -> dict:
-    base = select(
-        MetricPoint.name, MetricPoint.iteration, MetricPoint.value,
-        func.row_number().over(partition_by=MetricPoint.name, order_by=MetricPoint.iteration).label("rn"),
-        func.count().over(partition_by=MetricPoint.name).label("cnt"),
-    ).where(MetricPoint.run_id == run_id)
-    if names:
-        base = base.where(MetricPoint.name.in_(names))
-    sub = base.subquery()
-    # "//": integer division on both databases ("/" is true division in SQLAlchemy 2, NUMERIC on
-    # PostgreSQL, which then kept only the first and last points of a series)
-    mp = literal(max_points, Integer)
-    step = (sub.c.cnt + mp - 1) // mp
-    query = select(sub.c.name, sub.c.iteration, sub.c.value).where(
-        ((sub.c.rn - 1) % func.greatest(step, 1) == 0) | (sub.c.rn == sub.c.cnt)
-        if session.get_bind().dialect.name == "postgresql"
-        else ((sub.c.rn - 1) % func.max(step, 1) == 0) | (sub.c.rn == sub.c.cnt)
-    ).order_by(sub.c.name, sub.c.iteration)
-    out: dict[str, dict[str, list]] = {}
-    for name, iteration, value in session.execute(query):
-        series = out.setdefault(name, {"iteration": [], "value": []})
-        series["iteration"].append(iteration)
-        series["value"].append(value)
-    return out
 
 
 def artifacts_of(session: Session, *, run_id: int) -> list[Artifact]:

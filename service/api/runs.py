@@ -7,7 +7,7 @@ from fastapi.responses import FileResponse
 from sqlalchemy import select
 
 from beaconlib import JobState
-from service import crud, queue
+from service import crud, metric_points, queue
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, StoreDep, Text
 from service.api.views import artifact_out, run_out, run_summary
@@ -108,7 +108,7 @@ def get_history(run_id: DbId, session: SessionDep, _: ReadAccess,
     """The metrics the worker reported, one series per name (``name`` repeated to choose some),
     each thinned to ``max_points`` (default 1000) keeping the last point."""
     crud.get_run(session, run_id=run_id)
-    return crud.history(session, run_id=run_id, names=name, max_points=max_points)
+    return metric_points.history(session, run_id=run_id, names=name, max_points=max_points)
 
 
 @router.get("/{run_id}/artifacts", response_model=list[ArtifactOut], summary="List a run's files",
@@ -176,6 +176,6 @@ def retry_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     # a retry starts clean: no earlier attempt's checkpoint is trusted to resume from, and no
     # earlier attempt's points stay in the history
     crud.drop_artifact(session, run_id=run_id, name=CHECKPOINT)
-    crud.clear_metrics(session, run_id=run_id)
+    metric_points.clear(session, run_id=run_id)
     session.flush()
     return run_out(*crud.get_run(session, run_id=run_id), show_worker=True)

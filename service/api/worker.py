@@ -17,7 +17,7 @@ from sqlalchemy import bindparam, select
 from starlette.concurrency import run_in_threadpool
 
 from beaconlib import JobState, parse_spec, validate_result
-from service import crud, queue
+from service import crud, metric_points, queue
 from service.api import links
 from service.api.deps import DbId, LeaseToken, SessionDep, SettingsDep, StoreDep
 from service.api.views import artifact_out
@@ -132,7 +132,7 @@ def heartbeat(job_id: DbId, body: HeartbeatIn, lease_token: LeaseToken, session:
                               f"{settings.max_heartbeat_points}: send them over several")
     job = queue.heartbeat(session, job_id=job_id, lease_token=lease_token, progress=body.progress,
                           lease_seconds=settings.lease_seconds)
-    crud.add_metrics(session, run_id=job.run_id, points=[m.model_dump() for m in body.metrics])
+    metric_points.add(session, run_id=job.run_id, points=[m.model_dump() for m in body.metrics])
     return HeartbeatOut(cancel_requested=job.cancel_requested, lease_expires_at=aware(job.lease_expires_at))
 
 
