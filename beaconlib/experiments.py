@@ -30,6 +30,7 @@ from beaconlib.sim.maps import FloorPlan, load_map
 from beaconlib.specs import ExperimentSpec
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.run import run_survey
+from beaconlib.survey.simulate import fitted_spec
 from beaconlib.version import __version__
 
 __all__ = ["RUNNERS", "Callback", "Runner", "environment", "run_experiment", "run_group", "runner_name"]
@@ -93,16 +94,23 @@ def run_experiment(
 ) -> dict:
     """Run ``spec``; ``plan`` overrides ``spec.map`` (e.g. a map fetched from the service),
     ``resume`` is a training state from a checkpoint callback, ``survey`` the dataset of a
-    survey spec when it is already loaded (the worker's download of a stored dataset)."""
+    survey spec, or of a localization spec's ``propagation.fit``, when it is already loaded
+    (the worker's download of a stored dataset)."""
     started = time.perf_counter()
     if plan is None and spec.needs_map:
         plan = load_map(spec.map)
     check_runnable(spec, plan)  # the service's check at submit: refused here too, before any work
     name = runner_name(spec)
-    if survey is not None and name != "survey":
-        raise BeaconLabError("survey", f"a survey dataset was given to a {spec.kind} spec")
+    if survey is not None and name != "survey" and spec.propagation.fit is None:
+        raise BeaconLabError("survey", f"a survey dataset was given to a {spec.kind} spec without propagation.fit")
+    fit = None
+    if spec.kind == "localization":  # propagation.fit: the survey's fitted constants, written into the spec
+        spec, fit = fitted_spec(spec, plan, survey)
     extra = {"survey": survey} if name == "survey" else {}
     result = RUNNERS[name](spec, plan, callback=callback, resume=resume, device=device, **extra)
+    if fit is not None:
+        result["metrics"].update({"propagation_fit_rms_db": fit.rms_db, "propagation_fit_sigma_db": fit.sigma_db,
+                                  "propagation_fit_readings": fit.readings})
     return _document(spec, result, started)
 
 

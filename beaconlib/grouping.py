@@ -15,8 +15,9 @@ from beaconlib.specs import ExperimentSpec
 
 def group_key(spec: ExperimentSpec) -> str | None:
     """A 32-hex-digit key shared by exactly the specs that can train together; None for
-    specs that do not train a localizer (baselines, selection, network, survey)."""
-    if spec.kind != "localization" or spec.inference.kind != "learned":
+    specs that do not train a localizer (baselines, selection, network, survey) and for those
+    whose constants come from a survey's fit (``propagation.fit``, resolved by ``run_experiment``)."""
+    if spec.kind != "localization" or spec.inference.kind != "learned" or spec.propagation.fit is not None:
         return None
     inf, t = spec.inference, spec.training
     shared = {

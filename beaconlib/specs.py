@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from beaconlib.presets import DEFAULT_PRESET, PAPER_ETA, PresetName, is_preset, preset_values
-from beaconlib.survey_spec import NO_MAP, SurveySpec
+from beaconlib.survey_spec import NO_MAP, PropagationFitSpec, SurveySpec
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -48,9 +48,10 @@ class PropagationSpec(_Strict):
     noise_std: NonNegFloat | None = None
     saturation: PositiveFloat | None = None
     dmin: PositiveFloat | None = None
+    fit: PropagationFitSpec | None = Field(None, description="a survey's fitted model sets the constants not given")
 
     def overrides(self) -> dict[str, float]:
-        return {k: v for k, v in self.model_dump(exclude={"preset"}).items() if v is not None}
+        return {k: v for k, v in self.model_dump(exclude={"preset", "fit"}).items() if v is not None}
 
 
 class BeaconSpec(_Strict):

@@ -110,3 +110,16 @@ class SurveySpec(_Strict):
         if split.by == "random":
             return f"random {split.test_fraction:g}"
         return f"{'+'.join(split.train)}->{'+'.join(split.test)}"
+
+
+class PropagationFitSpec(_Strict):
+    """``propagation.fit`` of a localization spec: the shared path-loss fit of a survey
+    drives the simulator (``beaconlib.survey.simulate``). The map must be the survey's, in
+    metres; explicit ``propagation`` constants beside it win over the fitted ones."""
+
+    dataset: Annotated[StrictInt, Field(ge=1)] | Annotated[str, Field(min_length=1, max_length=1000)]
+    format: Literal["auto", "csv", "tetam"] = "auto"
+    window: PositiveFloat | None = None
+    groups: Groups | None = Field(None, description="the groups fitted; null: every group")
+    loss: Literal["huber", "linear"] = "huber"
+    d0: PositiveFloat = 1.0

@@ -32,7 +32,7 @@ from beaconlib.survey.metrics import point_errors, summary
 from beaconlib.survey.sim_to_real import sim_to_real
 from beaconlib.survey.tetam import read_tetam
 
-__all__ = ["load_dataset", "run_survey", "split_survey", "thin"]
+__all__ = ["check_on_plan", "load_dataset", "run_survey", "split_survey", "thin"]
 MARGIN = 1.0  # metres around the survey's extent that ranging may place a point in, without a plan
 
 
@@ -103,7 +103,8 @@ def _bounds(train: Survey, plan: FloorPlan | None) -> tuple[np.ndarray, np.ndarr
     return both.min(0) - MARGIN, both.max(0) + MARGIN
 
 
-def _check_on_plan(survey: Survey, plan: FloorPlan | None) -> None:
+def check_on_plan(survey: Survey, plan: FloorPlan | None) -> None:
+    """The survey's transmitters lie on ``plan`` (the survey and the map share one frame)."""
     if plan is None:
         return
     txy = survey.transmitter_xy
@@ -156,7 +157,7 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
                                  "downloads; for a local run give the dataset's path")
         survey = load_dataset(s.dataset, s.format, s.window)
     started = time.perf_counter()
-    _check_on_plan(survey, plan)
+    check_on_plan(survey, plan)
     train, test = split_survey(spec, thin(survey, s.max_per_point))
     fit = fit_path_loss(train, plan, shared=s.fit.shared, loss=s.fit.loss, f_scale=s.fit.f_scale, d0=s.fit.d0)
     timing = {"fit_seconds": time.perf_counter() - started}
