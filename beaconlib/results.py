@@ -204,6 +204,41 @@ class SurveyPointsOut(_Strict):
         return self
 
 
+class KeepCurveOut(_Strict):
+    """A selector's keep-k curve: per k, mean and P75 error on the test points, the spread over
+    random draws (m), the subset (ids), CRLB-greedy's mean sqrt(CRLB) (m; null: infinite)."""
+
+    k: Annotated[list[Annotated[StrictInt, Field(ge=1, le=MAX_BEACONS)]], Field(min_length=1, max_length=MAX_BEACONS)]
+    mean_error: Annotated[list[NonNegFinite], Field(max_length=MAX_BEACONS)]
+    p75_error: Annotated[list[NonNegFinite], Field(max_length=MAX_BEACONS)]
+    spread: Annotated[list[NonNegFinite], Field(max_length=MAX_BEACONS)] | None = None
+    subsets: Annotated[list[Annotated[list[Name], Field(max_length=MAX_BEACONS)]],
+                       Field(max_length=MAX_BEACONS)] | None = None
+    crlb: Annotated[list[NonNegFinite | None], Field(max_length=MAX_BEACONS)] | None = None
+
+    @model_validator(mode="after")
+    def _lengths(self):
+        if any(b <= a for a, b in zip(self.k, self.k[1:], strict=False)):
+            raise ValueError("k must be strictly increasing")
+        for name in ("mean_error", "p75_error", "spread", "subsets", "crlb"):
+            values = getattr(self, name)
+            if values is not None and len(values) != len(self.k):
+                raise ValueError(f"{name} has {len(values)} entries for {len(self.k)} values of k")
+        for i, (k, subset) in enumerate(zip(self.k, self.subsets or [], strict=False)):
+            if len(subset) != k or len(set(subset)) != k:
+                raise ValueError(f"subsets.{i} must hold {k} distinct transmitters")
+        return self
+
+
+class SurveyKeepOut(_Strict):
+    """Which transmitters to keep (``beaconlib.survey.keep``): the scoring method, the
+    number of installed transmitters and a curve per selector."""
+
+    method: Name
+    transmitters: Annotated[StrictInt, Field(ge=1, le=MAX_BEACONS)]
+    curves: Annotated[dict[Name, KeepCurveOut], Field(min_length=1, max_length=3)]
+
+
 class SurveyOut(_Strict):
     """A survey run: the dataset's summary, its transmitters, the fit, each method's
     summary (mean, median, rmse, p75, p95 in metres; floor_hit_rate) and the test points."""
@@ -213,6 +248,23 @@ class SurveyOut(_Strict):
     fit: SurveyFitOut | None = None
     methods: Annotated[dict[Name, dict[Name, NonNegFinite | None]], Field(max_length=16)]
     test_points: SurveyPointsOut
+    keep: SurveyKeepOut | None = None
+
+    @model_validator(mode="after")
+    def _keep_ids(self):
+        if self.keep is None:
+            return self
+        ids = {t.id for t in self.transmitters}
+        if self.keep.transmitters != len(ids):
+            raise ValueError(f"keep.transmitters is {self.keep.transmitters}, the survey has {len(ids)}")
+        for name, curve in self.keep.curves.items():
+            if curve.k[-1] > len(ids):
+                raise ValueError(f"keep.curves.{name}: k up to {curve.k[-1]} of {len(ids)} transmitters")
+            for i, subset in enumerate(curve.subsets or []):
+                unknown = sorted(set(subset) - ids)
+                if unknown:
+                    raise ValueError(f"keep.curves.{name}.subsets.{i}: unknown transmitter(s) {unknown[:5]}")
+        return self
 
 
 Scalar = Short | StrictBool | StrictInt | Annotated[StrictFloat, Field(allow_inf_nan=False)] | None

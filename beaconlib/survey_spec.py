@@ -14,7 +14,10 @@ pydantic only.
 - ``methods``: any of ``knn``, ``weighted-knn``, ``kernel-svm``, ``ranging``, ``mlp``,
   ``sim-to-real`` (the last trains with the spec's ``training`` and ``inference``);
 - ``fit``: ``shared`` (one P0, n, W) or per transmitter (P0_t, n_t, one W), the loss, its
-  scale and d0 (``beaconlib.survey.fit``); ``missing_dbm``: "not heard" in a fingerprint."""
+  scale and d0 (``beaconlib.survey.fit``); ``missing_dbm``: "not heard" in a fingerprint;
+- ``keep``: which k of the installed transmitters to keep (``beaconlib.survey.keep``): for
+  k = k_min .. k_max (null: all), subsets by ``selectors`` scored by ``method`` on the test
+  points; off (null) unless given."""
 
 from __future__ import annotations
 
@@ -82,6 +85,30 @@ class SurveyMlpSpec(_Strict):
     iterations: Annotated[int, Field(ge=1, le=10_000)] = 500
 
 
+KeepSelector = Literal["crlb-greedy", "learned", "random"]
+KeepMethod = Literal["knn", "weighted-knn", "kernel-svm", "ranging", "mlp"]
+
+
+class SurveyKeepSpec(_Strict):
+    k_min: Annotated[int, Field(ge=1, le=10_000)] = 3
+    k_max: Annotated[int, Field(ge=1, le=10_000)] | None = Field(None, description="null: every transmitter")
+    selectors: Annotated[list[KeepSelector], Field(min_length=1, max_length=3)] = Field(
+        default_factory=lambda: ["crlb-greedy", "learned", "random"])
+    draws: Annotated[int, Field(ge=1, le=1000)] = Field(20, description="random subsets per k")
+    method: KeepMethod = Field("weighted-knn", description="scores each subset on the test points")
+    learned_iterations: Annotated[int, Field(ge=1, le=100_000)] = Field(
+        300, description="training iterations of the learned selection, per k (a smoke-sized localizer)")
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = Field(None, description="random draws; null: the spec's")
+
+    @model_validator(mode="after")
+    def _checks(self):
+        if len(set(self.selectors)) != len(self.selectors):
+            raise ValueError("selectors are listed once each")
+        if self.k_max is not None and self.k_max < self.k_min:
+            raise ValueError(f"k_max ({self.k_max}) is below k_min ({self.k_min})")
+        return self
+
+
 class SurveySpec(_Strict):
     dataset: Annotated[StrictInt, Field(ge=1)] | Annotated[str, Field(min_length=1, max_length=1000)]
     format: Literal["auto", "csv", "tetam"] = "auto"
@@ -95,6 +122,7 @@ class SurveySpec(_Strict):
     knn: SurveyKnnSpec = SurveyKnnSpec()
     svm: SurveySvmSpec = SurveySvmSpec()
     mlp: SurveyMlpSpec = SurveyMlpSpec()
+    keep: SurveyKeepSpec | None = None
 
     @model_validator(mode="after")
     def _checks(self):

@@ -7,7 +7,8 @@ document (``beaconlib.results``): flat ``metrics`` (``<method>_mean_error``,
 ``fit_rms_db``, ``fit_sigma_db`` and shared parameters), an ``error_map`` (the best
 method's mean error per cell of the test points), the ``survey`` section (dataset summary,
 transmitters, the fit with its intervals and residual map, each method's summary, the test
-points with every method's error at each) and, with sim-to-real, the training history.
+points with every method's error at each, with ``survey.keep`` the keep-k curves of
+``beaconlib.survey.keep``) and, with sim-to-real, the training history.
 
 A dataset given as a path is read here (``load_dataset``); a stored dataset's id needs the
 survey passed in (the worker downloads it from the service)."""
@@ -27,6 +28,7 @@ from beaconlib.specs import ExperimentSpec
 from beaconlib.survey.csv_format import read_survey
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.fit import PathLossFit, fit_path_loss, map_extent, residual_map
+from beaconlib.survey.keep import keep_study
 from beaconlib.survey.methods import kernel_svm, knn, mlp, ranging
 from beaconlib.survey.metrics import point_errors, summary
 from beaconlib.survey.sim_to_real import sim_to_real
@@ -177,6 +179,11 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
         timing[f"{prefix}_seconds"] = time.perf_counter() - started
         if trained:
             history, environment = trained, {"device": str(resolve_device(device or spec.training.device))}
+    keep = None
+    if s.keep is not None:
+        started = time.perf_counter()
+        keep = keep_study(spec, fit, train, test, plan, bounds=_bounds(train, plan), device=device)
+        timing["keep_seconds"] = time.perf_counter() - started
     best = min(methods, key=lambda m: methods[m]["mean"])
     metrics["best_method_mean_error"] = methods[best]["mean"]
     fit_doc = fit.to_dict()
@@ -199,6 +206,8 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
         },
         "timing": timing,
     }
+    if keep is not None:
+        result["survey"]["keep"] = keep
     if environment:
         result["environment"] = environment
     return result
