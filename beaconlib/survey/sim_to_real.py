@@ -73,7 +73,7 @@ def sim_to_real(spec: ExperimentSpec, fit: PathLossFit, test: Survey, plan: Floo
                       seed=spec.seed, device=dev)
     if resume is not None:
         trainer.load_state_dict(resume)
-    if not trainer.run(callback):
+    if not trainer.run(_without_snapshots(callback)):
         raise Cancelled(trainer.state_dict())
     trainer.recalibrate_batchnorm(spec.training.bn_recalibration)
     powers = torch.as_tensor(model_power(test.rssi, reference_dbm(fit), rf.saturation), dtype=torch.float32,
@@ -84,3 +84,11 @@ def sim_to_real(spec: ExperimentSpec, fit: PathLossFit, test: Survey, plan: Floo
                "sim_to_real_final_mse": trainer.history["mse"][-1] if trainer.history.get("mse") else None,
                "sim_to_real_noise_std": rf.noise_std}
     return unit_xy * s + origin, metrics, dict(trainer.history)
+
+
+def _without_snapshots(callback):
+    """The run's callback less the placement snapshots: the placement is the survey's
+    fixed transmitters, and the trainer's are in the unit frame, not the plan's metres."""
+    if callback is None:
+        return None
+    return lambda kind, iteration, payload: None if kind == "snapshot" else callback(kind, iteration, payload)

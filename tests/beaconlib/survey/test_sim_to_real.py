@@ -55,3 +55,14 @@ def test_the_localizer_trained_on_the_fitted_simulator_beats_a_guess(survey_plan
     guess = point_errors(np.tile(train.xy.mean(0), (len(test), 1)), test.xy).mean()
     assert point_errors(estimates, test.xy).mean() < 0.6 * guess
     assert metrics["sim_to_real_iterations"] == 300 and history["iteration"][-1] == 300
+
+
+def test_the_run_hears_metrics_and_checkpoints_but_no_unit_frame_snapshots(survey_plan):
+    train = synthetic_survey(10, points=200, plan=survey_plan)
+    fit = fit_path_loss(train, survey_plan)
+    heard = []
+    spec = parse_spec({**_spec(20).model_dump(mode="json"), "training": {
+        **_spec(20).training.model_dump(mode="json"), "snapshot_every": 5, "checkpoint_every": 10, "log_every": 5}})
+    sim_to_real(spec, fit, synthetic_survey(11, points=20), survey_plan,
+                callback=lambda kind, it, payload: heard.append(kind))
+    assert "metrics" in heard and "checkpoint" in heard and "snapshot" not in heard
