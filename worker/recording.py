@@ -8,7 +8,11 @@ series, sent in bulk with ``send_columns``; ``loss`` and ``mse`` also as
 ``metrics/log10_<name>``, since a 0.41 TimeSeriesView has no log axis); ``map/error_map``
 (the final error map as a coloured image aligned with the floor plan) and ``crlb/<algorithm>``
 maps, each with a colour bar and its range under ``legends/<entity>``; study curves
-(``curves/<name>`` on timeline ``c`` or ``k``). Coordinates are map units with y flipped
+(``curves/<name>`` on timeline ``c`` or ``k``). A survey run adds ``map/transmitters``,
+``map/test_points`` (coloured by the best method's error), ``survey/fit_residual`` (the
+fit's signed mean residual per cell in dB, a diverging colour bar symmetric about 0) and,
+with a keep-k study, ``curves/keep/keep_<selector>`` (mean error in metres against k on
+timeline ``k``, ``..._p75`` beside it); its maps are in metres. Coordinates are map units with y flipped
 (view y points down), so the floor plan reads as drawn.
 
 The default blueprint is built from what the run logged: a floor-plan view (walls, sites,
@@ -44,9 +48,17 @@ SERIES_COLOURS = {"loss": (31, 119, 180), "mse": (255, 127, 14), "alpha": (44, 1
                   "local-crlb": (214, 39, 40), "trials_per_c": (127, 127, 127)}
 OTHER_COLOURS = [(227, 119, 194), (188, 189, 34), (23, 190, 207), (140, 86, 75), (148, 103, 189),
                  (127, 127, 127), (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40)]
-METRIC_LABELS = {"rmse": "RMSE", "sqrt_crlb": "sqrt(CRLB)"}
+METRIC_LABELS = {"rmse": "RMSE", "sqrt_crlb": "sqrt(CRLB)", "mean_error": "mean error",
+                 "mean_residual_db": "mean residual"}
 # a study's statistics of one series: the 95 % interval beside its mean, the median on its own
 STATISTICS = {"_ci_low": "", "_ci_high": "", "_median": "median "}
+SELECTORS = ("crlb-greedy", "learned", "random")  # a survey's keep-k study, one series each
+PLOTS.update({f"keep_{s}": "keep k transmitters: mean error on the test points (m)" for s in SELECTORS})
+PLOTS.update({f"keep_{s}_p75": "keep k transmitters: P75 error on the test points (m)" for s in SELECTORS})
+SERIES_COLOURS.update({f"keep_{s}": c for s, c in zip(SELECTORS, [(31, 119, 180), (214, 39, 40), (127, 127, 127)],
+                                                           strict=True)})
+SERIES_COLOURS.update({f"{k}_p75": c for k, c in list(SERIES_COLOURS.items()) if k.startswith("keep_")})
+SURVEY_UNIT = "m"
 
 
 def _plot_of(name: str) -> tuple[str, str]:
@@ -212,9 +224,11 @@ class RunRecording:
                 self.contents.timeline = self.contents.timeline or timeline
         self.seconds += time.perf_counter() - started
 
-    def image(self, entity: str, grid: dict, colormap: str = "viridis", name: str | None = None) -> None:
+    def image(self, entity: str, grid: dict, colormap: str = "viridis", name: str | None = None, unit: str = UNIT,
+              symmetric: bool = False) -> None:
         """A float field on a regular grid as a coloured image placed on the floor plan, in a
-        view of its own (``name``) with a colour bar at its right, labelled with its range."""
+        view of its own (``name``) with a colour bar at its right, labelled with its range
+        (``symmetric``: a signed field, the range -m..m with m its largest magnitude)."""
         started = time.perf_counter()
         values = np.asarray(grid["values"], dtype=np.float32)
         xs, ys = np.asarray(grid["x"]), np.asarray(grid["y"])
@@ -226,11 +240,14 @@ class RunRecording:
         self.rec.log(entity, rr.Transform3D(translation=[xs[0] - dx / 2, top, 0.0], scale=[dx, dy, 1.0]), static=True)
         finite = image[np.isfinite(image)]
         rng = [float(finite.min()), float(np.quantile(finite, 0.99))] if finite.size else [0.0, 1.0]
-        self.rec.log(entity, rr.DepthImage(np.nan_to_num(image, nan=rng[1]), colormap=colormap, depth_range=rng,
+        if symmetric:
+            top = max(float(np.abs(finite).max()), 1e-9) if finite.size else 1.0
+            rng = [-top, top]
+        self.rec.log(entity, rr.DepthImage(np.nan_to_num(image, nan=rng[1] if not symmetric else 0.0), colormap=colormap, depth_range=rng,
                                            draw_order=-10.0), static=True)
         label = METRIC_LABELS.get(grid.get("metric"), grid.get("metric") or "value")
-        self._colour_bar(entity, rng, colormap, f"{label} ({UNIT})", width, height)
-        self.contents.images.append((f"/{entity}", name or f"{label} map ({UNIT})"))
+        self._colour_bar(entity, rng, colormap, f"{label} ({unit})", width, height)
+        self.contents.images.append((f"/{entity}", name or f"{label} map ({unit})"))
         self.seconds += time.perf_counter() - started
 
     def _colour_bar(self, entity: str, rng: list[float], colormap: str, title: str, width: float,
@@ -243,7 +260,8 @@ class RunRecording:
         self.rec.log(f"{path}/ramp", rr.Transform3D(translation=[left, 0.0, 0.0], scale=[bar, height / steps, 1.0]),
                      static=True)
         self.rec.log(f"{path}/ramp", rr.DepthImage(ramp, colormap=colormap, depth_range=rng), static=True)
-        ticks = [(0.0, f">= {rng[1]:.3g}"), (height / 2, f"{(rng[0] + rng[1]) / 2:.3g}"), (height, f"{rng[0]:.3g}")]
+        ticks = [(0.0, f"{'' if rng[0] < 0 else '>= '}{rng[1]:.3g}"), (height / 2, f"{(rng[0] + rng[1]) / 2:.3g}"),
+                 (height, f"{rng[0]:.3g}")]
         self.rec.log(f"{path}/ticks", rr.Points2D([[left + bar, y] for y, _ in ticks], radii=0.002 * width,
                                                   colors=[(200, 200, 200)], labels=[t for _, t in ticks],
                                                   show_labels=True), static=True)
@@ -269,6 +287,18 @@ class RunRecording:
                                                         labels=[f"{best}: {e:.2f}" for e in errors], show_labels=False),
                          static=True)
         self.contents.survey = True
+        residual = (survey.get("fit") or {}).get("residual_map")
+        if residual:
+            self.image("survey/fit_residual", residual, colormap="cyantoyellow", unit="dB", symmetric=True,
+                       name="Fit residual: measured - model (dB)")
+        keep = survey.get("keep")
+        if keep:
+            curves = keep["curves"]
+            series = {"k": next(iter(curves.values()))["k"]}
+            for selector, curve in curves.items():
+                if curve["k"] == series["k"]:
+                    series[f"keep_{selector}"], series[f"keep_{selector}_p75"] = curve["mean_error"], curve["p75_error"]
+            self.series(series, timeline="k", prefix="curves/keep")
         self.seconds += time.perf_counter() - started
 
     def result(self, result: dict, snapshots: list[tuple[int, dict]]) -> None:
@@ -285,7 +315,8 @@ class RunRecording:
         self.series(result.get("history") or {})
         if result.get("error_map"):
             label = METRIC_LABELS.get(result["error_map"].get("metric"), "error")
-            self.image("map/error_map", result["error_map"], name=f"Error map: {label} ({UNIT})")
+            unit = SURVEY_UNIT if result.get("survey") else UNIT
+            self.image("map/error_map", result["error_map"], name=f"Error map: {label} ({unit})", unit=unit)
         for alg, grid in (result.get("crlb_maps") or {}).items():
             self.image(f"crlb/{alg}", grid, colormap="plasma", name=f"sqrt(CRLB) {alg}, c = {grid.get('c')}")
         curve = result.get("curve")

@@ -253,3 +253,26 @@ def test_a_survey_recording_has_the_transmitters_and_test_points_coloured_by_err
     assert len(colours) == 30 and len(set(colours)) > 5  # one colour per error, not one for all
     (plan_view,) = [v for v in views(outcome.recording_path) if v["name"] == "Floor plan & placement"]
     assert "/map/test_points" in plan_view["contents"]
+
+
+def test_a_survey_recording_has_the_fit_residual_map_and_the_keep_k_curves(tmp_path):
+    write_survey(synthetic_survey(0, points=80), tmp_path / "points.csv", tmp_path / "transmitters.csv")
+    spec = parse_spec({"kind": "survey", "survey": {
+        "dataset": str(tmp_path), "methods": ["weighted-knn"],
+        "split": {"by": "group", "train": ["day1"], "test": ["day2"]},
+        "keep": {"k_min": 3, "selectors": ["crlb-greedy", "random"], "draws": 3}}})
+    outcome = run_spec(spec, tmp_path / "run")
+    found, rows = chunks(outcome.recording_path), entity_rows(outcome.recording_path)
+    assert "/survey/fit_residual" in found and "/legends/survey/fit_residual/ramp" in found
+    ticks = column(found["/legends/survey/fit_residual/ticks"], "Points2D:labels")[0]
+    assert float(ticks[0]) == -float(ticks[2]) > 0 and ticks[1] == "0"  # symmetric about 0 dB
+    keep = outcome.result["survey"]["keep"]["curves"]
+    for selector in ("crlb-greedy", "random"):  # k = 3..6 of the 6 transmitters, one row per k
+        assert rows[f"/curves/keep/keep_{selector}"] == len(keep[selector]["k"]) + 1 == 5
+        values = column(found[f"/curves/keep/keep_{selector}"], "Scalars:scalars")
+        assert [v[0] for v in values if v] == pytest.approx(keep[selector]["mean_error"])
+    plots = {v["name"]: sorted(v["contents"]) for v in views(outcome.recording_path) if v["class"] == "TimeSeries"}
+    assert plots["keep k transmitters: mean error on the test points (m)"] == [
+        "/curves/keep/keep_crlb-greedy", "/curves/keep/keep_random"]
+    names = [v["name"] for v in views(outcome.recording_path)]
+    assert "Fit residual: measured - model (dB)" in names and "Error map: mean error (m)" in names
