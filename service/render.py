@@ -3,7 +3,8 @@
 Beside the map: a colour bar with the metric and its unit (map units: the coordinates of
 the floor plan; the built-in maps are 1 wide, so there a map unit is the map's width), a
 channel legend (one swatch per channel the placement uses, coloured as the beacons) and,
-under the map, a length scale bar.
+under the map, a length scale bar. A survey run (``survey_png``) is drawn as its test
+points coloured by the best method's error in metres, with the walls and the transmitters.
 
 The whole picture's longer side is at most ``pixels`` whatever the map's aspect ratio (a
 0.001 x 1 map once asked for an 800 x 800,000 image), and a run's picture is drawn once: it
@@ -104,13 +105,14 @@ def _label(value: float) -> str:
     return f"{value:.3g}"
 
 
-def _colour_bar(image: Image.Image, draw: ImageDraw.ImageDraw, lay: Layout, hi: float, metric: str, font) -> None:
+def _colour_bar(image: Image.Image, draw: ImageDraw.ImageDraw, lay: Layout, hi: float, metric: str, font,
+                unit: str = UNIT) -> None:
     left, top, right, bottom = lay.bar
     ramp = _viridis_like(np.linspace(1.0, 0.0, bottom - top))  # row 0: the top, the highest value
     image.paste(Image.fromarray(np.repeat(ramp[:, None, :], right - left, axis=1)), (left, top))
     draw.rectangle([left - 1, top - 1, right, bottom], outline=FRAME)
     draw.text((left, MARGIN), METRIC_LABELS.get(metric, metric), fill=INK, font=font)
-    draw.text((left, MARGIN + TITLE // 2), f"({UNIT})", fill=INK, font=font)
+    draw.text((left, MARGIN + TITLE // 2), f"({unit})", fill=INK, font=font)
     # the top colour also holds the top 1 % and the points that could not be measured
     for y, text in ((top, f">= {_label(hi)}"), ((top + bottom) // 2, _label(hi / 2)), (bottom - 1, "0")):
         draw.line([(right, y), (right + 3, y)], fill=INK)
@@ -138,7 +140,7 @@ def _legend(draw: ImageDraw.ImageDraw, lay: Layout, channels: list[int], font) -
                   f"+{len(channels) - len(shown)}", fill=INK, font=font)
 
 
-def _scale_bar(draw: ImageDraw.ImageDraw, lay: Layout, px_per_unit: float, font) -> None:
+def _scale_bar(draw: ImageDraw.ImageDraw, lay: Layout, px_per_unit: float, font, units: str = UNIT) -> None:
     left, top, right, _ = lay.scale
     longest = min(200.0, (right - left) * 0.5)  # the other half holds the label
     limit = longest / px_per_unit if math.isfinite(px_per_unit) and px_per_unit > 0 else math.nan
@@ -150,7 +152,7 @@ def _scale_bar(draw: ImageDraw.ImageDraw, lay: Layout, px_per_unit: float, font)
     draw.rectangle([left, y - 1, left + px - 1, y + 1], fill=INK)
     for x in (left, left + px - 1):
         draw.line([(x, y - 5), (x, y + 5)], fill=INK)
-    unit = UNIT[:-1] if length == 1 else UNIT
+    unit = units[:-1] if length == 1 and units.endswith("s") else units
     draw.text((left + px + 6, y - 6), f"{length:.6g} {unit}", fill=INK, font=font)
 
 
@@ -190,6 +192,59 @@ def error_map_png(error_map: dict, width: float, height: float, walls: list, pla
     _colour_bar(image, draw, lay, hi, metric, font)
     _legend(draw, lay, channels, font)
     _scale_bar(draw, lay, sx, font)
+    out = io.BytesIO()
+    image.save(out, format="PNG")
+    return out.getvalue()
+
+
+def survey_png(width: float, height: float, walls: list, survey: dict, pixels: int = MAX_PIXELS) -> bytes:
+    """A survey run (map in metres): its test points coloured by the best method's error
+    (the ramp up to its 99th percentile, the colour bar in metres), the walls and the
+    transmitters (black squares), with a length scale bar in metres."""
+    try:
+        best = str(survey["dataset"]["best_method"])
+        points = np.array(survey["test_points"]["xy"], dtype=float).reshape(-1, 2)
+        errors = np.array(survey["test_points"]["errors"][best], dtype=float).reshape(-1)
+        transmitters = np.array([[t["x"], t["y"]] for t in survey["transmitters"]], dtype=float).reshape(-1, 2)
+    except (KeyError, TypeError, ValueError):
+        raise RenderError("the stored survey has no test points and errors to draw") from None
+    if len(points) != len(errors) or not (np.isfinite(points).all() and np.isfinite(transmitters).all()):
+        raise RenderError("the stored survey's test points and errors do not match")
+    finite = errors[np.isfinite(errors)]
+    hi = float(np.quantile(finite, 0.99)) if finite.size else 1.0
+    hi = hi if hi > 0 else 1.0
+    lay = layout(width, height, pixels)
+    ox, oy, right, bottom = lay.map
+    h_px = bottom - oy
+    sx, sy = (right - ox) / width, h_px / height
+    image = Image.new("RGB", lay.size, BACKGROUND)
+    draw = ImageDraw.Draw(image)
+    draw.rectangle([ox - 1, oy - 1, right, bottom], outline=FRAME)
+    try:
+        for x1, y1, x2, y2 in walls:
+            draw.line([(ox + x1 * sx, oy + h_px - y1 * sy), (ox + x2 * sx, oy + h_px - y2 * sy)], fill=FRAME, width=2)
+    except (TypeError, ValueError, OverflowError):
+        raise RenderError("the stored walls cannot be drawn") from None
+    colours = _viridis_like(np.where(np.isfinite(errors), errors / hi, 1.0))
+    for order in np.argsort(errors, kind="stable"):  # the largest errors on top
+        x, y = ox + points[order, 0] * sx, oy + h_px - points[order, 1] * sy
+        draw.ellipse([x - 3, y - 3, x + 3, y + 3], fill=tuple(int(c) for c in colours[order]))
+    for x, y in transmitters:
+        x, y = ox + x * sx, oy + h_px - y * sy
+        draw.rectangle([x - 4, y - 4, x + 4, y + 4], fill=INK, outline=BACKGROUND)
+    font = ImageFont.load_default()
+    _colour_bar(image, draw, lay, hi, "error", font, unit="m")
+    left, top, _, _ = lay.legend
+    draw.text((left, MARGIN), "markers", fill=INK, font=font)
+    draw.rectangle([left, top, left + SWATCH - 1, top + SWATCH - 1], fill=INK)
+    draw.text((left + SWATCH + 3, top - 1), "Tx", fill=INK, font=font)
+    draw.ellipse([left, top + ROW, left + SWATCH - 1, top + ROW + SWATCH - 1], fill=tuple(int(c) for c in
+                                                                                       _viridis_like(np.array(0.5))))
+    draw.text((left + SWATCH + 3, top + ROW - 1), "test", fill=INK, font=font)
+    _scale_bar(draw, lay, sx, font, units="m")
+    strip_left, strip_top, strip_right, _ = lay.scale
+    draw.text((strip_left + (strip_right - strip_left) // 2, strip_top + 2), f"error of {best[:40]}", fill=INK,
+              font=font)
     out = io.BytesIO()
     image.save(out, format="PNG")
     return out.getvalue()

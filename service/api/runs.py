@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import json
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request, Response
@@ -17,11 +18,12 @@ from service.edge import StrictRoute
 from service.errors import Conflict, Forbidden, NotFound
 from service.logs import on_commit
 from service.models import MAX_ID, Artifact, Job, MapRecord
-from service.render import RenderError, error_map_png
+from service.render import RenderError, error_map_png, survey_png
 from service.schemas import ArtifactOut, Page, RunOut, RunSummary
 from service.settings import Scope
 
 router = APIRouter(prefix="/runs", tags=["runs"], route_class=StrictRoute)
+RESULT = "result.json"  # the artifact a worker uploads with the run's result document
 
 
 def _trusted(scopes: frozenset) -> bool:
@@ -78,10 +80,12 @@ def get_placement(run_id: DbId, session: SessionDep, _: ReadAccess):
                        **links.errors((404, "no such run, or it has no error map yet"),
                                       (409, "the stored error map cannot be drawn on its map")),
                        **links.PARAMETERS})
-def get_error_map(run_id: DbId, request: Request, session: SessionDep, _: ReadAccess,
+def get_error_map(run_id: DbId, request: Request, session: SessionDep, store: StoreDep, _: ReadAccess,
                   format: Literal["json", "png"] = "json"):
     """The per-point RMSE grid (``format=json``), or a PNG of it drawn over the floor plan with
-    the beacons (``format=png``; drawn once per run and finish, then cached)."""
+    the beacons (``format=png``; drawn once per run and finish, then cached). A survey run's
+    PNG shows its test points coloured by the best method's error in metres, with the
+    transmitters, from the run's ``result.json``."""
     run, _job, _name = crud.get_run(session, run_id=run_id)
     if run.error_map is None:
         raise NotFound("this run has no error map (yet)")
@@ -93,11 +97,27 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, _: ReadAc
     if png is None:
         record = session.get(MapRecord, run.map_id)
         try:
-            png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement)
+            survey = _survey_section(session, store, run.id) if run.kind == "survey" else None
+            if survey is not None:
+                png = survey_png(record.width, record.height, record.walls, survey)
+            else:
+                png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement)
         except RenderError as exc:  # what was stored cannot be drawn
             raise Conflict(f"run {run_id}: {exc}") from None
         pictures.put(key, png)
     return Response(png, media_type="image/png")
+
+
+def _survey_section(session, store, run_id: int) -> dict | None:
+    """The ``survey`` section of a run's stored ``result.json`` (None without one)."""
+    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == RESULT))
+    if artifact is None:
+        return None
+    try:
+        survey = json.loads(store.path(artifact.sha256).read_bytes()).get("survey")
+    except (OSError, ValueError, AttributeError):
+        raise RenderError("the run's result.json cannot be read") from None
+    return survey if isinstance(survey, dict) else None
 
 
 @router.get("/{run_id}/history", summary="A run's metric series",

@@ -1,7 +1,16 @@
 from __future__ import annotations
 
-import pytest
+import hashlib
+import io
+import json
 
+import numpy as np
+import pytest
+from PIL import Image
+
+from beaconlib import clean, parse_spec, read_survey, run_experiment, write_survey
+from service.render import INK
+from tests.beaconlib.survey.conftest import HEIGHT, WIDTH, synthetic_plan, synthetic_survey
 from tests.service.helpers import SMOKE, SUBMIT, claim, held, result_doc, submit
 
 
@@ -106,3 +115,37 @@ def test_the_leaderboard_never_mixes_presets_or_protocols(client):
     assert got == [("quick", "grid 0.05+0.025, 4 draws, block 2", 2, 2, 0.6),  # the top-level smoke sets it
                    ("smoke", "grid 0.05+0.025, 2 draws, block 2", 2, 2, 0.3),
                    ("smoke", "grid 0.05+0.025, 4 draws, block 2", 2, 2, 0.2)]
+
+
+def test_a_survey_runs_png_has_its_test_points_coloured_by_error_and_its_transmitters(client, tmp_path):
+    plan = synthetic_plan()
+    body = {"name": "floor", "width": WIDTH, "height": HEIGHT, "walls": plan.walls.tolist(),
+            "sites": plan.sites.tolist()}
+    assert client.post("/api/v1/maps", json=body, headers=SUBMIT).status_code == 201
+    write_survey(synthetic_survey(0, points=80, plan=plan), tmp_path / "p.csv", tmp_path / "t.csv")
+    files = {"points": ("points.csv", (tmp_path / "p.csv").read_bytes()),
+             "transmitters": ("transmitters.csv", (tmp_path / "t.csv").read_bytes())}
+    dataset = client.post("/api/v1/datasets", params={"name": "floor-survey"}, files=files, headers=SUBMIT).json()
+    spec = {"kind": "survey", "map": "floor", "survey": {
+        "dataset": dataset["id"], "methods": ["knn"], "split": {"by": "group", "train": ["day1"], "test": ["day2"]}}}
+    run_id = submit(client, {"spec": spec}).json()["runs"][0]["id"]
+    job = claim(client).json()
+    # the worker's run of the claimed spec, on the survey it would download
+    result = clean(run_experiment(parse_spec(job["spec"]), plan=plan,
+                                  survey=read_survey(tmp_path / "p.csv", tmp_path / "t.csv")))
+    data = json.dumps(result).encode()
+    put = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/result.json", content=data,
+                     headers=held(job, **{"X-Checksum-Sha256": hashlib.sha256(data).hexdigest()}))
+    assert put.status_code == 201
+    done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
+                       json={"worker_id": "w1", "result": result})
+    assert done.status_code == 204
+    response = client.get(f"/api/v1/runs/{run_id}/error-map?format=png", headers=SUBMIT)
+    assert response.status_code == 200 and response.headers["content-type"] == "image/png"
+    pixels = np.asarray(Image.open(io.BytesIO(response.content)).convert("RGB")).astype(int)
+    ink = (pixels == INK).all(-1).sum()
+    assert ink > 6 * 60  # six filled transmitter squares (9 x 9) besides the text and frames
+    coloured = {tuple(p) for p in pixels.reshape(-1, 3) if p.max() - p.min() > 60}
+    assert len(coloured) > 20  # test points in many colours of the ramp, not one
+    (tmp_path / "survey.png").write_bytes(response.content)
+    assert client.get(f"/api/v1/runs/{run_id}/error-map", headers=SUBMIT).json()["metric"] == "mean_error"
