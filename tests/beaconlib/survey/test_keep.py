@@ -10,10 +10,14 @@ of the cluster's MSE; its test checks the curve's shape only (see the report of 
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from beaconlib import load_map
 from beaconlib.errors import BeaconLabError
 from beaconlib.experiments import run_experiment
 from beaconlib.results import validate_result
@@ -144,3 +148,18 @@ def test_a_range_beyond_the_installed_transmitters_is_refused(k_min, k_max, fiel
     assert info.value.field == field
     with pytest.raises(BeaconLabError, match="exceeds the survey's 8 transmitters"):
         run_experiment(parse_spec(keep_spec(k_min=9)), survey=planted(1, positions=20, windows=2))
+
+
+def test_the_keep_example_runs_on_the_example_data():
+    """examples/survey_tetam_keep.json, cut to k = 3..4 and 3 draws (the full study is the
+    README's figure, benchmarks/survey_keep.py)."""
+    root = Path(__file__).resolve().parents[3]
+    spec = json.loads((root / "examples" / "survey_tetam_keep.json").read_text())
+    spec["map"], spec["survey"]["dataset"] = str(root / spec["map"]), str(root / spec["survey"]["dataset"])
+    spec["survey"]["keep"].update(k_max=4, draws=3, learned_iterations=5)
+    parsed = parse_spec(spec)
+    result = run_experiment(parsed, plan=load_map(parsed.map))
+    keep = validate_result(result).survey.keep
+    assert keep.transmitters == 12 and set(keep.curves) == {"crlb-greedy", "learned", "random"}
+    assert all(c.k == [3, 4] for c in keep.curves.values())
+    assert [len(s) for s in keep.curves["crlb-greedy"].subsets] == [3, 4]
