@@ -13,11 +13,15 @@ Selectors:
   pair (one transmitter gives no finite bound) and adds the transmitter that most lowers
   the mean CRLB over the distinct training positions (positions with an infinite bound
   counted first); a subset of size k is the first k of that order.
-- ``learned``: seed 000's beacon layer (``beaconlib.nbp.BeaconLayer``, ``budget`` k) over
-  the installed transmitters as the candidate sites, each free to take its own channel,
-  trained with a smoke-sized localizer (the ``smoke`` preset's) for ``learned_iterations``
-  on the fitted simulator (``rf_model`` of a shared fit, on the unit-scaled plan as
-  sim-to-real uses it), every budget in one group. The simulator has one noise level for all, so this selector sees
+- ``learned``: seed 000's beacon layer (``beaconlib.nbp.BeaconLayer``) over the installed
+  transmitters as the candidate sites, each free to take its own channel, trained with a
+  smoke-sized localizer (the ``smoke`` preset's) for ``learned_iterations`` on the fitted
+  simulator (``rf_model`` of a shared fit, on the unit-scaled plan as sim-to-real uses it),
+  with the spec's relaxation and regulariser; then ``budget`` k keeps the k sites of largest
+  beacon mass (the layer's own rule). The layer trains without the budget, one seed per k,
+  all of them as one group: trained with it (a straight-through top-k forward), a short run
+  keeps whichever k it started with or drifts to the weakest transmitters (on the tests'
+  planted survey it kept the useless cluster at 300 and at 1,500 iterations). The simulator has one noise level for all, so this selector sees
   geometry and walls, not which transmitter is noisy in the building.
 - ``random``: ``draws`` subsets drawn uniformly (every subset when there are no more than
   ``draws``); the curve is the mean over draws, ``spread`` the standard deviation of their
@@ -160,7 +164,7 @@ def _bound(v: np.ndarray, w: np.ndarray, subset: list[int]) -> float | None:
 # -- learned selection ---------------------------------------------------------------------
 def learned_subsets(spec: ExperimentSpec, fit: PathLossFit, train: Survey, plan: FloorPlan | None, ks,
                     iterations: int, device: str | None = None) -> dict[int, list[int]]:
-    """Per k of ``ks``, the k transmitters seed 000's budget-k beacon layer keeps after
+    """Per k of ``ks``, the k transmitters seed 000's beacon layer keeps under budget k after
     ``iterations`` on the fitted simulator (see the module); ``fit`` must be shared. The
     budgets below the transmitter count train as one group (``beaconlib.nbp.GroupTrainer``:
     each member's numbers are those it gets alone)."""
@@ -187,13 +191,15 @@ def learned_subsets(spec: ExperimentSpec, fit: PathLossFit, train: Survey, plan:
         torch.manual_seed(spec.seed + k)
         localizer = Localizer(count, width=shape["width"], blocks=shape["blocks"],
                               input_transform=shape["input_transform"], layers=shape["layers"])
-        layer = BeaconLayer(count, count, relaxation=p.relaxation, budget=k, init_std=p.init_std,
+        # trained without the budget (see the module), which picks the k after training
+        layer = BeaconLayer(count, count, relaxation=p.relaxation, budget=None, init_std=p.init_std,
                             init_none_bias=p.init_none_bias, generator=torch.Generator().manual_seed(spec.seed + k))
         trainers.append(Trainer(candidates, rf, localizer, config, beacon_layer=layer, seed=spec.seed + k,
                                 device=dev))
     if not all(GroupTrainer(trainers).run([None] * len(trainers))):
         raise Cancelled(None)
     for k, trainer in zip(budgets, trainers, strict=True):
+        trainer.layer.budget = k  # the layer's own budget rule: the k sites of largest beacon mass
         out[k] = sorted(int(i) for i in trainer.layer.beacon_sites().cpu().numpy())
     return out
 
