@@ -21,8 +21,9 @@ Selectors:
   beacon mass (the layer's own rule). The layer trains without the budget, one seed per k,
   all of them as one group: trained with it (a straight-through top-k forward), a short run
   keeps whichever k it started with or drifts to the weakest transmitters (on the tests'
-  planted survey it kept the useless cluster at 300 and at 1,500 iterations). The simulator has one noise level for all, so this selector sees
-  geometry and walls, not which transmitter is noisy in the building.
+  planted survey it kept the useless cluster at 300 and at 1,500 iterations). The simulator
+  has one noise level for all, so this selector sees geometry and walls, not which
+  transmitter is noisy in the building.
 - ``random``: ``draws`` subsets drawn uniformly (every subset when there are no more than
   ``draws``); the curve is the mean over draws, ``spread`` the standard deviation of their
   mean errors."""
