@@ -19,7 +19,7 @@ import sklearn
 import torch
 
 from beaconlib.baselines.runner import run_baselines
-from beaconlib.errors import BeaconLabError, Cancelled
+from beaconlib.errors import BeaconLabError
 from beaconlib.grouping import group_key
 from beaconlib.nbp.run import run_localization, run_localization_group
 from beaconlib.network.run import run_network
@@ -121,24 +121,40 @@ def run_group(
     callbacks: list[Callback | None] | None = None,
     resumes: list[dict | None] | None = None,
     stops: list[Callable[[], bool] | None] | None = None,
+    on_leave: Callable[[int, object], None] | None = None,
     device: str | None = None,
-) -> list[dict | Cancelled]:
+) -> list[dict | Exception]:
     """Specs that share a ``group_key`` trained as one model (``beaconlib.nbp.group``): per
     spec, the result document ``run_experiment`` gives it alone (with
-    ``environment.group_size``; its timings are its share) or the ``Cancelled``, with the
-    training state, that stopped it. ``stops``: per spec, a predicate that stops its
-    evaluation; its callback stops its training."""
+    ``environment.group_size``; its timings are its share), the ``Cancelled`` (with the
+    training state) that stopped it, or the exception that ended it: a member's failure is
+    its own, the others go on. ``stops``: per spec, a predicate that stops its build and
+    its evaluation (its callback stops its training); ``on_leave(i, outcome)``: told of a
+    member that leaves the group early, as it leaves."""
     started = time.perf_counter()
     keys = {group_key(spec) for spec in specs}
     if not specs or None in keys or len(keys) != 1:
         raise ValueError("run_group needs specs that share one group key (beaconlib.group_key)")
     if plan is None:
         plan = load_map(specs[0].map)
-    for spec in specs:
-        check_runnable(spec, plan)
-    parts = run_localization_group(specs, plan, callbacks=callbacks, resumes=resumes, stops=stops, device=device)
-    return [part if isinstance(part, Cancelled) else _document(spec, part, started)
-            for spec, part in zip(specs, parts, strict=True)]
+    out: list[dict | Exception | None] = [None] * len(specs)
+    runnable = []
+    for i, spec in enumerate(specs):
+        try:
+            check_runnable(spec, plan)
+            runnable.append(i)
+        except BeaconLabError as exc:
+            out[i] = exc
+
+    def pick(values):
+        return None if values is None else [values[i] for i in runnable]
+
+    left = None if on_leave is None else (lambda k, outcome: on_leave(runnable[k], outcome))
+    parts = run_localization_group([specs[i] for i in runnable], plan, callbacks=pick(callbacks),
+                                   resumes=pick(resumes), stops=pick(stops), on_leave=left, device=device)
+    for i, part in zip(runnable, parts, strict=True):
+        out[i] = part if isinstance(part, Exception) else _document(specs[i], part, started)
+    return out
 
 
 def _document(spec: ExperimentSpec, result: dict, started: float) -> dict:

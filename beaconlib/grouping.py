@@ -15,9 +15,13 @@ from beaconlib.specs import ExperimentSpec
 
 def group_key(spec: ExperimentSpec) -> str | None:
     """A 32-hex-digit key shared by exactly the specs that can train together; None for
-    specs that do not train a localizer (baselines, selection, network, survey) and for those
-    whose constants come from a survey's fit (``propagation.fit``, resolved by ``run_experiment``)."""
+    specs that do not train a localizer (baselines, selection, network, survey), for those
+    whose constants come from a survey's fit (``propagation.fit``, resolved by
+    ``run_experiment``) and for compiled ones (``training.compile``, which the quick preset
+    sets: a sweep groups with ``training.compile: false``)."""
     if spec.kind != "localization" or spec.inference.kind != "learned" or spec.propagation.fit is not None:
+        return None
+    if spec.training.compile:  # a group trains eagerly: a compiled run's numbers differ in round-off
         return None
     inf, t = spec.inference, spec.training
     shared = {

@@ -63,7 +63,10 @@ def run(
         fail(f"--device must be cpu or cuda, got {device!r}")
     try:
         data = with_overrides(read_spec_data(spec), preset, set_ or ())
-        sweeps = {**(data.pop("sweep", None) or {}), **remote.parse_sweeps(sweep)}
+        section = data.pop("sweep", None)
+        if section is not None and not isinstance(section, dict):
+            fail(f"{spec}: sweep: must map dotted spec paths to lists of values")
+        sweeps = {**(section or {}), **remote.parse_sweeps(sweep)}
         if sweeps:
             if resume is not None:
                 fail("--resume: resumes one run, not a sweep")

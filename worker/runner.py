@@ -49,6 +49,8 @@ class RunHooks:
     checkpoint: Callable[[Path], None] | None = None  # a checkpoint file was written
     should_stop: Callable[[], bool] | None = None  # True: checkpoint and stop now
     metrics: Callable[[int, dict], None] | None = None
+    # a grouped run left its group early: (what stopped it: False for a stop, or its exception)
+    left: Callable[[object], None] | None = None
 
 
 @dataclass
@@ -216,17 +218,38 @@ def run_spec(
 
 def run_group_specs(
     specs: list[ExperimentSpec], out_dirs: list[Path], *, plan: FloorPlan | None = None, device: str | None = None,
-    hooks: list[RunHooks] | None = None, provenances: list[dict | None] | None = None,
-) -> list[RunOutcome | Cancelled]:
+    hooks: list[RunHooks] | None = None, resumes: list[Path | dict | None] | None = None,
+    provenances: list[dict | None] | None = None,
+) -> list[RunOutcome | Exception]:
     """``run_spec`` for specs of one group key (``beaconlib.group_key``), trained as one
-    (``beaconlib.run_group``): per spec its outcome, or the ``Cancelled`` that stopped it
-    (its checkpoint written first). A member's hooks stop only that member."""
+    (``beaconlib.run_group``): per spec its outcome, the ``Cancelled`` that stopped it (its
+    checkpoint written first) or the exception that ended it. A member's hooks stop only
+    that member (its build, training and evaluation); ``hooks.left`` hears at once of a
+    member that leaves the group early. ``resumes``: per spec, a checkpoint (all at one
+    iteration)."""
     hooks = hooks or [RunHooks() for _ in specs]
     provenances = provenances or [None] * len(specs)
-    files = [_RunFiles(spec, out, h, None) for spec, out, h in zip(specs, out_dirs, hooks, strict=True)]
+    resumes = resumes or [None] * len(specs)
+    files = [_RunFiles(spec, out, h, r) for spec, out, h, r in zip(specs, out_dirs, hooks, resumes, strict=True)]
     if plan is None:
         plan = load_map(specs[0].map)
-    parts = run_group(specs, plan=plan, callbacks=[f.callback for f in files],
-                      stops=[f.should_stop if f.hooks.should_stop else None for f in files], device=device)
-    return [f.cancelled(part) if isinstance(part, Cancelled) else f.finish(part, plan, provenance)
-            for f, part, provenance in zip(files, parts, provenances, strict=True)]
+
+    def on_leave(i: int, outcome: object) -> None:
+        if files[i].hooks.left:
+            files[i].hooks.left(outcome)
+
+    parts = run_group(specs, plan=plan, callbacks=[f.callback for f in files], resumes=[f.state for f in files],
+                      stops=[f.should_stop if f.hooks.should_stop else None for f in files], on_leave=on_leave,
+                      device=device)
+    out: list[RunOutcome | Exception] = []
+    for f, part, provenance in zip(files, parts, provenances, strict=True):
+        try:
+            if isinstance(part, Cancelled):
+                out.append(f.cancelled(part))
+            elif isinstance(part, Exception):
+                out.append(part)
+            else:
+                out.append(f.finish(part, plan, provenance))
+        except Exception as exc:  # writing this member's files: its failure alone
+            out.append(exc)
+    return out

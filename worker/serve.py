@@ -100,6 +100,24 @@ class _Member:
     survey: Survey | None
     resume: dict | None
     hooks: RunHooks | None = None
+    settled: str | None = None  # the outcome, once told to the service
+
+
+def _provenance(member: _Member) -> dict | None:
+    """A resumed run says what it resumed from: another attempt's checkpoint is part of how
+    the result came about."""
+    return {"resumed_from_checkpoint": member.job["checkpoint_sha256"]} if member.resume is not None else None
+
+
+def _partition(members: list[_Member]) -> list[list[_Member]]:
+    """Members that can train as one (one group key, one map, one starting iteration),
+    each such set a part; every other member a part of its own."""
+    parts: dict[tuple, list[_Member]] = {}
+    for m in members:
+        key = group_key(m.spec)
+        start = m.resume["trainer"].get("iteration") if m.resume is not None else 0
+        parts.setdefault((key, m.job["map_id"], start) if key is not None else (id(m),), []).append(m)
+    return list(parts.values())
 
 
 def default_group_size() -> int:
@@ -212,10 +230,11 @@ class QueueWorker:
         return outcome
 
     def process_group(self, jobs: list[dict]) -> list[str]:
-        """Run claimed jobs of one group: the fresh ones of one map trained as one model
-        (``run_group_specs``), any other (a checkpoint to resume, a spec without a group key)
-        alone after them. Every job keeps its own lease, heartbeats, checkpoints and outcome:
-        a cancel, failure or lost lease of one leaves the others running."""
+        """Run claimed jobs of one group: those of one map that can train as one model and
+        start at the same iteration (fresh, or resumed from checkpoints of one iteration) in
+        groups (``run_group_specs``), any other alone. Every job keeps its own lease,
+        heartbeats, checkpoints and outcome: a member that is cancelled, loses its lease or
+        fails is settled as it leaves, and the others go on."""
         started = [self._start(job) for job in jobs]
         outcomes: dict[int, str] = {}
         members: list[_Member] = []
@@ -226,17 +245,18 @@ class QueueWorker:
                     members.append(got)
                 else:
                     outcomes[job["job_id"]] = got
-            together = [m for m in members if m.resume is None and group_key(m.spec) is not None
-                        and m.job["map_id"] == members[0].job["map_id"]]
-            if len(together) < 2 or len({group_key(m.spec) for m in together}) != 1:
-                together = []
-            alone = [m for m in members if m not in together]
-            if together:
-                log.info("jobs %s: training as one group", ",".join(str(m.lease.job_id) for m in together))
-                for m, result in zip(together, self._execute_group(together), strict=True):
+            for part in _partition(members):
+                if len(part) == 1:
+                    outcomes[part[0].lease.job_id] = self._guarded(part[0].lease, partial(self._run_member, part[0]))
+                    continue
+                log.info("jobs %s: training as one group", ",".join(str(m.lease.job_id) for m in part))
+                for m, result in zip(part, self._execute_group(part), strict=True):
+                    if m.settled is not None:
+                        outcomes[m.lease.job_id] = m.settled
+                        continue
+                    if isinstance(result, Exception) and not isinstance(result, Cancelled) and m.resume is not None:
+                        result = self._execute(m)  # alone, where a checkpoint that does not resume is dropped
                     outcomes[m.lease.job_id] = self._guarded(m.lease, partial(self._settle, m, result))
-            for m in alone:
-                outcomes[m.lease.job_id] = self._guarded(m.lease, partial(self._run_member, m))
         finally:
             for _lease, control, beat in started:
                 control.done.set()
@@ -247,15 +267,30 @@ class QueueWorker:
         return [outcomes.get(job["job_id"], "abandoned") for job in jobs]
 
     def _execute_group(self, members: list[_Member]) -> list[RunOutcome | BaseException]:
-        """Train ``members`` as one; per member its outcome or what stopped it. An error of the
-        group as a whole is every member's."""
+        """Train ``members`` as one; per member its outcome or what stopped it. A member that
+        leaves early because of a cancel, a lost lease or its own failure is settled at once.
+        If the group as a whole fails (its shared arithmetic), each member runs alone."""
+        for m in members:
+            m.hooks.left = partial(self._left, m)
         try:
             return run_group_specs([m.spec for m in members], [m.out_dir for m in members], plan=members[0].plan,
-                                   device=self.device, hooks=[m.hooks for m in members])
+                                   device=self.device, hooks=[m.hooks for m in members],
+                                   resumes=[m.resume for m in members],
+                                   provenances=[_provenance(m) for m in members])
         except AuthRefused:
             raise
         except Exception as exc:
-            return [exc] * len(members)
+            log.warning("jobs %s: the group failed as a whole (%s: %s); each runs alone",
+                        ",".join(str(m.lease.job_id) for m in members), type(exc).__name__, exc)
+            return [self._execute(m) for m in members]
+
+    def _left(self, member: _Member, outcome: object) -> None:
+        """A member left its group early: settle it now when nothing more can come of it (a
+        cancel, a lost lease, its own failure); a drain's stop waits for its checkpoint."""
+        control = member.control
+        if isinstance(outcome, Exception) or control.cancel_requested or control.lease_lost:
+            stopped = outcome if isinstance(outcome, Exception) else Cancelled()
+            member.settled = self._guarded(member.lease, partial(self._settle, member, stopped))
 
     def _fail(self, lease: Lease, exc: BaseException, *, retryable: bool, prefix: str = "") -> str:
         """Report ``exc`` (one line, the traceback aside); "abandoned" when that fails too."""
@@ -351,9 +386,7 @@ class QueueWorker:
 
     def _execute(self, m: _Member) -> RunOutcome | BaseException:
         """Run one member alone: its outcome, or what stopped it (``Cancelled`` or an error)."""
-        # a resumed run says what it resumed from: another attempt's checkpoint is part of
-        # how the result came about
-        provenance = {"resumed_from_checkpoint": m.job["checkpoint_sha256"]} if m.resume is not None else None
+        provenance = _provenance(m)
         try:
             try:
                 return run_spec(m.spec, m.out_dir, plan=m.plan, device=self.device, resume=m.resume, hooks=m.hooks,

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import nn
@@ -35,6 +35,10 @@ from torch.nn import functional as F
 from beaconlib import interrupt
 from beaconlib.nbp.localizer import SQRT2, Localizer, Shift
 from beaconlib.nbp.training import Callback, Trainer
+
+
+class NotExact(ValueError):
+    """The batched localizer would not give these members their numbers alone, bit for bit."""
 
 
 def _signature(trainer: Trainer) -> tuple:
@@ -63,10 +67,14 @@ class GroupTrainer:
                                  "iteration count and device")
         if len({m.iteration for m in members}) != 1:
             raise ValueError("group members must start at the same iteration")
+        if any(m.config.compile for m in members):
+            raise ValueError("group members train eagerly: a compiled member (training.compile) would not get "
+                             "its numbers alone")
         self.members = members
         self.active = list(range(len(members)))
         self._structure = copy.deepcopy(members[0].localizer).to("meta")  # the layers, no data
         self._stack()
+        self._check_exact()
 
     # -- the batched localizer ------------------------------------------------------------
     def _forward(self, powers: torch.Tensor) -> torch.Tensor:
@@ -107,6 +115,38 @@ class GroupTrainer:
                             self.buffers[f"{name}.running_var"].view(-1), None, None, True, momentum, layer.eps)
         return flat.view(n, k, w).transpose(0, 1)
 
+    def _check_exact(self) -> None:
+        """One forward and backward of the batched localizer against each member's own module,
+        on copies and a throwaway batch: ``NotExact`` unless every output, gradient and BN
+        statistic is bit-equal. Kernels are chosen by shape (some small or degenerate matmuls,
+        e.g. one input channel, take paths whose batched form rounds differently), and the
+        shapes are fixed for the run, so one batch decides for all of it."""
+        saved = self.params, self.buffers
+        self.params = {n: p.detach().clone().requires_grad_() for n, p in saved[0].items()}
+        self.buffers = {n: b.clone() for n, b in saved[1].items()}
+        group = [self.members[i] for i in self.active]
+        first = group[0]
+        gen = torch.Generator(device=first.device).manual_seed(0)
+        shape = (len(group), first.config.batch_size, first.localizer.blocks[0].layers[0].in_features)
+        powers = torch.rand(shape, generator=gen, device=first.device).requires_grad_()
+        try:
+            out = self._forward(powers)
+            grad = torch.rand(out.shape, generator=gen, device=first.device)
+            out.backward(grad)
+            for k, member in enumerate(group):
+                alone = copy.deepcopy(member.localizer).train()
+                x = powers[k].detach().clone().requires_grad_()
+                y = alone(x)
+                y.backward(grad[k])
+                same = torch.equal(y, out[k]) and torch.equal(x.grad, powers.grad[k])
+                same = same and all(torch.equal(p.grad, self.params[n].grad[k]) for n, p in alone.named_parameters())
+                same = same and all(torch.equal(b, self.buffers[n][k]) for n, b in alone.named_buffers())
+                if not same:
+                    raise NotExact("the batched localizer does not compute these members' numbers bit for bit "
+                                   "(small or degenerate shapes): train them alone")
+        finally:
+            self.params, self.buffers = saved
+
     # -- the stacked state --------------------------------------------------------------
     def _stack(self) -> None:
         """Stack the active members' localizer state and point their tensors at it."""
@@ -136,20 +176,36 @@ class GroupTrainer:
             member.localizer.get_submodule(owner)._buffers[leaf] = self.buffers[name][k]
 
     # -- one step -------------------------------------------------------------------------
-    def step(self) -> list[dict[str, float]]:
-        """One step of every active member; their step numbers, in ``active`` order."""
+    def step(self) -> tuple[dict[int, dict[str, float]], dict[int, Exception]]:
+        """One step of every active member: their step numbers by member index, and the
+        members whose own part of the step (their placement, their simulated batch) raised,
+        which take no part in it."""
+        batches, failed = {}, {}
+        for i in self.active:
+            try:
+                batches[i] = self.members[i].prepare_step()
+            except Exception as exc:
+                failed[i] = exc
+        if failed:
+            for i in failed:
+                _own(self.members[i])
+            self.active = [i for i in self.active if i not in failed]
+            if not self.active:
+                return {}, failed
+            self._stack()
         group = [self.members[i] for i in self.active]
-        batches = [m.prepare_step() for m in group]
-        predicted = self._forward(torch.stack([b.powers for b in batches]))
-        mses = [((predicted[k] - b.points) ** 2).sum(-1).mean() for k, b in enumerate(batches)]
+        steps = [batches[i] for i in self.active]
+        predicted = self._forward(torch.stack([b.powers for b in steps]))
+        mses = [((predicted[k] - b.points) ** 2).sum(-1).mean() for k, b in enumerate(steps)]
         for p in self.params.values():
             p.grad = None
         for m in group:
             m.zero_grad()
-        sum(mse + b.reg for mse, b in zip(mses, batches, strict=True)).backward()
+        sum(mse + b.reg for mse, b in zip(mses, steps, strict=True)).backward()
         self._clip(group)
         self._sgd(group)
-        return [m.finish_step(b, mse) for m, b, mse in zip(group, batches, mses, strict=True)]
+        infos = {i: m.finish_step(b, mse) for i, m, b, mse in zip(self.active, group, steps, mses, strict=True)}
+        return infos, failed
 
     def _clip(self, group: list[Trainer]) -> None:
         """``nn.utils.clip_grad_value_`` per member: an elementwise clamp."""
@@ -191,33 +247,68 @@ class GroupTrainer:
                 self._point_member(k, m)
 
     # -- the loop ---------------------------------------------------------------------------
-    def run(self, callbacks: Sequence[Callback | None]) -> list[bool]:
-        """Train every member to the end; per member, True when it finished and False when its
-        callback (or a ``beaconlib.interrupt.stop_when`` predicate, for all) stopped it, its
-        state then the one after its last whole step. Each member's ``train_seconds`` grows
-        by its share of the group's step time."""
+    def run(self, callbacks: Sequence[Callback | None], on_leave: Leave | None = None) -> list[bool | Exception]:
+        """Train every member to the end; per member, True when it finished, False when its
+        callback (or a ``beaconlib.interrupt.stop_when`` predicate, for all) stopped it — its
+        state then the one after its last whole step — or the exception its own code raised
+        (its simulation, its callback), which ends that member alone. ``on_leave(i,
+        outcome)`` hears of each member that leaves before the end, as it leaves. Each
+        member's ``train_seconds`` grows by its share of the group's step time."""
         if len(callbacks) != len(self.members):
             raise ValueError("one callback per member")
-        finished = [False] * len(self.members)
+        outcome: list[bool | Exception] = [False] * len(self.members)
         for m in self.members:
             m.begin_run()
         while self.active:
             if interrupt.stop_requested():
                 break
             started = time.perf_counter()
-            infos = self.step()
-            share = (time.perf_counter() - started) / len(self.active)
-            leaving = []
-            for i, info in zip(self.active, infos, strict=True):
+            infos, failed = self.step()
+            share = (time.perf_counter() - started) / max(len(infos), 1)
+            leaving = dict(failed)
+            for i, info in infos.items():
                 member = self.members[i]
                 member.train_seconds += share
-                if member.after_step(info, callbacks[i]):
-                    leaving.append(i)
+                try:
+                    stop = member.after_step(info, callbacks[i])
+                except Exception as exc:  # this member's callback: its failure alone
+                    leaving[i] = exc
+                    continue
+                if stop:
+                    leaving[i] = False
                 elif member.done():
-                    finished[i] = True
-                    leaving.append(i)
+                    leaving[i] = True
             if leaving:
-                self.active = [i for i in self.active if i not in leaving]
-                if self.active:
-                    self._stack()
-        return finished
+                self._leave(leaving, outcome, on_leave)
+        return outcome
+
+    def _leave(self, leaving: dict[int, bool | Exception], outcome: list, on_leave: Leave | None) -> None:
+        """Members leave: their tensors become their own (not views that would keep the whole
+        stack alive), the others are restacked, and ``on_leave`` hears of the early ones."""
+        for i, result in leaving.items():
+            outcome[i] = result
+            _own(self.members[i])
+        self.active = [i for i in self.active if i not in leaving]
+        if self.active:
+            self._stack()
+        if on_leave is not None:
+            for i, result in leaving.items():
+                if result is not True:
+                    on_leave(i, result)
+
+
+Leave = Callable[[int, "bool | Exception"], None]
+
+
+def _own(member: Trainer) -> None:
+    """Give a member copies of its parameters, BN buffers and momentum buffers."""
+    with torch.no_grad():
+        for param in member.localizer.parameters():
+            state = member.optimizer.state.get(param, {})
+            if state.get("momentum_buffer") is not None:
+                state["momentum_buffer"] = state["momentum_buffer"].clone()
+            param.data = param.data.clone()
+        for module in member.localizer.modules():
+            for name, buffer in list(module._buffers.items()):
+                if buffer is not None:
+                    module._buffers[name] = buffer.clone()

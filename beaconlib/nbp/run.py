@@ -7,10 +7,10 @@ from contextlib import nullcontext
 
 import torch
 
-from beaconlib.errors import Cancelled
+from beaconlib.errors import BeaconLabError, Cancelled
 from beaconlib.interrupt import stop_when
 from beaconlib.nbp.beacon_layer import BeaconLayer
-from beaconlib.nbp.group import GroupTrainer
+from beaconlib.nbp.group import GroupTrainer, NotExact
 from beaconlib.nbp.localizer import Localizer
 from beaconlib.nbp.training import TrainConfig, Trainer, resolve_device
 from beaconlib.sim.evaluation import EvalConfig, eval_generator, evaluate
@@ -53,43 +53,75 @@ def run_localization(spec: ExperimentSpec, plan: FloorPlan, *, callback=None, re
 
 
 def run_localization_group(specs: list[ExperimentSpec], plan: FloorPlan, *, callbacks=None, resumes=None,
-                           stops=None, device=None) -> list[dict | Cancelled]:
+                           stops=None, on_leave=None, device=None) -> list[dict | Exception]:
     """Several ``localization`` specs with a learned localizer, trained as one
     (``beaconlib.nbp.group``): per spec, its result document part (the same as
-    ``run_localization`` gives it alone, plus ``environment.group_size``) or the
-    ``Cancelled`` (with its state) that stopped it. Members resumed from checkpoints must be
-    at the same iteration. ``stops``: per member, a predicate that stops its evaluation
-    (training stops through its callback)."""
-    if not specs:
-        return []
-    callbacks = list(callbacks) if callbacks is not None else [None] * len(specs)
-    resumes = list(resumes) if resumes is not None else [None] * len(specs)
-    stops = list(stops) if stops is not None else [None] * len(specs)
-    dev = resolve_device(device or specs[0].training.device)
-    trainers = [build_trainer(spec, plan, dev) for spec in specs]
-    for trainer, state in zip(trainers, resumes, strict=True):
-        if state is not None:
-            trainer.load_state_dict(state)
-    finished = GroupTrainer(trainers).run(callbacks)
-    out: list[dict | Cancelled] = []
-    for spec, trainer, done, stop in zip(specs, trainers, finished, stops, strict=True):
-        if not done:
-            out.append(Cancelled(trainer.state_dict()))
-            continue
+    ``run_localization`` gives it alone, plus ``environment.group_size``), the
+    ``Cancelled`` (with its state) that stopped it, or the exception that ended it — one
+    member's failure (its build, its resume, its training step, its evaluation) is its own.
+    Members resumed from checkpoints must be at the same iteration. ``stops``: per member,
+    a predicate that stops its build and its evaluation (its callback stops its training);
+    ``on_leave(i, outcome)``: told of a member that leaves the group before the end. Members
+    the batched localizer cannot give their numbers bit for bit (``NotExact``) train alone,
+    one after another."""
+    n = len(specs)
+    callbacks = list(callbacks) if callbacks is not None else [None] * n
+    resumes = list(resumes) if resumes is not None else [None] * n
+    stops = list(stops) if stops is not None else [None] * n
+    dev = resolve_device(device or specs[0].training.device) if specs else None
+    out: list[dict | Exception | None] = [None] * n
+    trainers: dict[int, Trainer] = {}
+    for i, (spec, state, stop) in enumerate(zip(specs, resumes, stops, strict=True)):
         try:
             with stop_when(stop) if stop is not None else nullcontext():
-                result = evaluate_trained(spec, plan, trainer, dev)
-        except Cancelled as stop:
-            out.append(stop)
+                trainer = build_trainer(spec, plan, dev)
+                if state is not None:
+                    trainer.load_state_dict(state)
+            trainers[i] = trainer
+        except Exception as exc:  # Cancelled included: a stop during the build has no state yet
+            out[i] = exc
+    order = list(trainers)
+    try:
+        group = GroupTrainer([trainers[i] for i in order]) if len(order) > 1 else None
+    except NotExact:
+        group = None
+    if group is not None:
+        left = None if on_leave is None else (lambda k, outcome: on_leave(order[k], outcome))
+        finished = dict(zip(order, group.run([callbacks[i] for i in order], on_leave=left), strict=True))
+    else:  # one member, or members the batch would not reproduce: each alone
+        finished = {i: _alone(trainers[i], callbacks[i]) for i in order}
+    for i in order:
+        done, trainer = finished[i], trainers[i]
+        if isinstance(done, Exception):
+            out[i] = done
             continue
-        result["environment"]["group_size"] = len(specs)
-        out.append(result)
+        if not done:
+            out[i] = Cancelled(trainer.state_dict())
+            continue
+        try:
+            with stop_when(stops[i]) if stops[i] is not None else nullcontext():
+                result = evaluate_trained(specs[i], plan, trainer, dev)
+        except Exception as exc:  # Cancelled (with the trained state) or this member's failure
+            out[i] = exc
+            continue
+        result["environment"]["group_size"] = len(order) if group is not None else 1
+        out[i] = result
     return out
+
+
+def _alone(trainer: Trainer, callback) -> bool | Exception:
+    try:
+        return trainer.run(callback)
+    except Exception as exc:
+        return exc
 
 
 def evaluate_trained(spec: ExperimentSpec, plan: FloorPlan, trainer: Trainer, dev: torch.device) -> dict:
     """The trained run's evaluation and its part of the result document."""
     placement = trainer.placement()
+    if len(placement.positions) == 0:
+        raise BeaconLabError("placement.regularizer.lambda0", "the learned placement kept no beacon: a smaller "
+                             "lambda0 (or a faster decay, eta) keeps some")
     started = time.perf_counter()
     try:
         trainer.recalibrate_batchnorm(spec.training.bn_recalibration)

@@ -164,3 +164,63 @@ def test_cancel_and_drain_stop_a_long_build_within_seconds(tmp_path, how):
                                                          "retryable": False}
     else:
         assert job.state == "released"
+
+
+# long enough that a cancel or a drain sent after a few metric points lands mid-training
+GROUPED = {"name": "grouped", "preset": "smoke", "placement": {"kind": "learned"},
+           "training": {"iterations": 1000, "log_every": 10, "checkpoint_every": 200}}
+
+
+@pytest.mark.slow  # four learned runs with their evaluations
+def test_a_group_settles_each_member_on_its_own(tmp_path):
+    """A failing member (a regulariser that leaves no beacon) and a cancelled one leave the
+    group; the cancelled one is told to the service as it leaves, the others succeed."""
+    with fake_service() as (service, client):
+        jobs = [service.add_job({**GROUPED, "placement": {"kind": "learned", "regularizer": {"lambda0": lam}}})
+                for lam in (0.2, 1000.0, 0.5)]
+        jobs.append(service.add_job({**GROUPED, "seed": 7}))
+        ended_at: dict[int, float] = {}
+
+        def watch(job):
+            job.ended.wait(300)
+            ended_at[job.job_id] = time.monotonic()
+
+        def cancel_midway():
+            while len(jobs[3].history("mse")) < 5:
+                time.sleep(0.02)
+            jobs[3].cancel_requested = True
+
+        for thread in [threading.Thread(target=watch, args=(j,), daemon=True) for j in jobs] + [
+                threading.Thread(target=cancel_midway, daemon=True)]:
+            thread.start()
+        claimed = [client.claim("w-test", []) for _ in jobs]
+        outcomes = make_worker(client, tmp_path).process_group(claimed)
+    assert outcomes == ["succeeded", "failed", "succeeded", "cancelled"]
+    assert "kept no beacon" in jobs[1].failure["error"] and jobs[1].failure["retryable"] is False
+    assert ended_at[jobs[3].job_id] < ended_at[jobs[0].job_id]  # settled as it left, not at the group's end
+    assert [jobs[i].result["environment"]["group_size"] for i in (0, 2)] == [4, 4]
+
+
+@pytest.mark.slow  # three learned runs, twice
+def test_a_drained_group_resumes_as_a_group(tmp_path):
+    with fake_service() as (service, client):
+        fixed = {**GROUPED, "placement": {"kind": "fixed", "layout": "grid", "count": 12}}
+        jobs = [service.add_job({**fixed, "seed": s}) for s in (0, 1, 2)]
+        worker = make_worker(client, tmp_path)
+
+        def drain_midway():
+            while len(jobs[0].history("mse")) < 3:
+                time.sleep(0.02)
+            worker.draining.set()
+
+        threading.Thread(target=drain_midway, daemon=True).start()
+        assert worker.process_group([client.claim("w-test", []) for _ in jobs]) == ["released"] * 3
+        assert all(j.checkpoint is not None or CHECKPOINT in j.artifacts for j in jobs)
+        for job in jobs:  # back in the queue with its checkpoint
+            service.add_job(job.spec, checkpoint=job.artifacts[CHECKPOINT])
+        worker.draining.clear()
+        again = [client.claim("w-test", []) for _ in jobs]
+        assert all(j["checkpoint"] for j in again)
+        assert worker.process_group(again) == ["succeeded"] * 3
+    resumed = [service.jobs[j["job_id"]].result for j in again]
+    assert all(r["environment"]["group_size"] == 3 and r["environment"]["resumed_from_checkpoint"] for r in resumed)

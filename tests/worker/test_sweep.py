@@ -61,3 +61,13 @@ def test_the_cli_runs_a_sweep_section_in_groups(tmp_path):
     bad = run_cli("run", str(spec), "--sweep", "channels=0", "--quiet")
     assert bad.returncode != 0 and "sweep point" in bad.stderr and "channels" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow  # a real process
+@pytest.mark.parametrize("section", [["seed"], "seed=0,1", []])
+def test_a_sweep_section_that_is_not_a_mapping_is_one_line(tmp_path, section):
+    spec = tmp_path / "sweep.json"
+    spec.write_text(json.dumps({**FIXED, "sweep": section}))
+    res = run_cli("run", str(spec), "--out", str(tmp_path / "out"), "--quiet")
+    assert res.returncode == 2 and res.stderr.strip().endswith("sweep: must map dotted spec paths to lists of values")
+    assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "out").exists()

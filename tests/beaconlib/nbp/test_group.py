@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from beaconlib.errors import Cancelled
+from beaconlib.errors import BeaconLabError, Cancelled
 from beaconlib.experiments import run_experiment, run_group
 from beaconlib.grouping import group_key
 from beaconlib.nbp.group import GroupTrainer
@@ -132,3 +132,45 @@ def test_group_key_is_shared_by_exactly_what_can_train_together():
                   spec(0, placement={"kind": "fixed", "layout": "grid", "count": 9})):
         assert group_key(other) not in (None, base)
     assert group_key(spec(0, placement={"kind": "fixed", "layout": "grid", "count": 9}, inference={"kind": "knn"})) is None
+
+
+def test_shapes_the_batch_cannot_reproduce_train_alone(plan):
+    # one input channel: the batched matmul takes another path than the single one
+    members = [spec(0, channels=1), spec(1, channels=1)]
+    grouped = run_group(members, plan=plan)
+    for s, g in zip(members, grouped, strict=True):
+        alone = run_experiment(s, plan=plan)
+        assert g["metrics"] == alone["metrics"] and g["history"] == alone["history"]
+        assert g["environment"]["group_size"] == 1  # trained alone, one after the other
+
+
+def test_one_members_failure_is_its_own(plan):
+    members = [spec(0), spec(1, placement={"kind": "learned", "regularizer": {"lambda0": 1000.0}}), spec(2)]
+
+    def broken(kind, iteration, payload):
+        if iteration >= 30:
+            raise OSError("disk full")
+
+    left = []
+    outcomes = run_group(members + [spec(3)], plan=plan, callbacks=[None, None, None, broken],
+                         on_leave=lambda i, outcome: left.append((i, type(outcome).__name__)))
+    assert isinstance(outcomes[1], BeaconLabError) and "kept no beacon" in str(outcomes[1])
+    assert isinstance(outcomes[3], OSError) and left == [(3, "OSError")]
+    for i in (0, 2):
+        same_numbers(run_experiment(members[i], plan=plan), outcomes[i])
+
+
+def test_a_member_that_leaves_owns_its_tensors(plan):
+    trainers = [build_trainer(spec(s), plan, torch.device("cpu")) for s in (0, 1, 2)]
+    stop = lambda kind, iteration, payload: kind == "metrics" and iteration >= 20  # noqa: E731
+    GroupTrainer(trainers).run([stop, None, None])
+    for p in trainers[0].localizer.parameters():
+        assert p.untyped_storage().nbytes() == p.numel() * p.element_size()
+    for b in trainers[0].localizer.buffers():
+        assert b.untyped_storage().nbytes() == b.numel() * b.element_size()
+
+
+def test_compiled_specs_do_not_group():
+    assert group_key(spec(0, training={"compile": True})) is None
+    assert group_key(parse_spec({"preset": "quick"})) is None  # the quick preset compiles
+    assert group_key(parse_spec({"preset": "quick", "training": {"compile": False}})) is not None
