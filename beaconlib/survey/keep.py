@@ -39,7 +39,7 @@ import torch
 from beaconlib import interrupt
 from beaconlib.errors import BeaconLabError, Cancelled
 from beaconlib.nbp.beacon_layer import BeaconLayer
-from beaconlib.nbp.group import GroupTrainer
+from beaconlib.nbp.group import GroupTrainer, NotExact
 from beaconlib.nbp.localizer import Localizer
 from beaconlib.nbp.training import TrainConfig, Trainer, resolve_device
 from beaconlib.presets import preset_values
@@ -197,8 +197,15 @@ def learned_subsets(spec: ExperimentSpec, fit: PathLossFit, train: Survey, plan:
                             init_none_bias=p.init_none_bias, generator=torch.Generator().manual_seed(spec.seed + k))
         trainers.append(Trainer(candidates, rf, localizer, config, beacon_layer=layer, seed=spec.seed + k,
                                 device=dev))
-    if not all(GroupTrainer(trainers).run([None] * len(trainers))):
-        raise Cancelled(None)
+    try:
+        outcomes = GroupTrainer(trainers).run([None] * len(trainers))
+    except NotExact:  # shapes the batched localizer would not reproduce: each alone
+        outcomes = [trainer.run() for trainer in trainers]
+    for outcome in outcomes:
+        if isinstance(outcome, Exception):
+            raise outcome
+        if outcome is not True:
+            raise Cancelled(None)
     for k, trainer in zip(budgets, trainers, strict=True):
         trainer.layer.budget = k  # the layer's own budget rule: the k sites of largest beacon mass
         out[k] = sorted(int(i) for i in trainer.layer.beacon_sites().cpu().numpy())
