@@ -155,8 +155,34 @@ def _problems(res) -> str:
     return str(details)
 
 
+def upload_dataset(client: ServiceClient, folder: Path) -> dict:
+    """Upload a survey in the common CSV shape (``folder``/points.csv and transmitters.csv),
+    named by the folder and the first 8 hex digits of the two files' SHA-256, so the same
+    files uploaded again are the dataset already stored."""
+    files = {part: folder / f"{part}.csv" for part in ("points", "transmitters")}
+    digest = hashlib.sha256(b"".join(f.read_bytes() for f in files.values())).hexdigest()[:8]
+    name = f"{MAP_NAME.sub('-', folder.resolve().name).strip('-') or 'survey'}-{digest}"
+    if name[0].isdigit():
+        name = "d" + name
+    existing = client.send("GET", f"/api/v1/datasets/{name}")
+    if existing.status_code == 200:
+        return existing.json()
+    with files["points"].open("rb") as points, files["transmitters"].open("rb") as transmitters:
+        res = client.send("POST", "/api/v1/datasets", params={"name": name, "format": "csv"},
+                          files={"points": ("points.csv", points), "transmitters": ("transmitters.csv", transmitters)})
+    if res.status_code == 422:
+        fail(f"{folder}: the service refused the dataset: {_problems(res)}")
+    return client.checked(res, "POST", "/api/v1/datasets").json()
+
+
 def submit_spec(client: ServiceClient, spec_path: Path, data: dict, sweeps: dict, priority: int, wait: bool,
                 poll: float) -> None:
+    survey = data.get("survey") if isinstance(data.get("survey"), dict) else {}
+    folder = survey.get("dataset")
+    if isinstance(folder, str) and (Path(folder) / "points.csv").is_file() and (Path(folder) / "transmitters.csv").is_file():
+        stored = upload_dataset(client, Path(folder))
+        err.print(f"uploaded survey {folder} as {stored['name']!r} (dataset {stored['id']})", highlight=False)
+        data = {**data, "survey": {**survey, "dataset": stored["name"]}}
     local_map = data.get("map")
     if isinstance(local_map, str) and local_map not in BUILTIN_MAPS and Path(local_map).is_file():
         stored = upload_map(client, Path(local_map))
@@ -187,7 +213,7 @@ def submit(
     api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
     token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP),
 ):
-    """Submit a spec to the service (a local map file it names is uploaded first)."""
+    """Submit a spec to the service (a local map file or survey folder it names is uploaded first)."""
     try:
         data = with_overrides(read_data(spec), preset, set_ or ())
         validate(data, spec)  # here first: the same one-line errors as a local run
