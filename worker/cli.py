@@ -18,7 +18,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from beaconlib import BeaconLabError, Cancelled
 from worker import logs, remote
 from worker.client import AuthRefused, ServiceClient
-from worker.console import Ticker, err, fail, metrics_table, out
+from worker.console import Ticker, err, fail, metrics_table, out, result_table
 from worker.local import default_api
 from worker.runner import CheckpointError, RunHooks, run_spec
 from worker.serve import QueueWorker, default_group_size
@@ -102,8 +102,7 @@ def run(
     except ValueError as exc:
         fail(str(exc))
     if not quiet:
-        m = outcome.result["metrics"]
-        out.print(metrics_table(parsed.name, [{"run": parsed.name, **m}]))
+        out.print(result_table(parsed.name, outcome.result))
         viewer = Path(sys.executable).with_name("rerun")
         out.print(f"result:    {outcome.result_path}\nrecording: {outcome.recording_path}\n"
                   f"open it:   {viewer if viewer.exists() else 'rerun'} {outcome.recording_path}", highlight=False)

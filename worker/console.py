@@ -41,6 +41,21 @@ def metrics_table(title: str, rows: list[dict]) -> Table:
     return table
 
 
+def result_table(title: str, result: dict) -> Table:
+    """A run's summary: for a survey run, a row per method (errors in the map's units on the
+    real test points), else the run's metrics."""
+    methods = (result.get("survey") or {}).get("methods")
+    if not methods:
+        return metrics_table(title, [{"run": title, **result["metrics"]}])
+    table = Table(title=f"{title}: error on the test points")
+    stats = [k for k in ("mean", "median", "rmse", "p75", "p95", "floor_hit_rate") if any(k in m for m in methods.values())]
+    for k in ("method", *stats):
+        table.add_column(k, justify="left" if k == "method" else "right")
+    for name, m in methods.items():
+        table.add_row(name, *[fmt(m.get(k)) for k in stats])
+    return table
+
+
 class Ticker:
     """A plain line every ``every`` seconds at most (for logs and pipes, where a live
     progress bar would print nothing readable)."""
