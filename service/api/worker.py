@@ -88,8 +88,9 @@ def claim(body: ClaimIn, request: Request, _: WorkerAccess):
         claimed = []
         for job in jobs:
             run = session.connection().execute(_CLAIM_DETAILS, {"run_id": job.run_id}).one()
+            grouped = {"group_size": len(jobs)} if len(jobs) > 1 else {}
             on_commit(session, "job.claimed", job_id=job.job_id, run_id=job.run_id, worker_id=body.worker_id,
-                      attempt=job.attempt, group_size=len(jobs))
+                      attempt=job.attempt, **grouped)
             claimed.append(_claim_reply(job, run, settings.lease_seconds))
     return JSONResponse({**claimed[0], "group": claimed[1:]})
 
