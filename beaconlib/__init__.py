@@ -53,7 +53,7 @@ from beaconlib.states import JobState
 from beaconlib.survey.csv_format import read_survey, write_survey
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.tetam import read_tetam
-from beaconlib.survey_spec import SurveySpec
+from beaconlib.survey_spec import SurveySpec, dataset_ref
 from beaconlib.sweeps import MAX_SWEEP_POINTS
 from beaconlib.sweeps import count as sweep_points
 from beaconlib.sweeps import expand as expand_sweep
@@ -65,7 +65,7 @@ if TYPE_CHECKING:
     from beaconlib.survey.run import load_dataset
 
 __all__ = [
-    "MAX_SWEEP_POINTS", "expand_sweep", "group_key", "group_specs", "run_group", "sweep_points",
+    "MAX_SWEEP_POINTS", "dataset_ref", "expand_sweep", "group_key", "group_specs", "run_group", "sweep_points",
     "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
     "FloorPlan", "GridOut", "JobState", "PathLossFit", "PlacementOut", "PRESETS", "ResultDocument", "RUNNERS",
     "Survey", "SurveySpec", "__version__", "channel_colour", "check_runnable", "clean", "environment",

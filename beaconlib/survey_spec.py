@@ -151,3 +151,16 @@ class PropagationFitSpec(_Strict):
     groups: Groups | None = Field(None, description="the groups fitted; null: every group")
     loss: Literal["huber", "linear"] = "huber"
     d0: PositiveFloat = 1.0
+
+
+def dataset_ref(spec: dict) -> int | str | None:
+    """The survey dataset a (normalised, JSON) spec names: a survey's ``survey.dataset`` or a
+    localization spec's ``propagation.fit.dataset`` (an id in the service, a path locally);
+    None when it names none."""
+    if not isinstance(spec, dict):
+        return None
+    if spec.get("kind") == "survey":
+        return (spec.get("survey") or {}).get("dataset")
+    if spec.get("kind", "localization") == "localization":
+        return ((spec.get("propagation") or {}).get("fit") or {}).get("dataset")
+    return None

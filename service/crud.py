@@ -136,6 +136,9 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
         if spec.kind == "survey":  # a stored dataset's id or name, kept as its id
             normalised["survey"]["dataset"] = surveys.spec_dataset(session, survey=spec.survey, prefix=prefix,
                                                                    swept=bool(point))
+        elif spec.kind == "localization" and spec.propagation.fit is not None:  # the same for a fitted model
+            normalised["propagation"]["fit"]["dataset"] = surveys.fit_dataset(
+                session, fit=spec.propagation.fit, prefix=prefix, swept=bool(point))
         stored += len(json.dumps(normalised))
         _check_stored_size(stored, len(points))
         if spec.network.signal_csv is not None or spec.network.base_positions_csv is not None:

@@ -8,7 +8,7 @@ of the same dataset cannot both succeed; SQLite's writers take turns anyway."""
 
 from __future__ import annotations
 
-from sqlalchemy import func, select
+from sqlalchemy import and_, func, or_, select
 from sqlalchemy.orm import Session
 
 from service.clock import now
@@ -63,13 +63,16 @@ def list_datasets(session: Session, *, limit: int, offset: int) -> tuple[list[Da
 
 
 def runs_using(session: Session, dataset_id: int):
-    """The runs whose stored spec names ``dataset_id`` (a statement of their ids). Compared
+    """The runs whose stored spec names ``dataset_id`` (a survey's ``survey.dataset``, a
+    localization's ``propagation.fit.dataset``; a statement of their ids). Compared
     as text on PostgreSQL, where a cast of a value that is no number would be an error;
     SQLite's ``json_extract`` gives the number itself."""
-    value = Run.spec["survey"]["dataset"]
+    named = Run.spec["survey"]["dataset"], Run.spec["propagation"]["fit"]["dataset"]
     if session.get_bind().dialect.name == "postgresql":
-        return select(Run.id).where(Run.kind == "survey", value.as_string() == str(dataset_id))
-    return select(Run.id).where(Run.kind == "survey", value.as_integer() == dataset_id)
+        match = [value.as_string() == str(dataset_id) for value in named]
+    else:
+        match = [value.as_integer() == dataset_id for value in named]
+    return select(Run.id).where(or_(and_(Run.kind == "survey", match[0]), and_(Run.kind == "localization", match[1])))
 
 
 def delete_dataset(session: Session, *, ref: str) -> None:
@@ -107,6 +110,29 @@ def spec_dataset(session: Session, *, survey, prefix: tuple, swept: bool) -> int
         if unknown:
             raise refuse(f"split.{side}", f"group(s) {unknown[:20]} are not in dataset {record.name!r}, whose "
                                           f"groups are {record.groups[:50]}")
+    return record.id
+
+
+def fit_dataset(session: Session, *, fit, prefix: tuple, swept: bool) -> int:
+    """The id of the stored dataset a localization spec's ``propagation.fit`` names, locked
+    as ``spec_dataset`` locks it; a 422 at ``propagation.fit.<field>`` (or the sweep value)
+    for one not stored, a ``window``, or fitted groups the dataset does not have."""
+
+    def refuse(field: str, msg: str):
+        loc = list(prefix) if swept else [*prefix[:2], "propagation", "fit", field]
+        return SpecInvalid([{"loc": loc, "msg": msg, "type": "value_error"}])
+
+    try:
+        record = resolve_dataset(session, ref=str(fit.dataset), lock="share")
+    except NotFound:
+        raise refuse("dataset", f"unknown dataset {fit.dataset!r}: the service takes a stored dataset's id or "
+                                "name (upload it with POST /api/v1/datasets); file paths are for local runs") from None
+    if fit.window is not None:
+        raise refuse("window", "a stored dataset is used as it was stored; window is for local tetam folders")
+    unknown = sorted(set(fit.groups or ()) - set(record.groups))
+    if unknown:
+        raise refuse("groups", f"group(s) {unknown[:20]} are not in dataset {record.name!r}, whose groups are "
+                               f"{record.groups[:50]}")
     return record.id
 
 

@@ -8,17 +8,14 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from beaconlib import ExperimentSpec, Survey, read_survey
+from beaconlib import ExperimentSpec, Survey, dataset_ref, read_survey
 from worker.client import Lease, ServiceClient
 
 
 def survey_dataset_id(spec: ExperimentSpec | dict) -> int | None:
-    """The stored dataset id a ``survey`` spec names; None for any other spec, or a survey
-    that names a path (a local run's)."""
-    data = spec.model_dump(mode="json") if isinstance(spec, ExperimentSpec) else spec
-    if not isinstance(data, dict) or data.get("kind") != "survey":
-        return None
-    ref = (data.get("survey") or {}).get("dataset")
+    """The stored dataset id a spec names (a survey's ``survey.dataset``, a localization's
+    ``propagation.fit.dataset``); None for a spec that names none, or a path (a local run's)."""
+    ref = dataset_ref(spec.model_dump(mode="json") if isinstance(spec, ExperimentSpec) else spec)
     return ref if type(ref) is int else None
 
 

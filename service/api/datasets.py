@@ -12,6 +12,7 @@ from fastapi import Path as PathParam
 from fastapi.responses import FileResponse
 from pydantic import StringConstraints
 
+from beaconlib import dataset_ref
 from service import queue, survey_files, surveys
 from service.api import links
 from service.api.deps import DbId, LeaseToken, Offset, SessionDep, StoreDep
@@ -152,10 +153,11 @@ def delete_dataset(ref: DatasetRef, session: SessionDep, _: SubmitAccess):
                               **links.PARAMETERS})
 def worker_dataset_file(job_id: DbId, dataset_id: DbId, name: FileName, lease_token: LeaseToken,
                         session: SessionDep, store: StoreDep, _: WorkerAccess):
-    """A file of the dataset the held job's spec names (``survey.dataset``), for the
+    """A file of the dataset the held job's spec names (``survey.dataset`` or
+    ``propagation.fit.dataset``), for the
     worker holding the job's lease."""
     run = session.get(Run, queue.held_job(session, job_id, lease_token).run_id)
-    used = (run.spec.get("survey") or {}).get("dataset") if isinstance(run.spec, dict) else None
+    used = dataset_ref(run.spec)  # survey.dataset, or a localization's propagation.fit.dataset
     record = session.get(DatasetRecord, dataset_id) if type(used) is int and used == dataset_id else None
     if record is None:
         raise NotFound(f"job {job_id}'s run uses no dataset {dataset_id}")

@@ -55,7 +55,7 @@ def held_job(service, worker_client, dataset_id: int) -> dict:
     job = worker_client.claim("w1", [])
     with app.state.db.session() as session:
         run = session.get(Run, job["run_id"])
-        run.spec = {**run.spec, "survey": {"dataset": dataset_id}}
+        run.spec = {**run.spec, "kind": "survey", "survey": {"dataset": dataset_id}}
     return job
 
 
@@ -117,3 +117,10 @@ def test_a_submitted_survey_spec_gives_the_worker_its_dataset(service, worker_cl
     job = worker_client.claim("w1", [])
     survey = load_job_survey(worker_client, job["lease"], parse_spec(job["spec"]))
     assert survey is not None and len(survey) == 2 and survey.transmitters == ["ap1", "ap2"]
+
+
+def test_the_dataset_of_a_fitted_propagation_is_the_jobs_too():
+    assert survey_dataset_id({"kind": "localization", "propagation": {"fit": {"dataset": 4}}}) == 4
+    assert survey_dataset_id({"propagation": {"fit": {"dataset": 4}}}) == 4  # localization is the default kind
+    assert survey_dataset_id({"kind": "localization", "propagation": {"fit": {"dataset": "plans/office"}}}) is None
+    assert survey_dataset_id({"kind": "network-localization", "propagation": {"fit": {"dataset": 4}}}) is None

@@ -329,7 +329,7 @@ def test_a_worker_downloads_the_dataset_of_the_job_it_holds(client):
     job = claim(client).json()
     with client.app.state.db.session() as session:  # the run as a survey spec would store it
         run = session.get(Run, job["run_id"])
-        run.spec = {**run.spec, "survey": {"dataset": dataset["id"]}}
+        run.spec = {**run.spec, "kind": "survey", "survey": {"dataset": dataset["id"]}}
     held = {**WORKER, "X-Lease-Token": job["lease_token"]}
     path = f"/api/v1/worker/jobs/{job['job_id']}/datasets/{dataset['id']}/files"
     res = client.get(f"{path}/points", headers=held)
@@ -389,3 +389,36 @@ def test_a_survey_spec_without_a_floor_plan_is_told_to_name_one(client):
     res = submit(client, body)
     assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "spec", "map"]
     assert "needs its floor plan" in res.json()["detail"][0]["msg"]
+
+
+def fitted_spec(dataset, **fit) -> dict:
+    return {"spec": {**SMOKE, "placement": {"kind": "fixed", "layout": "grid", "count": 4},
+                     "propagation": {"fit": {"dataset": dataset, **fit}}}}
+
+
+def test_a_fitted_propagation_names_a_stored_dataset_kept_as_its_id(client):
+    dataset = upload(client).json()
+    res = submit(client, fitted_spec("office"))
+    assert res.status_code == 201, res.text
+    run = client.get(f"/api/v1/runs/{res.json()['runs'][0]['id']}", headers=SUBMIT).json()
+    assert run["spec"]["propagation"]["fit"]["dataset"] == dataset["id"]
+    job = claim(client).json()  # the worker holding the job may download the dataset, and no other
+    for name in ("points", "transmitters"):
+        got = client.get(f"/api/v1/worker/jobs/{job['job_id']}/datasets/{dataset['id']}/files/{name}",
+                         headers={**WORKER, "X-Lease-Token": job["lease_token"]})
+        assert got.status_code == 200, got.text
+    assert client.get(f"/api/v1/worker/jobs/{job['job_id']}/datasets/{dataset['id']}/files/points",
+                      headers={**WORKER, "X-Lease-Token": "forged"}).status_code == 409
+    assert client.delete("/api/v1/datasets/office", headers=SUBMIT).status_code == 409  # used by the run
+
+
+@pytest.mark.parametrize("body, loc", [
+    (fitted_spec("nowhere"), ["body", "spec", "propagation", "fit", "dataset"]),
+    (fitted_spec("office", window=2.0), ["body", "spec", "propagation", "fit", "window"]),
+    (fitted_spec("office", groups=["day9"]), ["body", "spec", "propagation", "fit", "groups"]),
+])
+def test_a_fitted_propagation_without_a_usable_stored_dataset_is_a_422(client, body, loc):
+    upload(client)
+    res = submit(client, body)
+    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == loc, res.text
+    assert client.get("/api/v1/experiments", headers=SUBMIT).json()["total"] == 0
