@@ -33,6 +33,7 @@ import svgelements
 from ezdxf.filemanagement import dxf_stream_info
 
 from beaconlib.errors import BeaconLabError
+from beaconlib.sim.files import read_capped
 from beaconlib.sim.maps import MAX_WALLS, NBP_SCALE, FloorPlan, _check_grid, grid_sites
 
 MAX_SVG_CHARS = 20_000_000
@@ -46,15 +47,7 @@ def _read(source: str | Path) -> tuple[str, str | None]:
     """(text, file stem or None): a str starting with '<' is the drawing itself."""
     if isinstance(source, str) and source.lstrip().startswith("<"):
         return source, None
-    path = Path(source)
-    if not path.is_file():
-        raise BeaconLabError("svg", f"{str(source)[:200]!r} is neither SVG text nor a file")
-    if path.stat().st_size > MAX_SVG_CHARS:
-        raise BeaconLabError("svg", f"{path}: larger than {MAX_SVG_CHARS} bytes")
-    try:
-        return path.read_text(), path.stem
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BeaconLabError("svg", f"{path}: cannot be read ({type(exc).__name__})") from None
+    return read_capped(source, "svg", MAX_SVG_CHARS, text=True, neither="SVG text")
 
 
 def _label(element, index: int) -> str:
@@ -152,15 +145,7 @@ def _dxf_bytes(source: str | Path | bytes) -> tuple[bytes, str | None]:
         return source, None
     if isinstance(source, str) and "\n" in source:
         return source.encode("utf-8"), None
-    path = Path(source)
-    if not path.is_file():
-        raise BeaconLabError("dxf", f"{str(source)[:200]!r} is neither DXF text nor a file")
-    if path.stat().st_size > MAX_DXF_BYTES:
-        raise BeaconLabError("dxf", f"{path}: larger than {MAX_DXF_BYTES} bytes")
-    try:
-        return path.read_bytes(), path.stem
-    except OSError as exc:
-        raise BeaconLabError("dxf", f"{path}: cannot be read ({type(exc).__name__})") from None
+    return read_capped(source, "dxf", MAX_DXF_BYTES, neither="DXF text")
 
 
 def _dxf_document(data: bytes):

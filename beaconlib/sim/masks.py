@@ -21,6 +21,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from beaconlib.errors import BeaconLabError
+from beaconlib.sim.files import read_capped
 from beaconlib.sim.maps import FloorPlan
 from beaconlib.sim.occupancy import MAX_CELLS, from_occupancy
 
@@ -32,15 +33,7 @@ def _png_bytes(source: str | Path | bytes) -> tuple[bytes, str | None]:
     """(contents, file stem or None): bytes are the image itself."""
     if isinstance(source, bytes):
         return source, None
-    path = Path(source)
-    if not path.is_file():
-        raise BeaconLabError("png", f"{str(source)[:200]!r} is neither PNG bytes nor a file")
-    if path.stat().st_size > MAX_PNG_BYTES:
-        raise BeaconLabError("png", f"{path}: larger than {MAX_PNG_BYTES} bytes")
-    try:
-        return path.read_bytes(), path.stem
-    except OSError as exc:
-        raise BeaconLabError("png", f"{path}: cannot be read ({type(exc).__name__})") from None
+    return read_capped(source, "png", MAX_PNG_BYTES, neither="PNG bytes")
 
 
 def _grey(image: Image.Image) -> np.ndarray:

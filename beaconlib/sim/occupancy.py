@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from beaconlib.errors import BeaconLabError
+from beaconlib.sim.files import read_capped
 from beaconlib.sim.maps import MAX_EXTENT, MAX_WALLS, FloorPlan, _check_grid, grid_sites
 
 MAX_CELLS = 4_000_000
@@ -136,15 +137,7 @@ def read_occ(source: str | Path, blocked_value: int = 1) -> OccupancyGrid:
     if isinstance(source, str) and "\n" in source:
         text = source
     else:
-        path = Path(source)
-        if not path.is_file():
-            raise BeaconLabError("occ", f"{str(source)[:200]!r} is not a file")
-        if path.stat().st_size > MAX_OCC_CHARS:
-            raise BeaconLabError("occ", f"{path}: larger than {MAX_OCC_CHARS} bytes")
-        try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise BeaconLabError("occ", f"{path}: cannot be read ({type(exc).__name__})") from None
+        text, _ = read_capped(source, "occ", MAX_OCC_CHARS, text=True)
     lines = [(n, ln.strip()) for n, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
     if not lines:
         raise BeaconLabError("occ", "empty file: expected the header '[[xmin, ymin], [xmax, ymax]]::cell'")
