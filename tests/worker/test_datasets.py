@@ -13,12 +13,10 @@ from starlette.responses import Response
 from starlette.routing import Route
 
 from beaconlib import ExperimentSpec, parse_spec, read_survey
-from service.app import create_app
-from service.migrate import upgrade
 from service.models import Run
-from service.settings import Settings
-from tests.service.helpers import SMOKE, SUBMIT, TOKENS
+from tests.service.helpers import SMOKE, SUBMIT
 from tests.worker.fake_service import serving
+from tests.worker.helpers import real_service
 from worker.client import Lease, LeaseLost, ServiceClient, ServiceError
 from worker.datasets import load_job_survey, survey_dataset_id
 
@@ -30,15 +28,11 @@ SURVEY_KIND = "survey" in get_args(ExperimentSpec.model_fields["kind"].annotatio
 @pytest.fixture
 def service(tmp_path):
     """(base URL, the app) of a real service on a migrated SQLite file, with one dataset."""
-    url = f"sqlite:///{tmp_path / 'beacon.db'}"
-    upgrade(url)
-    app = create_app(Settings(database_url=url, artifact_dir=tmp_path / "art", tokens=TOKENS), migrate=False)
-    with serving(app) as base:
+    with real_service(tmp_path) as (base, app):
         res = httpx.post(f"{base}/api/v1/datasets", params={"name": "office"}, headers=SUBMIT,
                          files={"points": ("p.csv", POINTS), "transmitters": ("t.csv", TRANSMITTERS)})
         assert res.status_code == 201, res.text
         yield base, app
-        app.state.db.dispose()
 
 
 @pytest.fixture

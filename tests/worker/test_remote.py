@@ -10,11 +10,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from service.app import create_app
-from service.migrate import upgrade
-from service.settings import Settings
-from tests.service.helpers import SUBMIT, TOKENS
-from tests.worker.fake_service import serving
+from tests.service.helpers import SUBMIT
+from tests.worker.helpers import real_service
 from worker.client import ServiceClient
 from worker.remote import submit_spec, upload_dataset
 
@@ -23,12 +20,8 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "data" / "tetam"
 
 @pytest.fixture
 def service(tmp_path):
-    url = f"sqlite:///{tmp_path / 'beacon.db'}"
-    upgrade(url)
-    app = create_app(Settings(database_url=url, artifact_dir=tmp_path / "art", tokens=TOKENS), migrate=False)
-    with serving(app) as base:
+    with real_service(tmp_path) as (base, _app):
         yield base
-        app.state.db.dispose()
 
 
 def test_a_survey_spec_with_a_local_folder_uploads_it_once(service, tmp_path):
