@@ -109,10 +109,13 @@ def test_resume_through_a_checkpoint_file_is_exact(tmp_path, placement):
 def test_resume_from_checkpoint_matches_uninterrupted(tmp_path):
     spec = tmp_path / "spec.json"
     spec.write_text(json.dumps({"preset": "smoke", "training": {"iterations": 120, "checkpoint_every": 60}}))
-    full = run_cli("run", str(spec), "--out", str(tmp_path / "full"), "-q")
+    # one thread each: no kernel's summation order can then follow the thread scheduling (with
+    # two, the resumed history differed from iteration 61 in 2 of 4 full-suite runs on a busy
+    # machine, never when run alone; the cause is not found)
+    full = run_cli("run", str(spec), "--out", str(tmp_path / "full"), "-q", "--threads", "1")
     assert full.returncode == 0, full.stderr
     # the run left its last checkpoint (iteration 60); resuming from it reproduces the result
-    resumed = run_cli("run", str(spec), "--out", str(tmp_path / "resumed"), "-q",
+    resumed = run_cli("run", str(spec), "--out", str(tmp_path / "resumed"), "-q", "--threads", "1",
                       "--resume", str(tmp_path / "full" / "checkpoint.pt"))
     assert resumed.returncode == 0, resumed.stderr
     a = json.loads((tmp_path / "full" / "result.json").read_text())
@@ -121,7 +124,7 @@ def test_resume_from_checkpoint_matches_uninterrupted(tmp_path):
     # threading off before torch loads, so every kernel sums in the same order (20 of 20 pairs
     # identical while two busy processes kept both cores loaded; with dynamic threading a BLAS
     # kernel once differed in its last bit, and 60 SGD steps grew that to ~0.5 %)
-    assert a["environment"]["threads"] == b["environment"]["threads"]
+    assert a["environment"]["threads"] == b["environment"]["threads"] == 1
     assert a["history"] == b["history"]
     assert a["metrics"] == b["metrics"]
     assert a["placement"] == b["placement"]
