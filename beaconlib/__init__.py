@@ -53,7 +53,7 @@ from beaconlib.states import JobState
 from beaconlib.survey.csv_format import read_survey, write_survey
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.tetam import read_tetam
-from beaconlib.survey_spec import SurveySpec, dataset_ref
+from beaconlib.survey_spec import SurveySpec, dataset_ref, keep_range
 from beaconlib.sweeps import MAX_SWEEP_POINTS
 from beaconlib.sweeps import count as sweep_points
 from beaconlib.sweeps import expand as expand_sweep
@@ -69,7 +69,7 @@ __all__ = [
     "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
     "FloorPlan", "GridOut", "JobState", "PathLossFit", "PlacementOut", "PRESETS", "ResultDocument", "RUNNERS",
     "Survey", "SurveySpec", "__version__", "channel_colour", "check_runnable", "clean", "environment",
-    "fit_path_loss", "load_dataset", "rf_model",
+    "fit_path_loss", "keep_range", "load_dataset", "rf_model",
     "format_validation_error", "from_dict", "from_dxf", "from_occupancy", "from_png", "from_svg", "load_map",
     "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey", "read_tetam",
     "result_document", "result_json_schema", "run_experiment", "set_path", "spec_json_schema",

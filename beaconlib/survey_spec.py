@@ -25,6 +25,8 @@ from typing import Annotated, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
 
+from beaconlib.errors import BeaconLabError
+
 Method = Literal["knn", "weighted-knn", "kernel-svm", "ranging", "mlp", "sim-to-real"]
 METHODS = get_args(Method)
 DEFAULT_METHODS = ["knn", "weighted-knn", "kernel-svm", "ranging", "mlp"]
@@ -164,3 +166,19 @@ def dataset_ref(spec: dict) -> int | str | None:
     if spec.get("kind", "localization") == "localization":
         return ((spec.get("propagation") or {}).get("fit") or {}).get("dataset")
     return None
+
+
+def keep_range(k_min: int, k_max: int | None, count: int) -> tuple[int, int]:
+    """(k_min, k_max) of ``survey.keep`` against the ``count`` installed transmitters (k_max
+    None: all). Here, not in ``beaconlib.survey.keep``, so that the service checks a stored
+    dataset's count at submit without importing torch."""
+    if k_min < 1:
+        raise BeaconLabError("survey.keep.k_min", f"must be at least 1, got {k_min}")
+    if k_min > count:
+        raise BeaconLabError("survey.keep.k_min", f"{k_min} exceeds the survey's {count} transmitters")
+    top = count if k_max is None else k_max
+    if top > count:
+        raise BeaconLabError("survey.keep.k_max", f"{top} exceeds the survey's {count} transmitters")
+    if top < k_min:
+        raise BeaconLabError("survey.keep.k_max", f"{top} is below k_min ({k_min})")
+    return k_min, top

@@ -11,6 +11,7 @@ from __future__ import annotations
 from sqlalchemy import and_, func, or_, select
 from sqlalchemy.orm import Session
 
+from beaconlib import BeaconLabError, keep_range
 from service.clock import now
 from service.errors import Conflict, NotFound, SpecInvalid
 from service.models import MAX_ID, DatasetRecord, Run
@@ -88,8 +89,9 @@ def spec_dataset(session: Session, *, survey, prefix: tuple, swept: bool) -> int
     or a dataset's name), locked against a concurrent delete until the submit commits. A 422
     (at ``prefix`` + ``survey.<field>``, or at the sweep value when ``swept``) for a dataset
     that is not stored (a path is for local runs: the service reads no files of the
-    submitter's), a ``window`` (a stored dataset is used as it was stored), or split
-    groups the dataset does not have."""
+    submitter's), a ``window`` (a stored dataset is used as it was stored), split groups the
+    dataset does not have, or a ``keep`` range beyond its transmitters (which a local run
+    finds only when it has read the files)."""
 
     def refuse(field: str, msg: str):
         loc = list(prefix) if swept else [*prefix[:2], "survey", *field.split(".")]
@@ -110,6 +112,11 @@ def spec_dataset(session: Session, *, survey, prefix: tuple, swept: bool) -> int
         if unknown:
             raise refuse(f"split.{side}", f"group(s) {unknown[:20]} are not in dataset {record.name!r}, whose "
                                           f"groups are {record.groups[:50]}")
+    if survey.keep is not None:
+        try:
+            keep_range(survey.keep.k_min, survey.keep.k_max, record.transmitters)
+        except BeaconLabError as error:
+            raise refuse(error.field.removeprefix("survey."), f"{error.message} (dataset {record.name!r})") from None
     return record.id
 
 

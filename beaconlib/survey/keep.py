@@ -52,6 +52,7 @@ from beaconlib.survey.fit import PathLossFit, fit_path_loss, rf_model
 from beaconlib.survey.methods import kernel_svm, knn, mlp, ranging
 from beaconlib.survey.metrics import point_errors, summary
 from beaconlib.survey.sim_to_real import frame, scaled_model
+from beaconlib.survey_spec import keep_range
 
 SELECTORS = ("crlb-greedy", "learned", "random")
 MAX_LEARNED_TRANSMITTERS = 64  # one channel each (the localizer's inputs)
@@ -71,20 +72,6 @@ def restrict_fit(fit: PathLossFit, columns) -> PathLossFit:
     return replace(fit, transmitters=[fit.transmitters[i] for i in c], transmitter_xy=fit.transmitter_xy[c],
                    transmitter_z=None if fit.transmitter_z is None else fit.transmitter_z[c],
                    p0_dbm=fit.p0_dbm[c], n=fit.n[c])
-
-
-def check_range(k_min: int, k_max: int | None, count: int) -> tuple[int, int]:
-    """(k_min, k_max) against the ``count`` installed transmitters (k_max None: all)."""
-    if k_min < 1:
-        raise BeaconLabError("survey.keep.k_min", f"must be at least 1, got {k_min}")
-    if k_min > count:
-        raise BeaconLabError("survey.keep.k_min", f"{k_min} exceeds the survey's {count} transmitters")
-    top = count if k_max is None else k_max
-    if top > count:
-        raise BeaconLabError("survey.keep.k_max", f"{top} exceeds the survey's {count} transmitters")
-    if top < k_min:
-        raise BeaconLabError("survey.keep.k_max", f"{top} is below k_min ({k_min})")
-    return k_min, top
 
 
 # -- scoring -------------------------------------------------------------------------------
@@ -229,7 +216,7 @@ def keep_study(spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Surv
     {"k", "mean_error", "p75_error", "spread", "subsets", "crlb"?}}} (see the module)."""
     keep, s = spec.survey.keep, spec.survey
     count = len(fit.transmitters)
-    k_min, k_max = check_range(keep.k_min, keep.k_max, count)
+    k_min, k_max = keep_range(keep.k_min, keep.k_max, count)
     ks = list(range(k_min, k_max + 1))
     seed = spec.seed if keep.seed is None else keep.seed
     options = {"ks": s.knn.ks, "svm": {"discs_per_side": s.svm.discs_per_side, "radius": s.svm.radius, "C": s.svm.C,

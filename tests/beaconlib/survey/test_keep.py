@@ -21,8 +21,9 @@ from beaconlib.results import validate_result
 from beaconlib.specs import format_validation_error, parse_spec
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.fit import distances, fit_path_loss
-from beaconlib.survey.keep import check_range, crlb_greedy, keep_study, restrict, score
+from beaconlib.survey.keep import crlb_greedy, keep_study, restrict, score
 from beaconlib.survey.run import split_survey
+from beaconlib.survey_spec import keep_range
 
 WIDTH, HEIGHT = 20.0, 15.0
 GOOD = np.array([[4.0, 3.0], [16.0, 3.0], [16.0, 12.0], [4.0, 12.0]])
@@ -142,7 +143,7 @@ def test_bad_keep_options_name_the_field(keep, field):
                                                   (0, None, "survey.keep.k_min"), (5, 4, "survey.keep.k_max")])
 def test_a_range_beyond_the_installed_transmitters_is_refused(k_min, k_max, field):
     with pytest.raises(BeaconLabError) as info:
-        check_range(k_min, k_max, 8)
+        keep_range(k_min, k_max, 8)
     assert info.value.field == field
     with pytest.raises(BeaconLabError, match="exceeds the survey's 8 transmitters"):
         run_experiment(parse_spec(keep_spec(k_min=9)), survey=planted(1, positions=20, windows=2))

@@ -372,6 +372,8 @@ def test_a_survey_spec_names_a_stored_dataset_by_name_or_id_kept_as_its_id(clien
     (survey_spec("office", window=2.0, format="tetam"), ["body", "spec", "survey", "window"]),
     (survey_spec("office", split={"by": "group", "train": ["day1"], "test": ["day9"]}),
      ["body", "spec", "survey", "split", "test"]),
+    (survey_spec("office", keep={"k_min": 2, "k_max": 4}), ["body", "spec", "survey", "keep", "k_max"]),
+    (survey_spec("office", keep={"k_min": 4}), ["body", "spec", "survey", "keep", "k_min"]),
     ({**survey_spec("office"), "sweep": {"survey.dataset": ["office", "nowhere"]}},
      ["body", "sweep", "survey", "dataset"]),
 ])
