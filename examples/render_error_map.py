@@ -1,10 +1,10 @@
 """Render a run's error map to PNG, as ``GET /api/v1/runs/{id}/error-map?format=png`` draws it
 (walls, beacons, colour bar, channel legend, scale bar): render_error_map.py RESULT.json OUT.png
 
-docs/error_map_learned_map1.png: ``python -m worker run SPEC --out OUT`` with
-examples/learned_map1.json plus ``"preset": "smoke", "evaluation": {"preset": "quick"}``
-(300 training iterations, seconds on a CPU; the placement is far from converged), then this
-script on OUT/result.json."""
+docs/error_map_learned_map1.png: this script on the file ``benchmarks/reproduce.py`` writes for
+learned/learned on map1 at seed 2 (``runs/reproduce/map1-learned_learned-seed2.json``: the
+quick preset, 40,000 iterations); ``python -m worker run SPEC --out OUT`` gives OUT/result.json,
+which it reads the same way."""
 
 import json
 import sys
