@@ -23,7 +23,8 @@ bench: $(STAMP)
 	for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 reproduce: $(STAMP)
-	$(PY) benchmarks/reproduce.py
+	$(PY) benchmarks/reproduce.py --jobs 2
+	$(PY) benchmarks/reproduce_figure.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -3,7 +3,9 @@ mean +- std over the seeds (bar and whiskers) and the paper's figure (diamond), 
 beacon counts under the methods. Reads the run files ``benchmarks/reproduce.py`` writes.
 
 Usage: python benchmarks/reproduce_figure.py [--out-dir runs/reproduce] [--seeds 2 3 4]
-       [--png docs/reproduction_seed000.png] [--title-note "2026-12-13, commit abc1234"]"""
+       [--png docs/reproduction_seed000.png]
+
+The title names the seeds and the dates and commits the run files record."""
 
 from __future__ import annotations
 
@@ -107,12 +109,12 @@ def main():
     parser.add_argument("--maps", nargs="+", default=["map1", "map2"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[2, 3, 4])
     parser.add_argument("--png", type=Path, default=Path("docs/reproduction_seed000.png"))
-    parser.add_argument("--title-note", default="")
     args = parser.parse_args()
     runs = load(args.out_dir, args.maps, args.seeds)
     seeds = sorted({s for v in runs.values() for s, _ in v})
-    title = (f"Seed 000 Tables I/II, quick preset and protocol, held-out seeds {', '.join(map(str, seeds))}"
-             + (f" ({args.title_note})" if args.title_note else ""))
+    recorded = [r for v in runs.values() for _, r in v]
+    note = ", ".join(sorted({r["date"] for r in recorded})) + ", commit " + ", ".join(sorted({r["commit"] for r in recorded}))
+    title = f"Seed 000 Tables I/II, quick preset and protocol, held-out seeds {', '.join(map(str, seeds))} ({note})"
     draw(runs, args.maps, args.png, title)
     print(f"wrote {args.png}")
 
