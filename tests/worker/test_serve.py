@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from beaconlib.specs import parse_spec
+from tests.grouping import require_exact_batching
 from tests.worker.fake_service import FakeService, serving
 from tests.worker.helpers import Exploit
 from worker.client import ServiceClient
@@ -175,6 +176,7 @@ GROUPED = {"name": "grouped", "preset": "smoke", "placement": {"kind": "learned"
 def test_a_group_settles_each_member_on_its_own(tmp_path):
     """A failing member (a regulariser that leaves no beacon) and a cancelled one leave the
     group; the cancelled one is told to the service as it leaves, the others succeed."""
+    require_exact_batching()
     with fake_service() as (service, client):
         jobs = [service.add_job({**GROUPED, "placement": {"kind": "learned", "regularizer": {"lambda0": lam}}})
                 for lam in (0.2, 1000.0, 0.5)]
@@ -203,6 +205,7 @@ def test_a_group_settles_each_member_on_its_own(tmp_path):
 
 @pytest.mark.slow  # three learned runs, twice
 def test_a_drained_group_resumes_as_a_group(tmp_path):
+    require_exact_batching()
     with fake_service() as (service, client):
         fixed = {**GROUPED, "placement": {"kind": "fixed", "layout": "grid", "count": 12}}
         jobs = [service.add_job({**fixed, "seed": s}) for s in (0, 1, 2)]

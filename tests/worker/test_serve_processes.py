@@ -14,6 +14,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from tests.grouping import require_exact_batching
 from tests.service.helpers import SUBMIT, free_port, running_service, service_env, wait_healthy
 
 pytestmark = pytest.mark.slow  # real processes end to end
@@ -221,6 +222,7 @@ def test_submit_cli_waits_and_explains_errors(sqlite_url, tmp_path):
 
 
 def test_a_served_sweep_trains_in_groups_and_a_cancelled_member_leaves_the_others_running(sqlite_url, tmp_path):
+    require_exact_batching()
     import torch
 
     from beaconlib.experiments import run_experiment

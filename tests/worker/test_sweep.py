@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from beaconlib import parse_spec, run_experiment
+from tests.grouping import require_exact_batching
 from tests.worker.helpers import run_cli
 from worker.specfile import SpecFileError
 from worker.sweep import run_sweep, sweep_specs
@@ -37,6 +38,7 @@ def test_points_are_validated_with_their_path():
 
 
 def test_a_sweep_runs_grouped_with_each_point_as_alone(tmp_path, one_thread):
+    require_exact_batching()
     points = sweep_specs(FIXED, {"seed": [0, 1, 2], "training.iterations": [60, 70]}, "s.json")
     specs = [s for _, s in points]
     outcomes = run_sweep(specs, tmp_path, group=2)
@@ -51,6 +53,7 @@ def test_a_sweep_runs_grouped_with_each_point_as_alone(tmp_path, one_thread):
 
 @pytest.mark.slow  # a real process
 def test_the_cli_runs_a_sweep_section_in_groups(tmp_path):
+    require_exact_batching()
     spec = tmp_path / "sweep.json"
     spec.write_text(json.dumps({**FIXED, "sweep": {"seed": [0, 1]}}))
     res = run_cli("run", str(spec), "--out", str(tmp_path / "out"), "--group", "2", "--threads", "1", "--quiet")

@@ -16,6 +16,7 @@ from beaconlib.nbp.group import GroupTrainer
 from beaconlib.nbp.run import build_trainer
 from beaconlib.specs import parse_spec
 from tests.beaconlib.conftest import small_plan
+from tests.grouping import exact, require_exact_batching
 
 TRAINING = {"iterations": 80, "log_every": 10, "checkpoint_every": 40, "snapshot_every": 20}
 
@@ -58,6 +59,7 @@ def test_each_member_gets_the_numbers_of_its_run_alone(plan, members):
     grouped = run_group(members, plan=plan)
     for a, g in zip(alone, grouped, strict=True):
         same_numbers(a, g)
+    require_exact_batching()  # the numbers above hold either way; that they came from one batch needs it
     assert [g["environment"]["group_size"] for g in grouped] == [len(members)] * len(members)
 
 
@@ -79,6 +81,7 @@ def test_a_member_that_stops_leaves_and_the_others_go_on(plan):
 
 
 def test_checkpoints_hold_only_their_own_member(plan):
+    require_exact_batching()
     states = {}
 
     def keep(i):
@@ -155,12 +158,16 @@ def test_one_members_failure_is_its_own(plan):
     outcomes = run_group(members + [spec(3)], plan=plan, callbacks=[None, None, None, broken],
                          on_leave=lambda i, outcome: left.append((i, type(outcome).__name__)))
     assert isinstance(outcomes[1], BeaconLabError) and "kept no beacon" in str(outcomes[1])
-    assert isinstance(outcomes[3], OSError) and left == [(3, "OSError")]
+    assert isinstance(outcomes[3], OSError)
+    # on_leave reports a member leaving a batch; where the CPU's batching is not exact the
+    # members train alone one after the other and none leaves a batch
+    assert left == ([(3, "OSError")] if exact() else [])
     for i in (0, 2):
         same_numbers(run_experiment(members[i], plan=plan), outcomes[i])
 
 
 def test_a_member_that_leaves_owns_its_tensors(plan):
+    require_exact_batching()
     trainers = [build_trainer(spec(s), plan, torch.device("cpu")) for s in (0, 1, 2)]
     stop = lambda kind, iteration, payload: kind == "metrics" and iteration >= 20  # noqa: E731
     GroupTrainer(trainers).run([stop, None, None])
