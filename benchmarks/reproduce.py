@@ -105,8 +105,8 @@ def mean_std(values: list[float], fmt: str) -> str:
     return f"{format(statistics.mean(values), fmt)} ± {format(statistics.stdev(values), fmt)}"
 
 
-def tables(out: Path, maps: list[str], seeds: list[int], methods: list[str], layers: str | None,
-           markdown: bool = False) -> None:
+def load_runs(out: Path, maps: list[str], methods: list[str], seeds: list[int], layers: str | None) -> dict:
+    """The saved runs, keyed (map, method, seed); a run without its file is left out."""
     loaded = {}
     for map_name in maps:
         for method in methods:
@@ -114,6 +114,12 @@ def tables(out: Path, maps: list[str], seeds: list[int], methods: list[str], lay
                 path = run_file(out, map_name, method, seed, layers)
                 if path.exists():
                     loaded[map_name, method, seed] = json.loads(path.read_text())
+    return loaded
+
+
+def tables(out: Path, maps: list[str], seeds: list[int], methods: list[str], layers: str | None,
+           markdown: bool = False) -> None:
+    loaded = load_runs(out, maps, methods, seeds, layers)
     commits = sorted({r["commit"] for r in loaded.values()})
     dates = sorted({r["date"] for r in loaded.values()})
     print(f"\nPreset: quick (training and evaluation; localizer layers: {layers or 'the preset'}). "

@@ -10,12 +10,11 @@ The title names the seeds and the dates and commits the run files record."""
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 from pathlib import Path
 
 from PIL import Image, ImageDraw, ImageFont
-from reproduce import HUMAN, PAPER, run_file
+from reproduce import HUMAN, PAPER, load_runs
 
 import _common  # noqa: F401
 
@@ -32,13 +31,10 @@ def _font(size: int):
 
 
 def load(out: Path, maps: list[str], seeds: list[int]) -> dict:
+    """(map, method) -> [(seed, run)] of the saved runs, in seed order."""
     runs = {}
-    for map_name in maps:
-        for method in METHODS:
-            for seed in seeds:
-                path = run_file(out, map_name, method, seed, None)
-                if path.exists():
-                    runs.setdefault((map_name, method), []).append((seed, json.loads(path.read_text())))
+    for (map_name, method, seed), run in sorted(load_runs(out, maps, METHODS, seeds, None).items()):
+        runs.setdefault((map_name, method), []).append((seed, run))
     return runs
 
 
