@@ -5,6 +5,7 @@ nothing stored."""
 from __future__ import annotations
 
 import hashlib
+import gzip
 import io
 import tarfile
 import zipfile
@@ -234,10 +235,11 @@ def test_a_tetam_archive_is_stored_as_the_generic_pair(client, tmp_path, pack):
 
 def _tar(*members: tarfile.TarInfo, data: bytes = b"x") -> bytes:
     buffer = io.BytesIO()
-    with tarfile.open(fileobj=buffer, mode="w:gz") as tar:
+    with tarfile.open(fileobj=buffer, mode="w") as tar:
         for member in members:
             tar.addfile(member, io.BytesIO(data) if member.isreg() else None)
-    return buffer.getvalue()
+    # mtime=0: the same bytes on every collection (pytest-xdist workers must agree on test ids)
+    return gzip.compress(buffer.getvalue(), mtime=0)
 
 
 def _member(name: str, kind=tarfile.REGTYPE, link: str = "", size: int = 1) -> tarfile.TarInfo:
