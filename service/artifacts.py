@@ -15,7 +15,8 @@ from pathlib import Path
 
 from service.errors import ArtifactError, StoreUnavailable
 
-NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
+# fullmatch, never match with "$": "$" also matches before a final newline ("result.json\n")
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,199}")
 DIGEST_RE = re.compile(r"[0-9a-f]{64}")
 CONTENT_TYPES = {".json": "application/json", ".rrd": "application/vnd.rerun.rrd",
                  ".png": "image/png", ".pt": "application/octet-stream", ".txt": "text/plain; charset=utf-8"}
@@ -27,7 +28,7 @@ NAME_LOC, CHECKSUM_LOC = ("path", "name"), ("header", "X-Checksum-Sha256")
 
 
 def validate_name(name: str) -> str:
-    if not NAME_RE.match(name) or ".." in name:
+    if not NAME_RE.fullmatch(name) or ".." in name:
         raise ArtifactError(NAME_LOC, "artifact name must be 1-200 of [A-Za-z0-9._-], no path separators or '..'")
     return name
 

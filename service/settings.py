@@ -25,7 +25,7 @@ class Scope(StrEnum):
 
 
 TOKEN_SCOPES = (Scope.SUBMIT, Scope.WORKER, Scope.ADMIN)
-DIGEST = re.compile(r"^sha256:[0-9a-f]{64}$")
+DIGEST = re.compile(r"sha256:[0-9a-f]{64}")  # fullmatch: "$" matches before a final newline
 
 
 def token_digest(token: str) -> str:
@@ -79,7 +79,7 @@ class Settings(BaseSettings):
     @field_validator("tokens", mode="after")
     @classmethod
     def _digests_only(cls, tokens: dict[str, frozenset[Scope]]) -> dict[str, frozenset[Scope]]:
-        return {key if DIGEST.match(key) else "sha256:" + token_digest(key): scopes for key, scopes in tokens.items()}
+        return {key if DIGEST.fullmatch(key) else "sha256:" + token_digest(key): scopes for key, scopes in tokens.items()}
 
     def token_hashes(self) -> dict[str, frozenset[Scope]]:
         """Token digest (hex) -> scopes."""

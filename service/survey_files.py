@@ -37,7 +37,7 @@ FILES = ("points", "transmitters")  # the stored pair, as <name>.csv
 _CHUNK = 1 << 20
 _BOM = codecs.BOM_UTF8
 # a group named after the uploaded points file (read_survey's default is the file's stem)
-_STEM = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+_STEM = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")  # fullmatch: "$" matches before a final newline
 
 
 @dataclass(frozen=True)
@@ -94,7 +94,7 @@ def read_csv_pair(points: BinaryIO, transmitters: BinaryIO, *, points_filename: 
     stem = PurePosixPath(points_filename or "").stem
     try:
         return read_survey(folder / "points.csv", folder / "transmitters.csv", columns=columns, ignore=ignore,
-                           group=stem if _STEM.match(stem) else "points")
+                           group=stem if _STEM.fullmatch(stem) else "points")
     except (BeaconLabError, *UNREADABLE) as exc:
         message = _message(exc, folder)
         field = "transmitters" if message.startswith("transmitters.csv") else "points"
@@ -110,7 +110,7 @@ ARCHIVE_ERRORS = (zipfile.BadZipFile, tarfile.TarError, RuntimeError, NotImpleme
 def _member_path(name: str) -> PurePosixPath:
     """An archive member's path, refused if absolute or if it climbs out (``..``)."""
     path = PurePosixPath(name.replace("\\", "/"))
-    if not name or path.is_absolute() or re.match(r"^[A-Za-z]:", name) or ".." in path.parts:
+    if not name or path.is_absolute() or re.match(r"[A-Za-z]:", name) or ".." in path.parts:
         raise Invalid.at(["body", "archive"], f"member {name[:200]!r}: absolute paths and '..' are not allowed")
     return path
 

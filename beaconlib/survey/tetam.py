@@ -29,7 +29,8 @@ import numpy as np
 from beaconlib.errors import BeaconLabError
 from beaconlib.survey.dataset import RSSI_RANGE, Survey
 
-FINGERPRINT = re.compile(r"^(?P<alias>[A-Za-z0-9]+)_(?P<x>-?[0-9.]+)_(?P<y>-?[0-9.]+)_(?P<z>-?[0-9.]+)\.mbd(\.gz)?$")
+# fullmatch: "$" would also match before a final newline in a file name
+FINGERPRINT = re.compile(r"(?P<alias>[A-Za-z0-9]+)_(?P<x>-?[0-9.]+)_(?P<y>-?[0-9.]+)_(?P<z>-?[0-9.]+)\.mbd(\.gz)?")
 
 
 def read_receivers(path: str | Path) -> tuple[list[str], dict[str, str], np.ndarray, np.ndarray]:
@@ -119,11 +120,11 @@ def read_fingerprints(folder: str | Path, macs: list[str], aliases: dict[str, st
     counter = counter or _Counter(strict=True)
     index = {m: i for i, m in enumerate(macs)}
     by_point: dict[tuple[float, float, float], list] = defaultdict(list)
-    files = sorted(p for p in folder.iterdir() if FINGERPRINT.match(p.name))
+    files = sorted(p for p in folder.iterdir() if FINGERPRINT.fullmatch(p.name))
     if not files:
         raise BeaconLabError("survey", f"{folder}: no fingerprint files (<receiver>_<x>_<y>_<z>.mbd[.gz])")
     for path in files:
-        m = FINGERPRINT.match(path.name)
+        m = FINGERPRINT.fullmatch(path.name)
         if m["alias"] not in aliases:
             raise BeaconLabError("survey", f"{path}: receiver {m['alias']!r} is not in tetam.dev")
         point = (float(m["x"]), float(m["y"]), float(m["z"]))
