@@ -56,6 +56,12 @@ class Survey:
                       self.xy[mask], _pick(self.z, mask), _pick(self.floor, mask), self.group[mask],
                       self.rssi[mask], self.dropped)
 
+    def unplaced(self) -> Survey:
+        """The same readings with the positions, heights and floors unknown (NaN, None): what
+        a method is given of the test points, whose positions are read only to score."""
+        return Survey(self.transmitters, self.transmitter_xy, self.transmitter_z, self.transmitter_floor,
+                      np.full_like(self.xy, np.nan, dtype=np.float64), None, None, self.group, self.rssi, self.dropped)
+
     def split(self, train: list[str], test: list[str]) -> tuple[Survey, Survey]:
         """(train, test) by group; a group named in neither is left out, one in both refused."""
         unknown = (set(train) | set(test)) - set(self.groups)

@@ -216,6 +216,25 @@ def fit_path_loss(survey: Survey, plan: FloorPlan | None = None, *, shared: bool
     return replace(fit, residual_map=grid)
 
 
+BOX_MARGIN = 1.0  # metres around the survey's extent
+
+
+def survey_box(survey: Survey, plan: FloorPlan | None, margin: float = BOX_MARGIN) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi): the area a method may place a point in and sim-to-real trains over. The box
+    of ``survey``'s points (the TRAINING part: a method never reads the test positions) and
+    its transmitters, ``margin`` metres wider; with a plan, widened to the plan's walls and
+    clipped to the plan, so a building drawn far from the plan's origin is not framed with
+    the empty square between the origin and it."""
+    both = np.vstack([survey.xy, survey.transmitter_xy])
+    lo, hi = both.min(0) - margin, both.max(0) + margin
+    if plan is not None:
+        if len(plan.walls):
+            ends = plan.walls.reshape(-1, 2)
+            lo, hi = np.minimum(lo, ends.min(0)), np.maximum(hi, ends.max(0))
+        lo, hi = np.maximum(lo, 0.0), np.minimum(hi, [plan.width, plan.height])
+    return lo.astype(np.float64), hi.astype(np.float64)
+
+
 def map_extent(survey: Survey, plan: FloorPlan | None) -> tuple[float, float, float, float]:
     """(x0, y0, x1, y1): the plan, else the box of the survey's points and transmitters."""
     if plan is not None:

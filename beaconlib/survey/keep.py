@@ -78,9 +78,9 @@ def restrict_fit(fit: PathLossFit, columns) -> PathLossFit:
 def score(columns, train: Survey, test: Survey, fit: PathLossFit, *, method: str = "weighted-knn", seed: int = 0,
           missing_dbm: float = -110.0, plan: FloorPlan | None = None, bounds=None, options: dict | None = None) -> np.ndarray:
     """(N,) errors in metres on ``test`` of ``method`` trained on ``train``, both restricted
-    to ``columns``."""
+    to ``columns``; the method sees ``test``'s readings only (``Survey.unplaced``)."""
     options = options or {}
-    tr, te = restrict(train, columns), restrict(test, columns)
+    tr, te = restrict(train, columns), restrict(test.unplaced(), columns)
     if method in ("knn", "weighted-knn"):
         estimates = knn(tr, te, weighted=method == "weighted-knn", ks=options.get("ks", (1, 2, 3, 5, 8, 12, 20, 30)),
                         seed=seed, missing_dbm=missing_dbm)[0]

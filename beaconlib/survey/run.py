@@ -27,7 +27,7 @@ from beaconlib.sim.maps import FloorPlan
 from beaconlib.specs import ExperimentSpec
 from beaconlib.survey.csv_format import read_survey
 from beaconlib.survey.dataset import Survey
-from beaconlib.survey.fit import PathLossFit, fit_path_loss, map_extent, residual_map
+from beaconlib.survey.fit import PathLossFit, fit_path_loss, map_extent, residual_map, survey_box
 from beaconlib.survey.keep import keep_study
 from beaconlib.survey.methods import kernel_svm, knn, mlp, ranging
 from beaconlib.survey.metrics import point_errors, summary
@@ -35,7 +35,6 @@ from beaconlib.survey.sim_to_real import sim_to_real
 from beaconlib.survey.tetam import read_tetam
 
 __all__ = ["check_on_plan", "load_dataset", "run_survey", "split_survey", "thin"]
-MARGIN = 1.0  # metres around the survey's extent that ranging may place a point in, without a plan
 
 
 def load_dataset(path: str | Path, format: str = "auto", window: float | None = None) -> Survey:
@@ -98,13 +97,6 @@ def split_survey(spec: ExperimentSpec, survey: Survey) -> tuple[Survey, Survey]:
     return train, test
 
 
-def _bounds(train: Survey, plan: FloorPlan | None) -> tuple[np.ndarray, np.ndarray]:
-    if plan is not None:
-        return np.zeros(2), np.array([plan.width, plan.height])
-    both = np.vstack([train.xy, train.transmitter_xy])
-    return both.min(0) - MARGIN, both.max(0) + MARGIN
-
-
 def check_on_plan(survey: Survey, plan: FloorPlan | None) -> None:
     """The survey's transmitters lie on ``plan`` (the survey and the map share one frame)."""
     if plan is None:
@@ -127,8 +119,9 @@ def _fit_metrics(fit: PathLossFit) -> dict:
 
 def _method(name: str, spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Survey, plan: FloorPlan | None,
             **training) -> tuple[np.ndarray, dict, dict]:
-    """(estimates, extra metrics, history) of one method."""
-    s, seed = spec.survey, spec.seed
+    """(estimates, extra metrics, history) of one method on ``test``'s readings: it is given
+    them without their positions (``Survey.unplaced``), so no method can read them."""
+    s, seed, test = spec.survey, spec.seed, test.unplaced()
     if name in ("knn", "weighted-knn"):
         return (*knn(train, test, weighted=name == "weighted-knn", ks=s.knn.ks, seed=seed,
                      missing_dbm=s.missing_dbm), {})
@@ -140,11 +133,11 @@ def _method(name: str, spec: ExperimentSpec, fit: PathLossFit, train: Survey, te
                      missing_dbm=s.missing_dbm), {})
     if name == "ranging":
         height = float(np.median(train.z)) if train.z is not None else None
-        return (*ranging(fit, test, plan, _bounds(train, plan), height), {})
+        return (*ranging(fit, test, plan, survey_box(train, plan), height), {})
     if name == "sim-to-real":  # one RF model: a per-transmitter fit is refitted shared for the simulator
         shared = fit if fit.shared else fit_path_loss(train, plan, shared=True, loss=s.fit.loss,
                                                       f_scale=s.fit.f_scale, d0=s.fit.d0)
-        return sim_to_real(spec, shared, test, plan, **training)
+        return sim_to_real(spec, shared, train, test, plan, **training)
     raise ValueError(name)  # pragma: no cover (the spec's Literal)
 
 
@@ -182,7 +175,7 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
     keep = None
     if s.keep is not None:
         started = time.perf_counter()
-        keep = keep_study(spec, fit, train, test, plan, bounds=_bounds(train, plan), device=device)
+        keep = keep_study(spec, fit, train, test, plan, bounds=survey_box(train, plan), device=device)
         timing["keep_seconds"] = time.perf_counter() - started
     best = min(methods, key=lambda m: methods[m]["mean"])
     metrics["best_method_mean_error"] = methods[best]["mean"]

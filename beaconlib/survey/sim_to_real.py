@@ -1,8 +1,10 @@
 """Sim-to-real: seed 000's learned localizer trained on the simulator fitted to the survey
 and asked for the real test points' positions.
 
-The simulator is ``beaconlib.survey.fit.rf_model`` of a shared fit on the floor plan (or,
-without one, an empty plan over the survey's extent), with the fixed placement of the
+The simulator is ``beaconlib.survey.fit.rf_model`` of a shared fit over the TRAINING
+part's box (``beaconlib.survey.fit.survey_box``: its points and the transmitters, 1 m wider;
+with a plan, widened to its walls and clipped to it; the test positions are read only to
+score), with the fixed placement of the
 survey's transmitters, each on its own channel (so ``channels`` = transmitters). Training is
 ``beaconlib.nbp.Trainer`` with the spec's ``training`` and ``inference`` sections, on the
 map scaled to a longer side of 1 (the scale the presets are tuned for); the RF model is
@@ -22,23 +24,17 @@ from beaconlib.sim.maps import FloorPlan, grid_sites
 from beaconlib.sim.propagation import RFModel
 from beaconlib.specs import ExperimentSpec
 from beaconlib.survey.dataset import Survey
-from beaconlib.survey.fit import PathLossFit, model_power, reference_dbm, rf_model
-
-MARGIN = 1.0  # metres around the survey's extent when there is no plan
+from beaconlib.survey.fit import PathLossFit, model_power, reference_dbm, rf_model, survey_box
 
 
-def frame(survey: Survey, plan: FloorPlan | None) -> tuple[FloorPlan, np.ndarray, float]:
-    """(the plan scaled to a longer side of 1, the origin, the scale s): unit coordinates
-    = (metres - origin) / s."""
-    if plan is not None:
-        origin, width, height, walls = np.zeros(2), plan.width, plan.height, plan.walls
-    else:
-        both = np.vstack([survey.xy, survey.transmitter_xy])
-        origin = both.min(0) - MARGIN
-        width, height = (both.max(0) + MARGIN - origin).tolist()
-        walls = np.zeros((0, 4))
+def frame(train: Survey, plan: FloorPlan | None) -> tuple[FloorPlan, np.ndarray, float]:
+    """(``survey_box(train, plan)`` as a plan scaled to a longer side of 1, the origin, the
+    scale s): unit coordinates = (metres - origin) / s. ``train``: the training part."""
+    origin, hi = survey_box(train, plan)
+    width, height = (hi - origin).tolist()
     s = float(max(width, height))
-    scaled = walls / s
+    walls = np.zeros((0, 4)) if plan is None else plan.walls
+    scaled = np.clip((walls.reshape(-1, 2) - origin) / s, 0.0, [width / s, height / s]).reshape(-1, 4)
     unit = FloorPlan(name="survey-unit", width=width / s, height=height / s, walls=scaled,
                      sites=grid_sites(width / s, height / s, 5, 5), site_grid=(5, 5))
     return unit, origin, s
@@ -50,15 +46,16 @@ def scaled_model(rf: RFModel, s: float) -> RFModel:
                    saturation=rf.saturation, dmin=rf.dmin / s)
 
 
-def sim_to_real(spec: ExperimentSpec, fit: PathLossFit, test: Survey, plan: FloorPlan | None, *,
+def sim_to_real(spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Survey, plan: FloorPlan | None, *,
                 callback=None, resume: dict | None = None, device: str | None = None) -> tuple[np.ndarray, dict, dict]:
-    """(estimates (N, 2) in metres, metrics, training history). ``fit`` must be shared
+    """(estimates (N, 2) in metres, metrics, training history): trained over ``train``'s
+    box, asked for ``test``'s readings (its positions are not read). ``fit`` must be shared
     (``rf_model``); a callback that returns True stops with ``Cancelled(state)``, and
     ``resume`` is such a state."""
     if len(fit.transmitters) > 64:
         raise BeaconLabError("survey.methods", "sim-to-real puts each transmitter on its own channel: at most 64")
     rf = rf_model(fit)
-    unit, origin, s = frame(test, plan)
+    unit, origin, s = frame(train, plan)
     positions = (fit.transmitter_xy - origin) / s
     if (positions < 0).any() or (positions[:, 0] > unit.width).any() or (positions[:, 1] > unit.height).any():
         raise BeaconLabError("map", "the survey's transmitters lie outside the floor plan")

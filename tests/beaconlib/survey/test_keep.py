@@ -8,10 +8,12 @@ them; bad options name the field."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from pydantic import ValidationError
 
 from beaconlib import load_map
@@ -94,6 +96,19 @@ def test_the_study_finds_the_planted_subset_and_random_is_worse(parts):
         assert greedy["mean_error"][i] < 0.8 * random["mean_error"][i]
         assert learned["mean_error"][i] < 0.85 * random["mean_error"][i]  # 0.53-0.75 over seeds 0, 1, 2, 5
     assert greedy["mean_error"][-1] == pytest.approx(random["mean_error"][-1])  # k = K: all of them
+
+
+def test_moving_the_test_positions_changes_no_chosen_subset(parts):
+    """The selectors choose from the training part: the test positions score them only."""
+    spec, train, test, fit = parts
+    study = parse_spec(keep_spec(k_min=3, k_max=5, learned_iterations=3, draws=2))
+    far = replace(test, xy=test.xy[::-1] + np.array([300.0, -40.0]))
+    torch.set_num_threads(1)
+    first, second = keep_study(study, fit, train, test, None), keep_study(study, fit, train, far, None)
+    for selector in ("crlb-greedy", "learned"):
+        assert first["curves"][selector]["subsets"] == second["curves"][selector]["subsets"]
+    assert first["curves"]["crlb-greedy"]["crlb"] == second["curves"]["crlb-greedy"]["crlb"]
+    assert second["curves"]["random"]["mean_error"][0] > 100  # scored where the points were moved
 
 
 def test_a_survey_run_with_keep_gives_a_valid_result_and_forgeries_are_refused():

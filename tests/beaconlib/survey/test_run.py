@@ -6,10 +6,12 @@ errors."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from pydantic import ValidationError
 
 from beaconlib.errors import BeaconLabError
@@ -17,7 +19,9 @@ from beaconlib.experiments import run_experiment
 from beaconlib.results import validate_result
 from beaconlib.specs import format_validation_error, parse_spec
 from beaconlib.survey.csv_format import write_survey
-from beaconlib.survey.run import split_survey, thin
+from beaconlib.survey.fit import fit_path_loss
+from beaconlib.survey.run import _method, split_survey, thin
+from beaconlib.survey_spec import METHODS
 from tests.beaconlib.survey.conftest import TRUE, synthetic_survey
 
 FAST = {"svm": {"discs_per_side": 5, "samples": 300}, "mlp": {"hidden": [16], "iterations": 200}}
@@ -142,3 +146,31 @@ def test_forged_survey_sections_are_refused(survey_document, change, path):
     with pytest.raises(ValidationError) as err:
         validate_result(doc)
     assert [".".join(map(str, e["loc"])) for e in err.value.errors()] == [path]
+
+
+# -- a method reads the test positions only to score (issue 26, finding 1) -------------------
+def moved(test):
+    """``test`` with its true positions moved (readings unchanged): one point far off, the
+    rest shifted and mirrored."""
+    xy = test.xy[::-1] + np.array([7.0, -3.0])
+    xy[0] = [343.0, -250.0]
+    return replace(test, xy=xy, z=None if test.z is None else test.z + 5.0,
+                   floor=None if test.floor is None else test.floor[::-1])
+
+
+LEAK_SPEC = {**survey_spec(methods=list(METHODS)), "preset": "smoke",
+             "training": {"iterations": 3, "device": "cpu", "log_every": 1}}
+
+
+@pytest.mark.parametrize("planned", [False, True])
+@pytest.mark.parametrize("name", METHODS)
+def test_moving_the_test_positions_changes_no_estimate(name, planned, survey_plan):
+    plan = survey_plan if planned else None
+    survey = synthetic_survey(3, points=160, plan=survey_plan)
+    spec = parse_spec({**LEAK_SPEC, "map": "synthetic" if planned else "none"})
+    train, test = split_survey(spec, survey)
+    fit = fit_path_loss(train, plan)
+    torch.set_num_threads(1)
+    first = _method(name, spec, fit, train, test, plan)[0]
+    second = _method(name, spec, fit, train, moved(test), plan)[0]
+    assert np.isfinite(first).all() and np.array_equal(first, second)

@@ -3,12 +3,15 @@ trained on it places real (here: synthetic) points far better than a guess."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 
 from beaconlib.errors import BeaconLabError
 from beaconlib.sim.geometry import as_tensor64
+from beaconlib.sim.maps import FloorPlan
 from beaconlib.specs import parse_spec
 from beaconlib.survey.fit import fit_path_loss, model_power, reference_dbm, rf_model
 from beaconlib.survey.metrics import point_errors
@@ -42,7 +45,7 @@ def _spec(iterations: int):
 def test_a_per_transmitter_fit_is_refused(survey_plan):
     fit = fit_path_loss(synthetic_survey(0, points=200, plan=survey_plan), survey_plan, shared=False)
     with pytest.raises(BeaconLabError) as err:
-        sim_to_real(_spec(1), fit, synthetic_survey(1, points=10), survey_plan)
+        sim_to_real(_spec(1), fit, synthetic_survey(0, points=200), synthetic_survey(1, points=10), survey_plan)
     assert err.value.field == "fit.shared"
 
 
@@ -51,7 +54,7 @@ def test_the_localizer_trained_on_the_fitted_simulator_beats_a_guess(survey_plan
     train = synthetic_survey(10, points=400, plan=survey_plan)
     test = synthetic_survey(11, points=150, plan=survey_plan)
     fit = fit_path_loss(train, survey_plan)
-    estimates, metrics, history = sim_to_real(_spec(300), fit, test, survey_plan)
+    estimates, metrics, history = sim_to_real(_spec(300), fit, train, test, survey_plan)
     guess = point_errors(np.tile(train.xy.mean(0), (len(test), 1)), test.xy).mean()
     assert point_errors(estimates, test.xy).mean() < 0.6 * guess
     assert metrics["sim_to_real_iterations"] == 300 and history["iteration"][-1] == 300
@@ -63,6 +66,20 @@ def test_the_run_hears_metrics_and_checkpoints_but_no_unit_frame_snapshots(surve
     heard = []
     spec = parse_spec({**_spec(20).model_dump(mode="json"), "training": {
         **_spec(20).training.model_dump(mode="json"), "snapshot_every": 5, "checkpoint_every": 10, "log_every": 5}})
-    sim_to_real(spec, fit, synthetic_survey(11, points=20), survey_plan,
+    sim_to_real(spec, fit, train, synthetic_survey(11, points=20), survey_plan,
                 callback=lambda kind, it, payload: heard.append(kind))
     assert "metrics" in heard and "checkpoint" in heard and "snapshot" not in heard
+
+
+def test_a_plan_drawn_far_from_its_origin_is_framed_at_the_building(survey_plan):
+    """A plan in metres with the building at (900, 700): the frame is the building's walls
+    and the training part, not the empty square from (0, 0)."""
+    offset = np.array([900.0, 700.0])
+    far = FloorPlan(name="far", width=1000.0, height=800.0, walls=survey_plan.walls + np.tile(offset, 2),
+                    sites=survey_plan.sites + offset)
+    train = synthetic_survey(0, points=80)
+    train = replace(train, xy=train.xy + offset, transmitter_xy=train.transmitter_xy + offset)
+    unit, origin, s = frame(train, far)
+    assert (origin >= offset - 1.0).all() and (origin <= offset).all()  # the walls, or 1 m around the survey
+    assert 20.0 <= s <= 22.0 and len(unit.walls) == len(far.walls)
+    assert np.allclose(unit.walls * s + np.tile(origin, 2), far.walls)
