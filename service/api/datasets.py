@@ -15,7 +15,7 @@ from pydantic import StringConstraints
 from beaconlib import dataset_ref
 from service import queue, survey_files, surveys
 from service.api import links
-from service.api.deps import DbId, LeaseToken, Offset, SessionDep, StoreDep
+from service.api.deps import DatabaseDep, DbId, LeaseToken, Offset, SessionDep, StoreDep
 from service.auth import ReadAccess, SubmitAccess, WorkerAccess
 from service.clock import aware
 from service.edge import StrictRoute
@@ -74,7 +74,7 @@ def _expect(files: dict[str, UploadFile | None], wanted: tuple[str, ...], format
                                              "line naming the file, row and column, at the file's field")),
                         503: links.ERRORS[503]})
 def upload_dataset(
-    session: SessionDep, store: StoreDep, _: SubmitAccess,
+    db: DatabaseDep, store: StoreDep, _: SubmitAccess,
     name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)],
     format: Annotated[Literal["csv", "tetam"], Query(description="csv: files points and transmitters; "
                                                                  "tetam: one archive")] = "csv",
@@ -89,12 +89,17 @@ def upload_dataset(
     ``100`` or ``NaN`` not heard; ``transmitters``: ``id,x,y`` and optional ``z,floor``),
     ``format=tetam`` a .zip or .tar.gz of the tetam layout (``cnf/tetam.dev``, ``hst/set_*``,
     ``trk/*.mbd``; 1 s windows). Read and checked whole before anything is stored; every bad
-    row is a 422 naming the file, row and column. Stored as the generic CSV pair."""
+    row is a 422 naming the file, row and column. Stored as the generic CSV pair.
+
+    The files are read with no transaction open (a sync route: in the thread pool, off the
+    event loop), then the row is written in one short transaction: a slow upload holds no
+    lock that heartbeats or reads wait on."""
     files = {"points": points, "transmitters": transmitters, "archive": archive}
     _expect(files, ("points", "transmitters") if format == "csv" else ("archive",), format)
     columns, ignore = _columns(column or []), ignore or []
-    if surveys.dataset_named(session, name=name) is not None:  # before any file is read
-        raise Conflict(f"a dataset named {name!r} exists")
+    with db.session() as session:  # before any file is read; create_dataset checks again
+        if surveys.dataset_named(session, name=name) is not None:
+            raise Conflict(f"a dataset named {name!r} exists")
     with survey_files.scratch_folder() as scratch:
         folder = Path(scratch)
         if format == "csv":
@@ -103,7 +108,8 @@ def upload_dataset(
         else:
             survey = survey_files.read_tetam_archive(archive.file, folder=folder)
         stored = survey_files.store_survey(survey, store, folder, "transmitters" if format == "csv" else "archive")
-    return dataset_out(surveys.create_dataset(session, name=name, format=format, stored=stored))
+    with db.session() as session:  # committed before the response (a 2xx is durable)
+        return dataset_out(surveys.create_dataset(session, name=name, format=format, stored=stored))
 
 
 @router.get("", response_model=Page[DatasetSummary], summary="List survey datasets",

@@ -7,6 +7,7 @@ from fastapi import Depends, Header, Path, Query, Request
 from sqlalchemy.orm import Session
 
 from service.artifacts import ArtifactStore
+from service.db import Database
 from service.models import MAX_ID
 from service.settings import Settings
 
@@ -28,9 +29,17 @@ async def get_store(request: Request) -> ArtifactStore:
     return request.app.state.store
 
 
+async def get_database(request: Request) -> Database:
+    """The database itself, for a route that opens its own short transactions: an upload
+    reads and checks its files with no session open (a SQLite session holds the write lock
+    from its first statement), then writes in one."""
+    return request.app.state.db
+
+
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[ArtifactStore, Depends(get_store)]
+DatabaseDep = Annotated[Database, Depends(get_database)]
 # the proof of a lease: the token the claim returned (the worker id is only a label)
 LeaseToken = Annotated[str, Header(alias="X-Lease-Token", min_length=1, max_length=200)]
 

@@ -19,7 +19,7 @@ from beaconlib import (
 )
 from service import crud
 from service.api import links
-from service.api.deps import Offset, SessionDep
+from service.api.deps import DatabaseDep, Offset, SessionDep
 from service.api.views import map_out, map_summary
 from service.auth import ReadAccess, SubmitAccess
 from service.edge import StrictRoute
@@ -113,7 +113,7 @@ def _read_plan(fmt: str, data: bytes, name: str, options: dict) -> FloorPlan:
                                                              "others), or the body than BEACON_MAX_BODY_BYTES"),
                                                        422)})
 def upload_map(
-    session: SessionDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
+    db: DatabaseDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
     name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)],
     format: Annotated[Format, Query(description="the file's format")] = "nbp",
     scale: Annotated[float | None, Query(gt=0, allow_inf_nan=False, description=(
@@ -137,7 +137,9 @@ def upload_map(
     mask); the last four up to 8 MB, with the options above (an option another format takes is
     a 422). The map is what the library's reader gives (``parse_nbp``, ``from_svg``,
     ``from_dxf``, ``read_occ`` + ``from_occupancy``, ``from_png``); a file it refuses is a 422
-    naming the place (``["body", "file", ...]``), a bad option one naming it (``["query", ...]``)."""
+    naming the place (``["body", "file", ...]``), a bad option one naming it (``["query", ...]``).
+    The file is read with no transaction open (in the thread pool), the map written in one
+    short transaction after."""
     options = {"scale": scale, "nx": nx, "ny": ny, "curve_segments": curve_segments, "layers": layers,
                "bounds": bounds, "blocked_value": blocked_value, "blocked": blocked, "threshold": threshold,
                "y_up": y_up}
@@ -158,7 +160,8 @@ def upload_map(
             plan = _read_plan(format, data, name, options)
         except BeaconLabError as exc:
             raise _file_error(exc, format) from None
-    return map_out(crud.create_map(session, plan=plan))
+    with db.session() as session:  # committed before the response (a 2xx is durable)
+        return map_out(crud.create_map(session, plan=plan))
 
 
 @router.get("", response_model=Page[MapSummary], summary="List maps",
