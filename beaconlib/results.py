@@ -43,6 +43,7 @@ MAX_NAME = 100  # metric, series, timing and map names (the service stores serie
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Name = Annotated[StrictStr, Field(min_length=1, max_length=MAX_NAME)]
 Short = Annotated[StrictStr, Field(max_length=MAX_NAME)]
+Message = Annotated[StrictStr, Field(min_length=1, max_length=500)]
 NonNegFinite = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 _ERROR_METRIC = re.compile(r"(^|_)(rmse|mse|error)(_|$)")
 
@@ -159,11 +160,29 @@ class SignedGridOut(_Strict):
 
 
 class FitParameterOut(_Strict):
+    """A fitted parameter and its 95 % interval; ``identifiable`` false (value and interval
+    null): the readings cannot tell it (a wall term no reading informs, a transmitter a
+    per-transmitter fit left out)."""
+
     name: Name
     transmitter: Short | None = None
-    value: Finite
-    ci_low: Finite
-    ci_high: Finite
+    value: Finite | None
+    ci_low: Finite | None
+    ci_high: Finite | None
+    identifiable: StrictBool = True
+
+    @model_validator(mode="after")
+    def _told(self):
+        missing = [v is None for v in (self.value, self.ci_low, self.ci_high)]
+        if any(missing) and not all(missing) or all(missing) == self.identifiable:
+            raise ValueError("an identifiable parameter has a value and an interval, one that is not has none")
+        return self
+
+
+class FloorFitOut(_Strict):
+    readings: Annotated[StrictInt, Field(ge=0, le=MAX_INT)]
+    rms_db: NonNegFinite
+    other_floor_share: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] | None = None
 
 
 class SurveyFitOut(_Strict):
@@ -177,8 +196,10 @@ class SurveyFitOut(_Strict):
     rms_db: NonNegFinite
     sigma_db: NonNegFinite
     rms_db_per_transmitter: Annotated[dict[Name, NonNegFinite | None], Field(max_length=MAX_BEACONS)]
-    parameters: Annotated[list[FitParameterOut], Field(max_length=2 * MAX_BEACONS + 1)]
+    parameters: Annotated[list[FitParameterOut], Field(max_length=2 * MAX_BEACONS + 2)]
     residual_map: SignedGridOut | None = None
+    dropped: Annotated[list[Name], Field(max_length=MAX_BEACONS)] = []
+    per_floor: Annotated[dict[Name, FloorFitOut], Field(max_length=200)] | None = None
 
 
 class TransmitterOut(_Strict):
@@ -249,6 +270,7 @@ class SurveyOut(_Strict):
     methods: Annotated[dict[Name, dict[Name, NonNegFinite | None]], Field(max_length=16)]
     test_points: SurveyPointsOut
     keep: SurveyKeepOut | None = None
+    warnings: Annotated[list[Message], Field(max_length=MAX_BEACONS + 100)] = []
 
     @model_validator(mode="after")
     def _keep_ids(self):

@@ -1,12 +1,24 @@
 """The log-distance path-loss model with per-wall attenuation, fitted to a survey:
 
-    RSS_dBm = P0 - 10 n log10(max(d, d0)) - W * walls(point, transmitter)
+    RSS_dBm = P0 - 10 n log10(max(d, d0)) - W * walls(point, transmitter) - F * floors
 
 ``d`` in metres (3-D where the survey gives both the points' and the transmitters' heights,
 else on the plan), ``walls`` the plan's walls the segment point -> transmitter crosses
-(``beaconlib.sim.geometry.count_crossings``; without a plan there is no W). ``shared``: one
-(P0, n, W) for every transmitter; otherwise P0_t and n_t per transmitter and one W. Every
-heard reading of the training part is one residual; readings not heard are left out.
+(``beaconlib.sim.geometry.count_crossings``; without a plan there is no W), ``floors`` the
+floors between the point's and the transmitter's (|floor - floor_t|, where both are known;
+else there is no F): Seidel & Rappaport's (1992) floor attenuation factor, one F per floor
+crossed (their FAF grows less than linearly beyond a floor or two: a building of many
+floors needs more than this one term). ``shared``: one (P0, n, W, F) for every
+transmitter; otherwise P0_t and n_t per transmitter and one W and one F. Every heard
+reading of the training part is one residual; readings not heard are left out.
+
+What the readings cannot tell is said, not guessed: a W (or F) that no reading informs (no
+reading crosses a wall, or every one crosses the same number, which the intercept already
+absorbs) is left out of the model and reported as not identifiable (value and interval
+null), and a transmitter heard fewer than 3 times cannot have its own P0_t and n_t: a
+per-transmitter fit leaves it out (its parameters null, NaN in ``p0_dbm`` / ``n``, so
+ranging never uses it) and says so in ``warnings``, as does a transmitter never heard and
+a floor of points with no transmitter on it.
 
 The fit: the model is linear in its parameters, so ordinary least squares gives the start;
 ``scipy.optimize.least_squares(loss="huber", f_scale=c)`` then gives the robust solution,
@@ -47,13 +59,19 @@ LOSSES = ("huber", "linear")
 
 @dataclass(frozen=True)
 class Readings:
-    """Every heard reading: its point, transmitter, log10 distance, walls crossed, dBm."""
+    """Every heard reading: its point, transmitter, log10 distance, walls and floors
+    crossed (None: floors not known), dBm."""
 
     point: np.ndarray  # (m,) point index
     transmitter: np.ndarray  # (m,) transmitter index
     log_d: np.ndarray  # (m,) log10(max(d, d0))
     walls: np.ndarray  # (m,) walls crossed
     dbm: np.ndarray  # (m,)
+    floors: np.ndarray | None = None  # (m,) floors crossed
+
+    def take(self, mask: np.ndarray) -> Readings:
+        return Readings(self.point[mask], self.transmitter[mask], self.log_d[mask], self.walls[mask], self.dbm[mask],
+                        None if self.floors is None else self.floors[mask])
 
 
 def distances(survey: Survey, xy: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
@@ -74,29 +92,46 @@ def wall_counts(plan: FloorPlan | None, xy: np.ndarray, transmitter_xy: np.ndarr
     return counts.numpy().astype(np.float64)
 
 
+def floors_crossed(point_floor: np.ndarray | None, transmitter_floor: np.ndarray | None) -> np.ndarray | None:
+    """(N, T) |floor - floor_t|, None unless both are known."""
+    if point_floor is None or transmitter_floor is None:
+        return None
+    return np.abs(np.asarray(point_floor, dtype=np.float64)[:, None] - np.asarray(transmitter_floor)[None])
+
+
 def readings(survey: Survey, plan: FloorPlan | None, d0: float) -> Readings:
     heard = np.isfinite(survey.rssi)
     point, transmitter = np.nonzero(heard)
     d = np.maximum(distances(survey, survey.xy, survey.z), d0)
     walls = wall_counts(plan, survey.xy, survey.transmitter_xy)
-    return Readings(point, transmitter, np.log10(d[heard]), walls[heard], survey.rssi[heard])
+    floors = floors_crossed(survey.floor, survey.transmitter_floor)
+    return Readings(point, transmitter, np.log10(d[heard]), walls[heard], survey.rssi[heard],
+                    None if floors is None else floors[heard])
 
 
-def _design(r: Readings, count: int, shared: bool, with_walls: bool) -> tuple[np.ndarray, list[tuple[str, int | None]]]:
-    """The (m, p) design matrix (model = X @ theta) and each column's (parameter, transmitter)."""
+def _design(r: Readings, fitted: list[int], shared: bool) -> tuple[np.ndarray, list[tuple[str, int | None]]]:
+    """The (m, p) design matrix of P0 and n (model = X @ theta) and each column's
+    (parameter, transmitter): per transmitter, columns for the ``fitted`` ones only."""
     m = len(r.dbm)
     if shared:
         columns = [np.ones(m), -10 * r.log_d]
         names: list[tuple[str, int | None]] = [("p0_dbm", None), ("n", None)]
     else:
-        onehot = np.zeros((m, count))
-        onehot[np.arange(m), r.transmitter] = 1.0
+        onehot = (r.transmitter[:, None] == np.asarray(fitted)[None]).astype(np.float64)
         columns = [*onehot.T, *(-10 * r.log_d[:, None] * onehot).T]
-        names = [("p0_dbm", t) for t in range(count)] + [("n", t) for t in range(count)]
-    if with_walls:
-        columns.append(-r.walls)
-        names.append(("wall_db", None))
+        names = [("p0_dbm", t) for t in fitted] + [("n", t) for t in fitted]
     return np.stack(columns, 1), names
+
+
+def identifiable(X: np.ndarray, column: np.ndarray, tol: float = 1e-6) -> bool:
+    """Whether ``column`` adds to the span of ``X``'s columns (relative residual > ``tol``):
+    a term whose column the others already give (all zero: no reading crosses a wall;
+    constant: every one crosses the same number, the intercept's) is not identifiable."""
+    norm = float(np.linalg.norm(column))
+    if norm == 0.0:
+        return False
+    rest = column - X @ np.linalg.lstsq(X, column, rcond=None)[0]
+    return float(np.linalg.norm(rest)) > tol * norm
 
 
 def robust_sigma(residuals: np.ndarray) -> float:
@@ -130,8 +165,8 @@ class PathLossFit:
     d0: float
     p0_dbm: np.ndarray  # (T,) at 1 m
     n: np.ndarray  # (T,)
-    wall_db: float | None  # None: no plan, no walls fitted
-    parameters: list[tuple[str, str | None, float, float, float]]
+    wall_db: float | None  # None: no plan, or no reading tells W (``unidentified``)
+    parameters: list[tuple[str, str | None, float | None, float | None, float | None]]
     rms_db: float
     rms_db_per_transmitter: dict[str, float | None]
     sigma_db: float
@@ -140,9 +175,16 @@ class PathLossFit:
     f_scale: float | None
     plan: FloorPlan | None = field(default=None, repr=False)
     residual_map: dict | None = None
+    floor_db: float | None = None  # None: floors not known, or not identifiable
+    transmitter_floor: np.ndarray | None = None
+    unidentified: tuple[str, ...] = ()  # terms the readings cannot tell (wall_db, floor_db)
+    dropped: tuple[str, ...] = ()  # transmitters a per-transmitter fit left out
+    warnings: tuple[str, ...] = ()
+    per_floor: dict | None = None  # floor -> {readings, rms_db, other_floor_share}
 
-    def predict_dbm(self, xy: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
-        """(N, T) predicted RSS in dBm at ``xy`` (N, 2) (heights ``z`` as in the fit, optional)."""
+    def predict_dbm(self, xy: np.ndarray, z: np.ndarray | None = None, floor: np.ndarray | None = None) -> np.ndarray:
+        """(N, T) predicted RSS in dBm at ``xy`` (N, 2) (heights ``z`` and ``floor`` as in
+        the fit, optional: without a floor no floor is counted)."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         d = xy[:, None, :] - self.transmitter_xy[None]
         sq = (d**2).sum(-1)
@@ -152,6 +194,9 @@ class PathLossFit:
         out = self.p0_dbm[None] - 10 * self.n[None] * log_d
         if self.wall_db is not None:
             out = out - self.wall_db * wall_counts(self.plan, xy, self.transmitter_xy)
+        crossed = floors_crossed(floor, self.transmitter_floor)
+        if self.floor_db is not None and crossed is not None:
+            out = out - self.floor_db * crossed
         return out
 
     def to_dict(self) -> dict:
@@ -159,10 +204,37 @@ class PathLossFit:
             "shared": self.shared, "loss": self.loss, "d0": self.d0, "readings": self.readings,
             "f_scale": self.f_scale, "rms_db": self.rms_db, "sigma_db": self.sigma_db,
             "rms_db_per_transmitter": dict(self.rms_db_per_transmitter),
-            "parameters": [{"name": n, "transmitter": t, "value": v, "ci_low": lo, "ci_high": hi}
-                           for n, t, v, lo, hi in self.parameters],
+            "parameters": [{"name": n, "transmitter": t, "value": v, "ci_low": lo, "ci_high": hi,
+                            "identifiable": v is not None} for n, t, v, lo, hi in self.parameters],
             "residual_map": self.residual_map,
+            "dropped": list(self.dropped), "per_floor": self.per_floor,
         }
+
+
+MIN_READINGS = 3  # a transmitter's own P0_t and n_t need this many readings
+
+
+def _warnings(survey: Survey, heard: np.ndarray) -> list[str]:
+    out = [f"transmitter {survey.transmitters[t]!r} is never heard in the training part" for t in
+           np.flatnonzero(heard == 0)]
+    if survey.floor is not None and survey.transmitter_floor is not None:
+        empty = sorted(set(np.unique(survey.floor).tolist()) - set(np.unique(survey.transmitter_floor).tolist()))
+        out += [f"floor {f:g} has training points but no transmitter: every reading there crosses a floor"
+                for f in empty]
+    return out
+
+
+def _per_floor(survey: Survey, r: Readings, residuals: np.ndarray) -> dict | None:
+    """floor -> {readings, rms_db, other_floor_share} of the training points on each floor."""
+    if survey.floor is None:
+        return None
+    floor = np.asarray(survey.floor, dtype=np.float64)[r.point]
+    out = {}
+    for f in np.unique(floor):
+        mine = floor == f
+        out[f"{f:g}"] = {"readings": int(mine.sum()), "rms_db": float(np.sqrt((residuals[mine] ** 2).mean())),
+                         "other_floor_share": None if r.floors is None else float((r.floors[mine] > 0).mean())}
+    return out
 
 
 def fit_path_loss(survey: Survey, plan: FloorPlan | None = None, *, shared: bool = True, loss: str = "huber",
@@ -174,14 +246,33 @@ def fit_path_loss(survey: Survey, plan: FloorPlan | None = None, *, shared: bool
         raise BeaconLabError("fit.d0", f"must be positive, got {d0}")
     count = len(survey.transmitters)
     r = readings(survey, plan, d0)
-    with_walls = plan is not None
-    X, names = _design(r, count, shared, with_walls)
-    if not shared:
-        heard = np.bincount(r.transmitter, minlength=count)
-        if (heard < 3).any():
-            bad = survey.transmitters[int(np.argmax(heard < 3))]
-            raise BeaconLabError("fit.shared", f"transmitter {bad!r} has {int(heard.min())} readings; a per-transmitter "
-                                 "fit needs 3 or more each (use shared: true)")
+    heard = np.bincount(r.transmitter, minlength=count)
+    warnings = _warnings(survey, heard)
+    fitted = list(range(count)) if shared else [int(t) for t in np.flatnonzero(heard >= MIN_READINGS)]
+    dropped = [] if shared else [t for t in range(count) if heard[t] < MIN_READINGS]
+    if dropped:
+        r = r.take(np.isin(r.transmitter, fitted))
+        warnings += [f"transmitter {survey.transmitters[t]!r} has {int(heard[t])} reading(s): left out of the "
+                     f"per-transmitter fit (its own P0 and n need {MIN_READINGS} or more)" for t in dropped]
+    if not fitted:
+        raise BeaconLabError("fit.shared", f"no transmitter has {MIN_READINGS} or more readings; a per-transmitter "
+                             "fit needs some (use shared: true)")
+    X, names = _design(r, fitted, shared)
+    terms, unidentified = [], []
+    for term, present in (("wall_db", plan is not None), ("floor_db", r.floors is not None)):
+        if not present:
+            continue
+        column = -(r.walls if term == "wall_db" else r.floors)
+        if len(r.dbm) and identifiable(X, column):
+            terms.append(term)
+            X = np.column_stack([X, column])
+        else:
+            unidentified.append(term)
+            warnings.append(f"{term} is not identifiable: " + (
+                "no reading crosses a wall" if term == "wall_db" and not r.walls.any() else
+                "no reading crosses a floor" if term == "floor_db" and not r.floors.any() else
+                "the readings cross the same number everywhere (the intercept takes it)"))
+    names += [(term, None) for term in terms]
     if len(r.dbm) <= X.shape[1]:
         raise BeaconLabError("survey", f"{len(r.dbm)} heard readings cannot fit {X.shape[1]} parameters")
     start = np.linalg.lstsq(X, r.dbm, rcond=None)[0]
@@ -195,22 +286,42 @@ def fit_path_loss(survey: Survey, plan: FloorPlan | None = None, *, shared: bool
     residuals = r.dbm - X @ theta
     cov = huber_covariance(X, residuals, scale)
     half = stats.t.ppf(0.975, max(len(r.dbm) - X.shape[1], 1)) * np.sqrt(np.clip(np.diag(cov), 0, None))
-    parameters = [(name, None if t is None else survey.transmitters[t], float(v), float(v - h), float(v + h))
-                  for (name, t), v, h in zip(names, theta, half, strict=True)]
-    p0 = theta[:1].repeat(count) if shared else theta[:count]
-    n = theta[1:2].repeat(count) if shared else theta[count:2 * count]
+    values = dict(zip(names, zip(theta, half, strict=True), strict=True))
+    ids = survey.transmitters
+
+    def entry(name: str, t: int | None):
+        if (name, t) not in values:
+            return (name, None if t is None else ids[t], None, None, None)
+        v, h = values[(name, t)]
+        return (name, None if t is None else ids[t], float(v), float(v - h), float(v + h))
+
+    if shared:
+        parameters = [entry("p0_dbm", None), entry("n", None)]
+        p0 = np.full(count, theta[0])
+        n = np.full(count, theta[1])
+    else:
+        parameters = [entry("p0_dbm", t) for t in range(count)] + [entry("n", t) for t in range(count)]
+        p0 = np.array([values[("p0_dbm", t)][0] if ("p0_dbm", t) in values else np.nan for t in range(count)])
+        n = np.array([values[("n", t)][0] if ("n", t) in values else np.nan for t in range(count)])
+    optional = [term for term, present in (("wall_db", plan is not None), ("floor_db", r.floors is not None))
+                if present]
+    parameters += [entry(term, None) for term in optional]
     per_tx = {}
-    for t, ident in enumerate(survey.transmitters):
+    for t, ident in enumerate(ids):
         mine = residuals[r.transmitter == t]
         per_tx[ident] = float(np.sqrt((mine**2).mean())) if mine.size else None
     fit = PathLossFit(
-        transmitters=list(survey.transmitters), transmitter_xy=survey.transmitter_xy,
+        transmitters=list(ids), transmitter_xy=survey.transmitter_xy,
         transmitter_z=survey.transmitter_z if survey.z is not None else None, shared=shared, loss=loss, d0=float(d0),
         p0_dbm=np.asarray(p0, dtype=np.float64), n=np.asarray(n, dtype=np.float64),
-        wall_db=float(theta[-1]) if with_walls else None, parameters=parameters,
+        wall_db=float(values[("wall_db", None)][0]) if "wall_db" in terms else None, parameters=parameters,
         rms_db=float(np.sqrt((residuals**2).mean())), rms_db_per_transmitter=per_tx,
         sigma_db=robust_sigma(residuals), median_dbm=float(np.median(r.dbm)), readings=len(r.dbm),
         f_scale=None if scale is None else float(scale), plan=plan,
+        floor_db=float(values[("floor_db", None)][0]) if "floor_db" in terms else None,
+        transmitter_floor=survey.transmitter_floor if r.floors is not None else None,
+        unidentified=tuple(unidentified), dropped=tuple(ids[t] for t in dropped), warnings=tuple(warnings),
+        per_floor=_per_floor(survey, r, residuals),
     )
     grid = residual_map(survey.xy[r.point], residuals, map_extent(survey, plan), residual_cells)
     return replace(fit, residual_map=grid)

@@ -106,6 +106,7 @@ def information_terms(fit: PathLossFit, train: Survey) -> tuple[np.ndarray, np.n
     heard /= np.bincount(inverse, minlength=len(positions))[:, None]
     sigma = np.array([fit.rms_db_per_transmitter.get(t) or np.inf for t in fit.transmitters])
     a = (10 * np.maximum(fit.n, 0.0) / (np.maximum(sigma, 1e-3) * math.log(10))) ** 2
+    a = np.where(np.isfinite(a), a, 0.0)  # a transmitter the fit left out tells nothing
     distance = np.linalg.norm(positions[:, None] - fit.transmitter_xy[None], axis=-1)
     weight = np.where(distance >= fit.d0, a[None] * heard, 0.0)  # (P, T)
     pair = weight[:, :, None] * weight[:, None, :]

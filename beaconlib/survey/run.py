@@ -112,7 +112,7 @@ def check_on_plan(survey: Survey, plan: FloorPlan | None) -> None:
 def _fit_metrics(fit: PathLossFit) -> dict:
     out = {"fit_rms_db": fit.rms_db, "fit_sigma_db": fit.sigma_db, "fit_readings": fit.readings}
     for name, transmitter, value, lo, hi in fit.parameters:
-        if transmitter is None:
+        if transmitter is None and value is not None:
             out.update({f"fit_{name}": value, f"fit_{name}_ci_low": lo, f"fit_{name}_ci_high": hi})
     return out
 
@@ -157,7 +157,7 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
     fit = fit_path_loss(train, plan, shared=s.fit.shared, loss=s.fit.loss, f_scale=s.fit.f_scale, d0=s.fit.d0)
     timing = {"fit_seconds": time.perf_counter() - started}
     metrics: dict = {"train_points": len(train), "test_points": len(test), **_fit_metrics(fit)}
-    methods, errors, history, environment = {}, {}, {}, {}
+    methods, errors, history, environment, warnings = {}, {}, {}, {}, []
     for name in s.methods:
         started = time.perf_counter()
         estimates, extras, trained = _method(name, spec, fit, train, test, plan, callback=callback, resume=resume,
@@ -201,6 +201,7 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
     }
     if keep is not None:
         result["survey"]["keep"] = keep
+    result["survey"]["warnings"] = [*fit.warnings, *warnings]
     if environment:
         result["environment"] = environment
     return result

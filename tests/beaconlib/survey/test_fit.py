@@ -4,12 +4,15 @@ parameters come back, and the RF model of a fit reproduces its dBm."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 
 from beaconlib.errors import BeaconLabError
 from beaconlib.sim.geometry import as_tensor64
+from beaconlib.sim.maps import from_dict
 from beaconlib.survey.fit import fit_path_loss, model_power, reference_dbm, rf_model
 from tests.beaconlib.survey.conftest import TRANSMITTERS, TRUE, synthetic_plan, synthetic_survey
 
@@ -100,3 +103,35 @@ def test_the_rf_model_of_a_fit_gives_its_dbm_in_model_power():
     expected = model_power(fit.predict_dbm(xy), reference_dbm(fit))
     assert np.allclose(amplitudes**2, expected, rtol=1e-4)
     assert model_power(np.array([np.nan, reference_dbm(fit) + 3]), reference_dbm(fit)).tolist() == [0.0, 1.0]
+
+
+# -- what the readings cannot tell (issue 26, findings 4 and 5) -------------------------------
+def test_a_transmitter_never_heard_is_left_out_of_a_per_transmitter_fit_with_a_warning():
+    survey = synthetic_survey(3, points=400)
+    rssi = survey.rssi.copy()
+    rssi[:, 2] = np.nan  # tx2 is dead
+    rssi[:-2, 4] = np.nan  # tx4 heard twice: too few for its own P0 and n
+    fit = fit_path_loss(replace(survey, rssi=rssi), synthetic_plan(), shared=False)
+    assert fit.dropped == ("tx2", "tx4") and np.isnan(fit.p0_dbm[[2, 4]]).all() and np.isfinite(fit.n[[0, 1, 3, 5]]).all()
+    assert _value(fit, "p0_dbm", "tx2")[2:] == (None, None, None) and _value(fit, "n", "tx0")[2] is not None
+    assert any("'tx2'" in w and "never heard" in w for w in fit.warnings)
+    assert any("'tx4'" in w and "2 reading(s)" in w for w in fit.warnings)
+    doc = fit.to_dict()
+    assert doc["dropped"] == ["tx2", "tx4"] and [p["identifiable"] for p in doc["parameters"]].count(False) == 4
+    assert np.isnan(fit.predict_dbm(np.array([[5.0, 5.0]]))[0, 2])
+
+
+def test_a_wall_term_no_reading_informs_is_not_identifiable():
+    survey = synthetic_survey(4, true={"wall_db": 0.0})
+    corner = from_dict({"name": "corner", "width": 20.0, "height": 15.0, "walls": [[19.9, 14.9, 20.0, 14.95]],
+                        "sites": [[1.0, 1.0]]})
+    fit = fit_path_loss(survey, corner)
+    assert fit.wall_db is None and fit.unidentified == ("wall_db",)
+    assert _value(fit, "wall_db") == ("wall_db", None, None, None, None)
+    assert any("wall_db is not identifiable: no reading crosses a wall" in w for w in fit.warnings)
+    # every reading crosses one wall: the intercept takes it
+    box = from_dict({"name": "box", "width": 40.0, "height": 15.0, "walls": [[19.95, 0.0, 19.95, 15.0]],
+                     "sites": [[1.0, 1.0]]})
+    far = replace(survey, transmitter_xy=survey.transmitter_xy + [20.5, 0.0])
+    assert fit_path_loss(far, box).unidentified == ("wall_db",)
+    assert _value(fit_path_loss(survey, synthetic_plan()), "wall_db")[2] is not None

@@ -17,6 +17,7 @@ from pydantic import ValidationError
 from beaconlib.errors import BeaconLabError
 from beaconlib.experiments import run_experiment
 from beaconlib.results import validate_result
+from beaconlib.sim.maps import from_dict
 from beaconlib.specs import format_validation_error, parse_spec
 from beaconlib.survey.csv_format import write_survey
 from beaconlib.survey.fit import fit_path_loss
@@ -174,3 +175,19 @@ def test_moving_the_test_positions_changes_no_estimate(name, planned, survey_pla
     first = _method(name, spec, fit, train, test, plan)[0]
     second = _method(name, spec, fit, train, moved(test), plan)[0]
     assert np.isfinite(first).all() and np.array_equal(first, second)
+
+
+def test_a_dead_transmitter_and_an_unidentifiable_wall_term_are_said_in_the_result():
+    survey = synthetic_survey(5, points=200, true={"wall_db": 0.0})
+    rssi = survey.rssi.copy()
+    rssi[:, 1] = np.nan
+    corner = from_dict({"name": "corner", "width": 20.0, "height": 15.0, "walls": [[19.9, 14.9, 20.0, 14.95]],
+                        "sites": [[1.0, 1.0]]})
+    spec = parse_spec({**survey_spec(methods=["knn", "ranging"], fit={"shared": False}), "map": "corner"})
+    result = run_experiment(spec, plan=corner, survey=replace(survey, rssi=rssi))
+    doc = validate_result(json.loads(json.dumps(result)))
+    assert doc.survey.fit.dropped == ["tx1"] and "fit_wall_db" not in result["metrics"]
+    wall = next(p for p in doc.survey.fit.parameters if p.name == "wall_db")
+    assert (wall.value, wall.ci_low, wall.identifiable) == (None, None, False)
+    assert any("'tx1'" in w for w in doc.survey.warnings) and any("wall_db" in w for w in doc.survey.warnings)
+    assert result["metrics"]["ranging_mean_error"] < 8.0
