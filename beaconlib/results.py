@@ -260,6 +260,29 @@ class SurveyKeepOut(_Strict):
     curves: Annotated[dict[Name, KeepCurveOut], Field(min_length=1, max_length=3)]
 
 
+class ValidationCurveOut(_Strict):
+    """A hyper-parameter chosen by grouped cross-validation (``beaconlib.survey.methods``):
+    the values tried, the mean held-out error of each (m), the chosen one, and how the
+    training part was grouped (by block of ``block_m`` metres, or by point) into folds."""
+
+    parameter: Name
+    values: Annotated[list[StrictInt], Field(min_length=1, max_length=1000)]
+    mean_error: Annotated[list[NonNegFinite], Field(min_length=1, max_length=1000)]
+    chosen: StrictInt
+    by: Literal["block", "point"]
+    folds: Annotated[StrictInt, Field(ge=2)]
+    block_m: NonNegFinite | None = None
+    groups: Annotated[StrictInt, Field(ge=2)]
+
+    @model_validator(mode="after")
+    def _chosen(self):
+        if len(self.values) != len(self.mean_error):
+            raise ValueError(f"mean_error has {len(self.mean_error)} entries for {len(self.values)} values")
+        if self.chosen not in self.values:
+            raise ValueError(f"chosen {self.chosen} is not among the values tried")
+        return self
+
+
 class SurveyOut(_Strict):
     """A survey run: the dataset's summary, its transmitters, the fit, each method's
     summary (mean, median, rmse, p75, p95 in metres; floor_hit_rate) and the test points."""
@@ -271,6 +294,7 @@ class SurveyOut(_Strict):
     test_points: SurveyPointsOut
     keep: SurveyKeepOut | None = None
     warnings: Annotated[list[Message], Field(max_length=MAX_BEACONS + 100)] = []
+    validation: Annotated[dict[Name, ValidationCurveOut], Field(max_length=16)] = {}
 
     @model_validator(mode="after")
     def _keep_ids(self):

@@ -13,6 +13,8 @@ pydantic only.
   seed}`` (seed null: the spec's seed);
 - ``methods``: any of ``knn``, ``weighted-knn``, ``kernel-svm``, ``ranging``, ``mlp``,
   ``sim-to-real`` (the last trains with the spec's ``training`` and ``inference``);
+- ``validation``: how k is chosen (``beaconlib.survey.methods.validation_folds``):
+  ``{by: block|point, folds, block}``, whole spatial blocks (default) or positions out;
 - ``fit``: ``shared`` (one P0, n, W) or per transmitter (P0_t, n_t, one W), the loss, its
   scale and d0 (``beaconlib.survey.fit``); ``missing_dbm``: "not heard" in a fingerprint;
 - ``keep``: which k of the installed transmitters to keep (``beaconlib.survey.keep``): for
@@ -74,6 +76,16 @@ class SurveyKnnSpec(_Strict):
         1, 2, 3, 5, 8, 12, 20, 30]
 
 
+class SurveyValidationSpec(_Strict):
+    """How the hyper-parameters (kNN's k) are chosen: grouped cross-validation over the
+    training part, whole spatial blocks (or surveyed positions) held out together."""
+
+    by: Literal["block", "point"] = "block"
+    folds: Annotated[int, Field(ge=2, le=50)] = 5
+    block: PositiveFloat | None = Field(None, description="metres; null: a quarter of the training extent's "
+                                        "longer side")
+
+
 class SurveySvmSpec(_Strict):
     discs_per_side: Annotated[int, Field(ge=2, le=40)] = 10
     radius: PositiveFloat | None = Field(None, description="metres; default 1.5 x disc spacing")
@@ -122,6 +134,7 @@ class SurveySpec(_Strict):
     fit: SurveyFitSpec = SurveyFitSpec()
     missing_dbm: Annotated[float, Field(ge=-200, le=0, allow_inf_nan=False)] = -110.0
     knn: SurveyKnnSpec = SurveyKnnSpec()
+    validation: SurveyValidationSpec = SurveyValidationSpec()
     svm: SurveySvmSpec = SurveySvmSpec()
     mlp: SurveyMlpSpec = SurveyMlpSpec()
     keep: SurveyKeepSpec | None = None

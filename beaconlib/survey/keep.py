@@ -83,7 +83,7 @@ def score(columns, train: Survey, test: Survey, fit: PathLossFit, *, method: str
     tr, te = restrict(train, columns), restrict(test.unplaced(), columns)
     if method in ("knn", "weighted-knn"):
         estimates = knn(tr, te, weighted=method == "weighted-knn", ks=options.get("ks", (1, 2, 3, 5, 8, 12, 20, 30)),
-                        seed=seed, missing_dbm=missing_dbm)[0]
+                        seed=seed, missing_dbm=missing_dbm, validation=options.get("validation"))[0]
     elif method == "kernel-svm":
         estimates = kernel_svm(tr, te, seed=seed, missing_dbm=missing_dbm, **options.get("svm", {}))[0]
     elif method == "mlp":
@@ -220,7 +220,7 @@ def keep_study(spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Surv
     k_min, k_max = keep_range(keep.k_min, keep.k_max, count)
     ks = list(range(k_min, k_max + 1))
     seed = spec.seed if keep.seed is None else keep.seed
-    options = {"ks": s.knn.ks, "svm": {"discs_per_side": s.svm.discs_per_side, "radius": s.svm.radius, "C": s.svm.C,
+    options = {"ks": s.knn.ks, "validation": s.validation.model_dump(), "svm": {"discs_per_side": s.svm.discs_per_side, "radius": s.svm.radius, "C": s.svm.C,
                                        "gamma": s.svm.gamma, "samples": s.svm.samples},
                "mlp": {"hidden": tuple(s.mlp.hidden), "iterations": s.mlp.iterations},
                "height": float(np.median(train.z)) if train.z is not None else None}

@@ -8,11 +8,16 @@ Missing readings: a fingerprint (kNN, SVM, MLP) reads a transmitter not heard as
 ``missing_dbm`` (-110 dBm by default: the weakest reading the tetam receivers report, so
 "not heard" is "as weak as it gets"); ranging leaves it out of the position fit.
 
-Validation: k (kNN) is chosen on a validation part of the training set, a random 20 % of
-its distinct positions (``validation_positions``, from the spec's seed) held out whole, so
-that windows recorded at one surveyed point never sit on both sides (a random part of the
-windows would always pick k = 1: the point's own other windows). Then the model is refitted
-on the whole training set."""
+Validation: k (kNN) is chosen by grouped cross-validation over the training part
+(``validation_folds``): whole spatial blocks (``by: block``, squares of ``block`` metres,
+default a quarter of the training extent's longer side) or whole surveyed positions
+(``by: point``) are held out together, ``folds`` folds (5), blocks assigned to folds at
+random from the spec's seed. A random part of the windows would always pick k = 1 (the
+point's own other windows), and holding out single positions still leaves their
+neighbours 1 m away, recorded the same day, in the training folds: validation then
+favours a small k that the test points, recorded another day, do not. The curve (mean
+error per k over every held-out sample) and the chosen k are reported; the model is then
+refitted on the whole training set."""
 
 from __future__ import annotations
 
@@ -35,7 +40,8 @@ from beaconlib.survey.fit import PathLossFit, wall_counts
 
 MISSING_DBM = -110.0
 DEFAULT_KS = (1, 2, 3, 5, 8, 12, 20, 30)
-VALIDATION_FRACTION = 0.2
+VALIDATION_FOLDS = 5
+BLOCKS_PER_SIDE = 4  # default block: the training extent's longer side / 4
 MIN_RANGES = 3  # heard transmitters a position fit needs; fewer: the centroid of those heard
 
 
@@ -44,16 +50,32 @@ def fingerprints(survey: Survey, missing_dbm: float = MISSING_DBM) -> np.ndarray
     return np.where(np.isfinite(survey.rssi), survey.rssi, missing_dbm)
 
 
-def validation_positions(xy: np.ndarray, seed: int, fraction: float = VALIDATION_FRACTION) -> np.ndarray:
-    """A mask of the samples whose position is among a random ``fraction`` of the distinct
-    positions (at least one held out, at least one kept)."""
-    unique, inverse = np.unique(np.round(xy, 6), axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    if len(unique) < 2:
-        raise BeaconLabError("survey.split", "the training part needs two or more distinct positions")
-    rng = np.random.default_rng(seed)
-    held = rng.permutation(len(unique))[:min(max(1, round(fraction * len(unique))), len(unique) - 1)]
-    return np.isin(inverse, held)
+def validation_groups(xy: np.ndarray, by: str = "block", block: float | None = None) -> tuple[np.ndarray, float | None]:
+    """(a group id per sample, the block side in metres or None): its spatial block (squares
+    of ``block`` metres from the extent's corner; None: the longer side / ``BLOCKS_PER_SIDE``)
+    or its distinct position (``by: point``)."""
+    if by == "point":
+        return np.unique(np.round(xy, 6), axis=0, return_inverse=True)[1].reshape(-1), None
+    lo = xy.min(0)
+    side = float(block) if block is not None else max(float(np.ptp(xy, axis=0).max()) / BLOCKS_PER_SIDE, 1e-6)
+    cells = np.floor((xy - lo) / side).astype(np.int64)
+    return np.unique(cells, axis=0, return_inverse=True)[1].reshape(-1), side
+
+
+def validation_folds(xy: np.ndarray, seed: int, *, by: str = "block", folds: int = VALIDATION_FOLDS,
+                     block: float | None = None) -> tuple[np.ndarray, dict]:
+    """(the fold of each sample, {"by", "folds", "block_m", "groups"}): ``validation_groups``
+    dealt to ``folds`` folds in a random order (at most one fold per group)."""
+    groups, side = validation_groups(xy, by, block)
+    count = int(groups.max()) + 1 if len(groups) else 0
+    if count < 2:
+        raise BeaconLabError("survey.validation", f"the training part has {count} {by}(s): cross-validation needs "
+                             "two or more (a smaller validation.block, or by: point)")
+    folds = min(folds, count)
+    order = np.random.default_rng(seed).permutation(count)
+    fold_of_group = np.empty(count, dtype=np.int64)
+    fold_of_group[order] = np.arange(count) % folds
+    return fold_of_group[groups], {"by": by, "folds": folds, "block_m": side, "groups": count}
 
 
 def neighbour_means(distance: np.ndarray, positions: np.ndarray, k: int, weighted: bool) -> np.ndarray:
@@ -71,24 +93,31 @@ def neighbour_means(distance: np.ndarray, positions: np.ndarray, k: int, weighte
 
 
 def knn(train: Survey, test: Survey, *, weighted: bool = False, ks=DEFAULT_KS, seed: int = 0,
-        missing_dbm: float = MISSING_DBM) -> tuple[np.ndarray, dict]:
+        missing_dbm: float = MISSING_DBM, validation: dict | None = None) -> tuple[np.ndarray, dict]:
     """kNN fingerprinting (``weighted``: neighbours weighted by 1 / fingerprint distance);
-    returns (estimates, {"best_k", "validation_mean_error_k<k>"...}). The validation table
-    comes from one neighbour query for the largest k."""
+    returns (estimates, {"best_k", "validation_mean_error_k<k>"..., "validation": {...}}).
+    k by grouped cross-validation (``validation_folds``; ``validation``: its ``by``,
+    ``folds``, ``block``), one neighbour query per fold for the largest k."""
     X, y = fingerprints(train, missing_dbm), train.xy
-    held = validation_positions(y, seed)
-    usable = sorted(k for k in set(ks) if k <= (~held).sum())
+    fold, how = validation_folds(y, seed, **(validation or {}))
+    smallest = min(int((fold != f).sum()) for f in range(how["folds"]))
+    usable = sorted(k for k in set(ks) if k <= smallest)
     if not usable:
-        raise BeaconLabError("survey.knn.ks", f"every k exceeds the {(~held).sum()} training samples")
-    search = NearestNeighbors(n_neighbors=usable[-1]).fit(X[~held])
-    interrupt.check()
-    distance, index = search.kneighbors(X[held])
-    neighbours = y[~held][index]
-    table = {k: float(np.linalg.norm(neighbour_means(distance, neighbours, k, weighted) - y[held], axis=1).mean())
-             for k in usable}
+        raise BeaconLabError("survey.knn.ks", f"every k exceeds the {smallest} training samples of a fold")
+    total = {k: 0.0 for k in usable}
+    for f in range(how["folds"]):
+        interrupt.check()
+        held = fold == f
+        search = NearestNeighbors(n_neighbors=usable[-1]).fit(X[~held])
+        distance, index = search.kneighbors(X[held])
+        neighbours = y[~held][index]
+        for k in usable:
+            total[k] += float(np.linalg.norm(neighbour_means(distance, neighbours, k, weighted) - y[held], axis=1).sum())
+    table = {k: v / len(y) for k, v in total.items()}
     best = min(table, key=table.get)
     model = KNeighborsRegressor(n_neighbors=min(best, len(X)), weights="distance" if weighted else "uniform").fit(X, y)
-    extras = {"best_k": best, **{f"validation_mean_error_k{k}": v for k, v in table.items()}}
+    curve = {"parameter": "k", "values": usable, "mean_error": [table[k] for k in usable], "chosen": best, **how}
+    extras = {"best_k": best, **{f"validation_mean_error_k{k}": v for k, v in table.items()}, "validation": curve}
     return model.predict(fingerprints(test, missing_dbm)), extras
 
 

@@ -124,7 +124,7 @@ def _method(name: str, spec: ExperimentSpec, fit: PathLossFit, train: Survey, te
     s, seed, test = spec.survey, spec.seed, test.unplaced()
     if name in ("knn", "weighted-knn"):
         return (*knn(train, test, weighted=name == "weighted-knn", ks=s.knn.ks, seed=seed,
-                     missing_dbm=s.missing_dbm), {})
+                     missing_dbm=s.missing_dbm, validation=s.validation.model_dump()), {})
     if name == "kernel-svm":
         return (*kernel_svm(train, test, discs_per_side=s.svm.discs_per_side, radius=s.svm.radius, C=s.svm.C,
                             gamma=s.svm.gamma, samples=s.svm.samples, seed=seed, missing_dbm=s.missing_dbm), {})
@@ -157,12 +157,14 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
     fit = fit_path_loss(train, plan, shared=s.fit.shared, loss=s.fit.loss, f_scale=s.fit.f_scale, d0=s.fit.d0)
     timing = {"fit_seconds": time.perf_counter() - started}
     metrics: dict = {"train_points": len(train), "test_points": len(test), **_fit_metrics(fit)}
-    methods, errors, history, environment, warnings = {}, {}, {}, {}, []
+    methods, errors, history, environment, warnings, validation = {}, {}, {}, {}, [], {}
     for name in s.methods:
         started = time.perf_counter()
         estimates, extras, trained = _method(name, spec, fit, train, test, plan, callback=callback, resume=resume,
                                              device=device)
         prefix = name.replace("-", "_")
+        if "validation" in extras:
+            validation[name] = extras.pop("validation")
         errors[name] = point_errors(estimates, test.xy)
         floors = (None, None) if test.floor is None or train.floor is None else (_nearest_floor(train, estimates), test.floor)
         methods[name] = summary(errors[name], *floors)
@@ -202,6 +204,7 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
     if keep is not None:
         result["survey"]["keep"] = keep
     result["survey"]["warnings"] = [*fit.warnings, *warnings]
+    result["survey"]["validation"] = validation
     if environment:
         result["environment"] = environment
     return result

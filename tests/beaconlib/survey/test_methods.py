@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from sklearn.neighbors import KNeighborsRegressor
 
+from beaconlib.survey.dataset import Survey
 from beaconlib.survey.fit import fit_path_loss, wall_counts
 from beaconlib.survey.methods import (
     fingerprints,
@@ -17,7 +18,7 @@ from beaconlib.survey.methods import (
     multilaterate_masked,
     ranges,
     ranging,
-    validation_positions,
+    validation_folds,
 )
 from beaconlib.survey.metrics import point_errors
 from tests.beaconlib.survey.conftest import HEIGHT, TRANSMITTERS, WIDTH, synthetic_survey
@@ -79,24 +80,64 @@ def test_ranges_invert_the_model(survey_plan):
     assert (ranges(fit, fit.predict_dbm(xy), None) >= truth - 1e-9).all()  # walls uncounted: farther
 
 
-def test_not_heard_is_the_floor_value_and_validation_holds_out_whole_positions():
+def test_not_heard_is_the_floor_value_and_validation_holds_out_whole_positions_or_blocks():
     survey = synthetic_survey(0, points=50, missing=0.3)
     X = fingerprints(survey, -110.0)
     assert np.isfinite(X).all() and (X[~np.isfinite(survey.rssi)] == -110.0).all()
     xy = np.repeat(np.arange(10.0)[:, None], 2, axis=1).repeat(5, axis=0)  # 10 positions x 5 windows
-    held = validation_positions(xy, seed=0)
-    assert held.sum() == 10 and len(np.unique(xy[held], axis=0)) == 2
-    assert not set(map(tuple, xy[held])) & set(map(tuple, xy[~held]))
+    fold, how = validation_folds(xy, seed=0, by="point", folds=5)
+    assert how == {"by": "point", "folds": 5, "block_m": None, "groups": 10}
+    for f in range(5):
+        assert (fold == f).sum() == 10 and not set(map(tuple, xy[fold == f])) & set(map(tuple, xy[fold != f]))
+    fold, how = validation_folds(xy, seed=0, folds=3, block=2.5)  # blocks of 2.5 m: positions 0-2, 3-4, 5-7, 8-9
+    assert how["groups"] == 4 and how["folds"] == 3
+    block = np.floor(xy[:, 0] / 2.5)
+    for b in np.unique(block):
+        assert len(set(fold[block == b].tolist())) == 1  # a block is never split between folds
 
 
 @pytest.mark.parametrize("weighted", [False, True])
-def test_the_validation_table_agrees_with_scikit_learn(parts, weighted):
+def test_the_validation_curve_agrees_with_scikit_learn(parts, weighted):
     train, _ = parts
-    held = validation_positions(train.xy, seed=0)
+    fold, _ = validation_folds(train.xy, seed=0)
     X = fingerprints(train)
-    _, extras = knn(train, train.subset(held), weighted=weighted, ks=(1, 4, 9), seed=0)
-    for k in (1, 4, 9):
-        model = KNeighborsRegressor(n_neighbors=k, weights="distance" if weighted else "uniform")
-        model.fit(X[~held], train.xy[~held])
-        expected = np.linalg.norm(model.predict(X[held]) - train.xy[held], axis=1).mean()
-        assert extras[f"validation_mean_error_k{k}"] == pytest.approx(expected)
+    _, extras = knn(train, train, weighted=weighted, ks=(1, 4, 9), seed=0)
+    total = {k: 0.0 for k in (1, 4, 9)}
+    for f in np.unique(fold):
+        held = fold == f
+        for k in total:
+            model = KNeighborsRegressor(n_neighbors=k, weights="distance" if weighted else "uniform")
+            model.fit(X[~held], train.xy[~held])
+            total[k] += np.linalg.norm(model.predict(X[held]) - train.xy[held], axis=1).sum()
+    for k in total:
+        assert extras[f"validation_mean_error_k{k}"] == pytest.approx(total[k] / len(train))
+    curve = extras["validation"]
+    assert curve["values"] == [1, 4, 9] and curve["chosen"] == extras["best_k"] == min(total, key=total.get)
+
+
+def twin_day(seed: int, positions: int, twin: float, windows: int = 3, shadow: float = 6.0) -> Survey:
+    """A day of a survey: ``positions`` points, each (with ``twin``) beside a second one
+    ``twin`` metres off that shares its shadowing (6 dB per transmitter, new every day)."""
+    rng = np.random.default_rng(seed)
+    base = rng.uniform([0.5, 0.5], [WIDTH - 0.5, HEIGHT - 0.5], (positions, 2))
+    shade = rng.normal(0, shadow, (positions, len(TRANSMITTERS)))
+    if twin:
+        base, shade = np.vstack([base, base + [twin, 0.0]]), np.vstack([shade, shade])
+    xy, shade = np.repeat(base, windows, 0), np.repeat(shade, windows, 0)
+    d = np.maximum(np.linalg.norm(xy[:, None] - TRANSMITTERS[None], axis=-1), 1.0)
+    rssi = np.clip(-45 - 22 * np.log10(d) + shade + rng.normal(0, 2.0, shade.shape), -129, -1)
+    return Survey([f"tx{i}" for i in range(len(TRANSMITTERS))], TRANSMITTERS, None, None, xy, None, None,
+                  np.array(["day"] * len(xy), dtype=object), rssi)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_k_is_chosen_with_whole_blocks_out_not_on_near_duplicates(seed):
+    """Issue 26, finding 3: surveyed points 0.3 m from a neighbour that shares their
+    shadowing. Held out one position at a time, the neighbour answers and k = 1-2 wins; the
+    next day's points have their own shadowing and want a large k. Whole blocks out, the
+    validation sees what the test sees."""
+    train, test = twin_day(seed, 150, 0.3), twin_day(100 + seed, 150, 0.0)
+    chosen, extras = knn(train, test, seed=seed)
+    by_point, point_extras = knn(train, test, seed=seed, validation={"by": "point"})
+    assert extras["validation"]["by"] == "block" and extras["best_k"] >= 12 and point_extras["best_k"] <= 3
+    assert point_errors(chosen, test.xy).mean() < 0.85 * point_errors(by_point, test.xy).mean()
