@@ -262,12 +262,14 @@ class SurveyKeepOut(_Strict):
 
 class ValidationCurveOut(_Strict):
     """A hyper-parameter chosen by grouped cross-validation (``beaconlib.survey.methods``):
-    the values tried, the mean held-out error of each (m), the chosen one, and how the
+    the values tried, the held-out score of each (``mean_error_m``: metres; kNN's
+    ``floor_miss_rate``: the share put on another floor), the chosen one, and how the
     training part was grouped (by block of ``block_m`` metres, or by point) into folds."""
 
     parameter: Name
     values: Annotated[list[StrictInt], Field(min_length=1, max_length=1000)]
-    mean_error: Annotated[list[NonNegFinite], Field(min_length=1, max_length=1000)]
+    score: Literal["mean_error_m", "floor_miss_rate"]
+    scores: Annotated[list[NonNegFinite], Field(min_length=1, max_length=1000)]
     chosen: StrictInt
     by: Literal["block", "point"]
     folds: Annotated[StrictInt, Field(ge=2)]
@@ -276,8 +278,8 @@ class ValidationCurveOut(_Strict):
 
     @model_validator(mode="after")
     def _chosen(self):
-        if len(self.values) != len(self.mean_error):
-            raise ValueError(f"mean_error has {len(self.mean_error)} entries for {len(self.values)} values")
+        if len(self.values) != len(self.scores):
+            raise ValueError(f"scores has {len(self.scores)} entries for {len(self.values)} values")
         if self.chosen not in self.values:
             raise ValueError(f"chosen {self.chosen} is not among the values tried")
         return self

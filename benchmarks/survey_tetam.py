@@ -89,8 +89,8 @@ def main() -> None:
         print(f"  warning: {warning}")
     for name, curve in result["survey"]["validation"].items():
         print(f"  {name}: k = {curve['chosen']} by {curve['folds']}-fold CV over {curve['groups']} {curve['by']}s"
-              f" ({curve['block_m'] or 0:.2f} m); mean error per k: "
-              + ", ".join(f"{k}: {e:.2f}" for k, e in zip(curve["values"], curve["mean_error"], strict=True)))
+              f" ({curve['block_m'] or 0:.2f} m); {curve['score']} per k: "
+              + ", ".join(f"{k}: {e:.2f}" for k, e in zip(curve["values"], curve["scores"], strict=True)))
     print("\n| method | set_2 mean (m) | set_2 P75 (m) | tracks mean (m) | tracks P75 (m) | before (cbedb83): "
           "set_2 mean / P75, tracks mean / P75 |")
     print("|---|---|---|---|---|---|")

@@ -26,7 +26,7 @@ import warnings
 import numpy as np
 from sklearn.compose import TransformedTargetRegressor
 from sklearn.exceptions import ConvergenceWarning
-from sklearn.neighbors import KNeighborsRegressor, NearestNeighbors
+from sklearn.neighbors import KNeighborsClassifier, KNeighborsRegressor, NearestNeighbors
 from sklearn.neural_network import MLPRegressor
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
@@ -36,7 +36,7 @@ from beaconlib.errors import BeaconLabError
 from beaconlib.network.discs import DiscLocalizer
 from beaconlib.sim.maps import FloorPlan
 from beaconlib.survey.dataset import Survey
-from beaconlib.survey.fit import PathLossFit, wall_counts
+from beaconlib.survey.fit import PathLossFit, floors_crossed, wall_counts
 
 MISSING_DBM = -110.0
 DEFAULT_KS = (1, 2, 3, 5, 8, 12, 20, 30)
@@ -116,9 +116,45 @@ def knn(train: Survey, test: Survey, *, weighted: bool = False, ks=DEFAULT_KS, s
     table = {k: v / len(y) for k, v in total.items()}
     best = min(table, key=table.get)
     model = KNeighborsRegressor(n_neighbors=min(best, len(X)), weights="distance" if weighted else "uniform").fit(X, y)
-    curve = {"parameter": "k", "values": usable, "mean_error": [table[k] for k in usable], "chosen": best, **how}
+    curve = {"parameter": "k", "values": usable, "score": "mean_error_m", "scores": [table[k] for k in usable],
+             "chosen": best, **how}
     extras = {"best_k": best, **{f"validation_mean_error_k{k}": v for k, v in table.items()}, "validation": curve}
     return model.predict(fingerprints(test, missing_dbm)), extras
+
+
+def floor_classifier(train: Survey, test: Survey, *, ks=DEFAULT_KS, seed: int = 0, missing_dbm: float = MISSING_DBM,
+                     validation: dict | None = None) -> tuple[np.ndarray, dict]:
+    """(the floor of each test sample, the validation curve): the fingerprint methods'
+    floor classifier, a majority vote of the k nearest training fingerprints (scikit-learn's
+    ``KNeighborsClassifier``), k by the same grouped cross-validation as kNN's, scored by
+    the share of held-out samples put on another floor (``floor_miss_rate``)."""
+    X, floor = fingerprints(train, missing_dbm), np.asarray(train.floor, dtype=np.float64)
+    fold, how = validation_folds(train.xy, seed, **(validation or {}))
+    smallest = min(int((fold != f).sum()) for f in range(how["folds"]))
+    usable = sorted(k for k in set(ks) if k <= smallest)
+    if not usable:
+        raise BeaconLabError("survey.knn.ks", f"every k exceeds the {smallest} training samples of a fold")
+    missed = {k: 0 for k in usable}
+    for f in range(how["folds"]):
+        interrupt.check()
+        held = fold == f
+        index = NearestNeighbors(n_neighbors=usable[-1]).fit(X[~held]).kneighbors(X[held])[1]
+        votes = floor[~held][index]
+        for k in usable:
+            missed[k] += int((_majority(votes[:, :k]) != floor[held]).sum())
+    table = {k: v / len(floor) for k, v in missed.items()}
+    best = min(table, key=table.get)
+    model = KNeighborsClassifier(n_neighbors=min(best, len(X))).fit(X, floor)
+    curve = {"parameter": "k", "values": usable, "score": "floor_miss_rate", "scores": [table[k] for k in usable],
+             "chosen": best, **how}
+    return model.predict(fingerprints(test, missing_dbm)), curve
+
+
+def _majority(votes: np.ndarray) -> np.ndarray:
+    """Each row's most frequent value (ties: the smallest, as ``KNeighborsClassifier``)."""
+    values = np.unique(votes)
+    counts = (votes[..., None] == values).sum(1)
+    return values[counts.argmax(1)]
 
 
 def subsample(count: int, limit: int, seed: int) -> np.ndarray:
@@ -153,12 +189,17 @@ def mlp(train: Survey, test: Survey, *, hidden: tuple[int, ...] = (64, 64), iter
     return model.predict(fingerprints(test, missing_dbm)), {"mlp_epochs": int(model.regressor_[-1].n_iter_)}
 
 
-def ranges(fit: PathLossFit, dbm: np.ndarray, walls: np.ndarray | None = None) -> np.ndarray:
-    """(N, T) distances in metres that invert the fit: 10^((P0_t - RSS - W walls) / (10 n_t))
-    (NaN where not heard; ``walls`` None: none counted)."""
+def ranges(fit: PathLossFit, dbm: np.ndarray, walls: np.ndarray | None = None,
+           floor: np.ndarray | None = None) -> np.ndarray:
+    """(N, T) distances in metres that invert the fit:
+    10^((P0_t - RSS - W walls - F floors) / (10 n_t)) (NaN where not heard; ``walls`` None:
+    none counted; ``floor``: each point's (estimated) floor, None: no floor counted)."""
     loss = fit.p0_dbm[None] - dbm
     if walls is not None and fit.wall_db is not None:
         loss = loss - fit.wall_db * walls
+    crossed = floors_crossed(floor, fit.transmitter_floor)
+    if crossed is not None and fit.floor_db is not None:
+        loss = loss - fit.floor_db * crossed
     with np.errstate(invalid="ignore", over="ignore"):
         return 10 ** (loss / (10 * np.maximum(fit.n[None], 0.1)))
 
@@ -197,25 +238,28 @@ def multilaterate_masked(anchors: np.ndarray, d: np.ndarray, lo: np.ndarray, hi:
     return np.where(counts >= MIN_RANGES, p, centroid)
 
 
-def on_plan(fit: PathLossFit, d: np.ndarray, height: float | None) -> np.ndarray:
+def on_plan(fit: PathLossFit, d: np.ndarray, height) -> np.ndarray:
     """3-D ranges (a fit with heights) to distances on the plan, for a receiver at
-    ``height``; unchanged without heights."""
+    ``height`` (a number, or one per point); unchanged without heights."""
     if height is None or fit.transmitter_z is None:
         return d
-    return np.sqrt(np.maximum(d**2 - (height - fit.transmitter_z[None]) ** 2, 0.0))
+    h = np.asarray(height, dtype=np.float64).reshape(-1, 1)
+    return np.sqrt(np.maximum(d**2 - (h - fit.transmitter_z[None]) ** 2, 0.0))
 
 
 def ranging(fit: PathLossFit, test: Survey, plan: FloorPlan | None, bounds: tuple[np.ndarray, np.ndarray],
-            height: float | None = None) -> tuple[np.ndarray, dict]:
+            height=None, floor: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """Two-step ranging: each heard reading -> a distance by inverting the fit, then the
     position by least squares. The walls between a point and a transmitter are unknown
     before the position is: the first pass counts none, the second counts those from the
     first estimate to each transmitter. A fit with heights gives 3-D ranges, taken to the
-    plan for a receiver at ``height`` (the training points' median height, say)."""
+    plan for a receiver at ``height`` (the training points' median height, or per point
+    that of its estimated floor); with ``floor`` (each point's estimated floor) the fit's
+    floor term is taken off before inverting."""
     lo, hi = bounds
-    first = multilaterate_masked(fit.transmitter_xy, on_plan(fit, ranges(fit, test.rssi), height), lo, hi)
+    first = multilaterate_masked(fit.transmitter_xy, on_plan(fit, ranges(fit, test.rssi, None, floor), height), lo, hi)
     if fit.wall_db is None or plan is None:
         return first, {"ranging_passes": 1}
     walls = wall_counts(plan, first, fit.transmitter_xy)
-    second = on_plan(fit, ranges(fit, test.rssi, walls), height)
+    second = on_plan(fit, ranges(fit, test.rssi, walls, floor), height)
     return multilaterate_masked(fit.transmitter_xy, second, lo, hi), {"ranging_passes": 2}

@@ -1,7 +1,9 @@
 """Errors of position estimates on real test points, and their summary as the indoor
 positioning competitions report it: mean, median, RMSE, the 75th percentile (the EvAAL
 competition's score), the 95th percentile (ISO/IEC 18305's CE95), and, where the points
-have floors, the floor hit rate (the share of points placed on their own floor)."""
+have floors, the floor hit rate (the share of points placed on their own floor) and the
+horizontal mean error of the points whose floor was right and of those whose floor was
+wrong."""
 
 from __future__ import annotations
 
@@ -24,7 +26,8 @@ def point_errors(estimated: np.ndarray, truth: np.ndarray) -> np.ndarray:
 
 def summary(errors: np.ndarray, floor_estimated: np.ndarray | None = None,
             floor_truth: np.ndarray | None = None) -> dict[str, float]:
-    """{mean, median, rmse, p75, p95} of ``errors`` (and ``floor_hit_rate`` with floors);
+    """{mean, median, rmse, p75, p95} of ``errors`` (and ``floor_hit_rate``,
+    ``mean_floor_right``, ``mean_floor_wrong`` (None: no such point) with floors);
     percentiles by linear interpolation (numpy's default)."""
     errors = np.asarray(errors, dtype=np.float64)
     if errors.size == 0:
@@ -37,5 +40,8 @@ def summary(errors: np.ndarray, floor_estimated: np.ndarray | None = None,
         "p95": float(np.percentile(errors, 95)),
     }
     if floor_estimated is not None and floor_truth is not None:
-        out["floor_hit_rate"] = float((np.asarray(floor_estimated) == np.asarray(floor_truth)).mean())
+        right = np.asarray(floor_estimated) == np.asarray(floor_truth)
+        out["floor_hit_rate"] = float(right.mean())
+        out["mean_floor_right"] = float(errors[right].mean()) if right.any() else None
+        out["mean_floor_wrong"] = float(errors[~right].mean()) if (~right).any() else None
     return out

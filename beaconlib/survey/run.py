@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from beaconlib.errors import BeaconLabError
 from beaconlib.nbp.training import resolve_device
@@ -29,7 +28,7 @@ from beaconlib.survey.csv_format import read_survey
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.fit import PathLossFit, fit_path_loss, map_extent, residual_map, survey_box
 from beaconlib.survey.keep import keep_study
-from beaconlib.survey.methods import kernel_svm, knn, mlp, ranging
+from beaconlib.survey.methods import floor_classifier, kernel_svm, knn, mlp, ranging
 from beaconlib.survey.metrics import point_errors, summary
 from beaconlib.survey.sim_to_real import sim_to_real
 from beaconlib.survey.tetam import read_tetam
@@ -118,9 +117,10 @@ def _fit_metrics(fit: PathLossFit) -> dict:
 
 
 def _method(name: str, spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Survey, plan: FloorPlan | None,
-            **training) -> tuple[np.ndarray, dict, dict]:
+            floor: np.ndarray | None = None, **training) -> tuple[np.ndarray, dict, dict]:
     """(estimates, extra metrics, history) of one method on ``test``'s readings: it is given
-    them without their positions (``Survey.unplaced``), so no method can read them."""
+    them without their positions (``Survey.unplaced``), so no method can read them;
+    ``floor``: each test point's estimated floor (``estimate_floors``)."""
     s, seed, test = spec.survey, spec.seed, test.unplaced()
     if name in ("knn", "weighted-knn"):
         return (*knn(train, test, weighted=name == "weighted-knn", ks=s.knn.ks, seed=seed,
@@ -132,13 +132,33 @@ def _method(name: str, spec: ExperimentSpec, fit: PathLossFit, train: Survey, te
         return (*mlp(train, test, hidden=tuple(s.mlp.hidden), iterations=s.mlp.iterations, seed=seed,
                      missing_dbm=s.missing_dbm), {})
     if name == "ranging":
-        height = float(np.median(train.z)) if train.z is not None else None
-        return (*ranging(fit, test, plan, survey_box(train, plan), height), {})
+        return (*ranging(fit, test, plan, survey_box(train, plan), receiver_height(train, floor), floor), {})
     if name == "sim-to-real":  # one RF model: a per-transmitter fit is refitted shared for the simulator
         shared = fit if fit.shared else fit_path_loss(train, plan, shared=True, loss=s.fit.loss,
                                                       f_scale=s.fit.f_scale, d0=s.fit.d0)
-        return sim_to_real(spec, shared, train, test, plan, **training)
+        return sim_to_real(spec, shared, train, test, plan, floor=floor, **training)
     raise ValueError(name)  # pragma: no cover (the spec's Literal)
+
+
+def receiver_height(train: Survey, floor: np.ndarray | None):
+    """The height ranging takes a test point to be at: the median of the training points'
+    on its (estimated) ``floor``, else of them all; None without heights."""
+    if train.z is None:
+        return None
+    if floor is None or train.floor is None:
+        return float(np.median(train.z))
+    by_floor = {f: float(np.median(train.z[train.floor == f])) for f in np.unique(train.floor)}
+    return np.array([by_floor.get(f, float(np.median(train.z))) for f in floor])
+
+
+def estimate_floors(spec: ExperimentSpec, train: Survey, test: Survey) -> tuple[np.ndarray | None, dict | None]:
+    """(each test point's floor by the fingerprint floor classifier, its validation curve);
+    (None, None) when the training points have no floors."""
+    if train.floor is None:
+        return None, None
+    s = spec.survey
+    return floor_classifier(train, test.unplaced(), ks=s.knn.ks, seed=spec.seed, missing_dbm=s.missing_dbm,
+                            validation=s.validation.model_dump())
 
 
 def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey | None = None, callback=None,
@@ -158,18 +178,23 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
     timing = {"fit_seconds": time.perf_counter() - started}
     metrics: dict = {"train_points": len(train), "test_points": len(test), **_fit_metrics(fit)}
     methods, errors, history, environment, warnings, validation = {}, {}, {}, {}, [], {}
+    floor, curve = estimate_floors(spec, train, test)
+    if curve is not None:
+        validation["floor"] = curve
+        if test.floor is not None:
+            metrics["floor_hit_rate"] = float((floor == test.floor).mean())
     for name in s.methods:
         started = time.perf_counter()
-        estimates, extras, trained = _method(name, spec, fit, train, test, plan, callback=callback, resume=resume,
-                                             device=device)
+        estimates, extras, trained = _method(name, spec, fit, train, test, plan, floor, callback=callback,
+                                             resume=resume, device=device)
         prefix = name.replace("-", "_")
         if "validation" in extras:
             validation[name] = extras.pop("validation")
         errors[name] = point_errors(estimates, test.xy)
-        floors = (None, None) if test.floor is None or train.floor is None else (_nearest_floor(train, estimates), test.floor)
-        methods[name] = summary(errors[name], *floors)
+        methods[name] = summary(errors[name], floor, test.floor)
         for stat, value in methods[name].items():
-            metrics[f"{prefix}_{stat}" if stat in ("rmse", "floor_hit_rate") else f"{prefix}_{stat}_error"] = value
+            if stat != "floor_hit_rate":  # the floor classifier's, one for every method
+                metrics[f"{prefix}_rmse" if stat == "rmse" else f"{prefix}_{stat}_error"] = value
         metrics.update({k if k.startswith(prefix) else f"{prefix}_{k}": v for k, v in extras.items()})
         timing[f"{prefix}_seconds"] = time.perf_counter() - started
         if trained:
@@ -208,9 +233,3 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
     if environment:
         result["environment"] = environment
     return result
-
-
-def _nearest_floor(train: Survey, estimates: np.ndarray) -> np.ndarray:
-    """The floor of the training sample nearest each estimate (the methods give positions
-    only; a floor is the one the nearest surveyed position is on)."""
-    return train.floor[cKDTree(train.xy).query(estimates)[1]]

@@ -24,7 +24,14 @@ from beaconlib.sim.maps import FloorPlan, grid_sites
 from beaconlib.sim.propagation import RFModel
 from beaconlib.specs import ExperimentSpec
 from beaconlib.survey.dataset import Survey
-from beaconlib.survey.fit import PathLossFit, model_power, reference_dbm, rf_model, survey_box
+from beaconlib.survey.fit import (
+    PathLossFit,
+    model_power,
+    reference_dbm,
+    rf_model,
+    same_floor_dbm,
+    survey_box,
+)
 
 
 def frame(train: Survey, plan: FloorPlan | None) -> tuple[FloorPlan, np.ndarray, float]:
@@ -47,9 +54,12 @@ def scaled_model(rf: RFModel, s: float) -> RFModel:
 
 
 def sim_to_real(spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Survey, plan: FloorPlan | None, *,
-                callback=None, resume: dict | None = None, device: str | None = None) -> tuple[np.ndarray, dict, dict]:
+                floor: np.ndarray | None = None, callback=None, resume: dict | None = None,
+                device: str | None = None) -> tuple[np.ndarray, dict, dict]:
     """(estimates (N, 2) in metres, metrics, training history): trained over ``train``'s
-    box, asked for ``test``'s readings (its positions are not read). ``fit`` must be shared
+    box, asked for ``test``'s readings (its positions are not read), those from other
+    floors than ``floor`` (each test point's, estimated) raised by the fit's floor term
+    (``same_floor_dbm``). ``fit`` must be shared
     (``rf_model``); a callback that returns True stops with ``Cancelled(state)``, and
     ``resume`` is such a state."""
     if len(fit.transmitters) > 64:
@@ -73,7 +83,8 @@ def sim_to_real(spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Sur
     if not trainer.run(_without_snapshots(callback)):
         raise Cancelled(trainer.state_dict())
     trainer.recalibrate_batchnorm(spec.training.bn_recalibration)
-    powers = torch.as_tensor(model_power(test.rssi, reference_dbm(fit), rf.saturation), dtype=torch.float32,
+    dbm = same_floor_dbm(fit, test.rssi, floor)
+    powers = torch.as_tensor(model_power(dbm, reference_dbm(fit), rf.saturation), dtype=torch.float32,
                              device=dev)
     with torch.no_grad():
         unit_xy = trainer.predictor()(powers).double().cpu().numpy()

@@ -58,3 +58,32 @@ def survey_plan() -> FloorPlan:
 @pytest.fixture(scope="session")
 def survey() -> Survey:
     return synthetic_survey(0, points=400)
+
+
+# -- a building of several floors (no walls: the floors are what is tested) -----------------
+FLOOR_HEIGHT = 4.0  # metres from floor to floor
+FLOOR_TRUE = {"p0_dbm": -40.0, "n": 2.0, "floor_db": 15.0, "sigma_db": 3.0}
+FLOOR_TX_XY = np.array([[3.0, 3.0], [17.0, 3.0], [10.0, 12.0]])  # on each floor that has transmitters
+
+
+def multi_floor_survey(seed: int = 0, points: int = 120, *, floors: int = 3, empty: tuple[int, ...] = (),
+                       true: dict | None = None, groups: tuple[str, ...] = ("day1", "day2")) -> Survey:
+    """``points`` uniform points per floor of a 20 m x 15 m building of ``floors`` floors
+    (``FLOOR_HEIGHT`` apart; receivers 1 m above their floor, transmitters 2.5 m), with
+    ``FLOOR_TX_XY`` on every floor but those in ``empty``; readings from the 3-D distance
+    and ``floor_db`` per floor crossed, ``sigma_db`` noise, below -100 dBm not heard."""
+    true = {**FLOOR_TRUE, **(true or {})}
+    rng = np.random.default_rng(seed)
+    on = [f for f in range(floors) if f not in empty]
+    txy = np.vstack([FLOOR_TX_XY] * len(on))
+    tfloor = np.repeat(np.array(on, dtype=np.float64), len(FLOOR_TX_XY))
+    tz = tfloor * FLOOR_HEIGHT + 2.5
+    xy = rng.uniform([0.3, 0.3], [WIDTH - 0.3, HEIGHT - 0.3], size=(points * floors, 2))
+    floor = np.repeat(np.arange(floors, dtype=np.float64), points)
+    z = floor * FLOOR_HEIGHT + 1.0
+    d = np.sqrt(((xy[:, None] - txy[None]) ** 2).sum(-1) + (z[:, None] - tz[None]) ** 2)
+    rssi = (true["p0_dbm"] - 10 * true["n"] * np.log10(np.maximum(d, 1.0))
+            - true["floor_db"] * np.abs(floor[:, None] - tfloor[None]) + rng.normal(0, true["sigma_db"], d.shape))
+    rssi = np.where(rssi < -100.0, np.nan, np.clip(rssi, -129.0, -1.0))
+    group = np.array([groups[i % len(groups)] for i in range(len(xy))], dtype=object)
+    return Survey([f"ap{i}" for i in range(len(txy))], txy, tz, tfloor, xy, z, floor, group, rssi)

@@ -13,8 +13,16 @@ import torch
 from beaconlib.errors import BeaconLabError
 from beaconlib.sim.geometry import as_tensor64
 from beaconlib.sim.maps import from_dict
-from beaconlib.survey.fit import fit_path_loss, model_power, reference_dbm, rf_model
-from tests.beaconlib.survey.conftest import TRANSMITTERS, TRUE, synthetic_plan, synthetic_survey
+from beaconlib.survey.fit import fit_path_loss, model_power, reference_dbm, rf_model, same_floor_dbm
+from tests.beaconlib.survey.conftest import (
+    FLOOR_HEIGHT,
+    FLOOR_TRUE,
+    TRANSMITTERS,
+    TRUE,
+    multi_floor_survey,
+    synthetic_plan,
+    synthetic_survey,
+)
 
 SEEDS = range(20)
 
@@ -135,3 +143,28 @@ def test_a_wall_term_no_reading_informs_is_not_identifiable():
     far = replace(survey, transmitter_xy=survey.transmitter_xy + [20.5, 0.0])
     assert fit_path_loss(far, box).unidentified == ("wall_db",)
     assert _value(fit_path_loss(survey, synthetic_plan()), "wall_db")[2] is not None
+
+
+# -- floors (issue 26, finding 2) -------------------------------------------------------------
+def test_the_floor_term_is_fitted_with_its_interval_and_the_fit_is_reported_per_floor():
+    survey = multi_floor_survey(0, points=200)
+    fit = fit_path_loss(survey)
+    _, _, f, lo, hi = _value(fit, "floor_db")
+    assert lo <= FLOOR_TRUE["floor_db"] <= hi and hi - lo < 2.0 and fit.floor_db == f
+    assert abs(fit.n[0] - FLOOR_TRUE["n"]) < 0.15 and fit.rms_db == pytest.approx(FLOOR_TRUE["sigma_db"], rel=0.15)
+    assert set(fit.per_floor) == {"0", "1", "2"}
+    assert all(0 < v["other_floor_share"] < 1 and v["rms_db"] < 4.0 for v in fit.per_floor.values())
+    flat = fit_path_loss(replace(survey, floor=None))  # floors ignored: the floor's loss is left in the residual
+    assert flat.floor_db is None and flat.rms_db > 2 * fit.rms_db
+    per_tx = fit_path_loss(survey, shared=False)
+    assert _value(per_tx, "floor_db")[3] <= FLOOR_TRUE["floor_db"] <= _value(per_tx, "floor_db")[4]
+    xy, floor = np.array([[5.0, 5.0]]), np.array([2.0])
+    z = floor * FLOOR_HEIGHT + 1.0
+    assert np.allclose(same_floor_dbm(fit, fit.predict_dbm(xy, z, floor), floor), fit.predict_dbm(xy, z))
+
+
+def test_a_floor_without_transmitters_is_warned_of_and_one_floor_cannot_tell_f():
+    fit = fit_path_loss(multi_floor_survey(1, points=100, empty=(2,)))
+    assert any("floor 2 has training points but no transmitter" in w for w in fit.warnings)
+    one = multi_floor_survey(2, points=100, floors=1)
+    assert fit_path_loss(one).unidentified == ("floor_db",)

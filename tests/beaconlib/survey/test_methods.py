@@ -12,6 +12,7 @@ from beaconlib.survey.dataset import Survey
 from beaconlib.survey.fit import fit_path_loss, wall_counts
 from beaconlib.survey.methods import (
     fingerprints,
+    floor_classifier,
     kernel_svm,
     knn,
     mlp,
@@ -21,7 +22,14 @@ from beaconlib.survey.methods import (
     validation_folds,
 )
 from beaconlib.survey.metrics import point_errors
-from tests.beaconlib.survey.conftest import HEIGHT, TRANSMITTERS, WIDTH, synthetic_survey
+from beaconlib.survey.run import receiver_height
+from tests.beaconlib.survey.conftest import (
+    HEIGHT,
+    TRANSMITTERS,
+    WIDTH,
+    multi_floor_survey,
+    synthetic_survey,
+)
 
 
 @pytest.fixture(scope="module")
@@ -141,3 +149,15 @@ def test_k_is_chosen_with_whole_blocks_out_not_on_near_duplicates(seed):
     by_point, point_extras = knn(train, test, seed=seed, validation={"by": "point"})
     assert extras["validation"]["by"] == "block" and extras["best_k"] >= 12 and point_extras["best_k"] <= 3
     assert point_errors(chosen, test.xy).mean() < 0.85 * point_errors(by_point, test.xy).mean()
+
+
+def test_the_floor_classifier_finds_the_floor_and_ranging_takes_the_floors_off():
+    train, test = multi_floor_survey(10, points=200), multi_floor_survey(11, points=60)
+    floor, curve = floor_classifier(train, test.unplaced())
+    assert (floor == test.floor).mean() > 0.9 and curve["score"] == "floor_miss_rate" and curve["chosen"] in curve["values"]
+    fit = fit_path_loss(train)
+    bounds = (np.zeros(2), np.array([WIDTH, HEIGHT]))
+    height = receiver_height(train, floor)
+    with_floors = point_errors(ranging(fit, test.unplaced(), None, bounds, height, floor)[0], test.xy).mean()
+    without = point_errors(ranging(fit, test.unplaced(), None, bounds, height)[0], test.xy).mean()
+    assert with_floors < 0.9 * without  # 4.3 against 5.2 m here

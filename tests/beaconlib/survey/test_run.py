@@ -21,9 +21,9 @@ from beaconlib.sim.maps import from_dict
 from beaconlib.specs import format_validation_error, parse_spec
 from beaconlib.survey.csv_format import write_survey
 from beaconlib.survey.fit import fit_path_loss
-from beaconlib.survey.run import _method, split_survey, thin
+from beaconlib.survey.run import _method, estimate_floors, split_survey, thin
 from beaconlib.survey_spec import METHODS
-from tests.beaconlib.survey.conftest import TRUE, synthetic_survey
+from tests.beaconlib.survey.conftest import TRUE, multi_floor_survey, synthetic_survey
 
 FAST = {"svm": {"discs_per_side": 5, "samples": 300}, "mlp": {"hidden": [16], "iterations": 200}}
 
@@ -191,3 +191,27 @@ def test_a_dead_transmitter_and_an_unidentifiable_wall_term_are_said_in_the_resu
     assert (wall.value, wall.ci_low, wall.identifiable) == (None, None, False)
     assert any("'tx1'" in w for w in doc.survey.warnings) and any("wall_db" in w for w in doc.survey.warnings)
     assert result["metrics"]["ranging_mean_error"] < 8.0
+
+
+def test_a_run_on_several_floors_estimates_the_floor_and_splits_the_error_by_it():
+    survey = multi_floor_survey(4, points=160, empty=(2,))
+    spec = parse_spec(survey_spec(methods=["knn", "ranging"]))
+    result = run_experiment(spec, survey=survey)
+    doc = validate_result(json.loads(json.dumps(result)))
+    m = result["metrics"]
+    assert m["floor_hit_rate"] > 0.85 and doc.survey.validation["floor"].score == "floor_miss_rate"
+    for name in ("knn", "ranging"):
+        summary = doc.survey.methods[name]
+        assert summary["floor_hit_rate"] == m["floor_hit_rate"] and summary["mean_floor_right"] is not None
+    assert "fit_floor_db" in m and any("floor 2" in w for w in doc.survey.warnings)
+    assert set(doc.survey.fit.per_floor) == {"0", "1", "2"}
+
+
+def test_moving_the_test_positions_and_floors_changes_no_floor_estimate():
+    spec = parse_spec(survey_spec(methods=["ranging"]))
+    train, test = split_survey(spec, multi_floor_survey(6, points=80))
+    first, second = estimate_floors(spec, train, test)[0], estimate_floors(spec, train, moved(test))[0]
+    assert np.array_equal(first, second) and len(np.unique(first)) == 3
+    fit = fit_path_loss(train)
+    estimates = [_method("ranging", spec, fit, train, t, None, first)[0] for t in (test, moved(test))]
+    assert np.array_equal(*estimates)
