@@ -11,6 +11,9 @@ $(STAMP): pyproject.toml
 	# torch first: the CPU wheel; the project's range is satisfied so no CUDA build is pulled.
 	$(PIP) install -q torch==2.13.0
 	$(PIP) install -q -e '.[dev]'
+	# the Rerun web viewer the pages serve (its Wasm and loader, the rerun-sdk version); without its
+	# notebook dependencies (Jupyter, ipykernel), which the service never imports
+	$(PIP) install -q --no-deps 'rerun-notebook==0.41.0'
 	touch $(STAMP)
 
 test: $(STAMP)

@@ -25,6 +25,7 @@ from service.edge import BodyDeadline, RejectNul, validation_error
 from service.errors import ServiceError
 from service.logs import configure_logging, event, requeue_expired, service_started
 from service.migrate import upgrade
+from service.pages import install as install_pages
 from service.render import PngCache
 from service.settings import Settings, get_settings
 
@@ -175,6 +176,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.include_router(misc.health)
     app.include_router(api_router())
     add_docs(app)
+    install_pages(app)  # the pages under /ui (service.pages)
     return app
 
 

@@ -156,18 +156,31 @@ def _scale_bar(draw: ImageDraw.ImageDraw, lay: Layout, px_per_unit: float, font,
     draw.text((left + px + 6, y - 6), f"{length:.6g} {unit}", fill=INK, font=font)
 
 
-def error_map_png(error_map: dict, width: float, height: float, walls: list, placement: dict | None,
-                  pixels: int = MAX_PIXELS) -> bytes:
+def _grid(error_map: dict) -> np.ndarray:
     try:
         values = np.array(error_map["values"], dtype=float)
     except (KeyError, TypeError, ValueError):
         raise RenderError("the stored error map is not a grid of numbers") from None
     if values.ndim != 2 or values.size == 0:
         raise RenderError("the stored error map is not a 2-D grid")
-    metric = str(error_map.get("metric") or "rmse")
+    return values
+
+
+def error_map_top(error_map: dict) -> float:
+    """The value the colour bar tops out at: the map's 99th percentile (1 without one)."""
+    values = _grid(error_map)
     finite = values[np.isfinite(values)]
     hi = float(np.quantile(finite, 0.99)) if finite.size else 1.0
-    hi = hi if hi > 0 else 1.0
+    return hi if hi > 0 else 1.0
+
+
+def error_map_png(error_map: dict, width: float, height: float, walls: list, placement: dict | None,
+                  pixels: int = MAX_PIXELS, hi: float | None = None) -> bytes:
+    """``hi``: the colour bar's top, shared by the pictures of a comparison (default: this
+    map's own, ``error_map_top``)."""
+    values = _grid(error_map)
+    metric = str(error_map.get("metric") or "rmse")
+    hi = error_map_top(error_map) if hi is None or not (math.isfinite(hi) and hi > 0) else float(hi)
     norm = np.where(np.isfinite(values), values / hi, 1.0)
     lay = layout(width, height, pixels)
     ox, oy, right, bottom = lay.map

@@ -1,0 +1,91 @@
+"""The lab in a browser: pages served by the service itself under ``/ui`` (same process, same
+tokens). ``install(app)`` adds the routes, the vendored assets (``service/static``: htmx and
+uPlot from their npm packages, with their licences) and the Rerun web viewer's files from
+the installed ``rerun-notebook`` package (the same version as ``rerun-sdk``), and renders the
+service's errors on these paths as pages."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from urllib.parse import urlencode
+
+from fastapi import FastAPI, Request
+from fastapi.responses import FileResponse, RedirectResponse, Response
+from fastapi.staticfiles import StaticFiles
+
+from service.errors import ServiceError
+from service.pages.assets import RERUN_PACKAGE, RERUN_VIEWER_FILES, rerun_viewer_file
+from service.pages.session import NotAllowed, NotSignedIn, viewer_of
+from service.pages.views import ROOT, render, router
+
+STATIC = Path(__file__).resolve().parents[1] / "static"
+# no inline script anywhere; 'wasm-unsafe-eval' lets the Rerun viewer compile its Wasm
+CSP = ("default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; style-src 'self' 'unsafe-inline'; "
+       "img-src 'self' data: blob:; connect-src 'self'; worker-src 'self' blob:; object-src 'none'; "
+       "base-uri 'none'; form-action 'self'; frame-ancestors 'none'")
+HEADERS = {"Content-Security-Policy": CSP, "X-Frame-Options": "DENY", "Referrer-Policy": "same-origin",
+           "X-Content-Type-Options": "nosniff"}
+
+
+def install(app: FastAPI) -> None:
+    app.include_router(router)
+    app.mount(f"{ROOT}/static", StaticFiles(directory=str(STATIC)), name="ui-static")
+
+    @app.get(f"{ROOT}/rerun-viewer/{{name}}", include_in_schema=False)
+    def rerun_viewer(name: str):
+        path = rerun_viewer_file(name)
+        if path is None:
+            return Response(f"{name}: not served (is {RERUN_PACKAGE} installed?)", status_code=404,
+                            media_type="text/plain")
+        return FileResponse(path, media_type=RERUN_VIEWER_FILES[name], headers={"Cache-Control": "public, max-age=86400"})
+
+    @app.get("/", include_in_schema=False)
+    def root():
+        return RedirectResponse(f"{ROOT}/experiments", status_code=303)
+
+    api_error = app.exception_handlers.get(ServiceError)
+
+    async def service_error(request: Request, exc: ServiceError):
+        if not request.url.path.startswith(ROOT + "/") or api_error is None:
+            return await api_error(request, exc)
+        detail = exc.detail
+        if isinstance(detail, list):
+            detail = "; ".join(f"{'.'.join(map(str, e.get('loc', [])))}: {e.get('msg')}" for e in detail)
+        return render(request, viewer_of(request), "error.html", status_code=exc.status, status=exc.status,
+                      detail=str(detail))
+
+    async def not_signed_in(request: Request, exc: NotSignedIn):
+        target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
+        response = RedirectResponse(f"{ROOT}/sign-in?" + urlencode({"next": target}), status_code=303)
+        return response
+
+    async def not_allowed(request: Request, exc: NotAllowed):
+        return render(request, viewer_of(request), "error.html", status_code=exc.status, status=exc.status,
+                      detail=exc.detail)
+
+    app.add_exception_handler(ServiceError, service_error)
+    app.add_exception_handler(NotSignedIn, not_signed_in)
+    app.add_exception_handler(NotAllowed, not_allowed)
+
+    app.add_middleware(PageHeaders)
+
+
+class PageHeaders:
+    """Plain ASGI: the pages' security headers (CSP, no framing) on every ``/ui`` response;
+    the API's responses pass untouched."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or not scope["path"].startswith(ROOT):
+            return await self.app(scope, receive, send)
+
+        async def send_with_headers(message):
+            if message["type"] == "http.response.start":
+                present = {k.lower() for k, _ in message.get("headers", [])}
+                extra = [(k.lower().encode(), v.encode()) for k, v in HEADERS.items() if k.lower().encode() not in present]
+                message = {**message, "headers": [*message.get("headers", []), *extra]}
+            await send(message)
+
+        return await self.app(scope, receive, send_with_headers)

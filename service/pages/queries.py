@@ -1,0 +1,158 @@
+"""What the pages read that the API's listings do not give in one query: experiments with their
+runs counted per state, the queue's counts and holders. Each reads the page's rows only (the
+counts of an experiments page are grouped over its own experiments' runs, through the
+``ix_runs_experiment`` index), so a page costs the same with 100 runs or 100,000."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from sqlalchemy import exists, func, select
+from sqlalchemy.orm import Session, defer
+
+from beaconlib import JobState
+from service.models import DatasetRecord, Experiment, Job, MapRecord, Run
+
+STATES = [s.value for s in JobState]
+
+
+@dataclass
+class ExperimentRow:
+    id: int
+    name: str
+    created_at: object
+    kinds: list[str] = field(default_factory=list)
+    maps: list[str] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+    running: list[tuple[int, float]] = field(default_factory=list)  # (run id, progress 0..1)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    @property
+    def done_fraction(self) -> float:
+        """Finished runs plus the running ones' progress, over all runs."""
+        finished = sum(self.counts.get(s, 0) for s in ("succeeded", "failed", "cancelled"))
+        return (finished + sum(p for _, p in self.running)) / self.total if self.total else 0.0
+
+
+def _like(text: str) -> str:
+    return "%" + text.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
+
+
+def experiments(session: Session, *, state: str | None, map_id: int | None, kind: str | None, text: str | None,
+                limit: int, offset: int) -> tuple[list[ExperimentRow], int]:
+    """One page of experiments, newest first, filtered; and how many match."""
+    conditions = []
+    if text:
+        conditions.append(Experiment.name.ilike(_like(text), escape="\\"))
+    if map_id is not None:
+        conditions.append(exists().where(Run.experiment_id == Experiment.id, Run.map_id == map_id))
+    if kind:
+        conditions.append(exists().where(Run.experiment_id == Experiment.id, Run.kind == kind))
+    if state:
+        conditions.append(exists().where(Run.experiment_id == Experiment.id, Job.run_id == Run.id,
+                                         Job.state == state))
+    total = session.scalar(select(func.count()).select_from(Experiment).where(*conditions))
+    found = session.execute(select(Experiment.id, Experiment.name, Experiment.created_at).where(*conditions)
+                            .order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()
+    rows = {i: ExperimentRow(i, name, created) for i, name, created in found}
+    if rows:
+        ids = list(rows)
+        for eid, st, n in session.execute(
+                select(Run.experiment_id, Job.state, func.count()).join(Job, Job.run_id == Run.id)
+                .where(Run.experiment_id.in_(ids)).group_by(Run.experiment_id, Job.state)):
+            rows[eid].counts[str(st)] = n
+        for eid, k, name in session.execute(
+                select(Run.experiment_id, Run.kind, MapRecord.name).join(MapRecord, MapRecord.id == Run.map_id)
+                .where(Run.experiment_id.in_(ids)).group_by(Run.experiment_id, Run.kind, MapRecord.name)):
+            if k not in rows[eid].kinds:
+                rows[eid].kinds.append(k)
+            if name not in rows[eid].maps:
+                rows[eid].maps.append(name)
+        for rid, eid, progress in session.execute(
+                select(Run.id, Run.experiment_id, Job.progress).join(Job, Job.run_id == Run.id)
+                .where(Run.experiment_id.in_(ids), Job.state == JobState.RUNNING).order_by(Run.id)):
+            rows[eid].running.append((rid, float(progress or 0.0)))
+    return list(rows.values()), total or 0
+
+
+def experiment_runs(session: Session, experiment_id: int):
+    """(run, job) of every run of the experiment, by id (the heavy JSON columns unread)."""
+    return session.execute(
+        select(Run, Job).join(Job, Job.run_id == Run.id).where(Run.experiment_id == experiment_id)
+        .options(defer(Run.spec), defer(Run.placement), defer(Run.error_map)).order_by(Run.id)).all()
+
+
+def mean_std(values: list[float]) -> tuple[float | None, float | None]:
+    """Mean and sample standard deviation (None with fewer than two values)."""
+    if not values:
+        return None, None
+    mean = sum(values) / len(values)
+    if len(values) < 2:
+        return mean, None
+    return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / (len(values) - 1))
+
+
+def sweep_summary(points: list[tuple[dict, float | None]], keys: list[str]) -> list[dict]:
+    """For each swept key but ``seed``, per value: the runs, and the mean ± std of their RMSE
+    (over the runs that have one)."""
+    out = []
+    for key in keys:
+        if key == "seed":
+            continue
+        groups: dict[str, list] = {}
+        for point, rmse in points:
+            groups.setdefault(shown(point.get(key)), []).append(rmse)
+        for value, rmses in groups.items():
+            measured = [r for r in rmses if r is not None]
+            mean, std = mean_std(measured)
+            out.append({"key": key, "value": value, "runs": len(rmses), "measured": len(measured),
+                        "mean": mean, "std": std})
+    return out
+
+
+def shown(value) -> str:
+    """A swept value as a table cell: a string as it is, a number in its shortest form."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return f"{value:g}"
+    return repr(value)
+
+
+def queue_counts(session: Session) -> dict[str, int]:
+    counts = dict.fromkeys(STATES, 0)
+    for st, n in session.execute(select(Job.state, func.count()).group_by(Job.state)):
+        counts[str(st)] = n
+    return counts
+
+
+def running_jobs(session: Session, limit: int = 200):
+    """(job, run id, experiment id, experiment name, map name) of the running jobs, oldest first."""
+    return session.execute(
+        select(Job, Run.id, Run.experiment_id, Experiment.name, MapRecord.name)
+        .join(Run, Run.id == Job.run_id).join(Experiment, Experiment.id == Run.experiment_id)
+        .join(MapRecord, MapRecord.id == Run.map_id)
+        .where(Job.state == JobState.RUNNING).order_by(Job.started_at, Job.id).limit(limit)).all()
+
+
+def queued_next(session: Session, limit: int = 20):
+    """The next queued jobs in claim order (priority, then id)."""
+    return session.execute(
+        select(Job, Run.id, Run.experiment_id, Experiment.name)
+        .join(Run, Run.id == Job.run_id).join(Experiment, Experiment.id == Run.experiment_id)
+        .where(Job.state == JobState.QUEUED).order_by(Job.priority.desc(), Job.id).limit(limit)).all()
+
+
+def maps(session: Session, limit: int, offset: int):
+    total = session.scalar(select(func.count()).select_from(MapRecord))
+    return session.scalars(select(MapRecord).order_by(MapRecord.id).limit(limit).offset(offset)).all(), total
+
+
+def datasets(session: Session, limit: int, offset: int):
+    total = session.scalar(select(func.count()).select_from(DatasetRecord))
+    rows = session.scalars(select(DatasetRecord).order_by(DatasetRecord.id.desc()).limit(limit).offset(offset)).all()
+    return rows, total

@@ -1,0 +1,493 @@
+"""The pages: server-rendered HTML (Jinja2, autoescaped) under ``/ui``, live parts refreshed
+by htmx (the page fetched again and its table swapped in) and curves drawn by uPlot from
+``/ui/runs/{id}/history.json``. Every route reads its caller from the sign-in cookie
+(``service.pages.session``); the ones that change state are POST forms with a CSRF token.
+What the API already does (cancel, retry, map uploads, the leaderboard) is called, not copied."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from datetime import timedelta
+from pathlib import Path
+from typing import Annotated
+from urllib.parse import urlencode
+
+from fastapi import APIRouter, File, Form, Query, Request, UploadFile
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
+from fastapi.templating import Jinja2Templates
+from sqlalchemy import select
+
+from beaconlib import JobState, channel_colour
+from service import crud, metric_points
+from service.api import experiments as experiments_api
+from service.api import maps as maps_api
+from service.api import runs as runs_api
+from service.api.misc import leaderboard_row
+from service.api.views import first_line
+from service.artifacts import PRIVATE, validate_name
+from service.auth import InvalidToken
+from service.clock import aware
+from service.errors import Invalid, NotFound, ServiceError
+from service.models import Artifact, Experiment, MapRecord
+from service.pages import queries
+from service.pages.assets import rerun_viewer_version
+from service.pages.session import COOKIE, Viewer, reader, signed_form, submitter, token_scopes
+from service.render import RenderError, error_map_png, error_map_top
+from service.schemas import MAP_NAME_PATTERN
+from service.settings import Scope
+
+ROOT = "/ui"
+TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[1] / "templates"))
+PAGE_SIZE = 25
+MAX_RESULT_BYTES = 20 * 1024 * 1024  # a result.json read for its environment section
+CURVES = ("loss", "mse", "lambda", "alpha", "beacons")  # the series the run page plots
+SORTS = {"id", "state", "progress", "rmse", "max_error", "num_beacons", "seed"}
+router = APIRouter(prefix=ROOT, include_in_schema=False)
+
+
+def _fmt(value, digits: int = 4) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}" if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def _when(value) -> str:
+    value = aware(value)
+    return "–" if value is None else value.strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
+TEMPLATES.env.filters["num"] = _fmt
+TEMPLATES.env.filters["when"] = _when
+TEMPLATES.env.globals.update(ROOT=ROOT, STATES=queries.STATES, shown=queries.shown)
+
+
+def render(request: Request, viewer: Viewer, template: str, status_code: int = 200, **context) -> HTMLResponse:
+    return TEMPLATES.TemplateResponse(request, template, {"viewer": viewer, **context}, status_code=status_code)
+
+
+def _db(request: Request):
+    return request.app.state.db.session()
+
+
+def _trusted(viewer: Viewer) -> bool:
+    return viewer.can_submit
+
+
+# -- sign in and out ----------------------------------------------------------------------------
+
+def safe_next(target: str | None) -> str:
+    """Only a path of these pages (never another site, never a scheme-relative URL)."""
+    if target and target.startswith(ROOT + "/") and not target.startswith("//") and "\\" not in target:
+        return target
+    return f"{ROOT}/experiments"
+
+
+ANONYMOUS = Viewer(frozenset(), None)
+
+
+@router.get("")
+def home():
+    return RedirectResponse(f"{ROOT}/experiments", status_code=303)
+
+
+@router.get("/sign-in", response_class=HTMLResponse)
+def sign_in_page(request: Request, next: Annotated[str | None, Query(max_length=500)] = None):
+    return render(request, ANONYMOUS, "sign_in.html", next=safe_next(next), error=None)
+
+
+@router.post("/sign-in")
+def sign_in(request: Request, token: Annotated[str, Form(max_length=500)] = "",
+            next: Annotated[str, Form(max_length=500)] = ""):
+    """A token that may read is kept in an HttpOnly, SameSite=Strict cookie."""
+    token = token.strip()
+    try:
+        scopes, _digest = token_scopes(request, token)
+    except InvalidToken:
+        return render(request, ANONYMOUS, "sign_in.html", status_code=401, next=safe_next(next),
+                      error="That token is not known to this service.")
+    if not scopes & {Scope.SUBMIT, Scope.ADMIN}:
+        return render(request, ANONYMOUS, "sign_in.html", status_code=403, next=safe_next(next),
+                      error="That token cannot read: a worker token reaches the worker protocol only.")
+    response = RedirectResponse(safe_next(next), status_code=303)
+    response.set_cookie(COOKIE, token, httponly=True, samesite="strict", path="/",
+                        secure=request.url.scheme == "https")
+    return response
+
+
+@router.post("/sign-out")
+def sign_out(request: Request, csrf: Annotated[str, Form(max_length=200)] = ""):
+    """Needs the session's CSRF token too: another site must not sign anyone out."""
+    signed_form(request, csrf)
+    response = RedirectResponse(f"{ROOT}/sign-in", status_code=303)
+    response.delete_cookie(COOKIE, path="/", httponly=True, samesite="strict", secure=request.url.scheme == "https")
+    return response
+
+
+# -- experiments --------------------------------------------------------------------------------
+
+@router.get("/experiments", response_class=HTMLResponse)
+def experiments_page(request: Request, state: JobState | None = None,
+                     map: Annotated[str | None, Query(max_length=200)] = None,
+                     kind: Annotated[str | None, Query(max_length=40)] = None,
+                     q: Annotated[str | None, Query(max_length=200)] = None,
+                     page: Annotated[int, Query(ge=1, le=100_000)] = 1):
+    viewer = reader(request)
+    notice = None
+    with _db(request) as session:
+        map_id = None
+        if map:
+            try:
+                map_id = crud.resolve_map(session, ref=map).id
+            except NotFound:
+                notice, map_id = f"no map named {map!r}", -1
+        rows, total = queries.experiments(session, state=state, map_id=map_id, kind=kind or None, text=q or None,
+                                          limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
+        map_names = session.scalars(select(MapRecord.name).order_by(MapRecord.name).limit(500)).all()
+    filters = {k: v for k, v in {"state": state, "map": map, "kind": kind, "q": q}.items() if v}
+    pages = max(1, -(-total // PAGE_SIZE))
+
+    def link(p: int) -> str:
+        return f"{ROOT}/experiments?" + urlencode({**filters, "page": p})
+
+    return render(request, viewer, "experiments.html", rows=rows, total=total, page=page, pages=pages,
+                  filters=filters, map_names=map_names, notice=notice, link=link,
+                  live=any(r.counts.get("running") or r.counts.get("queued") for r in rows))
+
+
+def _sort_key(key: str):
+    def value(row):
+        v = row[key]
+        return (v is None, v if not isinstance(v, str) else v.lower())
+    return value
+
+
+@router.get("/experiments/{experiment_id}", response_class=HTMLResponse)
+def experiment_page(request: Request, experiment_id: int,
+                    sort: Annotated[str, Query(max_length=200)] = "id"):
+    viewer = reader(request)
+    with _db(request) as session:
+        experiment = session.get(Experiment, experiment_id)
+        if experiment is None:
+            raise NotFound(f"experiment {experiment_id} not found")
+        runs = queries.experiment_runs(session, experiment_id)
+        keys = list((experiment.sweep or {}).keys())
+        rows = [{"id": run.id, "state": str(job.state), "progress": job.progress, "rmse": run.rmse,
+                 "max_error": run.max_error, "num_beacons": run.num_beacons, "seed": run.seed,
+                 "method": run.method, "point": run.sweep_point or {}, "error": first_line(job.error),
+                 "cancel_requested": job.cancel_requested,
+                 **{f"sweep:{k}": (run.sweep_point or {}).get(k) for k in keys}} for run, job in runs]
+        summary = queries.sweep_summary([(r["point"], r["rmse"]) for r in rows], keys)
+        overall = queries.mean_std([r["rmse"] for r in rows if r["rmse"] is not None])
+        name, spec = experiment.name, experiment.spec
+    descending = sort.startswith("-")
+    field = sort.lstrip("-")
+    if field in SORTS or field.removeprefix("sweep:") in keys:
+        rows.sort(key=_sort_key(field), reverse=descending)
+    counts = {s: sum(r["state"] == s for r in rows) for s in queries.STATES}
+    return render(request, viewer, "experiment.html", experiment_id=experiment_id, name=name, spec=spec,
+                  rows=rows, keys=keys, summary=summary, overall=overall, sort=sort, counts=counts,
+                  spec_json=json.dumps(spec, indent=2, sort_keys=True),
+                  live=bool(counts["running"] or counts["queued"]))
+
+
+@router.post("/experiments/{experiment_id}/cancel")
+def cancel_experiment(request: Request, experiment_id: int, csrf: Annotated[str, Form(max_length=200)] = ""):
+    viewer = submitter(request, csrf)
+    with _db(request) as session:
+        experiments_api.cancel_experiment(experiment_id, session, viewer.scopes)
+    return RedirectResponse(f"{ROOT}/experiments/{experiment_id}", status_code=303)
+
+
+# -- runs ---------------------------------------------------------------------------------------
+
+def _result_doc(session, store, run_id: int) -> dict | None:
+    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == runs_api.RESULT))
+    if artifact is None or artifact.size > MAX_RESULT_BYTES:
+        return None
+    try:
+        doc = json.loads(store.path(artifact.sha256).read_bytes())
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+@router.get("/runs/{run_id}", response_class=HTMLResponse)
+def run_page(request: Request, run_id: int):
+    viewer = reader(request)
+    with _db(request) as session:
+        run, job, map_name = crud.get_run(session, run_id=run_id)
+        artifacts = [a for a in crud.artifacts_of(session, run_id=run_id)
+                     if a.name not in PRIVATE or Scope.ADMIN in viewer.scopes]
+        doc = _result_doc(session, request.app.state.store, run_id) if job.state == JobState.SUCCEEDED else None
+        record = session.get(MapRecord, run.map_id)
+        experiment_name = session.scalar(select(Experiment.name).where(Experiment.id == run.experiment_id))
+        context = dict(
+            run=run, job=job, state=str(job.state), map_name=map_name, experiment_name=experiment_name,
+            spec_json=json.dumps(run.spec, indent=2, sort_keys=True), metrics=run.metrics or {},
+            environment=(doc or {}).get("environment") or {}, artifacts=artifacts, error=first_line(job.error),
+            has_error_map=run.error_map is not None, has_recording=any(a.name == "recording.rrd" for a in artifacts),
+            plan=_plan_svg(record, (run.placement or {}).get("beacons", [])) if record else None,
+            worker=job.lease_owner if _trusted(viewer) else None,
+            live=not JobState(job.state).final, curves=CURVES,
+            can_cancel=viewer.can_submit and not JobState(job.state).final,
+            can_retry=viewer.can_submit and JobState(job.state).retryable,
+        )
+    return render(request, viewer, "run.html", **context)
+
+
+def _hex(channel: int) -> str:
+    r, g, b = channel_colour(channel)
+    return f"#{r:02x}{g:02x}{b:02x}"
+
+
+def _plan_svg(record: MapRecord, beacons: list) -> dict:
+    """What the SVG floor plan of a template draws: view box, walls, beacons with colours."""
+    drawn = []
+    for b in beacons or []:
+        try:
+            drawn.append({"x": float(b["x"]), "y": record.height - float(b["y"]), "channel": int(b["channel"]),
+                          "colour": _hex(int(b["channel"]))})
+        except (KeyError, TypeError, ValueError):
+            continue
+    walls = []
+    for w in record.walls or []:
+        try:
+            x1, y1, x2, y2 = (float(v) for v in w)
+        except (TypeError, ValueError):
+            continue
+        walls.append((x1, record.height - y1, x2, record.height - y2))
+    size = max(record.width, record.height) or 1.0
+    channels = sorted({b["channel"] for b in drawn})
+    return {"width": record.width, "height": record.height, "walls": walls, "beacons": drawn,
+            "stroke": size / 250, "radius": size / 80,
+            "legend": [(c, _hex(c)) for c in channels]}
+
+
+@router.get("/runs/{run_id}/history.json")
+def run_history(request: Request, run_id: int):
+    """The run's state and curves, for the page's plots (polled while it runs)."""
+    reader(request)
+    with _db(request) as session:
+        run, job, _ = crud.get_run(session, run_id=run_id)
+        series = metric_points.history(session, run_id=run_id, names=list(CURVES), max_points=2000)
+        return JSONResponse({"id": run.id, "state": str(job.state), "progress": job.progress,
+                             "final": JobState(job.state).final, "series": series},
+                            headers={"Cache-Control": "no-store"})
+
+
+@router.get("/runs/{run_id}/error-map.png")
+def run_error_map(request: Request, run_id: int,
+                  hi: Annotated[float | None, Query(gt=0, allow_inf_nan=False)] = None):
+    """The error map over the floor plan (colour bar with its unit, channel legend, length
+    scale); ``hi``: a comparison's shared colour scale top."""
+    reader(request)
+    with _db(request) as session:
+        run, job, _ = crud.get_run(session, run_id=run_id)
+        if run.error_map is None:
+            raise NotFound("this run has no error map (yet)")
+        if run.kind == "survey" or hi is None:  # the API's picture (and its cache)
+            return runs_api.get_error_map(run_id, request, session, request.app.state.store, frozenset(), "png")
+        pictures = request.app.state.pictures
+        key = (run.id, str(job.finished_at), run.map_id, hi)
+        png = pictures.get(key)
+        if png is None:
+            record = session.get(MapRecord, run.map_id)
+            try:
+                png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement, hi=hi)
+            except RenderError as exc:
+                raise NotFound(f"run {run_id}: {exc}") from None
+            pictures.put(key, png)
+    return Response(png, media_type="image/png")
+
+
+@router.get("/runs/{run_id}/files/{name}")
+def run_file(request: Request, run_id: int, name: str):
+    """A file of the run, with the page's credentials (the Rerun viewer loads the recording
+    from here); private files need an admin token as in the API."""
+    viewer = reader(request)
+    validate_name(name)
+    if name in PRIVATE and Scope.ADMIN not in viewer.scopes:
+        return _error(request, viewer, 403, f"{name} is private: only an admin token may read it")
+    with _db(request) as session:
+        artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
+        if artifact is None:
+            raise NotFound(f"run {run_id} has no file {name!r}")
+        path, content_type = request.app.state.store.path(artifact.sha256), artifact.content_type
+    return FileResponse(path, media_type=content_type, filename=name)
+
+
+@router.post("/runs/{run_id}/cancel")
+def cancel_run(request: Request, run_id: int, csrf: Annotated[str, Form(max_length=200)] = ""):
+    submitter(request, csrf)
+    with _db(request) as session:
+        runs_api.cancel_run(run_id, session, frozenset())
+    return RedirectResponse(_back(request, f"{ROOT}/runs/{run_id}"), status_code=303)
+
+
+@router.post("/runs/{run_id}/retry")
+def retry_run(request: Request, run_id: int, csrf: Annotated[str, Form(max_length=200)] = ""):
+    submitter(request, csrf)
+    with _db(request) as session:
+        runs_api.retry_run(run_id, session, frozenset())
+    return RedirectResponse(_back(request, f"{ROOT}/runs/{run_id}"), status_code=303)
+
+
+def _back(request: Request, default: str) -> str:
+    referer = request.headers.get("referer", "")
+    host = request.headers.get("host", "")
+    rest = referer.split("://", 1)[-1]
+    if rest.startswith(host + ROOT + "/"):
+        return safe_next(rest[len(host):])
+    return default
+
+
+@router.get("/runs/{run_id}/rerun", response_class=HTMLResponse)
+def rerun_page(request: Request, run_id: int):
+    viewer = reader(request)
+    with _db(request) as session:
+        run, _job, _ = crud.get_run(session, run_id=run_id)
+        has = session.scalar(select(Artifact.id).where(Artifact.run_id == run_id, Artifact.name == "recording.rrd"))
+        if has is None:
+            raise NotFound(f"run {run_id} has no recording (yet)")
+    return render(request, viewer, "rerun.html", run_id=run_id, name=run.spec.get("name") if run.spec else "",
+                  recording=f"{ROOT}/runs/{run_id}/files/recording.rrd", viewer_version=rerun_viewer_version())
+
+
+# -- compare ------------------------------------------------------------------------------------
+
+@router.get("/compare", response_class=HTMLResponse)
+def compare_page(request: Request, run: Annotated[list[int] | None, Query(max_length=10)] = None):
+    viewer = reader(request)
+    ids = list(dict.fromkeys(run or []))
+    if not 2 <= len(ids) <= 10:
+        return render(request, viewer, "compare.html", runs=[], ids=ids, hi=None,
+                      notice="Pick 2 to 10 runs (tick their boxes on an experiment's page) to compare them.")
+    items = []
+    with _db(request) as session:
+        for rid in ids:
+            r, job, map_name = crud.get_run(session, run_id=rid)
+            top = None
+            if r.error_map is not None and r.kind != "survey":
+                try:
+                    top = error_map_top(r.error_map)
+                except RenderError:
+                    top = None
+            items.append({"id": r.id, "name": (r.spec or {}).get("name", ""), "state": str(job.state),
+                          "map": map_name, "method": r.method, "seed": r.seed, "point": r.sweep_point or {},
+                          "metrics": {k: v for k, v in (r.metrics or {}).items() if isinstance(v, int | float)},
+                          "has_error_map": r.error_map is not None, "top": top, "experiment_id": r.experiment_id})
+    tops = [i["top"] for i in items if i["top"] is not None]
+    names = sorted({k for i in items for k in i["metrics"]})
+    return render(request, viewer, "compare.html", runs=items, ids=ids, hi=max(tops) if tops else None,
+                  metric_names=names, notice=None)
+
+
+# -- leaderboard, queue, maps, datasets ---------------------------------------------------------
+
+@router.get("/leaderboard", response_class=HTMLResponse)
+def leaderboard_page(request: Request, map: Annotated[str | None, Query(max_length=200)] = None):
+    viewer = reader(request)
+    with _db(request) as session:
+        try:
+            rows = [leaderboard_row(r) for r in crud.leaderboard(session, map_ref=map or None, propagation=None,
+                                                                  channels=None)]
+            notice = None
+        except NotFound:
+            rows, notice = [], f"no map named {map!r}"
+    return render(request, viewer, "leaderboard.html", rows=rows, map=map, notice=notice)
+
+
+@router.get("/queue", response_class=HTMLResponse)
+def queue_page(request: Request):
+    viewer = reader(request)
+    lease = timedelta(seconds=request.app.state.settings.lease_seconds)
+    with _db(request) as session:
+        counts = queries.queue_counts(session)
+        running = [{"job": j.id, "run": rid, "experiment": eid, "name": name, "map": map_name,
+                    "progress": j.progress, "worker": j.lease_owner if _trusted(viewer) else None,
+                    "heartbeat": aware(j.lease_expires_at) - lease if j.lease_expires_at else None,
+                    "started": j.started_at, "attempts": j.attempts}
+                   for j, rid, eid, name, map_name in queries.running_jobs(session)]
+        queued = [{"job": j.id, "run": rid, "experiment": eid, "name": name, "priority": j.priority}
+                  for j, rid, eid, name in queries.queued_next(session)]
+    return render(request, viewer, "queue.html", counts=counts, running=running, queued=queued, live=True)
+
+
+@router.get("/maps", response_class=HTMLResponse)
+def maps_page(request: Request, page: Annotated[int, Query(ge=1, le=100_000)] = 1):
+    viewer = reader(request)
+    return _maps(request, viewer, page, errors={}, values={}, status_code=200, created=None)
+
+
+def _maps(request, viewer, page, *, errors, values, status_code, created):
+    with _db(request) as session:
+        records, total = queries.maps(session, limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
+        items = [{"id": r.id, "name": r.name, "width": r.width, "height": r.height, "builtin": r.builtin,
+                  "walls": len(r.walls or []), "sites": len(r.sites or []), "plan": _plan_svg(r, [])}
+                 for r in records]
+    return render(request, viewer, "maps.html", status_code=status_code, maps=items, total=total, page=page,
+                  pages=max(1, -(-total // PAGE_SIZE)), errors=errors, values=values, created=created,
+                  formats=["nbp", "svg", "dxf", "png", "occ"])
+
+
+UPLOAD_FIELDS = ("name", "format", "scale", "file")
+
+
+@router.post("/maps", response_class=HTMLResponse)
+def upload_map(request: Request, file: Annotated[UploadFile, File()],
+               name: Annotated[str, Form(max_length=200)] = "", format: Annotated[str, Form(max_length=10)] = "nbp",
+               scale: Annotated[str, Form(max_length=50)] = "", csrf: Annotated[str, Form(max_length=200)] = ""):
+    """The API's upload (``service.api.maps.upload_map``) from a form; each refusal is shown
+    at its field."""
+    viewer = submitter(request, csrf)
+    values = {"name": name, "format": format, "scale": scale}
+    errors: dict[str, str] = {}
+    if format not in maps_api.OPTIONS:
+        errors["format"] = f"one of {', '.join(maps_api.OPTIONS)}"
+    try:
+        scale_value = float(scale) if scale.strip() else None
+        if scale_value is not None and not (math.isfinite(scale_value) and scale_value > 0):
+            raise ValueError
+    except ValueError:
+        errors["scale"], scale_value = "a positive number (map units per drawing unit or pixel)", None
+    if not re.fullmatch(MAP_NAME_PATTERN, name):
+        errors["name"] = "letters, digits, '.', '_' or '-', starting with a letter or digit, not all digits"
+    if not errors:
+        try:
+            with _db(request) as session:  # committed here, before the page reads the maps
+                created = maps_api.upload_map(session, viewer.scopes, file, name, format, scale=scale_value).name
+            return _maps(request, viewer, 1, errors={}, values={}, status_code=201, created=created)
+        except Invalid as exc:
+            for entry in exc.errors:
+                loc = [str(p) for p in entry.get("loc", [])]
+                where = next((p for p in loc if p in UPLOAD_FIELDS), "file")
+                errors[where] = entry.get("msg", "refused") + (
+                    f" (at {'.'.join(loc[2:])})" if where == "file" and len(loc) > 2 else "")
+        except ServiceError as exc:
+            errors["name" if exc.status == 409 else "file"] = str(exc.detail)
+    return _maps(request, viewer, 1, errors=errors, values=values, status_code=422, created=None)
+
+
+@router.get("/datasets", response_class=HTMLResponse)
+def datasets_page(request: Request, page: Annotated[int, Query(ge=1, le=100_000)] = 1):
+    viewer = reader(request)
+    with _db(request) as session:
+        records, total = queries.datasets(session, limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
+        items = [{"id": r.id, "name": r.name, "format": r.format, "transmitters": r.transmitters, "points": r.points,
+                  "groups": r.groups, "heard": r.heard_fraction,
+                  "box": (r.x_min, r.y_min, r.x_max, r.y_max), "created": getattr(r, "created_at", None)}
+                 for r in records]
+    return render(request, viewer, "datasets.html", datasets=items, total=total, page=page,
+                  pages=max(1, -(-total // PAGE_SIZE)))
+
+
+# -- errors -------------------------------------------------------------------------------------
+
+def _error(request: Request, viewer: Viewer, status: int, detail) -> HTMLResponse:
+    if isinstance(detail, list):
+        detail = "; ".join(f"{'.'.join(map(str, e.get('loc', [])))}: {e.get('msg')}" for e in detail)
+    return render(request, viewer, "error.html", status_code=status, status=status, detail=str(detail))

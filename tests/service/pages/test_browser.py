@@ -1,0 +1,162 @@
+"""The pages in Debian's Chromium against a real service and a real worker: a smoke sweep
+watched live, a run's curve holding the run's points, two runs compared, the Rerun viewer
+drawing, signing in and out, and a reader's cancel refused. Every wait is on the page (a
+selector or a condition), none on a timer."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+from PIL import Image, ImageStat
+
+from tests.service.pages.conftest import SWEEP_SPEC, sign_in
+
+pytestmark = pytest.mark.slow
+FINISHED = "succeeded"
+
+
+@pytest.fixture(scope="module")
+def sweep(lab):
+    """Two seeds of a smoke sweep, submitted before any worker runs."""
+    return lab.submit(SWEEP_SPEC, {"seed": [0, 1]})
+
+
+@pytest.fixture
+def page(browser):
+    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+    page = context.new_page()
+    page.urls = []
+    page.on("request", lambda r: page.urls.append(r.url))
+    page.dialogs = []
+    page.on("dialog", lambda d: (page.dialogs.append(d.message), d.dismiss()))
+    yield page
+    context.close()
+
+
+def test_sign_in_keeps_the_token_in_an_httponly_strict_cookie_and_sign_out_drops_it(lab, page):
+    page.goto(lab.url + "/ui/experiments")
+    assert page.inner_text("#who") == "reading anonymously"
+    page.click("#sign-in")
+    page.fill("#token", "not-a-token")
+    page.click("#sign-in-submit")
+    assert "not known" in page.inner_text("#sign-in-error")
+    page.fill("#token", "sub-token")
+    page.click("#sign-in-submit")
+    page.wait_for_selector("#sign-out")
+    assert page.inner_text("#who") == "signed in (submit)"
+    (cookie,) = page.context.cookies()
+    assert cookie["httpOnly"] and cookie["sameSite"] == "Strict" and cookie["value"] == "sub-token"
+    assert page.evaluate("document.cookie") == ""  # no script can read it
+    page.click("#sign-out")
+    page.wait_for_selector("#sign-in")
+    assert page.context.cookies() == []
+    assert not [u for u in page.urls if "sub-token" in u]  # the token never travelled in a URL
+
+
+def test_a_reader_sees_no_cancel_and_a_forged_cancel_is_refused(lab, page):
+    queued = lab.submit({**SWEEP_SPEC, "name": "reader cannot cancel"})  # no worker runs yet: it stays queued
+    run_id = queued["runs"][0]["id"]
+    page.goto(f"{lab.url}/ui/experiments/{queued['id']}")
+    page.wait_for_selector(f'tr[data-run="{run_id}"][data-state="queued"]')
+    assert page.locator("#cancel-experiment").count() == 0 and page.locator(".danger").count() == 0
+    # the form a submitter would send, posted from the reader's page
+    status = page.evaluate("""async (url) => (await fetch(url, {method: "POST", body: new URLSearchParams({csrf: "x"})})).status""",
+                           f"{lab.url}/ui/runs/{run_id}/cancel")
+    assert status == 401
+    assert lab.api(f"/runs/{run_id}")["state"] == "queued"
+    # signed in, the button is there and works
+    sign_in(page, lab.url)
+    page.goto(f"{lab.url}/ui/runs/{run_id}")
+    page.click("#cancel-run")
+    page.wait_for_selector(".state.cancelled")
+    assert lab.api(f"/runs/{run_id}")["state"] == "cancelled"
+
+
+def test_a_sweeps_progress_changes_on_the_page_as_the_worker_runs_it(lab, sweep, page):
+    sign_in(page, lab.url)
+    page.goto(f"{lab.url}/ui/experiments/{sweep['id']}")
+    ids = [r["id"] for r in sweep["runs"]]
+    for run_id in ids:
+        page.wait_for_selector(f'tr[data-run="{run_id}"][data-state="queued"]')
+    assert page.locator(f'tr[data-run="{ids[0]}"] .progress-cell').get_attribute("data-progress") == "0.0"
+    page.evaluate("window.marker = 'not reloaded'")
+    lab.start_worker()
+    for run_id in ids:  # the table is swapped in by htmx: no reload
+        page.wait_for_selector(f'tr[data-run="{run_id}"][data-state="{FINISHED}"]', timeout=600_000)
+    assert page.evaluate("window.marker") == "not reloaded"
+    for run_id in ids:
+        cell = page.locator(f'tr[data-run="{run_id}"] .progress-cell')
+        assert float(cell.get_attribute("data-progress")) == 1.0
+        api = lab.api(f"/runs/{run_id}")
+        assert page.inner_text(f'tr[data-run="{run_id}"] .rmse') == f"{api['rmse']:.4g}"
+
+
+def test_a_runs_curve_has_the_runs_points(lab, sweep, page):
+    lab.wait_finished(sweep["id"])
+    run_id = sweep["runs"][0]["id"]
+    page.goto(f"{lab.url}/ui/runs/{run_id}")
+    page.wait_for_selector('#charts[data-loaded]')
+    history = lab.api(f"/runs/{run_id}/history", name=["loss", "mse"], max_points=2000)
+    data = page.evaluate("document.querySelector('#chart-loss')._uplot.data")
+    labels = page.evaluate("document.querySelector('#chart-loss')._uplot.series.map(s => s.label)")
+    assert labels == ["iteration", "loss", "mse"]
+    assert len(history["loss"]["iteration"]) > 10
+    assert data[0] == history["loss"]["iteration"]  # the same iterations, one x each
+    assert data[1] == pytest.approx(history["loss"]["value"], rel=1e-12)
+    assert data[2] == pytest.approx(history["mse"]["value"], rel=1e-12)
+    # the canvas is drawn (not blank), and the error map is a picture that loaded
+    shot = Image.open(io.BytesIO(page.locator("#chart-loss canvas").screenshot())).convert("L")
+    assert ImageStat.Stat(shot).stddev[0] > 5
+    assert page.evaluate("document.querySelector('#error-map').naturalWidth") > 100
+
+
+def test_two_runs_compared_overlay_their_curves_on_one_error_scale(lab, sweep, page):
+    lab.wait_finished(sweep["id"])
+    a, b = (r["id"] for r in sweep["runs"])
+    page.goto(f"{lab.url}/ui/experiments/{sweep['id']}")
+    page.check(f"#pick-{a}")
+    page.check(f"#pick-{b}")
+    page.click("#compare-selected")
+    page.wait_for_selector('#charts[data-loaded]')
+    labels = page.evaluate("document.querySelector('#chart-loss')._uplot.series.map(s => s.label)")
+    assert labels == ["iteration", f"run {a}", f"run {b}"]
+    rmse = page.inner_text('tr[data-metric="rmse"]')
+    runs = [lab.api(f"/runs/{i}") for i in (a, b)]
+    assert f"{runs[0]['rmse']:.4g}" in rmse and f"{runs[1]['rmse']:.4g}" in rmse
+    sources = page.eval_on_selector_all("img.map", "imgs => imgs.map(i => [i.getAttribute('src'), i.naturalWidth])")
+    assert len(sources) == 2 and all(w > 100 for _, w in sources)
+    scales = {s.split("?hi=")[1] for s, _ in sources}
+    assert len(scales) == 1  # one colour scale for both
+
+
+def test_the_rerun_viewer_draws_the_runs_recording(lab, sweep, page):
+    lab.wait_finished(sweep["id"])
+    run_id = sweep["runs"][0]["id"]
+    page.goto(f"{lab.url}/ui/runs/{run_id}")
+    page.click("#open-rerun")
+    page.wait_for_selector("#rerun[data-started] canvas")
+    # the viewer says "ready" once its Wasm runs; then the recording is fetched from the run's file route
+    page.wait_for_selector("#rerun[data-ready]", timeout=300_000)
+    page.wait_for_function("""() => performance.getEntriesByType('resource')
+                               .some(e => e.name.endsWith('/files/recording.rrd') && e.responseEnd > 0)""",
+                           timeout=120_000)
+    canvas = page.locator("#rerun canvas")
+    # drawn: wait until the canvas shows more than a flat background
+    page.wait_for_function("""() => { const c = document.querySelector('#rerun canvas');
+                                       return c && c.width > 100 && c.height > 100; }""")
+    shot = Image.open(io.BytesIO(canvas.screenshot())).convert("L")
+    assert ImageStat.Stat(shot).stddev[0] > 5
+    assert not [u for u in page.urls if not u.startswith(lab.url) and not u.startswith(("data:", "blob:"))]
+
+
+def test_names_and_spec_strings_are_shown_as_text_not_markup(lab, page):
+    evil = '<img src=x onerror="alert(1)"><script>alert(2)</script>'
+    submitted = lab.submit({**SWEEP_SPEC, "name": evil})
+    page.goto(f"{lab.url}/ui/experiments")
+    assert page.inner_text(f'tr[data-experiment="{submitted["id"]}"] .experiment-name') == evil
+    page.goto(f"{lab.url}/ui/experiments/{submitted['id']}")
+    assert page.inner_text("#experiment-title") == evil
+    page.goto(f"{lab.url}/ui/runs/{submitted['runs'][0]['id']}")
+    assert evil.replace('"', '\\"') in page.text_content("#spec")  # as the spec's JSON text
+    assert page.dialogs == [] and page.locator("img[src=x]").count() == 0
