@@ -27,6 +27,7 @@ def up(workers: int = typer.Option(1, min=0, max=16, help="local workers"),
         fail(str(exc), 1)
     folder = local.home()
     out.print(f"Beacon Lab is up: {record.api} with {workers} worker(s)", highlight=False)
+    out.print(f"  pages       {record.api}/ui (sign in with the token below)", highlight=False)
     out.print(f"  API docs    {record.api}/docs", highlight=False)
     out.print(f"  token       {folder / local.TOKEN_FILE} (submit scope; client commands read it)", highlight=False)
     out.print(f"  logs        {folder}/service.log, worker-N.log", highlight=False)

@@ -458,8 +458,9 @@ def upload_map(request: Request, file: Annotated[UploadFile, File()],
         errors["name"] = "letters, digits, '.', '_' or '-', starting with a letter or digit, not all digits"
     if not errors:
         try:
-            with _db(request) as session:  # committed here, before the page reads the maps
-                created = maps_api.upload_map(session, viewer.scopes, file, name, format, scale=scale_value).name
+            # the API's upload: the file read with no transaction open, the map committed after
+            created = maps_api.upload_map(request.app.state.db, viewer.scopes, file, name, format,
+                                          scale=scale_value).name
             return _maps(request, viewer, 1, errors={}, values={}, status_code=201, created=created)
         except Invalid as exc:
             for entry in exc.errors:

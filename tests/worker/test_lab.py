@@ -33,6 +33,7 @@ def test_up_submit_wait_error_map_down(tmp_path):
     try:
         record = LocalService.read(home)
         assert record is not None and record.api in up.stdout and len(record.alive()) == 2
+        assert f"{record.api}/ui " in up.stdout  # the pages' address
         assert stat.S_IMODE((home / "token").stat().st_mode) == 0o600
         assert stat.S_IMODE(home.stat().st_mode) == 0o700  # the database and logs too
         submitted = command("beacon-worker", "submit", "examples/learned_map1.json", "--preset", "smoke",
