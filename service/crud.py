@@ -146,13 +146,13 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
                                 "msg": "file paths are for local runs; the service cannot read them",
                                 "type": "value_error"}])
         try:
-            record = resolve_map(session, ref=spec.map)
+            if spec.kind == "survey" and not spec.needs_map:  # no floor plan: a frame over the survey's extent
+                record = surveys.frame_map(session, dataset_id=normalised["survey"]["dataset"])
+            else:
+                record = resolve_map(session, ref=spec.map)
         except NotFound:
-            unplanned = spec.kind == "survey" and not spec.needs_map  # every stored run has its floor plan
             raise SpecInvalid([{"loc": [*prefix[:2], "map"] if not point else list(prefix),
-                                "msg": "a survey run in the service needs its floor plan: name a stored map "
-                                       "(beacon-worker submit uploads a local map file)" if unplanned else
-                                       f"unknown map {spec.map!r}: use a built-in ({', '.join(BUILTIN_MAPS)}) "
+                                "msg": f"unknown map {spec.map!r}: use a built-in ({', '.join(BUILTIN_MAPS)}) "
                                        "or a stored map's name or id", "type": "value_error"}]) from None
         try:
             if record.id not in plans:

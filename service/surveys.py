@@ -9,12 +9,13 @@ of the same dataset cannot both succeed; SQLite's writers take turns anyway."""
 from __future__ import annotations
 
 from sqlalchemy import and_, func, or_, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from beaconlib import BeaconLabError, keep_range
 from service.clock import now
 from service.errors import Conflict, NotFound, SpecInvalid
-from service.models import MAX_ID, DatasetRecord, Run
+from service.models import MAX_ID, DatasetRecord, MapRecord, Run
 from service.survey_files import StoredSurvey
 
 
@@ -112,12 +113,41 @@ def spec_dataset(session: Session, *, survey, prefix: tuple, swept: bool) -> int
         if unknown:
             raise refuse(f"split.{side}", f"group(s) {unknown[:20]} are not in dataset {record.name!r}, whose "
                                           f"groups are {record.groups[:50]}")
+    if split.by == "random" and (record.points < 3 or len(record.groups) == 1 and record.x_min == record.x_max
+                                 and record.y_min == record.y_max):
+        raise refuse("split", f"dataset {record.name!r} has {record.points} sample(s) at one (group, position) or "
+                              "fewer than 3: a random split needs a test and a training part")
     if survey.keep is not None:
         try:
             keep_range(survey.keep.k_min, survey.keep.k_max, record.transmitters)
         except BeaconLabError as error:
             raise refuse(error.field.removeprefix("survey."), f"{error.message} (dataset {record.name!r})") from None
     return record.id
+
+
+FRAME_MARGIN = 1.0  # metres beyond the survey's points in the frame of a survey run without a floor plan
+
+
+def frame_map(session: Session, *, dataset_id: int) -> MapRecord:
+    """The map record of a survey run without a floor plan (every run has one): no walls,
+    from (0, 0) to 1 m beyond the dataset's points, stored once per dataset under a name no
+    upload can take (``survey-frame:<id>``). Only drawings use it (a point at negative
+    coordinates falls outside them): ``run_survey`` runs such a spec without a plan, as
+    locally, so the numbers are the local run's."""
+    name = f"survey-frame:{dataset_id}"
+    record = session.scalars(select(MapRecord).where(MapRecord.name == name)).first()
+    if record is not None:
+        return record
+    data = session.get(DatasetRecord, dataset_id)
+    width, height = max(data.x_max, 0.0) + FRAME_MARGIN, max(data.y_max, 0.0) + FRAME_MARGIN
+    record = MapRecord(name=name, width=width, height=height, walls=[], sites=[[width / 2, height / 2]],
+                       site_grid=None, builtin=False, created_at=now())
+    try:
+        with session.begin_nested():  # a concurrent submit may store it first
+            session.add(record)
+    except IntegrityError:
+        return session.scalars(select(MapRecord).where(MapRecord.name == name)).one()
+    return record
 
 
 def fit_dataset(session: Session, *, fit, prefix: tuple, swept: bool) -> int:

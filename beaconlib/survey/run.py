@@ -77,7 +77,8 @@ def thin(survey: Survey, limit: int | None) -> Survey:
 
 def split_survey(spec: ExperimentSpec, survey: Survey) -> tuple[Survey, Survey]:
     """(train, test): by group, or a random ``test_fraction`` of the distinct (group,
-    position)s held out whole (seed: the split's, else the spec's)."""
+    position)s held out whole (at least one, and one kept; seed: the split's, else the
+    spec's)."""
     split = spec.survey.split
     if split.by == "group":
         try:
@@ -87,8 +88,12 @@ def split_survey(spec: ExperimentSpec, survey: Survey) -> tuple[Survey, Survey]:
     else:
         keys = np.array([f"{g}\x00{x:.6f}\x00{y:.6f}" for g, (x, y) in zip(survey.group, survey.xy, strict=True)])
         unique, inverse = np.unique(keys, return_inverse=True)
+        if len(unique) < 2:
+            raise BeaconLabError("survey.split", f"a random split needs two or more (group, position)s; the survey has "
+                                 f"{len(unique)}")
         rng = np.random.default_rng(spec.seed if split.seed is None else split.seed)
-        held = rng.permutation(len(unique))[:round(split.test_fraction * len(unique))]
+        count = min(max(round(split.test_fraction * len(unique)), 1), len(unique) - 1)  # one out, one kept at least
+        held = rng.permutation(len(unique))[:count]
         test_mask = np.isin(inverse.reshape(-1), held)
         train, test = survey.subset(~test_mask), survey.subset(test_mask)
     if len(train) < 2 or len(test) < 1:
@@ -166,6 +171,8 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
     """A ``survey`` spec on ``plan`` (None: no walls); ``survey`` a pre-loaded dataset,
     else ``spec.survey.dataset`` is read as a local path."""
     s = spec.survey
+    if not spec.needs_map:  # no floor plan (the service passes a frame over the survey's extent): no walls
+        plan = None
     if survey is None:
         if isinstance(s.dataset, int):
             raise BeaconLabError("survey.dataset", "a dataset id needs the service: the worker passes the survey it "

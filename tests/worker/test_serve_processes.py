@@ -255,18 +255,21 @@ def test_a_served_sweep_trains_in_groups_and_a_cancelled_member_leaves_the_other
         full_history_is_intact(url, run_ids[0], 1500, 50)
 
 
-def test_the_survey_example_runs_through_the_queue_as_it_runs_locally(sqlite_url, tmp_path):
+@pytest.mark.parametrize("planned", [True, False])
+def test_the_survey_example_runs_through_the_queue_as_it_runs_locally(sqlite_url, tmp_path, planned):
     """``beacon-worker submit examples/survey_tetam.json`` uploads its folder and map, a worker
-    downloads the stored dataset and runs it: the numbers of the same spec run locally."""
+    downloads the stored dataset and runs it: the numbers of the same spec run locally; and
+    so without its floor plan (``map=none``: the service's frame of the survey's extent)."""
     from beaconlib.experiments import run_experiment
     from beaconlib.specs import parse_spec
 
     root = Path(__file__).resolve().parents[2]
     methods = "survey.methods=[\"knn\",\"ranging\"]"
+    unplanned = [] if planned else ["--set", "map=none"]
     with running_service(sqlite_url, tmp_path / "art") as (url, _):
         env = dict(os.environ, BEACON_TOKEN=SUBMIT["Authorization"].split()[1])
         sent = subprocess.run([sys.executable, "-m", "worker", "submit", "examples/survey_tetam.json", "--api", url,
-                               "--set", methods], cwd=root, env=env, capture_output=True, text=True, timeout=180)
+                               "--set", methods, *unplanned], cwd=root, env=env, capture_output=True, text=True, timeout=180)
         assert sent.returncode == 0, sent.stderr
         assert "uploaded survey examples/data/tetam" in sent.stderr
         worker = start_worker(url, tmp_path, "w-survey", "--once")
@@ -277,7 +280,7 @@ def test_the_survey_example_runs_through_the_queue_as_it_runs_locally(sqlite_url
         png = httpx.get(f"{url}/api/v1/runs/{run['id']}/error-map?format=png", headers=SUBMIT, timeout=60)
         assert png.status_code == 200 and png.content[:4] == b"\x89PNG"
     data = json.loads((root / "examples" / "survey_tetam.json").read_text())
-    data["map"] = str(root / data["map"])
+    data["map"] = str(root / data["map"]) if planned else "none"
     data["survey"] = {**data["survey"], "dataset": str(root / data["survey"]["dataset"]), "methods": ["knn", "ranging"]}
     local = run_experiment(parse_spec(data))
     assert doc["survey"]["methods"] == local["survey"]["methods"]

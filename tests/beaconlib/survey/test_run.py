@@ -215,3 +215,23 @@ def test_moving_the_test_positions_and_floors_changes_no_floor_estimate():
     fit = fit_path_loss(train)
     estimates = [_method("ranging", spec, fit, train, t, None, first)[0] for t in (test, moved(test))]
     assert np.array_equal(*estimates)
+
+
+def test_a_random_split_always_holds_one_position_out_and_keeps_one():
+    survey = synthetic_survey(0, points=40)
+    spec = parse_spec(survey_spec(split={"by": "random", "test_fraction": 0.001, "seed": 1}))
+    assert [len(part) for part in split_survey(spec, survey)] == [39, 1]  # round(0.04) would hold none out
+    spec = parse_spec(survey_spec(split={"by": "random", "test_fraction": 0.999, "seed": 1}))
+    with pytest.raises(BeaconLabError) as err:  # one position kept: one training sample, too few
+        split_survey(spec, survey)
+    assert err.value.field == "survey.split" and "1 training" in err.value.message
+    one = survey.subset(np.zeros(40, dtype=int))  # 40 samples at one (group, position)
+    with pytest.raises(BeaconLabError) as err:
+        split_survey(parse_spec(survey_spec(split={"by": "random"})), one)
+    assert err.value.field == "survey.split" and "two or more" in err.value.message
+
+
+def test_a_spec_without_a_floor_plan_runs_without_one_whatever_plan_it_is_given(survey_plan):
+    survey = synthetic_survey(2, points=80, plan=survey_plan)
+    spec = parse_spec(survey_spec(methods=["knn", "ranging"]))
+    assert run_experiment(spec, plan=survey_plan, survey=survey)["survey"] == run_experiment(spec, survey=survey)["survey"]

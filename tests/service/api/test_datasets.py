@@ -4,8 +4,8 @@ nothing stored."""
 
 from __future__ import annotations
 
-import hashlib
 import gzip
+import hashlib
 import io
 import tarfile
 import zipfile
@@ -384,15 +384,6 @@ def test_a_survey_spec_without_a_usable_stored_dataset_is_a_422_and_queues_nothi
     res = submit(client, body)
     assert res.status_code == 422 and res.json()["detail"][0]["loc"][:len(loc)] == loc, res.text
     assert client.get("/api/v1/experiments", headers=SUBMIT).json()["total"] == 0
-
-
-def test_a_survey_spec_without_a_floor_plan_is_told_to_name_one(client):
-    upload(client)
-    body = survey_spec("office")
-    body["spec"] = {k: v for k, v in body["spec"].items() if k != "map"}
-    res = submit(client, body)
-    assert res.status_code == 422 and res.json()["detail"][0]["loc"] == ["body", "spec", "map"]
-    assert "needs its floor plan" in res.json()["detail"][0]["msg"]
 
 
 def fitted_spec(dataset, **fit) -> dict:
