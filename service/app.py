@@ -15,7 +15,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DataError, IntegrityError, StatementError
 from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 
-from service import crud
+from service import crud, queue
 from service.api import API_PREFIX, datasets, experiments, maps, misc, runs, worker
 from service.artifacts import ArtifactStore
 from service.auth import Authenticate, check_route_scopes
@@ -23,7 +23,7 @@ from service.db import Database
 from service.docs import add_docs
 from service.edge import BodyDeadline, RejectNul, validation_error
 from service.errors import ServiceError
-from service.logs import configure_logging, event, requeue_expired, service_started
+from service.logs import configure_logging, event, service_started
 from service.migrate import upgrade
 from service.pages import install as install_pages
 from service.render import PngCache
@@ -53,7 +53,7 @@ async def _maintain(app: FastAPI) -> None:
 
 def _expire_once(db: Database) -> None:
     with db.session() as session:
-        requeue_expired(session)  # queue.requeue_expired, each job it moves logged
+        queue.requeue_expired(session)  # each job it moves logged
 
 
 def collect_artifacts(db: Database, store: ArtifactStore, grace_seconds: float) -> int:

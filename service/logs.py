@@ -18,17 +18,12 @@ import logging
 import math
 import os
 import sys
-from datetime import UTC, datetime, timedelta
+from datetime import UTC, datetime
 
 from sqlalchemy import event as sqlalchemy_event
-from sqlalchemy import inspect, select
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
-from beaconlib import JobState
-from service import queue
-from service.clock import now
-from service.models import Job
 from service.settings import Settings
 
 log = logging.getLogger("beacon.service")
@@ -36,8 +31,6 @@ log = logging.getLogger("beacon.service")
 LEVELS = {"critical": logging.CRITICAL, "error": logging.ERROR, "warning": logging.WARNING,
           "info": logging.INFO, "debug": logging.DEBUG, "trace": logging.DEBUG}  # uvicorn's names
 _PENDING = "beacon.events"  # Session.info key: events waiting for the transaction's commit
-# leases that expire while a sweep runs are looked at too (only those the sweep moved are told)
-_SWEEP_MARGIN_SECONDS = 1.0
 
 
 # -- configuration ---------------------------------------------------------------------------
@@ -135,13 +128,6 @@ def _drop_pending(session: Session) -> None:
     session.info.pop(_PENDING, None)
 
 
-def previous_value(job: Job, attribute: str):
-    """What a loaded job's attribute held before this transaction changed it (the lease owner
-    a completion has just cleared), or its value if unchanged."""
-    history = inspect(job).attrs[attribute].history
-    return history.deleted[0] if history.deleted else getattr(job, attribute)
-
-
 def first_line(text: str | None, limit: int = 200) -> str | None:
     return None if text is None else text.strip().split("\n", 1)[0][:limit]
 
@@ -166,32 +152,3 @@ def service_started(settings: Settings) -> None:
 
 def _number(value: float):
     return int(value) if math.isfinite(value) and value == int(value) else value
-
-
-def requeue_expired(session: Session) -> int:
-    """``queue.requeue_expired`` with a line for each job it moved, once committed:
-    ``job.requeued`` (its lease expired; attempts remain), ``job.failed`` (the last attempt's
-    lease expired) or ``job.cancelled`` (a cancel waited for a worker that is gone). The jobs
-    whose leases are about to expire are looked at first and locked; those no longer running
-    afterwards are the ones the sweep moved."""
-    soon = now() + timedelta(seconds=_SWEEP_MARGIN_SECONDS)
-    candidates = session.execute(
-        select(Job.id, Job.run_id, Job.lease_owner, Job.attempts)
-        .where(Job.state == JobState.RUNNING, Job.lease_expires_at < soon)
-        .order_by(Job.id).with_for_update()  # locked in one order: concurrent sweeps cannot deadlock on them
-    ).all()
-    moved = queue.requeue_expired(session)
-    if moved and candidates:
-        states = dict(session.execute(select(Job.id, Job.state)
-                                      .where(Job.id.in_([row.id for row in candidates]))).all())
-        for row in candidates:
-            state = states.get(row.id)
-            fields = {"job_id": row.id, "run_id": row.run_id, "worker_id": row.lease_owner, "attempt": row.attempts}
-            if state == JobState.QUEUED:
-                on_commit(session, "job.requeued", logging.WARNING, **fields, reason="lease expired")
-            elif state == JobState.FAILED:
-                on_commit(session, "job.failed", logging.WARNING, **fields, retry=False,
-                          error="lease expired after the last attempt")
-            elif state == JobState.CANCELLED:
-                on_commit(session, "job.cancelled", **fields, reason="lease expired after a cancel request")
-    return moved

@@ -1,23 +1,43 @@
-"""The job queue: claim, heartbeat, complete, fail, release, and lease expiry.
+"""The job queue: claim, heartbeat, complete, fail, release, cancel, retry, and lease expiry.
 
 Claims lock one queued row: ``FOR UPDATE SKIP LOCKED`` on PostgreSQL (claimers never wait on
 each other), ``BEGIN IMMEDIATE`` on SQLite (one writer at a time). Expired leases go back to
 the queue (attempts count claims; past ``max_attempts`` the job fails) on every claim and
-from a periodic task, so nothing needs a manual sweep."""
+from a periodic task, so nothing needs a manual sweep.
+
+Each transition logs its own event (``logs.on_commit``: written once the transaction
+commits, dropped if it rolls back), chosen from the state the job left and the one it
+entered, with the lease owner it had; callers never pick event names:
+
+    claim, claim_group     queued -> running                 job.claimed
+    complete               running -> succeeded              job.completed
+    fail                   running -> queued | failed        job.failed (retry true | false)
+                           running -> cancelled              job.cancelled
+    release                running -> queued                 job.released
+                           running -> cancelled              job.cancelled
+    requeue_expired        running -> queued                 job.requeued
+                           running -> failed                 job.failed
+                           running -> cancelled              job.cancelled
+    cancel                 queued -> cancelled               job.cancelled
+                           running (cancel requested)        job.cancel_requested
+    retry                  failed | cancelled -> queued      (none)
+"""
 
 from __future__ import annotations
 
 import hmac
+import logging
 import secrets
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
-from sqlalchemy import and_, bindparam, func, or_, select, update
+from sqlalchemy import bindparam, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from beaconlib import JobState
 from service.clock import now
 from service.errors import LeaseLost
+from service.logs import first_line, on_commit
 from service.models import Job
 from service.settings import token_digest  # the same SHA-256 hex digest as bearer tokens
 
@@ -31,26 +51,37 @@ def new_lease_token() -> tuple[str, str]:
 
 
 def requeue_expired(session: Session) -> int:
+    """Every running job whose lease has expired, locked (in id order, so concurrent sweeps
+    cannot deadlock on them), leaves running: failed past its last attempt, cancelled if a
+    cancel waited for the worker that is gone, else queued again. The number moved."""
     t = now()
-    expired = and_(Job.state == JobState.RUNNING, Job.lease_expires_at < t)
-    failed = session.execute(
-        update(Job)
-        .where(expired, Job.attempts >= Job.max_attempts)
-        .values(state=JobState.FAILED, lease_owner=None, lease_expires_at=None, lease_token_sha256=None, finished_at=t,
-                error="lease expired after the last attempt")
-    ).rowcount
-    requeued = session.execute(
-        update(Job)
-        .where(expired, Job.attempts < Job.max_attempts)
-        .values(state=JobState.QUEUED, lease_owner=None, lease_expires_at=None, lease_token_sha256=None,
-                error="lease expired; requeued")
-    ).rowcount
-    # a cancel requested while running is honoured once its worker is gone
-    session.execute(
-        update(Job).where(Job.state == JobState.QUEUED, Job.cancel_requested.is_(True))
-        .values(state=JobState.CANCELLED, finished_at=t)
-    )
-    return failed + requeued
+    rows = session.execute(
+        select(Job.id, Job.run_id, Job.lease_owner, Job.attempts, Job.max_attempts, Job.cancel_requested)
+        .where(Job.state == JobState.RUNNING, Job.lease_expires_at < t)
+        .order_by(Job.id).with_for_update()
+    ).all()
+    if not rows:
+        return 0
+    unleased = {"lease_owner": None, "lease_expires_at": None, "lease_token_sha256": None}
+    failed = [r for r in rows if r.attempts >= r.max_attempts]
+    cancelled = [r for r in rows if r.attempts < r.max_attempts and r.cancel_requested]
+    requeued = [r for r in rows if r.attempts < r.max_attempts and not r.cancel_requested]
+    moves = ((failed, {"state": JobState.FAILED, "finished_at": t, "error": "lease expired after the last attempt"}),
+             (cancelled, {"state": JobState.CANCELLED, "finished_at": t, "error": "lease expired; requeued"}),
+             (requeued, {"state": JobState.QUEUED, "error": "lease expired; requeued"}))
+    for moved, values in moves:
+        if moved:
+            session.execute(update(Job).where(Job.id.in_([r.id for r in moved])).values(**unleased, **values))
+    for row in rows:
+        fields = {"job_id": row.id, "run_id": row.run_id, "worker_id": row.lease_owner, "attempt": row.attempts}
+        if row in failed:
+            on_commit(session, "job.failed", logging.WARNING, **fields, retry=False,
+                      error="lease expired after the last attempt")
+        elif row in cancelled:
+            on_commit(session, "job.cancelled", **fields, reason="lease expired after a cancel request")
+        else:
+            on_commit(session, "job.requeued", logging.WARNING, **fields, reason="lease expired")
+    return len(rows)
 
 
 @dataclass(frozen=True)
@@ -120,6 +151,14 @@ def claim(session: Session, *, worker_id: str, capabilities: list[str], lease_se
           check_expired: bool = True) -> Claimed | None:
     """Take the best queued job: one ``UPDATE ... WHERE id = (SELECT ... FOR UPDATE SKIP
     LOCKED) RETURNING`` statement, so a claim is a single round trip on either database."""
+    first = _claim(session, worker_id=worker_id, capabilities=capabilities, lease_seconds=lease_seconds,
+                   check_expired=check_expired)
+    _claimed(session, [first] if first else [], worker_id)
+    return first
+
+
+def _claim(session: Session, *, worker_id: str, capabilities: list[str], lease_seconds: float,
+           check_expired: bool) -> Claimed | None:
     if check_expired:
         requeue_expired(session)
     t = now()
@@ -141,10 +180,16 @@ def claim_group(session: Session, *, worker_id: str, capabilities: list[str], le
     key (the same sweep, able to train as one model), each leased on its own with its own
     token: three statements whatever the group's size (the claim, the locked selection of the
     others, one executemany update). [] when nothing is queued."""
-    first = claim(session, worker_id=worker_id, capabilities=capabilities, lease_seconds=lease_seconds,
-                  check_expired=check_expired)
-    if first is None:
-        return []
+    first = _claim(session, worker_id=worker_id, capabilities=capabilities, lease_seconds=lease_seconds,
+                   check_expired=check_expired)
+    jobs = [] if first is None else _group(session, first, worker_id=worker_id, capabilities=capabilities,
+                                            max_jobs=max_jobs)
+    _claimed(session, jobs, worker_id)
+    return jobs
+
+
+def _group(session: Session, first: Claimed, *, worker_id: str, capabilities: list[str],
+           max_jobs: int) -> list[Claimed]:
     if max_jobs <= 1 or first.group_key is None:
         return [first]
     conn = session.connection()
@@ -159,6 +204,13 @@ def claim_group(session: Session, *, worker_id: str, capabilities: list[str], le
     return [first, *(Claimed(job_id=row.id, run_id=row.run_id, attempt=row.attempts + 1,
                              lease_expires_at=first.lease_expires_at, lease_token=token, group_key=first.group_key)
                      for row, (token, _) in zip(rows, tokens, strict=True))]
+
+
+def _claimed(session: Session, jobs: list[Claimed], worker_id: str) -> None:
+    grouped = {"group_size": len(jobs)} if len(jobs) > 1 else {}  # named for groups only
+    for job in jobs:
+        on_commit(session, "job.claimed", job_id=job.job_id, run_id=job.run_id, worker_id=worker_id,
+                  attempt=job.attempt, **grouped)
 
 
 def held_job(session: Session, job_id: int, lease_token: str | None) -> Job:
@@ -180,22 +232,30 @@ def heartbeat(session: Session, *, job_id: int, lease_token: str | None, progres
     return job
 
 
-def finish(session: Session, *, job_id: int, lease_token: str | None, state: JobState,
-           error: str | None = None) -> Job:
+def complete(session: Session, *, job_id: int, lease_token: str | None, rmse: float | None = None) -> Job:
+    """running -> succeeded (``rmse``, the result's, is for the event line)."""
     job = held_job(session, job_id, lease_token)
-    _close(job, state, error)
-    if state == JobState.SUCCEEDED:
-        job.progress = 1.0
+    fields = _left(job)
+    _close(job, JobState.SUCCEEDED, None)
+    job.progress = 1.0
+    on_commit(session, "job.completed", **fields, attempt=job.attempts, rmse=rmse)
     return job
 
 
 def fail(session: Session, *, job_id: int, lease_token: str | None, error: str, retryable: bool) -> Job:
     job = held_job(session, job_id, lease_token)
-    if retryable and job.attempts < job.max_attempts and not job.cancel_requested:
+    fields = {**_left(job), "attempt": job.attempts}
+    if job.cancel_requested:
+        _close(job, JobState.CANCELLED, error)
+        on_commit(session, "job.cancelled", **fields, reason="the worker stopped after a cancel request")
+        return job
+    if retryable and job.attempts < job.max_attempts:
         _unlease(job)
         job.state, job.error = JobState.QUEUED, error
     else:
-        _close(job, JobState.CANCELLED if job.cancel_requested else JobState.FAILED, error)
+        _close(job, JobState.FAILED, error)
+    on_commit(session, "job.failed", logging.WARNING, **fields, retry=job.state == JobState.QUEUED,
+              error=first_line(error))
     return job
 
 
@@ -203,13 +263,21 @@ def release(session: Session, *, job_id: int, lease_token: str | None) -> Job:
     """The worker hands the job back (e.g. on SIGTERM): queued again, this claim not counted
     against the attempts limit."""
     job = held_job(session, job_id, lease_token)
+    fields = _left(job)
     if job.cancel_requested:
         _close(job, JobState.CANCELLED, None)
+        on_commit(session, "job.cancelled", **fields, reason="released after a cancel request")
         return job
     _unlease(job)
     job.state = JobState.QUEUED
     job.attempts = max(job.attempts - 1, 0)
+    on_commit(session, "job.released", **fields)
     return job
+
+
+def _left(job: Job) -> dict:
+    """The event fields of the running job a transition is about to move: who held it."""
+    return {"job_id": job.id, "run_id": job.run_id, "worker_id": job.lease_owner}
 
 
 def _unlease(job: Job) -> None:
@@ -221,11 +289,16 @@ def _close(job: Job, state: JobState, error: str | None) -> None:
     job.state, job.finished_at, job.error = state, now(), error
 
 
-def cancel(job: Job) -> None:
+def cancel(session: Session, job: Job) -> None:
+    """A queued job is cancelled at once; a running one is asked to stop (its worker reads
+    ``cancel_requested`` from its next heartbeat). A final job is left as it is."""
+    fields = {"job_id": job.id, "run_id": job.run_id}
     if job.state == JobState.QUEUED:
         job.state, job.finished_at = JobState.CANCELLED, now()
-    elif job.state == JobState.RUNNING:
+        on_commit(session, "job.cancelled", **fields, reason="cancelled while queued")
+    elif job.state == JobState.RUNNING and not job.cancel_requested:
         job.cancel_requested = True
+        on_commit(session, "job.cancel_requested", **fields, worker_id=job.lease_owner)
 
 
 def retry(job: Job) -> bool:

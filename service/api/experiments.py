@@ -91,7 +91,7 @@ def cancel_experiment(experiment_id: DbId, session: SessionDep, _: SubmitAccess)
                            .with_for_update()).all()
     before = {job.id: (job.state, job.cancel_requested) for job in jobs}
     for job in jobs:
-        queue.cancel(job)
+        queue.cancel(session, job)
     session.flush()
     cancelled = sum(job.state == JobState.CANCELLED and before[job.id][0] != JobState.CANCELLED for job in jobs)
     requested = sum(job.cancel_requested and not before[job.id][1] for job in jobs)

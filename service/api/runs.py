@@ -16,7 +16,6 @@ from service.artifacts import CHECKPOINT, PRIVATE, validate_name
 from service.auth import ReadAccess, SubmitAccess
 from service.edge import StrictRoute
 from service.errors import Conflict, Forbidden, NotFound
-from service.logs import on_commit
 from service.models import MAX_ID, Artifact, Job, MapRecord
 from service.render import RenderError, error_map_png, survey_png
 from service.schemas import ArtifactOut, Page, RunOut, RunSummary
@@ -173,13 +172,8 @@ def cancel_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     job = _job_for_update(session, run_id)
     if JobState(job.state).final:
         raise Conflict(f"run {run_id} is already {job.state}")
-    queue.cancel(job)
+    queue.cancel(session, job)
     session.flush()
-    fields = {"job_id": job.id, "run_id": run_id}
-    if job.state == JobState.CANCELLED:
-        on_commit(session, "job.cancelled", **fields, reason="cancelled while queued")
-    else:
-        on_commit(session, "job.cancel_requested", **fields, worker_id=job.lease_owner)
     return run_out(*crud.get_run(session, run_id=run_id), show_worker=True)
 
 

@@ -6,7 +6,6 @@ Without it — or with the token of an earlier attempt — the answer is 409, wh
 
 from __future__ import annotations
 
-import logging
 import time
 from typing import Annotated
 
@@ -16,7 +15,7 @@ from pydantic import ValidationError
 from sqlalchemy import bindparam, select
 from starlette.concurrency import run_in_threadpool
 
-from beaconlib import JobState, parse_spec, validate_result
+from beaconlib import parse_spec, validate_result
 from service import crud, metric_points, queue
 from service.api import links
 from service.api.deps import DbId, LeaseToken, SessionDep, SettingsDep, StoreDep
@@ -33,7 +32,6 @@ from service.auth import WorkerAccess
 from service.clock import aware
 from service.edge import StrictRoute
 from service.errors import ArtifactError, Invalid, NotFound, PayloadTooLarge
-from service.logs import first_line, on_commit, previous_value, requeue_expired
 from service.models import Artifact, MapRecord, Run
 from service.schemas import (
     ArtifactOut,
@@ -79,19 +77,12 @@ def claim(body: ClaimIn, request: Request, _: WorkerAccess):
     if due:
         state.last_claim_sweep = time.monotonic()
     with state.db.session() as session:  # committed when the block ends, before the reply
-        if due:  # what queue.claim(check_expired=True) does, each job it moves logged
-            requeue_expired(session)
         jobs = queue.claim_group(session, worker_id=body.worker_id, capabilities=body.capabilities,
-                                 lease_seconds=settings.lease_seconds, max_jobs=body.max_jobs, check_expired=False)
+                                 lease_seconds=settings.lease_seconds, max_jobs=body.max_jobs, check_expired=due)
         if not jobs:
             return Response(status_code=204)
-        claimed = []
-        for job in jobs:
-            run = session.connection().execute(_CLAIM_DETAILS, {"run_id": job.run_id}).one()
-            grouped = {"group_size": len(jobs)} if len(jobs) > 1 else {}
-            on_commit(session, "job.claimed", job_id=job.job_id, run_id=job.run_id, worker_id=body.worker_id,
-                      attempt=job.attempt, **grouped)
-            claimed.append(_claim_reply(job, run, settings.lease_seconds))
+        claimed = [_claim_reply(job, session.connection().execute(_CLAIM_DETAILS, {"run_id": job.run_id}).one(),
+                                settings.lease_seconds) for job in jobs]
     return JSONResponse({**claimed[0], "group": claimed[1:]})
 
 
@@ -206,18 +197,15 @@ def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: S
     except ValidationError as exc:
         raise Invalid([{"loc": ["body", "result", *err["loc"]], "msg": err["msg"], "type": err["type"]}
                        for err in exc.errors()]) from None
-    job = queue.finish(session, job_id=job_id, lease_token=lease_token, state=JobState.SUCCEEDED)
-    worker_id = previous_value(job, "lease_owner")  # finish() has just cleared it
+    job = queue.complete(session, job_id=job_id, lease_token=lease_token, rmse=result.metrics.get("rmse"))
     run = session.get(Run, job.run_id)
     # attributable: the result is of the spec this run was queued with (raising here rolls
     # the job's transition back with everything else)
     if parse_spec(result.spec).model_dump(mode="json") != parse_spec(run.spec).model_dump(mode="json"):
         raise Invalid.at(["body", "result", "spec"], f"is not the spec of run {run.id}")
     crud.store_result(session, run=run, result=result.model_dump(mode="json"))
-    # the finished lease's digest: finish() has cleared it from the job, the token proved it
+    # the finished lease's digest: complete() has cleared it from the job, the token proved it
     crud.keep_artifacts_of_lease(session, run_id=run.id, lease_sha256=queue.token_digest(lease_token))
-    on_commit(session, "job.completed", job_id=job_id, run_id=run.id, worker_id=worker_id, attempt=job.attempts,
-              rmse=result.metrics.get("rmse"))
     return Response(status_code=204)
 
 
@@ -230,17 +218,10 @@ def fail(job_id: DbId, body: FailIn, lease_token: LeaseToken, session: SessionDe
     run's ``traceback.txt``, which only admin tokens can read. Retryable failures go back to
     the queue while attempts remain."""
     job = queue.fail(session, job_id=job_id, lease_token=lease_token, error=body.error, retryable=body.retryable)
-    fields = {"job_id": job_id, "run_id": job.run_id, "worker_id": previous_value(job, "lease_owner"),
-              "attempt": job.attempts}
     if body.traceback:
         sha, size = store.save_bytes(body.traceback.encode())
         crud.put_artifact(session, run_id=job.run_id, name=TRACEBACK, sha256=sha, size=size,
                           content_type=content_type(TRACEBACK), job=job)
-    if job.state == JobState.CANCELLED:
-        on_commit(session, "job.cancelled", **fields, reason="the worker stopped after a cancel request")
-    else:  # queued again while attempts remain, or failed for good
-        on_commit(session, "job.failed", logging.WARNING, **fields, retry=job.state == JobState.QUEUED,
-                  error=first_line(body.error))
     return Response(status_code=204)
 
 
@@ -249,11 +230,6 @@ def fail(job_id: DbId, body: FailIn, lease_token: LeaseToken, session: SessionDe
 def release(job_id: DbId, body: WorkerIn, lease_token: LeaseToken, session: SessionDep, _: WorkerAccess):
     """Hand the job back to the queue (e.g. on SIGTERM, after uploading a checkpoint); this
     claim does not count against the attempts. A job whose cancel was requested is cancelled."""
-    job = queue.release(session, job_id=job_id, lease_token=lease_token)
-    fields = {"job_id": job_id, "run_id": job.run_id, "worker_id": previous_value(job, "lease_owner")}
-    if job.state == JobState.CANCELLED:
-        on_commit(session, "job.cancelled", **fields, reason="released after a cancel request")
-    else:
-        on_commit(session, "job.released", **fields)
+    queue.release(session, job_id=job_id, lease_token=lease_token)
     return Response(status_code=204)
 
