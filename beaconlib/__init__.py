@@ -26,10 +26,11 @@ from __future__ import annotations
 from importlib import import_module
 from typing import TYPE_CHECKING
 
-from beaconlib.errors import BeaconLabError, Cancelled
+from beaconlib.errors import BeaconLabError, Cancelled, LimitExceeded
 from beaconlib.grouping import group_key
 from beaconlib.grouping import partition as group_specs
 from beaconlib.interrupt import stop_when
+from beaconlib.limits import ReadLimits
 from beaconlib.overrides import parse_assignment, parse_value, set_path
 from beaconlib.palette import CHANNEL_COLOURS, channel_colour
 from beaconlib.presets import PRESETS
@@ -67,7 +68,7 @@ if TYPE_CHECKING:
 __all__ = [
     "MAX_SWEEP_POINTS", "dataset_ref", "expand_sweep", "group_key", "group_specs", "run_group", "sweep_points",
     "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
-    "FloorPlan", "GridOut", "JobState", "PathLossFit", "PlacementOut", "PRESETS", "ResultDocument", "RUNNERS",
+    "FloorPlan", "GridOut", "JobState", "LimitExceeded", "PathLossFit", "PlacementOut", "PRESETS", "ReadLimits", "ResultDocument", "RUNNERS",
     "Survey", "SurveySpec", "__version__", "channel_colour", "check_runnable", "clean", "environment",
     "fit_path_loss", "keep_range", "load_dataset", "rf_model",
     "format_validation_error", "from_dict", "from_dxf", "from_occupancy", "from_png", "from_svg", "load_map",

@@ -17,3 +17,12 @@ class Cancelled(Exception):
     def __init__(self, state: dict | None = None):
         super().__init__("cancelled")
         self.state = state
+
+
+class LimitExceeded(BeaconLabError):
+    """An input that would cost more than a ``ReadLimits`` bound allows (``limit``: the
+    bound's name), refused before the work is done."""
+
+    def __init__(self, field: str, limit: str, message: str):
+        self.limit = limit
+        super().__init__(field, f"{message} (limit {limit})")

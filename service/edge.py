@@ -113,8 +113,19 @@ def text_problem(text: str) -> str | None:
 
 
 def parse_strict_json(body: bytes):
+    """A JSON body: UTF-8 (RFC 8259; ``json.loads`` would also take UTF-16 and UTF-32 bytes,
+    which no client of this API sends and a proxy or a log would read as other text), finite
+    numbers, text a column can hold, bounded nesting."""
     try:
-        value = json.loads(body)
+        text = body.decode("utf-8").removeprefix("\ufeff")
+    except UnicodeDecodeError as exc:
+        raise HTTPException(422, [{"loc": ["body"], "msg": f"a JSON body must be UTF-8 text (byte {exc.start} is "
+                                                           "not)", "type": "value_error"}]) from None
+    if "\x00" in text:  # no JSON text holds a raw NUL: UTF-16 or UTF-32 without a byte-order mark
+        raise HTTPException(422, [{"loc": ["body"], "msg": "a JSON body must be UTF-8 text (it has NUL bytes)",
+                                   "type": "value_error"}])
+    try:
+        value = json.loads(text)
     except RecursionError:
         raise HTTPException(422, [{"loc": ["body"], "msg": f"nested deeper than {MAX_JSON_DEPTH} levels",
                                    "type": "value_error"}]) from None

@@ -50,9 +50,15 @@ class LeaseLost(Conflict):
 
 
 class PayloadTooLarge(ServiceError):
-    """More than a limit allows: bytes of a body, points of a heartbeat."""
+    """More than a limit allows: bytes of a body, points of a heartbeat, the cost of a file
+    (``over``: an entry naming the bound)."""
 
     status = 413
+
+    @classmethod
+    def over(cls, loc: Iterable, msg: str, limit: str) -> PayloadTooLarge:
+        """One entry like a 422's, whose ``ctx.limit`` names the bound (``svg_elements``)."""
+        return cls([{"loc": list(loc), "msg": msg, "type": "limit_exceeded", "ctx": {"limit": limit}}])
 
 
 class Invalid(ServiceError):

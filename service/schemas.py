@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Generic, Self, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt
 
 from beaconlib import JobState
 
@@ -21,11 +21,12 @@ MAP_NAME_PATTERN = r"^(?:[A-Za-z][A-Za-z0-9._-]*|[0-9][A-Za-z0-9._-]*[A-Za-z._-]
 
 
 class MapIn(_Body):
+    # strict numbers: ``true`` is no coordinate and "3" no count (lax pydantic would store 1.0, 3)
     name: Annotated[str, Field(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)]
-    width: float
-    height: float
-    walls: list[list[float]]
-    sites: dict[str, int] | list[list[float]]
+    width: StrictFloat
+    height: StrictFloat
+    walls: list[list[StrictFloat]]
+    sites: dict[str, StrictInt] | list[list[StrictFloat]]
 
 
 class MapSummary(BaseModel):

@@ -11,6 +11,8 @@ from pathlib import Path
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from beaconlib import ReadLimits
+
 
 class Scope(StrEnum):
     """What a caller may do. A token is given some of ``TOKEN_SCOPES``: ``submit`` (maps,
@@ -33,7 +35,7 @@ def token_digest(token: str) -> str:
 
 
 class Settings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="BEACON_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix="BEACON_", extra="ignore", env_nested_delimiter="__")
 
     database_url: str = "sqlite:///./beacon-lab.db"
     artifact_dir: Path = Path("./artifacts")
@@ -62,6 +64,10 @@ class Settings(BaseSettings):
     # older than the grace period (an upload in flight has written its file but not its row)
     artifact_gc_seconds: float = Field(300.0, gt=0)
     artifact_gc_grace_seconds: float = Field(600.0, ge=0)
+    # what one uploaded file may make a reader do (beaconlib.limits, docs/security.md): each
+    # bound is BEACON_LIMITS__<NAME>, e.g. BEACON_LIMITS__TETAM_READINGS=6000000; a file past
+    # one is a 413 naming it, refused before the work
+    limits: ReadLimits = Field(default_factory=ReadLimits)
 
     @field_validator("tokens", mode="before")
     @classmethod

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import codecs
 import csv
+import logging
 import re
 import stat
 import tarfile
@@ -24,15 +25,22 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import BinaryIO
 
-from beaconlib import BeaconLabError, Survey, read_survey, read_tetam, write_survey
+from beaconlib import (
+    BeaconLabError,
+    LimitExceeded,
+    ReadLimits,
+    Survey,
+    read_survey,
+    read_tetam,
+    write_survey,
+)
 from service.artifacts import ArtifactStore
 from service.errors import Invalid, PayloadTooLarge
 
-# caps on what one upload may make the service read or write (the request body's own limit,
-# BEACON_MAX_BODY_BYTES, comes first)
-MAX_FILE_BYTES = 256 * 1024 * 1024  # one uploaded CSV, or one archive
-MAX_EXTRACTED_BYTES = 1024 * 1024 * 1024  # an archive's members, unpacked, together
-MAX_MEMBERS = 50_000
+# what one upload may make the service read or write is bounded by the settings' limits
+# (ReadLimits: survey_bytes for one CSV or archive, archive_bytes unpacked, archive_members;
+# the request body's own limit, BEACON_MAX_ARTIFACT_BYTES, comes first)
+log = logging.getLogger("beacon.service")
 FILES = ("points", "transmitters")  # the stored pair, as <name>.csv
 _CHUNK = 1 << 20
 _BOM = codecs.BOM_UTF8
@@ -48,15 +56,21 @@ class StoredSurvey:
     files: dict[str, tuple[str, int]]
 
 
-def copy_text(source: BinaryIO, dest: Path, field: str) -> None:
-    """``source`` to ``dest``: at most ``MAX_FILE_BYTES``, UTF-8 without NUL bytes (a leading
-    byte-order mark dropped), else a 413 or a 422 at ``["body", field]``."""
+def _too_large(field: str, limit: str, message: str) -> PayloadTooLarge:
+    return PayloadTooLarge.over(["body", field], f"{field}: {message} (limit {limit})", limit)
+
+
+def copy_text(source: BinaryIO, dest: Path, field: str, limit: int | None = None) -> None:
+    """``source`` to ``dest``: at most ``limit`` bytes, UTF-8 without NUL bytes (a leading
+    byte-order mark dropped), else a 413 or a 422 at ``["body", field]``. ``limit``: by
+    default ``survey_bytes``'s."""
+    limit = ReadLimits().survey_bytes if limit is None else limit
     decoder, size, first = codecs.getincrementaldecoder("utf-8")(), 0, True
     with open(dest, "wb") as out:
         while block := source.read(_CHUNK):
             size += len(block)
-            if size > MAX_FILE_BYTES:
-                raise PayloadTooLarge(f"{field}: larger than {MAX_FILE_BYTES:,} bytes")
+            if size > limit:
+                raise _too_large(field, "survey_bytes", f"larger than {limit:,} bytes")
             if first and block.startswith(_BOM):
                 block = block[len(_BOM):]
             first = False
@@ -79,26 +93,39 @@ def _message(exc: Exception, folder: Path) -> str:
     return " ".join(text.replace(f"{folder}/", "").replace(str(folder), "").split())[:1000]
 
 
+def _refused(exc: Exception, folder: Path, field: str) -> PayloadTooLarge | Invalid:
+    """A reader's refusal as the service answers it: a 413 naming the bound for a
+    ``LimitExceeded``, else a 422 at ``["body", field]`` with the reader's line."""
+    if isinstance(exc, LimitExceeded):
+        return PayloadTooLarge.over(["body", field], _message(exc, folder), exc.limit)
+    return Invalid.at(["body", field], _message(exc, folder))
+
+
 # what a reader can raise on a file that is not what it claims (a truncated gzip stream, a
 # CSV field past csv's limit, bytes that are no text): the upload's fault, not the service's
 UNREADABLE = (OSError, EOFError, UnicodeDecodeError, zlib.error, csv.Error)
 
 
 def read_csv_pair(points: BinaryIO, transmitters: BinaryIO, *, points_filename: str | None,
-                  columns: dict[str, str], ignore: list[str], folder: Path) -> Survey:
+                  columns: dict[str, str], ignore: list[str], folder: Path,
+                  limits: ReadLimits | None = None) -> Survey:
     """The survey of the uploaded pair (copied into ``folder`` as points.csv and
     transmitters.csv). A points file without a group column has one group, the uploaded
     file's stem (as ``read_survey`` names it after a file on disk)."""
-    copy_text(points, folder / "points.csv", "points")
-    copy_text(transmitters, folder / "transmitters.csv", "transmitters")
+    limits = limits or ReadLimits()
+    copy_text(points, folder / "points.csv", "points", limits.survey_bytes)
+    copy_text(transmitters, folder / "transmitters.csv", "transmitters", limits.survey_bytes)
     stem = PurePosixPath(points_filename or "").stem
     try:
         return read_survey(folder / "points.csv", folder / "transmitters.csv", columns=columns, ignore=ignore,
-                           group=stem if _STEM.fullmatch(stem) else "points")
-    except (BeaconLabError, *UNREADABLE) as exc:
+                           group=stem if _STEM.fullmatch(stem) else "points", limits=limits)
+    except Exception as exc:  # BeaconLabError and UNREADABLE; anything else is the file's fault too
         message = _message(exc, folder)
-        field = "transmitters" if message.startswith("transmitters.csv") else "points"
-        raise Invalid.at(["body", field], message) from None
+        field = "transmitters" if message.startswith("transmitters.csv") or (
+            isinstance(exc, BeaconLabError) and exc.field.startswith("transmitter")) else "points"
+        if not isinstance(exc, (BeaconLabError, *UNREADABLE)):
+            log.warning("the survey reader raised %s on an upload", type(exc).__name__)
+        raise _refused(exc, folder, field) from None
 
 
 # an archive that cannot be unpacked (encrypted or unknown-method zip members, a broken tar),
@@ -115,27 +142,29 @@ def _member_path(name: str) -> PurePosixPath:
     return path
 
 
-def _copy_member(source: BinaryIO, dest: Path, budget: list[int]) -> None:
+def _copy_member(source: BinaryIO, dest: Path, budget: list[int], limits: ReadLimits) -> None:
     dest.parent.mkdir(parents=True, exist_ok=True)
     with open(dest, "wb") as out:
         while block := source.read(_CHUNK):
             budget[0] -= len(block)
             if budget[0] < 0:
-                raise PayloadTooLarge(f"archive: more than {MAX_EXTRACTED_BYTES:,} bytes unpacked")
+                raise _too_large("archive", "archive_bytes", f"more than {limits.archive_bytes:,} bytes unpacked")
             out.write(block)
 
 
-def unpack(archive: Path, dest: Path) -> None:
+def unpack(archive: Path, dest: Path, limits: ReadLimits | None = None) -> None:
     """A .zip or .tar.gz (or plain .tar) into ``dest``: regular files and folders only (no
-    links, devices or fifos), no absolute paths or ``..``, at most ``MAX_MEMBERS`` members
-    and ``MAX_EXTRACTED_BYTES`` unpacked (counted on the bytes written, not the sizes the
-    archive declares). Members are written by this code, never by ``extractall``."""
-    budget = [MAX_EXTRACTED_BYTES]
+    links, devices or fifos), no absolute paths or ``..``, at most ``archive_members`` members
+    and ``archive_bytes`` unpacked (counted on the bytes written, not the sizes the archive
+    declares). Members are written by this code, never by ``extractall``."""
+    limits = limits or ReadLimits()
+    budget = [limits.archive_bytes]
+    too_many = _too_large("archive", "archive_members", f"more than {limits.archive_members:,} members")
     if zipfile.is_zipfile(archive):
         with zipfile.ZipFile(archive) as zf:
             infos = zf.infolist()
-            if len(infos) > MAX_MEMBERS:
-                raise PayloadTooLarge(f"archive: more than {MAX_MEMBERS:,} members")
+            if len(infos) > limits.archive_members:
+                raise too_many
             for info in infos:
                 path = _member_path(info.filename)
                 kind = stat.S_IFMT(info.external_attr >> 16)
@@ -146,7 +175,7 @@ def unpack(archive: Path, dest: Path) -> None:
                     (dest / path).mkdir(parents=True, exist_ok=True)
                     continue
                 with zf.open(info) as source:
-                    _copy_member(source, dest / path, budget)
+                    _copy_member(source, dest / path, budget, limits)
         return
     try:
         tar = tarfile.open(archive, mode="r:*")
@@ -154,13 +183,13 @@ def unpack(archive: Path, dest: Path) -> None:
         raise Invalid.at(["body", "archive"], "not a .zip, .tar.gz or .tar archive") from None
     with tar:
         for count, member in enumerate(tar, start=1):
-            if count > MAX_MEMBERS:
-                raise PayloadTooLarge(f"archive: more than {MAX_MEMBERS:,} members")
+            if count > limits.archive_members:
+                raise too_many
             path = _member_path(member.name)
             if member.isdir():
                 (dest / path).mkdir(parents=True, exist_ok=True)
             elif member.isreg():
-                _copy_member(tar.extractfile(member), dest / path, budget)
+                _copy_member(tar.extractfile(member), dest / path, budget, limits)
             else:
                 raise Invalid.at(["body", "archive"], f"member {member.name[:200]!r}: links and special files "
                                                       "are not allowed")
@@ -176,29 +205,34 @@ def tetam_root(folder: Path) -> Path:
     raise Invalid.at(["body", "archive"], "no cnf/tetam.dev at the archive's top or in its one top-level folder")
 
 
-def read_tetam_archive(archive: BinaryIO, *, folder: Path) -> Survey:
+def read_tetam_archive(archive: BinaryIO, *, folder: Path, limits: ReadLimits | None = None) -> Survey:
     """The survey of an uploaded tetam archive: every fingerprint set under ``hst/`` and
     every track under ``trk/``, at the reader's default 1 s windows, out-of-range readings
     left out and counted."""
+    limits = limits or ReadLimits()
     packed = folder / "archive"
     with open(packed, "wb") as out:
         size = 0
         while block := archive.read(_CHUNK):
             size += len(block)
-            if size > MAX_FILE_BYTES:
-                raise PayloadTooLarge(f"archive: larger than {MAX_FILE_BYTES:,} bytes")
+            if size > limits.survey_bytes:
+                raise _too_large("archive", "survey_bytes", f"larger than {limits.survey_bytes:,} bytes")
             out.write(block)
     unpacked = folder / "unpacked"
     unpacked.mkdir()
     try:
-        unpack(packed, unpacked)
+        unpack(packed, unpacked, limits)
         root = tetam_root(unpacked)
         sets = tuple(sorted(p.name for p in (root / "hst").iterdir() if p.is_dir())) if (root / "hst").is_dir() else ()
         if not sets:
             raise Invalid.at(["body", "archive"], "no fingerprint sets: the archive has no folder under hst/")
-        return read_tetam(root, sets=sets)
-    except (BeaconLabError, *UNREADABLE, *ARCHIVE_ERRORS) as exc:
-        raise Invalid.at(["body", "archive"], _message(exc, unpacked)) from None
+        return read_tetam(root, sets=sets, limits=limits)
+    except (Invalid, PayloadTooLarge):
+        raise
+    except Exception as exc:  # BeaconLabError, UNREADABLE, ARCHIVE_ERRORS; anything else is the archive's fault too
+        if not isinstance(exc, (BeaconLabError, *UNREADABLE, *ARCHIVE_ERRORS)):
+            log.warning("the tetam reader raised %s on an upload", type(exc).__name__)
+        raise _refused(exc, unpacked, "archive") from None
 
 
 def store_survey(survey: Survey, store: ArtifactStore, folder: Path, field: str) -> StoredSurvey:

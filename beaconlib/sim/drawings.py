@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import io
 import math
+import re
 from pathlib import Path
+from xml.etree import ElementTree
 from xml.etree.ElementTree import ParseError
 
 import ezdxf
@@ -32,9 +34,10 @@ import numpy as np
 import svgelements
 from ezdxf.filemanagement import dxf_stream_info
 
-from beaconlib.errors import BeaconLabError
+from beaconlib.errors import BeaconLabError, LimitExceeded
+from beaconlib.limits import DEFAULT_LIMITS, ReadLimits
 from beaconlib.sim.files import read_capped
-from beaconlib.sim.maps import MAX_WALLS, NBP_SCALE, FloorPlan, _check_grid, grid_sites
+from beaconlib.sim.maps import NBP_SCALE, FloorPlan, _check_grid, grid_sites
 
 MAX_SVG_CHARS = 20_000_000
 MAX_DXF_BYTES = 20_000_000
@@ -48,6 +51,75 @@ def _read(source: str | Path) -> tuple[str, str | None]:
     if isinstance(source, str) and source.lstrip().startswith("<"):
         return source, None
     return read_capped(source, "svg", MAX_SVG_CHARS, text=True, neither="SVG text")
+
+
+_NUMBER = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
+_SHAPES = {"line", "rect", "circle", "ellipse"}  # a few points each, whatever their attributes
+_HREFS = ("href", "{http://www.w3.org/1999/xlink}href")
+
+
+def _tag(element) -> str:
+    tag = element.tag if isinstance(element.tag, str) else ""
+    return tag.rsplit("}", 1)[-1]
+
+
+def _own_points(element) -> int:
+    """The points an element draws by itself: its path data's or polyline's numbers / 2."""
+    numbers = sum(len(_NUMBER.findall(element.get(key, ""))) for key in ("d", "points"))
+    return numbers // 2 + (4 if _tag(element) in _SHAPES else 0)
+
+
+def svg_cost(text: str, limits: ReadLimits = DEFAULT_LIMITS) -> tuple[int, int, int]:
+    """(elements, points, depth) of the drawing with every ``<use>`` expanded, counted on
+    the XML tree (expat, no geometry) before ``svgelements`` reads it: a ``LimitExceeded``
+    past ``svg_elements``, ``svg_vertices`` or ``svg_depth``, a ``BeaconLabError`` for a
+    ``<use>`` that refers to itself, directly or through others. Iterative and memoised on
+    each element: linear in the tree, however the uses nest (a use tree that doubles at each
+    level is counted, not expanded)."""
+    try:
+        root = ElementTree.fromstring(text)
+    except ParseError as exc:
+        raise BeaconLabError("svg", f"not well-formed XML ({exc})") from None
+    ids = {}
+    for element in root.iter():
+        if element.get("id") is not None:
+            ids.setdefault(element.get("id"), element)
+    cap = max(limits.svg_elements, limits.svg_vertices, limits.svg_depth) + 1  # counts saturate here
+    done: dict[int, tuple[int, int, int]] = {}
+    open_: set[int] = set()
+    stack = [(root, False)]
+    while stack:
+        element, ready = stack.pop()
+        key = id(element)
+        deps = list(element)
+        if _tag(element) == "use":
+            href = next((element.get(h) for h in _HREFS if element.get(h) is not None), "")
+            target = ids.get(href[1:]) if href.startswith("#") else None
+            if target is not None:
+                deps.append(target)
+        if not ready:
+            if key in done:
+                continue
+            open_.add(key)
+            stack.append((element, True))
+            for dep in deps:
+                if id(dep) in open_:
+                    raise BeaconLabError("svg", f"<use> refers to an element that contains it (the {_tag(dep)} "
+                                                f"{dep.get('id')!r}): the drawing would never end")
+                if id(dep) not in done:
+                    stack.append((dep, False))
+            continue
+        open_.discard(key)
+        counts = [done[id(dep)] for dep in deps]
+        done[key] = (min(cap, 1 + sum(c[0] for c in counts)), min(cap, _own_points(element) + sum(c[1] for c in counts)),
+                     min(cap, 1 + max((c[2] for c in counts), default=0)))
+    elements, points, depth = done[id(root)]
+    for count, limit, what in ((elements, "svg_elements", "elements"), (points, "svg_vertices", "path points"),
+                               (depth, "svg_depth", "levels of nesting")):
+        bound = getattr(limits, limit)
+        if count > bound:
+            raise LimitExceeded("svg", limit, f"the drawing has more than {bound:,} {what}, every <use> expanded")
+    return elements, points, depth
 
 
 def _label(element, index: int) -> str:
@@ -72,11 +144,14 @@ def from_svg(
     scale: float = NBP_SCALE,
     site_grid: tuple[int, int] = (25, 25),
     curve_segments: int = 8,
+    limits: ReadLimits = DEFAULT_LIMITS,
 ) -> FloorPlan:
     """A floor plan from an SVG drawing (its text, or a file's path): every shape's outline
     becomes walls (see the module), the ``<svg>`` width x height the map size, both times
     ``scale`` (default 1/1000, the NBP text maps' scale); ``site_grid`` (nx, ny) candidate
-    sites as in the NBP maps. Errors name the element (its id, or its kind and order)."""
+    sites as in the NBP maps. Errors name the element (its id, or its kind and order); the
+    drawing's cost is counted first (``svg_cost``), and any error ``svgelements`` raises on
+    it is a ``BeaconLabError``."""
     text, stem = _read(source)
     name = name or stem or "drawing"
     if len(text) > MAX_SVG_CHARS:
@@ -89,15 +164,34 @@ def from_svg(
     _check_grid(nx, ny, "site_grid")
     if "<!ENTITY" in text:  # no entity expansion, however the XML parser guards against it
         raise BeaconLabError("svg", "XML entity declarations are not accepted")
+    svg_cost(text, limits)
     try:
         svg = svgelements.SVG.parse(io.StringIO(text), reify=True)
     except ParseError as exc:
         raise BeaconLabError("svg", f"not well-formed XML ({exc})") from None
+    except Exception as exc:  # on hostile drawings svgelements raises IndexError (a NaN in a
+        # transform), RecursionError, ValueError, ...: any of them means "not a drawing we can read"
+        raise BeaconLabError("svg", f"the drawing cannot be read ({_reason(exc)})") from None
     if not isinstance(svg, svgelements.SVG):
         raise BeaconLabError("svg", "no <svg> element")
     has_size = svg.values.get("width") is not None and svg.values.get("height") is not None
     if not has_size and svg.viewbox is None:
         raise BeaconLabError("svg", "the <svg> element needs a width and height (or a viewBox): the map size")
+    try:
+        return _svg_plan(svg, name, scale, site_grid, curve_segments, limits)
+    except BeaconLabError:
+        raise
+    except Exception as exc:  # svgelements' geometry on hostile values (see above)
+        raise BeaconLabError("svg", f"the drawing cannot be read ({_reason(exc)})") from None
+
+
+def _reason(exc: Exception) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0][:200] if text else type(exc).__name__
+
+
+def _svg_plan(svg, name: str, scale: float, site_grid: tuple[int, int], curve_segments: int,
+              limits: ReadLimits) -> FloorPlan:
     width, height = float(svg.width) * scale, float(svg.height) * scale
 
     walls: list[tuple[float, float, float, float]] = []
@@ -107,7 +201,7 @@ def from_svg(
         label = _label(element, index)
         try:
             segments = svgelements.Path(element).segments(transformed=True)
-        except (ValueError, TypeError, ZeroDivisionError):
+        except Exception:  # ValueError, TypeError, ZeroDivisionError, IndexError on hostile values
             raise BeaconLabError("svg", f"{label}: geometry cannot be read") from None
         for segment in segments:
             for wall in _pieces(segment, curve_segments):
@@ -115,8 +209,8 @@ def from_svg(
                     continue
                 walls.append(wall)
                 owners.append(label)
-                if len(walls) > MAX_WALLS:
-                    raise BeaconLabError("walls", f"the drawing has more than {MAX_WALLS} walls")
+                if len(walls) > limits.walls:
+                    raise LimitExceeded("walls", "walls", f"the drawing has more than {limits.walls} walls")
     if not walls:
         raise BeaconLabError("svg", "the drawing has no walls: no path, line, polyline, polygon or rect of non-zero length")
     drawing = f"({float(svg.width):g} x {float(svg.height):g})"
@@ -148,7 +242,28 @@ def _dxf_bytes(source: str | Path | bytes) -> tuple[bytes, str | None]:
     return read_capped(source, "dxf", MAX_DXF_BYTES, neither="DXF text")
 
 
-def _dxf_document(data: bytes):
+def dxf_cost(text: str, limits: ReadLimits = DEFAULT_LIMITS) -> tuple[int, int]:
+    """(entities, points) of a DXF text, counted on its group codes before ``ezdxf`` reads
+    it: every ``0`` group (an entity, a table entry, a section mark) and every ``10`` group
+    (a line's start, a polyline's vertex, ...); a ``LimitExceeded`` past ``dxf_entities`` or
+    ``dxf_vertices``. One pass over the lines, stopping at the first count past its bound."""
+    entities = points = 0
+    lines = iter(io.StringIO(text))
+    for code in lines:
+        next(lines, None)  # the group's value
+        code = code.strip()
+        if code == "0":
+            entities += 1
+            if entities > limits.dxf_entities:
+                raise LimitExceeded("dxf", "dxf_entities", f"the drawing has more than {limits.dxf_entities:,} entities")
+        elif code == "10":
+            points += 1
+            if points > limits.dxf_vertices:
+                raise LimitExceeded("dxf", "dxf_vertices", f"the drawing has more than {limits.dxf_vertices:,} points")
+    return entities, points
+
+
+def _dxf_document(data: bytes, limits: ReadLimits = DEFAULT_LIMITS):
     """The parsed drawing: UTF-8 text, or text in the encoding its $DWGCODEPAGE names."""
     if len(data) > MAX_DXF_BYTES:
         raise BeaconLabError("dxf", f"larger than {MAX_DXF_BYTES} bytes")
@@ -159,6 +274,10 @@ def _dxf_document(data: bytes):
             text = data.decode("utf-8")
         except UnicodeDecodeError:
             text = data.decode(dxf_stream_info(io.StringIO(data.decode("latin-1"))).encoding)
+    except Exception as exc:  # an encoding ezdxf names but Python has not, ...
+        raise BeaconLabError("dxf", f"not a readable DXF drawing ({_reason(exc)})") from None
+    dxf_cost(text, limits)
+    try:
         return ezdxf.read(io.StringIO(text))
     except Exception as exc:  # on hostile bytes ezdxf raises DXFError, ValueError,
         # IndexError, StopIteration, ... (found by fuzzing): any of them means "not a DXF we can read"
@@ -204,12 +323,14 @@ def from_dxf(
     bounds: tuple[float, float, float, float] | None = None,
     site_grid: tuple[int, int] = (25, 25),
     curve_segments: int = 8,
+    limits: ReadLimits = DEFAULT_LIMITS,
 ) -> FloorPlan:
     """A floor plan from a DXF drawing (a file's path, or its contents as bytes or as text):
     the LINE, LWPOLYLINE and POLYLINE entities on ``layers`` (None: all) become walls (see
     the module); the map is the drawing's rectangle ``bounds`` (xmin, ymin, xmax, ymax; by
     default the walls' bounding box) moved to (0, 0), times ``scale`` (map units per drawing
-    unit); ``site_grid`` (nx, ny) candidate sites. Errors name the entity (type and handle)."""
+    unit); ``site_grid`` (nx, ny) candidate sites. Errors name the entity (type and handle); the
+    drawing's cost is counted first (``dxf_cost``)."""
     data, stem = _dxf_bytes(source)
     name = name or stem or "drawing"
     if not (isinstance(scale, (int, float)) and not isinstance(scale, bool) and math.isfinite(scale) and scale > 0):
@@ -222,7 +343,7 @@ def from_dxf(
     box = None if bounds is None else _check_bounds(bounds)
     nx, ny = site_grid
     _check_grid(nx, ny, "site_grid")
-    doc = _dxf_document(data)
+    doc = _dxf_document(data, limits)
     modelspace = list(doc.modelspace())
     known = {layer.dxf.name.lower(): layer.dxf.name for layer in doc.layers}
     known.update({e.dxf.layer.lower(): e.dxf.layer for e in modelspace if e.dxf.hasattr("layer")})
@@ -239,7 +360,7 @@ def from_dxf(
         label = f"{entity.dxftype()} {entity.dxf.handle}"
         try:
             pieces = _dxf_pieces(entity, curve_segments)
-        except (ezdxf.DXFError, ValueError, TypeError, IndexError, ZeroDivisionError, AttributeError, StopIteration):
+        except Exception:  # DXFError, ValueError, TypeError, IndexError, ZeroDivisionError, ... on hostile values
             raise BeaconLabError(f"dxf {label}", "geometry cannot be read") from None
         for wall in pieces:
             if not all(math.isfinite(v) for v in wall):
@@ -248,8 +369,8 @@ def from_dxf(
                 continue
             walls.append(wall)
             owners.append(label)
-            if len(walls) > MAX_WALLS:
-                raise BeaconLabError("walls", f"the drawing has more than {MAX_WALLS} walls")
+            if len(walls) > limits.walls:
+                raise LimitExceeded("walls", "walls", f"the drawing has more than {limits.walls} walls")
     if not walls:
         where = "the drawing" if layers is None else f"layer{'s' if len(layers) > 1 else ''} {', '.join(layers)}"
         raise BeaconLabError("dxf" if layers is None else "layers",

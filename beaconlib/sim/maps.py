@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from beaconlib import interrupt
-from beaconlib.errors import BeaconLabError
+from beaconlib.errors import BeaconLabError, LimitExceeded
+from beaconlib.limits import DEFAULT_LIMITS, MAX_WALLS, ReadLimits
 
 BUILTIN_MAPS = ("map1", "map2", "map3")
-MAX_WALLS = 10_000
 MAX_SITES = 10_000
 MAX_EXTENT = 1e6
 NBP_SCALE = 1.0 / 1000.0
@@ -156,7 +156,8 @@ def _number(token: str, where: str) -> float:
     return value
 
 
-def parse_nbp(text: str, name: str = "map", scale: float = NBP_SCALE) -> FloorPlan:
+def parse_nbp(text: str, name: str = "map", scale: float = NBP_SCALE,
+              limits: ReadLimits = DEFAULT_LIMITS) -> FloorPlan:
     """Parse the NBP text format (coordinates multiplied by ``scale``). Errors name the
     file's line (blank lines counted) and give the file's own coordinates."""
     lines = [(number, ln.split()) for number, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
@@ -173,8 +174,8 @@ def parse_nbp(text: str, name: str = "map", scale: float = NBP_SCALE) -> FloorPl
     except ValueError:
         raise BeaconLabError(f"line {grid_line}", "site grid must be two integers") from None
     _check_grid(nx, ny, f"line {grid_line}")
-    if len(lines) - 2 > MAX_WALLS:
-        raise BeaconLabError("walls", f"at most {MAX_WALLS} walls, got {len(lines) - 2}")
+    if len(lines) - 2 > limits.walls:
+        raise LimitExceeded("walls", "walls", f"at most {limits.walls} walls, got {len(lines) - 2}")
     walls = []
     for number, toks in lines[2:]:
         if len(toks) != 4:
@@ -205,8 +206,8 @@ def _check_grid(nx, ny, where: str) -> None:
         raise BeaconLabError(where or "sites", f"at most {MAX_SITES} sites, got {nx * ny}")
 
 
-def from_dict(data: dict) -> FloorPlan:
-    """Build a plan from the JSON format."""
+def from_dict(data: dict, limits: ReadLimits = DEFAULT_LIMITS) -> FloorPlan:
+    """Build a plan from the JSON format (numbers are numbers: ``true`` is no coordinate)."""
     if not isinstance(data, dict):
         raise BeaconLabError("", "map JSON must be an object")
     unknown = set(data) - {"name", "width", "height", "walls", "sites"}
@@ -222,8 +223,8 @@ def from_dict(data: dict) -> FloorPlan:
     walls = data["walls"]
     if not isinstance(walls, list):
         raise BeaconLabError("walls", "must be a list of [x1, y1, x2, y2]")
-    if len(walls) > MAX_WALLS:
-        raise BeaconLabError("walls", f"at most {MAX_WALLS} walls, got {len(walls)}")
+    if len(walls) > limits.walls:
+        raise LimitExceeded("walls", "walls", f"at most {limits.walls} walls, got {len(walls)}")
     for i, w in enumerate(walls):
         if not isinstance(w, list) or len(w) != 4 or not all(_is_number(v) for v in w):
             raise BeaconLabError(f"walls.{i}", "must be four numbers [x1, y1, x2, y2]")

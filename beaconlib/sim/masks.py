@@ -8,7 +8,8 @@ taken to 8 bits, transparent pixels over white) is below ``threshold`` with ``bl
 (the default), or at least ``threshold`` with ``blocked="light"``. Image rows run down from
 the top, so the top row is y = 0 and y points down, as in the SVG drawings and the built-in
 maps; ``y_up=True`` puts the bottom row at y = 0 instead (a plot of a grid whose y points
-up). Only PNG is read, of at most ``MAX_CELLS`` pixels, checked before the pixels are decoded.
+up). Only PNG is read, of at most ``grid_cells`` pixels (``ReadLimits``), checked before the pixels
+are decoded.
 """
 
 from __future__ import annotations
@@ -20,10 +21,11 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from beaconlib.errors import BeaconLabError
+from beaconlib.errors import BeaconLabError, LimitExceeded
+from beaconlib.limits import DEFAULT_LIMITS, ReadLimits
 from beaconlib.sim.files import read_capped
 from beaconlib.sim.maps import FloorPlan
-from beaconlib.sim.occupancy import MAX_CELLS, from_occupancy
+from beaconlib.sim.occupancy import from_occupancy
 
 MAX_PNG_BYTES = 20_000_000
 BLOCKED = ("dark", "light")
@@ -48,7 +50,7 @@ def _grey(image: Image.Image) -> np.ndarray:
 
 
 def mask_grid(source: str | Path | bytes, blocked: str = "dark", threshold: int = 128,
-              y_up: bool = False) -> np.ndarray:
+              y_up: bool = False, limits: ReadLimits = DEFAULT_LIMITS) -> np.ndarray:
     """``blocked[iy, ix]`` of a PNG mask (a file's path, or its bytes); see the module."""
     if blocked not in BLOCKED:
         raise BeaconLabError("blocked", f"must be 'dark' or 'light', got {str(blocked)[:40]!r}")
@@ -63,8 +65,9 @@ def mask_grid(source: str | Path | bytes, blocked: str = "dark", threshold: int 
         raise BeaconLabError("png", "not a PNG image (or one past Pillow's decompression-bomb limit)") from None
     with image:
         columns, rows = image.size
-        if columns * rows > MAX_CELLS:
-            raise BeaconLabError("png", f"{columns} x {rows} pixels, more than {MAX_CELLS}: use a coarser mask")
+        if columns * rows > limits.grid_cells:
+            raise LimitExceeded("png", "grid_cells", f"{columns} x {rows} pixels, more than {limits.grid_cells}: "
+                                                     "use a coarser mask")
         try:
             image.load()
             grey = _grey(image)
@@ -82,6 +85,7 @@ def from_png(
     threshold: int = 128,
     y_up: bool = False,
     site_grid: tuple[int, int] = (25, 25),
+    limits: ReadLimits = DEFAULT_LIMITS,
 ) -> FloorPlan:
     """A floor plan from a PNG mask (a file's path, or its bytes) with square pixels of
     ``scale`` map units: the walls are the merged boundaries between blocked and free pixels,
@@ -89,10 +93,11 @@ def from_png(
     ``site_grid`` (nx, ny) candidate sites. The map is columns x rows pixels times ``scale``."""
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
         raise BeaconLabError("scale", "map units per pixel: must be a positive finite number")
-    grid = mask_grid(source, blocked=blocked, threshold=threshold, y_up=y_up)
+    grid = mask_grid(source, blocked=blocked, threshold=threshold, y_up=y_up, limits=limits)
     stem = Path(source).stem if isinstance(source, (str, Path)) else None
     try:
-        return from_occupancy(grid, cell=float(scale), name=name or stem or "mask", site_grid=site_grid)
+        return from_occupancy(grid, cell=float(scale), name=name or stem or "mask", site_grid=site_grid,
+                              limits=limits)
     except BeaconLabError as exc:
         if exc.field == "cell":  # the map's size: the pixel size makes it
             raise BeaconLabError("scale", exc.message) from None

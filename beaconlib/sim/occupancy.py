@@ -27,18 +27,18 @@ files as the README says (the same walls inside the grid; only the grid's edge d
 
 from __future__ import annotations
 
-import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from beaconlib.errors import BeaconLabError
+from beaconlib.errors import BeaconLabError, LimitExceeded
+from beaconlib.limits import DEFAULT_LIMITS, MAX_CELLS, ReadLimits  # noqa: F401 (MAX_CELLS: the ceiling of grid_cells)
 from beaconlib.sim.files import read_capped
-from beaconlib.sim.maps import MAX_EXTENT, MAX_WALLS, FloorPlan, _check_grid, grid_sites
+from beaconlib.sim.maps import MAX_EXTENT, FloorPlan, _check_grid, grid_sites
 
-MAX_CELLS = 4_000_000
 MAX_OCC_CHARS = 200_000_000
 _ON_POINT = 1e-3  # how far from k * cell (in cells) a point may lie
 
@@ -63,7 +63,7 @@ def _runs(edges: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return line, start, stop
 
 
-def occupancy_walls(blocked: np.ndarray, cell: float) -> np.ndarray:
+def occupancy_walls(blocked: np.ndarray, cell: float, limits: ReadLimits = DEFAULT_LIMITS) -> np.ndarray:
     """(W, 4) walls along the blocked/free boundaries of ``blocked[iy, ix]``, merged."""
     grid = np.asarray(blocked, dtype=bool)
     padded = np.zeros((grid.shape[0] + 2, grid.shape[1] + 2), dtype=bool)
@@ -71,8 +71,9 @@ def occupancy_walls(blocked: np.ndarray, cell: float) -> np.ndarray:
     horizontal = padded[1:, 1:-1] != padded[:-1, 1:-1]  # (ny + 1, nx): edge y = r, x in [c, c+1]
     vertical = padded[1:-1, 1:] != padded[1:-1, :-1]  # (ny, nx + 1): edge x = c, y in [r, r+1]
     count = len(_runs(horizontal)[0]) + len(_runs(vertical.T)[0])
-    if count > MAX_WALLS:
-        raise BeaconLabError("walls", f"the grid's outline needs {count} walls, more than {MAX_WALLS}: use coarser cells")
+    if count > limits.walls:
+        raise LimitExceeded("walls", "walls", f"the grid's outline needs {count} walls, more than {limits.walls}: "
+                                              "use coarser cells")
     y, x0, x1 = _runs(horizontal)
     x, y0, y1 = _runs(vertical.T)
     walls = np.concatenate([np.stack([x0, y, x1, y], 1), np.stack([x, y0, x, y1], 1)]).astype(np.float64)
@@ -84,6 +85,7 @@ def from_occupancy(
     cell: float | None = None,
     name: str = "occupancy",
     site_grid: tuple[int, int] = (25, 25),
+    limits: ReadLimits = DEFAULT_LIMITS,
 ) -> FloorPlan:
     """A floor plan from a boolean grid ``blocked[iy, ix]`` with square cells of ``cell`` map
     units (or an ``OccupancyGrid``, its cell by default): walls along the blocked/free
@@ -100,8 +102,8 @@ def from_occupancy(
         raise BeaconLabError("blocked", f"must be a non-empty 2-D array, got shape {grid.shape}")
     if grid.dtype != bool and not np.isin(grid, (0, 1)).all():
         raise BeaconLabError("blocked", "must be boolean (or 0 / 1)")
-    if grid.size > MAX_CELLS:
-        raise BeaconLabError("blocked", f"at most {MAX_CELLS} cells, got {grid.size}")
+    if grid.size > limits.grid_cells:
+        raise LimitExceeded("blocked", "grid_cells", f"at most {limits.grid_cells} cells, got {grid.size}")
     ny, nx = grid.shape
     width, height = nx * float(cell), ny * float(cell)
     if max(width, height) > MAX_EXTENT:
@@ -112,26 +114,38 @@ def from_occupancy(
         name=name,
         width=width,
         height=height,
-        walls=occupancy_walls(grid.astype(bool), float(cell)),
+        walls=occupancy_walls(grid.astype(bool), float(cell), limits),
         sites=grid_sites(width, height, sx, sy),
         site_grid=(sx, sy),
     )
 
 
+# a JSON number, and the '[x, y]' pair of two (a regular expression, not a JSON parser: a
+# line of 100,000 '[' is a refusal, not a recursion)
+_NUM = r"\s*(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?)\s*"
+_PAIR = re.compile(rf"\s*\[{_NUM},{_NUM}\]\s*")
+_HEADER = re.compile(rf"\s*\[\s*\[{_NUM},{_NUM}\]\s*,\s*\[{_NUM},{_NUM}\]\s*\]\s*")
+
+
+def _finite(values: tuple[str, ...], token: str, where: str) -> list[float]:
+    numbers = [float(v) for v in values]
+    if not all(math.isfinite(v) for v in numbers):
+        raise BeaconLabError(where, f"expected finite numbers, got {token[:80]!r}")
+    return numbers
+
+
 def _pair(token: str, where: str) -> list[float]:
-    try:
-        value = json.loads(token)
-    except ValueError:
-        value = None
-    if not (isinstance(value, list) and len(value) == 2 and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+    match = _PAIR.fullmatch(token)
+    if match is None:
         raise BeaconLabError(where, f"expected '[x, y]', got {token[:80]!r}")
-    return [float(v) for v in value]
+    return _finite(match.groups(), token, where)
 
 
-def read_occ(source: str | Path, blocked_value: int = 1) -> OccupancyGrid:
+def read_occ(source: str | Path, blocked_value: int = 1, limits: ReadLimits = DEFAULT_LIMITS) -> OccupancyGrid:
     """Read a ``.occ`` occupancy grid (a file's path, or its text when it contains a newline;
-    see the module for the format and why 1 is read as blocked). Errors name the line."""
+    see the module for the format and why 1 is read as blocked). Errors name the line. The
+    header's cell count is worked out in floating point and bounded (``grid_cells``) before
+    any array is made or any other line read."""
     if blocked_value not in (0, 1) or isinstance(blocked_value, bool):
         raise BeaconLabError("blocked_value", "must be 0 or 1")
     if isinstance(source, str) and "\n" in source:
@@ -142,21 +156,26 @@ def read_occ(source: str | Path, blocked_value: int = 1) -> OccupancyGrid:
     if not lines:
         raise BeaconLabError("occ", "empty file: expected the header '[[xmin, ymin], [xmax, ymax]]::cell'")
     number, header = lines[0]
-    limits, sep, cell_text = header.rpartition("::")
+    box, sep, cell_text = header.rpartition("::")
+    match = _HEADER.fullmatch(box) if sep else None
     try:
-        box = json.loads(limits) if sep else None
         cell = float(cell_text)
     except ValueError:
-        box, cell = None, math.nan
-    if not (isinstance(box, list) and len(box) == 2):
+        cell = math.nan
+    if match is None:
         raise BeaconLabError(f"line {number}", "expected the header '[[xmin, ymin], [xmax, ymax]]::cell'")
-    (xmin, ymin), (xmax, ymax) = (_pair(json.dumps(p), f"line {number}") for p in box)
+    xmin, ymin, xmax, ymax = _finite(match.groups(), box, f"line {number}")
     if not (math.isfinite(cell) and cell > 0):
         raise BeaconLabError(f"line {number}", f"the cell size must be a positive number, got {cell_text!r}")
-    nx = math.ceil((xmax - xmin) / cell - _ON_POINT) + 1
-    ny = math.ceil((ymax - ymin) / cell - _ON_POINT) + 1
-    if xmax < xmin or ymax < ymin or nx * ny > MAX_CELLS:
-        raise BeaconLabError(f"line {number}", f"limits give {max(nx, 0)} x {max(ny, 0)} cells (at most {MAX_CELLS})")
+    if xmax < xmin or ymax < ymin:
+        raise BeaconLabError(f"line {number}", "the limits need xmax >= xmin and ymax >= ymin")
+    spans = ((xmax - xmin) / cell, (ymax - ymin) / cell)  # floats: 1e300 / 1e-300 is inf, not an error
+    if not all(math.isfinite(v) and v < limits.grid_cells for v in spans) or \
+            (math.ceil(spans[0] - _ON_POINT) + 1) * (math.ceil(spans[1] - _ON_POINT) + 1) > limits.grid_cells:
+        raise LimitExceeded(f"line {number}", "grid_cells", f"the limits and cell size give more than "
+                                                            f"{limits.grid_cells} cells")
+    nx = math.ceil(spans[0] - _ON_POINT) + 1
+    ny = math.ceil(spans[1] - _ON_POINT) + 1
     if len(lines) - 1 != nx * ny:
         raise BeaconLabError("occ", f"the limits and cell size give {nx} x {ny} = {nx * ny} cells, the file has {len(lines) - 1}")
     values = np.full((ny, nx), -1, dtype=np.int8)
@@ -166,6 +185,8 @@ def read_occ(source: str | Path, blocked_value: int = 1) -> OccupancyGrid:
             raise BeaconLabError(f"line {number}", "expected '[x, y]::0' or '[x, y]::1'")
         x, y = _pair(point, f"line {number}")
         fx, fy = (x - xmin) / cell, (y - ymin) / cell
+        if not (-1 < fx < nx and -1 < fy < ny):  # (an inf would not round)
+            raise BeaconLabError(f"line {number}", f"[{x:g}, {y:g}] is not a grid point of the header's limits and cell")
         ix, iy = round(fx), round(fy)
         if abs(fx - ix) > _ON_POINT or abs(fy - iy) > _ON_POINT or not (0 <= ix < nx and 0 <= iy < ny):
             raise BeaconLabError(f"line {number}", f"[{x:g}, {y:g}] is not a grid point of the header's limits and cell")

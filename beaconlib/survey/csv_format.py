@@ -7,7 +7,8 @@ UJIIndoorLoc). Other names for the coordinate columns (UJIIndoorLoc's ``LONGITUD
 Files are read row by row (``csv``), so a large survey is never held as text. Every bad
 row is a one-line ``BeaconLabError`` naming the file, its line and the column: a coordinate
 that is not a finite number, a reading outside [-130, 0] dBm, a transmitter column that
-names no transmitter, a missing column or a short row."""
+names no transmitter, a missing or repeated column or a short row. The costs are bounded
+(``ReadLimits``: transmitters, columns, points, points x transmitters) as the rows come."""
 
 from __future__ import annotations
 
@@ -18,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from beaconlib.errors import BeaconLabError
-from beaconlib.survey.dataset import RSSI_RANGE, Survey
+from beaconlib.errors import BeaconLabError, LimitExceeded
+from beaconlib.limits import DEFAULT_LIMITS, ReadLimits
+from beaconlib.survey.dataset import RSSI_RANGE, Survey, check_coordinates
 
 NOT_HEARD = {"", "100", "nan", "NaN", "NAN"}
 POINT_FIELDS = ("x", "y", "z", "floor", "group")
@@ -39,12 +41,38 @@ def _number(path: Path, line: int, column: str, text: str) -> float:
     return value
 
 
-def read_transmitters(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray | None, np.ndarray | None]:
+def _lines(f, path: Path, limits: ReadLimits):
+    """The file's lines, a line past ``survey_line_chars`` refused before ``csv`` splits it
+    (a megabyte of commas would be a list of a million fields)."""
+    for number, line in enumerate(f, start=1):
+        if len(line) > limits.survey_line_chars:
+            raise LimitExceeded("survey", "survey_line_chars", f"{path} line {number}: longer than "
+                                                               f"{limits.survey_line_chars} characters")
+        yield line
+
+
+def _repeated(path: Path, header: list[str]) -> None:
+    """A header naming a column twice is refused (a dict of the row would keep the last)."""
+    seen = set()
+    for name in header:
+        if name in seen:
+            _fail(path, 1, name, "column named twice")
+        seen.add(name)
+
+
+def read_transmitters(path: str | Path, limits: ReadLimits = DEFAULT_LIMITS
+                      ) -> tuple[list[str], np.ndarray, np.ndarray | None, np.ndarray | None]:
     """(ids, xy (T, 2), z or None, floor or None) from ``id,x,y[,z][,floor]``."""
     path = Path(path)
     ids, xy, z, floor = [], [], [], []
+    seen: set[str] = set()
     with open(path, newline="") as f:
-        reader = csv.DictReader(f)
+        reader = csv.DictReader(_lines(f, path, limits))
+        fields = [name.strip() for name in reader.fieldnames or []]
+        _repeated(path, fields)
+        if len(fields) > limits.survey_columns:
+            raise LimitExceeded("survey", "survey_columns", f"{path} line 1: {len(fields)} columns, more than "
+                                                            f"{limits.survey_columns}")
         missing = {"id", "x", "y"} - set(reader.fieldnames or [])
         if missing:
             _fail(path, 1, sorted(missing)[0], "required column missing (id, x, y)")
@@ -53,8 +81,12 @@ def read_transmitters(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarr
             ident = (row["id"] or "").strip()
             if not ident:
                 _fail(path, line, "id", "empty transmitter id")
-            if ident in ids:
+            if ident in seen:
                 _fail(path, line, "id", f"transmitter {ident!r} listed twice")
+            if len(ids) == limits.survey_transmitters:
+                raise LimitExceeded("survey", "survey_transmitters", f"{path} line {line}: more than "
+                                                                     f"{limits.survey_transmitters} transmitters")
+            seen.add(ident)
             ids.append(ident)
             xy.append([_number(path, line, c, row[c] or "") for c in ("x", "y")])
             if "z" in row:
@@ -67,22 +99,27 @@ def read_transmitters(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarr
 
 
 def read_survey(points: str | Path, transmitters: str | Path, *, columns: dict[str, str] | None = None,
-                ignore: Iterable[str] = (), group: str | None = None) -> Survey:
+                ignore: Iterable[str] = (), group: str | None = None, limits: ReadLimits = DEFAULT_LIMITS) -> Survey:
     """The survey of a points CSV and a transmitters CSV. ``columns`` maps ``x``, ``y``,
     ``z``, ``floor``, ``group`` to the file's own names; ``group`` (a string) names every
     point's group when the file has no group column (default: the file's stem)."""
     points = Path(points)
     names = {field: field for field in POINT_FIELDS} | dict(columns or {})
-    ids, txy, tz, tfloor = read_transmitters(transmitters)
+    ids, txy, tz, tfloor = read_transmitters(transmitters, limits)
     index = {t: i for i, t in enumerate(ids)}
     skip = set(ignore)
     xy, z, floor, groups, rows = [], [], [], [], []
     with open(points, newline="") as f:
-        reader = csv.reader(f)
+        reader = csv.reader(_lines(f, points, limits))
         header = next(reader, None)
         if header is None:
             _fail(points, 1, "x", "empty file")
         header = [h.strip() for h in header]
+        _repeated(points, header)
+        if len(header) > limits.survey_columns:
+            raise LimitExceeded("survey", "survey_columns", f"{points} line 1: {len(header)} columns, more than "
+                                                            f"{limits.survey_columns}")
+        most = min(limits.survey_points, limits.survey_cells // max(len(ids), len(header)))
         where = {h: i for i, h in enumerate(header)}
         for field in ("x", "y"):
             if names[field] not in where:
@@ -93,8 +130,12 @@ def read_survey(points: str | Path, transmitters: str | Path, *, columns: dict[s
             if h not in index:
                 _fail(points, 1, h, f"names no transmitter of {Path(transmitters).name}")
         has = {f: names[f] in where for f in ("z", "floor", "group")}
-        for row in reader:
+        for count, row in enumerate(reader):
             line = reader.line_num
+            if count == most:  # blank rows count too: a file of newlines is bounded as well
+                limit = "survey_points" if most == limits.survey_points else "survey_cells"
+                raise LimitExceeded("survey", limit, f"{points} line {line}: more than {most} points"
+                                    + ("" if limit == "survey_points" else f" of {max(len(ids), len(header))} columns"))
             if not any(cell.strip() for cell in row):
                 continue
             if len(row) != len(header):
@@ -118,8 +159,9 @@ def read_survey(points: str | Path, transmitters: str | Path, *, columns: dict[s
             rows.append(values)
     if not rows:
         _fail(points, 2, names["x"], "no measurement points")
-    return Survey(ids, txy, tz, tfloor, np.array(xy), np.array(z) if z else None,
-                  np.array(floor) if floor else None, np.array(groups, dtype=object), np.vstack(rows))
+    return check_coordinates(Survey(ids, txy, tz, tfloor, np.array(xy), np.array(z) if z else None,
+                                    np.array(floor) if floor else None, np.array(groups, dtype=object),
+                                    np.vstack(rows)))
 
 
 def _cell(value: float) -> str:

@@ -14,6 +14,27 @@ import numpy as np
 from beaconlib.errors import BeaconLabError
 
 RSSI_RANGE = (-130.0, 0.0)  # dBm a reading may have
+# a coordinate's magnitude (map units; UJIIndoorLoc's northings are ~4.9e6 m): within it any
+# mean, sum or square of a survey's coordinates is a finite float
+MAX_COORDINATE = 1e9
+
+
+def check_coordinates(survey: Survey) -> Survey:
+    """``survey``, if every position it holds (transmitters' and points') is a finite number
+    of magnitude at most ``MAX_COORDINATE``; else a ``BeaconLabError`` naming the first one.
+    The readers' last check: what a reader accepts can be stored, written and read back
+    (``Survey.unplaced`` alone makes positions NaN, on purpose)."""
+    for name in ("transmitter_xy", "transmitter_z", "transmitter_floor", "xy", "z", "floor"):
+        values = getattr(survey, name)
+        if values is None:
+            continue
+        values = np.asarray(values, dtype=np.float64)
+        bad = ~(np.isfinite(values) & (np.abs(values) <= MAX_COORDINATE))
+        if bad.any():
+            at = int(np.argwhere(bad)[0][0])
+            raise BeaconLabError(f"{name}.{at}", f"coordinates must be finite numbers of magnitude at most "
+                                                 f"{MAX_COORDINATE:g}, got {values.reshape(len(values), -1)[at].tolist()}")
+    return survey
 
 
 def _pick(values: np.ndarray | None, mask: np.ndarray) -> np.ndarray | None:

@@ -15,7 +15,15 @@ from pydantic import StringConstraints
 from beaconlib import dataset_ref
 from service import queue, survey_files, surveys
 from service.api import links
-from service.api.deps import DatabaseDep, DbId, LeaseToken, Offset, SessionDep, StoreDep
+from service.api.deps import (
+    DatabaseDep,
+    DbId,
+    LeaseToken,
+    Offset,
+    SessionDep,
+    SettingsDep,
+    StoreDep,
+)
 from service.auth import ReadAccess, SubmitAccess, WorkerAccess
 from service.clock import aware
 from service.edge import StrictRoute
@@ -68,13 +76,14 @@ def _expect(files: dict[str, UploadFile | None], wanted: tuple[str, ...], format
 @router.post("", status_code=201, response_model=DatasetOut, summary="Upload a survey dataset",
              responses={**links.DATASET, **links.SUBMIT,
                         **links.errors((409, "a dataset with this name exists"), 408,
-                                       (413, "a file is larger than its cap, an archive unpacks to more, or the "
-                                             "body is larger than BEACON_MAX_ARTIFACT_BYTES"),
+                                       (413, "a file is larger than its cap, an archive unpacks to more, the "
+                                             "files would cost more than a BEACON_LIMITS__* bound (ctx.limit "
+                                             "names it), or the body is larger than BEACON_MAX_ARTIFACT_BYTES"),
                                        (422, "a parameter is invalid, or a file is not a survey: the reader's "
                                              "line naming the file, row and column, at the file's field")),
                         503: links.ERRORS[503]})
 def upload_dataset(
-    db: DatabaseDep, store: StoreDep, _: SubmitAccess,
+    db: DatabaseDep, store: StoreDep, settings: SettingsDep, _: SubmitAccess,
     name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)],
     format: Annotated[Literal["csv", "tetam"], Query(description="csv: files points and transmitters; "
                                                                  "tetam: one archive")] = "csv",
@@ -104,9 +113,10 @@ def upload_dataset(
         folder = Path(scratch)
         if format == "csv":
             survey = survey_files.read_csv_pair(points.file, transmitters.file, points_filename=points.filename,
-                                                columns=columns, ignore=ignore, folder=folder)
+                                                columns=columns, ignore=ignore, folder=folder,
+                                                limits=settings.limits)
         else:
-            survey = survey_files.read_tetam_archive(archive.file, folder=folder)
+            survey = survey_files.read_tetam_archive(archive.file, folder=folder, limits=settings.limits)
         stored = survey_files.store_survey(survey, store, folder, "transmitters" if format == "csv" else "archive")
     with db.session() as session:  # committed before the response (a 2xx is durable)
         return dataset_out(surveys.create_dataset(session, name=name, format=format, stored=stored))

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import logging
 import math
 from typing import Annotated, Literal
 
@@ -9,6 +10,8 @@ from sqlalchemy import func, select
 from beaconlib import (
     BeaconLabError,
     FloorPlan,
+    LimitExceeded,
+    ReadLimits,
     from_dict,
     from_dxf,
     from_occupancy,
@@ -19,7 +22,7 @@ from beaconlib import (
 )
 from service import crud
 from service.api import links
-from service.api.deps import DatabaseDep, Offset, SessionDep
+from service.api.deps import DatabaseDep, Offset, SessionDep, SettingsDep
 from service.api.views import map_out, map_summary
 from service.auth import ReadAccess, SubmitAccess
 from service.edge import StrictRoute
@@ -27,6 +30,7 @@ from service.errors import Invalid, PayloadTooLarge
 from service.models import MapRecord
 from service.schemas import MAP_NAME_PATTERN, MapIn, MapOut, MapSummary, Page
 
+log = logging.getLogger("beacon.service")
 router = APIRouter(prefix="/maps", tags=["maps"], route_class=StrictRoute)
 MapRef = Annotated[str, Path(max_length=200, description="a map's name, or its id (digits)")]
 MAX_NBP_BYTES = 5 * 1024 * 1024
@@ -51,14 +55,17 @@ def _invalid(exc: BeaconLabError, prefix: list[str]) -> Invalid:
 
 
 @router.post("", status_code=201, response_model=MapOut, summary="Create a map from the JSON map format",
-             responses={**links.MAP, **links.SUBMIT, **links.errors((409, "a map with this name exists")),
+             responses={**links.MAP, **links.SUBMIT, **links.errors((409, "a map with this name exists"),
+                                                                    (413, "more walls than BEACON_LIMITS__WALLS")),
                         **links.BODY})
-def create_map(body: MapIn, session: SessionDep, _: SubmitAccess):
+def create_map(body: MapIn, session: SessionDep, settings: SettingsDep, _: SubmitAccess):
     """A floor plan: its size, walls (segments ``[x1, y1, x2, y2]``) and candidate beacon
     sites (``[[x, y], ...]`` or a grid ``{"nx", "ny"}``), checked before it is stored. Names are unique
     and never all digits (``/maps/{ref}`` takes a name or an id)."""
     try:
-        plan = from_dict(body.model_dump())
+        plan = from_dict(body.model_dump(), limits=settings.limits)
+    except LimitExceeded as exc:
+        raise PayloadTooLarge.over(["body", *exc.field.split(".")], exc.message, exc.limit) from None
     except BeaconLabError as exc:
         raise _invalid(exc, ["body"]) from None
     return map_out(crud.create_map(session, plan=plan))
@@ -84,10 +91,12 @@ def _bounds(text: str) -> tuple[float, float, float, float]:
     return values
 
 
-def _read_plan(fmt: str, data: bytes, name: str, options: dict) -> FloorPlan:
+def _read_plan(fmt: str, data: bytes, name: str, options: dict, limits: ReadLimits) -> FloorPlan:
     """The map the library reader gives for the file in ``fmt`` (options already checked)."""
+    if fmt == "nbp":
+        return parse_nbp(data.decode("utf-8", errors="replace"), name=name, limits=limits)
     site_grid = (options.get("nx") or 25, options.get("ny") or 25)
-    given = {k: v for k, v in options.items() if v is not None and k not in ("nx", "ny")}
+    given = {k: v for k, v in options.items() if v is not None and k not in ("nx", "ny")} | {"limits": limits}
     if fmt == "svg":
         text = data.decode("utf-8", errors="replace").lstrip("\ufeff")
         if not text.lstrip().startswith("<"):  # from_svg would read any other string as a path
@@ -99,8 +108,9 @@ def _read_plan(fmt: str, data: bytes, name: str, options: dict) -> FloorPlan:
         return from_dxf(data, name=name, site_grid=site_grid, **given)
     if fmt == "occ":
         text = data.decode("utf-8", errors="replace")
-        grid = read_occ(text if "\n" in text else text + "\n", blocked_value=given.get("blocked_value", 1))
-        return from_occupancy(grid, cell=grid.cell * given.get("scale", 1.0), name=name, site_grid=site_grid)
+        grid = read_occ(text if "\n" in text else text + "\n", blocked_value=given.get("blocked_value", 1), limits=limits)
+        return from_occupancy(grid, cell=grid.cell * given.get("scale", 1.0), name=name, site_grid=site_grid,
+                              limits=limits)
     if "scale" not in given:
         raise Invalid.at(["query", "scale"], "a PNG mask needs scale: map units per pixel")
     return from_png(data, name=name, site_grid=site_grid, **given)
@@ -110,10 +120,12 @@ def _read_plan(fmt: str, data: bytes, name: str, options: dict) -> FloorPlan:
              summary="Create a map from a file: NBP text, SVG or DXF drawing, occupancy grid, PNG mask",
              responses={**links.SUBMIT, **links.errors((409, "a map with this name exists"), 408,
                                                        (413, "the file is larger than 5 MB (NBP) or 8 MB (the "
-                                                             "others), or the body than BEACON_MAX_BODY_BYTES"),
+                                                             "others), would cost more than a BEACON_LIMITS__* "
+                                                             "bound (ctx.limit names it), or the body is larger "
+                                                             "than BEACON_MAX_BODY_BYTES"),
                                                        422)})
 def upload_map(
-    db: DatabaseDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
+    db: DatabaseDep, settings: SettingsDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
     name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)],
     format: Annotated[Format, Query(description="the file's format")] = "nbp",
     scale: Annotated[float | None, Query(gt=0, allow_inf_nan=False, description=(
@@ -150,16 +162,18 @@ def upload_map(
     data = file.file.read(limit + 1)  # sync endpoint: runs in the thread pool
     if len(data) > limit:
         raise PayloadTooLarge(f"map file larger than {limit // (1024 * 1024)} MB")
-    if format == "nbp":
-        try:
-            plan = parse_nbp(data.decode("utf-8", errors="replace"), name=name)
-        except BeaconLabError as exc:
-            raise _invalid(exc, ["body", "file"]) from None
-    else:
-        try:
-            plan = _read_plan(format, data, name, options)
-        except BeaconLabError as exc:
-            raise _file_error(exc, format) from None
+    try:
+        plan = _read_plan(format, data, name, options, settings.limits)
+    except BeaconLabError as exc:
+        refused = _invalid(exc, ["body", "file"]) if format == "nbp" else _file_error(exc, format)
+        if isinstance(exc, LimitExceeded):  # the file would cost more than a bound allows: a 413 at the place
+            raise PayloadTooLarge.over(refused.errors[0]["loc"], exc.message, exc.limit) from None
+        raise refused from None
+    except Invalid:  # an option _read_plan itself refused
+        raise
+    except Exception as exc:  # a reader's own failure on a hostile file is the file's fault, never a 500
+        log.warning("the %s reader raised %s on an upload", format, type(exc).__name__)
+        raise Invalid.at(["body", "file"], f"not a readable {format} file ({type(exc).__name__})") from None
     with db.session() as session:  # committed before the response (a 2xx is durable)
         return map_out(crud.create_map(session, plan=plan))
 

@@ -9,6 +9,7 @@ import zipfile
 
 import pytest
 
+from beaconlib import ReadLimits
 from service import survey_files
 from service.errors import Invalid, PayloadTooLarge
 
@@ -42,13 +43,13 @@ def test_a_climbing_member_is_refused_before_anything_is_written(tmp_path, name)
     assert not (tmp_path / "evil").exists() and not list(tmp_path.glob("**/evil"))
 
 
-def test_unpacked_bytes_are_counted_as_written(tmp_path, monkeypatch):
+def test_unpacked_bytes_are_counted_as_written(tmp_path):
     path = tmp_path / "a.zip"
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("big.txt", b"0" * 100_000)  # compresses to a few hundred bytes
-    monkeypatch.setattr(survey_files, "MAX_EXTRACTED_BYTES", 50_000)
-    with pytest.raises(PayloadTooLarge, match="unpacked"):
-        survey_files.unpack(path, tmp_path)
-    monkeypatch.setattr(survey_files, "MAX_MEMBERS", 1)
-    with pytest.raises(PayloadTooLarge, match="members"):
-        survey_files.unpack(_tar(tmp_path, "a", "b"), tmp_path / "d")
+    with pytest.raises(PayloadTooLarge, match="unpacked") as caught:
+        survey_files.unpack(path, tmp_path, ReadLimits(archive_bytes=50_000))
+    assert caught.value.detail[0]["ctx"] == {"limit": "archive_bytes"}
+    with pytest.raises(PayloadTooLarge, match="members") as caught:
+        survey_files.unpack(_tar(tmp_path, "a", "b"), tmp_path / "d", ReadLimits(archive_members=1))
+    assert caught.value.detail[0]["ctx"] == {"limit": "archive_members"}

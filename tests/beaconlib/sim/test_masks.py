@@ -11,6 +11,7 @@ import pytest
 from PIL import Image, ImageDraw
 
 from beaconlib.errors import BeaconLabError
+from beaconlib.limits import DEFAULT_LIMITS, ReadLimits
 from beaconlib.sim.maps import MAX_WALLS
 from beaconlib.sim.masks import from_png, mask_grid
 from beaconlib.sim.occupancy import MAX_CELLS, from_occupancy, read_occ
@@ -101,12 +102,13 @@ def test_a_grid_too_fine_for_max_walls_is_refused():
     assert caught.value.field == "walls"
 
 
-def test_a_large_image_is_refused_before_it_is_decoded():
-    side = int(MAX_CELLS**0.5) + 1
+@pytest.mark.parametrize("cells", [DEFAULT_LIMITS.grid_cells, MAX_CELLS])
+def test_a_large_image_is_refused_before_it_is_decoded(cells):
+    side = int(cells**0.5) + 1
     data = png(Image.new("1", (side, side), 1))
-    with pytest.raises(BeaconLabError, match=f"more than {MAX_CELLS}") as caught:
-        from_png(data, scale=1.0)
-    assert caught.value.field == "png"
+    with pytest.raises(BeaconLabError, match=f"more than {cells}.*grid_cells") as caught:
+        from_png(data, scale=1.0, limits=ReadLimits(grid_cells=cells))
+    assert caught.value.field == "png" and caught.value.limit == "grid_cells"
 
 
 @pytest.mark.parametrize("data, options, field, message", [

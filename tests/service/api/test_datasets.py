@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from sqlalchemy import select
 
-from beaconlib import ExperimentSpec, read_survey, read_tetam, write_survey
+from beaconlib import ExperimentSpec, ReadLimits, read_survey, read_tetam, write_survey
 from service import crud, survey_files
 from service.app import collect_artifacts
 from service.models import DatasetRecord, Experiment, Run
@@ -195,12 +195,13 @@ def test_a_file_of_the_other_format_is_refused(client):
     assert stored_nothing(client)
 
 
-def test_a_file_over_its_cap_is_a_413_and_so_is_a_body_over_the_artifact_limit(client, monkeypatch, migrated_url, tmp_path):
-    monkeypatch.setattr(survey_files, "MAX_FILE_BYTES", len(POINTS) - 1)
-    res = upload(client)
-    assert res.status_code == 413 and "points" in res.json()["detail"]
-    assert stored_nothing(client)
-    monkeypatch.undo()
+def test_a_file_over_its_cap_is_a_413_and_so_is_a_body_over_the_artifact_limit(client, migrated_url, tmp_path):
+    with make_client(migrated_url, tmp_path / "tight", limits=ReadLimits(survey_bytes=len(POINTS) - 1)) as tight:
+        res = upload(tight)
+        [error] = res.json()["detail"]
+        assert res.status_code == 413 and error["loc"] == ["body", "points"], res.text
+        assert error["ctx"] == {"limit": "survey_bytes"}
+        assert stored_nothing(tight)
     # an upload's body is capped by BEACON_MAX_ARTIFACT_BYTES, not the general body limit
     with make_client(migrated_url, tmp_path / "small", max_artifact_bytes=200) as small:
         assert upload(small).status_code == 413
@@ -277,11 +278,11 @@ def test_an_unsafe_or_wrong_archive_is_a_422_and_nothing_is_stored(client, archi
     assert stored_nothing(client)
 
 
-def test_an_archive_that_unpacks_past_the_cap_is_a_413(client, monkeypatch):
-    monkeypatch.setattr(survey_files, "MAX_EXTRACTED_BYTES", 1000)
-    res = upload_archive(client, tar_of(TETAM))
-    assert res.status_code == 413 and "unpacked" in res.json()["detail"]
-    assert stored_nothing(client)
+def test_an_archive_that_unpacks_past_the_cap_is_a_413(migrated_url, tmp_path):
+    with make_client(migrated_url, tmp_path, limits=ReadLimits(archive_bytes=1000)) as client:
+        res = upload_archive(client, tar_of(TETAM))
+        assert res.status_code == 413 and "unpacked" in res.json()["detail"][0]["msg"], res.text
+        assert stored_nothing(client)
 
 
 def _survey_run(client, dataset_id: int | str) -> int:

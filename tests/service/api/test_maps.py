@@ -122,7 +122,6 @@ def test_png_and_occ_read_the_blocked_value_they_are_told(client):
     ("occ", b"nonsense\n", {}, ["body", "file", "line_1"]),
     ("occ", b"tests/data/tetam/tetam_0.2.occ", {}, ["body", "file"]),  # never read as a path
     ("png", b"GIF89a", {"scale": 1}, ["body", "file"]),
-    ("png", "dots", {"scale": 1}, ["body", "file", "walls"]),
     ("png", "dots", {}, ["query", "scale"]),
     ("png", "dots", {"scale": 1e7}, ["query", "scale"]),
     ("png", "dots", {"scale": 1, "blocked": "black"}, ["query", "blocked"]),
@@ -141,6 +140,15 @@ def test_a_refused_file_or_option_is_a_422_naming_it_and_stores_nothing(client, 
     got = res.json()["detail"][0]["loc"]
     assert got[:len(loc) - 1] == loc[:-1] and str(got[len(loc) - 1]).startswith(loc[-1])
     assert client.get("/api/v1/maps", headers=SUBMIT).json()["total"] == before
+    assert client.get("/api/v1/maps/refused", headers=SUBMIT).status_code == 404
+
+
+def test_a_mask_past_the_walls_limit_is_a_413_naming_it_and_stores_nothing(client):
+    dots = np.zeros((120, 120), dtype=bool)
+    dots[::2, ::2] = True  # 3,600 blocked pixels: 14,400 walls
+    res = upload(client, "refused", "png", png_of(dots), scale=1)
+    [error] = res.json()["detail"]
+    assert res.status_code == 413 and error["loc"] == ["body", "file", "walls"] and error["ctx"] == {"limit": "walls"}
     assert client.get("/api/v1/maps/refused", headers=SUBMIT).status_code == 404
 
 
