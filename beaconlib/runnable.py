@@ -213,7 +213,7 @@ def _check_network(spec: ExperimentSpec) -> None:
         raise BeaconLabError("network.base_sensors", "must be a perfect square (grid layout)")
     if net.study == "coarse":
         base = base_positions("coarse", net.base_sensors, net.field_size, np.random.default_rng(spec.seed),
-                              net.base_noise, net.base_grid)
+                              net.base_noise, net.base_grid, net.base_offset)
         labels = in_region(base, region_centre(net.field_size), net.region_radius)
         if labels.all() or not labels.any():
             raise BeaconLabError("network.region_radius", "the region holds all or none of the base sensors")

@@ -226,6 +226,9 @@ class SelectionSpec(_Strict):
         return self
 
 
+Offset = Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)]
+
+
 class NetworkSpec(_Strict):
     """Seed 003: kernel-based network localization (simulation or a real signal matrix)."""
 
@@ -254,11 +257,20 @@ class NetworkSpec(_Strict):
                                            "paper's: none (coarse), L/(2 sqrt n) (fine)")
     base_grid: Literal["cell-centres", "field-edges"] = Field(
         "cell-centres", description="the base grid: at the centres of its cells, or from edge to edge of the field")
+    base_offset: Offset | Annotated[list[Offset], Field(min_length=2, max_length=2)] | None = Field(
+        None, description="where in its cell each base sensor sits (cell-centres grid), in spacings, one number or "
+        "[x, y]; null = 0.5, the cell centre (seed 003's coarse error depends on it: see docs/reproduction.md)")
     disc_area: Literal["base-box", "field"] = Field(
         "base-box", description="where the disc grid lies: the base sensors' bounding box (Fig. 2) or the "
         "field [0, field_size]^2 (Sec. 3.3)")
     signal_csv: FilePath | None = Field(None, description="real signal matrix (m+n x m+n) CSV")
     base_positions_csv: FilePath | None = Field(None, description="CSV of x,y for the n base sensors")
+
+    @model_validator(mode="after")
+    def _offset(self):
+        if self.base_offset is not None and self.base_grid != "cell-centres":
+            raise ValueError("base_offset applies to the cell-centres base grid only")
+        return self
 
 
 class ExperimentSpec(_Strict):

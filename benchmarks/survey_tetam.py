@@ -34,6 +34,7 @@ from beaconlib import from_occupancy, read_occ, read_tetam
 from beaconlib.experiments import run_experiment
 from beaconlib.results import validate_result
 from beaconlib.specs import parse_spec
+from beaconlib.survey.fit import survey_box
 from beaconlib.survey.metrics import summary
 from beaconlib.survey_spec import METHODS
 
@@ -45,10 +46,10 @@ BEFORE = {"knn": (3.89, 4.72, 3.14, 4.13), "weighted-knn": (3.88, 4.70, 3.14, 4.
           "mlp": (3.53, 4.35, 2.78, 3.60), "sim-to-real": (4.43, 4.73, 3.24, 4.27)}
 
 
-def spec(test: list[str], max_per_point: int | None, iterations: int = 2000) -> dict:
+def spec(test: list[str], max_per_point: int | None, iterations: int = 2000, methods=METHODS) -> dict:
     return {"kind": "survey", "name": "tetam", "map": "tetam", "seed": 0, "preset": "smoke",
             "training": {"iterations": iterations}, "inference": {"width": 128, "blocks": 3},
-            "survey": {"dataset": "full tetam", "max_per_point": max_per_point, "methods": list(METHODS),
+            "survey": {"dataset": "full tetam", "max_per_point": max_per_point, "methods": list(methods),
                        "split": {"by": "group", "train": ["set_1"], "test": test}}}
 
 
@@ -57,6 +58,8 @@ def main() -> None:
     parser.add_argument("root", nargs="?", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--max-per-point", type=int, default=None)
     parser.add_argument("--iterations", type=int, default=2000, help="sim-to-real's (a smoke run: fewer)")
+    parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS),
+                        help="run only these (the table's other rows are left out)")
     parser.add_argument("--out", type=Path, default=None, help="write the result document here")
     args = parser.parse_args()
     grid = read_occ(args.root / "occ" / "tetam_0.2.occ")
@@ -65,7 +68,7 @@ def main() -> None:
     survey = read_tetam(args.root)
     survey = replace(survey, xy=survey.xy - origin, transmitter_xy=survey.transmitter_xy - origin)
     tracks = [g for g in survey.groups if not g.startswith("set_")]
-    result = run_experiment(parse_spec(spec(["set_2", *tracks], args.max_per_point, args.iterations)), plan=plan, survey=survey)
+    result = run_experiment(parse_spec(spec(["set_2", *tracks], args.max_per_point, args.iterations, args.methods)), plan=plan, survey=survey)
     validate_result(result)
     if args.out is not None:
         args.out.write_text(json.dumps(result))
@@ -85,6 +88,10 @@ def main() -> None:
         print(f"  {p['name']}: {told}")
     print("  per receiver RMS (dB): " + ", ".join("-" if v is None else f"{v:.1f}"
                                                 for v in fit["rms_db_per_transmitter"].values()))
+    train = survey.subset(survey.group == "set_1")
+    lo, hi = survey_box(train, plan)
+    print(f"  training area (ranging's bounds, sim-to-real's frame): [{lo[0]:.2f}, {hi[0]:.2f}] x [{lo[1]:.2f}, "
+          f"{hi[1]:.2f}] m; the plan (their area before issue 26): [0, {plan.width:.2f}] x [0, {plan.height:.2f}]")
     for warning in result["survey"]["warnings"]:
         print(f"  warning: {warning}")
     for name, curve in result["survey"]["validation"].items():
@@ -94,7 +101,7 @@ def main() -> None:
     print("\n| method | set_2 mean (m) | set_2 P75 (m) | tracks mean (m) | tracks P75 (m) | before (cbedb83): "
           "set_2 mean / P75, tracks mean / P75 |")
     print("|---|---|---|---|---|---|")
-    for method in METHODS:
+    for method in args.methods:
         errors = np.array(points["errors"][method])
         a, b = summary(errors[parts["set_2"]]), summary(errors[parts["tracks"]])
         before = " / ".join(f"{v:.2f}" for v in BEFORE[method])

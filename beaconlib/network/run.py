@@ -96,7 +96,8 @@ def run_network(spec, plan=None, *, callback=None, resume=None, device=None) -> 
         base = base[:, :2]
         truth = None
     else:
-        base = base_positions(net.study, net.base_sensors, net.field_size, rng, net.base_noise, net.base_grid)
+        base = base_positions(net.study, net.base_sensors, net.field_size, rng, net.base_noise, net.base_grid,
+                              net.base_offset)
         truth = unit_grid(net.unknown_per_side, net.field_size)
         signals = SimulatedSignals(np.vstack([base, truth]), net.signal, net.sigma, net.tau, rng, net.poly_degree)
     if net.study == "coarse":

@@ -2,10 +2,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from beaconlib.experiments import run_experiment
 from beaconlib.network.kernels import SimulatedSignals, kernel_blocks, signal_matrix
-from beaconlib.network.sensors import base_noise, base_positions, in_region, unit_grid
+from beaconlib.network.sensors import base_grid, base_noise, base_positions, in_region, unit_grid
 from beaconlib.network.svm import solve_no_bias
 from beaconlib.results import result_document, validate_result
 from beaconlib.specs import parse_spec
@@ -37,6 +38,22 @@ def test_base_grid_is_exact_in_the_coarse_study_and_perturbed_in_the_fine():
     assert np.array_equal(np.array(run["estimates"]["base"]), fine)
     # an explicit perturbation overrides the paper's, in either study
     assert np.array_equal(base_positions("fine", 25, 10.0, rng, std=0.0), exact)
+
+
+def test_the_base_grid_offset_moves_the_sensors_within_their_cells():
+    """Seed 003's coarse error depends on where the base grid sits (issue 26): ``base_offset``
+    puts each sensor at (i + offset) spacings; 0.5 is the cell-centre grid."""
+    spacing = 2.0
+    assert np.array_equal(base_grid(25, 10.0, offset=0.5), unit_grid(5, 10.0))
+    assert np.allclose(base_grid(25, 10.0, offset=[0.0, 0.25]).min(0), [0.0, 0.25 * spacing])
+    coarse = run_experiment(parse_spec({"kind": "network-localization", "network": {
+        "study": "coarse", "base_sensors": 25, "unknown_per_side": 10, "region_radius": 4.0, "base_offset": 0.2}}))
+    assert np.allclose(np.array(coarse["estimates"]["base"]), base_grid(25, 10.0, offset=0.2))
+    with pytest.raises(ValidationError) as err:
+        parse_spec({"kind": "network-localization", "network": {"base_grid": "field-edges", "base_offset": 0.2}})
+    assert "base_offset applies to the cell-centres" in str(err.value)
+    with pytest.raises(ValidationError):
+        parse_spec({"kind": "network-localization", "network": {"base_offset": 1.0}})
 
 
 def test_fine_spec_runs_the_paper_svm_without_intercept_and_the_smallest_delta():
