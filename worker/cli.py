@@ -19,6 +19,7 @@ from beaconlib import BeaconLabError, Cancelled
 from worker import logs, remote
 from worker.client import AuthRefused, ServiceClient
 from worker.console import Ticker, err, fail, metrics_table, out, result_table
+from worker.devices import DeviceError, plan_serving
 from worker.local import default_api
 from worker.runner import CheckpointError, RunHooks, run_spec
 from worker.serve import QueueWorker, default_group_size
@@ -139,7 +140,8 @@ def serve(
     group: int = typer.Option(None, min=1, max=64, help="claim up to this many jobs of one sweep and train "
                               "them as one model (default: 4 on a CPU, 32 on a GPU; 1: one job at a time)"),
     once: bool = typer.Option(False, help="process one claim (a job or a group, or none) and exit"),
-    device: str = typer.Option(None, help="cpu or cuda"),
+    device: str = typer.Option(None, help="cpu or cuda for every job (default: each spec's training.device); "
+                               "the default --group and --threads follow it, else a visible GPU"),
     worker_id: str = typer.Option(None, help="default: host-pid-random"),
     work_dir: Path = typer.Option(None, help="scratch directory for job outputs"),
     heartbeat: float = typer.Option(5.0, help="seconds between heartbeats"),
@@ -154,11 +156,16 @@ def serve(
     if log_level not in logs.LEVELS:
         fail(f"--log-level {log_level!r}: one of {', '.join(logs.LEVELS)}")
     logs.configure("debug" if verbose else log_level, json_logs)
-    use_threads(threads or max(1, default_threads() // concurrency))
+    try:  # the group size and threads for the device served from (worker.devices)
+        plan = plan_serving(device, cuda_available=torch.cuda.is_available(), cpus=default_threads(),
+                            concurrency=concurrency, group=group, threads=threads)
+    except DeviceError as exc:
+        fail(str(exc))
+    use_threads(plan.threads)
     client = ServiceClient(default_api(api), token)  # a worker token: never the local submit token
     workers = [QueueWorker(client, worker_id=f"{worker_id}-{i}" if worker_id and concurrency > 1 else worker_id,
                            device=device, work_dir=work_dir, heartbeat_seconds=heartbeat, grace_seconds=grace,
-                           progress_seconds=progress_every, group=group)
+                           progress_seconds=progress_every, group=plan.group)
                for i in range(concurrency)]
     primary = workers[0]
     primary.install_signal_handlers()

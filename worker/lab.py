@@ -3,13 +3,18 @@
     beacon-lab up [--workers 2]     start them in the background; prints the URLs and where the token is
     beacon-lab status               what is running
     beacon-lab down                 stop them (workers checkpoint and hand their jobs back first)
+    beacon-lab slurm --api URL      workers on a Slurm cluster, as an sbatch array (worker.slurm)
 """
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import typer
 
 from worker import local
+from worker import slurm as slurm_launch
 from worker.console import err, fail, out
 
 cli = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -57,6 +62,47 @@ def down(timeout: float = typer.Option(60.0, help="seconds the workers get to ch
         err.print("no local service was running")
         return
     out.print(f"stopped the service at {record.api} and {len(record.worker_pids)} worker(s)", highlight=False)
+
+
+@cli.command()
+def slurm(api: str = typer.Option(..., envvar="BEACON_API", help="the service's URL as the compute nodes reach it"),
+          count: int = typer.Option(1, min=1, max=10000, help="workers (array tasks)"),
+          partition: str = typer.Option(None, help="Slurm partition (default: the cluster's default)"),
+          gpus: int = typer.Option(0, min=0, max=16, help="GPUs per worker (the worker then runs --device cuda)"),
+          threads: int = typer.Option(1, min=1, max=512, help="CPU threads per worker (--cpus-per-task)"),
+          time_limit: str = typer.Option("04:00:00", "--time", help="each worker's time limit (Slurm's --time)"),
+          signal_lead: int = typer.Option(120, help="seconds before the time limit that a worker gets SIGTERM "
+                                          "to checkpoint and hand its job back"),
+          token_file: Path = typer.Option(None, help="a file (mode 600) holding the worker token; default: "
+                                          "$BEACON_TOKEN, written to such a file under $BEACON_HOME/slurm"),
+          name: str = typer.Option("beacon-worker", help="the Slurm job name"),
+          log_dir: Path = typer.Option(Path("slurm-logs"), help="the workers' logs (on a shared filesystem)"),
+          group: int = typer.Option(None, min=1, max=64, help="the workers' --group (default: theirs)"),
+          sbatch_arg: list[str] = typer.Option(None, help="another sbatch option, e.g. --account=lab (repeatable)"),
+          dry_run: bool = typer.Option(False, "--dry-run", help="print the script; submit nothing")):
+    """Submit COUNT beacon-worker serve processes to Slurm as one job array."""
+    folder = local.home() / "slurm"
+    try:
+        if token_file is not None:
+            token_path = slurm_launch.check_token_file(token_file)
+        elif dry_run:
+            token_path = folder / "worker-token-<written on submit>"
+        elif os.environ.get(slurm_launch.TOKEN_ENV, "").strip():
+            token_path = slurm_launch.write_token_file(folder, os.environ[slurm_launch.TOKEN_ENV])
+        else:
+            fail("--token-file: give the worker token's file (mode 600), or set BEACON_TOKEN")
+        launch = slurm_launch.SlurmLaunch(api=api, token_file=token_path, count=count, partition=partition, gpus=gpus,
+                                          threads=threads, time_limit=time_limit, signal_lead=signal_lead, name=name,
+                                          log_dir=log_dir, group=group, sbatch_args=list(sbatch_arg or ()))
+        if dry_run:
+            out.print(launch.script(), end="", highlight=False, markup=False)
+            return
+        job_id = slurm_launch.submit(launch, folder)
+    except slurm_launch.LaunchError as exc:
+        fail(str(exc))
+    out.print(f"submitted job array {job_id}: {count} worker(s) serving {api}", highlight=False)
+    out.print(f"  logs   {launch.log_dir.resolve()}/{name}-{job_id}_N.log", highlight=False)
+    out.print(f"  stop   scancel {job_id} (each worker hands its job back first)", highlight=False)
 
 
 def main() -> None:
