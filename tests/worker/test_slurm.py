@@ -232,17 +232,19 @@ def test_scancel_mid_run_hands_the_job_back_and_another_worker_resumes_it(slurm,
 
 @pytest.mark.slow
 def test_the_time_limit_is_a_clean_hand_back_not_a_failure(slurm, tmp_path):
-    # a run far longer than the one-minute limit: Slurm signals the worker (up to a minute
-    # early: it checks limits about every 30 s), which checkpoints, hands back and exits 0
+    # a run far longer than the two-minute limit. Slurm checks limits about every 30 s, so
+    # the signal comes 50 to 80 s before the limit: after the worker has started and claimed
+    # (its log says so, in order); it checkpoints, hands back and exits 0 before the limit
     spec = {**LONG_SPEC, "name": "endless", "training": {**LONG_SPEC["training"], "iterations": 1_000_000}}
     with running_service(f"sqlite:///{tmp_path / 'svc.db'}", tmp_path / "art") as (url, _):
         [run_id] = submit(url, spec)
-        job_id = launch(slurm, url, tmp_path, "--threads", "1", "--time", "1", "--signal-lead", "50")
+        job_id = launch(slurm, url, tmp_path, "--threads", "1", "--time", "2", "--signal-lead", "50")
         logs = lambda: worker_logs(tmp_path) + slurm.log()  # noqa: E731
-        wait_for(lambda: get_run(url, run_id)["state"] == "running", 120, "the claim", logs)
-        tasks = wait_for(lambda: ended(slurm, job_id), 180, "the time limit", logs)
+        tasks = wait_for(lambda: ended(slurm, job_id), 240, "the time limit", logs)
         assert tasks == {f"{job_id}_0": "COMPLETED"}, (tasks, logs())  # not TIMEOUT, not FAILED
         run = get_run(url, run_id)
         assert run["state"] == "queued" and run["error"] is None, run  # back in the queue, nothing failed
-        text = worker_logs(tmp_path)
-        assert "signal 15: draining" in text and "checkpointed and handed back" in text, text
+        text = (tmp_path / "logs" / f"beacon-worker-{job_id}_0.log").read_text()
+        steps = [f"job {run_id} claimed", "signal 15: draining", f"job {run_id}: checkpointed and handed back"]
+        assert all(step in text for step in steps), text
+        assert [text.index(step) for step in steps] == sorted(text.index(step) for step in steps), text
