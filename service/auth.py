@@ -143,3 +143,4 @@ def token_of(request: Request) -> str | None:
 ReadAccess = Annotated[frozenset, Depends(require(Scope.READ))]
 SubmitAccess = Annotated[frozenset, Depends(require(Scope.SUBMIT))]
 WorkerAccess = Annotated[frozenset, Depends(require(Scope.WORKER))]
+AdminAccess = Annotated[frozenset, Depends(require(Scope.ADMIN))]

@@ -7,7 +7,7 @@ import json
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import and_, delete, func, select
+from sqlalchemy import Numeric, and_, case, cast, delete, func, literal, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, defer
 
@@ -304,14 +304,31 @@ def drop_artifact(session: Session, *, run_id: int, name: str) -> None:
     session.execute(delete(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
 
 
+def delete_run(session: Session, *, run_id: int) -> Run:
+    """Delete a run with its job, metric points and artifact rows (the database cascades;
+    the files' bytes go with the next collection). A worker holding its job loses the lease
+    (its next call is a 409). Its experiment stays, with the runs it has left."""
+    run = session.get(Run, run_id)
+    if run is None:
+        raise NotFound(f"run {run_id} not found")
+    session.execute(delete(Run).where(Run.id == run_id))
+    session.expunge(run)
+    return run
+
+
 LEADERBOARD_GROUP = ("map_id", "propagation", "channels", "training_preset", "protocol", "method")
 
 
 def leaderboard(session: Session, *, map_ref: str | None, propagation: str | None, channels: int | None):
     """Per (map, propagation, channels, training preset, evaluation protocol, method): the
-    succeeded ``localization`` runs' count, seeds, RMSE sum and sum of squares (the mean and
-    standard deviation are the caller's arithmetic, the same on every database) and the best
-    single run (lowest RMSE, the lowest id on a tie)."""
+    succeeded ``localization`` runs' count, seeds, a ``scale`` and the sum and sum of squares
+    of each RMSE divided by it (the mean and standard deviation are the caller's arithmetic,
+    ``service.api.misc.leaderboard_row``) and the best single run (lowest RMSE, the lowest
+    id on a tie). No valid RMSE can overflow or underflow the sums, which would break the
+    leaderboard for every reader (1e155 overflowed ``sum(rmse * rmse)``: PostgreSQL raised,
+    SQLite gave null): on PostgreSQL they are ``numeric`` (exact, no float8 range), scale 1;
+    on SQLite (whose floats never raise) the scale is the group's largest RMSE, so each sum
+    is at most the count."""
     runs = (
         select(Run).join(Job, Job.run_id == Run.id)
         .where(Job.state == JobState.SUCCEEDED, Run.rmse.is_not(None), Run.kind == "localization")
@@ -324,11 +341,19 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
         runs = runs.where(Run.channels == channels)
     done = runs.subquery()
     keys = [done.c[k] for k in LEADERBOARD_GROUP]
+    exact = session.get_bind().dialect.name == "postgresql"
+    if exact:
+        value, scale, source = cast(done.c.rmse, Numeric), literal(1.0), done
+    else:
+        peak = select(*keys, func.max(done.c.rmse).label("scale")).group_by(*keys).subquery()
+        source = done.join(peak, and_(*[peak.c[k] == done.c[k] for k in LEADERBOARD_GROUP]))
+        value = case((peak.c.scale > 0, done.c.rmse / peak.c.scale), else_=0.0)  # in [0, 1]
+        scale = func.max(peak.c.scale)
     stats = (
         select(*keys, func.count().label("runs"), func.count(done.c.seed.distinct()).label("seeds"),
-               func.sum(done.c.rmse).label("total"), func.sum(done.c.rmse * done.c.rmse).label("squares"),
+               scale.label("scale"), func.sum(value).label("total"), func.sum(value * value).label("squares"),
                func.min(done.c.rmse).label("best"), func.avg(done.c.num_beacons).label("beacons"))
-        .group_by(*keys).subquery()
+        .select_from(source).group_by(*keys).subquery()
     )
     best = (
         select(done.c.map_id, *[done.c[k] for k in LEADERBOARD_GROUP[1:]], func.min(done.c.id).label("run_id"))
@@ -337,11 +362,13 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
     )
     query = (
         select(MapRecord.name, *[stats.c[k] for k in LEADERBOARD_GROUP[1:]], stats.c.runs, stats.c.seeds,
-               stats.c.total, stats.c.squares, stats.c.beacons, Run.id, Run.rmse, Run.max_error, Run.num_beacons)
+               stats.c.scale, stats.c.total, stats.c.squares, stats.c.beacons, Run.id, Run.rmse, Run.max_error,
+               Run.num_beacons)
         .join(best, and_(*[best.c[k] == stats.c[k] for k in LEADERBOARD_GROUP]))
         .join(Run, Run.id == best.c.run_id)
         .join(MapRecord, MapRecord.id == stats.c.map_id)
         .order_by(MapRecord.name, stats.c.propagation, stats.c.channels, stats.c.training_preset, stats.c.protocol,
-                  stats.c.total / stats.c.runs)
+                  # the mean (at most the largest RMSE)
+                  stats.c.total / stats.c.runs if exact else stats.c.scale * (stats.c.total / stats.c.runs))
     )
     return session.execute(query).all()

@@ -75,6 +75,7 @@ READ = errors((401, "no valid token, and anonymous reads are off (or the Authori
               (403, "a worker token: reads need a submit or admin token"))
 SUBMIT = errors(401, (403, "the token lacks the submit scope (a worker token)"))
 WORKER = errors(401, (403, "the token lacks the worker scope (a submit token)"))
+ADMIN = errors(401, (403, "the token lacks the admin scope"))
 # what any route with parameters, or with a body, can answer besides its own errors
 PARAMETERS = errors(422)
 BODY = errors(408, 413, 422)

@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-import math
+from decimal import Decimal, localcontext
 from typing import Annotated
 
 from fastapi import APIRouter, Query
@@ -48,10 +48,16 @@ def leaderboard(session: SessionDep, _: ReadAccess, map: Text = None, propagatio
 
 
 def leaderboard_row(r) -> LeaderboardRow:
-    (name, propagation, channels, preset, protocol, method, runs, seeds, total, squares, beacons,
+    (name, propagation, channels, preset, protocol, method, runs, seeds, scale, total, squares, beacons,
      run_id, rmse, max_error, num_beacons) = r
-    mean = total / runs
-    std = math.sqrt(max(squares - runs * mean * mean, 0.0) / (runs - 1)) if runs > 1 else None
+    # total and squares are of rmse / scale (crud.leaderboard), exact numerics or at most
+    # runs: worked in decimals, so no step overflows; the mean and std are at most the
+    # largest RMSE, a finite float
+    with localcontext() as ctx:
+        ctx.prec = 60
+        scale, total, squares = (Decimal(v) if not isinstance(v, Decimal) else v for v in (scale, total, squares))
+        mean = float(scale * total / runs)
+        std = float(scale * (max(squares - total * total / runs, Decimal(0)) / (runs - 1)).sqrt()) if runs > 1 else None
     return LeaderboardRow(map=name, propagation=propagation, channels=channels, training_preset=preset,
                           protocol=protocol, method=method, runs=runs, seeds=seeds, rmse_mean=mean, rmse_std=std,
                           num_beacons_mean=None if beacons is None else float(beacons), best_run_id=run_id,

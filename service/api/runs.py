@@ -13,9 +13,10 @@ from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, StoreDep, Text
 from service.api.views import artifact_out, run_out, run_summary
 from service.artifacts import CHECKPOINT, PRIVATE, validate_name
-from service.auth import ReadAccess, SubmitAccess
+from service.auth import AdminAccess, ReadAccess, SubmitAccess
 from service.edge import StrictRoute
 from service.errors import Conflict, Forbidden, NotFound
+from service.logs import on_commit
 from service.models import MAX_ID, Artifact, Job, MapRecord
 from service.render import RenderError, error_map_png, survey_png
 from service.schemas import ArtifactOut, Page, RunOut, RunSummary
@@ -61,6 +62,17 @@ def get_run(run_id: DbId, session: SessionDep, scopes: ReadAccess):
     """The run: spec, state, progress, metrics, the first line of its error. Who ran it
     (``worker``) is shown to submit and admin tokens only."""
     return run_out(*crud.get_run(session, run_id=run_id), show_worker=_trusted(scopes))
+
+
+@router.delete("/{run_id}", status_code=204, summary="Delete a run (admin)",
+               responses={**links.ADMIN, **links.errors((404, "no such run")), **links.PARAMETERS})
+def delete_run(run_id: DbId, session: SessionDep, _: AdminAccess):
+    """Delete a run, its job, metrics and files, for an operator removing a result no reader
+    should see (a test run, an outlier on the leaderboard). A worker holding the job loses
+    its lease. Admin tokens only."""
+    run = crud.delete_run(session, run_id=run_id)
+    on_commit(session, "run.deleted", run_id=run_id, experiment_id=run.experiment_id)
+    return Response(status_code=204)
 
 
 @router.get("/{run_id}/placement", summary="A run's beacon placement",
