@@ -28,6 +28,7 @@ from service.migrate import upgrade
 from service.pages import install as install_pages
 from service.render import PngCache
 from service.settings import Settings, get_settings
+from service.text import ShownJSONResponse
 
 log = logging.getLogger("beacon.service")  # the events' logger (service.logs)
 
@@ -88,7 +89,7 @@ class BodyLimit:
 
 
 def _problem(status: int, detail: str) -> JSONResponse:
-    return JSONResponse({"detail": detail}, status_code=status)
+    return ShownJSONResponse({"detail": detail}, status_code=status)
 
 
 # the API's areas, each a router whose paths are relative to the one API prefix
@@ -126,7 +127,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
 
     # docs_url=None, redoc_url=None: FastAPI's pages load their scripts from a CDN; add_docs
     # serves the same pages with the scripts from an installed package (service.docs)
+    # ShownJSONResponse: every JSON field served carries no raw control character (service.text)
     app = FastAPI(title="Beacon Lab", version="0.1.0", lifespan=lifespan, docs_url=None, redoc_url=None,
+                  default_response_class=ShownJSONResponse,
                   generate_unique_id_function=lambda route: route.name,  # operation ids the links name
                   description="Experiment tracking and job queue for beacon placement and localization.")
     app.state.settings = settings
@@ -149,7 +152,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     async def service_error(request: Request, exc: ServiceError):
         if exc.status >= 500:
             log.error("%s on %s %s: %s", type(exc).__name__, request.method, request.url.path, exc)
-        return JSONResponse({"detail": exc.detail}, status_code=exc.status, headers=exc.headers)
+        return ShownJSONResponse({"detail": exc.detail}, status_code=exc.status, headers=exc.headers)
 
     # A write is acknowledged only once committed (the session commits before the response,
     # see deps.get_session); a commit the database refuses is answered here, never as a 2xx.

@@ -15,6 +15,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 
+from service.text import ShownJSONResponse
+
 MAX_JSON_DEPTH = 64
 
 
@@ -191,4 +193,4 @@ async def validation_error(_request: Request, exc: RequestValidationError) -> JS
         if "ctx" in err:
             out["ctx"] = renderable(err["ctx"])
         errors.append(out)
-    return JSONResponse({"detail": errors}, 422)
+    return ShownJSONResponse({"detail": errors}, 422)

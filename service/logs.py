@@ -1,6 +1,6 @@
 """The service's event log: one line per event (the service started or stopped, a job claimed,
 completed, failed, cancelled, released or requeued, artifact files collected), as text or as
-JSON lines, on standard error.
+JSON lines, on standard error, control characters written as visible escapes (``service.text``).
 
 Events go to the ``beacon.service`` logger (``log``) through ``event``; one that a database
 write makes true is logged only once that write is committed (``on_commit``), so the log never
@@ -25,6 +25,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
 from service.settings import Settings
+from service.text import shown, shown_value
 
 log = logging.getLogger("beacon.service")
 
@@ -76,7 +77,9 @@ class JsonFormatter(logging.Formatter):
         line = {"time": _time(record), "level": record.levelname.lower(), "event": name, **fields}
         if record.exc_info:
             line["exception"] = self.formatException(record.exc_info)
-        return jsonlib.dumps(line, default=str, ensure_ascii=False)
+        # control characters as visible escapes (service.text), not JSON's \u001b, which a
+        # reader of the decoded line (jq -r) would get raw
+        return jsonlib.dumps(shown_value(line), default=lambda v: shown(str(v)), ensure_ascii=False)
 
 
 class TextFormatter(logging.Formatter):
@@ -92,7 +95,7 @@ class TextFormatter(logging.Formatter):
 
 
 def _text(value) -> str:
-    text = "null" if value is None else str(value).lower() if isinstance(value, bool) else str(value)
+    text = "null" if value is None else str(value).lower() if isinstance(value, bool) else shown(str(value))
     if text == "" or any(c.isspace() or c in "\"=" for c in text):
         return jsonlib.dumps(text, ensure_ascii=False)
     return text
