@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from sqlalchemy import exists, func, select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session, defer
 
 from beaconlib import JobState
@@ -48,13 +48,15 @@ def experiments(session: Session, *, state: str | None, map_id: int | None, kind
     conditions = []
     if text:
         conditions.append(Experiment.name.ilike(_like(text), escape="\\"))
-    if map_id is not None:
-        conditions.append(exists().where(Run.experiment_id == Experiment.id, Run.map_id == map_id))
-    if kind:
-        conditions.append(exists().where(Run.experiment_id == Experiment.id, Run.kind == kind))
+    # an experiment matches when one of its runs matches every run filter: the runs that do are
+    # found once (through the jobs' state index, or the runs' map index), not per experiment
+    run_filters = [Run.map_id == map_id] if map_id is not None else []
+    run_filters += [Run.kind == kind] if kind else []
     if state:
-        conditions.append(exists().where(Run.experiment_id == Experiment.id, Job.run_id == Run.id,
-                                         Job.state == state))
+        matching = select(Run.experiment_id).join(Job, Job.run_id == Run.id).where(Job.state == state, *run_filters)
+        conditions.append(Experiment.id.in_(matching))
+    elif run_filters:
+        conditions.append(Experiment.id.in_(select(Run.experiment_id).where(*run_filters)))
     total = session.scalar(select(func.count()).select_from(Experiment).where(*conditions))
     found = session.execute(select(Experiment.id, Experiment.name, Experiment.created_at).where(*conditions)
                             .order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()

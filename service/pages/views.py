@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import threading
 from datetime import timedelta
 from pathlib import Path
 from typing import Annotated
@@ -17,7 +18,7 @@ from urllib.parse import urlencode
 from fastapi import APIRouter, File, Form, Query, Request, UploadFile
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
-from sqlalchemy import select
+from sqlalchemy import func, select
 
 from beaconlib import JobState, channel_colour
 from service import crud, metric_points
@@ -30,8 +31,8 @@ from service.artifacts import PRIVATE, validate_name
 from service.auth import InvalidToken
 from service.clock import aware
 from service.errors import Invalid, NotFound, ServiceError
-from service.models import Artifact, Experiment, MapRecord
-from service.pages import queries
+from service.models import Artifact, Experiment, Job, MapRecord, Run
+from service.pages import queries, recording
 from service.pages.assets import rerun_viewer_version
 from service.pages.session import COOKIE, Viewer, reader, signed_form, submitter, token_scopes
 from service.render import RenderError, error_map_png, error_map_top
@@ -202,6 +203,50 @@ def cancel_experiment(request: Request, experiment_id: int, csrf: Annotated[str,
     return RedirectResponse(f"{ROOT}/experiments/{experiment_id}", status_code=303)
 
 
+MAX_RECORDING_RUNS = 100  # an experiment recording's runs (the first by id)
+
+
+@router.get("/experiments/{experiment_id}/recording.rrd")
+def experiment_recording_file(request: Request, experiment_id: int):
+    """Every run of the experiment in one Rerun recording, each under ``runs/<id>``
+    (``service.pages.recording``), built from what is stored."""
+    reader(request)
+    with _db(request) as session:
+        experiment = session.get(Experiment, experiment_id)
+        if experiment is None:
+            raise NotFound(f"experiment {experiment_id} not found")
+        maps: dict[int, dict] = {}
+        runs = []
+        for run in session.scalars(select(Run).where(Run.experiment_id == experiment_id).order_by(Run.id)
+                                   .limit(MAX_RECORDING_RUNS)):
+            if run.map_id not in maps:
+                record = session.get(MapRecord, run.map_id)
+                maps[run.map_id] = {"width": record.width, "height": record.height, "walls": record.walls}
+            runs.append({"id": run.id, "point": run.sweep_point, "placement": run.placement,
+                         "error_map": run.error_map if run.kind != "survey" else None,
+                         "plan": maps[run.map_id] if run.kind != "survey" else None,
+                         "history": metric_points.history(session, run_id=run.id, names=list(recording.PLOTS),
+                                                          max_points=1000)})
+        name = experiment.name
+    data = recording.experiment_recording(name, runs)
+    return Response(data, media_type="application/octet-stream",
+                    headers={"Content-Disposition": f'attachment; filename="experiment-{experiment_id}.rrd"',
+                             "Cache-Control": "no-store"})
+
+
+@router.get("/experiments/{experiment_id}/rerun", response_class=HTMLResponse)
+def experiment_rerun_page(request: Request, experiment_id: int):
+    viewer = reader(request)
+    with _db(request) as session:
+        experiment = session.get(Experiment, experiment_id)
+        if experiment is None:
+            raise NotFound(f"experiment {experiment_id} not found")
+        name = experiment.name
+    return render(request, viewer, "rerun.html", title=f"Experiment {experiment_id}", name=name,
+                  back=f"{ROOT}/experiments/{experiment_id}",
+                  recording=f"{ROOT}/experiments/{experiment_id}/recording.rrd", viewer_version=rerun_viewer_version())
+
+
 # -- runs ---------------------------------------------------------------------------------------
 
 def _result_doc(session, store, run_id: int) -> dict | None:
@@ -353,7 +398,8 @@ def rerun_page(request: Request, run_id: int):
         has = session.scalar(select(Artifact.id).where(Artifact.run_id == run_id, Artifact.name == "recording.rrd"))
         if has is None:
             raise NotFound(f"run {run_id} has no recording (yet)")
-    return render(request, viewer, "rerun.html", run_id=run_id, name=run.spec.get("name") if run.spec else "",
+    return render(request, viewer, "rerun.html", title=f"Run {run_id}", name=run.spec.get("name") if run.spec else "",
+                  back=f"{ROOT}/runs/{run_id}",
                   recording=f"{ROOT}/runs/{run_id}/files/recording.rrd", viewer_version=rerun_viewer_version())
 
 
@@ -393,12 +439,37 @@ def leaderboard_page(request: Request, map: Annotated[str | None, Query(max_leng
     viewer = reader(request)
     with _db(request) as session:
         try:
-            rows = [leaderboard_row(r) for r in crud.leaderboard(session, map_ref=map or None, propagation=None,
-                                                                  channels=None)]
-            notice = None
+            rows, notice = LEADERBOARD.rows(session, map or None), None
         except NotFound:
             rows, notice = [], f"no map named {map!r}"
     return render(request, viewer, "leaderboard.html", rows=rows, map=map, notice=notice)
+
+
+class LeaderboardCache:
+    """The leaderboard grouped once per set of succeeded jobs: at 100,000 runs the grouping
+    takes seconds on SQLite, and only a job that succeeds changes it (the set's count and id
+    sum, read from the jobs' (state, priority, id) index, are the version)."""
+
+    def __init__(self, size: int = 32):
+        self.size, self.items, self.lock = size, {}, threading.Lock()
+
+    def rows(self, session, map_ref: str | None) -> list:
+        version = tuple(session.execute(select(func.count(), func.coalesce(func.sum(Job.id), 0))
+                                        .where(Job.state == JobState.SUCCEEDED)).one())
+        key = (map_ref, version)
+        with self.lock:
+            if key in self.items:
+                return self.items[key]
+        rows = [leaderboard_row(r) for r in crud.leaderboard(session, map_ref=map_ref, propagation=None,
+                                                              channels=None)]
+        with self.lock:
+            self.items = {k: v for k, v in self.items.items() if k[1] == version and k != key}
+            if len(self.items) < self.size:
+                self.items[key] = rows
+        return rows
+
+
+LEADERBOARD = LeaderboardCache()
 
 
 @router.get("/queue", response_class=HTMLResponse)

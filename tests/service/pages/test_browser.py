@@ -160,3 +160,35 @@ def test_names_and_spec_strings_are_shown_as_text_not_markup(lab, page):
     page.goto(f"{lab.url}/ui/runs/{submitted['runs'][0]['id']}")
     assert evil.replace('"', '\\"') in page.text_content("#spec")  # as the spec's JSON text
     assert page.dialogs == [] and page.locator("img[src=x]").count() == 0
+
+
+def test_the_experiment_recording_holds_every_run_under_its_own_path(lab, sweep, tmp_path):
+    import httpx  # noqa: PLC0415
+    import rerun.chunk as rrc  # noqa: PLC0415
+
+    lab.wait_finished(sweep["id"])
+    with httpx.Client(base_url=lab.url, timeout=120) as c:
+        assert c.post("/ui/sign-in", data={"token": "sub-token"}).status_code == 303
+        res = c.get(f"/ui/experiments/{sweep['id']}/recording.rrd")
+    assert res.status_code == 200
+    path = tmp_path / "experiment.rrd"
+    path.write_bytes(res.content)
+    reader = rrc.RrdReader(str(path))
+    rows: dict[str, int] = {}
+    for chunk in reader.store().stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    for run in sweep["runs"]:
+        history = lab.api(f"/runs/{run['id']}/history", name=["loss"], max_points=1000)
+        # the style row and one row per point of the run's own history
+        assert rows[f"/runs/{run['id']}/metrics/log10_loss"] == 1 + len(history["loss"]["iteration"])
+        placement = lab.api(f"/runs/{run['id']}/placement")
+        assert rows[f"/runs/{run['id']}/map/beacons"] == 1 and placement["beacons"]
+        assert f"/runs/{run['id']}/map/error_map" in rows
+    (blueprint,) = reader.blueprints()
+    origins = set()
+    for chunk in reader.store(store=blueprint).stream():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name.endswith(":space_origin"):
+                origins.update(batch.column(name).to_pylist()[0])
+    assert {f"/runs/{r['id']}/map" for r in sweep["runs"]} <= origins
