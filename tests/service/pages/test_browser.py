@@ -6,6 +6,7 @@ selector or a condition), none on a timer."""
 from __future__ import annotations
 
 import io
+import time
 
 import pytest
 from PIL import Image, ImageStat
@@ -130,23 +131,34 @@ def test_two_runs_compared_overlay_their_curves_on_one_error_scale(lab, sweep, p
     assert len(scales) == 1  # one colour scale for both
 
 
+def colourful(png: bytes) -> float:
+    """The share of pixels with a colour (not grey, black or white): the viewer's own chrome is grey."""
+    image = Image.open(io.BytesIO(png)).convert("RGB")
+    pixels = list(image.getdata())
+    return sum(max(p) - min(p) > 60 for p in pixels) / len(pixels)
+
+
 def test_the_rerun_viewer_draws_the_runs_recording(lab, sweep, page):
     lab.wait_finished(sweep["id"])
     run_id = sweep["runs"][0]["id"]
+    (recording,) = [a for a in lab.api(f"/runs/{run_id}/artifacts") if a["name"] == "recording.rrd"]
     page.goto(f"{lab.url}/ui/runs/{run_id}")
     page.click("#open-rerun")
     page.wait_for_selector("#rerun[data-started] canvas")
-    # the viewer says "ready" once its Wasm runs; then the recording is fetched from the run's file route
-    page.wait_for_selector("#rerun[data-ready]", timeout=300_000)
-    page.wait_for_function("""() => performance.getEntriesByType('resource')
-                               .some(e => e.name.endsWith('/files/recording.rrd') && e.responseEnd > 0)""",
-                           timeout=120_000)
+    # the viewer says "ready" once its Wasm runs; the page then hands it the run's recording,
+    # fetched from the run's file route with the sign-in cookie
+    page.wait_for_selector("#rerun[data-loaded], #rerun[data-error]", timeout=300_000)
+    assert page.get_attribute("#rerun", "data-error") is None
+    assert int(page.get_attribute("#rerun", "data-loaded")) == recording["size"]
     canvas = page.locator("#rerun canvas")
-    # drawn: wait until the canvas shows more than a flat background
-    page.wait_for_function("""() => { const c = document.querySelector('#rerun canvas');
-                                       return c && c.width > 100 && c.height > 100; }""")
-    shot = Image.open(io.BytesIO(canvas.screenshot())).convert("L")
-    assert ImageStat.Stat(shot).stddev[0] > 5
+    # drawn: the plan's beacons (channel colours), the error map and the curves are in colour,
+    # the viewer's empty panels grey. Each screenshot waits for a new frame (SwiftShader is
+    # slow): the condition is polled on frames, for at most 5 minutes
+    deadline = time.monotonic() + 300
+    shares = [colourful(canvas.screenshot())]
+    while shares[-1] < 0.02 and time.monotonic() < deadline:
+        shares.append(colourful(canvas.screenshot()))
+    assert shares[-1] >= 0.02, shares
     assert not [u for u in page.urls if not u.startswith(lab.url) and not u.startswith(("data:", "blob:"))]
 
 
