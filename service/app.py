@@ -15,7 +15,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DataError, IntegrityError, StatementError
 from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 
-from service import crud, queue
+from service import crud, queue, survey_files
 from service.api import API_PREFIX, datasets, experiments, maps, misc, runs, worker
 from service.artifacts import ArtifactStore
 from service.auth import Authenticate, check_route_scopes
@@ -122,6 +122,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             yield
         finally:
             task.cancel()
+            survey_files.remove_scratch(app.state.scratch)  # what uploads in flight had written
             app.state.db.dispose()
             event("service.stopped", pid=os.getpid())
 
@@ -135,6 +136,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.settings = settings
     app.state.db = Database(settings.database_url)
     app.state.store = ArtifactStore(settings.artifact_dir)
+    # uploads unpack here; a killed process's folder is removed when the next one starts
+    app.state.scratch = survey_files.prepare_scratch(settings.artifact_dir / ".scratch")
     app.state.pictures = PngCache()
     if not settings.tokens and not settings.anonymous_read:
         log.warning("no BEACON_TOKENS configured: every authenticated endpoint will refuse requests")

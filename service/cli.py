@@ -10,6 +10,7 @@ import uvicorn
 from service.app import create_app
 from service.logs import LEVELS, configure_logging
 from service.migrate import upgrade
+from service.serving import uvicorn_options
 from service.settings import get_settings
 
 # what ``serve`` chose, for server processes started afresh by uvicorn (``--workers`` > 1)
@@ -35,12 +36,12 @@ def serve(host: str = typer.Option(None, help="default: BEACON_HOST"),
     settings = get_settings()
     host, port, workers = host or settings.host, port or settings.port, workers or settings.workers
     settings = settings.model_copy(update={"host": host, "port": port})
+    options = uvicorn_options(settings)  # header deadline, keep-alive, worker start-up time
     if workers == 1:
-        uvicorn.run(create_app(settings), host=host, port=port, log_level="warning")
+        uvicorn.run(create_app(settings), host=host, port=port, **options)
         return
     upgrade(settings.database_url)  # once, before the processes start
-    uvicorn.run("service.app:create_served_app", factory=True, workers=workers, host=host, port=port,
-                log_level="warning")
+    uvicorn.run("service.app:create_served_app", factory=True, workers=workers, host=host, port=port, **options)
 
 
 @cli.command()

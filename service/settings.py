@@ -56,6 +56,14 @@ class Settings(BaseSettings):
     # must arrive within the deadline
     body_idle_seconds: float = Field(30.0, gt=0)
     body_deadline_seconds: float = Field(120.0, gt=0)
+    # a connection whose request line and headers have not all arrived this long after it
+    # opened (or after its last response) is closed (service.serving); an idle keep-alive
+    # connection is closed after keep_alive_seconds (uvicorn's timeout_keep_alive)
+    header_timeout_seconds: float = Field(10.0, gt=0)
+    keep_alive_seconds: int = Field(5, ge=1)
+    # with workers > 1: how long a server process may take to answer its supervisor's health
+    # check (uvicorn's default, 5 s, kills processes still importing the app on a loaded host)
+    worker_start_seconds: int = Field(120, ge=1)
     expiry_check_seconds: float = Field(2.0, gt=0)
     # SQLite keeps no planner statistics by itself (PostgreSQL's autovacuum does): the
     # service refreshes them at start and this often, so listings keep their index plans

@@ -15,7 +15,10 @@ from __future__ import annotations
 import codecs
 import csv
 import logging
+import os
 import re
+import shutil
+import socket
 import stat
 import tarfile
 import tempfile
@@ -246,7 +249,37 @@ def store_survey(survey: Survey, store: ArtifactStore, folder: Path, field: str)
     return StoredSurvey(survey, {name: store.save_bytes((out / f"{name}.csv").read_bytes()) for name in FILES})
 
 
-def scratch_folder() -> tempfile.TemporaryDirectory:
-    """A private temporary folder, removed with everything in it when the request is done."""
-    return tempfile.TemporaryDirectory(prefix="beacon-dataset-")
+def scratch_folder(root: Path | None = None) -> tempfile.TemporaryDirectory:
+    """A private temporary folder (under ``root``, the process's scratch folder), removed
+    with everything in it when the request is done."""
+    return tempfile.TemporaryDirectory(prefix="beacon-dataset-", dir=root)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's process
+    return True
+
+
+def prepare_scratch(base: Path) -> Path:
+    """A new scratch folder for this app, ``base/<host>-<pid>-<random>``; the folders there
+    of this host's processes that are gone (a service killed mid-upload leaves its files)
+    are removed. Other hosts' folders (a shared artifact directory) are left alone, and so
+    are those of live processes (other server processes, other apps of this one)."""
+    host = socket.gethostname()
+    base.mkdir(parents=True, exist_ok=True)
+    for folder in base.iterdir():
+        parts = folder.name.rsplit("-", 2)
+        if len(parts) == 3 and parts[0] == host and parts[1].isdigit() and not _alive(int(parts[1])):
+            shutil.rmtree(folder, ignore_errors=True)
+    return Path(tempfile.mkdtemp(prefix=f"{host}-{os.getpid()}-", dir=base))
+
+
+def remove_scratch(folder: Path) -> None:
+    """The process's scratch folder and whatever uploads in flight left there (shutdown)."""
+    shutil.rmtree(folder, ignore_errors=True)
 

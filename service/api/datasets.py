@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, File, Query, Response, UploadFile
+from fastapi import APIRouter, File, Query, Request, Response, UploadFile
 from fastapi import Path as PathParam
 from fastapi.responses import FileResponse
 from pydantic import StringConstraints
@@ -83,7 +83,7 @@ def _expect(files: dict[str, UploadFile | None], wanted: tuple[str, ...], format
                                              "line naming the file, row and column, at the file's field")),
                         503: links.ERRORS[503]})
 def upload_dataset(
-    db: DatabaseDep, store: StoreDep, settings: SettingsDep, _: SubmitAccess,
+    request: Request, db: DatabaseDep, store: StoreDep, settings: SettingsDep, _: SubmitAccess,
     name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)],
     format: Annotated[Literal["csv", "tetam"], Query(description="csv: files points and transmitters; "
                                                                  "tetam: one archive")] = "csv",
@@ -109,7 +109,7 @@ def upload_dataset(
     with db.session() as session:  # before any file is read; create_dataset checks again
         if surveys.dataset_named(session, name=name) is not None:
             raise Conflict(f"a dataset named {name!r} exists")
-    with survey_files.scratch_folder() as scratch:
+    with survey_files.scratch_folder(request.app.state.scratch) as scratch:
         folder = Path(scratch)
         if format == "csv":
             survey = survey_files.read_csv_pair(points.file, transmitters.file, points_filename=points.filename,
