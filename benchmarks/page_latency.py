@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 import random
+import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -27,7 +29,7 @@ from service.db import Database  # noqa: E402
 from service.migrate import upgrade  # noqa: E402
 from service.models import Experiment, Job, MetricPoint, Run  # noqa: E402
 from tests.conftest import postgres_available, scratch_database  # noqa: E402
-from tests.service.helpers import running_service  # noqa: E402
+from tests.service.helpers import free_port, service_env, wait_healthy  # noqa: E402
 
 STATES = [JobState.SUCCEEDED] * 7 + [JobState.FAILED, JobState.QUEUED, JobState.CANCELLED]
 POINTS = 100  # runs per experiment
@@ -85,6 +87,22 @@ def populate(url: str, runs: int) -> int:
     return full
 
 
+@contextmanager
+def serving(url: str, artifact_dir: Path):
+    """The real service (``beacon-service serve``) on ``url``; its start (the planner
+    statistics of 100,000 runs) is given 10 minutes on a busy machine."""
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "service", "serve"], cwd=ROOT,
+                            env=service_env(url, artifact_dir, BEACON_PORT=port), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        wait_healthy(f"http://127.0.0.1:{port}", proc, timeout=600)
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        proc.terminate()
+        proc.wait(30)
+
+
 def timed(client: httpx.Client, path: str, requests: int) -> tuple[float, float]:
     client.get(path).raise_for_status()  # warm: the first request of a page compiles its template
     latencies = []
@@ -113,7 +131,7 @@ def bench(url: str, label: str, runs: int, requests: int) -> None:
         "run": (f"/ui/runs/{full}", 300),
         "run_history_json": (f"/ui/runs/{full}/history.json", 300),
     }
-    with tempfile.TemporaryDirectory() as tmp, running_service(url, Path(tmp) / "art") as (api, _proc):
+    with tempfile.TemporaryDirectory() as tmp, serving(url, Path(tmp) / "art") as api:
         client = httpx.Client(base_url=api, timeout=60)
         assert client.post("/ui/sign-in", data={"token": "sub-token"}).status_code in (200, 303)
         for name, (path, target) in pages.items():

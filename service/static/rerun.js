@@ -4,7 +4,7 @@
 // (the viewer's own fetch sends no credentials), and handed over as bytes once the viewer
 // is ready, as the notebook does with its "rrd" messages.
 const root = document.getElementById("rerun");
-const values = { _url: null, _width: "100%", _height: "720px", _panel_states: null, _theme: null,
+const values = { _url: null, _width: "auto", _height: 720, _panel_states: null, _theme: null,
                  _fallback_token: null };
 const handlers = {};
 const model = {
@@ -31,6 +31,6 @@ async function ready() {
 }
 
 const widget = (await import(root.dataset.viewer)).default;
-root.style.height = values._height;
+root.style.height = `${values._height}px`;
 widget.render({ model, el: root });
 root.dataset.started = "1";
