@@ -239,7 +239,9 @@ class NetworkSpec(_Strict):
     signal: Literal["gaussian", "polynomial"] = "gaussian"
     sigma: PositiveFloat = 2.0
     tau: NonNegFloat = 0.2
-    kernel: Literal["first-tier", "second-tier", "third-tier"] = "third-tier"
+    kernel: Literal["first-tier", "second-tier", "third-tier"] | None = Field(
+        None, description="null: the second tier in the fine study (the third leaves sensors unclaimed at n = 25), "
+        "the third in the coarse")
     region_radius: PositiveFloat = 2.0
     poly_degree: Annotated[int, Field(ge=1, le=10)] = 2
     discs_per_side: Annotated[int, Field(ge=1, le=40)] = 10
@@ -248,8 +250,10 @@ class NetworkSpec(_Strict):
     gamma: PositiveFloat | None = Field(None, description="third-tier Gaussian width; default 1/median sq. distance")
     delta: NonNegFloat | None = Field(None, description="first-tier shift (S+S^T)/2 + delta I; null = the "
                                       "smallest that makes the training block PSD")
-    intercept: bool = Field(False, description="fit an SVM bias (scikit-learn SVC); the paper's "
-                            "f = sum alpha K has none")
+    intercept: bool | None = Field(None, description="fit an SVM bias (scikit-learn SVC); false: the paper's "
+                                   "literal Eq. 2-4, f = sum alpha K, no bias; null: true in the simulated studies "
+                                   "(with one the support vectors are the few near the region, n_s << n, as the "
+                                   "paper says), false on a measured signal matrix")
     unclaimed: Literal["largest-decision", "grid-centre"] = Field(
         "largest-decision", description="estimate of a sensor no disc claims: the centre of the disc with "
         "the largest decision value, or the centre of the disc grid")
@@ -265,6 +269,14 @@ class NetworkSpec(_Strict):
         "field [0, field_size]^2 (Sec. 3.3)")
     signal_csv: FilePath | None = Field(None, description="real signal matrix (m+n x m+n) CSV")
     base_positions_csv: FilePath | None = Field(None, description="CSV of x,y for the n base sensors")
+
+    @model_validator(mode="after")
+    def _defaults(self):
+        if self.kernel is None:
+            object.__setattr__(self, "kernel", "second-tier" if self.study == "fine" else "third-tier")
+        if self.intercept is None:
+            object.__setattr__(self, "intercept", self.signal_csv is None)
+        return self
 
     @model_validator(mode="after")
     def _offset(self):

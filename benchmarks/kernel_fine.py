@@ -67,7 +67,7 @@ def _whole_matrix_delta(seed: int, network: dict) -> float:
 
 
 def _run(seed: int, network: dict) -> dict:
-    network = dict(network)
+    network = {"intercept": False, **network}  # the paper as read: no intercept (the spec's default has one)
     if network.get("delta") == "whole":
         network["delta"] = _whole_matrix_delta(seed, network)
     return run_experiment(parse_spec({"kind": "network-localization", "seed": seed, "network": network}))["metrics"]

@@ -6,8 +6,9 @@ sensors on a grid; s(x, x') = exp(-|x - x'|^2 / sigma) + N(0, tau) (or the polyn
 |x - x'|^-sigma + N(0, tau)) over all m + n sensors. Kernels (``kernels.kernel_blocks``, only
 the blocks the SVM uses): first tier (S + S^T)/2 + delta I with the smallest delta that makes
 the training block PSD, second tier linear (features = signals to all sensors), third tier
-Gaussian on those features. The SVM is the paper's, f(x) = sum alpha_i y_i K(x_i, x) with no
-intercept (``intercept: true`` gives scikit-learn's SVC, which fits one). Coarse: classify the
+Gaussian on those features. The SVM: scikit-learn's SVC with its intercept (``intercept:
+true``, the simulated studies' default), or the paper's literal f(x) = sum alpha_i y_i
+K(x_i, x) with none (``intercept: false``). Coarse: classify the
 two-ellipse region of Sec. 5.1; fine: the disc algorithm of Fig. 2. A real signal matrix
 (CSV) with base positions also works.
 """

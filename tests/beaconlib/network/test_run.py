@@ -58,7 +58,7 @@ def test_the_base_grid_offset_moves_the_sensors_within_their_cells():
 
 def test_fine_spec_runs_the_paper_svm_without_intercept_and_the_smallest_delta():
     spec = {"kind": "network-localization", "network": {"base_sensors": 25, "unknown_per_side": 6,
-                                                       "kernel": "first-tier", "radius": 2.5}}
+                                                       "kernel": "first-tier", "radius": 2.5, "intercept": False}}
     m = run_experiment(parse_spec(spec))["metrics"]
     rng = np.random.default_rng(0)
     base = base_positions("fine", 25, 10.0, rng)
@@ -68,6 +68,23 @@ def test_fine_spec_runs_the_paper_svm_without_intercept_and_the_smallest_delta()
     assert m["solver_max_violation"] < 1e-6
     with_bias = run_experiment(parse_spec({**spec, "network": {**spec["network"], "intercept": True, "delta": 1.0}}))
     assert with_bias["metrics"]["delta"] == 1.0 and "solver_sweeps" not in with_bias["metrics"]
+
+
+def test_simulated_studies_default_to_an_intercept_and_the_fine_one_to_the_second_tier(tmp_path):
+    """Issue 26: with an intercept the support vectors are the few sensors near the region
+    (n_s << n, as the paper says); the literal Eq. 2-4 form stays as ``intercept: false``.
+    The third tier leaves sensors unclaimed at n = 25: the second is the fine default."""
+    fine = parse_spec({"kind": "network-localization", "network": {}}).network
+    coarse = parse_spec({"kind": "network-localization", "network": {"study": "coarse"}}).network
+    assert (fine.intercept, fine.kernel) == (True, "second-tier") and (coarse.intercept, coarse.kernel) == (True, "third-tier")
+    stored = parse_spec({"kind": "network-localization", "network": {}}).model_dump(mode="json")["network"]
+    assert stored["intercept"] is True and stored["kernel"] == "second-tier"  # a stored spec says what ran
+    for name in ("s.csv", "b.csv"):
+        (tmp_path / name).write_text("0\n")
+    measured = parse_spec({"kind": "network-localization", "network": {
+        "signal_csv": str(tmp_path / "s.csv"), "base_positions_csv": str(tmp_path / "b.csv")}}).network
+    assert measured.intercept is False
+    assert parse_spec({"kind": "network-localization", "network": {"intercept": False}}).network.intercept is False
 
 
 def test_fine_grained_simulation_from_a_spec():
