@@ -117,9 +117,23 @@ def run_network(spec, plan=None, *, callback=None, resume=None, device=None) -> 
         claimed = counts > 0
         metrics["mean_error_claimed"] = (float(np.linalg.norm(est - truth, axis=1)[claimed].mean())
                                          if claimed.any() else None)
+        metrics.update(edge_split(est, truth, net.field_size))
         estimates["true"] = truth.tolist()
     return {"metrics": metrics, "placement": None, "error_map": None, "history": {},
             "estimates": estimates, "timing": {"study_seconds": time.perf_counter() - started}}
+
+
+EDGE_BAND = 1.0  # field units: Fig. 7's sensors "at the edge" (36 % of a 20 x 20 grid on a 10-wide field)
+
+
+def edge_split(est: np.ndarray, truth: np.ndarray, size: float, band: float = EDGE_BAND) -> dict:
+    """The mean error of the unknown sensors within ``band`` of the field's border and of the
+    others (``edge_fraction``: the share at the edge): where the fine study's error lies."""
+    errors = np.linalg.norm(est - truth, axis=1)
+    edge = (np.minimum(truth, size - truth) <= band).any(1)
+    return {"edge_fraction": float(edge.mean()),
+            "mean_error_edge": float(errors[edge].mean()) if edge.any() else None,
+            "mean_error_interior": float(errors[~edge].mean()) if (~edge).any() else None}
 
 
 def _coarse(net, signals, base: np.ndarray, truth: np.ndarray | None, started: float) -> dict:

@@ -87,6 +87,20 @@ def test_simulated_studies_default_to_an_intercept_and_the_fine_one_to_the_secon
     assert parse_spec({"kind": "network-localization", "network": {"intercept": False}}).network.intercept is False
 
 
+def test_the_fine_study_splits_its_error_between_the_edge_band_and_the_interior():
+    """Issue 26 (Fig. 7 at n = 25): the sensors within 1 unit of the border are 36 % of the
+    20 x 20 grid; their mean error and the interior's are reported apart."""
+    result = run_experiment(parse_spec({"kind": "network-localization", "network": {"base_sensors": 25}}))
+    m = result["metrics"]
+    truth, est = np.array(result["estimates"]["true"]), np.array(result["estimates"]["estimated"])
+    edge = (np.minimum(truth, 10.0 - truth) <= 1.0).any(1)
+    errors = np.linalg.norm(est - truth, axis=1)
+    assert m["edge_fraction"] == pytest.approx(0.36)
+    assert m["mean_error_edge"] == pytest.approx(errors[edge].mean())
+    assert m["mean_error_interior"] == pytest.approx(errors[~edge].mean())
+    assert m["mean_error"] == pytest.approx(0.36 * m["mean_error_edge"] + 0.64 * m["mean_error_interior"])
+
+
 def test_fine_grained_simulation_from_a_spec():
     spec = parse_spec({"kind": "network-localization", "network": {"base_sensors": 64, "unknown_per_side": 10}})
     result = run_experiment(spec)
