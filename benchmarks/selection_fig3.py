@@ -110,6 +110,9 @@ def main():
         print(f"\nwrote {args.png}")
 
 
+STATEMENT_2_LAST = 9  # statement 2 as read in issue 26: c = 4..9
+
+
 def statements(curve: dict, replicates: np.ndarray, per_seed: list[dict]) -> list[str]:
     """The paper's three statements, each PASS when the paired 95 % bootstrap interval of the
     difference of mean ratios lies below 0 for every comparison it makes."""
@@ -141,9 +144,15 @@ def statements(curve: dict, replicates: np.ndarray, per_seed: list[dict]) -> lis
     j3 = col[3]
     wins = sum(s["local-crlb"][j3] < min(s["global-nearest"][j3], s["local-nearest"][j3]) for s in per_seed)
     out.append(f"    per seed: local-crlb best of the three at c = 3 in {wins} of {len(per_seed)} seeds")
-    out += check([(g, lo, c) for c in range(4, last + 1) for g, lo in
+    top = min(STATEMENT_2_LAST, last)  # issue 26: the statement read over c = 4-9, the crossover after apart
+    out += check([(g, lo, c) for c in range(4, top + 1) for g, lo in
                   (("global-nearest", "local-nearest"), ("global-nearest", "local-crlb"))],
-                 f"2. from c = 4 (to {last}) global-nearest (and the optimum) below both local algorithms")
+                 f"2. from c = 4 (to {top}) global-nearest (and the optimum) below both local algorithms")
+    j = [col[c] for c in range(top + 1, last + 1)]
+    lead = [100 * (curve["global-nearest"][i] / curve["local-crlb"][i] - 1) for i in j]
+    if lead:
+        out.append(f"    finding: from c = {top + 1} to {last} local-crlb is below global-nearest, by "
+                   f"{min(lead):.1f}-{max(lead):.1f} % of its mean ratio (c >= {top + 1}: outside the statement)")
     out += check([("local-crlb", "local-nearest", c) for c in range(3, last + 1)],
                  f"3. local-crlb below local-nearest for every c = 3..{last}")
     return out
