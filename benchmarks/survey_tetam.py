@@ -7,7 +7,7 @@
 Protocol: one-second windows (``read_tetam`` defaults), every window of every set (or at most
 ``--max-per-point`` per surveyed point), the floor plan of the 0.2 m occupancy grid (the
 survey moved to its frame, +0.1 m), the shared fit (Huber), seed 0, the methods with the
-spec defaults (k on 20 % of set_1's positions held out; SVM on 4,000 windows; MLP 64-64;
+spec defaults (before issue 26: k on 20 % of set_1's positions held out; SVM on 4,000 windows; MLP 64-64;
 ranging inverting the fit; sim-to-real with the example's training: smoke preset, 2,000
 iterations, a 128-wide localizer of 3 blocks). Since issue 26: k by 5-fold cross-validation
 with whole spatial blocks (a quarter of set_1's extent) out, sim-to-real framed on set_1 and
