@@ -35,7 +35,7 @@ import svgelements
 from ezdxf.filemanagement import dxf_stream_info
 
 from beaconlib.errors import BeaconLabError, LimitExceeded
-from beaconlib.limits import DEFAULT_LIMITS, ReadLimits
+from beaconlib.limits import LOCAL_LIMITS, ReadLimits
 from beaconlib.sim.files import read_capped
 from beaconlib.sim.maps import NBP_SCALE, FloorPlan, _check_grid, grid_sites
 
@@ -69,7 +69,7 @@ def _own_points(element) -> int:
     return numbers // 2 + (4 if _tag(element) in _SHAPES else 0)
 
 
-def svg_cost(text: str, limits: ReadLimits = DEFAULT_LIMITS) -> tuple[int, int, int]:
+def svg_cost(text: str, limits: ReadLimits = LOCAL_LIMITS) -> tuple[int, int, int]:
     """(elements, points, depth) of the drawing with every ``<use>`` expanded, counted on
     the XML tree (expat, no geometry) before ``svgelements`` reads it: a ``LimitExceeded``
     past ``svg_elements``, ``svg_vertices`` or ``svg_depth``, a ``BeaconLabError`` for a
@@ -144,7 +144,7 @@ def from_svg(
     scale: float = NBP_SCALE,
     site_grid: tuple[int, int] = (25, 25),
     curve_segments: int = 8,
-    limits: ReadLimits = DEFAULT_LIMITS,
+    limits: ReadLimits = LOCAL_LIMITS,
 ) -> FloorPlan:
     """A floor plan from an SVG drawing (its text, or a file's path): every shape's outline
     becomes walls (see the module), the ``<svg>`` width x height the map size, both times
@@ -242,7 +242,7 @@ def _dxf_bytes(source: str | Path | bytes) -> tuple[bytes, str | None]:
     return read_capped(source, "dxf", MAX_DXF_BYTES, neither="DXF text")
 
 
-def dxf_cost(text: str, limits: ReadLimits = DEFAULT_LIMITS) -> tuple[int, int]:
+def dxf_cost(text: str, limits: ReadLimits = LOCAL_LIMITS) -> tuple[int, int]:
     """(entities, points) of a DXF text, counted on its group codes before ``ezdxf`` reads
     it: every ``0`` group (an entity, a table entry, a section mark) and every ``10`` group
     (a line's start, a polyline's vertex, ...); a ``LimitExceeded`` past ``dxf_entities`` or
@@ -263,7 +263,7 @@ def dxf_cost(text: str, limits: ReadLimits = DEFAULT_LIMITS) -> tuple[int, int]:
     return entities, points
 
 
-def _dxf_document(data: bytes, limits: ReadLimits = DEFAULT_LIMITS):
+def _dxf_document(data: bytes, limits: ReadLimits = LOCAL_LIMITS):
     """The parsed drawing: UTF-8 text, or text in the encoding its $DWGCODEPAGE names."""
     if len(data) > MAX_DXF_BYTES:
         raise BeaconLabError("dxf", f"larger than {MAX_DXF_BYTES} bytes")
@@ -323,7 +323,7 @@ def from_dxf(
     bounds: tuple[float, float, float, float] | None = None,
     site_grid: tuple[int, int] = (25, 25),
     curve_segments: int = 8,
-    limits: ReadLimits = DEFAULT_LIMITS,
+    limits: ReadLimits = LOCAL_LIMITS,
 ) -> FloorPlan:
     """A floor plan from a DXF drawing (a file's path, or its contents as bytes or as text):
     the LINE, LWPOLYLINE and POLYLINE entities on ``layers`` (None: all) become walls (see

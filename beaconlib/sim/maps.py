@@ -18,7 +18,7 @@ import numpy as np
 
 from beaconlib import interrupt
 from beaconlib.errors import BeaconLabError, LimitExceeded
-from beaconlib.limits import DEFAULT_LIMITS, MAX_WALLS, ReadLimits
+from beaconlib.limits import LOCAL_LIMITS, MAX_WALLS, ReadLimits
 
 BUILTIN_MAPS = ("map1", "map2", "map3")
 MAX_SITES = 10_000
@@ -157,7 +157,7 @@ def _number(token: str, where: str) -> float:
 
 
 def parse_nbp(text: str, name: str = "map", scale: float = NBP_SCALE,
-              limits: ReadLimits = DEFAULT_LIMITS) -> FloorPlan:
+              limits: ReadLimits = LOCAL_LIMITS) -> FloorPlan:
     """Parse the NBP text format (coordinates multiplied by ``scale``). Errors name the
     file's line (blank lines counted) and give the file's own coordinates."""
     lines = [(number, ln.split()) for number, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
@@ -206,7 +206,7 @@ def _check_grid(nx, ny, where: str) -> None:
         raise BeaconLabError(where or "sites", f"at most {MAX_SITES} sites, got {nx * ny}")
 
 
-def from_dict(data: dict, limits: ReadLimits = DEFAULT_LIMITS) -> FloorPlan:
+def from_dict(data: dict, limits: ReadLimits = LOCAL_LIMITS) -> FloorPlan:
     """Build a plan from the JSON format (numbers are numbers: ``true`` is no coordinate)."""
     if not isinstance(data, dict):
         raise BeaconLabError("", "map JSON must be an object")

@@ -22,7 +22,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from beaconlib.errors import BeaconLabError, LimitExceeded
-from beaconlib.limits import DEFAULT_LIMITS, ReadLimits
+from beaconlib.limits import LOCAL_LIMITS, ReadLimits
 from beaconlib.sim.files import read_capped
 from beaconlib.sim.maps import FloorPlan
 from beaconlib.sim.occupancy import from_occupancy
@@ -50,7 +50,7 @@ def _grey(image: Image.Image) -> np.ndarray:
 
 
 def mask_grid(source: str | Path | bytes, blocked: str = "dark", threshold: int = 128,
-              y_up: bool = False, limits: ReadLimits = DEFAULT_LIMITS) -> np.ndarray:
+              y_up: bool = False, limits: ReadLimits = LOCAL_LIMITS) -> np.ndarray:
     """``blocked[iy, ix]`` of a PNG mask (a file's path, or its bytes); see the module."""
     if blocked not in BLOCKED:
         raise BeaconLabError("blocked", f"must be 'dark' or 'light', got {str(blocked)[:40]!r}")
@@ -85,7 +85,7 @@ def from_png(
     threshold: int = 128,
     y_up: bool = False,
     site_grid: tuple[int, int] = (25, 25),
-    limits: ReadLimits = DEFAULT_LIMITS,
+    limits: ReadLimits = LOCAL_LIMITS,
 ) -> FloorPlan:
     """A floor plan from a PNG mask (a file's path, or its bytes) with square pixels of
     ``scale`` map units: the walls are the merged boundaries between blocked and free pixels,

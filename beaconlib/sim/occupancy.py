@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from beaconlib.errors import BeaconLabError, LimitExceeded
-from beaconlib.limits import DEFAULT_LIMITS, MAX_CELLS, ReadLimits  # noqa: F401 (MAX_CELLS: the ceiling of grid_cells)
+from beaconlib.limits import LOCAL_LIMITS, MAX_CELLS, ReadLimits  # noqa: F401 (MAX_CELLS: the ceiling of grid_cells)
 from beaconlib.sim.files import read_capped
 from beaconlib.sim.maps import MAX_EXTENT, FloorPlan, _check_grid, grid_sites
 
@@ -63,7 +63,7 @@ def _runs(edges: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return line, start, stop
 
 
-def occupancy_walls(blocked: np.ndarray, cell: float, limits: ReadLimits = DEFAULT_LIMITS) -> np.ndarray:
+def occupancy_walls(blocked: np.ndarray, cell: float, limits: ReadLimits = LOCAL_LIMITS) -> np.ndarray:
     """(W, 4) walls along the blocked/free boundaries of ``blocked[iy, ix]``, merged."""
     grid = np.asarray(blocked, dtype=bool)
     padded = np.zeros((grid.shape[0] + 2, grid.shape[1] + 2), dtype=bool)
@@ -85,7 +85,7 @@ def from_occupancy(
     cell: float | None = None,
     name: str = "occupancy",
     site_grid: tuple[int, int] = (25, 25),
-    limits: ReadLimits = DEFAULT_LIMITS,
+    limits: ReadLimits = LOCAL_LIMITS,
 ) -> FloorPlan:
     """A floor plan from a boolean grid ``blocked[iy, ix]`` with square cells of ``cell`` map
     units (or an ``OccupancyGrid``, its cell by default): walls along the blocked/free
@@ -141,7 +141,7 @@ def _pair(token: str, where: str) -> list[float]:
     return _finite(match.groups(), token, where)
 
 
-def read_occ(source: str | Path, blocked_value: int = 1, limits: ReadLimits = DEFAULT_LIMITS) -> OccupancyGrid:
+def read_occ(source: str | Path, blocked_value: int = 1, limits: ReadLimits = LOCAL_LIMITS) -> OccupancyGrid:
     """Read a ``.occ`` occupancy grid (a file's path, or its text when it contains a newline;
     see the module for the format and why 1 is read as blocked). Errors name the line. The
     header's cell count is worked out in floating point and bounded (``grid_cells``) before

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from beaconlib.errors import BeaconLabError, LimitExceeded
-from beaconlib.limits import DEFAULT_LIMITS, ReadLimits
+from beaconlib.limits import LOCAL_LIMITS, ReadLimits
 from beaconlib.survey.dataset import RSSI_RANGE, Survey, check_coordinates
 
 NOT_HEARD = {"", "100", "nan", "NaN", "NAN"}
@@ -60,7 +60,7 @@ def _repeated(path: Path, header: list[str]) -> None:
         seen.add(name)
 
 
-def read_transmitters(path: str | Path, limits: ReadLimits = DEFAULT_LIMITS
+def read_transmitters(path: str | Path, limits: ReadLimits = LOCAL_LIMITS
                       ) -> tuple[list[str], np.ndarray, np.ndarray | None, np.ndarray | None]:
     """(ids, xy (T, 2), z or None, floor or None) from ``id,x,y[,z][,floor]``."""
     path = Path(path)
@@ -99,7 +99,7 @@ def read_transmitters(path: str | Path, limits: ReadLimits = DEFAULT_LIMITS
 
 
 def read_survey(points: str | Path, transmitters: str | Path, *, columns: dict[str, str] | None = None,
-                ignore: Iterable[str] = (), group: str | None = None, limits: ReadLimits = DEFAULT_LIMITS) -> Survey:
+                ignore: Iterable[str] = (), group: str | None = None, limits: ReadLimits = LOCAL_LIMITS) -> Survey:
     """The survey of a points CSV and a transmitters CSV. ``columns`` maps ``x``, ``y``,
     ``z``, ``floor``, ``group`` to the file's own names; ``group`` (a string) names every
     point's group when the file has no group column (default: the file's stem)."""

@@ -33,14 +33,14 @@ from pathlib import Path
 import numpy as np
 
 from beaconlib.errors import BeaconLabError, LimitExceeded
-from beaconlib.limits import DEFAULT_LIMITS, ReadLimits
+from beaconlib.limits import LOCAL_LIMITS, ReadLimits
 from beaconlib.survey.dataset import MAX_COORDINATE, RSSI_RANGE, Survey, check_coordinates
 
 # fullmatch: "$" would also match before a final newline in a file name
 FINGERPRINT = re.compile(r"(?P<alias>[A-Za-z0-9]+)_(?P<x>-?[0-9.]+)_(?P<y>-?[0-9.]+)_(?P<z>-?[0-9.]+)\.mbd(\.gz)?")
 
 
-def read_receivers(path: str | Path, limits: ReadLimits = DEFAULT_LIMITS
+def read_receivers(path: str | Path, limits: ReadLimits = LOCAL_LIMITS
                    ) -> tuple[list[str], dict[str, str], np.ndarray, np.ndarray]:
     """(receiver macs, alias -> mac, xy (R, 2), z (R,)) from ``tetam.dev``: finite positions,
     at most ``survey_transmitters`` receivers."""
@@ -78,7 +78,7 @@ class _Counter:
     """Readings left out (for the message a strict read gives), and every reading read,
     against ``tetam_readings``."""
 
-    def __init__(self, strict: bool, limits: ReadLimits = DEFAULT_LIMITS):
+    def __init__(self, strict: bool, limits: ReadLimits = LOCAL_LIMITS):
         self.strict, self.count, self.limits, self.read = strict, 0, limits, 0
 
     def one_more(self, path: Path, number: int) -> None:
@@ -124,7 +124,7 @@ def _reading(path: Path, number: int, fields: list[str], columns: int,
     return t, fields[1], rssi
 
 
-def _windows(times: np.ndarray, window: float, where: Path, limits: ReadLimits = DEFAULT_LIMITS) -> np.ndarray:
+def _windows(times: np.ndarray, window: float, where: Path, limits: ReadLimits = LOCAL_LIMITS) -> np.ndarray:
     """Each reading's window, as its rank among the windows that have readings (0, 1, ...
     in time order): empty windows are left out anyway, and ranks keep the arrays as long as
     the readings however far apart the timestamps are. A span past ``tetam_span_seconds``
@@ -219,7 +219,7 @@ def read_track(path: str | Path, macs: list[str], period: float = 1.0, counter: 
 
 def read_tetam(root: str | Path, sets: tuple[str, ...] = ("set_1", "set_2"), tracks: bool = True,
                window: float = 1.0, period: float = 1.0, strict: bool = False,
-               limits: ReadLimits = DEFAULT_LIMITS) -> Survey:
+               limits: ReadLimits = LOCAL_LIMITS) -> Survey:
     """The tetam layout under ``root`` as one survey: a group per fingerprint set (``set_1``,
     ``set_2``) and per track (its file's stem)."""
     root = Path(root)

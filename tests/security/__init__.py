@@ -20,4 +20,14 @@ before the fix. Service findings run on SQLite and PostgreSQL (the ``database_ur
                                tests/test_packaging.py (non-editable install migrates)
 11 flaky under load .......... tests/worker/test_local_run.py (threads pinned and recorded; resume
                                bit-exact across processes); tests/conftest.py (a database per session)
+
+Issue #25 "Hostile uploads" (same rule: each failed before its fix, both databases):
+1  lock held while parsing ... test_upload_lock.py
+2  unbounded reader costs .... test_upload_costs.py (each bound a 413 naming it; linear work)
+3  the nine 500s ............. test_upload_costs.py, test_reader_fuzz.py (random and mutated files)
+4  stored but unreadable ..... test_upload_costs.py; test_json_bodies.py (strict numbers, UTF-8)
+5  leaderboard overflow ...... test_leaderboard.py (and DELETE /runs/{id})
+6  names ending in a newline . test_names.py
+7  terminal escapes .......... test_control_characters.py
+8  scratch, headers, workers . test_scratch.py, test_serving.py
 """

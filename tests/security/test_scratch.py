@@ -47,7 +47,7 @@ def test_start_up_removes_only_the_folders_of_processes_that_are_gone(tmp_path):
         alive.kill()
 
 
-def big_survey(rows: int = 150_000, transmitters: int = 20) -> tuple[bytes, bytes]:
+def big_survey(rows: int = 80_000, transmitters: int = 9) -> tuple[bytes, bytes]:
     ids = [f"t{i}" for i in range(transmitters)]
     tx = ("id,x,y\n" + "".join(f"{t},{i},0\n" for i, t in enumerate(ids))).encode()
     row = ",".join(f"-{50 + i}" for i in range(transmitters))

@@ -1,16 +1,19 @@
-"""Finding 8 of the uploads review, its header part, against the real ``beacon-service
+"""Finding 8 of the uploads review, its serving part, against the real ``beacon-service
 serve`` process: uvicorn never closed a connection whose request head never finished (or
-that sent nothing at all)."""
+that sent nothing at all), and ``serve --workers 2`` failed to come up under load."""
 
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
+import sys
 import time
 
 import httpx
 import pytest
 
-from tests.service.helpers import running_service
+from tests.service.helpers import free_port, running_service, service_env, wait_healthy
 
 TIMEOUT = 1.0  # BEACON_HEADER_TIMEOUT_SECONDS in these tests
 
@@ -56,3 +59,39 @@ def test_a_slow_but_whole_head_and_keep_alive_requests_are_served(service):
             reply = conn.recv(4096)
             assert reply.startswith(b"HTTP/1.1 200"), reply
     assert httpx.get(service + "/healthz", timeout=10).status_code == 200
+
+
+def test_serve_with_two_workers_comes_up_under_load(tmp_path):
+    """A busy process per core while ``serve --workers 2`` starts: both server processes come
+    up (each logs ``service.started``) and none is killed and started again by uvicorn's
+    supervisor, whose health check they now have BEACON_WORKER_START_SECONDS to answer."""
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 1)]
+    port, log = free_port(), tmp_path / "serve.log"
+    env = service_env(f"sqlite:///{tmp_path / 'beacon.db'}", tmp_path / "artifacts", BEACON_PORT=port)
+    with open(log, "wb") as stderr:
+        proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--workers", "2"], env=env,
+                                stdout=subprocess.DEVNULL, stderr=stderr)
+    try:
+        wait_healthy(f"http://127.0.0.1:{port}", proc, timeout=240)
+        deadline = time.monotonic() + 240
+        while len(started(log)) < 2:  # the other process may still be starting
+            assert time.monotonic() < deadline and proc.poll() is None, log.read_text()[-2000:]
+            time.sleep(0.2)
+        for burner in burners:
+            burner.kill()
+        assert {httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=10).status_code for _ in range(20)} == {200}
+        assert len(started(log)) == 2, log.read_text()[-2000:]  # two processes, no restarts
+    finally:
+        for burner in burners:
+            burner.kill()
+        proc.terminate()
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def started(log) -> set[str]:
+    """The pids of the server processes that logged ``service.started``."""
+    return {part.removeprefix("pid=") for line in log.read_text().splitlines() if "service.started" in line
+            for part in line.split() if part.startswith("pid=")}
