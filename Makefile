@@ -3,7 +3,7 @@ PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
 STAMP := $(VENV)/.installed
 
-.PHONY: test demo bench lint reproduce clean
+.PHONY: test check demo bench lint reproduce clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -16,8 +16,15 @@ $(STAMP): pyproject.toml
 	$(PIP) install -q --no-deps 'rerun-notebook==0.41.0'
 	touch $(STAMP)
 
+# the whole suite (real processes, PostgreSQL, the browser, Slurm), in parallel processes:
+# most long tests wait on other processes, so more workers than cores pays
+TEST_WORKERS ?= 4
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS)
+
+# the fast loop: unit tests only (no real processes, no built-in maps, no PostgreSQL)
+check: $(STAMP)
+	$(PY) -m pytest -q -n 2 -m "not slow and not postgres"
 
 demo: $(STAMP)
 	$(PY) examples/demo.py

@@ -1,4 +1,5 @@
 import os
+import subprocess
 import uuid
 from contextlib import contextmanager
 
@@ -92,3 +93,56 @@ def pytest_collection_modifyitems(config, items):
         params = getattr(getattr(item, "callspec", None), "params", {})
         if any(isinstance(v, str) and v == "postgres" for v in params.values()) or pg_fixtures & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.postgres)
+    _long_modules_first(items)
+
+
+def _long_modules_first(items) -> None:
+    """Modules with ``slow`` tests (real processes, the built-in maps, waits on schedulers)
+    run first, each module's tests kept together and in their order: with ``-n`` the long
+    ones start at once instead of leaving one worker busy at the end while the other idles.
+    A stable sort, so the order is the same in every process (pytest-xdist checks that)."""
+    def module(item):
+        return item.nodeid.split("::", 1)[0]
+
+    slow = {module(item) for item in items if item.get_closest_marker("slow")}
+    first = {m: i for i, m in enumerate(dict.fromkeys(module(item) for item in items))}
+    items.sort(key=lambda item: (module(item) not in slow, first[module(item)]))
+
+
+# -- a test that starts a process is slow --------------------------------------------------
+# ``make check`` (-m "not slow") is the loop without real processes. A test that starts one
+# (the service, a worker, the CLI, a probe interpreter, a scheduler, a browser) without the
+# ``slow`` marker fails at once, saying so, so the loop stays fast as tests are added.
+_process_allowed = True
+_popen_init = subprocess.Popen.__init__
+
+
+def _guarded_popen_init(self, args, *rest, **kwargs):
+    if not _process_allowed:
+        shown = args if isinstance(args, str) else " ".join(map(str, list(args)[:3]))
+        raise AssertionError(f"this test starts a process ({shown}): mark it slow "
+                             "(tests/conftest.py, docs/testing.md)")
+    _popen_init(self, args, *rest, **kwargs)
+
+
+subprocess.Popen.__init__ = _guarded_popen_init
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_setup(item):
+    global _process_allowed
+    _process_allowed = item.get_closest_marker("slow") is not None
+    try:
+        return (yield)
+    finally:
+        _process_allowed = True
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item):
+    global _process_allowed
+    _process_allowed = item.get_closest_marker("slow") is not None
+    try:
+        return (yield)
+    finally:
+        _process_allowed = True

@@ -9,16 +9,17 @@ from beaconlib.errors import BeaconLabError
 from beaconlib.experiments import RUNNERS, run_experiment, runner_name
 from beaconlib.results import validate_result
 from beaconlib.specs import parse_spec
+from tests.beaconlib.conftest import small_plan
 
 FIXED = {"kind": "fixed"}
 
 
 def test_run_experiment_refuses_what_check_runnable_refuses_before_any_work():
     spec = parse_spec({"placement": {**FIXED, "layout": "nbp:../../etc/passwd"}, "inference": {"kind": "knn"}})
-    started = time.perf_counter()
+    started = time.process_time()  # CPU time: no map is loaded, no lattice built
     with pytest.raises(BeaconLabError) as info:
         run_experiment(spec)
-    assert info.value.field == "placement.layout" and time.perf_counter() - started < 2
+    assert info.value.field == "placement.layout" and time.process_time() - started < 2
 
 
 @pytest.mark.parametrize("spec, name", [
@@ -34,8 +35,9 @@ def test_every_kind_of_spec_has_a_registered_runner(spec, name):
 
 
 def test_run_experiment_returns_the_result_document_with_the_runners_device():
-    doc = run_experiment(parse_spec({"preset": "smoke", "map": "map3", "training": {"iterations": 20},
-                                     "evaluation": {"step": 0.1, "offset": 0.05, "draws": 1}}))
+    doc = run_experiment(parse_spec({"preset": "smoke", "training": {"iterations": 20},
+                                     "evaluation": {"step": 0.1, "offset": 0.05, "draws": 1}}),
+                         plan=small_plan())  # map1's size, a tenth of its walls
     assert not [k for k in doc if k.startswith("_")]
     assert validate_result(doc).kind == "localization"
     assert doc["environment"]["device"] == "cpu" and doc["environment"]["seed"] == 0

@@ -24,10 +24,10 @@ def test_cancelled_lives_in_errors_and_the_facade_exports_it():
 def test_check_is_a_no_op_without_a_predicate():
     interrupt.check()
     assert not interrupt.stop_requested()
-    started = time.perf_counter()
+    started = time.process_time()  # CPU time: a busy machine does not make the call dearer
     for _ in range(100_000):
         interrupt.check()
-    assert time.perf_counter() - started < 1.0  # ~100 ns a call
+    assert time.process_time() - started < 1.0  # ~100 ns a call
 
 
 def test_check_raises_cancelled_without_state_once_the_predicate_is_true():
@@ -96,16 +96,31 @@ def big_plan():
 
 
 def stop_after(seconds: float):
-    started = time.monotonic()
-    return lambda: time.monotonic() - started > seconds
+    """A stop predicate that turns true ``seconds`` of CPU time into the build (this process's
+    CPU time, all its threads: a busy machine slows the wall clock, not the work between two
+    checks). ``fired`` holds the process CPU time of the first true answer."""
+    started = time.process_time()
+
+    def stop() -> bool:
+        now = time.process_time()
+        if now - started > seconds:
+            stop.fired = min(getattr(stop, "fired", now), now)
+            return True
+        return False
+
+    return stop
 
 
 def assert_cancelled_soon(build):
-    started = time.monotonic()
-    with interrupt.stop_when(stop_after(0.5)), pytest.raises(Cancelled):
+    """The build stops within a few CPU-seconds of its stop being asked: a bound on the work
+    done after the request, not on the wall clock, which on a loaded machine measures the
+    other processes too."""
+    stop = stop_after(0.5)
+    with interrupt.stop_when(stop), pytest.raises(Cancelled):
         build()
-    elapsed = time.monotonic() - started
-    assert 0.5 <= elapsed < 5.0, elapsed
+    assert hasattr(stop, "fired"), "stopped before it was asked to"
+    after = time.process_time() - stop.fired
+    assert after < 4.5, f"{after:.2f} CPU-s of work after the stop was asked"
 
 
 def test_crossing_lattice_build_stops_within_seconds(big_plan):

@@ -101,11 +101,11 @@ FLOAT_PATHS = float_paths(ExperimentSpec)
 @pytest.mark.parametrize(("name", "data"), list(example_specs()), ids=lambda v: v if isinstance(v, str) else "")
 def test_every_example_spec_is_runnable(name, data):
     spec = parse_spec(data)
-    started = time.perf_counter()
+    started = time.process_time()  # CPU time, not the wall clock of a busy machine
     check_runnable(spec, None)  # built-in maps resolve by name
     if spec.kind == "localization":
         check_runnable(spec, load_map(spec.map))
-    assert time.perf_counter() - started < 0.5  # milliseconds in practice
+    assert time.process_time() - started < 0.5  # milliseconds in practice
 
 
 def test_check_runnable_needs_neither_torch_nor_sklearn():

@@ -21,7 +21,7 @@ TINY = {"preset": "smoke", "training": {"iterations": 120, "log_every": 10, "che
 
 def test_tiny_learned_run_lowers_the_loss():
     spec = parse_spec(TINY)
-    result = run_experiment(spec)
+    result = run_experiment(spec, plan=small_plan())  # map1's size (1 wide), a tenth of its walls
     mse = result["history"]["mse"]
     assert np.mean(mse[-3:]) < 0.5 * np.mean(mse[:2])
     assert result["metrics"]["rmse"] < 0.35  # better than guessing the centre (about 0.35)
@@ -29,10 +29,13 @@ def test_tiny_learned_run_lowers_the_loss():
     assert len(result["error_map"]["values"]) == len(result["error_map"]["y"])
 
 
-@pytest.mark.parametrize("placement", [{"kind": "learned"}, {"kind": "fixed", "layout": "nbp:beacon9"}])
-def test_amplitude_table_equals_the_direct_model(placement):
+@pytest.mark.parametrize("placement, map_name", [
+    ({"kind": "learned"}, None),  # the small fixture map
+    pytest.param({"kind": "fixed", "layout": "nbp:beacon9"}, "map1", marks=pytest.mark.slow),  # its layout
+])
+def test_amplitude_table_equals_the_direct_model(placement, map_name):
     spec = parse_spec({**TINY, "placement": placement})
-    plan = load_map(spec.map)
+    plan = load_map(map_name) if map_name else small_plan()
     trainer = build_trainer(spec, plan, torch.device("cpu"))
     idx = torch.randint(len(trainer.lattice_points), (50,), generator=torch.Generator().manual_seed(3))
     direct = trainer.rf.amplitudes(plan, trainer.lattice_points[idx].double(), trainer.sites.double())
@@ -42,7 +45,7 @@ def test_amplitude_table_equals_the_direct_model(placement):
 
 def test_localizer_learning_rate_follows_the_schedule():
     spec = parse_spec({**TINY, "training": {**TINY["training"], "iterations": 40, "lr_decay_start": 0.5}})
-    trainer = build_trainer(spec, load_map(spec.map), torch.device("cpu"))
+    trainer = build_trainer(spec, small_plan(), torch.device("cpu"))
     rates = []
     for _ in range(40):
         trainer.step()
@@ -55,7 +58,7 @@ def test_localizer_learning_rate_follows_the_schedule():
 
 def test_checkpoint_resume_is_exact():
     spec = parse_spec(TINY)
-    plan = load_map(spec.map)
+    plan = small_plan()
     full = build_trainer(spec, plan, torch.device("cpu"))
     full.run()
     saved = {}
@@ -80,10 +83,11 @@ def test_checkpoint_resume_is_exact():
 def test_cancel_raises_with_state():
     spec = parse_spec(TINY)
     with pytest.raises(Cancelled) as info:
-        run_experiment(spec, callback=lambda kind, it, p: kind == "metrics" and it >= 30)
+        run_experiment(spec, plan=small_plan(), callback=lambda kind, it, p: kind == "metrics" and it >= 30)
     assert info.value.state["iteration"] == 30
 
 
+@pytest.mark.slow  # nbp:beacon6 is a map1 layout
 def test_fixed_placement_with_learned_localizer():
     spec = parse_spec({**TINY, "placement": {"kind": "fixed", "layout": "nbp:beacon6"}})
     result = run_experiment(spec)
