@@ -246,12 +246,15 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=16)
     parser.add_argument("--jobs", type=int, default=1000)
     parser.add_argument("--kill-every", type=float, default=5.0, help="seconds between SIGKILLs")
+    parser.add_argument("--max-kills", type=int, default=None, help="stop killing after this many (default: never)")
     parser.add_argument("--service-processes", type=int, default=2)
     parser.add_argument("--lease-seconds", type=float, default=15.0)
     parser.add_argument("--postgres", default=None, help="an empty database to use (default: a scratch one)")
     parser.add_argument("--timeout", type=float, default=3600.0, help="seconds before the soak counts as stuck")
     parser.add_argument("--out", type=Path, default=None, help="write the figures here as JSON")
     args = parser.parse_args()
+    # SIGTERM (timeout, a kill by pid) as an exit: the finally blocks stop the workers and the service
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     from tests.conftest import postgres_available, scratch_database
 
     if args.postgres is None and not postgres_available():
@@ -262,7 +265,7 @@ def main() -> None:
     with scratch_database("beacon_soak") if args.postgres is None else _given(args.postgres) as url:
         figures = soak(url, workers=args.workers, jobs=args.jobs, kill_every=args.kill_every,
                        service_processes=args.service_processes, lease_seconds=args.lease_seconds,
-                       timeout=args.timeout, log=lambda line: print(line, flush=True))
+                       timeout=args.timeout, max_kills=args.max_kills, log=lambda line: print(line, flush=True))
     # the reference: the job run alone in one process on one thread, every CPU doing one at a time
     cpus = len(os.sched_getaffinity(0))
     figures["job_alone_seconds"] = round(alone, 3)
