@@ -6,6 +6,7 @@ import asyncio
 import gc
 import logging
 import os
+import threading
 import time
 from contextlib import asynccontextmanager
 
@@ -138,6 +139,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.store = ArtifactStore(settings.artifact_dir)
     # uploads unpack here; a killed process's folder is removed when the next one starts
     app.state.scratch = survey_files.prepare_scratch(settings.artifact_dir / ".scratch")
+    app.state.upload_slots = threading.BoundedSemaphore(settings.max_concurrent_uploads)
     app.state.pictures = PngCache()
     if not settings.tokens and not settings.anonymous_read:
         log.warning("no BEACON_TOKENS configured: every authenticated endpoint will refuse requests")

@@ -91,3 +91,10 @@ class StoreUnavailable(ServiceError):
     """The artifact store cannot be written (not the client's fault)."""
 
     status = 503
+
+
+class Busy(ServiceError):
+    """The service is already reading as many uploads as it reads at once: retry later."""
+
+    status = 503
+    headers = {"Retry-After": "5"}

@@ -76,6 +76,9 @@ class Settings(BaseSettings):
     # bound is BEACON_LIMITS__<NAME>, e.g. BEACON_LIMITS__TETAM_READINGS=6000000; a file past
     # one is a 413 naming it, refused before the work
     limits: ReadLimits = Field(default_factory=ReadLimits)
+    # uploads read at once per server process (each holds a thread-pool thread and the GIL
+    # while it parses); one more is a 503 with Retry-After, never a wait that stalls heartbeats
+    max_concurrent_uploads: int = Field(2, ge=1, le=32)
 
     @field_validator("tokens", mode="before")
     @classmethod

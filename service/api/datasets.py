@@ -23,6 +23,7 @@ from service.api.deps import (
     SessionDep,
     SettingsDep,
     StoreDep,
+    UploadSlot,
 )
 from service.auth import ReadAccess, SubmitAccess, WorkerAccess
 from service.clock import aware
@@ -74,6 +75,7 @@ def _expect(files: dict[str, UploadFile | None], wanted: tuple[str, ...], format
 
 
 @router.post("", status_code=201, response_model=DatasetOut, summary="Upload a survey dataset",
+             dependencies=[UploadSlot],
              responses={**links.DATASET, **links.SUBMIT,
                         **links.errors((409, "a dataset with this name exists"), 408,
                                        (413, "a file is larger than its cap, an archive unpacks to more, the "

@@ -8,6 +8,7 @@ from sqlalchemy.orm import Session
 
 from service.artifacts import ArtifactStore
 from service.db import Database
+from service.errors import Busy
 from service.models import MAX_ID
 from service.settings import Settings
 
@@ -36,7 +37,20 @@ async def get_database(request: Request) -> Database:
     return request.app.state.db
 
 
+def upload_slot(request: Request) -> Iterator[None]:
+    """One of the process's ``max_concurrent_uploads`` slots for an upload's read, held until
+    the route returns; none free is a 503 (``Busy``) at once."""
+    slots = request.app.state.upload_slots
+    if not slots.acquire(blocking=False):
+        raise Busy(f"{request.app.state.settings.max_concurrent_uploads} uploads are being read; retry shortly")
+    try:
+        yield
+    finally:
+        slots.release()
+
+
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+UploadSlot = Depends(upload_slot, scope="function")
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[ArtifactStore, Depends(get_store)]
 DatabaseDep = Annotated[Database, Depends(get_database)]

@@ -22,7 +22,7 @@ from beaconlib import (
 )
 from service import crud
 from service.api import links
-from service.api.deps import DatabaseDep, Offset, SessionDep, SettingsDep
+from service.api.deps import DatabaseDep, Offset, SessionDep, SettingsDep, UploadSlot
 from service.api.views import map_out, map_summary
 from service.auth import ReadAccess, SubmitAccess
 from service.edge import StrictRoute
@@ -117,13 +117,15 @@ def _read_plan(fmt: str, data: bytes, name: str, options: dict, limits: ReadLimi
 
 
 @router.post("/upload", status_code=201, response_model=MapOut,
+             dependencies=[UploadSlot],
              summary="Create a map from a file: NBP text, SVG or DXF drawing, occupancy grid, PNG mask",
              responses={**links.SUBMIT, **links.errors((409, "a map with this name exists"), 408,
                                                        (413, "the file is larger than 5 MB (NBP) or 8 MB (the "
                                                              "others), would cost more than a BEACON_LIMITS__* "
                                                              "bound (ctx.limit names it), or the body is larger "
                                                              "than BEACON_MAX_BODY_BYTES"),
-                                                       422)})
+                                                       422, (503, "BEACON_MAX_CONCURRENT_UPLOADS uploads are "
+                                                                  "being read: retry after Retry-After seconds"))})
 def upload_map(
     db: DatabaseDep, settings: SettingsDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
     name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)],

@@ -99,3 +99,32 @@ def test_a_map_upload_holds_no_lock_while_its_file_is_read(client, monkeypatch, 
     assert [status for _, status, _ in seen] == [200, 200, 200, 200], seen
     assert max(seconds for *_, seconds in seen) < 5.0, seen
     assert res.status_code == (409 if taken else 201), res.text
+
+
+def test_an_upload_past_the_concurrent_ones_is_a_503_and_heartbeats_go_on(migrated_url, tmp_path, monkeypatch):
+    """Each upload being read holds a thread and the GIL: past BEACON_MAX_CONCURRENT_UPLOADS
+    one is refused at once (503, Retry-After), not queued behind the others."""
+    from tests.service.conftest import make_client
+
+    with make_client(migrated_url, tmp_path, max_concurrent_uploads=1) as client:
+        submit(client)
+        job = claim(client, worker_id="w")
+        entered, release = paused(monkeypatch, survey_files, "read_survey")
+
+        def post(name):
+            return client.post("/api/v1/datasets", params={"name": name}, headers=SUBMIT,
+                               files={"points": ("p.csv", POINTS), "transmitters": ("t.csv", TRANSMITTERS)})
+
+        answer = {}
+        first = threading.Thread(target=lambda: answer.setdefault("first", post("first")))
+        first.start()
+        try:
+            assert entered.wait(WAIT)
+            second = post("second")
+            assert second.status_code == 503 and second.headers["Retry-After"], second.text
+            assert [status for _, status, _ in others(client, job)] == [200, 200, 200, 200]
+        finally:
+            release.set()
+            first.join(60)
+        assert answer["first"].status_code == 201, answer["first"].text
+        assert post("third").status_code == 201  # the slot was given back
