@@ -17,6 +17,7 @@ from beaconlib.sim.geometry import (
     lattice_crossings,
 )
 from beaconlib.sim.maps import from_dict, load_map
+from tests.beaconlib.conftest import small_plan
 
 
 def box_plan(walls, sites):
@@ -125,9 +126,10 @@ def test_the_tolerance_scales_with_the_map():
     assert torch.equal(small, big)
 
 
-@pytest.mark.parametrize("name", ["map1", "map2"])
+@pytest.mark.parametrize("name", ["small", pytest.param("map1", marks=pytest.mark.slow),
+                                  pytest.param("map2", marks=pytest.mark.slow)])
 def test_lattice_counts_equal_direct_counts(name):
-    plan = load_map(name)
+    plan = small_plan() if name == "small" else load_map(name)
     lattice = crossing_lattice(plan, step=0.01)
     gen = torch.Generator().manual_seed(1)
     idx = torch.randint(len(lattice), (200,), generator=gen)
