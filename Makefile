@@ -3,7 +3,7 @@ PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
 STAMP := $(VENV)/.installed
 
-.PHONY: test check demo bench lint reproduce clean
+.PHONY: install test check demo bench lint reproduce clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -15,6 +15,9 @@ $(STAMP): pyproject.toml
 	# notebook dependencies (Jupyter, ipykernel), which the service never imports
 	$(PIP) install -q --no-deps 'rerun-notebook==0.41.0'
 	touch $(STAMP)
+
+install: $(STAMP)
+	@echo "installed into $(VENV): . $(VENV)/bin/activate, then beacon-lab up (README, quick start)"
 
 # the whole suite (real processes, PostgreSQL, the browser, Slurm), in parallel processes:
 # most long tests wait on other processes, so more workers than cores pays

@@ -45,9 +45,7 @@ from beaconlib.results import (
     validate_result,
 )
 from beaconlib.runnable import check_runnable
-from beaconlib.sim.drawings import from_dxf, from_svg
 from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, from_dict, load_map, parse_nbp
-from beaconlib.sim.masks import from_png
 from beaconlib.sim.occupancy import from_occupancy, read_occ
 from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec, spec_json_schema
 from beaconlib.states import JobState
@@ -62,6 +60,8 @@ from beaconlib.version import __version__
 
 if TYPE_CHECKING:
     from beaconlib.experiments import RUNNERS, environment, run_experiment, run_group
+    from beaconlib.sim.drawings import from_dxf, from_svg
+    from beaconlib.sim.masks import from_png
     from beaconlib.survey.fit import PathLossFit, fit_path_loss, rf_model
     from beaconlib.survey.run import load_dataset
 
@@ -79,11 +79,14 @@ __all__ = [
 _LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experiments",
          "run_experiment": "beaconlib.experiments", "run_group": "beaconlib.experiments", "PathLossFit": "beaconlib.survey.fit",
          "fit_path_loss": "beaconlib.survey.fit", "rf_model": "beaconlib.survey.fit",
-         "load_dataset": "beaconlib.survey.run"}
+         "load_dataset": "beaconlib.survey.run",
+         # the drawing and image readers (ezdxf, svgelements, Pillow: a third of a second) load
+         # when a drawing or a mask is read, so a command line that reads none starts at once
+         "from_dxf": "beaconlib.sim.drawings", "from_svg": "beaconlib.sim.drawings", "from_png": "beaconlib.sim.masks"}
 
 
 def __getattr__(name: str):
-    """PEP 562: the torch-importing names, loaded when first asked for (not to dodge a
+    """PEP 562: the torch-importing names (and the drawing readers), loaded when first asked for (not to dodge a
     cycle: ``beaconlib.experiments`` imports nothing of this module)."""
     if name in _LAZY:
         value = getattr(import_module(_LAZY[name]), name)

@@ -432,16 +432,27 @@ def format_validation_error(exc, model: type[BaseModel] = ExperimentSpec) -> str
 
 
 def _closest_field(model: type[BaseModel], loc: tuple) -> str | None:
-    """The field of the section at ``loc[:-1]`` whose name is closest to ``loc[-1]``."""
+    """The field of the section at ``loc[:-1]`` whose name is closest to ``loc[-1]``; a name
+    that is exactly a field one section down is that (``iterations`` at the top level:
+    ``training.iterations``)."""
     section: Any = model
     for key in loc[:-1]:
         section = _section(section, key)
         if section is None:
             return None
-    if not (isinstance(section, type) and issubclass(section, BaseModel)):
+    if not _is_model(section):
         return None
-    found = difflib.get_close_matches(str(loc[-1]), list(section.model_fields), n=1, cutoff=0.6)
+    name = str(loc[-1])
+    for field in section.model_fields:
+        sub = _section(_section(section, field), None)
+        if _is_model(sub) and name in sub.model_fields:
+            return f"{field}.{name}"
+    found = difflib.get_close_matches(name, list(section.model_fields), n=1, cutoff=0.6)
     return found[0] if found else None
+
+
+def _is_model(annotation: Any) -> bool:
+    return isinstance(annotation, type) and issubclass(annotation, BaseModel)
 
 
 def _section(annotation: Any, key: Any) -> Any:

@@ -31,6 +31,12 @@ ALLOWED_METHOD_EDGES = {("baselines", "network"), ("survey", "network"), ("surve
 LOCAL_IMPORTS = {
     ("beaconlib.sim.layouts", "torch"): "the service reads layouts and never needs torch",
     ("beaconlib.nbp.training", "torch._dynamo"): "only when training.compile is on",
+    # the client commands (--help, submit, maps, runs) answer in well under a second: torch
+    # (seconds to import) and what needs it load only in the commands that run models (#23)
+    ("worker.cli", "torch"): "only run and serve fix torch's thread pool",
+    ("worker.cli", "worker.runner"): "only run trains",
+    ("worker.cli", "worker.serve"): "only run (a sweep's group size) and serve",
+    ("worker.sweep", "worker.runner"): "submit expands and checks a sweep without torch",
 }
 SCIENCE_LIBRARIES = {
     "numpy", "torch", "scipy", "sklearn", "pydantic", "pydantic_core", "beaconlib",

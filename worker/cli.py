@@ -11,31 +11,37 @@ import sys
 import threading
 from pathlib import Path
 
-import torch
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from beaconlib import BeaconLabError, Cancelled
-from worker import logs, remote
+from worker import jobs, logs, remote
 from worker.client import AuthRefused, ServiceClient
-from worker.console import Ticker, err, fail, metrics_table, out, result_table
+from worker.console import Ticker, err, fail, metrics_table, out, result_table, viewer_command
 from worker.devices import DeviceError, plan_serving
 from worker.local import default_api
-from worker.runner import CheckpointError, RunHooks, run_spec
-from worker.serve import QueueWorker, default_group_size
-from worker.specfile import SpecFileError, read_spec_data, validate, with_overrides
-from worker.sweep import run_sweep, sweep_specs
+from worker.specfile import SpecFileError, read_spec_file, validate, with_overrides
+from worker.sweep import failure_line, run_sweep, sweep_specs
 from worker.threads import THREADS_ENV, default_threads, pin_environment
+
+# The client commands (``--help``, ``submit``, ``maps``, ``runs``) answer in well under a
+# second: torch, rerun and scikit-learn (seconds to import) load only inside ``run`` and
+# ``serve``, which need them (tests/worker/test_cli_imports.py holds it).
 
 cli = typer.Typer(add_completion=False, help="Beacon Lab worker: local runs, queue serving, submissions.")
 cli.command()(remote.submit)
 cli.add_typer(remote.maps, name="maps")
 cli.add_typer(remote.runs, name="runs")
+for command in (jobs.cancel, jobs.retry, jobs.show, jobs.download, jobs.leaderboard):
+    cli.command()(command)
+cli.add_typer(jobs.datasets, name="datasets")
 
 
 def use_threads(threads: int) -> int:
     """Fix torch's CPU thread pool at ``threads`` (and what child processes inherit)."""
     pin_environment(threads)
+    import torch
+
     torch.set_num_threads(threads)
     return threads
 
@@ -59,24 +65,27 @@ def run(
                               "groups of up to this many (default: 4 on a CPU, 32 on a GPU; 1: one at a time)"),
 ):
     """Run a spec (or a sweep of it) locally, no service needed."""
-    use_threads(threads or default_threads())
     if device not in (None, "cpu", "cuda", "auto"):
         fail(f"--device must be cpu or cuda, got {device!r}")
-    try:
-        data = with_overrides(read_spec_data(spec), preset, set_ or ())
-        section = data.pop("sweep", None)
-        if section is not None and not isinstance(section, dict):
-            fail(f"{spec}: sweep: must map dotted spec paths to lists of values")
+    try:  # the spec is checked before torch loads: a typo answers at once
+        data, section = read_spec_file(spec)
+        data = with_overrides(data, preset, set_ or ())
         sweeps = {**(section or {}), **remote.parse_sweeps(sweep)}
         if sweeps:
             if resume is not None:
                 fail("--resume: resumes one run, not a sweep")
             points = sweep_specs(data, sweeps, spec)
-            run_points(points, out_dir, group or default_group_size(), device, quiet)
-            return
-        parsed = validate(data, spec)
+        else:
+            parsed = validate(data, spec)
     except SpecFileError as exc:
         fail(str(exc))
+    use_threads(threads or default_threads())
+    from worker.runner import CheckpointError, RunHooks, run_spec
+    from worker.serve import default_group_size
+
+    if sweeps:
+        run_points(points, out_dir, group or default_group_size(), device, quiet)
+        return
     if resume is not None and not resume.is_file():
         fail(f"--resume: no checkpoint at {resume}")
     total = parsed.progress_total
@@ -104,13 +113,14 @@ def run(
         fail(str(exc))
     if not quiet:
         out.print(result_table(parsed.name, outcome.result))
-        viewer = Path(sys.executable).with_name("rerun")
         out.print(f"result:    {outcome.result_path}\nrecording: {outcome.recording_path}\n"
-                  f"open it:   {viewer if viewer.exists() else 'rerun'} {outcome.recording_path}", highlight=False)
+                  f"open it:   {viewer_command(outcome.recording_path)}", highlight=False, soft_wrap=True)
 
 
 def run_points(points: list, out_dir: Path, group: int, device: str | None, quiet: bool) -> None:
-    """A sweep's points, grouped (``worker.sweep``), with a line per point and a table."""
+    """A sweep's points, grouped (``worker.sweep``), with a line per point and a table: a
+    failed point is one line of its own (the others' results are kept), and the command
+    then exits 1."""
     specs = [spec for _, spec in points]
     ticker = Ticker(5.0)
 
@@ -125,11 +135,19 @@ def run_points(points: list, out_dir: Path, group: int, device: str | None, quie
         fail(str(exc))
     except Cancelled:
         fail("sweep cancelled", 1)
+    labels = [f"point-{i:03d} " + ", ".join(f"{k}={v}" for k, v in point.items()) for i, (point, _) in enumerate(points)]
+    failed = [(label, o) for label, o in zip(labels, outcomes, strict=True) if isinstance(o, Exception)]
+    for label, exc in failed:
+        err.print(f"[bold red]failed:[/] {label}: {failure_line(exc)}", highlight=False, markup=True, soft_wrap=True)
     if not quiet:
-        rows = [{"run": f"point-{i:03d} " + ", ".join(f"{k}={v}" for k, v in point.items()), **o.result["metrics"]}
-                for i, ((point, _), o) in enumerate(zip(points, outcomes, strict=True))]
-        out.print(metrics_table(f"sweep of {len(points)} points", rows))
-        out.print(f"results:   {out_dir}/point-*/result.json", highlight=False)
+        rows = [{"run": label, **o.result["metrics"]} for label, o in zip(labels, outcomes, strict=True)
+                if not isinstance(o, Exception)]
+        if rows:
+            out.print(metrics_table(f"sweep of {len(points)} points" + (f", {len(failed)} failed" if failed else ""),
+                                    rows))
+            out.print(f"results:   {out_dir}/point-*/result.json", highlight=False)
+    if failed:
+        raise typer.Exit(1)
 
 
 @cli.command()
@@ -153,6 +171,10 @@ def serve(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="same as --log-level debug"),
 ):
     """Claim jobs from the service and run them until stopped (SIGTERM drains)."""
+    import torch
+
+    from worker.serve import QueueWorker
+
     if log_level not in logs.LEVELS:
         fail(f"--log-level {log_level!r}: one of {', '.join(logs.LEVELS)}")
     logs.configure("debug" if verbose else log_level, json_logs)

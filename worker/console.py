@@ -3,7 +3,11 @@ terminal's width), tables of runs, and plain progress lines when stderr is no te
 
 from __future__ import annotations
 
+import os
+import shlex
+import sys
 import time
+from pathlib import Path
 
 import typer
 from rich.console import Console
@@ -54,6 +58,22 @@ def result_table(title: str, result: dict) -> Table:
     for name, m in methods.items():
         table.add_row(name, *[fmt(m.get(k)) for k in stats])
     return table
+
+
+def has_display() -> bool:
+    """A desktop the native Rerun viewer can open a window on."""
+    return sys.platform in ("darwin", "win32") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def viewer_command(recording: str | Path) -> str:
+    """The command that opens ``recording`` here: this environment's ``rerun`` (not on PATH
+    unless the venv is activated), as a native window where there is a display, else as the
+    web viewer on this machine only (it prints the address to open, http://127.0.0.1:9090)."""
+    rerun = Path(sys.executable).with_name("rerun")
+    program = shlex.quote(str(rerun)) if rerun.exists() else "rerun"
+    if not has_display():
+        program += " --web-viewer --bind 127.0.0.1"
+    return f"{program} {shlex.quote(str(recording))}"
 
 
 class Ticker:

@@ -1,7 +1,11 @@
 """The commands that talk to a service: ``submit``, ``maps upload|list``, ``runs list|show|
 error-map``. ``--api`` and ``--token`` default to ``BEACON_API`` / ``BEACON_TOKEN``, then to
-the local service ``beacon-lab up`` started (``worker.local``). A service that does not
-answer is reported at once, with the retries counted down on one line."""
+the local service ``beacon-lab up`` started (``worker.local``). A service that refuses the
+connection is reported at once with the command that starts one; one that answers with
+errors or times out is retried, counted down on one line.
+
+Nothing here imports torch, rerun or scikit-learn: these commands answer in well under a
+second (``benchmarks/cli_latency.py``)."""
 
 from __future__ import annotations
 
@@ -11,15 +15,17 @@ import sys
 import time
 from pathlib import Path
 
+import httpx
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
 
-from beaconlib import BUILTIN_MAPS, BeaconLabError, JobState, load_map, parse_value
+from beaconlib import BeaconLabError, JobState, load_map, parse_nbp, parse_value
 from worker.client import AuthRefused, ServiceClient, ServiceError
-from worker.console import Ticker, err, fail, metrics_table, out
+from worker.console import Ticker, err, fail, fmt, out
 from worker.local import default_api, default_token
-from worker.specfile import SpecFileError, validate, with_overrides
-from worker.specfile import read_spec_data as read_data
+from worker.specfile import SpecFileError, names_a_file, read_spec_file, validate, with_overrides
+from worker.sweep import sweep_specs  # torch-free: submit validates every point of a sweep
 
 API_HELP = "service URL (default: $BEACON_API, else the local service of `beacon-lab up`, else 127.0.0.1:8000)"
 TOKEN_HELP = "bearer token (default: $BEACON_TOKEN, else the local service's submit token)"
@@ -36,7 +42,20 @@ def connect(api: str | None, token: str | None, retry_seconds: float = 20.0) -> 
                       highlight=False)
 
     base = default_api(api)
+    probe(base)
     return ServiceClient(base, default_token(token), retry_seconds=retry_seconds, on_retry=on_retry)
+
+
+def probe(base: str) -> None:
+    """Nothing listening at ``base``: say so at once (exit 1) with what starts a service,
+    rather than retrying a refused connection. Other problems are left to the retries."""
+    try:
+        httpx.get(base.rstrip("/") + "/healthz", timeout=5)
+    except httpx.ConnectError:
+        fail(f"no Beacon Lab service answers at {base} (connection refused): start one with `beacon-lab up`, "
+             "or give --api / BEACON_API", 1)
+    except httpx.HTTPError:
+        pass
 
 
 def guarded(fn):
@@ -57,21 +76,62 @@ def guarded(fn):
 MAP_NAME = re.compile(r"[^A-Za-z0-9._-]+")
 
 
-def upload_map(client: ServiceClient, path: Path, name: str | None = None) -> dict:
-    """Upload the map file at ``path`` (checked here first: errors name its line); with no
-    ``name``, the file's stem and the first 8 hex digits of its content's SHA-256, so the
-    same file uploaded again is the map already stored."""
-    try:
-        plan = load_map(path)
-    except BeaconLabError as exc:
-        fail(exc.message if exc.field == "map" else str(exc))
+# the service's formats (POST /maps/upload) and the JSON map format (POST /maps), by file ending
+MAP_FORMATS = ("nbp", "json", "svg", "dxf", "occ", "png")
+FORMAT_OF_SUFFIX = {".txt": "nbp", ".nbp": "nbp", ".json": "json", ".svg": "svg", ".dxf": "dxf", ".occ": "occ",
+                    ".png": "png"}
+
+
+def map_format(path: Path, given: str | None) -> str:
+    """``--format``, else the one the file's ending names; an unknown one is a one-line error."""
+    if given is not None:
+        if given not in MAP_FORMATS:
+            fail(f"--format {given!r}: one of {', '.join(MAP_FORMATS)}")
+        return given
+    found = FORMAT_OF_SUFFIX.get(Path(path).suffix.lower())
+    if found is None:
+        fail(f"{path}: no map format for the ending {Path(path).suffix or '(none)'!r}; give --format "
+             f"({', '.join(MAP_FORMATS)})")
+    return found
+
+
+def upload_map(client: ServiceClient, path: Path, name: str | None = None, format: str | None = None,
+               scale: float | None = None) -> dict:
+    """Upload the map file at ``path``: NBP text and the JSON map format are checked here first
+    (errors name its line) and sent as JSON; drawings (SVG, DXF), occupancy grids and PNG
+    masks go to ``POST /maps/upload`` as they are, with ``scale``. With no ``name``, the
+    file's stem and the first 8 hex digits of its content's SHA-256, so the same file
+    uploaded again is the map already stored."""
+    path = Path(path)
+    if not path.is_file():
+        fail(f"{path}: no such map file")
+    format = map_format(path, format)
+    if scale is not None and not scale > 0:
+        fail(f"--scale {scale:g}: must be a positive number")
+    if scale is not None and format == "json":
+        fail("--scale: a JSON map is in map units already")
+    plan = None
+    if format in ("nbp", "json"):
+        try:
+            if format == "json":
+                plan = load_map(path)
+            else:
+                plan = parse_nbp(path.read_text(errors="replace"), name=path.stem,
+                                 **({"scale": scale} if scale is not None else {}))
+        except BeaconLabError as exc:
+            fail(exc.message if exc.field == "map" else f"{path}: {exc}")
     named = name is not None
     if not named:
         digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:8]
         name = f"{MAP_NAME.sub('-', Path(path).stem).strip('-') or 'map'}-{digest}"
         if name[0].isdigit():
             name = "m" + name
-    res = client.send("POST", "/api/v1/maps", json={**plan.to_dict(), "name": name})
+    if plan is not None:
+        res = client.send("POST", "/api/v1/maps", json={**plan.to_dict(), "name": name})
+    else:
+        params = {"name": name, "format": format, **({"scale": scale} if scale is not None else {})}
+        with path.open("rb") as f:
+            res = client.send("POST", "/api/v1/maps/upload", params=params, files={"file": (path.name, f)})
     if res.status_code == 409 and not named:  # the name holds the content's hash: this very file
         return client.request("GET", f"/api/v1/maps/{name}").json()
     if res.status_code == 409:
@@ -82,12 +142,17 @@ def upload_map(client: ServiceClient, path: Path, name: str | None = None) -> di
 
 
 @maps.command("upload")
-def maps_upload(file: Path = typer.Argument(..., help="a map: NBP .txt or .json"),
+def maps_upload(file: Path = typer.Argument(..., help="a map: NBP .txt, JSON, SVG, DXF, occupancy grid or PNG mask"),
                 name: str = typer.Option(None, help="the stored name (default: the file's stem and content hash)"),
+                format: str = typer.Option(None, "--format", help=f"one of {', '.join(MAP_FORMATS)} (default: from "
+                                           "the file's ending: .txt nbp, .json, .svg, .dxf, .occ, .png)"),
+                scale: float = typer.Option(None, help="map units per drawing unit (nbp: "
+                                            "1/1000, svg: 1/1000, dxf: 1), per grid cell (occ: 1) or per pixel "
+                                            "(png: required)"),
                 api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
                 token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP)):
     """Store a floor plan in the service; a spec then names it by its name or id."""
-    stored = guarded(upload_map)(connect(api, token), file, name)
+    stored = guarded(upload_map)(connect(api, token), file, name, format, scale)
     out.print(f"map {stored['id']}: {stored['name']} ({stored['num_walls']} walls, {stored['num_sites']} sites)")
 
 
@@ -107,15 +172,50 @@ def _run_row(r: dict) -> dict:
             "max_error": r.get("max_error"), "num_beacons": r.get("num_beacons")}
 
 
+def survey_numbers(client: ServiceClient, runs: list[dict]) -> dict[int, dict]:
+    """run id -> metrics of each succeeded survey run among ``runs`` (a survey's numbers are
+    per method, in metres: the list's RMSE column has none of them)."""
+    return {r["id"]: client.request("GET", f"/api/v1/runs/{r['id']}").json().get("metrics") or {}
+            for r in runs if r.get("kind") == "survey" and r["state"] == JobState.SUCCEEDED}
+
+
+def runs_table(title: str, runs: list[dict], surveys: dict[int, dict]) -> Table:
+    """Runs with their map, sweep point, state and numbers in their unit (a localization's
+    in map units; a survey's best method's mean error, in metres)."""
+    table = Table(title=f"{title} (errors: lower is better)")
+    for name, right in (("run", True), ("map", False), ("method", False), ("sweep point", False), ("state", False),
+                        ("RMSE", True), ("max error", True), ("unit", False), ("beacons", True)):
+        table.add_column(name, justify="right" if right else "left", overflow="fold")
+    for r in runs:
+        point = ", ".join(f"{k}={v}" for k, v in (r.get("sweep_point") or {}).items()) or "-"
+        rmse, worst, unit = r.get("rmse"), r.get("max_error"), "map units"
+        if r.get("kind") == "survey":
+            m = surveys.get(r["id"], {})
+            best = min((k for k in m if k.endswith("_rmse")), key=lambda k: m[k], default=None)
+            rmse, worst, unit = (m[best] if best else None), None, "m"
+            if best:
+                point = f"{point}; best {best[:-5]}" if point != "-" else f"best {best[:-5]}"
+        elif rmse is None and worst is None:
+            unit = "-"
+        table.add_row(str(r["id"]), str(r.get("map", "-")), r["method"], point, r["state"], fmt(rmse), fmt(worst),
+                      unit, fmt(r.get("num_beacons")))
+    return table
+
+
 @runs.command("list")
 def runs_list(experiment: int = typer.Option(None, help="only this experiment's runs"),
-              limit: int = typer.Option(50, min=1, max=500),
+              limit: int = typer.Option(50, min=1, max=500, help="at most this many, the newest"),
               api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
               token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP)):
-    """Runs, newest first, with their state and headline metrics."""
-    params = {"limit": limit, **({"experiment_id": experiment} if experiment else {})}
-    page = guarded(lambda c: c.request("GET", "/api/v1/runs", params=params).json())(connect(api, token))
-    out.print(metrics_table("runs", [_run_row(r) for r in page["items"]]))
+    """Runs, newest first, with their map, sweep point, state and headline numbers (with units)."""
+    params = {"limit": limit, "order_by": "-id", **({"experiment_id": experiment} if experiment else {})}
+
+    def listed(c: ServiceClient):
+        items = c.request("GET", "/api/v1/runs", params=params).json()["items"]
+        return items, survey_numbers(c, items)
+
+    items, surveys = guarded(listed)(connect(api, token))
+    out.print(runs_table("runs, newest first", items, surveys))
 
 
 @runs.command("error-map")
@@ -181,22 +281,30 @@ def submit_spec(client: ServiceClient, spec_path: Path, data: dict, sweeps: dict
     folder = survey.get("dataset")
     if isinstance(folder, str) and (Path(folder) / "points.csv").is_file() and (Path(folder) / "transmitters.csv").is_file():
         stored = upload_dataset(client, Path(folder))
-        err.print(f"uploaded survey {folder} as {stored['name']!r} (dataset {stored['id']})", highlight=False)
+        err.print(f"uploaded survey {shown(folder)} as {stored['name']!r} (dataset {stored['id']})", highlight=False)
         data = {**data, "survey": {**survey, "dataset": stored["name"]}}
     local_map = data.get("map")
-    if isinstance(local_map, str) and local_map not in BUILTIN_MAPS and Path(local_map).is_file():
+    if names_a_file(local_map) and Path(local_map).is_file():
         stored = upload_map(client, Path(local_map))
-        err.print(f"uploaded map {local_map} as {stored['name']!r} (map {stored['id']})", highlight=False)
+        err.print(f"uploaded map {shown(local_map)} as {stored['name']!r} (map {stored['id']})", highlight=False)
         data = {**data, "map": stored["name"]}
     res = client.send("POST", "/api/v1/experiments", json={"spec": data, "sweep": sweeps or None,
                                                             "priority": priority})
     if res.status_code == 422:
         fail(f"{spec_path}: the service refused the spec: {_problems(res)}")
     experiment = client.checked(res, "POST", "/api/v1/experiments").json()
-    out.print(f"experiment {experiment['id']}: {len(experiment['runs'])} run(s) queued", highlight=False)
-    if wait:
-        experiment = follow(client, experiment["id"], poll)
-    out.print(metrics_table(f"experiment {experiment['id']}", [_run_row(r) for r in experiment["runs"]]))
+    try:
+        out.print(f"experiment {experiment['id']}: {len(experiment['runs'])} run(s) queued", highlight=False)
+        if wait:
+            experiment = follow(client, experiment["id"], poll)
+    except KeyboardInterrupt:
+        if wait:  # the jobs are the service's now: say so, and how to cancel them
+            err.print(f"stopped following; experiment {experiment['id']} goes on in the service. "
+                      f"Follow it: beacon-worker runs list --experiment {experiment['id']}; cancel it: "
+                      f"beacon-worker cancel --experiment {experiment['id']}", highlight=False, soft_wrap=True)
+        raise typer.Exit(130) from None
+    out.print(runs_table(f"experiment {experiment['id']}", experiment["runs"],
+                         survey_numbers(client, experiment["runs"]) if wait else {}))
     if wait and any(r["state"] != JobState.SUCCEEDED for r in experiment["runs"]):
         raise typer.Exit(1)
 
@@ -213,14 +321,29 @@ def submit(
     api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
     token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP),
 ):
-    """Submit a spec to the service (a local map file or survey folder it names is uploaded first)."""
+    """Submit a spec to the service (a local map file or survey folder it names is uploaded
+    first). A spec file's ``sweep`` section, or a whole ``{spec, sweep}`` body
+    (examples/studies/), is a sweep as ``--sweep`` is; ``--sweep`` adds to it."""
     try:
-        data = with_overrides(read_data(spec), preset, set_ or ())
-        validate(data, spec)  # here first: the same one-line errors as a local run
+        data, section = read_spec_file(spec)
+        data = with_overrides(data, preset, set_ or ())
+        sweeps = {**(section or {}), **parse_sweeps(sweep)}
+        if sweeps:
+            sweep_specs(data, sweeps, spec)  # every point checked here, one line for the first bad one
+        else:
+            validate(data, spec)  # here first: the same one-line errors as a local run
     except SpecFileError as exc:
         fail(str(exc))
-    sweeps = parse_sweeps(sweep)
     guarded(submit_spec)(connect(api, token, retry_seconds), spec, data, sweeps, priority, wait, poll)
+
+
+def shown(path: str | Path) -> str:
+    """``path`` as typed from here: relative below the working directory, else as it is."""
+    path = Path(path)
+    try:
+        return str(path.resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
 
 
 def follow(client: ServiceClient, experiment_id: int, poll: float) -> dict:

@@ -1,7 +1,13 @@
 """Read a spec file (JSON or YAML), apply the command line's ``--preset`` and ``--set``
 overrides, and validate it: every problem is one line that names the file and the field
 (``specs/typo.json: training.iteratons: Extra inputs are not permitted (did you mean
-'training.iterations'?)``)."""
+'training.iterations'?)``).
+
+A spec file is a spec, optionally with a ``sweep`` section, or a whole request body
+``{"spec": {...}, "sweep": {...}}`` (``examples/studies/``); both read the same
+(``read_spec_file``). A local file a spec names (``map``, ``survey.dataset``) is found
+relative to the spec file's folder, wherever the command is typed; one that is not there is
+reported as a missing file."""
 
 from __future__ import annotations
 
@@ -14,6 +20,8 @@ import yaml
 from pydantic import ValidationError
 
 from beaconlib import (
+    BUILTIN_MAPS,
+    PRESETS,
     BeaconLabError,
     ExperimentSpec,
     format_validation_error,
@@ -22,7 +30,9 @@ from beaconlib import (
     set_path,
 )
 
-PRESETS = ("smoke", "quick", "paper")
+# a map named by a file (not a built-in or stored map's name) has one of these endings or a "/"
+MAP_SUFFIXES = (".txt", ".json", ".yaml", ".yml", ".svg", ".dxf", ".occ", ".png")
+BODY_KEYS = {"spec", "sweep", "priority"}  # the request body form of a spec file
 
 
 class SpecFileError(Exception):
@@ -44,13 +54,64 @@ def read_spec_data(path: str | Path) -> dict:
     return data
 
 
+def read_spec_file(path: str | Path) -> tuple[dict, dict | None]:
+    """(the spec, its sweep section or None) of the file at ``path``, in either form, with
+    its local paths resolved against the file's folder (``resolve_paths``)."""
+    data = read_spec_data(path)
+    if isinstance(data.get("spec"), dict) and set(data) <= BODY_KEYS:
+        spec, sweep = data["spec"], data.get("sweep")
+    else:
+        spec, sweep = data, data.pop("sweep", None)
+    if sweep is not None and not isinstance(sweep, dict):
+        raise SpecFileError(f"{path}: sweep: must map dotted spec paths to lists of values")
+    return resolve_paths(spec, path), sweep or None
+
+
+def names_a_file(value: object) -> bool:
+    """``value`` (a spec's ``map``) is a file path rather than a built-in or stored map's name."""
+    return isinstance(value, str) and value not in BUILTIN_MAPS and (
+        "/" in value or "\\" in value or value.lower().endswith(MAP_SUFFIXES))
+
+
+def resolve_paths(data: dict, spec_path: str | Path) -> dict:
+    """``data`` with a relative ``map`` file and ``survey.dataset`` folder made relative to
+    the spec file's folder (absolute, so they work from any directory); a map file or a
+    survey folder that is not there is a one-line error naming the path looked at."""
+    data = copy.deepcopy(data)
+    folder = Path(spec_path).parent
+    if names_a_file(data.get("map")):
+        found = folder / data["map"]
+        if not found.is_file():
+            raise SpecFileError(f"{spec_path}: map: no such map file {_shown(found)} (paths in a spec are relative "
+                                "to the spec file's folder)")
+        data["map"] = str(found.resolve())
+    survey = data.get("survey")
+    dataset = survey.get("dataset") if isinstance(survey, dict) else None
+    if isinstance(dataset, str) and ("/" in dataset or (folder / dataset).is_dir()):
+        found = folder / dataset
+        if not found.exists():
+            raise SpecFileError(f"{spec_path}: survey.dataset: no such survey folder or file {_shown(found)} "
+                                "(paths in a spec are relative to the spec file's folder)")
+        survey["dataset"] = str(found.resolve())
+    return data
+
+
+def _shown(path: Path) -> str:
+    """``path`` as typed from here: relative below the working directory, else absolute."""
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
 def with_overrides(data: dict, preset: str | None = None, sets: Iterable[str] = ()) -> dict:
     """``data`` with ``--preset`` (the top-level preset) and each ``--set PATH=VALUE``
     applied, in that order; a malformed ``--set`` is a one-line error naming the option."""
     data = copy.deepcopy(data)  # the caller's dict is left alone (YAML may hold dates: no JSON round trip)
     if preset is not None:
         if preset not in PRESETS:
-            raise SpecFileError(f"--preset {preset!r}: one of {', '.join(PRESETS)}")
+            raise SpecFileError(f"--preset {preset!r}: one of {', '.join(PRESETS)}")  # beaconlib's one table
         data["preset"] = preset
         for section in ("training", "evaluation"):  # the option outranks the file's section presets
             if isinstance(data.get(section), dict):
@@ -73,4 +134,5 @@ def validate(data: dict, path: str | Path) -> ExperimentSpec:
 
 def load_spec(path: str | Path, preset: str | None = None, sets: Iterable[str] = ()) -> ExperimentSpec:
     """The validated spec of the file at ``path`` with the command line's overrides."""
-    return validate(with_overrides(read_spec_data(path), preset, sets), path)
+    data, _sweep = read_spec_file(path)
+    return validate(with_overrides(data, preset, sets), path)

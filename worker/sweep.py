@@ -2,12 +2,16 @@
 section in the file) expands to one spec per point, and the points that can train as one
 model (``beaconlib.group_key``) run in groups of up to ``--group``, each point's files in
 ``<out>/point-NNN``: the numbers each point would get alone, for much less than the sum of
-its runs."""
+its runs. A point that fails is its own failure: the others run on.
+
+Expanding and validating a sweep (``sweep_specs``) needs no torch, so ``submit`` checks a
+sweep with it in a fraction of a second; the runner loads with ``run_sweep``."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pydantic import ValidationError
 
@@ -20,8 +24,10 @@ from beaconlib import (
     group_specs,
     parse_spec,
 )
-from worker.runner import RunHooks, RunOutcome, run_group_specs, run_spec
 from worker.specfile import SpecFileError
+
+if TYPE_CHECKING:
+    from worker.runner import RunOutcome
 
 Progress = Callable[[int, int, int, dict], None]  # (point, iteration, total, metrics)
 
@@ -44,16 +50,24 @@ def sweep_specs(data: dict, sweep: dict, path: str | Path) -> list[tuple[dict, E
 
 
 def run_sweep(specs: list[ExperimentSpec], out_dir: Path, *, group: int, device: str | None = None,
-              progress: Progress | None = None) -> list[RunOutcome]:
-    """Run every point (grouped where they can be); the outcomes in point order. A point
-    that fails stops the sweep with its error."""
+              progress: Progress | None = None) -> list[RunOutcome | Exception]:
+    """Run every point (grouped where they can be); per point in point order its outcome,
+    or the exception that ended it (its build, training, evaluation or files) while the
+    other points run on. A stop (``Cancelled``) ends the sweep."""
+    from worker.runner import RunHooks, run_group_specs, run_spec  # torch: only when a sweep runs
+
     out_dir = Path(out_dir)
-    outcomes: dict[int, RunOutcome] = {}
+    outcomes: dict[int, RunOutcome | Exception] = {}
     for members in group_specs(specs, group):
         dirs = [out_dir / f"point-{i:03d}" for i in members]
         hooks = [RunHooks(progress=_point_progress(progress, i)) for i in members]
         if len(members) == 1:
-            outcomes[members[0]] = run_spec(specs[members[0]], dirs[0], device=device, hooks=hooks[0])
+            try:
+                outcomes[members[0]] = run_spec(specs[members[0]], dirs[0], device=device, hooks=hooks[0])
+            except Cancelled:
+                raise
+            except Exception as exc:  # this point's failure alone, as in a group
+                outcomes[members[0]] = exc
             continue
         results = run_group_specs([specs[i] for i in members], dirs, device=device, hooks=hooks)
         for i, result in zip(members, results, strict=True):
@@ -61,6 +75,15 @@ def run_sweep(specs: list[ExperimentSpec], out_dir: Path, *, group: int, device:
                 raise result
             outcomes[i] = result
     return [outcomes[i] for i in range(len(specs))]
+
+
+def failure_line(exc: Exception) -> str:
+    """A failed point's exception as one line: a ``BeaconLabError``'s field and message, else
+    the exception's type and message."""
+    text = " ".join(str(exc).split())
+    if isinstance(exc, BeaconLabError):
+        return text
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def _point_progress(progress: Progress | None, point: int):

@@ -82,13 +82,12 @@ def test_token_problems_are_told_apart_with_the_services_reason(tmp_path):
         assert len(res.stderr.strip().splitlines()) == 1, res.stderr  # one line, never wrapped
 
 
-def test_an_unreachable_service_is_reported_at_once_and_counted_down(tmp_path):
+def test_a_service_that_refuses_connections_is_reported_at_once_with_beacon_lab_up(tmp_path):
     res = command("beacon-worker", "submit", "examples/learned_map1.json", "--api", "http://127.0.0.1:9",
                   "--token", "t", "--retry-seconds", "3", home=tmp_path)
-    lines = res.stderr.strip().splitlines()
-    assert res.returncode == 1 and "not answering" in lines[0] and "retrying for" in lines[0]
-    assert lines[-1].startswith("error: service at http://127.0.0.1:9 unreachable")
-    assert "Traceback" not in res.stderr
+    [line] = res.stderr.strip().splitlines()
+    assert res.returncode == 1 and line.startswith("error: no Beacon Lab service answers at http://127.0.0.1:9")
+    assert "beacon-lab up" in line and "Traceback" not in res.stderr
 
 
 def test_a_stale_record_never_signals_a_process_that_is_not_ours(tmp_path):

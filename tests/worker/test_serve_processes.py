@@ -280,8 +280,10 @@ def test_the_survey_example_runs_through_the_queue_as_it_runs_locally(sqlite_url
         png = httpx.get(f"{url}/api/v1/runs/{run['id']}/error-map?format=png", headers=SUBMIT, timeout=60)
         assert png.status_code == 200 and png.content[:4] == b"\x89PNG"
     data = json.loads((root / "examples" / "survey_tetam.json").read_text())
-    data["map"] = str(root / data["map"]) if planned else "none"
-    data["survey"] = {**data["survey"], "dataset": str(root / data["survey"]["dataset"]), "methods": ["knn", "ranging"]}
+    examples = root / "examples"  # the example names its files relative to its folder
+    data["map"] = str(examples / data["map"]) if planned else "none"
+    data["survey"] = {**data["survey"], "dataset": str(examples / data["survey"]["dataset"]),
+                      "methods": ["knn", "ranging"]}
     local = run_experiment(parse_spec(data))
     assert doc["survey"]["methods"] == local["survey"]["methods"]
     assert doc["survey"]["fit"] == local["survey"]["fit"]

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from worker.specfile import SpecFileError, load_spec
+from worker.specfile import SpecFileError, load_spec, read_spec_file
 
 
 @pytest.fixture
@@ -32,6 +32,7 @@ def test_preset_and_sets_apply_in_order_and_win_over_the_file(spec_file):
     (["channels"], "--set: 'channels': expected PATH=VALUE"),
     (["name.first=x"], "--set name.first: 'name' is not a section of the spec"),
     (["placment.kind=fixed"], "(did you mean 'placement'?)"),
+    (["iterations=200"], "iterations: Extra inputs are not permitted (did you mean 'training.iterations'?)"),
 ])
 def test_bad_overrides_are_one_line_naming_the_file_and_field(spec_file, sets, needle):
     with pytest.raises(SpecFileError) as info:
@@ -60,3 +61,31 @@ def test_a_yaml_date_is_a_field_error_not_a_crash(tmp_path):
     with pytest.raises(SpecFileError) as info:
         load_spec(path, sets=["channels=4"])
     assert str(info.value).startswith(f"{path}: name: ") and "\n" not in str(info.value)
+
+
+def test_a_request_body_and_a_sweep_section_read_alike_with_paths_from_the_files_folder(tmp_path, monkeypatch):
+    (tmp_path / "plans").mkdir()
+    (tmp_path / "plans" / "office.txt").write_text("1000 700\n5 5\n")
+    inline = tmp_path / "inline.json"
+    inline.write_text(json.dumps({"map": "plans/office.txt", "sweep": {"seed": [0, 1]}}))
+    body = tmp_path / "body.json"
+    body.write_text(json.dumps({"spec": {"map": "plans/office.txt"}, "sweep": {"seed": [0, 1]}}))
+    monkeypatch.chdir(tmp_path / "plans")  # anywhere but the spec's folder
+    for path in (inline, body):
+        data, sweep = read_spec_file(path)
+        assert sweep == {"seed": [0, 1]} and "sweep" not in data
+        assert data["map"] == str((tmp_path / "plans" / "office.txt").resolve())
+    (tmp_path / "builtin.json").write_text(json.dumps({"map": "map2"}))
+    assert read_spec_file(tmp_path / "builtin.json") == ({"map": "map2"}, None)
+
+
+def test_a_missing_map_file_or_survey_folder_is_named_as_missing(tmp_path):
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps({"map": "plans/gone.json"}))
+    with pytest.raises(SpecFileError, match=r"map: no such map file .*plans/gone\.json"):
+        read_spec_file(spec)
+    spec.write_text(json.dumps({"kind": "survey", "survey": {"dataset": "data/none"}}))
+    with pytest.raises(SpecFileError, match=r"survey\.dataset: no such survey folder"):
+        read_spec_file(spec)
+    spec.write_text(json.dumps({"kind": "survey", "survey": {"dataset": "stored-name"}}))  # a stored dataset's name
+    assert read_spec_file(spec)[0]["survey"]["dataset"] == "stored-name"

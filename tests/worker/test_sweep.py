@@ -8,7 +8,7 @@ import json
 import pytest
 import torch
 
-from beaconlib import parse_spec, run_experiment
+from beaconlib import BeaconLabError, parse_spec, run_experiment
 from tests.grouping import require_exact_batching
 from tests.worker.helpers import run_cli
 from worker.specfile import SpecFileError
@@ -74,3 +74,26 @@ def test_a_sweep_section_that_is_not_a_mapping_is_one_line(tmp_path, section):
     res = run_cli("run", str(spec), "--out", str(tmp_path / "out"), "--quiet")
     assert res.returncode == 2 and res.stderr.strip().endswith("sweep: must map dotted spec paths to lists of values")
     assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("group", [1, 2])
+def test_a_failed_point_is_its_own_and_the_others_results_are_kept(tmp_path, one_thread, group):
+    """A point whose layout does not exist fails when it builds (it validates): it is its
+    exception in its place, and the other point's result is the one it gets alone."""
+    points = sweep_specs(FIXED, {"placement.layout": ["grid", "nbp:nosuch"]}, "s.json")
+    outcomes = run_sweep([s for _, s in points], tmp_path, group=group)
+    assert outcomes[0].result["metrics"] == run_experiment(points[0][1])["metrics"]
+    assert isinstance(outcomes[1], BeaconLabError) and "nosuch" in str(outcomes[1])
+
+
+@pytest.mark.slow  # a real process
+def test_the_cli_prints_one_line_per_failed_point_and_the_others_table(tmp_path):
+    spec = tmp_path / "sweep.json"
+    spec.write_text(json.dumps({**FIXED, "sweep": {"placement.layout": ["nbp:nosuch", "grid", "nbp:other"]}}))
+    res = run_cli("run", str(spec), "--out", str(tmp_path / "out"), "--threads", "1")
+    assert res.returncode == 1, res.stderr
+    failed = [line for line in res.stderr.splitlines() if line.startswith("failed:")]
+    assert len(failed) == 2 and "point-000" in failed[0] and "point-002" in failed[1]
+    assert all("unknown NBP layout" in line for line in failed)
+    assert "point-001" in res.stdout and "rmse" in res.stdout and "Traceback" not in res.stderr
+    assert (tmp_path / "out" / "point-001" / "result.json").is_file()

@@ -169,7 +169,8 @@ def test_the_keep_example_runs_on_the_example_data():
     README's figure, benchmarks/survey_keep.py)."""
     root = Path(__file__).resolve().parents[3]
     spec = json.loads((root / "examples" / "survey_tetam_keep.json").read_text())
-    spec["map"], spec["survey"]["dataset"] = str(root / spec["map"]), str(root / spec["survey"]["dataset"])
+    examples = root / "examples"  # the example names its files relative to its folder
+    spec["map"], spec["survey"]["dataset"] = str(examples / spec["map"]), str(examples / spec["survey"]["dataset"])
     spec["survey"]["keep"].update(k_max=4, draws=3, learned_iterations=5)
     parsed = parse_spec(spec)
     result = run_experiment(parsed, plan=load_map(parsed.map))

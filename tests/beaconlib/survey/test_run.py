@@ -115,7 +115,7 @@ EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
 
 @pytest.mark.parametrize("name", ["survey_tetam.json", "survey_tetam_tracks.json"])
 def test_the_tetam_examples_run_on_the_example_data(name, monkeypatch):
-    monkeypatch.chdir(EXAMPLES.parent)  # the examples name their files from the repository root
+    monkeypatch.chdir(EXAMPLES)  # the examples name their files relative to their own folder
     spec = parse_spec({**json.loads((EXAMPLES / name).read_text()), "survey": {
         **json.loads((EXAMPLES / name).read_text())["survey"], "methods": ["knn", "ranging"]}})
     assert spec.needs_map
