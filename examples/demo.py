@@ -1,23 +1,34 @@
-"""`make demo`: start the service on SQLite, start one worker, submit the main comparison
-(learned placement on map1 vs the best hand-crafted layout with learned inference and with
-kNN), follow progress, print the table and the recordings, stop what it started.
+"""`make demo`: start the service on SQLite and one worker, submit a comparison the learned
+placement honestly wins in a couple of minutes, follow it stage by stage, print the table,
+draw the error maps on one colour scale, stop what it started.
+
+The comparison (examples/demo/*.json): 8 beacons on map 1's walls with 2 channels, a
+learned localizer trained 3,000 iterations (the smoke preset's network) for each of
+three placements: learned (``placement.budget: 8``), a grid of 8 and a perimeter of 8. With
+fewer channels than beacons, where each beacon goes and which channel it shares decide what
+a receiver can tell apart, and that is what the learned placement learns. The map's
+candidate sites are a 10 x 7 grid (``examples/data/map1_demo.json``) rather than the built-in
+25 x 25, so the placement has 70 sites to choose from and learns them within the budget.
+The set-up was chosen on seeds 101 and 102 (docs/benchmarks.md, "The demo"); the demo runs
+seed 0. Runs this short do not compile (``training.compile`` is off in the smoke preset):
+compiling costs more on two cores than it saves in 3,000 steps.
 
 Knobs (environment variables):
 
-- DEMO_ITERATIONS (default 6000): training is shortened to this many iterations so the demo
-  ends in minutes on two cores; `make reproduce` runs the full quick preset.
-- DEMO_PRESET (default: none, the specs' own, i.e. quick): a preset for every spec; smoke
-  makes the demo take about a minute (tests).
-- DEMO_KNN_STEP (default: none, the spec's 0.003): the kNN fingerprint grid step; the
-  default database takes minutes to build on two cores, one at 0.02 seconds (tests).
+- DEMO_ITERATIONS (default 3000): training iterations of every run.
+- DEMO_PRESET (default: none, the specs' own smoke): a preset for every spec; with a preset
+  and no DEMO_ITERATIONS, the preset's own length (quick: 40,000 iterations, an hour or more).
+- DEMO_SEED (default 0): the seed of every run (the set-up was tuned on 101 and 102).
 - DEMO_OUT (default demo-out/ in the repository): the output folder. Each demo starts from a
   clean database of its own: at start it deletes what an earlier demo wrote there (the
   database, artifacts/, work/, run-*.rrd, run-*.png and the logs), nothing else. A folder
   other than demo-out/ must be new, empty or an earlier demo's (it holds a marker file).
 
-Progress: a live display on a terminal; plain lines otherwise (a job's state change at once,
-its progress at most every PLAIN_EVERY seconds). The service's and the worker's own output
-goes to service.log and worker.log in the output folder.
+Progress: each stage as it starts (the service, the worker, then per run: waiting, building
+or compiling, training k/N at it/s with an ETA, evaluating); a live display on a terminal,
+plain lines otherwise (a stage change at once, training at most every PLAIN_EVERY seconds).
+The service's and the worker's own output goes to service.log and worker.log in the output
+folder.
 
 Ctrl-C (or SIGTERM): the demo cancels its jobs through the API, stops the worker and the
 service (SIGTERM, then waits), prints one line and exits with 128 + the signal (130 for
@@ -28,6 +39,7 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -38,24 +50,27 @@ import time
 from pathlib import Path
 
 import httpx
+import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from beaconlib import PRESETS, JobState
+from beaconlib import PRESETS, JobState, load_map, parse_spec
+from worker.console import viewer_command
 
 ROOT = Path(__file__).resolve().parent.parent
+SPEC_DIR = ROOT / "examples" / "demo"
 DEFAULT_OUT = ROOT / "demo-out"
 OUT = Path(os.environ.get("DEMO_OUT") or DEFAULT_OUT).resolve()
-ITERATIONS = int(os.environ.get("DEMO_ITERATIONS", "6000"))
 PRESET = os.environ.get("DEMO_PRESET") or None
-KNN_STEP = float(os.environ["DEMO_KNN_STEP"]) if os.environ.get("DEMO_KNN_STEP") else None
-# spec file -> its label in the progress lines and the table (placement / inference)
-SPECS = {"learned_map1.json": "learned / learned",
-         "human_learned_map1.json": "nbp:beacon9 / learned",
-         "human_knn_map1.json": "nbp:beacon9 / kNN"}
-POLL_SECONDS = 2.0
-PLAIN_EVERY = 5.0  # without a terminal, a job's progress line at most this often
+ITERATIONS = int(os.environ["DEMO_ITERATIONS"]) if os.environ.get("DEMO_ITERATIONS") else None
+SEED = int(os.environ.get("DEMO_SEED") or 0)
+TUNED_ON = (101, 102)  # the seeds the set-up was chosen on (docs/benchmarks.md)
+# spec file -> its label in the progress lines and the table (the placement; all learn a localizer)
+SPECS = {"learned.json": "learned (k=8)", "grid.json": "grid(8)", "perimeter.json": "perimeter(8)"}
+LEARNED = "learned (k=8)"
+POLL_SECONDS = 1.0
+PLAIN_EVERY = 5.0  # without a terminal, a job's training line at most this often
 SUBMIT_TOKEN, WORKER_TOKEN = "demo-submit", "demo-worker"
 # what a demo writes in its output folder, and so what the next one deletes there
 MARKER = ".beacon-lab-demo"
@@ -70,19 +85,16 @@ class Again(Exception):
     """A second interrupt while the demo cleans up after the first."""
 
 
-def show(path: Path) -> str:
-    """``path`` as the user can type it from here: relative below the working directory."""
+def here(path: Path) -> str:
+    """``path`` relative below the working directory, else absolute."""
     path = Path(path)
     cwd = Path.cwd()
-    return shlex.quote(str(path.relative_to(cwd) if path.is_relative_to(cwd) else path))
+    return str(path.relative_to(cwd) if path.is_relative_to(cwd) else path)
 
 
-def rerun_command() -> str:
-    """The venv's rerun (not on PATH unless the venv is activated)."""
-    rerun = Path(sys.executable).parent / "rerun"
-    if rerun.exists():
-        return show(rerun)
-    return f"{shlex.quote(sys.executable)} -m rerun_cli"
+def show(path: Path) -> str:
+    """``path`` as the user can type it from here (quoted for the shell where it must be)."""
+    return shlex.quote(here(path))
 
 
 def fresh_output(out: Path) -> None:
@@ -119,29 +131,80 @@ def _die_with_parent() -> None:
         pass
 
 
-def table(runs: list[dict], labels: dict[int, str]) -> Table:
-    """The comparison, narrow enough for 80 columns."""
-    t = Table(title="Beacon Lab demo: map1, 8 channels, standard propagation")
+def spec_of(name: str) -> dict:
+    """A demo spec with the knobs applied (its map still the file it names)."""
+    spec = json.loads((SPEC_DIR / name).read_text())
+    spec["seed"] = SEED
+    if PRESET:
+        spec["preset"] = PRESET
+        if ITERATIONS is None:
+            spec.setdefault("training", {}).pop("iterations", None)
+    if ITERATIONS is not None:
+        spec.setdefault("training", {})["iterations"] = ITERATIONS
+    return spec
+
+
+def best_of(runs: list[dict]) -> dict | None:
+    done = [r for r in runs if r["state"] == JobState.SUCCEEDED and r["rmse"] is not None]
+    return min(done, key=lambda r: r["rmse"]) if done else None
+
+
+def table(runs: list[dict], labels: dict[int, str], setup: str) -> Table:
+    """The comparison, narrow enough for 80 columns: errors in map units, the best marked."""
+    best = best_of(runs)
+    t = Table(title="Beacon Lab demo: where should 8 beacons go?", caption=f"{setup}. Errors in map units (map 1 "
+              "is 1 wide), lower is better; * the best.", caption_justify="left")
     t.add_column("run", justify="right")
-    t.add_column("method", no_wrap=True)
+    t.add_column("placement", no_wrap=True)
     t.add_column("state", no_wrap=True)
     t.add_column("beacons", justify="right")
     t.add_column("RMSE", justify="right", no_wrap=True)
     t.add_column("max error", justify="right", no_wrap=True)
     for r in runs:
+        mark = " *" if best is not None and r["id"] == best["id"] else "  "
         t.add_row(str(r["id"]), labels.get(r["id"], r["method"]), r["state"],
                   "-" if r["num_beacons"] is None else str(r["num_beacons"]),
-                  "-" if r["rmse"] is None else f"{r['rmse']:.4f}",
+                  ("-" if r["rmse"] is None else f"{r['rmse']:.4f}") + mark,
                   "-" if r["max_error"] is None else f"{r['max_error']:.4f}")
     return t
 
 
-class PlainProgress:
-    """One line per change: a state change at once, progress at most every ``every`` s a job."""
+class Stages:
+    """What a run is doing, from what the service says of it: its state, its progress (the
+    fraction of its iterations) and, while it trains, the rate seen since training began."""
 
-    def __init__(self, labels: dict[int, str], started: float, every: float = PLAIN_EVERY):
-        self.labels, self.started, self.every = labels, started, every
-        self.last: dict[int, tuple[str, int, float]] = {}
+    def __init__(self, iterations: dict[int, int], compiles: dict[int, bool]):
+        self.iterations, self.compiles = iterations, compiles
+        self.first: dict[int, tuple[float, float]] = {}  # run -> (time, iteration) of the first step seen
+
+    def describe(self, r: dict, now: float) -> tuple[str, str]:
+        """(stage, detail): the stage a line is printed for at once, and the changing detail."""
+        state, total = r["state"], self.iterations[r["id"]]
+        if state == JobState.QUEUED:
+            return "waiting for the worker", ""
+        if state == JobState.SUCCEEDED:
+            return "done", ""
+        if state != JobState.RUNNING:
+            return state, ""
+        done = r["progress"] * total
+        if done <= 0:
+            return ("compiling" if self.compiles[r["id"]] else "building the model"), ""
+        if done >= total:
+            return "evaluating the error map", ""
+        start = self.first.setdefault(r["id"], (now, done))
+        rate = (done - start[1]) / (now - start[0]) if now > start[0] and done > start[1] else None
+        detail = f"{done:,.0f}/{total:,}"
+        if rate:
+            detail += f", {rate:,.0f} it/s, ETA {(total - done) / rate:,.0f} s"
+        return "training", detail
+
+
+class PlainProgress:
+    """One line per change: a stage at once, training at most every ``every`` s a run."""
+
+    def __init__(self, labels: dict[int, str], stages: Stages, started: float, every: float = PLAIN_EVERY):
+        self.labels, self.stages, self.started, self.every = labels, stages, started, every
+        self.last: dict[int, tuple[str, float]] = {}
 
     def __enter__(self):
         return self
@@ -152,24 +215,26 @@ class PlainProgress:
     def update(self, runs: list[dict]) -> None:
         now = time.monotonic()
         for r in runs:
-            pct = int(100 * r["progress"])
+            stage, detail = self.stages.describe(r, now)
             prev = self.last.get(r["id"])
-            if prev is not None and prev[0] == r["state"] and (prev[1] == pct or now - prev[2] < self.every):
+            if prev is not None and prev[0] == stage and (not detail or now - prev[1] < self.every):
                 continue
-            self.last[r["id"]] = (r["state"], pct, now)
-            print(f"[{now - self.started:5.0f} s] run {r['id']} {self.labels[r['id']]:<22} {r['state']:<9} {pct:3d}%",
+            self.last[r["id"]] = (stage, now)
+            text = f"{stage} {detail}".rstrip()
+            print(f"[{now - self.started:5.0f} s] run {r['id']} {self.labels[r['id']]:<14} {r['state']:<9} {text}",
                   flush=True)
 
 
 class LiveProgress:
-    """A bar a job (on a terminal)."""
+    """A bar a run, with its stage (on a terminal)."""
 
-    def __init__(self, labels: dict[int, str]):
-        self.labels = labels
-        self.progress = Progress(TextColumn("run {task.fields[run]}"), TextColumn("{task.description:<22}"),
-                                 BarColumn(), TaskProgressColumn(), TextColumn("{task.fields[state]:<9}"),
+    def __init__(self, labels: dict[int, str], stages: Stages):
+        self.labels, self.stages = labels, stages
+        self.progress = Progress(TextColumn("run {task.fields[run]}"), TextColumn("{task.description:<14}"),
+                                 BarColumn(bar_width=20), TaskProgressColumn(), TextColumn("{task.fields[stage]}"),
                                  TimeElapsedColumn(), console=console)
-        self.tasks = {i: self.progress.add_task(label, total=100, run=i, state="queued") for i, label in labels.items()}
+        self.tasks = {i: self.progress.add_task(label, total=100, run=i, stage="waiting")
+                      for i, label in labels.items()}
 
     def __enter__(self):
         self.progress.start()
@@ -180,8 +245,10 @@ class LiveProgress:
         return False
 
     def update(self, runs: list[dict]) -> None:
+        now = time.monotonic()
         for r in runs:
-            self.progress.update(self.tasks[r["id"]], completed=100 * r["progress"], state=r["state"])
+            stage, detail = self.stages.describe(r, now)
+            self.progress.update(self.tasks[r["id"]], completed=100 * r["progress"], stage=f"{stage} {detail}".rstrip())
 
 
 class Demo:
@@ -195,7 +262,11 @@ class Demo:
         self.worker: subprocess.Popen | None = None
         self.client = self._client()
         self.labels: dict[int, str] = {}  # run id -> label
+        self.iterations: dict[int, int] = {}  # run id -> its training iterations
+        self.compiles: dict[int, bool] = {}  # run id -> whether its training compiles
+        self.setup = ""  # the comparison's set-up, for the table's title
         self.healthy = False  # the service answered once: jobs may have been submitted
+        self.closing = ""  # what the comparison showed, said last
 
     def _client(self) -> httpx.Client:
         return httpx.Client(base_url=self.url, headers={"Authorization": f"Bearer {SUBMIT_TOKEN}"}, timeout=60)
@@ -223,22 +294,32 @@ class Demo:
             time.sleep(0.3)
 
     def start_worker(self) -> None:
-        self.worker = self._spawn(["worker", "serve", "--api", self.url, "--token", WORKER_TOKEN, "--heartbeat", "2",
-                                   "--work-dir", str(self.out / "work")], "worker.log")
+        # the three runs at once, one thread each: each shows its own rate and ETA
+        self.worker = self._spawn(["worker", "serve", "--api", self.url, "--token", WORKER_TOKEN, "--heartbeat", "1",
+                                   "--concurrency", str(len(SPECS)), "--work-dir", str(self.out / "work")],
+                                  "worker.log")
 
     def submit(self) -> None:
+        """Store the demo's map, then submit each spec naming it."""
+        specs = {name: spec_of(name) for name in SPECS}
+        map_file = (SPEC_DIR / next(iter(specs.values()))["map"]).resolve()
+        plan = load_map(map_file)
+        res = self.client.post("/api/v1/maps", json={**plan.to_dict(), "name": plan.name})
+        res.raise_for_status()
         for name, label in SPECS.items():
-            spec = json.loads((ROOT / "examples" / name).read_text())
-            if PRESET:
-                spec["preset"] = PRESET
-            inference = spec.get("inference", {}).get("kind", "learned")
-            if inference == "learned":
-                spec.setdefault("training", {})["iterations"] = ITERATIONS
-            if inference == "knn" and KNN_STEP:
-                spec["inference"].setdefault("knn", {})["fingerprint_step"] = KNN_STEP
+            spec = {**specs[name], "map": plan.name}
+            parsed = parse_spec(spec)
             res = self.client.post("/api/v1/experiments", json={"spec": spec})
             res.raise_for_status()
-            self.labels[res.json()["runs"][0]["id"]] = label
+            run_id = res.json()["runs"][0]["id"]
+            self.labels[run_id] = label
+            self.iterations[run_id] = parsed.training.iterations
+            self.compiles[run_id] = parsed.training.compile
+        nx, ny = plan.site_grid or (plan.num_sites, 1)
+        self.setup = (f"Map 1 with {nx} x {ny} candidate sites, 8 beacons on {parsed.channels} channels, each "
+                      f"placement with a learned localizer: {parsed.training.preset} preset, "
+                      f"{parsed.training.iterations:,} iterations, seed {parsed.seed} (set-up tuned on seeds "
+                      f"{', '.join(map(str, TUNED_ON))}); evaluation {parsed.evaluation_protocol}")
 
     def runs(self) -> list[dict]:
         out = []
@@ -249,7 +330,8 @@ class Demo:
         return out
 
     def follow(self, started: float) -> list[dict]:
-        display = LiveProgress(self.labels) if sys.stdout.isatty() else PlainProgress(self.labels, started)
+        stages = Stages(self.iterations, self.compiles)
+        display = LiveProgress(self.labels, stages) if sys.stdout.isatty() else PlainProgress(self.labels, stages, started)
         with display:
             while True:
                 runs = self.runs()
@@ -258,16 +340,30 @@ class Demo:
                     return runs
                 time.sleep(POLL_SECONDS)
 
-    def fetch(self, run: dict) -> Path:
-        """The run's recording and error map, saved in the output folder."""
-        dest = self.out / f"run-{run['id']}-{run['method'].replace('/', '_').replace(':', '-')}.rrd"
+    def fetch(self, run: dict, scale_max: float) -> Path:
+        """The run's recording and error map (on the comparison's colour scale, titled), saved
+        in the output folder."""
+        dest = self.out / f"run-{run['id']}-{re.sub(r'[^A-Za-z0-9.]+', '-', run['method']).strip('-')}.rrd"
         rec = self.client.get(f"/api/v1/runs/{run['id']}/artifacts/recording.rrd")
         rec.raise_for_status()
         dest.write_bytes(rec.content)
-        png = self.client.get(f"/api/v1/runs/{run['id']}/error-map?format=png")
+        title = f"run {run['id']}, {self.labels[run['id']]}, RMSE {run['rmse']:.4f} map units"
+        png = self.client.get(f"/api/v1/runs/{run['id']}/error-map",
+                              params={"format": "png", "scale_max": f"{scale_max:.6g}", "title": title})
         if png.status_code == 200:
             dest.with_suffix(".png").write_bytes(png.content)
         return dest
+
+    def scale_max(self, runs: list[dict]) -> float:
+        """One colour scale for the comparison: the largest of the runs' own tops (each error
+        map's 99th percentile, as a picture of one run would use)."""
+        tops = []
+        for r in runs:
+            res = self.client.get(f"/api/v1/runs/{r['id']}/error-map")
+            res.raise_for_status()
+            values = np.array(res.json()["values"], dtype=float)
+            tops.append(float(np.quantile(values[np.isfinite(values)], 0.99)))
+        return max(tops)
 
     def cancel_pending(self) -> int:
         """Cancel every job of this service's that is not over yet; returns how many. The
@@ -321,25 +417,46 @@ def again(_signum, _frame):
 
 
 def report(demo: Demo, runs: list[dict]) -> None:
-    """The table, then a command a recording (while the service still runs: it serves them)."""
+    """The table, then the pictures and a command a recording (while the service still runs:
+    it serves them)."""
     console.print()
-    console.print(table(runs, demo.labels))
-    rerun = rerun_command()
+    console.print(table(runs, demo.labels, demo.setup))
     saved = []
     for r in runs:
         if r["state"] != JobState.SUCCEEDED:
             console.print(f"[red]run {r['id']} {r['state']}: {r['error']}[/]", soft_wrap=True)
-        else:
-            saved.append((r, demo.fetch(r)))
-    if saved:
-        console.print("\nrecordings (the Rerun viewer of this venv; error maps beside them as .png):")
+    done = [r for r in runs if r["state"] == JobState.SUCCEEDED]
+    if done:
+        top = demo.scale_max(done)
+        saved = [(r, demo.fetch(r, top)) for r in done]
+        console.print(f"\nerror maps (one colour scale for all: 0 to {top:.3g} map units), and recordings "
+                      "(the Rerun viewer of this venv):", highlight=False)
     for r, dest in saved:
         png = dest.with_suffix(".png")
         console.print(f"  run {r['id']} {demo.labels[r['id']]}", highlight=False, markup=False)
-        # soft_wrap: a long path stays on one line, to be copied whole
-        console.print(f"    {rerun} {show(dest)}", soft_wrap=True, highlight=False, markup=False)
         if png.exists():
-            console.print(f"    error map: {show(png)}", soft_wrap=True, highlight=False, markup=False)
+            console.print(f"    picture:   {show(png)}", soft_wrap=True, highlight=False, markup=False)
+        # soft_wrap: a long path stays on one line, to be copied whole
+        console.print(f"    recording: {viewer_command(here(dest))}", soft_wrap=True, highlight=False, markup=False)
+    if saved and "--web-viewer" in viewer_command("x"):
+        console.print("  (no display here: the viewer serves http://127.0.0.1:9090 on this machine)", highlight=False)
+
+
+def verdict(demo: Demo, runs: list[dict]) -> str:
+    """The closing line: what this run of the demo showed, with the numbers it got."""
+    by_label = {demo.labels[r["id"]]: r for r in runs if r["state"] == JobState.SUCCEEDED and r["rmse"] is not None}
+    learned = by_label.get(LEARNED)
+    fixed = [r for label, r in by_label.items() if label != LEARNED]
+    if learned is None or not fixed:
+        return "not every run finished, so there is no comparison this time"
+    rival = min(fixed, key=lambda r: r["rmse"])
+    gain = 100 * (1 - learned["rmse"] / rival["rmse"])
+    name = demo.labels[rival["id"]]
+    if gain > 0:
+        return (f"the learned placement wins here: RMSE {learned['rmse']:.4f} against {rival['rmse']:.4f} for the best "
+                f"fixed layout, {name} ({gain:.0f} % lower), with the same beacons, localizer and training")
+    return (f"the learned placement does not win here: RMSE {learned['rmse']:.4f} against {rival['rmse']:.4f} for "
+            f"{name}; on the seeds the set-up was tuned on ({', '.join(map(str, TUNED_ON))}) it did")
 
 
 def run(demo: Demo, started: float) -> int:
@@ -350,13 +467,14 @@ def run(demo: Demo, started: float) -> int:
     if not demo.start_service():
         console.print(f"[red]the service did not start[/]; see {show(out / 'service.log')}", soft_wrap=True)
         return 1
-    console.print("[bold]starting one worker[/]")
+    console.print("[bold]starting one worker[/] (it loads torch first: seconds)")
     demo.start_worker()
     demo.submit()
-    console.print(f"submitted {len(demo.labels)} jobs (runs {', '.join(map(str, demo.labels))}); "
-                  f"training shortened to {ITERATIONS} iterations")
+    console.print(f"[bold]submitted {len(demo.labels)} runs[/] (runs {', '.join(map(str, demo.labels))}): "
+                  f"{demo.setup}", soft_wrap=True, highlight=False)
     runs = demo.follow(started)
     report(demo, runs)
+    demo.closing = verdict(demo, runs)
     return 0 if all(r["state"] == JobState.SUCCEEDED for r in runs) else 1
 
 
@@ -421,12 +539,13 @@ def main() -> int:
         return 128 + signum
     console.print(f"\nthe service and the worker have stopped; demo wall time {time.monotonic() - started:.0f} s")
     console.print(f"logs: {show(OUT / 'service.log')}, {show(OUT / 'worker.log')}", soft_wrap=True, highlight=False)
-    full = PRESETS["quick"]["training"]["iterations"]
-    if code == 0 and ITERATIONS < full:
-        # say so, or a first-time user reads the short run as the method's result
-        console.print(f"[dim]{ITERATIONS} iterations is a shortened run: the learned placement is still "
-                      f"selecting (hundreds of beacons); at the quick preset's {full:,} it keeps ~50 and "
-                      "beats nbp:beacon9 (make reproduce; docs/reproduction.md).[/]")
+    if code == 0 and demo.closing:
+        full = PRESETS["quick"]["training"]["iterations"]
+        console.print(f"{demo.closing}.", highlight=False, soft_wrap=True)
+        # say so, or a first-time user reads the short run as the paper's result
+        console.print(f"[dim]The paper's comparison (hundreds of sites, 8 channels, {full:,} iterations of the quick "
+                      "preset, against its hand-crafted layouts): make reproduce, docs/reproduction.md.[/]",
+                      soft_wrap=True)
     return code
 
 

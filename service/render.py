@@ -30,6 +30,7 @@ PANEL = 136  # right of the map: colour bar (with ticks) and channel legend
 STRIP = 30  # under the map: the length scale bar
 MIN_HEIGHT = 200  # room for the colour bar and the legend under a very flat map
 TITLE = 40  # the two title lines above the colour bar and the legend
+TITLE_LINE = 20  # above the whole picture, when it has a title
 BAR_WIDTH = 16
 LEGEND_OFFSET = 72  # the legend's left edge, from the panel's
 SWATCH, ROW, LEGEND_COLUMNS, LEGEND_COLUMN = 10, 14, 2, 32
@@ -175,9 +176,9 @@ def error_map_top(error_map: dict) -> float:
 
 
 def error_map_png(error_map: dict, width: float, height: float, walls: list, placement: dict | None,
-                  pixels: int = MAX_PIXELS, hi: float | None = None) -> bytes:
+                  pixels: int = MAX_PIXELS, hi: float | None = None, title: str | None = None) -> bytes:
     """``hi``: the colour bar's top, shared by the pictures of a comparison (default: this
-    map's own, ``error_map_top``)."""
+    map's own, ``error_map_top``); ``title``: a line above the picture."""
     values = _grid(error_map)
     metric = str(error_map.get("metric") or "rmse")
     hi = error_map_top(error_map) if hi is None or not (math.isfinite(hi) and hi > 0) else float(hi)
@@ -205,9 +206,25 @@ def error_map_png(error_map: dict, width: float, height: float, walls: list, pla
     _colour_bar(image, draw, lay, hi, metric, font)
     _legend(draw, lay, channels, font)
     _scale_bar(draw, lay, sx, font)
+    if title:
+        image = _titled(image, title, font)
     out = io.BytesIO()
     image.save(out, format="PNG")
     return out.getvalue()
+
+
+def _titled(image: Image.Image, title: str, font) -> Image.Image:
+    """``image`` under a line holding ``title`` (cut to the picture's width)."""
+    titled = Image.new("RGB", (image.width, image.height + TITLE_LINE), BACKGROUND)
+    titled.paste(image, (0, TITLE_LINE))
+    draw = ImageDraw.Draw(titled)
+    text = " ".join(title.split())
+    if draw.textlength(text, font=font) > image.width - 2 * MARGIN:
+        while text and draw.textlength(text + "...", font=font) > image.width - 2 * MARGIN:
+            text = text[:-1]
+        text += "..."
+    draw.text((MARGIN, (TITLE_LINE - 10) // 2), text, fill=INK, font=font)
+    return titled
 
 
 def survey_png(width: float, height: float, walls: list, survey: dict, pixels: int = MAX_PIXELS) -> bytes:

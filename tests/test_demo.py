@@ -2,10 +2,12 @@
 not a terminal, an 80-column table, commands that work when printed, and Ctrl-C (#17).
 
 The demo runs from the repository root like `make demo`, but with its output folder in
-tmp_path (DEMO_OUT) and shortened to about a minute (smoke preset, a coarse kNN database)."""
+tmp_path (DEMO_OUT) and shortened to seconds of training (DEMO_ITERATIONS). Its full-length
+wall time is benchmarks/demo_time.py's figure (#23)."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import queue
 import re
@@ -21,20 +23,21 @@ from pathlib import Path
 import httpx
 import pytest
 
+from worker.console import has_display
+
 pytestmark = pytest.mark.slow  # real service and worker processes
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "examples" / "demo.py"
-LABELS = ("learned / learned", "nbp:beacon9 / learned", "nbp:beacon9 / kNN")
-PROGRESS = re.compile(r"^\[\s*\d+ s\] run (\d+) (.+?)\s+(queued|running|succeeded|failed|cancelled)\s+\d+%$")
+LABELS = ("learned (k=8)", "grid(8)", "perimeter(8)")
+PROGRESS = re.compile(r"^\[\s*\d+ s\] run (\d+) (.+?)\s+(queued|running|succeeded|failed|cancelled)\s+(\S.*)$")
 URL = re.compile(r"http://127\.0\.0\.1:(\d+)")
 
 
 def demo_env(out: Path, iterations: int) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items()
            if not k.startswith(("DEMO_", "BEACON_")) and k not in ("FORCE_COLOR", "TTY_COMPATIBLE", "TTY_INTERACTIVE")}
-    return dict(env, COLUMNS="80", DEMO_OUT=str(out), DEMO_ITERATIONS=str(iterations), DEMO_PRESET="smoke",
-                DEMO_KNN_STEP="0.02")
+    return dict(env, COLUMNS="80", DEMO_OUT=str(out), DEMO_ITERATIONS=str(iterations))
 
 
 def table_lines(lines: list[str]) -> list[str]:
@@ -72,7 +75,7 @@ def assert_stopped(stdout: str, out: Path) -> None:
 def test_demo_without_a_terminal_shows_progress_and_an_80_column_table(tmp_path):
     out = (tmp_path / "demo-out").resolve()
     started = time.monotonic()
-    proc = subprocess.run([sys.executable, str(DEMO)], cwd=ROOT, env=demo_env(out, 20), stdin=subprocess.DEVNULL,
+    proc = subprocess.run([sys.executable, str(DEMO)], cwd=ROOT, env=demo_env(out, 200), stdin=subprocess.DEVNULL,
                           capture_output=True, text=True, timeout=300)
     took = time.monotonic() - started
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -85,29 +88,45 @@ def test_demo_without_a_terminal_shows_progress_and_an_80_column_table(tmp_path)
     assert {m.group(2) for m in progress} == set(LABELS)
     assert any(m.group(3) == "running" for m in progress)
     assert sum(m.group(3) == "succeeded" for m in progress) == 3
+    stages = {m.group(4).split(" ")[0] for m in progress}  # each stage named as it starts
+    assert {"waiting", "building", "training", "done"} <= stages, stages
 
     # the table: 80 columns, one row a method, told apart by label, numbers with 4 decimals
     table = table_lines(lines)
     assert all(len(line) <= 80 for line in table), "\n".join(table)
     rows = [line for line in table if line.startswith("│")]
     assert len(rows) == 3
+    rmse = {}
     for label in LABELS:
         (row,) = [r for r in rows if f" {label} " in r]
         assert "succeeded" in row
-        assert len(re.findall(r"\b\d+\.\d{4}\b", row)) == 2, row  # RMSE, max error
+        numbers = re.findall(r"\b\d+\.\d{4}\b", row)
+        assert len(numbers) == 2, row  # RMSE, max error
+        rmse[label] = (float(numbers[0]), "*" in row)
+    best = min(rmse, key=lambda k: rmse[k][0])
+    assert [label for label, (_, marked) in rmse.items() if marked] == [best]  # the best marked, alone
+    caption = " ".join(lines[lines.index(table[-1]) + 1:lines.index(table[-1]) + 5])
+    assert "map units" in caption and "lower is better" in caption and "seed 0" in caption and "preset" in caption
 
     # what is printed works when printed: the venv's rerun on a file that is there; no
     # service URL once the service has stopped; the worker's shutdown log stays in its log
-    commands = [shlex.split(line) for line in lines if "rerun" in line and line.strip().endswith(".rrd")]
+    commands = [shlex.split(line.split("recording:", 1)[1]) for line in lines if "recording:" in line]
     assert len(commands) == 3
     venv_rerun = Path(sys.executable).parent / "rerun"
     for command in commands:
-        assert len(command) == 2
-        rerun, recording = (Path(os.path.join(ROOT, part)) for part in command)
+        rerun, recording = (Path(os.path.join(ROOT, part)) for part in (command[0], command[-1]))
+        assert command[1:-1] == ([] if has_display() else ["--web-viewer", "--bind", "127.0.0.1"]), command
         assert os.path.abspath(rerun) == os.path.abspath(venv_rerun) and os.access(rerun, os.X_OK), command
         assert recording.is_file() and recording.stat().st_size > 0 and recording.is_relative_to(out)
-    first_url = next(i for i, line in enumerate(lines) if "http://" in line)
-    assert first_url < title and all("http://" not in line for line in lines[first_url + 1:])
+    # one picture a run, titled, all on one colour scale (drawn by the service: tests/service)
+    pictures = [Path(os.path.join(ROOT, line.split("picture:", 1)[1].strip())) for line in lines if "picture:" in line]
+    assert len(pictures) == 3 and all(p.read_bytes()[:4] == b"\x89PNG" for p in pictures)
+    assert any("one colour scale for all" in line for line in lines)
+    service_url = URL.search(proc.stdout).group(0)
+    first_url = next(i for i, line in enumerate(lines) if service_url in line)
+    assert first_url < title and all(service_url not in line for line in lines[first_url + 1:])
+    verdict = [line for line in lines if line.startswith("the learned placement")]
+    assert len(verdict) == 1 and ("wins here" in verdict[0]) == (best == "learned (k=8)")
     assert "leaderboard" not in proc.stdout
     assert "draining" not in proc.stdout + proc.stderr and "signal 15" not in proc.stdout + proc.stderr
     assert "draining" in (out / "worker.log").read_text()
@@ -166,3 +185,22 @@ def test_ctrl_c_cancels_the_demos_jobs_and_stops_cleanly(tmp_path):
     # the start cleaned only the demo's own files
     assert (out / "keep.txt").read_text() == "not the demo's"
     assert not (out / "run-9-stale.rrd").exists()
+
+
+def test_each_stage_is_named_with_the_rate_and_eta_while_training():
+    """The stage a run is in, from what the service says of it (a clock given, no timing)."""
+    spec = importlib.util.spec_from_file_location("demo", DEMO)
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    stages = demo.Stages({1: 3000, 2: 3000}, {1: False, 2: True})
+
+    def run(i, state, progress):
+        return {"id": i, "state": state, "progress": progress}
+
+    assert stages.describe(run(1, "queued", 0.0), 0.0) == ("waiting for the worker", "")
+    assert stages.describe(run(1, "running", 0.0), 1.0) == ("building the model", "")
+    assert stages.describe(run(2, "running", 0.0), 1.0) == ("compiling", "")
+    assert stages.describe(run(1, "running", 0.1), 2.0) == ("training", "300/3,000")
+    assert stages.describe(run(1, "running", 0.2), 4.0) == ("training", "600/3,000, 150 it/s, ETA 16 s")
+    assert stages.describe(run(1, "running", 1.0), 9.0) == ("evaluating the error map", "")
+    assert stages.describe(run(1, "succeeded", 1.0), 10.0) == ("done", "")

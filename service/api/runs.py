@@ -92,18 +92,24 @@ def get_placement(run_id: DbId, session: SessionDep, _: ReadAccess):
                                       (409, "the stored error map cannot be drawn on its map")),
                        **links.PARAMETERS})
 def get_error_map(run_id: DbId, request: Request, session: SessionDep, store: StoreDep, _: ReadAccess,
-                  format: Literal["json", "png"] = "json"):
+                  format: Literal["json", "png"] = "json",
+                  scale_max: Annotated[float | None, Query(gt=0, le=1e9, allow_inf_nan=False, description=(
+                      "png: the colour scale's top in map units, to give the pictures of a comparison one "
+                      "scale (default: this run's 99th percentile)"))] = None,
+                  title: Annotated[str | None, Query(min_length=1, max_length=200, description=(
+                      "png: a line above the picture, e.g. the run, method and RMSE"))] = None):
     """The per-point RMSE grid (``format=json``), or a PNG of it drawn over the floor plan with
-    the beacons (``format=png``; drawn once per run and finish, then cached). A survey run's
-    PNG shows its test points coloured by the best method's error in metres, with the
-    transmitters, from the run's ``result.json``."""
+    the beacons (``format=png``; drawn once per run, finish and options, then cached). A
+    survey run's PNG shows its test points coloured by the best method's error in metres,
+    with the transmitters, from the run's ``result.json`` (``scale_max`` and ``title`` apply to
+    localization pictures)."""
     run, _job, _name = crud.get_run(session, run_id=run_id)
     if run.error_map is None:
         raise NotFound("this run has no error map (yet)")
     if format == "json":
         return run.error_map
     pictures = request.app.state.pictures  # drawn once per run and finish, capped in pixels
-    key = (run.id, str(_job.finished_at), run.map_id)
+    key = (run.id, str(_job.finished_at), run.map_id, scale_max, title)
     png = pictures.get(key)
     if png is None:
         record = session.get(MapRecord, run.map_id)
@@ -112,7 +118,8 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, store: St
             if survey is not None:
                 png = survey_png(record.width, record.height, record.walls, survey)
             else:
-                png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement)
+                png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement,
+                                    hi=scale_max, title=title)
         except RenderError as exc:  # what was stored cannot be drawn
             raise Conflict(f"run {run_id}: {exc}") from None
         pictures.put(key, png)

@@ -101,3 +101,26 @@ def test_many_channels_fit_the_legend():
     beacons = [{"x": 0.01 * i, "y": 0.5, "channel": i} for i in range(64)]
     png = error_map_png({"values": [[0.1, 0.2]], "metric": "sqrt_crlb"}, 1.0, 0.7, [], {"beacons": beacons})
     assert max(Image.open(BytesIO(png)).size) == MAX_PIXELS
+
+
+def test_a_shared_scale_top_recolours_the_map_and_a_title_adds_a_line_above(knn_result):
+    """A comparison's pictures share ``hi``: the same error is the same colour in each.
+    With twice the run's own top, the map's pixels lie lower on the ramp."""
+    plan, result = knn_result
+    own, shared = picture(result, plan), picture(result, plan, hi=2 * float(np.quantile(
+        np.array(result["error_map"]["values"], float), 0.99)))
+    box = layout(plan.width, plan.height).map
+    ramp = _viridis_like(np.linspace(0, 1, 1001)).astype(int)
+
+    def mean_t(pixels):
+        area = crop(pixels, box).reshape(-1, 3)
+        distance = np.abs(area[:, None, :] - ramp[None]).sum(-1)
+        near = distance.min(1) <= 3  # map pixels (not walls or beacons)
+        return (distance.argmin(1)[near] / 1000).mean()
+
+    assert mean_t(shared) < 0.7 * mean_t(own)
+    titled = picture(result, plan, title="run 7 grid(6)/knn RMSE 0.1234")
+    assert titled.shape[0] > own.shape[0] and titled.shape[1] == own.shape[1]
+    band = titled[: titled.shape[0] - own.shape[0]]
+    assert (band == INK).all(-1).sum() > 50  # the title's text
+    assert (titled[titled.shape[0] - own.shape[0]:] == own).all()  # the picture itself unchanged below it
