@@ -105,7 +105,8 @@ def test_demo_without_a_terminal_shows_progress_and_an_80_column_table(tmp_path)
         rmse[label] = (float(numbers[0]), "*" in row)
     best = min(rmse, key=lambda k: rmse[k][0])
     assert [label for label, (_, marked) in rmse.items() if marked] == [best]  # the best marked, alone
-    caption = " ".join(lines[lines.index(table[-1]) + 1:lines.index(table[-1]) + 5])
+    after = lines[lines.index(table[-1]) + 1:]
+    caption = " ".join(" ".join(after[:after.index("")]).split())  # up to the blank line after it
     assert "map units" in caption and "lower is better" in caption and "seed 0" in caption and "preset" in caption
 
     # what is printed works when printed: the venv's rerun on a file that is there; no

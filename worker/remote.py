@@ -179,26 +179,40 @@ def survey_numbers(client: ServiceClient, runs: list[dict]) -> dict[int, dict]:
             for r in runs if r.get("kind") == "survey" and r["state"] == JobState.SUCCEEDED}
 
 
+UNITS = {"map": "map units (the built-in maps are 1 wide)", "m": "metres"}
+
+
 def runs_table(title: str, runs: list[dict], surveys: dict[int, dict]) -> Table:
-    """Runs with their map, sweep point, state and numbers in their unit (a localization's
-    in map units; a survey's best method's mean error, in metres)."""
-    table = Table(title=f"{title} (errors: lower is better)")
-    for name, right in (("run", True), ("map", False), ("method", False), ("sweep point", False), ("state", False),
-                        ("RMSE", True), ("max error", True), ("unit", False), ("beacons", True)):
-        table.add_column(name, justify="right" if right else "left", overflow="fold")
+    """Runs with their map, sweep point (a column only where a run has one), state and
+    numbers with their unit: a localization's in map units, a survey's best method's RMSE in
+    metres. Fits 80 columns without a sweep point."""
+    rows, units = [], set()
     for r in runs:
-        point = ", ".join(f"{k}={v}" for k, v in (r.get("sweep_point") or {}).items()) or "-"
-        rmse, worst, unit = r.get("rmse"), r.get("max_error"), "map units"
+        point = ", ".join(f"{k}={v}" for k, v in (r.get("sweep_point") or {}).items())
+        method, rmse, worst, unit = r["method"], r.get("rmse"), r.get("max_error"), "map"
         if r.get("kind") == "survey":
             m = surveys.get(r["id"], {})
-            best = min((k for k in m if k.endswith("_rmse")), key=lambda k: m[k], default=None)
+            best = min((k for k in m if k.endswith("_rmse") and m[k] is not None), key=lambda k: m[k], default=None)
             rmse, worst, unit = (m[best] if best else None), None, "m"
             if best:
-                point = f"{point}; best {best[:-5]}" if point != "-" else f"best {best[:-5]}"
-        elif rmse is None and worst is None:
+                method = f"{method} (best: {best[:-5]})"
+        if rmse is None and worst is None:
             unit = "-"
-        table.add_row(str(r["id"]), str(r.get("map", "-")), r["method"], point, r["state"], fmt(rmse), fmt(worst),
-                      unit, fmt(r.get("num_beacons")))
+        units.add(unit)
+        rows.append((str(r["id"]), str(r.get("map", "-")), method, point or "-", r["state"], fmt(rmse), fmt(worst),
+                     unit, fmt(r.get("num_beacons"))))
+    swept = any(row[3] != "-" for row in rows)
+    told = "; ".join(f"{u}: {UNITS[u]}" for u in sorted(units) if u in UNITS)
+    table = Table(title=title, caption=f"lower is better{'; ' + told if told else ''}", caption_justify="left")
+    columns = (("run", True), ("map", False), ("method", False), ("sweep point", False), ("state", False),
+               ("RMSE", True), ("max", True), ("unit", False), ("beacons", True))
+    for name, right in columns:
+        if name == "sweep point" and not swept:
+            continue
+        table.add_column(name, justify="right" if right else "left",
+                         **({"overflow": "fold"} if name in ("map", "method", "sweep point") else {"no_wrap": True}))
+    for row in rows:
+        table.add_row(*(v for i, v in enumerate(row) if i != 3 or swept))
     return table
 
 

@@ -122,5 +122,5 @@ def test_a_shared_scale_top_recolours_the_map_and_a_title_adds_a_line_above(knn_
     titled = picture(result, plan, title="run 7 grid(6)/knn RMSE 0.1234")
     assert titled.shape[0] > own.shape[0] and titled.shape[1] == own.shape[1]
     band = titled[: titled.shape[0] - own.shape[0]]
-    assert (band == INK).all(-1).sum() > 50  # the title's text
+    assert (band.sum(-1) < 3 * 128).sum() > 50  # the title's text: dark pixels on white
     assert (titled[titled.shape[0] - own.shape[0]:] == own).all()  # the picture itself unchanged below it

@@ -25,7 +25,7 @@ from tests.worker.helpers import real_service
 
 pytestmark = pytest.mark.slow  # a real process per command
 ROOT = Path(__file__).resolve().parents[2]
-EXAMPLES = sorted((ROOT / "examples").glob("*.json")) + sorted((ROOT / "examples" / "studies").glob("*.json"))
+EXAMPLES = [p for folder in ("", "studies", "demo") for p in sorted((ROOT / "examples" / folder).glob("*.json"))]
 TOKEN = SUBMIT["Authorization"].split()[1]
 SVG = (b'<svg xmlns="http://www.w3.org/2000/svg" width="1000" height="700">'
        b'<rect x="0" y="0" width="1000" height="700" fill="none" stroke="black"/>'
@@ -89,6 +89,28 @@ def test_runs_list_is_newest_first_with_map_sweep_point_and_units(service, tmp_p
     ids = [int(row.split("│")[1]) for row in rows]
     assert ids[0] > ids[1]
     assert "sweep point" in listed.stdout and "unit" in listed.stdout and "lower is better" in listed.stdout
+
+
+def test_the_runs_table_gives_units_a_surveys_best_method_and_fits_80_columns():
+    from rich.console import Console
+
+    from worker.remote import runs_table
+
+    localization = {"id": 12, "map": "map1", "kind": "localization", "method": "learned/learned",
+                    "state": "succeeded", "rmse": 0.0749, "max_error": 0.31, "num_beacons": 44, "sweep_point": {}}
+    survey = {"id": 13, "map": "tetam-1", "kind": "survey", "method": "survey:knn,mlp", "state": "succeeded",
+              "rmse": None, "max_error": None, "num_beacons": None, "sweep_point": {}}
+    queued = {**localization, "id": 14, "state": "queued", "rmse": None, "max_error": None, "num_beacons": None}
+    console = Console(width=80, record=True)
+    console.print(runs_table("runs", [queued, survey, localization],
+                             {13: {"knn_rmse": 4.2, "mlp_rmse": 3.9, "fit_n": 2.0}}))
+    text = console.export_text()
+    assert all(len(line) <= 80 for line in text.splitlines())
+    rows = {line.split("│")[1].strip(): line for line in text.splitlines() if line.startswith("│")}
+    assert "0.0749" in rows["12"] and " map " in rows["12"] and "44" in rows["12"]
+    assert "3.9000" in rows["13"] and " m " in rows["13"] and "mlp" in text  # the best method's RMSE, metres
+    assert "sweep point" not in text  # no run has one
+    assert "map: map units" in text and "m: metres" in text and "lower is better" in text
 
 
 def test_maps_upload_takes_the_services_formats(service, tmp_path):
