@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from sqlalchemy import select
 
 from beaconlib import ExperimentSpec, ReadLimits, read_survey, read_tetam, write_survey
-from service import crud, survey_files
+from service import crud
 from service.app import collect_artifacts
 from service.models import DatasetRecord, Experiment, Run
 from tests.service.conftest import make_client
