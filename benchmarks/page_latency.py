@@ -132,7 +132,7 @@ def bench(url: str, label: str, runs: int, requests: int) -> None:
         "run_history_json": (f"/ui/runs/{full}/history.json", 300),
     }
     with tempfile.TemporaryDirectory() as tmp, serving(url, Path(tmp) / "art") as api:
-        client = httpx.Client(base_url=api, timeout=60)
+        client = httpx.Client(base_url=api, timeout=600)  # a cold leaderboard takes seconds
         assert client.post("/ui/sign-in", data={"token": "sub-token"}).status_code in (200, 303)
         for name, (path, target) in pages.items():
             p50, p99 = timed(client, path, requests)

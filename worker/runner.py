@@ -6,6 +6,7 @@ unpickled beyond that, so a crafted file cannot run code in the worker."""
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable
@@ -60,6 +61,20 @@ class RunOutcome:
     recording_path: Path
     logging_seconds: float
     snapshots: list = field(default_factory=list)
+    placements_path: Path | None = None  # the snapshots as JSON, for the service's run page
+
+
+PLACEMENTS = "placements.json"
+
+
+def write_placements(path: Path, snapshots: list) -> Path:
+    """``{"snapshots": [{"iteration", "beacons": [{x, y, channel}]}]}``: a learned placement's
+    evolution, which the run page's slider steps through."""
+    doc = {"snapshots": [{"iteration": int(it), "beacons": [
+        {"x": float(b["x"]), "y": float(b["y"]), "channel": int(b["channel"])} for b in (p.get("beacons") or [])]}
+        for it, p in snapshots]}
+    path.write_text(json.dumps(doc, separators=(",", ":")))
+    return path
 
 
 # -- checkpoints ------------------------------------------------------------------------------
@@ -187,8 +202,9 @@ class _RunFiles:
         result["timing"]["logging_seconds"] = recording.seconds
         result["timing"]["recording_write_seconds"] = time.perf_counter() - started
         doc = write_result(self.out_dir / "result.json", result)
+        placements = write_placements(self.out_dir / PLACEMENTS, self.snapshots) if self.snapshots else None
         return RunOutcome(doc, self.out_dir / "result.json", self.out_dir / "recording.rrd", recording.seconds,
-                          self.snapshots)
+                          self.snapshots, placements)
 
 
 def run_spec(

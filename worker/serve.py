@@ -43,6 +43,7 @@ from worker.client import AuthRefused, Lease, LeaseLost, ServiceClient, ServiceE
 from worker.datasets import load_job_survey
 from worker.runner import (
     CHECKPOINT,
+    PLACEMENTS,
     CheckpointError,
     RunHooks,
     RunOutcome,
@@ -430,6 +431,8 @@ class QueueWorker:
         try:
             self._flush_metrics(lease, control)
             self.client.upload(lease, "recording.rrd", outcome.recording_path)
+            if outcome.placements_path is not None:
+                self.client.upload(lease, PLACEMENTS, outcome.placements_path)
             self.client.upload(lease, "result.json", outcome.result_path)
             self.client.complete(lease, outcome.result)
         except (LeaseLost, AuthRefused):

@@ -52,9 +52,9 @@ def experiments(session: Session, *, state: str | None, map_id: int | None, kind
     # found once (through the jobs' state index, or the runs' map index), not per experiment
     run_filters = [Run.map_id == map_id] if map_id is not None else []
     run_filters += [Run.kind == kind] if kind else []
-    if state:
-        matching = select(Run.experiment_id).join(Job, Job.run_id == Run.id).where(Job.state == state, *run_filters)
-        conditions.append(Experiment.id.in_(matching))
+    if state:  # driven from the jobs' state index: few runs are running or queued at once
+        in_state = select(Job.run_id).where(Job.state == state)
+        conditions.append(Experiment.id.in_(select(Run.experiment_id).where(Run.id.in_(in_state), *run_filters)))
     elif run_filters:
         conditions.append(Experiment.id.in_(select(Run.experiment_id).where(*run_filters)))
     total = session.scalar(select(func.count()).select_from(Experiment).where(*conditions))

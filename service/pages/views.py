@@ -42,6 +42,7 @@ from service.settings import Scope
 ROOT = "/ui"
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[1] / "templates"))
 PAGE_SIZE = 25
+PLACEMENTS = "placements.json"  # a learned placement's snapshots, as the worker uploads them
 MAX_RESULT_BYTES = 20 * 1024 * 1024  # a result.json read for its environment section
 CURVES = ("loss", "mse", "lambda", "alpha", "beacons")  # the series the run page plots
 SORTS = {"id", "state", "progress", "rmse", "max_error", "num_beacons", "seed"}
@@ -275,6 +276,8 @@ def run_page(request: Request, run_id: int):
             spec_json=json.dumps(run.spec, indent=2, sort_keys=True), metrics=run.metrics or {},
             environment=(doc or {}).get("environment") or {}, artifacts=artifacts, error=first_line(job.error),
             has_error_map=run.error_map is not None, has_recording=any(a.name == "recording.rrd" for a in artifacts),
+            placements=f"{ROOT}/runs/{run_id}/files/{PLACEMENTS}" if any(a.name == PLACEMENTS for a in artifacts)
+            else None, channel_colours=json.dumps({c: _hex(c) for c in range(max(run.channels, 1))}),
             plan=_plan_svg(record, (run.placement or {}).get("beacons", [])) if record else None,
             worker=job.lease_owner if _trusted(viewer) else None,
             live=not JobState(job.state).final, curves=CURVES,
@@ -530,7 +533,8 @@ def upload_map(request: Request, file: Annotated[UploadFile, File()],
     if not errors:
         try:
             # the API's upload: the file read with no transaction open, the map committed after
-            created = maps_api.upload_map(request.app.state.db, viewer.scopes, file, name, format,
+            created = maps_api.upload_map(db=request.app.state.db, settings=request.app.state.settings,
+                                          _=viewer.scopes, file=file, name=name, format=format,
                                           scale=scale_value).name
             return _maps(request, viewer, 1, errors={}, values={}, status_code=201, created=created)
         except Invalid as exc:

@@ -82,7 +82,48 @@ async function compareCharts(root) {
   root.dataset.loaded = "1";
 }
 
+// a learned placement's snapshots: the slider redraws the plan's beacons at each one
+async function snapshots(root) {
+  const doc = await fetchJson(root.dataset.url);
+  const shots = doc.snapshots || [];
+  const colours = JSON.parse(root.dataset.colours);
+  const height = Number(root.dataset.height), radius = root.dataset.radius, stroke = root.dataset.stroke;
+  const group = document.querySelector("#placement svg g.beacons");
+  const slider = root.querySelector("#snapshot-slider");
+  const label = root.querySelector("#snapshot-label");
+  const ns = "http://www.w3.org/2000/svg";
+  const final = Array.from(group.childNodes);  // the run's final placement, as the page drew it
+  function show(i) {
+    root.dataset.shown = String(i);
+    if (i === shots.length) {
+      group.replaceChildren(...final);
+      label.textContent = `final placement: ${final.length} beacons (drag for the ${shots.length} snapshots)`;
+      return;
+    }
+    const shot = shots[i];
+    group.replaceChildren(...shot.beacons.map((b) => {
+      const c = document.createElementNS(ns, "circle");
+      c.setAttribute("cx", b.x);
+      c.setAttribute("cy", height - b.y);
+      c.setAttribute("r", radius);
+      c.setAttribute("fill", colours[b.channel] || "#888");
+      c.setAttribute("stroke", "#000");
+      c.setAttribute("stroke-width", stroke / 2);
+      return c;
+    }));
+    label.textContent = `iteration ${shot.iteration}: ${shot.beacons.length} beacons (snapshot ${i + 1} of ${shots.length})`;
+  }
+  if (!shots.length) { label.textContent = "no snapshots"; return; }
+  slider.max = String(shots.length);
+  slider.value = slider.max;
+  slider.disabled = false;
+  slider.addEventListener("input", () => show(Number(slider.value)));
+  show(shots.length);
+}
+
 document.addEventListener("DOMContentLoaded", () => {
+  const shots = document.getElementById("snapshots");
+  if (shots) snapshots(shots);
   const charts = document.getElementById("charts");
   if (charts && charts.dataset.history) runCharts(charts);
   if (charts && charts.dataset.compare) compareCharts(charts);

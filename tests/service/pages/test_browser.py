@@ -8,9 +8,11 @@ from __future__ import annotations
 import io
 import time
 
+import httpx
 import pytest
 from PIL import Image, ImageStat
 
+from tests.service.helpers import SUBMIT
 from tests.service.pages.conftest import SWEEP_SPEC, sign_in
 
 pytestmark = pytest.mark.slow
@@ -110,6 +112,17 @@ def test_a_runs_curve_has_the_runs_points(lab, sweep, page):
     shot = Image.open(io.BytesIO(page.locator("#chart-loss canvas").screenshot())).convert("L")
     assert ImageStat.Stat(shot).stddev[0] > 5
     assert page.evaluate("document.querySelector('#error-map').naturalWidth") > 100
+    # the placement's snapshots, from the file the worker uploaded: the slider steps through them
+    shots = httpx.get(f"{lab.url}/api/v1/runs/{run_id}/artifacts/placements.json", headers=SUBMIT,
+                      timeout=60).json()["snapshots"]
+    final = lab.api(f"/runs/{run_id}/placement")["beacons"]
+    assert len(shots) >= 2 and shots[0]["beacons"]
+    page.wait_for_selector(f'#snapshots[data-shown="{len(shots)}"]')
+    assert page.locator("#placement circle").count() == len(final)
+    page.fill("#snapshot-slider", "0")  # a range input takes fill() and fires "input"
+    page.wait_for_selector('#snapshots[data-shown="0"]')
+    assert page.locator("#placement circle").count() == len(shots[0]["beacons"])
+    assert page.inner_text("#snapshot-label").startswith(f"iteration {shots[0]['iteration']}:")
 
 
 def test_two_runs_compared_overlay_their_curves_on_one_error_scale(lab, sweep, page):
@@ -175,7 +188,6 @@ def test_names_and_spec_strings_are_shown_as_text_not_markup(lab, page):
 
 
 def test_the_experiment_recording_holds_every_run_under_its_own_path(lab, sweep, tmp_path):
-    import httpx  # noqa: PLC0415
     import rerun.chunk as rrc  # noqa: PLC0415
 
     lab.wait_finished(sweep["id"])
