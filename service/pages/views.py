@@ -10,6 +10,7 @@ import json
 import math
 import re
 import threading
+from contextlib import contextmanager
 from datetime import timedelta
 from pathlib import Path
 from typing import Annotated
@@ -25,6 +26,7 @@ from service import crud, metric_points
 from service.api import experiments as experiments_api
 from service.api import maps as maps_api
 from service.api import runs as runs_api
+from service.api.deps import upload_slot
 from service.api.misc import leaderboard_row
 from service.api.views import first_line
 from service.artifacts import PRIVATE, validate_name
@@ -533,9 +535,10 @@ def upload_map(request: Request, file: Annotated[UploadFile, File()],
     if not errors:
         try:
             # the API's upload: the file read with no transaction open, the map committed after
-            created = maps_api.upload_map(db=request.app.state.db, settings=request.app.state.settings,
-                                          _=viewer.scopes, file=file, name=name, format=format,
-                                          scale=scale_value).name
+            with contextmanager(upload_slot)(request):  # the API's cap on uploads read at once
+                created = maps_api.upload_map(db=request.app.state.db, settings=request.app.state.settings,
+                                              _=viewer.scopes, file=file, name=name, format=format,
+                                              scale=scale_value).name
             return _maps(request, viewer, 1, errors={}, values={}, status_code=201, created=created)
         except Invalid as exc:
             for entry in exc.errors:
