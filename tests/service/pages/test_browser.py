@@ -58,7 +58,8 @@ def test_sign_in_keeps_the_token_in_an_httponly_strict_cookie_and_sign_out_drops
 
 
 def test_a_reader_sees_no_cancel_and_a_forged_cancel_is_refused(lab, page):
-    queued = lab.submit({**SWEEP_SPEC, "name": "reader cannot cancel"})  # no worker runs yet: it stays queued
+    lab.stop_worker()  # whatever ran before: with no worker the run stays queued
+    queued = lab.submit({**SWEEP_SPEC, "name": "reader cannot cancel"})
     run_id = queued["runs"][0]["id"]
     page.goto(f"{lab.url}/ui/experiments/{queued['id']}")
     page.wait_for_selector(f'tr[data-run="{run_id}"][data-state="queued"]')
