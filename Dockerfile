@@ -2,9 +2,10 @@
 FROM python:3.11-slim
 WORKDIR /app
 RUN pip install --no-cache-dir torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
-COPY pyproject.toml README.md ./
+COPY pyproject.toml setup.py README.md ./
 COPY beaconlib beaconlib
 COPY service service
+COPY migrations migrations
 COPY worker worker
 RUN pip install --no-cache-dir .
 ENV BEACON_HOST=0.0.0.0

@@ -7,7 +7,11 @@ from pathlib import Path
 from alembic import command
 from alembic.config import Config
 
-MIGRATIONS = Path(__file__).resolve().parent / "migrations"  # shipped inside the package
+_HERE = Path(__file__).resolve().parent
+# an installed wheel carries them inside the package (setup.py); a checkout has them at its
+# top level, beside the package
+_PLACES = (_HERE / "migrations", _HERE.parent / "migrations")
+MIGRATIONS = next((p for p in _PLACES if (p / "alembic.ini").is_file()), _PLACES[-1])
 
 
 def alembic_config(url: str) -> Config:

@@ -41,10 +41,11 @@ def test_an_installed_wheel_migrates_a_database(tmp_path):
                          env={"PATH": "/usr/bin:/bin", "BEACON_DATABASE_URL": f"sqlite:///{db}"})
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.splitlines()[0].startswith(str(target)), out.stdout
+    assert (target / "service" / "migrations" / "alembic.ini").is_file()  # the top-level folder, shipped
     assert "database at head" in out.stdout
     import sqlite3
 
     with sqlite3.connect(db) as conn:
-        head = max(p.name.split("_")[0] for p in (ROOT / "service/migrations/versions").glob("0*.py"))
+        head = max(p.name.split("_")[0] for p in (ROOT / "migrations/versions").glob("0*.py"))
         assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == head
         assert conn.execute("SELECT count(*) FROM maps WHERE builtin").fetchone()[0] == 3
