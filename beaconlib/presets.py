@@ -12,11 +12,12 @@ spec leaves out (``beaconlib.specs`` merges it; explicit values always win).
 
 ``evaluation`` is chosen by the spec's ``evaluation.preset``; ``training``, ``inference``
 and ``regularizer`` (``placement.regularizer``) follow ``training.preset``; a top-level
-``preset`` is the default of both."""
+``preset`` is the default of both. ``resolve`` is the one place a spec's data is merged with
+the table (``ExperimentSpec`` calls it before validating)."""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 PresetName = Literal["smoke", "quick", "paper"]
 DEFAULT_PRESET = "quick"
@@ -69,3 +70,56 @@ def is_preset(name: object) -> bool:
 def preset_values(name: str, section: str) -> dict:
     """A copy of one section of a preset."""
     return dict(PRESETS[name][section])
+
+
+def resolve(data: Any) -> Any:
+    """A spec's raw data with every section a preset fills completed from it, explicit
+    values winning (an explicit null included: ``lr_decay_start: null`` is a constant rate;
+    but an explicit null in ``inference`` is the preset's, e.g. its width):
+
+    - a top-level ``preset`` is the preset of ``training`` and ``evaluation`` unless they
+      name their own;
+    - ``training`` and ``evaluation`` from their preset (``quick`` unless named);
+    - ``inference`` and ``placement.regularizer`` from the training preset, with the paper's
+      ``eta`` for its built-in map (``PAPER_ETA``) under the ``paper`` preset.
+
+    What is not a mapping, and a preset name that is none, is left as it is: validation
+    refuses it with its path."""
+    if not isinstance(data, dict):
+        return data
+    data = dict(data)
+    top = data.get("preset")
+    for section in ("training", "evaluation"):
+        value = data.get(section)
+        if is_preset(top):
+            value = value or {}
+            if isinstance(value, dict):
+                value = {"preset": top, **value}
+        data[section] = _section(value, section)
+    training = data["training"]
+    name = training.get("preset", DEFAULT_PRESET) if isinstance(training, dict) else DEFAULT_PRESET
+    if not is_preset(name):
+        return data
+    inference = data.get("inference") or {}
+    if isinstance(inference, dict):
+        data["inference"] = {**preset_values(name, "inference"), **{k: v for k, v in inference.items() if v is not None}}
+    placement = data.get("placement") or {}
+    regularizer = (placement.get("regularizer") or {}) if isinstance(placement, dict) else None
+    if isinstance(regularizer, dict):
+        map_name = data.get("map")
+        per_map = {"eta": PAPER_ETA[map_name]} if name == "paper" and isinstance(map_name, str) \
+            and map_name in PAPER_ETA else {}
+        data["placement"] = {**placement, "regularizer": {**preset_values(name, "regularizer"), **per_map, **regularizer}}
+    return data
+
+
+def _section(data: Any, section: str) -> Any:
+    """``training`` or ``evaluation``: the fields left out, from its named preset."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        return data
+    name = data.get("preset", DEFAULT_PRESET)
+    if not is_preset(name):
+        return data
+    return {**preset_values(name, section), **{k: v for k, v in data.items() if k != "preset"}, "preset": name}

@@ -13,7 +13,7 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from beaconlib.presets import DEFAULT_PRESET, PAPER_ETA, PresetName, is_preset, preset_values
+from beaconlib.presets import PresetName, resolve
 from beaconlib.survey_spec import NO_MAP, PropagationFitSpec, SurveySpec
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -25,19 +25,6 @@ FilePath = Annotated[str, Field(min_length=1, max_length=1000)]
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-
-def _apply_preset(data: Any, section: str) -> Any:
-    """Fill the fields of ``section`` a user left out from its named preset (explicit values
-    win, an explicit null included: ``lr_decay_start: null`` is a constant rate)."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        return data
-    name = data.get("preset", DEFAULT_PRESET)
-    if not is_preset(name):
-        return data  # the Literal on ``preset`` reports the error with its path
-    return {**preset_values(name, section), **{k: v for k, v in data.items() if k != "preset"}, "preset": name}
 
 
 class PropagationSpec(_Strict):
@@ -167,11 +154,6 @@ class TrainingSpec(_Strict):
     compile: bool = Field(False, description="torch.compile the localizer's training forward (a one-off "
                           "compile of tens of seconds; faster steps; falls back to eager if it fails)")
 
-    @model_validator(mode="before")
-    @classmethod
-    def _preset(cls, data):
-        return _apply_preset(data, "training")
-
 
 class EvaluationSpec(_Strict):
     preset: PresetName = "quick"
@@ -180,11 +162,6 @@ class EvaluationSpec(_Strict):
     draws: Annotated[int, Field(ge=1, le=1000)]
     block: Annotated[int, Field(ge=1, le=1000)]
     phase_draws: Literal["sliced", "continuous"] = "sliced"
-
-    @model_validator(mode="before")
-    @classmethod
-    def _preset(cls, data):
-        return _apply_preset(data, "evaluation")
 
 
 class SelectionSpec(_Strict):
@@ -295,43 +272,23 @@ class ExperimentSpec(_Strict):
     propagation: PropagationSpec = PropagationSpec()
     placement: PlacementSpec = PlacementSpec()
     inference: InferenceSpec = InferenceSpec()
-    training: TrainingSpec = Field(default_factory=lambda: TrainingSpec.model_validate({}))
-    evaluation: EvaluationSpec = Field(default_factory=lambda: EvaluationSpec.model_validate({}))
+    # (what ``presets.resolve`` fills in for a spec that leaves them out)
+    training: TrainingSpec = Field(default_factory=lambda: TrainingSpec.model_validate(resolve({})["training"]))
+    evaluation: EvaluationSpec = Field(default_factory=lambda: EvaluationSpec.model_validate(resolve({})["evaluation"]))
     selection: SelectionSpec = SelectionSpec()
     network: NetworkSpec = NetworkSpec()
     survey: SurveySpec | None = None
 
     @model_validator(mode="before")
     @classmethod
-    def _top_preset(cls, data):
-        """The top-level ``preset`` defaults the training and evaluation presets; the
-        localizer's shape and the regulariser follow the training preset."""
+    def _presets(cls, data):
+        """Every section a preset fills, from it (``presets.resolve``)."""
         if not isinstance(data, dict):
             return data
         data = dict(data)
         if data.get("kind") == "survey" and "map" not in data:  # a survey's floor plan is optional
             data["map"] = NO_MAP
-        if is_preset(data.get("preset")):
-            for section in ("training", "evaluation"):
-                value = data.get(section) or {}
-                if isinstance(value, dict):
-                    data[section] = {"preset": data["preset"], **value}
-        training = data.get("training") or {}
-        name = training.get("preset", DEFAULT_PRESET) if isinstance(training, dict) else DEFAULT_PRESET
-        if not is_preset(name):
-            return data
-        inference = data.get("inference") or {}
-        if isinstance(inference, dict):  # an explicit null width is the preset's
-            data["inference"] = {**preset_values(name, "inference"), **{k: v for k, v in inference.items() if v is not None}}
-        placement = data.get("placement") or {}
-        regularizer = (placement.get("regularizer") or {}) if isinstance(placement, dict) else None
-        if isinstance(regularizer, dict):
-            map_name = data.get("map")
-            per_map = {"eta": PAPER_ETA[map_name]} if name == "paper" and isinstance(map_name, str) \
-                and map_name in PAPER_ETA else {}
-            data["placement"] = {**placement,
-                                 "regularizer": {**preset_values(name, "regularizer"), **per_map, **regularizer}}
-        return data
+        return resolve(data)
 
     @property
     def needs_map(self) -> bool:

@@ -44,9 +44,9 @@ class NotExact(ValueError):
 def _signature(trainer: Trainer) -> tuple:
     """What must agree for trainers to share one stacked localizer."""
     shapes = tuple((name, tuple(p.shape)) for name, p in trainer.localizer.state_dict().items())
-    cfg = trainer.config
-    return (shapes, trainer.localizer.layer_style, trainer.localizer.input_transform, cfg.batch_size,
-            cfg.iterations, str(trainer.device))
+    t = trainer.config.training
+    return (shapes, trainer.localizer.layer_style, trainer.localizer.input_transform, t.batch_size,
+            t.iterations, str(trainer.device))
 
 
 def _same(values: list[float]) -> bool:
@@ -67,7 +67,7 @@ class GroupTrainer:
                                  "iteration count and device")
         if len({m.iteration for m in members}) != 1:
             raise ValueError("group members must start at the same iteration")
-        if any(m.config.compile for m in members):
+        if any(m.config.training.compile for m in members):
             raise ValueError("group members train eagerly: a compiled member (training.compile) would not get "
                              "its numbers alone")
         self.members = members
@@ -127,7 +127,7 @@ class GroupTrainer:
         group = [self.members[i] for i in self.active]
         first = group[0]
         gen = torch.Generator(device=first.device).manual_seed(0)
-        shape = (len(group), first.config.batch_size, first.localizer.blocks[0].layers[0].in_features)
+        shape = (len(group), first.config.training.batch_size, first.localizer.blocks[0].layers[0].in_features)
         powers = torch.rand(shape, generator=gen, device=first.device).requires_grad_()
         try:
             out = self._forward(powers)
@@ -209,7 +209,7 @@ class GroupTrainer:
 
     def _clip(self, group: list[Trainer]) -> None:
         """``nn.utils.clip_grad_value_`` per member: an elementwise clamp."""
-        clips = [m.config.clip for m in group]
+        clips = [m.config.training.clip for m in group]
         for p in self.params.values():
             if _same(clips):
                 p.grad.clamp_(-clips[0], clips[0])

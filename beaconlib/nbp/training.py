@@ -25,42 +25,26 @@ from beaconlib.sim.geometry import count_crossings, crossing_eps, crossing_latti
 from beaconlib.sim.layouts import Placement
 from beaconlib.sim.maps import FloorPlan
 from beaconlib.sim.propagation import RFModel
-from beaconlib.specs import ExperimentSpec
+from beaconlib.specs import ExperimentSpec, TrainingSpec
 
 Callback = Callable[[str, int, dict], bool | None]
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """The training loop's settings, all from the spec (``from_spec``)."""
+    """The training loop's settings: the spec's ``training`` section itself (every field of
+    it, nowhere copied) and the schedule the spec derives (``from_spec``)."""
 
-    iterations: int
-    batch_size: int
-    lr: float
-    momentum: float
-    clip: float
-    placement_optimizer: str  # "sgd" or "adam"
-    placement_lr: float
-    phases: str
-    compile: bool
-    lattice_step: float
-    locations: str  # "lattice" or "uniform"
-    location_count: int
-    phase_draws: str
-    log_every: int
-    snapshot_every: int
-    checkpoint_every: int
+    training: TrainingSpec
     schedule: Schedule
 
     @classmethod
     def from_spec(cls, spec: ExperimentSpec) -> TrainConfig:
-        t = spec.training
-        return cls(iterations=t.iterations, batch_size=t.batch_size, lr=t.lr, momentum=t.momentum, clip=t.clip,
-                   placement_optimizer=t.placement_optimizer, placement_lr=t.placement_lr, phases=t.phases,
-                   compile=t.compile, lattice_step=t.lattice_step, locations=t.locations,
-                   location_count=t.location_count, phase_draws=t.phase_draws, log_every=t.log_every,
-                   snapshot_every=t.snapshot_every, checkpoint_every=t.checkpoint_every,
-                   schedule=Schedule.from_spec(spec))
+        return cls(training=spec.training, schedule=Schedule.from_spec(spec))
+
+    def as_dict(self) -> dict:
+        """Plain values (a checkpoint keeps the config that built the run)."""
+        return {**self.training.model_dump(mode="json"), "schedule": asdict(self.schedule)}
 
 
 @dataclass(frozen=True)
@@ -83,11 +67,11 @@ def training_locations(plan: FloorPlan, config: TrainConfig, sites, lattice_site
     the lattice ``lattice_step`` apart (cached on the plan), or, with ``locations="uniform"``,
     ``location_count`` points drawn once, uniformly on the map, from the run's seed (the
     reference code's fixed set; its crossings are counted directly, once)."""
-    if config.locations == "lattice":
-        lattice = crossing_lattice(plan, config.lattice_step, sites=lattice_sites)
+    if config.training.locations == "lattice":
+        lattice = crossing_lattice(plan, config.training.lattice_step, sites=lattice_sites)
         return lattice.points, lattice.counts
     gen = torch.Generator().manual_seed(seed + LOCATION_SEED_OFFSET)
-    points = torch.rand((config.location_count, 2), generator=gen, dtype=torch.float64)
+    points = torch.rand((config.training.location_count, 2), generator=gen, dtype=torch.float64)
     points *= torch.tensor([plan.width, plan.height], dtype=torch.float64)
     counts = count_crossings(points, sites, plan.walls, crossing_eps(plan))
     return points.float(), counts
@@ -148,18 +132,18 @@ class Trainer:
         self.lattice_amplitudes = self._amplitude_table(counts)
         self.fixed_assignment = None if fixed is None else fixed.assignment().to(self.device)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
-        self.optimizer = torch.optim.SGD(localizer.parameters(), lr=config.lr, momentum=config.momentum)
+        t = config.training
+        self.optimizer = torch.optim.SGD(localizer.parameters(), lr=t.lr, momentum=t.momentum)
         self.placement_optimizer = None
         if self.layer is not None:
-            if config.placement_optimizer == "adam":
-                self.placement_optimizer = torch.optim.Adam(self.layer.parameters(), lr=config.placement_lr)
+            if t.placement_optimizer == "adam":
+                self.placement_optimizer = torch.optim.Adam(self.layer.parameters(), lr=t.placement_lr)
             else:
-                self.placement_optimizer = torch.optim.SGD(
-                    self.layer.parameters(), lr=config.placement_lr, momentum=config.momentum
-                )
+                self.placement_optimizer = torch.optim.SGD(self.layer.parameters(), lr=t.placement_lr,
+                                                           momentum=t.momentum)
         # the training forward may be compiled (fused BN / ReLU / max-out); evaluation and
         # checkpoints use the module itself, which shares the parameters
-        self._train_forward = _compiled(self.localizer) if config.compile else self.localizer
+        self._train_forward = _compiled(self.localizer) if t.compile else self.localizer
         self.iteration = 0
         self.history: dict[str, list[float]] = {}
         self.train_seconds = 0.0
@@ -173,19 +157,20 @@ class Trainer:
     # -- one step -----------------------------------------------------------------------
     def _simulate(self, assignment: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """A fresh batch: (positions, channel powers under ``assignment``)."""
-        n = self.config.batch_size
+        n = self.config.training.batch_size
         idx = torch.randint(len(self.lattice_points), (n,), generator=self.generator, device=self.device)
         # index_select: a row gather, faster than advanced indexing on the CPU
         amps = self.lattice_amplitudes.index_select(0, idx)
         points = self.lattice_points.index_select(0, idx)
-        return points, self.rf.powers(amps, assignment, self.generator, self.config.phases, self.config.phase_draws)
+        t = self.config.training
+        return points, self.rf.powers(amps, assignment, self.generator, t.phases, t.phase_draws)
 
     def step(self) -> dict[str, float]:
         batch = self.prepare_step()
         mse = ((self._train_forward(batch.powers) - batch.points) ** 2).sum(-1).mean()
         self.zero_grad()
         (mse + batch.reg).backward()
-        nn.utils.clip_grad_value_(self.trained_parameters(), self.config.clip)
+        nn.utils.clip_grad_value_(self.trained_parameters(), self.config.training.clip)
         self.optimizer.step()
         return self.finish_step(batch, mse)
 
@@ -197,7 +182,7 @@ class Trainer:
         t, sched = self.iteration, self.config.schedule
         alpha, hard, lam = sched.alpha(t), sched.hard(t), sched.lam(t)
         for group in self.optimizer.param_groups:
-            group["lr"] = self.config.lr * sched.lr_factor(t)
+            group["lr"] = self.config.training.lr * sched.lr_factor(t)
         self.localizer.train()
         if self.layer is not None:
             assignment, probs = self.layer(alpha, hard, self.generator)
@@ -263,12 +248,12 @@ class Trainer:
         self._window: list[float] = []  # the step MSEs since the last logged point
 
     def done(self) -> bool:
-        return self.iteration >= self.config.iterations
+        return self.iteration >= self.config.training.iterations
 
     def after_step(self, info: dict[str, float], callback: Callback | None) -> bool:
         """Log, snapshot and checkpoint as the config says after a step; True when a
         callback asked to stop."""
-        cfg = self.config
+        cfg = self.config.training
         self._window.append(info["mse"])
         t = self.iteration
         cancel = False
@@ -305,7 +290,7 @@ class Trainer:
             "generator": self.generator.get_state(),
             "history": {k: list(v) for k, v in self.history.items()},
             "train_seconds": self.train_seconds,
-            "config": asdict(self.config),
+            "config": self.config.as_dict(),
         }
         if self.layer is not None:
             state["layer"] = _copied(self.layer.state_dict())

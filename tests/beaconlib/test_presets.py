@@ -6,8 +6,8 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from beaconlib.presets import PRESETS, is_preset, preset_values
-from beaconlib.specs import parse_spec
+from beaconlib.presets import DEFAULT_PRESET, PRESETS, is_preset, preset_values, resolve
+from beaconlib.specs import ExperimentSpec, parse_spec
 
 SECTIONS = {"training": lambda s: s.training, "inference": lambda s: s.inference,
             "evaluation": lambda s: s.evaluation, "regularizer": lambda s: s.placement.regularizer}
@@ -87,3 +87,24 @@ def test_a_hostile_map_value_is_a_validation_error_not_a_crash():
     with pytest.raises(ValidationError) as info:
         parse_spec({"preset": "paper", "map": ["map2"]})
     assert info.value.errors()[0]["loc"] == ("map",)
+
+
+def test_resolve_is_the_one_merge_of_a_spec_with_the_table():
+    """presets.resolve: the top-level preset is the sections' unless they name their own,
+    explicit values win (an explicit null too, but not in inference), inference and the
+    regulariser follow the training preset, the paper's eta per built-in map; what a
+    validator must refuse is left as it is."""
+    data = {"preset": "smoke", "map": "map2", "training": {"preset": "paper", "lr": 0.5, "lr_decay_start": None},
+            "inference": {"width": None}, "placement": {"kind": "learned", "regularizer": {}}}
+    out = resolve(data)
+    assert out["training"] == {**preset_values("paper", "training"), "lr": 0.5, "lr_decay_start": None,
+                               "preset": "paper"}
+    assert out["evaluation"] == {**preset_values("smoke", "evaluation"), "preset": "smoke"}
+    assert out["inference"] == preset_values("paper", "inference")  # the null width is the preset's
+    assert out["placement"]["regularizer"] == {**preset_values("paper", "regularizer"), "eta": 0.5}
+    assert data["training"] == {"preset": "paper", "lr": 0.5, "lr_decay_start": None}  # not changed in place
+    assert resolve({})["training"] == {**preset_values(DEFAULT_PRESET, "training"), "preset": DEFAULT_PRESET}
+    assert ExperimentSpec.model_validate(resolve(data)) == parse_spec(data)  # what the spec's validator runs
+    for refused in ({"training": {"preset": "fast"}}, {"training": [1]}):
+        assert resolve(refused)["training"] == refused["training"]
+    assert resolve([1]) == [1]
