@@ -170,7 +170,9 @@ def service_is_on_its_hosts_address_only(d: Deployment) -> None:
 
 
 def test_a_cut_worker_loses_its_job_to_another_and_writes_nothing_when_its_link_returns(network, tmp_path):
-    with deployment(network, tmp_path, lease_seconds=4) as d:
+    # a lease that outlasts a busy machine's pauses in heartbeating (seen: 10 s at load 20),
+    # so the only expiry is the cut's
+    with deployment(network, tmp_path, lease_seconds=20) as d:
         service_is_on_its_hosts_address_only(d)
         logs = lambda: "\n".join(d.log(n) for n in ("service", *WORKERS))  # noqa: E731
         [run_id] = d.submit(SPEC)
@@ -182,7 +184,7 @@ def test_a_cut_worker_loses_its_job_to_another_and_writes_nothing_when_its_link_
         cut_at = len(d.events())
         try:
             rescuer = wait_for(lambda: (r := d.run(run_id))["state"] == "running" and r["worker"] not in (None, holder)
-                               and r["worker"], 60, "another worker to take the job over", logs)
+                               and r["worker"], 120, "another worker to take the job over", logs)
             wait_for(lambda: d.run(run_id)["progress"] > 0.1, 120, "the rescuer to train on", logs)
         finally:
             d.machines[holder].mend()
