@@ -25,6 +25,7 @@ from service.app import create_app
 from service.auth import require
 from service.errors import (
     ArtifactError,
+    Busy,
     Conflict,
     Forbidden,
     Invalid,
@@ -44,7 +45,7 @@ from tests.service.helpers import SUBMIT, TOKENS, WORKER
 from tests.service.test_migrations import insert_experiment_and_run
 
 STATUS = {Unauthorized: 401, Forbidden: 403, NotFound: 404, Conflict: 409, LeaseLost: 409, PayloadTooLarge: 413,
-          Invalid: 422, SpecInvalid: 422, ArtifactError: 422, StoreUnavailable: 503}
+          Invalid: 422, SpecInvalid: 422, ArtifactError: 422, StoreUnavailable: 503, Busy: 503}
 
 
 def subclasses(cls: type) -> set[type]:
@@ -136,9 +137,24 @@ def _store_unavailable(client, tmp_path):
     return res, None
 
 
+def _busy(client):
+    slots, taken = client.app.state.upload_slots, 0
+    while slots.acquire(blocking=False):  # every upload slot held, as by uploads being read
+        taken += 1
+    try:
+        res = client.post("/api/v1/maps/upload", params={"name": "plan"}, headers=SUBMIT,
+                          files={"file": ("plan.txt", b"1 1\n", "text/plain")})
+    finally:
+        for _ in range(taken):
+            slots.release()
+    assert taken == 2 and res.headers["retry-after"] == "5"
+    return res, "2 uploads are being read; retry shortly"
+
+
 CASES = [(Unauthorized, _unauthorized), (Forbidden, _forbidden), (Forbidden, _private), (NotFound, _not_found),
          (Conflict, _conflict), (LeaseLost, _lease_lost), (PayloadTooLarge, _too_large), (Invalid, _invalid),
-         (SpecInvalid, _spec_invalid), (ArtifactError, _artifact_name), (StoreUnavailable, _store_unavailable)]
+         (SpecInvalid, _spec_invalid), (ArtifactError, _artifact_name), (StoreUnavailable, _store_unavailable),
+         (Busy, _busy)]
 
 
 def _insert_job(conn, state: str) -> None:

@@ -29,6 +29,7 @@ def test_run_fixes_its_thread_count_and_records_it(tmp_path, how):
 
 def test_thread_environment_is_set_before_torch_loads():
     # the CLI entry module must pin OpenMP/MKL before anything imports torch: they read it once
+    # (the CLI itself loads torch only inside `run` and `serve`, tests/worker/test_cli_imports.py)
     probe = """
 import builtins, os, sys
 seen, real = [], builtins.__import__
@@ -38,6 +39,7 @@ def spy(name, *args, **kwargs):
     return real(name, *args, **kwargs)
 builtins.__import__ = spy
 import worker.cli
+import worker.runner  # what `run` loads: torch comes with it, after the CLI module pinned the pool
 print(seen)
 """
     env = {k: v for k, v in os.environ.items() if k not in ("OMP_DYNAMIC", "MKL_DYNAMIC", "OMP_NUM_THREADS")}
