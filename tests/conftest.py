@@ -1,4 +1,5 @@
 import os
+import subprocess
 import uuid
 from contextlib import contextmanager
 
@@ -107,3 +108,41 @@ def _long_modules_first(items) -> None:
     first = {m: i for i, m in enumerate(dict.fromkeys(module(item) for item in items))}
     items.sort(key=lambda item: (module(item) not in slow, first[module(item)]))
 
+
+# -- a test that starts a process is slow --------------------------------------------------
+# ``make check`` (-m "not slow") is the loop without real processes. A test that starts one
+# (the service, a worker, the CLI, a probe interpreter, a scheduler, a browser) without the
+# ``slow`` marker fails at once, saying so, so the loop stays fast as tests are added.
+_process_allowed = True
+_popen_init = subprocess.Popen.__init__
+
+
+def _guarded_popen_init(self, args, *rest, **kwargs):
+    if not _process_allowed:
+        shown = args if isinstance(args, str) else " ".join(map(str, list(args)[:3]))
+        raise AssertionError(f"this test starts a process ({shown}): mark it slow "
+                             "(tests/conftest.py, docs/testing.md)")
+    _popen_init(self, args, *rest, **kwargs)
+
+
+subprocess.Popen.__init__ = _guarded_popen_init
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_setup(item):
+    global _process_allowed
+    _process_allowed = item.get_closest_marker("slow") is not None
+    try:
+        return (yield)
+    finally:
+        _process_allowed = True
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item):
+    global _process_allowed
+    _process_allowed = item.get_closest_marker("slow") is not None
+    try:
+        return (yield)
+    finally:
+        _process_allowed = True

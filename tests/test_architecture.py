@@ -174,6 +174,7 @@ def test_service_and_worker_import_beaconlib_only_through_its_facade(package, ot
                 assert not missing, f"{name} imports {missing}, which the facade does not export"
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_facade_exports_exist_and_keep_torch_out_of_the_service():
     """The service imports the facade without torch; the lazy names load it on first use."""
     code = ("import sys, service.app, beaconlib; assert 'torch' not in sys.modules, 'torch imported'; "

@@ -108,6 +108,7 @@ def test_every_example_spec_is_runnable(name, data):
     assert time.process_time() - started < 0.5  # milliseconds in practice
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_check_runnable_needs_neither_torch_nor_sklearn():
     code = ("import sys, json; from beaconlib.runnable import check_runnable; from beaconlib.results import "
             "validate_result; from beaconlib.specs import parse_spec; "

@@ -42,6 +42,7 @@ def service(tmp_path):
         yield url, proc
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_an_unauthenticated_300mb_chunked_body_is_refused_unread(service):
     url, proc = service
     httpx.get(url + "/healthz")
@@ -54,6 +55,7 @@ def test_an_unauthenticated_300mb_chunked_body_is_refused_unread(service):
     assert httpx.post(url + "/api/v1/experiments", content=b"{}").status_code == 401
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 @pytest.mark.parametrize("mb", [20, 200])
 def test_an_oversized_chunked_body_with_a_token_is_a_413(service, mb):
     url, proc = service
@@ -65,6 +67,7 @@ def test_an_oversized_chunked_body_with_a_token_is_a_413(service, mb):
     assert httpx.get(url + "/api/v1/runs", headers=SUBMIT).json()["total"] == 0
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_a_stalled_body_is_cut_with_a_408(service):
     url, proc = service
     host, port = url.removeprefix("http://").split(":")

@@ -4,6 +4,7 @@ refuses is an error response, never a 2xx."""
 from __future__ import annotations
 
 import httpx
+import pytest
 from sqlalchemy import create_engine, text
 
 from tests.conftest import reset_postgres
@@ -45,6 +46,7 @@ def test_a_refused_commit_is_an_error_not_a_204(client, migrated_url):
                        json={"error": "could not store", "retryable": False}).status_code == 204
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_read_your_writes_over_http_on_postgres(pg_url, tmp_path):
     reset_postgres(pg_url)
     misses = 0

@@ -14,10 +14,13 @@ import threading
 import time
 
 import httpx
+import pytest
 
 from service.survey_files import prepare_scratch
 from tests.service.conftest import make_client
 from tests.service.helpers import SUBMIT, running_service
+
+pytestmark = pytest.mark.slow  # a real service process per test (docs/testing.md)
 
 
 def test_shutdown_removes_what_uploads_in_flight_left(migrated_url, tmp_path):

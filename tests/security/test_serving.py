@@ -15,6 +15,8 @@ import pytest
 
 from tests.service.helpers import free_port, running_service, service_env, wait_healthy
 
+pytestmark = pytest.mark.slow  # a real service process per test (docs/testing.md)
+
 TIMEOUT = 1.0  # BEACON_HEADER_TIMEOUT_SECONDS in these tests
 
 

@@ -7,7 +7,11 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from tests.service.helpers import free_port, wait_healthy
+
+pytestmark = pytest.mark.slow  # a real service process per test (docs/testing.md)
 
 
 def test_serve_logs_json_lines_and_refuses_an_unknown_level(tmp_path):

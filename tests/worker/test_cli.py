@@ -10,6 +10,7 @@ from tests.worker.helpers import Exploit, run_cli
 from worker.threads import available_cpus
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_local_run_writes_result_and_prints_table(learned_run):
     out, res = learned_run
     doc = json.loads((out / "result.json").read_text())
@@ -22,6 +23,7 @@ def test_local_run_writes_result_and_prints_table(learned_run):
     assert "recording.rrd" in res.stdout
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 @pytest.mark.parametrize("content,needle", [
     ('{"preset": "smoke", "channels": 0}', "channels:"),
     ('{"preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon77"}}', "placement.layout"),
@@ -34,6 +36,7 @@ def test_cli_errors_are_messages_not_tracebacks(tmp_path, content, needle):
     assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_resume_from_a_malicious_checkpoint_is_refused(tmp_path):
     marker = tmp_path / "pwned"
     evil = tmp_path / "checkpoint.pt"

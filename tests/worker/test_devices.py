@@ -40,6 +40,7 @@ def test_cuda_without_a_gpu_and_unknown_devices_are_refused():
         plan_serving("tpu", cuda_available=False, cpus=2)
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_serve_says_in_one_line_when_no_gpu_is_there():
     import torch
 

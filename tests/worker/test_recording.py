@@ -100,6 +100,7 @@ def rgba(colour) -> int:
     return (r << 24) | (g << 16) | (b << 8) | 255
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_recording_reads_back_with_entities_and_rows(learned_run):
     out, _ = learned_run
     path = out / "recording.rrd"
@@ -114,6 +115,7 @@ def test_recording_reads_back_with_entities_and_rows(learned_run):
     assert "/map/error_map" in rows
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_baseline_and_study_recordings(tmp_path):
     knn = tmp_path / "knn.json"
     knn.write_text(json.dumps({"preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon6"},
@@ -130,6 +132,7 @@ def test_baseline_and_study_recordings(tmp_path):
     assert doc["curve"]["c"] == [3, 4, 5]
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 @pytest.mark.parametrize("name", list(SPECS))
 def test_recordings_verify(runs, name):
     rerun = Path(sys.executable).parent / "rerun"

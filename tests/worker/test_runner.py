@@ -106,6 +106,7 @@ def test_resume_through_a_checkpoint_file_is_exact(tmp_path, placement):
     assert full.history == resumed.history
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_resume_from_checkpoint_matches_uninterrupted(tmp_path):
     spec = tmp_path / "spec.json"
     spec.write_text(json.dumps({"preset": "smoke", "training": {"iterations": 120, "checkpoint_every": 60}}))

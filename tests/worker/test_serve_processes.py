@@ -203,7 +203,9 @@ def test_submit_cli_waits_and_explains_errors(sqlite_url, tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({**SHORT_SPEC, "channels": 0}))
     down = cli(str(spec), "--api", f"http://127.0.0.1:{free_port()}", "--token", "sub-token", "--retry-seconds", "1")
-    assert down.returncode == 1 and "unreachable" in down.stderr and "Traceback" not in down.stderr
+    # a service that is down is said at once, with the command that starts one (issue #23)
+    assert down.returncode == 1 and "no Beacon Lab service answers" in down.stderr and "Traceback" not in down.stderr
+    assert "beacon-lab up" in down.stderr and down.stderr.count("\n") == 1
     with running_service(sqlite_url, tmp_path / "art") as (url, _):
         refused = cli(str(spec), "--api", url, "--token", "wrk-token")
         assert refused.returncode == 3 and "refused" in refused.stderr

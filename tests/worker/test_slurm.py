@@ -50,6 +50,7 @@ def test_a_time_limit_slurm_would_not_read_is_refused(value):
         time_limit_seconds(value)
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_the_script_runs_one_worker_per_array_task_and_reads_the_token_from_its_file(tmp_path):
     launch = SlurmLaunch(api="http://10.0.0.1:8000", token_file=tmp_path / "tok", count=3, partition="gpu", gpus=2,
                          threads=6, time_limit="12:00:00", signal_lead=300, log_dir=tmp_path / "logs",
@@ -75,6 +76,7 @@ def test_a_cpu_launch_names_no_gpus_and_no_device(tmp_path):
     assert "--array=0-0" in script and "--signal=B:TERM@120" in script
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 @pytest.mark.parametrize("change,needle", [
     ({"signal_lead": 3600}, "--signal-lead 3600"),
     ({"count": 0}, "--count 0"),
@@ -96,6 +98,7 @@ def test_a_token_file_others_can_read_is_refused(tmp_path):
     assert check_token_file(token_file(tmp_path)) == (tmp_path / "worker.token").resolve()
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_dry_run_prints_the_script_and_submits_nothing(tmp_path):
     env = {**os.environ, "BEACON_HOME": str(tmp_path / "home"), "BEACON_TOKEN": "wrk-token", "PATH": "/usr/bin:/bin"}
     res = lab("slurm", "--api", "http://10.0.0.1:8000", "--count", "2", "--time", "30", "--signal-lead", "60",
@@ -106,6 +109,7 @@ def test_dry_run_prints_the_script_and_submits_nothing(tmp_path):
     assert not (tmp_path / "home").exists()  # nothing written
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_the_cli_explains_a_bad_launch_in_one_line(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "BEACON_TOKEN"}
     env["BEACON_HOME"] = str(tmp_path / "home")
@@ -211,7 +215,10 @@ def test_scancel_mid_run_hands_the_job_back_and_another_worker_resumes_it(slurm,
         [run_id] = submit(url, {**LONG_SPEC, "training": {**LONG_SPEC["training"], "iterations": 6000}})
         first = launch(slurm, url, tmp_path, "--threads", "1", "--time", "10", "--signal-lead", "10", "--name", "first")
         logs = lambda: worker_logs(tmp_path) + slurm.log()  # noqa: E731
-        wait_for(lambda: "checkpoint.pt" in artifacts(url, run_id), 240, "a first checkpoint", logs)
+        # a checkpoint stored and a heartbeat's progress seen (the two travel apart: progress rides
+        # the heartbeats, every few seconds, so a checkpoint alone can come before any progress)
+        wait_for(lambda: "checkpoint.pt" in artifacts(url, run_id) and (get_run(url, run_id)["progress"] or 0) > 0,
+                 240, "a first checkpoint and progress", logs)
         slurm.run("scancel", first)
         wait_for(lambda: ended(slurm, first), 60, "the cancelled worker to stop", logs)
         run = get_run(url, run_id)

@@ -10,6 +10,7 @@ import pytest
 from tests.worker.helpers import run_cli
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 @pytest.mark.parametrize("how", ["option", "environment"])
 def test_run_fixes_its_thread_count_and_records_it(tmp_path, how):
     spec = tmp_path / "sel.json"
@@ -27,6 +28,7 @@ def test_run_fixes_its_thread_count_and_records_it(tmp_path, how):
     assert environment["omp_dynamic"] == environment["mkl_dynamic"] == "FALSE"
 
 
+@pytest.mark.slow  # starts a process (docs/testing.md)
 def test_thread_environment_is_set_before_torch_loads():
     # the CLI entry module must pin OpenMP/MKL before anything imports torch: they read it once
     # (the CLI itself loads torch only inside `run` and `serve`, tests/worker/test_cli_imports.py)

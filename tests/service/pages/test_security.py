@@ -16,6 +16,8 @@ from service.settings import Settings
 from tests.service.helpers import SUBMIT, TOKENS
 from tests.worker.fake_service import serving
 
+pytestmark = pytest.mark.slow  # a real service process per test (docs/testing.md)
+
 EVIL = '"><script>alert(1)</script><img src=x onerror=alert(2)>'
 SPEC = {"name": EVIL, "preset": "smoke", "map": "map1", "channels": 4,
         "placement": {"kind": "learned"}, "inference": {"kind": "learned"}}
