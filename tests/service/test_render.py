@@ -7,6 +7,7 @@ from io import BytesIO
 import numpy as np
 import pytest
 from PIL import Image
+from scipy.spatial import cKDTree
 
 from beaconlib import CHANNEL_COLOURS, channel_colour, from_dict, parse_spec, run_experiment
 from service.render import INK, MAX_PIXELS, _viridis_like, error_map_png, layout
@@ -112,11 +113,13 @@ def test_a_shared_scale_top_recolours_the_map_and_a_title_adds_a_line_above(knn_
     box = layout(plan.width, plan.height).map
     ramp = _viridis_like(np.linspace(0, 1, 1001)).astype(int)
 
+    tree = cKDTree(ramp)  # the nearest ramp colour of each pixel (L1), without a pixels x ramp array
+
     def mean_t(pixels):
         area = crop(pixels, box).reshape(-1, 3)
-        distance = np.abs(area[:, None, :] - ramp[None]).sum(-1)
-        near = distance.min(1) <= 3  # map pixels (not walls or beacons)
-        return (distance.argmin(1)[near] / 1000).mean()
+        distance, nearest = tree.query(area, p=1)
+        near = distance <= 3  # map pixels (not walls or beacons)
+        return (nearest[near] / 1000).mean()
 
     assert mean_t(shared) < 0.7 * mean_t(own)
     titled = picture(result, plan, title="run 7 grid(6)/knn RMSE 0.1234")
