@@ -22,8 +22,10 @@ install: $(STAMP)
 # the whole suite (real processes, PostgreSQL, the browser, Slurm), in parallel processes:
 # most long tests wait on other processes, so more workers than cores pays
 TEST_WORKERS ?= 4
+# one BLAS/OpenMP thread per test process: four processes of two spinning threads each on two
+# cores thrash (a 2 s training test took minutes at load 30); worker processes pin their own
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_WORKERS)
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS)
 
 # the fast loop: unit tests only (no real processes, no built-in maps, no PostgreSQL)
 check: $(STAMP)
