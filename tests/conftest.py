@@ -128,21 +128,23 @@ def _guarded_popen_init(self, args, *rest, **kwargs):
 subprocess.Popen.__init__ = _guarded_popen_init
 
 
-@pytest.hookimpl(wrapper=True)
-def pytest_runtest_setup(item):
+@contextmanager
+def _processes_if_slow(item):
     global _process_allowed
     _process_allowed = item.get_closest_marker("slow") is not None
     try:
-        return (yield)
+        yield
     finally:
         _process_allowed = True
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_setup(item):
+    with _processes_if_slow(item):
+        return (yield)
 
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_call(item):
-    global _process_allowed
-    _process_allowed = item.get_closest_marker("slow") is not None
-    try:
+    with _processes_if_slow(item):
         return (yield)
-    finally:
-        _process_allowed = True
