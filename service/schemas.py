@@ -186,7 +186,8 @@ class CompleteIn(_Body):
 class FailIn(_Body):
     worker_id: WorkerId | None = None
     error: OneLine  # shown to every reader of the run
-    retryable: bool = True
+    # strict: ``true`` or ``false`` only ("yes", 1 or "false" would be coerced by lax pydantic)
+    retryable: Annotated[bool, Field(strict=True)] = True
     # kept as the run's ``traceback.txt``, an artifact only admin tokens can read
     traceback: Annotated[str, Field(max_length=100_000)] | None = None
 

@@ -165,6 +165,31 @@ def test_nul_bytes_in_any_text_are_a_422_on_every_endpoint(client):
     assert client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()["state"] == "running"
 
 
+@pytest.mark.parametrize("body, loc", [
+    ({"error": "e", "retryable": "yes"}, ["body", "retryable"]),
+    ({"error": "e", "retryable": 1}, ["body", "retryable"]),
+    ({"error": "e", "retryable": "false"}, ["body", "retryable"]),
+    ({"error": "e", "retryable": None}, ["body", "retryable"]),
+    ({"error": 7}, ["body", "error"]),
+    ({"error": "e", "worker_id": 7}, ["body", "worker_id"]),
+])
+def test_worker_bodies_take_strict_types_and_a_refusal_changes_nothing(client, body, loc):
+    """Issue #25: ``retryable: "yes"`` was read as true. Every worker body field takes its own
+    JSON type only; the refusal names the field and the job is still held."""
+    run_id = submit(client)["runs"][0]["id"]
+    job = claim(client)
+    res = client.post(f"/api/v1/worker/jobs/{job['job_id']}/fail", json=body, headers=held(job))
+    assert res.status_code == 422, res.text
+    assert res.json()["detail"][0]["loc"] == loc, res.json()
+    beat = client.post(f"/api/v1/worker/jobs/{job['job_id']}/heartbeat", json={"progress": True},
+                       headers=held(job))
+    assert beat.status_code == 422 and beat.json()["detail"][0]["loc"] == ["body", "progress"]
+    assert client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()["state"] == "running"
+    ok = client.post(f"/api/v1/worker/jobs/{job['job_id']}/fail", json={"error": "e", "retryable": False},
+                     headers=held(job))
+    assert ok.status_code == 204 and client.get(f"/api/v1/runs/{run_id}", headers=SUBMIT).json()["state"] == "failed"
+
+
 def test_a_long_layout_name_is_a_422_not_a_database_error(client):
     res = client.post("/api/v1/experiments", headers=SUBMIT, json={"spec": {
         **SMOKE, "placement": {"kind": "fixed", "layout": "nbp:" + "x" * 300}, "inference": {"kind": "knn"}}})
