@@ -20,7 +20,7 @@ import pytest
 
 from service.migrate import upgrade
 from tests.hosts import hosts, namespaces_unavailable, postgres_bin, private_postgres
-from tests.service.helpers import SUBMIT, TOKENS
+from tests.service.helpers import SUBMIT, TOKENS, wait_for
 
 pytestmark = pytest.mark.slow  # real processes on a real (virtual) network
 ROOT = Path(__file__).resolve().parents[1]
@@ -143,16 +143,6 @@ def deployment(network, tmp_path, lease_seconds: float):
         yield d
     finally:
         d.stop()
-
-
-def wait_for(predicate, timeout: float, what: str, logs=lambda: ""):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.3)
-    raise TimeoutError(f"{what} within {timeout:.0f} s\n{logs()}")
 
 
 def service_is_on_its_hosts_address_only(d: Deployment) -> None:

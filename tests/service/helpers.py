@@ -53,6 +53,18 @@ def running_service(database_url: str, artifact_dir, port: int | None = None, **
             proc.kill()
 
 
+def wait_for(predicate, timeout: float, what: str, logs=lambda: ""):
+    """``predicate()``'s first true value, polled until ``timeout`` seconds have passed; else a
+    TimeoutError naming ``what`` with ``logs()`` (the processes' output) beside it."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.3)
+    raise TimeoutError(f"{what} within {timeout:.0f} s\n{logs()}")
+
+
 def wait_healthy(url: str, proc=None, timeout: float = 60) -> None:
     deadline = time.time() + timeout
     while time.time() < deadline:

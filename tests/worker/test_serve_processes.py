@@ -15,7 +15,14 @@ import httpx
 import pytest
 
 from tests.grouping import require_exact_batching
-from tests.service.helpers import SUBMIT, free_port, running_service, service_env, wait_healthy
+from tests.service.helpers import (
+    SUBMIT,
+    free_port,
+    running_service,
+    service_env,
+    wait_for,
+    wait_healthy,
+)
 
 pytestmark = pytest.mark.slow  # real processes end to end
 
@@ -51,16 +58,6 @@ def submit(url: str, spec: dict) -> int:
 
 def get_run(url: str, run_id: int) -> dict:
     return httpx.get(f"{url}/api/v1/runs/{run_id}", headers=SUBMIT, timeout=30).json()
-
-
-def wait_for(predicate, timeout: float, what: str):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.2)
-    raise TimeoutError(what)
 
 
 def has_checkpoint(url: str, run_id: int) -> bool:

@@ -7,13 +7,12 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
 import pytest
 
-from tests.service.helpers import SUBMIT, running_service
+from tests.service.helpers import SUBMIT, running_service, wait_for
 from tests.worker.slurm_cluster import missing_programs, slurm_cluster
 from worker.slurm import LaunchError, SlurmLaunch, check_token_file, time_limit_seconds
 
@@ -134,16 +133,6 @@ def slurm(tmp_path_factory):
         pytest.skip(reason)
     with slurm_cluster(tmp_path_factory.mktemp("slurm"), kill_wait=20) as cluster:
         yield cluster
-
-
-def wait_for(predicate, timeout: float, what: str, logs=lambda: ""):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.5)
-    raise TimeoutError(f"{what} within {timeout:.0f} s\n{logs()}")
 
 
 def submit(url: str, spec: dict, sweep: dict | None = None) -> list[int]:
