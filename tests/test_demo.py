@@ -73,9 +73,11 @@ def assert_stopped(stdout: str, out: Path) -> None:
 
 
 def test_demo_without_a_terminal_shows_progress_and_an_80_column_table(tmp_path):
+    # 1,000 iterations: long enough that the 1 s polls see each run training (at 200 an idle
+    # machine could go from building to done between two polls, and the stage went unseen)
     out = (tmp_path / "demo-out").resolve()
     started = time.monotonic()
-    proc = subprocess.run([sys.executable, str(DEMO)], cwd=ROOT, env=demo_env(out, 200), stdin=subprocess.DEVNULL,
+    proc = subprocess.run([sys.executable, str(DEMO)], cwd=ROOT, env=demo_env(out, 1000), stdin=subprocess.DEVNULL,
                           capture_output=True, text=True, timeout=300)
     took = time.monotonic() - started
     assert proc.returncode == 0, proc.stdout + proc.stderr
