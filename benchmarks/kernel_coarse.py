@@ -6,7 +6,8 @@ Run it in a fresh process (peak RSS is the process's maximum).
 
 ``--offsets N`` runs the example with the base grid at N x N offsets in its cells
 (``network.base_offset`` (i/N, j/N)) and prints the test error's median and range over them
-beside the cell-centre grid's (0.5): where the grid sits moves the error (issue 26), so the
+beside the cell-centre grid's (0.5), without an intercept (the example's literal Eq. 2-4
+form) and with one: where the grid sits moves the error (issue 26), so the
 coarse study is reported over offsets rather than at one."""
 
 from __future__ import annotations
@@ -28,19 +29,25 @@ PAPER_TEST_ERROR = 0.27  # Fig. 4(a)
 
 
 def over_offsets(count: int) -> None:
+    """The coarse test error at count x count base-grid offsets, in the literal form (no
+    intercept, the example's) and with an intercept, beside the cell-centre grid's."""
     base = json.loads(EXAMPLE.read_text())
-    errors = {}
-    for i in range(count):
-        for j in range(count):
-            spec = {**base, "network": {**base["network"], "base_offset": [i / count, j / count]}}
-            errors[(i, j)] = run_experiment(parse_spec(spec))["metrics"]["test_error"]
-    values = sorted(errors.values())
-    centre = run_experiment(parse_spec(base))["metrics"]["test_error"]
-    print(f"coarse test error over {len(values)} base-grid offsets ({count} x {count}): median "
-          f"{float(np.median(values)):.3f}, range {values[0]:.3f}-{values[-1]:.3f}; cell centres (0.5) {centre:.3f}; "
-          f"paper {PAPER_TEST_ERROR}")
-    for (i, j), e in sorted(errors.items()):
-        print(f"  offset ({i / count:.3f}, {j / count:.3f}): {e:.3f}")
+    errors: dict[bool, dict] = {False: {}, True: {}}
+    for intercept in (False, True):
+        for i in range(count):
+            for j in range(count):
+                network = {**base["network"], "base_offset": [i / count, j / count], "intercept": intercept}
+                errors[intercept][(i, j)] = run_experiment(parse_spec({**base, "network": network}))["metrics"]["test_error"]
+    for intercept in (False, True):
+        values = sorted(errors[intercept].values())
+        centre = run_experiment(parse_spec({**base, "network": {**base["network"], "intercept": intercept}}))
+        print(f"coarse test error, {'with' if intercept else 'without'} intercept, over {len(values)} base-grid "
+              f"offsets ({count} x {count}): median {float(np.median(values)):.3f}, range "
+              f"{values[0]:.3f}-{values[-1]:.3f}; cell centres (0.5) {centre['metrics']['test_error']:.3f}; "
+              f"paper {PAPER_TEST_ERROR}")
+    print("offset: test error without / with intercept")
+    for (i, j), e in sorted(errors[False].items()):
+        print(f"  ({i / count:.3f}, {j / count:.3f}): {e:.3f} / {errors[True][(i, j)]:.3f}")
 
 
 def main():

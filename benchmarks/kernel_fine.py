@@ -7,11 +7,21 @@ Protocol: for each setting and n, the disc grid (k per side, radius R) is tuned 
 0-1 (k in 10, 15, 20; R in 1.25 ... 3), and the figure is the mean +- std over seeds 2-4 of
 the run's mean error (all 400 unknown sensors; a sensor no disc claims gets the centre of
 the disc with the largest decision value). ``claimed`` is the mean over the sensors some
-disc claims, ``unclaimed`` the mean number of sensors no disc claims.
+disc claims, ``unclaimed`` the mean number of sensors no disc claims; ``edge`` / ``interior``
+the mean error of the sensors within 1 unit of the field's border (36 % of them) and of the
+others (``beaconlib.network.run.edge_split``).
 
-    python benchmarks/kernel_fine.py            # everything (about 10 minutes on 2 cores)
-    python benchmarks/kernel_fine.py --rows 0 3 # some settings only
-    python benchmarks/kernel_fine.py --spread   # the paper as read at n = 25 over seeds 0-29
+``--noise-free`` gives the floor of the set-up as read: tau = 0 and the exact grid (no
+perturbation), so the run draws nothing and every seed gives the same network; the best
+mean error over the tuning grid of k and R, per tier. No noise-free network of the text's
+set-up reaches Fig. 7's 0.4672 (tests/beaconlib/network/test_run.py asserts it for the
+second tier).
+
+    python benchmarks/kernel_fine.py              # everything (about 10 minutes on 2 cores)
+    python benchmarks/kernel_fine.py --rows 0 3   # some settings only
+    python benchmarks/kernel_fine.py --n 25       # the n = 25 column only
+    python benchmarks/kernel_fine.py --spread     # the paper as read at n = 25 over seeds 0-29
+    python benchmarks/kernel_fine.py --noise-free # the set-up as read without noise: its floor
 """
 
 from __future__ import annotations
@@ -33,6 +43,7 @@ TUNE_SEEDS, TEST_SEEDS = (0, 1), (2, 3, 4)
 K_GRID, R_GRID = (10, 15, 20), (1.25, 1.5, 2.0, 2.5, 3.0)
 EXACT = {"base_noise": 0.0}
 EDGES = {"base_noise": 0.0, "base_grid": "field-edges"}
+NOISE_FREE = {"tau": 0.0, "base_noise": 0.0}  # nothing drawn: every seed gives the same network
 
 # (label, network overrides); the paper as read: sigma 2, tau 0.2, C 10, base grid perturbed
 # by N(0, L/(2 sqrt n)), discs over the base sensors' bounding box, no intercept, smallest delta
@@ -81,9 +92,32 @@ def evaluate(n: int, overrides: dict) -> dict:
     runs = [_run(s, {**base, "discs_per_side": k, "radius": R}) for s in TEST_SEEDS]
     errors = np.array([m["mean_error"] for m in runs])
     claimed = [m["mean_error_claimed"] for m in runs if m["mean_error_claimed"] is not None]
+    split = {key: np.array([m[f"mean_error_{key}"] for m in runs]) for key in ("edge", "interior")}
     return {"mean": float(errors.mean()), "std": float(errors.std()), "k": k, "R": R,
             "claimed": float(np.mean(claimed)) if claimed else float("nan"),
-            "unclaimed": float(np.mean([m["unclaimed"] for m in runs]))}
+            "unclaimed": float(np.mean([m["unclaimed"] for m in runs])),
+            "edge_fraction": runs[0]["edge_fraction"],
+            **{key: float(v.mean()) for key, v in split.items()},
+            **{f"{key}_std": float(v.std()) for key, v in split.items()}}
+
+
+def noise_free_floor(n: int, kernel: str) -> dict:
+    """The best mean error over the tuning grid of the set-up as read with tau = 0 and the
+    exact grid (seed 0; nothing is drawn, so every seed gives this network)."""
+    runs = {(k, R): _run(0, {"base_sensors": n, "kernel": kernel, **NOISE_FREE, "discs_per_side": k, "radius": R})
+            for k in K_GRID for R in R_GRID}
+    (k, R), m = min(runs.items(), key=lambda item: item[1]["mean_error"])
+    return {"mean_error": m["mean_error"], "k": k, "R": R, "edge": m["mean_error_edge"],
+            "interior": m["mean_error_interior"], "unclaimed": m["unclaimed"]}
+
+
+def noise_free(ns) -> None:
+    for n in ns:
+        for kernel in ("second-tier", "third-tier", "first-tier"):
+            f = noise_free_floor(n, kernel)
+            report(f"kernel_fine_noise_free_n{n}", kernel=kernel, best_mean_error=f["mean_error"], k=f["k"],
+                   R=f["R"], edge=f["edge"], interior=f["interior"], unclaimed=f["unclaimed"], paper=PAPER[n],
+                   reaches_paper=f["mean_error"] <= PAPER[n])
 
 
 def spread(seeds: int = 30) -> None:
@@ -99,10 +133,17 @@ def spread(seeds: int = 30) -> None:
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rows", type=int, nargs="*", help="indices into SETTINGS (default: all)")
+    parser.add_argument("--n", type=int, nargs="*", choices=sorted(PAPER), default=sorted(PAPER),
+                        help="the columns (base sensors) to run (default: 25 64)")
     parser.add_argument("--spread", action="store_true", help="only: is Fig. 7's n = 25 figure a lucky draw?")
+    parser.add_argument("--noise-free", action="store_true", help="only: the floor of the set-up as read, tau = 0, "
+                        "exact grid")
     args = parser.parse_args()
     if args.spread:
         spread()
+        return
+    if args.noise_free:
+        noise_free(args.n)
         return
     spec = parse_spec({"kind": "network-localization", "network": {"base_sensors": 100, "discs_per_side": 10}})
     started = time.perf_counter()
@@ -114,20 +155,29 @@ def main():
     table = []
     for i in rows:
         label, overrides = SETTINGS[i]
-        cells = {n: evaluate(n, overrides) for n in (25, 64)}
+        cells = {n: evaluate(n, overrides) for n in args.n}
         table.append((label, cells))
         for n, c in cells.items():
             report(f"kernel_fine_{i}_n{n}", setting=label.replace(" ", "_"), mean_error=c["mean"], std=c["std"],
-                   claimed=c["claimed"], unclaimed=c["unclaimed"], k=c["k"], R=c["R"], paper=PAPER[n],
+                   claimed=c["claimed"], unclaimed=c["unclaimed"], edge=c["edge"], interior=c["interior"],
+                   edge_fraction=c["edge_fraction"], k=c["k"], R=c["R"], paper=PAPER[n],
                    ratio_to_paper=c["mean"] / PAPER[n])
-    print(f"\n| setting | n = 25 | n = 64 | k, R (n = 25 / 64) |\n|---|---|---|---|\n"
-          f"| paper, Fig. 7 | {PAPER[25]} | {PAPER[64]} | - |")
-    for label, c in table:
-        def cell(x):
-            extra = f" (claimed {x['claimed']:.3f}, {x['unclaimed']:.0f} unclaimed)" if x["unclaimed"] >= 10 else ""
-            return f"{x['mean']:.3f} ± {x['std']:.3f}{extra}"
-        print(f"| {label} | {cell(c[25])} | {cell(c[64])} | {c[25]['k']}, {c[25]['R']:g} / {c[64]['k']}, {c[64]['R']:g} |")
 
+    def cell(x):
+        extra = f" (claimed {x['claimed']:.3f}, {x['unclaimed']:.0f} unclaimed)" if x["unclaimed"] >= 10 else ""
+        return f"{x['mean']:.3f} ± {x['std']:.3f}{extra}"
+
+    def split(x):
+        return f"{x['edge']:.3f} ± {x['edge_std']:.3f} / {x['interior']:.3f} ± {x['interior_std']:.3f}"
+
+    heads = " | ".join(f"n = {n} | edge / interior, n = {n}" for n in args.n)
+    print(f"\n| setting | {heads} | k, R (n = {' / '.join(map(str, args.n))}) |\n"
+          f"|{'---|' * (2 * len(args.n) + 2)}\n"
+          f"| paper, Fig. 7 | {' | '.join(f'{PAPER[n]} | -' for n in args.n)} | - |")
+    for label, c in table:
+        cols = " | ".join(f"{cell(c[n])} | {split(c[n])}" for n in args.n)
+        tuned = " / ".join(f"{c[n]['k']}, {c[n]['R']:g}" for n in args.n)
+        print(f"| {label} | {cols} | {tuned} |")
 
 if __name__ == "__main__":
     main()

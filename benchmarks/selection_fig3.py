@@ -21,10 +21,15 @@ the differences of mean ratios (PASS: the interval lies on the stated side of 0)
    every algorithm is the optimum);
 3. local-crlb is below local-nearest for every c = 3..13.
 
+``--in-range null`` draws the deployments unconditioned (``beacons_in_range: null``: whatever
+falls in range, about 14 of the 40 beacons on average); a c then pools the trials with at
+least c beacons in range, and c = 14 is no longer "every beacon". Statement 2 is checked
+over c = 4..9 (issue 26's reading), and c >= 10 is reported apart as a finding.
+
 Writes the curves to docs/selection_fig3.png (``--png``; Pillow only).
 
     python benchmarks/selection_fig3.py [trials] [--seeds 0,1,2,3,4] [--tdma slot|cycle]
-                                        [--resamples 2000] [--png PATH|none]
+                                        [--in-range 14|null] [--resamples 2000] [--png PATH|none]
 """
 
 from __future__ import annotations
@@ -60,11 +65,15 @@ def main():
     parser.add_argument("trials", nargs="?", type=int, default=10_000, help="trials per seed")
     parser.add_argument("--seeds", default="0,1,2,3,4")
     parser.add_argument("--tdma", choices=("slot", "cycle"), default="slot")
+    parser.add_argument("--in-range", default="14", help="beacons in range per deployment (the paper's m_b = 14); "
+                        "'null': unconditioned")
     parser.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples of the pooled trials")
     parser.add_argument("--png", default=str(ROOT / "docs" / "selection_fig3.png"), help="'none': no picture")
     args = parser.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
-    sel = parse_spec({"kind": "beacon-selection", "selection": {"trials": args.trials, "tdma": args.tdma}}).selection
+    in_range = None if args.in_range == "null" else int(args.in_range)
+    sel = parse_spec({"kind": "beacon-selection", "selection": {"trials": args.trials, "tdma": args.tdma,
+                                                                 "beacons_in_range": in_range}}).selection
     a = rss_constant(sel.path_loss_exponent, sel.sigma_db)
 
     started = time.perf_counter()
@@ -76,7 +85,8 @@ def main():
                          tdma=sel.tdma, bootstrap=0, per_trial=True)
         runs.append(out["per_trial"])
         per_seed.append(out["curve"])
-        print(f"seed {seed}: {sel.trials:,} trials in {time.perf_counter() - t0:.1f} s")
+        print(f"seed {seed}: {sel.trials:,} trials in {time.perf_counter() - t0:.1f} s; "
+              f"{out['mean_beacons_in_range']:.2f} beacons in range on average")
     study_seconds = time.perf_counter() - started
     cs = runs[0]["c"]
     optimum = np.concatenate([r["optimum"] for r in runs])
@@ -86,26 +96,28 @@ def main():
     curve = fig3_curve(cs, optimum, values, replicates=replicates)
     bootstrap_seconds = time.perf_counter() - t0
     seconds = time.perf_counter() - started
-    report("selection_fig3", tdma=sel.tdma, seeds=len(seeds), trials_per_seed=sel.trials,
+    report("selection_fig3", tdma=sel.tdma, beacons_in_range=str(sel.beacons_in_range), seeds=len(seeds), trials_per_seed=sel.trials,
            seconds=seconds, study_seconds=study_seconds, bootstrap_seconds=bootstrap_seconds)
 
-    print(f"\nTDMA model: {sel.tdma}; {len(optimum):,} trials ({len(seeds)} seeds x {sel.trials:,}); "
+    print(f"\nTDMA model: {sel.tdma}; beacons in range: {sel.beacons_in_range or 'unconditioned'}; "
+          f"{len(optimum):,} trials ({len(seeds)} seeds x {sel.trials:,}); "
           f"{args.resamples} bootstrap resamples. Paper: Fig. 3 is a plot only, no values in the text.")
     print("mean = mean CRLB / mean optimal CRLB (the paper's y axis, a ratio); median = median of the "
           "per-trial CRLB / optimal CRLB; CI = 95 % bootstrap interval of the mean\n")
     print(f"{'c':>3} {'algorithm':15s} {'mean':>8s} {'median':>8s} {'95 % CI':>19s}   per-seed means")
     for j, c in enumerate(curve["c"]):
+        print(f"{c:3d} trials with at least c beacons in range: {curve['trials_per_c'][j]:,}")
         for alg in ALGS:
             seeds_txt = " ".join(f"{s[alg][j]:.3f}" for s in per_seed)
             print(f"{c:3d} {alg:15s} {curve[alg][j]:8.3f} {curve[f'{alg}_median'][j]:8.3f} "
                   f"[{curve[f'{alg}_ci_low'][j]:7.3f}, {curve[f'{alg}_ci_high'][j]:7.3f}]   {seeds_txt}")
 
     print()
-    for line in statements(curve, replicates, per_seed):
+    for line in statements(curve, replicates, per_seed, every_beacon=sel.beacons_in_range):
         print(line)
     if args.png != "none":
         title = (f"Seed 002, Fig. 3 ({sel.tdma} TDMA): {len(seeds)} seeds x {sel.trials:,} trials, "
-                 f"m_b = {sel.beacons_in_range}")
+                 f"m_b = {sel.beacons_in_range or 'unconditioned'}")
         draw_png(curve, Path(args.png), title)
         print(f"\nwrote {args.png}")
 
@@ -113,9 +125,11 @@ def main():
 STATEMENT_2_LAST = 9  # statement 2 as read in issue 26: c = 4..9
 
 
-def statements(curve: dict, replicates: np.ndarray, per_seed: list[dict]) -> list[str]:
+def statements(curve: dict, replicates: np.ndarray, per_seed: list[dict], every_beacon: int | None = 14) -> list[str]:
     """The paper's three statements, each PASS when the paired 95 % bootstrap interval of the
-    difference of mean ratios lies below 0 for every comparison it makes."""
+    difference of mean ratios lies below 0 for every comparison it makes. ``every_beacon``:
+    the c at which every beacon in range is selected (the conditioning's m_b; None:
+    unconditioned, no such c)."""
     col = {c: j for j, c in enumerate(curve["c"])}
     k = {alg: i for i, alg in enumerate(ALGS)}
     tail = 100 * (1 - CONFIDENCE) / 2
@@ -138,7 +152,7 @@ def statements(curve: dict, replicates: np.ndarray, per_seed: list[dict]) -> lis
                         f"{curve[f'{better}_median'][j]:.3f} vs {curve[f'{worse}_median'][j]:.3f}")
         return [f"{'PASS' if ok else 'FAIL'}  {label}"] + rows
 
-    last = max(c for c in curve["c"] if c < max(curve["c"]))  # the largest c below "all beacons"
+    last = max(c for c in curve["c"] if every_beacon is None or c < every_beacon)  # below "all beacons"
     out = check([("local-crlb", "global-nearest", 3), ("local-crlb", "local-nearest", 3)],
                 "1. local-crlb is the best non-optimal algorithm at c = 3 (mean ratios)")
     j3 = col[3]
@@ -148,11 +162,14 @@ def statements(curve: dict, replicates: np.ndarray, per_seed: list[dict]) -> lis
     out += check([(g, lo, c) for c in range(4, top + 1) for g, lo in
                   (("global-nearest", "local-nearest"), ("global-nearest", "local-crlb"))],
                  f"2. from c = 4 (to {top}) global-nearest (and the optimum) below both local algorithms")
-    j = [col[c] for c in range(top + 1, last + 1)]
-    lead = [100 * (curve["global-nearest"][i] / curve["local-crlb"][i] - 1) for i in j]
-    if lead:
-        out.append(f"    finding: from c = {top + 1} to {last} local-crlb is below global-nearest, by "
-                   f"{min(lead):.1f}-{max(lead):.1f} % of its mean ratio (c >= {top + 1}: outside the statement)")
+    after = [c for c in range(top + 1, last + 1) if c in col]
+    if after:  # the crossover: how far global-nearest's mean ratio lies above local-crlb's (+: local-crlb lower)
+        lead = ", ".join(f"c={c} {100 * (curve['global-nearest'][col[c]] / curve['local-crlb'][col[c]] - 1):+.1f} %"
+                         for c in after)
+        out.append(f"    finding (c >= {top + 1}, outside the statement): global-nearest / local-crlb - 1 of the "
+                   f"mean ratios: {lead}")
+        out += check([("local-crlb", "global-nearest", c) for c in after],
+                     f"   local-crlb below global-nearest for c = {top + 1}..{last}")[1:]
     out += check([("local-crlb", "local-nearest", c) for c in range(3, last + 1)],
                  f"3. local-crlb below local-nearest for every c = 3..{last}")
     return out

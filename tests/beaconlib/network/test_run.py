@@ -101,6 +101,24 @@ def test_the_fine_study_splits_its_error_between_the_edge_band_and_the_interior(
     assert m["mean_error"] == pytest.approx(0.36 * m["mean_error_edge"] + 0.64 * m["mean_error_interior"])
 
 
+def test_the_text_as_written_cannot_reach_fig7_at_n25_even_noise_free():
+    """Issue 26: the set-up as read (second tier, sigma 2, base grid at the cell centres,
+    discs over the base sensors' box, no intercept) with tau = 0 and the grid unperturbed
+    draws nothing (every seed gives the same network), and its best mean error over the
+    tuning grid of k and R (benchmarks/kernel_fine.py --noise-free) stays above Fig. 7's
+    0.4672."""
+    def mean_error(seed, k, radius):
+        network = {"base_sensors": 25, "kernel": "second-tier", "intercept": False, "tau": 0.0, "base_noise": 0.0,
+                   "discs_per_side": k, "radius": radius}
+        return run_experiment(parse_spec({"kind": "network-localization", "seed": seed,
+                                          "network": network}))["metrics"]["mean_error"]
+
+    errors = {(k, r): mean_error(0, k, r) for k in (10, 15, 20) for r in (1.25, 1.5, 2.0, 2.5, 3.0)}
+    best = min(errors, key=errors.get)
+    assert mean_error(7, *best) == errors[best]  # noise-free: nothing drawn
+    assert errors[best] > 0.4672
+
+
 def test_fine_grained_simulation_from_a_spec():
     spec = parse_spec({"kind": "network-localization", "network": {"base_sensors": 64, "unknown_per_side": 10}})
     result = run_experiment(spec)
