@@ -5,7 +5,7 @@ Fig. 4(a) gives a test error of 0.27 for this set-up (R = 2, Gaussian kernel, si
 Run it in a fresh process (peak RSS is the process's maximum).
 
 ``--offsets N`` runs the example with the base grid at N x N offsets in its cells
-(``network.base_offset`` (i/N, j/N)) and prints the test error's median and range over them
+(``network.base_offset`` (i/N, j/N), and ((i + 1/2)/N, (j + 1/2)/N)) and prints the test error's median and range over them
 beside the cell-centre grid's (0.5), without an intercept (the example's literal Eq. 2-4
 form) and with one: where the grid sits moves the error (issue 26), so the
 coarse study is reported over offsets rather than at one."""
@@ -29,25 +29,29 @@ PAPER_TEST_ERROR = 0.27  # Fig. 4(a)
 
 
 def over_offsets(count: int) -> None:
-    """The coarse test error at count x count base-grid offsets, in the literal form (no
-    intercept, the example's) and with an intercept, beside the cell-centre grid's."""
+    """The coarse test error over two grids of count x count base-grid offsets, (i/N, j/N)
+    (which holds the cell centre, 0.5, for an even N) and ((i + 1/2)/N, (j + 1/2)/N) (which
+    does not), in the literal form (no intercept, the example's) and with an intercept,
+    beside the cell-centre grid's."""
     base = json.loads(EXAMPLE.read_text())
-    errors: dict[bool, dict] = {False: {}, True: {}}
-    for intercept in (False, True):
-        for i in range(count):
-            for j in range(count):
-                network = {**base["network"], "base_offset": [i / count, j / count], "intercept": intercept}
-                errors[intercept][(i, j)] = run_experiment(parse_spec({**base, "network": network}))["metrics"]["test_error"]
-    for intercept in (False, True):
-        values = sorted(errors[intercept].values())
-        centre = run_experiment(parse_spec({**base, "network": {**base["network"], "intercept": intercept}}))
+
+    def error(offset, intercept: bool) -> float:
+        network = {**base["network"], "base_offset": offset, "intercept": intercept}
+        return run_experiment(parse_spec({**base, "network": network}))["metrics"]["test_error"]
+
+    grids = {"i/N": [i / count for i in range(count)], "(i+1/2)/N": [(i + 0.5) / count for i in range(count)]}
+    errors = {(grid, intercept): {(x, y): error([x, y], intercept) for x in steps for y in steps}
+              for grid, steps in grids.items() for intercept in (False, True)}
+    centre = {intercept: error(None, intercept) for intercept in (False, True)}
+    for (grid, intercept), table in errors.items():
+        values = sorted(table.values())
         print(f"coarse test error, {'with' if intercept else 'without'} intercept, over {len(values)} base-grid "
-              f"offsets ({count} x {count}): median {float(np.median(values)):.3f}, range "
-              f"{values[0]:.3f}-{values[-1]:.3f}; cell centres (0.5) {centre['metrics']['test_error']:.3f}; "
-              f"paper {PAPER_TEST_ERROR}")
-    print("offset: test error without / with intercept")
-    for (i, j), e in sorted(errors[False].items()):
-        print(f"  ({i / count:.3f}, {j / count:.3f}): {e:.3f} / {errors[True][(i, j)]:.3f}")
+              f"offsets {grid} ({count} x {count}): median {float(np.median(values)):.3f}, range "
+              f"{values[0]:.3f}-{values[-1]:.3f}; cell centres (0.5) {centre[intercept]:.3f}; paper {PAPER_TEST_ERROR}")
+    for grid in grids:
+        print(f"offsets {grid}: test error without / with intercept")
+        for (x, y), e in sorted(errors[(grid, False)].items()):
+            print(f"  ({x:.3f}, {y:.3f}): {e:.3f} / {errors[(grid, True)][(x, y)]:.3f}")
 
 
 def main():
