@@ -117,7 +117,12 @@ class Trainer:
         fixed: Placement | None = None,
         seed: int = 0,
         device: str | torch.device = "cpu",
+        floors: np.ndarray | None = None,
+        vertical: np.ndarray | None = None,
     ):
+        """``floors`` / ``vertical`` (L,): floors crossed and heights between the training
+        receivers (all on one floor) and each site, for a building of several floors
+        (``RFModel.amplitudes_from``); None: the one-floor model."""
         if (beacon_layer is None) == (fixed is None):
             raise ValueError("give exactly one of beacon_layer (learned) or fixed (placement)")
         self.plan, self.rf, self.config = plan, rf, config
@@ -129,6 +134,8 @@ class Trainer:
         points, counts = training_locations(plan, config, sites, None if fixed is None else sites, seed)
         self.lattice_points = points.to(self.device)
         self.sites = torch.as_tensor(np.array(sites), dtype=torch.float32, device=self.device)
+        self.floors, self.vertical = (None if x is None else torch.as_tensor(np.asarray(x), dtype=torch.float32)
+                                      for x in (floors, vertical))
         self.lattice_amplitudes = self._amplitude_table(counts)
         self.fixed_assignment = None if fixed is None else fixed.assignment().to(self.device)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
@@ -152,7 +159,8 @@ class Trainer:
         """sqrt(P_l) for every (lattice point, site), computed once: a batch is then a row
         gather instead of distances, logs and exps (float32, 4x the int8 crossing cache:
         104 MB on each built-in map)."""
-        return self.rf.amplitude_table(self.lattice_points, self.sites, counts, device=self.device)
+        return self.rf.amplitude_table(self.lattice_points, self.sites, counts, device=self.device,
+                                       floors=self.floors, vertical=self.vertical)
 
     # -- one step -----------------------------------------------------------------------
     def _simulate(self, assignment: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

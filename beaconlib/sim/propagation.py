@@ -1,6 +1,11 @@
 """RF propagation of seed 000 (Eq. 3-4) with the constants of the authors' code.
 
-``P_l(v) = P0 * max(d, dmin)^-zeta * beta^walls``; per channel the receiver measures
+``P_l(v) = P0 * max(d, dmin)^-zeta * beta^walls``, and in a building of several floors
+``* 10^(-floor_db * floors / 10)``: Seidel & Rappaport's (1992) floor attenuation factor,
+``floor_db`` dB for each floor between the receiver's and the beacon's (0 in every preset,
+and no floors unless the receivers and beacons carry them: the maps are one floor, so every
+single-floor figure is the same as without the term); ``d`` is 3-D where they carry heights
+(``vertical``: the height between receiver and beacon). Per channel the receiver measures
 ``(n1 + sum_l I_l^c sqrt(P_l) cos phi) ^ 2 + (n2 + sum_l I_l^c sqrt(P_l) sin phi) ^ 2``,
 saturated at ``saturation``. ``I`` is a one-hot assignment (hard) or the softmax
 probabilities (soft, for training): one code path serves both, so a one-hot soft
@@ -28,6 +33,7 @@ _MIN_TABLE_ROWS = 64  # rows per chunk at least (see RFModel.amplitude_table)
 _PHASE_STEP = 2 * math.pi / 32768
 PHASE_MODELS = ("per-beacon", "per-channel")
 PHASE_DRAWS = ("sliced", "continuous")
+_DB = math.log(10) / 10  # a power ratio of x dB is exp(x * _DB)
 
 PRESETS: dict[str, dict[str, float]] = {
     "standard": dict(p0=6.25e-4, zeta=2.0, beta=math.exp(-1.0), noise_std=0.01, saturation=1.0, dmin=0.001),
@@ -47,13 +53,16 @@ class RFModel:
     saturation: float
     dmin: float
     preset: str = "standard"
+    floor_db: float = 0.0  # dB per floor crossed (not a preset constant: the presets' maps are one floor)
 
     @classmethod
     def from_spec(cls, spec: ExperimentSpec) -> RFModel:
         """The spec's ``propagation`` section: a preset and the constants it overrides."""
         return cls(spec.propagation.preset, **spec.propagation.overrides())
 
-    def __init__(self, preset: str = "standard", **overrides: float):
+    def __init__(self, preset: str = "standard", *, floor_db: float = 0.0, **overrides: float):
+        if not math.isfinite(floor_db) or floor_db < 0:
+            raise BeaconLabError("propagation.floor_db", f"must be finite and >= 0, got {floor_db}")
         if preset not in PRESETS:
             raise BeaconLabError("propagation.preset", f"unknown preset {preset!r}; one of {sorted(PRESETS)}")
         unknown = set(overrides) - set(PRESETS[preset])
@@ -66,33 +75,54 @@ class RFModel:
             if key != "zeta" and value < 0 or key in ("p0", "beta", "saturation", "dmin") and value <= 0:
                 raise BeaconLabError(f"propagation.{key}", f"must be positive, got {value}")
         object.__setattr__(self, "preset", preset)
+        object.__setattr__(self, "floor_db", float(floor_db))
         for key, value in values.items():
             object.__setattr__(self, key, float(value))
 
     def params(self) -> dict[str, float]:
+        """The preset's constants (a spec's ``propagation`` section); ``floor_db`` apart."""
         data = asdict(self)
         data.pop("preset")
+        data.pop("floor_db")
         return data
 
     def with_noise(self, noise_std: float) -> RFModel:
         return replace(self, noise_std=noise_std)
 
     # -- amplitudes -------------------------------------------------------------------
-    def amplitudes_from(self, points: torch.Tensor, sites: torch.Tensor, crossings: torch.Tensor) -> torch.Tensor:
-        """sqrt(P_l(v)) for points (N, 2), sites (L, 2) and known crossing counts (N, L)."""
-        dist = torch.cdist(points.float(), sites.float()).clamp_min(self.dmin)
+    def amplitudes_from(self, points: torch.Tensor, sites: torch.Tensor, crossings: torch.Tensor,
+                        floors: torch.Tensor | None = None, vertical: torch.Tensor | None = None) -> torch.Tensor:
+        """sqrt(P_l(v)) for points (N, 2), sites (L, 2) and known crossing counts (N, L);
+        ``floors``: floors crossed and ``vertical``: heights between receiver and site,
+        (N, L) or (L,) for receivers that share a floor (``separations``), None: none
+        (the one-floor model, computed exactly as without the terms)."""
+        dist = torch.cdist(points.float(), sites.float())
+        if vertical is not None:
+            dist = torch.sqrt(dist.square() + torch.as_tensor(vertical, device=dist.device).float().square())
+        dist = dist.clamp_min(self.dmin)
         log_power = (
             math.log(self.p0) - self.zeta * torch.log(dist) + crossings.float() * math.log(self.beta)
         )
+        if floors is not None and self.floor_db:
+            log_power = log_power - torch.as_tensor(floors, device=dist.device).float() * (self.floor_db * _DB)
         return torch.exp(0.5 * log_power)
 
     def amplitude_table(
         self, points: torch.Tensor, sites: torch.Tensor, crossings: torch.Tensor, device=None,
+        floors: torch.Tensor | None = None, vertical: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """``amplitudes_from`` over many points, in row chunks with ``interrupt.check()``
-        between them; ``crossings`` move to ``device`` chunk by chunk. The table is the
+        between them; ``crossings`` (and (N, L) ``floors`` / ``vertical``) move to
+        ``device`` chunk by chunk. The table is the
         one-piece result bit for bit: every chunk has more than 25 rows (``torch.cdist``
         takes its matrix-product path for the chunk whenever it does for the whole)."""
+        def rows_of(x, start, stop):
+            if x is None:
+                return None
+            x = torch.as_tensor(x)
+            x = x[start:stop] if x.dim() == 2 else x
+            return x if device is None else x.to(device)
+
         rows = max(_MIN_TABLE_ROWS, _TABLE_CHUNK_ELEMENTS // max(1, len(sites)))
         starts = list(range(0, len(points), rows))
         if len(starts) > 1 and len(points) - starts[-1] < _MIN_TABLE_ROWS:
@@ -101,18 +131,23 @@ class RFModel:
         parts = []
         for start, stop in zip(starts, bounds, strict=True):
             interrupt.check()
-            counts = crossings[start:stop]
-            parts.append(self.amplitudes_from(points[start:stop], sites, counts if device is None else counts.to(device)))
+            parts.append(self.amplitudes_from(points[start:stop], sites, rows_of(crossings, start, stop),
+                                              rows_of(floors, start, stop), rows_of(vertical, start, stop)))
         if not parts:
-            return self.amplitudes_from(points, sites, crossings if device is None else crossings.to(device))
+            return self.amplitudes_from(points, sites, rows_of(crossings, 0, None), rows_of(floors, 0, None),
+                                        rows_of(vertical, 0, None))
         return torch.cat(parts)
 
-    def amplitudes(self, plan: FloorPlan, points: torch.Tensor, sites: torch.Tensor | None = None) -> torch.Tensor:
-        """(N, L) amplitudes at ``points`` for every candidate site (or the given ``sites``)."""
+    def amplitudes(self, plan: FloorPlan, points: torch.Tensor, sites: torch.Tensor | None = None, *,
+                   floor=None, site_floor=None, height=None, site_height=None) -> torch.Tensor:
+        """(N, L) amplitudes at ``points`` for every candidate site (or the given ``sites``);
+        ``floor`` (N,) / ``site_floor`` (L,): the receivers' and sites' floors (both, or
+        no floors), ``height`` / ``site_height`` likewise their heights."""
         points = as_tensor64(points)
         site_t = as_tensor64(plan.sites if sites is None else sites)
         crossings = count_crossings(points, site_t, plan.walls, crossing_eps(plan))
-        return self.amplitudes_from(points, site_t, crossings)
+        return self.amplitudes_from(points, site_t, crossings, separations(floor, site_floor),
+                                    separations(height, site_height))
 
     # -- powers -----------------------------------------------------------------------
     def powers(
@@ -179,6 +214,18 @@ class RFModel:
         in_phase = torch.bmm(torch.cos(phase).mul_(amplitudes), weights).squeeze(-1).t()
         quadrature = torch.bmm(torch.sin(phase).mul_(amplitudes), weights).squeeze(-1).t()
         return in_phase, quadrature
+
+
+def separations(receiver, site) -> torch.Tensor | None:
+    """(N, L) |receiver - site| (floors crossed, or heights between) for the receivers' (N,)
+    and the sites' (L,) values; None unless both are given."""
+    if receiver is None and site is None:
+        return None
+    if receiver is None or site is None:
+        raise ValueError("give the floors (or heights) of both the receivers and the sites, or of neither")
+    r = torch.as_tensor(receiver, dtype=torch.float64).reshape(-1, 1)
+    s = torch.as_tensor(site, dtype=torch.float64).reshape(1, -1)
+    return (r - s).abs()
 
 
 def uniform_phases(shape, generator: torch.Generator | None, device=None) -> torch.Tensor:

@@ -386,8 +386,9 @@ def rf_model(fit: PathLossFit, ref_dbm: float | None = None, saturation: float =
     is set so that this equals the fit's sigma_db at the median training reading. (Real
     shadowing is log-normal: the simulator's dB spread is smaller for strong readings and
     larger for weak ones.) A per-transmitter fit has no single model: refused. The floor
-    term F is not in the model (one floor's plan): ``same_floor_dbm`` takes it off the
-    real readings of a point on a known (or estimated) floor."""
+    term F is the model's ``floor_db`` (0 where the fit has none), which acts where the
+    receivers and transmitters carry floors (``RFModel.amplitudes_from``; sim-to-real
+    trains one floor at a time with it); a one-floor use of the model counts no floors."""
     if not fit.shared:
         raise BeaconLabError("fit.shared", "the RF model has one p0, zeta and beta: it needs a shared fit")
     p0, n = float(fit.p0_dbm[0]), float(fit.n[0])
@@ -396,18 +397,8 @@ def rf_model(fit: PathLossFit, ref_dbm: float | None = None, saturation: float =
     noise = fit.sigma_db * np.log(10) / 20 * np.sqrt(median_power)
     beta = 1.0 if fit.wall_db is None else float(min(10 ** (-fit.wall_db / 10), 1.0))
     return RFModel("standard", p0=float(10 ** ((p0 - ref) / 10)), zeta=max(n, 0.0), beta=beta,
-                   noise_std=float(noise), saturation=saturation, dmin=fit.d0)
-
-
-def same_floor_dbm(fit: PathLossFit, dbm: np.ndarray, floor: np.ndarray | None) -> np.ndarray:
-    """Readings as the fit says they would be with every transmitter on the point's floor:
-    dBm + F |floor - floor_t| (``floor``: each point's, estimated; unchanged without a
-    floor term). The simulator (``rf_model``) is one floor's plan; this is how readings
-    from other floors enter it."""
-    crossed = floors_crossed(floor, fit.transmitter_floor)
-    if fit.floor_db is None or crossed is None:
-        return np.asarray(dbm, dtype=np.float64)
-    return np.asarray(dbm, dtype=np.float64) + fit.floor_db * crossed
+                   noise_std=float(noise), saturation=saturation, dmin=fit.d0,
+                   floor_db=max(fit.floor_db or 0.0, 0.0))
 
 
 def model_power(dbm: np.ndarray, ref_dbm: float, saturation: float = 1.0) -> np.ndarray:

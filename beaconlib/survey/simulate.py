@@ -7,7 +7,9 @@ localization run with them written into its spec's ``propagation`` section.
 The fit is in metres with the walls of the run's floor plan, so the map must be the
 survey's, in metres, and the survey in its frame; the training lattice, the evaluation grid
 and the kNN fingerprint step are then in metres too (the presets are tuned for maps 1 wide:
-set them for the building). Constants the spec gives beside ``fit`` win over the fitted ones."""
+set them for the building). Constants the spec gives beside ``fit`` win over the fitted ones.
+The fit's floor term has no place here: the run's map is one floor (sim-to-real is where a
+survey's floors enter the simulator)."""
 
 from __future__ import annotations
 

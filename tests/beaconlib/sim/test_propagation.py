@@ -148,3 +148,56 @@ def test_sliced_phases_are_uniform_in_every_slice_and_reproducible():
     assert (phasor.real**2).mean() == pytest.approx(0.5, abs=0.005)
     # consecutive phases are independent (no structure within a word)
     assert abs(torch.corrcoef(torch.cos(turns[:, :2]).T)[0, 1]) < 0.01
+
+
+# -- floors (Seidel & Rappaport 1992: a floor attenuation factor per floor crossed) -----------
+def _db(amplitudes: torch.Tensor) -> np.ndarray:
+    return 20 * np.log10(amplitudes.double().numpy())
+
+
+def test_two_floors_away_is_exactly_two_floor_factors_weaker(wall_plan):
+    """The same plan geometry (walls crossed included), the receiver on floor 0 and the
+    beacons on floors 0 and 2: the second is 2 x floor_db dB weaker, the first unchanged."""
+    rf = RFModel("standard", floor_db=19.0)
+    points = torch.tensor([[0.9, 0.5], [0.2, 0.9], [0.55, 0.3]], dtype=torch.float64)
+    same = rf.amplitudes(wall_plan, points, floor=[0, 0, 0], site_floor=[0, 0])
+    apart = rf.amplitudes(wall_plan, points, floor=[0, 0, 0], site_floor=[2, 2])
+    assert np.allclose(_db(same) - _db(apart), 2 * 19.0, atol=1e-4)
+    assert torch.equal(same, RFModel("standard").amplitudes(wall_plan, points))
+    one_up = rf.amplitudes(wall_plan, points, floor=[1, 3, 1], site_floor=[2, 0])  # |1-2|, |1-0|; |3-2|, |3-0|
+    crossed = np.array([[1, 1], [1, 3], [1, 1]])
+    assert np.allclose(_db(same) - _db(one_up), 19.0 * crossed, atol=1e-4)
+
+
+def test_heights_make_the_distance_three_dimensional():
+    plan = from_dict({"name": "o", "width": 10, "height": 10, "walls": [], "sites": [[5.0, 5.0]]})
+    rf = RFModel("standard", noise_std=0.0)
+    amps = rf.amplitudes(plan, torch.tensor([[8.0, 5.0]]), height=[1.0], site_height=[5.0])  # 3-4-5
+    assert amps.item() ** 2 == pytest.approx(6.25e-4 / 5.0**2, rel=1e-5)
+
+
+def test_without_floors_the_model_is_the_one_floor_model_bit_for_bit(plan):
+    """Every existing figure is the same for the same seed: the term is off without floors,
+    at floor_db 0 (every preset's), and on one floor (0 floors crossed); the chunked table
+    carries the floors."""
+    points = torch.rand((500, 2), generator=torch.Generator().manual_seed(3))
+    sites = torch.tensor(np.array(plan.sites), dtype=torch.float32)
+    counts = count_crossings(points.double(), plan.sites, plan.walls)
+    before = RFModel().amplitudes_from(points, sites, counts)
+    assert RFModel().floor_db == 0.0 and "floor_db" not in RFModel().params()
+    assert torch.equal(RFModel(floor_db=19.0).amplitudes_from(points, sites, counts), before)
+    assert torch.equal(RFModel(floor_db=19.0).amplitudes_from(points, sites, counts, torch.zeros(len(sites))), before)
+    assert torch.equal(RFModel().amplitudes_from(points, sites, counts, torch.ones(len(sites))), before)
+    floors = torch.randint(0, 3, (500, len(sites)), generator=torch.Generator().manual_seed(4))
+    whole = RFModel(floor_db=12.0).amplitudes_from(points, sites, counts, floors)
+    assert not torch.equal(whole, before)
+    assert torch.equal(RFModel(floor_db=12.0).amplitude_table(points, sites, counts, floors=floors), whole)
+
+
+def test_bad_floor_factors():
+    with pytest.raises(BeaconLabError) as err:
+        RFModel(floor_db=-1.0)
+    assert err.value.field == "propagation.floor_db"
+    with pytest.raises(ValueError, match="both"):
+        RFModel(floor_db=1.0).amplitudes(from_dict({"name": "o", "width": 1, "height": 1, "walls": [],
+                                                    "sites": [[0.5, 0.5]]}), torch.zeros(1, 2), floor=[0])

@@ -13,9 +13,8 @@ import torch
 from beaconlib.errors import BeaconLabError
 from beaconlib.sim.geometry import as_tensor64
 from beaconlib.sim.maps import from_dict
-from beaconlib.survey.fit import fit_path_loss, model_power, reference_dbm, rf_model, same_floor_dbm
+from beaconlib.survey.fit import fit_path_loss, model_power, reference_dbm, rf_model
 from tests.beaconlib.survey.conftest import (
-    FLOOR_HEIGHT,
     FLOOR_TRUE,
     TRANSMITTERS,
     TRUE,
@@ -158,9 +157,6 @@ def test_the_floor_term_is_fitted_with_its_interval_and_the_fit_is_reported_per_
     assert flat.floor_db is None and flat.rms_db > 2 * fit.rms_db
     per_tx = fit_path_loss(survey, shared=False)
     assert _value(per_tx, "floor_db")[3] <= FLOOR_TRUE["floor_db"] <= _value(per_tx, "floor_db")[4]
-    xy, floor = np.array([[5.0, 5.0]]), np.array([2.0])
-    z = floor * FLOOR_HEIGHT + 1.0
-    assert np.allclose(same_floor_dbm(fit, fit.predict_dbm(xy, z, floor), floor), fit.predict_dbm(xy, z))
 
 
 def test_a_floor_without_transmitters_is_warned_of_and_one_floor_cannot_tell_f():
