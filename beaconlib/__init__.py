@@ -9,7 +9,8 @@ subpackages show the design:
 - ``beaconlib.selection``: seed 002, beacon subsets chosen by the Cramér-Rao bound;
 - ``beaconlib.network``: seed 003, kernel localization of sensor networks;
 - ``beaconlib.survey``: real buildings, surveys of RSS at known points;
-- top level: specs and presets, the result contract, the submit-time checks
+- top level: specs and presets, the result contract, the worker protocol (``protocol``:
+  the bodies of the service's worker API and the artifact names), the submit-time checks
   (``runnable``), errors, cooperative stops (``interrupt``) and the runner registry
   (``experiments``).
 
@@ -26,6 +27,9 @@ from __future__ import annotations
 from importlib import import_module
 from typing import TYPE_CHECKING
 
+# the worker protocol as a namespace (protocol.Claim, protocol.RESULT_FILE): its names are
+# the protocol's, not the science's
+from beaconlib import protocol
 from beaconlib.errors import BeaconLabError, Cancelled, LimitExceeded
 from beaconlib.grouping import group_key
 from beaconlib.grouping import partition as group_specs
@@ -75,6 +79,7 @@ __all__ = [
     "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey", "read_tetam",
     "result_document", "result_json_schema", "run_experiment", "set_path", "spec_json_schema",
     "stop_when", "validate_result", "write_survey",
+    "protocol",
 ]
 _LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experiments",
          "run_experiment": "beaconlib.experiments", "run_group": "beaconlib.experiments", "PathLossFit": "beaconlib.survey.fit",

@@ -13,6 +13,7 @@ import time
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 
+from beaconlib import protocol
 from service.errors import ArtifactError, StoreUnavailable
 
 # fullmatch, never match with "$": "$" also matches before a final newline ("result.json\n")
@@ -20,11 +21,10 @@ NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,199}")
 DIGEST_RE = re.compile(r"[0-9a-f]{64}")
 CONTENT_TYPES = {".json": "application/json", ".rrd": "application/vnd.rerun.rrd",
                  ".png": "image/png", ".pt": "application/octet-stream", ".txt": "text/plain; charset=utf-8"}
-CHECKPOINT, TRACEBACK = "checkpoint.pt", "traceback.txt"
-PRIVATE = frozenset({CHECKPOINT, TRACEBACK})
+PRIVATE = frozenset({protocol.CHECKPOINT_FILE, protocol.TRACEBACK_FILE})
 UPLOAD_PREFIX = ".upload-"
 # where a refused name or checksum was in the request (the 422's ``loc``)
-NAME_LOC, CHECKSUM_LOC = ("path", "name"), ("header", "X-Checksum-Sha256")
+NAME_LOC, CHECKSUM_LOC = ("path", "name"), ("header", protocol.CHECKSUM_HEADER)
 
 
 def validate_name(name: str) -> str:

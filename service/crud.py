@@ -21,9 +21,9 @@ from beaconlib import (
     from_dict,
     group_key,
     parse_spec,
+    protocol,
 )
 from service import metric_points, surveys, sweeps
-from service.artifacts import TRACEBACK
 from service.clock import now
 from service.errors import Conflict, NotFound, SpecInvalid
 from service.metric_points import finite
@@ -296,7 +296,7 @@ def put_artifact(session: Session, *, run_id: int, name: str, sha256: str, size:
 def keep_artifacts_of_lease(session: Session, *, run_id: int, lease_sha256: str) -> None:
     """A finished run shows the files of the lease that finished it: an earlier holder's
     uploads (a released or expired attempt) go, and their bytes are collected later."""
-    session.execute(delete(Artifact).where(Artifact.run_id == run_id, Artifact.name != TRACEBACK,
+    session.execute(delete(Artifact).where(Artifact.run_id == run_id, Artifact.name != protocol.TRACEBACK_FILE,
                                            (Artifact.lease_sha256 != lease_sha256) | Artifact.lease_sha256.is_(None)))
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from beaconlib import BeaconLabError, Cancelled
+from beaconlib import BeaconLabError, Cancelled, protocol
 from worker import jobs, logs, remote
 from worker.client import AuthRefused, ServiceClient
 from worker.console import Ticker, err, fail, metrics_table, out, result_table, viewer_command
@@ -54,9 +54,9 @@ def run(
     spec: Path = typer.Argument(..., help="spec file (JSON or YAML)"),
     preset: str = typer.Option(None, help="smoke, quick or paper: the spec's top-level preset"),
     set_: list[str] = typer.Option(None, "--set", help="PATH=VALUE, e.g. training.iterations=2000 (repeatable)"),
-    out_dir: Path = typer.Option(Path("runs/latest"), "--out", help="where result.json, recording.rrd go"),
+    out_dir: Path = typer.Option(Path("runs/latest"), "--out", help=f"where {protocol.RESULT_FILE}, {protocol.RECORDING_FILE} go"),
     device: str = typer.Option(None, help="cpu or cuda (default: the spec's training.device)"),
-    resume: Path = typer.Option(None, help="checkpoint.pt to resume from"),
+    resume: Path = typer.Option(None, help=f"{protocol.CHECKPOINT_FILE} to resume from"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar or table"),
     threads: int = typer.Option(None, min=1, envvar=THREADS_ENV, help=THREADS_HELP),
     sweep: list[str] = typer.Option(None, help="PATH=V1,V2 (JSON values), repeatable: one run per combination, "
@@ -145,7 +145,7 @@ def run_points(points: list, out_dir: Path, group: int, device: str | None, quie
         if rows:
             out.print(metrics_table(f"sweep of {len(points)} points" + (f", {len(failed)} failed" if failed else ""),
                                     rows))
-            out.print(f"results:   {out_dir}/point-*/result.json", highlight=False)
+            out.print(f"results:   {out_dir}/point-*/{protocol.RESULT_FILE}", highlight=False)
     if failed:
         raise typer.Exit(1)
 

@@ -1,5 +1,8 @@
-"""HTTP client of the service (the worker never touches the database).
+"""HTTP client of the service (the worker never touches the database), and every path of
+it that this package calls (``Paths``).
 
+The worker protocol's bodies are ``beaconlib.protocol``'s models, the ones the service
+validates them with: a claim is a typed ``Claim``, a heartbeat answers a ``HeartbeatReply``.
 A claim hands out a random lease token; every job-scoped call shows it in the
 ``X-Lease-Token`` header (the service answers 409 when it does not hold the job). The
 worker id travels along as a label only."""
@@ -14,9 +17,48 @@ from pathlib import Path
 
 import httpx
 
-MAX_ERROR_CHARS = 1000
-MAX_TRACEBACK_CHARS = 100_000
+from beaconlib import protocol
+
 _CHUNK = 1 << 20
+API = "/api/v1"
+
+
+class Paths:
+    """Every path of the service that the worker and the command line call."""
+
+    CLAIM = f"{API}/worker/claim"
+    MAPS = f"{API}/maps"
+    MAP_UPLOAD = f"{API}/maps/upload"
+    RUNS = f"{API}/runs"
+    EXPERIMENTS = f"{API}/experiments"
+    DATASETS = f"{API}/datasets"
+    LEADERBOARD = f"{API}/leaderboard"
+
+    @staticmethod
+    def worker_map(map_id: int) -> str:
+        return f"{API}/worker/maps/{int(map_id)}"
+
+    @staticmethod
+    def job(job_id: int, tail: str) -> str:
+        """A held job's call: ``heartbeat``, ``artifacts/NAME``, ``checkpoint``, ``complete``..."""
+        return f"{API}/worker/jobs/{int(job_id)}/{tail}"
+
+    @staticmethod
+    def map(ref: str | int) -> str:
+        return f"{API}/maps/{ref}"
+
+    @staticmethod
+    def run(run_id: int, tail: str = "") -> str:
+        """A run, or one of its calls (``cancel``, ``artifacts``, ``artifacts/NAME``, ``error-map``...)."""
+        return f"{API}/runs/{run_id}" + (f"/{tail}" if tail else "")
+
+    @staticmethod
+    def experiment(experiment_id: int, tail: str = "") -> str:
+        return f"{API}/experiments/{experiment_id}" + (f"/{tail}" if tail else "")
+
+    @staticmethod
+    def dataset(ref: str | int) -> str:
+        return f"{API}/datasets/{ref}"
 
 
 class ServiceError(Exception):
@@ -44,24 +86,24 @@ class Lease:
     worker_id: str
 
     @classmethod
-    def of(cls, job: dict, worker_id: str) -> Lease:
-        return cls(job_id=int(job["job_id"]), token=str(job["lease_token"]), worker_id=worker_id)
+    def of(cls, claim: protocol.Claim, worker_id: str) -> Lease:
+        return cls(job_id=claim.job_id, token=claim.lease_token, worker_id=worker_id)
 
     @property
     def headers(self) -> dict[str, str]:
-        return {"X-Lease-Token": self.token, "X-Worker-Id": self.worker_id}
+        return {protocol.LEASE_HEADER: self.token, protocol.WORKER_HEADER: self.worker_id}
 
     def path(self, tail: str) -> str:
-        return f"/api/v1/worker/jobs/{self.job_id}/{tail}"
+        return Paths.job(self.job_id, tail)
 
 
-def one_line(text: str, limit: int = MAX_ERROR_CHARS) -> str:
+def one_line(text: str, limit: int = protocol.MAX_ERROR_CHARS) -> str:
     """``text`` on one line (whitespace runs become one space), at most ``limit`` characters."""
     line = " ".join(str(text).split()) or "(no message)"
     return line if len(line) <= limit else line[: limit - 3] + "..."
 
 
-def bounded(text: str, limit: int = MAX_TRACEBACK_CHARS) -> str:
+def bounded(text: str, limit: int = protocol.MAX_TRACEBACK_CHARS) -> str:
     """``text`` within ``limit`` characters: its head (the frames of a traceback) and its
     tail (the exception), with what was cut named between them."""
     if len(text) <= limit:
@@ -147,48 +189,42 @@ class ServiceClient:
         return res
 
     # -- worker protocol ------------------------------------------------------------------
-    def claim(self, worker_id: str, capabilities: list[str]) -> dict | None:
-        """The next job as the service sent it, with its :class:`Lease` under ``"lease"``
-        (its map: :meth:`map`, once the job is held, so a map problem fails that job)."""
-        res = self.request("POST", "/api/v1/worker/claim", json={"worker_id": worker_id, "capabilities": capabilities})
-        if res.status_code == 204:
-            return None
-        job = res.json()
-        job.pop("group", None)
-        job["lease"] = Lease.of(job, worker_id)
-        return job
+    def claim(self, worker_id: str, capabilities: list[str]) -> protocol.Claim | None:
+        """The next job (its map: :meth:`map`, once the job is held, so a map problem fails
+        that job); None when none is queued."""
+        claims = self.claim_group(worker_id, capabilities, 1)
+        return claims[0] if claims else None
 
-    def claim_group(self, worker_id: str, capabilities: list[str], max_jobs: int) -> list[dict]:
+    def claim_group(self, worker_id: str, capabilities: list[str], max_jobs: int) -> list[protocol.Claim]:
         """Up to ``max_jobs`` jobs of one sweep that can train as one model (the first is
-        the best queued job), each with its own :class:`Lease`; [] when none is queued."""
-        res = self.request("POST", "/api/v1/worker/claim",
-                           json={"worker_id": worker_id, "capabilities": capabilities, "max_jobs": max_jobs})
+        the best queued job), each a claim with its own lease; [] when none is queued."""
+        body = protocol.ClaimRequest(worker_id=worker_id, capabilities=capabilities, max_jobs=max_jobs)
+        res = self.request("POST", Paths.CLAIM, json=body.model_dump(exclude_defaults=True))
         if res.status_code == 204:
             return []
-        first = res.json()
-        jobs = [first, *first.pop("group", [])]
-        for job in jobs:
-            job["lease"] = Lease.of(job, worker_id)
-        return jobs
+        return protocol.GroupClaim.model_validate(res.json()).claims()
 
     def map(self, map_id: int, version: str) -> dict:
         """A map in the JSON map format, fetched once per map version."""
         key = (map_id, version)
         if key not in self._maps:
-            body = self.request("GET", f"/api/v1/worker/maps/{map_id}").json()
-            if body["map_version"] != version:
-                raise ServiceError(f"map {map_id} changed since the claim (version {body['map_version']})")
-            self._maps[key] = body["map"]
+            answer = protocol.WorkerMap.model_validate(self.request("GET", Paths.worker_map(map_id)).json())
+            if answer.map_version != version:
+                raise ServiceError(f"map {map_id} changed since the claim (version {answer.map_version})")
+            self._maps[key] = answer.map
         return self._maps[key]
 
-    def heartbeat(self, lease: Lease, progress: float | None, metrics: list[dict]) -> dict:
-        return self.request("POST", lease.path("heartbeat"), headers=lease.headers,
-                            json={"worker_id": lease.worker_id, "progress": progress, "metrics": metrics}).json()
+    def heartbeat(self, lease: Lease, progress: float | None, metrics: list[dict | protocol.MetricPoint]) -> protocol.HeartbeatReply:
+        """Renew the lease and send metric points; a point the service would refuse (NaN, a
+        coerced number) is a ``pydantic.ValidationError`` here, before anything is sent."""
+        body = protocol.Heartbeat(worker_id=lease.worker_id, progress=progress, metrics=metrics)
+        res = self.request("POST", lease.path("heartbeat"), headers=lease.headers, json=body.model_dump())
+        return protocol.HeartbeatReply.model_validate(res.json())
 
     def upload(self, lease: Lease, name: str, path: Path) -> dict:
         """PUT one artifact, streamed from disk; every attempt re-opens the file."""
         path = Path(path)
-        headers = {**lease.headers, "X-Checksum-Sha256": file_sha256(path),
+        headers = {**lease.headers, protocol.CHECKSUM_HEADER: file_sha256(path),
                    "Content-Length": str(path.stat().st_size)}
         return self.request("PUT", lease.path(f"artifacts/{name}"), headers=headers,
                             content_factory=lambda: _file_chunks(path)).json()
@@ -207,7 +243,7 @@ class ServiceClient:
         paths = []
         for name in ("points", "transmitters"):
             res = self.request("GET", lease.path(f"datasets/{int(dataset_id)}/files/{name}"), headers=lease.headers)
-            expected = res.headers.get("X-Checksum-Sha256")
+            expected = res.headers.get(protocol.CHECKSUM_HEADER)
             if expected != hashlib.sha256(res.content).hexdigest():
                 raise ServiceError(f"dataset {dataset_id}'s {name} file does not match its checksum ({expected})")
             path = dest_dir / f"{name}.csv"
@@ -216,19 +252,21 @@ class ServiceClient:
         return paths[0], paths[1]
 
     def complete(self, lease: Lease, result: dict) -> None:
-        self.request("POST", lease.path("complete"), headers=lease.headers,
-                     json={"worker_id": lease.worker_id, "result": result})
+        """Hand in the result document: the service keeps it as the run's ``result.json``
+        (the result travels once, in this body)."""
+        body = protocol.Completion(worker_id=lease.worker_id, result=result)
+        self.request("POST", lease.path("complete"), headers=lease.headers, json=body.model_dump())
 
     def fail(self, lease: Lease, error: str, retryable: bool, traceback: str | None = None) -> None:
         """``error`` goes as one line of at most 1000 characters; ``traceback`` (at most
         100,000 characters) is kept by the service for administrators."""
-        body = {"worker_id": lease.worker_id, "error": one_line(error), "retryable": retryable}
-        if traceback:
-            body["traceback"] = bounded(traceback)
-        self.request("POST", lease.path("fail"), headers=lease.headers, json=body)
+        body = protocol.Failure(worker_id=lease.worker_id, error=one_line(error), retryable=retryable,
+                       traceback=bounded(traceback) if traceback else None)
+        self.request("POST", lease.path("fail"), headers=lease.headers, json=body.model_dump(exclude_none=True))
 
     def release(self, lease: Lease) -> None:
-        self.request("POST", lease.path("release"), headers=lease.headers, json={"worker_id": lease.worker_id})
+        body = protocol.WorkerBody(worker_id=lease.worker_id)
+        self.request("POST", lease.path("release"), headers=lease.headers, json=body.model_dump())
 
 
 def _detail(res: httpx.Response) -> str:

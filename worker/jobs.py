@@ -10,7 +10,8 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from worker.client import ServiceClient
+from beaconlib import protocol
+from worker.client import Paths, ServiceClient
 from worker.console import fail, fmt, out
 from worker.remote import (
     API_HELP,
@@ -47,11 +48,11 @@ def cancel(run_ids: list[int] = typer.Argument(None, help="runs to cancel"),
 
     def go(client: ServiceClient) -> None:
         if experiment is not None:
-            exp = _answer(client, "POST", f"/api/v1/experiments/{experiment}/cancel", f"experiment {experiment}")
+            exp = _answer(client, "POST", Paths.experiment(experiment, "cancel"), f"experiment {experiment}")
             out.print(f"experiment {experiment}: cancel requested for its unfinished runs", highlight=False)
             out.print(runs_table(f"experiment {experiment}", exp["runs"], {}))
         for run_id in run_ids or []:
-            run = _answer(client, "POST", f"/api/v1/runs/{run_id}/cancel", f"run {run_id}")
+            run = _answer(client, "POST", Paths.run(run_id, "cancel"), f"run {run_id}")
             note = "" if run["state"] == "cancelled" else " (its worker stops at its next heartbeat)"
             out.print(f"run {run_id}: {run['state']}{', cancel requested' if run['cancel_requested'] else ''}{note}",
                       highlight=False)
@@ -64,7 +65,7 @@ def retry(run_ids: list[int] = typer.Argument(..., help="failed or cancelled run
     """Queue failed or cancelled runs again (from the start: no earlier checkpoint)."""
     def go(client: ServiceClient) -> None:
         for run_id in run_ids:
-            run = _answer(client, "POST", f"/api/v1/runs/{run_id}/retry", f"run {run_id}")
+            run = _answer(client, "POST", Paths.run(run_id, "retry"), f"run {run_id}")
             out.print(f"run {run_id}: {run['state']} again", highlight=False)
 
     guarded(go)(connect(api, token))
@@ -73,8 +74,8 @@ def retry(run_ids: list[int] = typer.Argument(..., help="failed or cancelled run
 def show(run_id: int = typer.Argument(...), api: str = API, token: str = TOKEN):
     """One run: its spec's set-up, state, numbers, error and files."""
     def go(client: ServiceClient):
-        run = _answer(client, "GET", f"/api/v1/runs/{run_id}", f"run {run_id}")
-        files = client.request("GET", f"/api/v1/runs/{run_id}/artifacts").json()
+        run = _answer(client, "GET", Paths.run(run_id), f"run {run_id}")
+        files = client.request("GET", Paths.run(run_id, "artifacts")).json()
         return run, files
 
     run, files = guarded(go)(connect(api, token))
@@ -107,21 +108,21 @@ def show(run_id: int = typer.Argument(...), api: str = API, token: str = TOKEN):
 
 
 def download(run_id: int = typer.Argument(...),
-             names: list[str] = typer.Argument(None, help="files (default: result.json and recording.rrd)"),
+             names: list[str] = typer.Argument(None, help=f"files (default: {protocol.RESULT_FILE} and {protocol.RECORDING_FILE})"),
              out_dir: Path = typer.Option(Path("."), "--out", "-o", help="the folder to write them to"),
              api: str = API, token: str = TOKEN):
     """Save a run's files (its result, recording, error map...) as run-<id>-<name>."""
-    wanted = names or ["result.json", "recording.rrd"]
+    wanted = names or [protocol.RESULT_FILE, protocol.RECORDING_FILE]
     if not out_dir.is_dir():
         fail(f"--out {out_dir}: no such folder")
 
     def go(client: ServiceClient) -> list[Path]:
         written = []
         for name in wanted:
-            res = client.send("GET", f"/api/v1/runs/{run_id}/artifacts/{name}")
+            res = client.send("GET", Paths.run(run_id, f"artifacts/{name}"))
             if res.status_code == 404:
                 fail(f"run {run_id} has no file {name!r} (beacon-worker show {run_id} lists them)")
-            client.checked(res, "GET", f"/api/v1/runs/{run_id}/artifacts/{name}")
+            client.checked(res, "GET", Paths.run(run_id, f"artifacts/{name}"))
             dest = out_dir / f"run-{run_id}-{name}"
             try:
                 dest.write_bytes(res.content)
@@ -142,10 +143,10 @@ def leaderboard(map: str = typer.Option(None, "--map", help="only this map (a na
     params = {k: v for k, v in {"map": map, "channels": channels, "propagation": propagation}.items() if v is not None}
 
     def go(client: ServiceClient) -> list[dict]:
-        res = client.send("GET", "/api/v1/leaderboard", params=params)
+        res = client.send("GET", Paths.LEADERBOARD, params=params)
         if res.status_code == 404:
             fail(f"--map {map!r}: no such map")
-        return client.checked(res, "GET", "/api/v1/leaderboard").json()
+        return client.checked(res, "GET", Paths.LEADERBOARD).json()
 
     rows = guarded(go)(connect(api, token))
     table = Table(title="leaderboard: RMSE in map units over seeds (lower is better)")
@@ -165,7 +166,7 @@ def leaderboard(map: str = typer.Option(None, "--map", help="only this map (a na
 @datasets.command("list")
 def datasets_list(api: str = API, token: str = TOKEN):
     """The stored survey datasets."""
-    page = guarded(lambda c: c.request("GET", "/api/v1/datasets", params={"limit": 500}).json())(connect(api, token))
+    page = guarded(lambda c: c.request("GET", Paths.DATASETS, params={"limit": 500}).json())(connect(api, token))
     for d in page["items"]:
         out.print(f"{d['id']:>4}  {d['name']:<32} {d['format']:<6} {d['points']} points, {d['transmitters']} "
                   f"transmitters, {d['num_groups']} groups", highlight=False)

@@ -21,7 +21,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from beaconlib import BeaconLabError, JobState, load_map, parse_nbp, parse_value
-from worker.client import AuthRefused, ServiceClient, ServiceError
+from worker.client import AuthRefused, Paths, ServiceClient, ServiceError
 from worker.console import Ticker, err, fail, fmt, out
 from worker.local import default_api, default_token
 from worker.specfile import SpecFileError, names_a_file, read_spec_file, validate, with_overrides
@@ -127,18 +127,18 @@ def upload_map(client: ServiceClient, path: Path, name: str | None = None, forma
         if name[0].isdigit():
             name = "m" + name
     if plan is not None:
-        res = client.send("POST", "/api/v1/maps", json={**plan.to_dict(), "name": name})
+        res = client.send("POST", Paths.MAPS, json={**plan.to_dict(), "name": name})
     else:
         params = {"name": name, "format": format, **({"scale": scale} if scale is not None else {})}
         with path.open("rb") as f:
-            res = client.send("POST", "/api/v1/maps/upload", params=params, files={"file": (path.name, f)})
+            res = client.send("POST", Paths.MAP_UPLOAD, params=params, files={"file": (path.name, f)})
     if res.status_code == 409 and not named:  # the name holds the content's hash: this very file
-        return client.request("GET", f"/api/v1/maps/{name}").json()
+        return client.request("GET", Paths.map(name)).json()
     if res.status_code == 409:
         fail(f"a map named {name!r} is stored already; choose another --name")
     if res.status_code == 422:
         fail(f"{path}: the service refused the map: {_problems(res)}")
-    return client.checked(res, "POST", "/api/v1/maps").json()
+    return client.checked(res, "POST", Paths.MAPS).json()
 
 
 @maps.command("upload")
@@ -160,7 +160,7 @@ def maps_upload(file: Path = typer.Argument(..., help="a map: NBP .txt, JSON, SV
 def maps_list(api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
               token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP)):
     """The stored floor plans."""
-    page = guarded(lambda c: c.request("GET", "/api/v1/maps", params={"limit": 500}).json())(connect(api, token))
+    page = guarded(lambda c: c.request("GET", Paths.MAPS, params={"limit": 500}).json())(connect(api, token))
     for m in page["items"]:
         out.print(f"{m['id']:>4}  {m['name']:<32} {m['width']:g} x {m['height']:g}  {m['num_walls']} walls  "
                   f"{m['num_sites']} sites{'  (built-in)' if m['builtin'] else ''}", highlight=False)
@@ -175,7 +175,7 @@ def _run_row(r: dict) -> dict:
 def survey_numbers(client: ServiceClient, runs: list[dict]) -> dict[int, dict]:
     """run id -> metrics of each succeeded survey run among ``runs`` (a survey's numbers are
     per method, in metres: the list's RMSE column has none of them)."""
-    return {r["id"]: client.request("GET", f"/api/v1/runs/{r['id']}").json().get("metrics") or {}
+    return {r["id"]: client.request("GET", Paths.run(r["id"])).json().get("metrics") or {}
             for r in runs if r.get("kind") == "survey" and r["state"] == JobState.SUCCEEDED}
 
 
@@ -225,7 +225,7 @@ def runs_list(experiment: int = typer.Option(None, help="only this experiment's 
     params = {"limit": limit, "order_by": "-id", **({"experiment_id": experiment} if experiment else {})}
 
     def listed(c: ServiceClient):
-        items = c.request("GET", "/api/v1/runs", params=params).json()["items"]
+        items = c.request("GET", Paths.RUNS, params=params).json()["items"]
         return items, survey_numbers(c, items)
 
     items, surveys = guarded(listed)(connect(api, token))
@@ -239,7 +239,7 @@ def runs_error_map(run_id: int = typer.Argument(...),
                    token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP)):
     """Save a finished run's error map as a PNG (colour bar, scale and channel legend)."""
     out_file = out_file or Path(f"run-{run_id}-error-map.png")
-    res = guarded(lambda c: c.request("GET", f"/api/v1/runs/{run_id}/error-map", params={"format": "png"}))(
+    res = guarded(lambda c: c.request("GET", Paths.run(run_id, "error-map"), params={"format": "png"}))(
         connect(api, token))
     try:
         out_file.write_bytes(res.content)
@@ -278,15 +278,15 @@ def upload_dataset(client: ServiceClient, folder: Path) -> dict:
     name = f"{MAP_NAME.sub('-', folder.resolve().name).strip('-') or 'survey'}-{digest}"
     if name[0].isdigit():
         name = "d" + name
-    existing = client.send("GET", f"/api/v1/datasets/{name}")
+    existing = client.send("GET", Paths.dataset(name))
     if existing.status_code == 200:
         return existing.json()
     with files["points"].open("rb") as points, files["transmitters"].open("rb") as transmitters:
-        res = client.send("POST", "/api/v1/datasets", params={"name": name, "format": "csv"},
+        res = client.send("POST", Paths.DATASETS, params={"name": name, "format": "csv"},
                           files={"points": ("points.csv", points), "transmitters": ("transmitters.csv", transmitters)})
     if res.status_code == 422:
         fail(f"{folder}: the service refused the dataset: {_problems(res)}")
-    return client.checked(res, "POST", "/api/v1/datasets").json()
+    return client.checked(res, "POST", Paths.DATASETS).json()
 
 
 def submit_spec(client: ServiceClient, spec_path: Path, data: dict, sweeps: dict, priority: int, wait: bool,
@@ -302,11 +302,11 @@ def submit_spec(client: ServiceClient, spec_path: Path, data: dict, sweeps: dict
         stored = upload_map(client, Path(local_map))
         err.print(f"uploaded map {shown(local_map)} as {stored['name']!r} (map {stored['id']})", highlight=False)
         data = {**data, "map": stored["name"]}
-    res = client.send("POST", "/api/v1/experiments", json={"spec": data, "sweep": sweeps or None,
+    res = client.send("POST", Paths.EXPERIMENTS, json={"spec": data, "sweep": sweeps or None,
                                                             "priority": priority})
     if res.status_code == 422:
         fail(f"{spec_path}: the service refused the spec: {_problems(res)}")
-    experiment = client.checked(res, "POST", "/api/v1/experiments").json()
+    experiment = client.checked(res, "POST", Paths.EXPERIMENTS).json()
     try:
         out.print(f"experiment {experiment['id']}: {len(experiment['runs'])} run(s) queued", highlight=False)
         if wait:
@@ -369,7 +369,7 @@ def follow(client: ServiceClient, experiment_id: int, poll: float) -> dict:
                   TimeElapsedColumn(), console=err, disable=not live) as progress:
         task = progress.add_task(f"experiment {experiment_id}", total=1.0)
         while True:
-            exp = client.request("GET", f"/api/v1/experiments/{experiment_id}").json()
+            exp = client.request("GET", Paths.experiment(experiment_id)).json()
             states = [JobState(r["state"]) for r in exp["runs"]]
             done = sum(1.0 if s.final else r["progress"] for s, r in zip(states, exp["runs"], strict=True))
             progress.update(task, completed=done / max(len(states), 1))

@@ -3,10 +3,9 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from beaconlib import result_document, validate_result
+from beaconlib import protocol, result_document, validate_result
 
 __all__ = ["write_result"]
 
@@ -15,5 +14,5 @@ def write_result(path: Path, result: dict) -> dict:
     """Validate ``result`` as a ResultDocument and write it; returns the document."""
     doc = result_document(result)
     validate_result(doc)
-    Path(path).write_text(json.dumps(doc, indent=1))
+    Path(path).write_bytes(protocol.result_file_bytes(doc))  # the bytes the service keeps from the completion
     return doc

@@ -23,6 +23,7 @@ from beaconlib import (
     FloorPlan,
     Survey,
     load_map,
+    protocol,
     run_experiment,
     run_group,
     stop_when,
@@ -31,7 +32,6 @@ from worker.client import file_sha256, one_line
 from worker.recording import RunRecording
 from worker.results import write_result
 
-CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_FORMAT = 1
 _NDARRAY = "__ndarray__"  # a numpy array travels as {"__ndarray__": tensor}
 _PLAIN = (type(None), bool, int, float, complex, str, bytes, torch.Size, torch.dtype, torch.device)
@@ -63,8 +63,6 @@ class RunOutcome:
     snapshots: list = field(default_factory=list)
     placements_path: Path | None = None  # the snapshots as JSON, for the service's run page
 
-
-PLACEMENTS = "placements.json"
 
 
 def write_placements(path: Path, snapshots: list) -> Path:
@@ -182,7 +180,7 @@ class _RunFiles:
         return bool(self.hooks.should_stop and self.hooks.should_stop())
 
     def checkpoint(self, state: dict) -> None:
-        path = save_checkpoint(self.out_dir / CHECKPOINT, state, self.snapshots)
+        path = save_checkpoint(self.out_dir / protocol.CHECKPOINT_FILE, state, self.snapshots)
         if self.hooks.checkpoint:
             self.hooks.checkpoint(path)
 
@@ -195,15 +193,15 @@ class _RunFiles:
     def finish(self, result: dict, plan: FloorPlan | None, provenance: dict | None) -> RunOutcome:
         result["environment"] = {**result.get("environment", {}), **threading_environment(), **(provenance or {})}
         started = time.perf_counter()
-        recording = RunRecording(self.out_dir / "recording.rrd", name=self.spec.name, plan=plan,
+        recording = RunRecording(self.out_dir / protocol.RECORDING_FILE, name=self.spec.name, plan=plan,
                                  channels=self.spec.channels)
         recording.result(result, self.snapshots)
         recording.close()
         result["timing"]["logging_seconds"] = recording.seconds
         result["timing"]["recording_write_seconds"] = time.perf_counter() - started
-        doc = write_result(self.out_dir / "result.json", result)
-        placements = write_placements(self.out_dir / PLACEMENTS, self.snapshots) if self.snapshots else None
-        return RunOutcome(doc, self.out_dir / "result.json", self.out_dir / "recording.rrd", recording.seconds,
+        doc = write_result(self.out_dir / protocol.RESULT_FILE, result)
+        placements = write_placements(self.out_dir / protocol.PLACEMENTS_FILE, self.snapshots) if self.snapshots else None
+        return RunOutcome(doc, self.out_dir / protocol.RESULT_FILE, self.out_dir / protocol.RECORDING_FILE, recording.seconds,
                           self.snapshots, placements)
 
 

@@ -38,12 +38,11 @@ from beaconlib import (
     from_dict,
     group_key,
     parse_spec,
+    protocol,
 )
 from worker.client import AuthRefused, Lease, LeaseLost, ServiceClient, ServiceError, Unreachable
 from worker.datasets import load_job_survey
 from worker.runner import (
-    CHECKPOINT,
-    PLACEMENTS,
     CheckpointError,
     RunHooks,
     RunOutcome,
@@ -70,6 +69,8 @@ class JobControl:
 
     def add_metrics(self, iteration: int, metrics: dict) -> None:
         with self.lock:
+            # plain dicts: a point the service would refuse (NaN) is the heartbeat's problem,
+            # refused there and logged, never the training callback's
             self.pending.extend({"name": k, "iteration": iteration, "value": float(v)} for k, v in metrics.items())
 
     def set_progress(self, iteration: int, total: int) -> None:
@@ -83,6 +84,10 @@ class JobControl:
             batch, self.pending = self.pending[:limit], self.pending[limit:]
             return batch
 
+    def drop_pending(self) -> None:
+        with self.lock:
+            self.pending = []
+
     def give_back(self, batch: list[dict]) -> None:
         with self.lock:
             self.pending = batch + self.pending
@@ -92,7 +97,7 @@ class JobControl:
 class _Member:
     """A claimed job ready to run: its lease and controls, spec, map, dataset and checkpoint."""
 
-    job: dict
+    claim: protocol.Claim
     lease: Lease
     control: JobControl
     out_dir: Path
@@ -107,7 +112,7 @@ class _Member:
 def _provenance(member: _Member) -> dict | None:
     """A resumed run says what it resumed from: another attempt's checkpoint is part of how
     the result came about."""
-    return {"resumed_from_checkpoint": member.job["checkpoint_sha256"]} if member.resume is not None else None
+    return {"resumed_from_checkpoint": member.claim.checkpoint_sha256} if member.resume is not None else None
 
 
 def _partition(members: list[_Member]) -> list[list[_Member]]:
@@ -117,7 +122,7 @@ def _partition(members: list[_Member]) -> list[list[_Member]]:
     for m in members:
         key = group_key(m.spec)
         start = m.resume["trainer"].get("iteration") if m.resume is not None else 0
-        parts.setdefault((key, m.job["map_id"], start) if key is not None else (id(m),), []).append(m)
+        parts.setdefault((key, m.claim.map_id, start) if key is not None else (id(m),), []).append(m)
     return list(parts.values())
 
 
@@ -189,17 +194,17 @@ class QueueWorker:
                 break
         return done
 
-    def _start(self, job: dict) -> tuple[Lease, JobControl, threading.Thread]:
-        lease = job.get("lease") or Lease.of(job, self.worker_id)
-        log.info("job %s claimed: run %s, %s, attempt %s", job["job_id"], job.get("run_id"),
-                 job.get("spec", {}).get("name", "?"), job.get("attempt"))
+    def _start(self, claim: protocol.Claim) -> tuple[Lease, JobControl, threading.Thread]:
+        lease = Lease.of(claim, self.worker_id)
+        log.info("job %s claimed: run %s, %s, attempt %s", claim.job_id, claim.run_id, claim.spec.get("name", "?"),
+                 claim.attempt)
         control = JobControl()
-        beat = threading.Thread(target=self._heartbeats, args=(lease, control, job["lease_seconds"]), daemon=True)
+        beat = threading.Thread(target=self._heartbeats, args=(lease, control, claim.lease_seconds), daemon=True)
         beat.start()
         return lease, control, beat
 
-    def _out_dir(self, job: dict) -> Path:
-        return self.work_dir / f"job-{job['job_id']}-attempt-{job['attempt']}"
+    def _out_dir(self, claim: protocol.Claim) -> Path:
+        return self.work_dir / f"job-{claim.job_id}-attempt-{claim.attempt}"
 
     def _guarded(self, lease: Lease, step: Callable[[], T]) -> T | str:
         """``step()``'s outcome, with trouble reaching the service or around the run turned
@@ -218,7 +223,7 @@ class QueueWorker:
             log.exception("job %s: worker error", lease.job_id)
             return self._fail(lease, exc, retryable=True)
 
-    def process(self, job: dict) -> str:
+    def process(self, job: protocol.Claim) -> str:
         """Run one claimed job to an outcome: succeeded, failed, cancelled, released, lost or
         abandoned (the service could not be told; the lease expires and requeues it)."""
         lease, control, beat = self._start(job)
@@ -227,10 +232,10 @@ class QueueWorker:
         finally:
             control.done.set()
             beat.join(timeout=30)
-        log.info("job %s finished: %s after %.0f s", job["job_id"], outcome, time.monotonic() - control.started)
+        log.info("job %s finished: %s after %.0f s", job.job_id, outcome, time.monotonic() - control.started)
         return outcome
 
-    def process_group(self, jobs: list[dict]) -> list[str]:
+    def process_group(self, jobs: list[protocol.Claim]) -> list[str]:
         """Run claimed jobs of one group: those of one map that can train as one model and
         start at the same iteration (fresh, or resumed from checkpoints of one iteration) in
         groups (``run_group_specs``), any other alone. Every job keeps its own lease,
@@ -245,7 +250,7 @@ class QueueWorker:
                 if isinstance(got, _Member):
                     members.append(got)
                 else:
-                    outcomes[job["job_id"]] = got
+                    outcomes[job.job_id] = got
             for part in _partition(members):
                 if len(part) == 1:
                     outcomes[part[0].lease.job_id] = self._guarded(part[0].lease, partial(self._run_member, part[0]))
@@ -263,9 +268,9 @@ class QueueWorker:
                 control.done.set()
                 beat.join(timeout=30)
         for job, (_lease, control, _beat) in zip(jobs, started, strict=True):
-            log.info("job %s finished: %s after %.0f s", job["job_id"], outcomes.get(job["job_id"], "abandoned"),
+            log.info("job %s finished: %s after %.0f s", job.job_id, outcomes.get(job.job_id, "abandoned"),
                      time.monotonic() - control.started)
-        return [outcomes.get(job["job_id"], "abandoned") for job in jobs]
+        return [outcomes.get(job.job_id, "abandoned") for job in jobs]
 
     def _execute_group(self, members: list[_Member]) -> list[RunOutcome | BaseException]:
         """Train ``members`` as one; per member its outcome or what stopped it. A member that
@@ -305,7 +310,7 @@ class QueueWorker:
             return "abandoned"
         return "failed"
 
-    def _resume(self, job: dict, lease: Lease, out_dir: Path) -> dict | None:
+    def _resume(self, job: protocol.Claim, lease: Lease, out_dir: Path) -> dict | None:
         """The job's checkpoint, verified against the claim's checksum and loaded weights-only;
         None (start from scratch) when it is missing, altered or refused."""
         try:
@@ -316,7 +321,7 @@ class QueueWorker:
             log.warning("job %s: checkpoint unavailable (%s); starting from scratch", lease.job_id, exc)
             return None
         try:
-            expected = job.get("checkpoint_sha256")
+            expected = job.checkpoint_sha256
             if not expected:
                 raise CheckpointError("the claim gave no checkpoint_sha256 to verify the checkpoint against")
             return load_checkpoint(path, sha256=expected)
@@ -324,10 +329,10 @@ class QueueWorker:
             log.warning("job %s: %s; starting from scratch", lease.job_id, exc)
             return None
 
-    def _prepare(self, job: dict, lease: Lease, control: JobControl, out_dir: Path) -> _Member | str:
+    def _prepare(self, job: protocol.Claim, lease: Lease, control: JobControl, out_dir: Path) -> _Member | str:
         """The job's spec, map, dataset and checkpoint, or the outcome when they cannot be had."""
         try:
-            spec = parse_spec(job["spec"])
+            spec = parse_spec(job.spec)
         except ValidationError as exc:
             self.client.fail(lease, "invalid job: " + "; ".join(format_validation_error(exc).splitlines()),
                              retryable=False)
@@ -336,7 +341,7 @@ class QueueWorker:
             self.client.fail(lease, f"invalid job: {exc}", retryable=False)
             return "failed"
         try:
-            plan = from_dict(job["map"] if "map" in job else self.client.map(job["map_id"], job["map_version"]))
+            plan = from_dict(self.client.map(job.map_id, job.map_version))
             survey = load_job_survey(self.client, lease, spec)
         except BeaconLabError as exc:
             self.client.fail(lease, f"invalid {'map' if 'survey' not in exc.field else 'dataset'}: {exc}",
@@ -347,7 +352,7 @@ class QueueWorker:
         except ServiceError as exc:  # e.g. the map changed since the claim: a later claim sees the new one
             return self._fail(lease, exc, retryable=True, prefix="map unavailable: ")
         out_dir.mkdir(parents=True, exist_ok=True)
-        resume = self._resume(job, lease, out_dir) if job.get("checkpoint") else None
+        resume = self._resume(job, lease, out_dir) if job.checkpoint else None
         member = _Member(job, lease, control, out_dir, spec, plan, survey, resume)
         member.hooks = self._hooks(member)
         return member
@@ -367,7 +372,7 @@ class QueueWorker:
 
         def upload_checkpoint(path: Path):
             try:
-                self.client.upload(lease, CHECKPOINT, path)
+                self.client.upload(lease, protocol.CHECKPOINT_FILE, path)
             except LeaseLost:
                 control.lease_lost = True
             except AuthRefused:
@@ -378,7 +383,7 @@ class QueueWorker:
         return RunHooks(progress=lambda it, total, _m: control.set_progress(it, total), checkpoint=upload_checkpoint,
                         should_stop=should_stop, metrics=control.add_metrics)
 
-    def _run(self, job: dict, lease: Lease, control: JobControl, out_dir: Path) -> str:
+    def _run(self, job: protocol.Claim, lease: Lease, control: JobControl, out_dir: Path) -> str:
         member = self._prepare(job, lease, control, out_dir)
         return member if isinstance(member, str) else self._run_member(member)
 
@@ -429,12 +434,11 @@ class QueueWorker:
             log.error("job %s failed", job_id, exc_info=outcome)
             return self._fail(lease, outcome, retryable=True)
         try:
-            self._flush_metrics(lease, control)
-            self.client.upload(lease, "recording.rrd", outcome.recording_path)
+            self._renew(lease, control)
+            self.client.upload(lease, protocol.RECORDING_FILE, outcome.recording_path)
             if outcome.placements_path is not None:
-                self.client.upload(lease, PLACEMENTS, outcome.placements_path)
-            self.client.upload(lease, "result.json", outcome.result_path)
-            self.client.complete(lease, outcome.result)
+                self.client.upload(lease, protocol.PLACEMENTS_FILE, outcome.placements_path)
+            self.client.complete(lease, outcome.result)  # the service keeps it as the run's result.json
         except (LeaseLost, AuthRefused):
             raise
         except ServiceError as exc:
@@ -445,14 +449,12 @@ class QueueWorker:
                               prefix="could not hand in the result: ")
         return "succeeded"
 
-    def _flush_metrics(self, lease: Lease, control: JobControl) -> None:
-        """The points not sent yet, and at least one heartbeat: the lease is renewed before
-        the uploads however short the run was."""
-        batch = control.take()
-        while True:
-            self.client.heartbeat(lease, control.progress, batch)
-            if not (batch := control.take()):
-                break
+    def _renew(self, lease: Lease, control: JobControl) -> None:
+        """One heartbeat: the lease is renewed before the uploads however short the run was.
+        Points not sent yet are dropped: the result's history, which the completion hands in,
+        is the run's record of them (the service replaces the live points with it)."""
+        control.drop_pending()
+        self.client.heartbeat(lease, control.progress, [])
 
     def _heartbeats(self, lease: Lease, control: JobControl, lease_seconds: float) -> None:
         interval = max(0.2, min(self.heartbeat_seconds, lease_seconds / 3))
@@ -464,7 +466,7 @@ class QueueWorker:
             batch = control.take()
             try:
                 answer = self.client.heartbeat(lease, control.progress, batch)
-                control.cancel_requested = bool(answer.get("cancel_requested"))
+                control.cancel_requested = answer.cancel_requested
             except LeaseLost:
                 control.lease_lost = True
                 return

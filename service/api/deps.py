@@ -6,6 +6,7 @@ from typing import Annotated
 from fastapi import Depends, Header, Path, Query, Request
 from sqlalchemy.orm import Session
 
+from beaconlib import protocol
 from service.artifacts import ArtifactStore
 from service.db import Database
 from service.errors import Busy
@@ -55,7 +56,7 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[ArtifactStore, Depends(get_store)]
 DatabaseDep = Annotated[Database, Depends(get_database)]
 # the proof of a lease: the token the claim returned (the worker id is only a label)
-LeaseToken = Annotated[str, Header(alias="X-Lease-Token", min_length=1, max_length=200)]
+LeaseToken = Annotated[str, Header(alias=protocol.LEASE_HEADER, min_length=1, max_length=200)]
 
 DbId = Annotated[int, Path(ge=1, le=MAX_ID)]
 # a page offset the databases can bind (SQLite integers are 64-bit; nobody pages that far)

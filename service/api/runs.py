@@ -7,12 +7,12 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
 from sqlalchemy import select
 
-from beaconlib import JobState
+from beaconlib import JobState, protocol
 from service import crud, metric_points, queue
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, StoreDep, Text
 from service.api.views import artifact_out, run_out, run_summary
-from service.artifacts import CHECKPOINT, PRIVATE, validate_name
+from service.artifacts import PRIVATE, validate_name
 from service.auth import AdminAccess, ReadAccess, SubmitAccess
 from service.edge import StrictRoute
 from service.errors import Conflict, Forbidden, NotFound
@@ -23,7 +23,6 @@ from service.schemas import ArtifactOut, Page, RunOut, RunSummary
 from service.settings import Scope
 
 router = APIRouter(prefix="/runs", tags=["runs"], route_class=StrictRoute)
-RESULT = "result.json"  # the artifact a worker uploads with the run's result document
 
 
 def _trusted(scopes: frozenset) -> bool:
@@ -128,7 +127,7 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, store: St
 
 def _survey_section(session, store, run_id: int) -> dict | None:
     """The ``survey`` section of a run's stored ``result.json`` (None without one)."""
-    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == RESULT))
+    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == protocol.RESULT_FILE))
     if artifact is None:
         return None
     try:
@@ -208,7 +207,7 @@ def retry_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
         raise Conflict(f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")
     # a retry starts clean: no earlier attempt's checkpoint is trusted to resume from, and no
     # earlier attempt's points stay in the history
-    crud.drop_artifact(session, run_id=run_id, name=CHECKPOINT)
+    crud.drop_artifact(session, run_id=run_id, name=protocol.CHECKPOINT_FILE)
     metric_points.clear(session, run_id=run_id)
     session.flush()
     return run_out(*crud.get_run(session, run_id=run_id), show_worker=True)

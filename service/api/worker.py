@@ -2,7 +2,8 @@
 
 A claim hands out a lease token; every call about that job must carry it (``X-Lease-Token``).
 Without it — or with the token of an earlier attempt — the answer is 409, whatever the
-``worker_id`` says."""
+``worker_id`` says. The bodies are ``beaconlib.protocol``'s models, which the worker's
+client builds its calls with."""
 
 from __future__ import annotations
 
@@ -15,41 +16,24 @@ from pydantic import ValidationError
 from sqlalchemy import bindparam, select
 from starlette.concurrency import run_in_threadpool
 
-from beaconlib import parse_spec, validate_result
+from beaconlib import parse_spec, protocol, validate_result
 from service import crud, metric_points, queue
 from service.api import links
 from service.api.deps import DbId, LeaseToken, SessionDep, SettingsDep, StoreDep
 from service.api.views import artifact_out
-from service.artifacts import (
-    CHECKPOINT,
-    NAME_LOC,
-    TRACEBACK,
-    content_type,
-    validate_checksum,
-    validate_name,
-)
+from service.artifacts import NAME_LOC, content_type, validate_checksum, validate_name
 from service.auth import WorkerAccess
 from service.clock import aware
 from service.edge import StrictRoute
 from service.errors import ArtifactError, Invalid, NotFound, PayloadTooLarge
 from service.models import Artifact, MapRecord, Run
-from service.schemas import (
-    ArtifactOut,
-    ClaimIn,
-    CompleteIn,
-    FailIn,
-    GroupClaimOut,
-    HeartbeatIn,
-    HeartbeatOut,
-    WorkerIn,
-    WorkerMapOut,
-)
+from service.schemas import ArtifactOut
 
 router = APIRouter(prefix="/worker", tags=["worker"], route_class=StrictRoute)
 
 
 def _claim_details_statement():
-    checkpoint = (select(Artifact.sha256).where(Artifact.run_id == Run.id, Artifact.name == CHECKPOINT)
+    checkpoint = (select(Artifact.sha256).where(Artifact.run_id == Run.id, Artifact.name == protocol.CHECKPOINT_FILE)
                   .scalar_subquery().label("checkpoint_sha256"))
     return (select(Run.spec, Run.map_id, MapRecord.created_at, checkpoint)
             .join(MapRecord, MapRecord.id == Run.map_id).where(Run.id == bindparam("run_id")))
@@ -58,9 +42,9 @@ def _claim_details_statement():
 _CLAIM_DETAILS = _claim_details_statement()
 
 
-@router.post("/claim", response_model=GroupClaimOut, summary="Claim the next job (or a group of them)",
+@router.post("/claim", response_model=protocol.GroupClaim, summary="Claim the next job (or a group of them)",
              responses={**links.CLAIM, 204: {"description": "no job available"}, **links.WORKER, **links.BODY})
-def claim(body: ClaimIn, request: Request, _: WorkerAccess):
+def claim(body: protocol.ClaimRequest, request: Request, _: WorkerAccess):
     """Take the best queued job this worker can run; with ``max_jobs`` > 1, also up to
     ``max_jobs - 1`` queued jobs of the same sweep that can train with it as one model (its
     group key), in ``group``. Every claimed job has its own lease: its ``lease_token`` is the
@@ -92,18 +76,18 @@ def _claim_reply(job: queue.Claimed, run, lease_seconds: float) -> dict:
         "map_id": run.map_id, "map_version": map_version(run.created_at),
         "lease_expires_at": aware(job.lease_expires_at).isoformat(), "lease_seconds": lease_seconds,
         "lease_token": job.lease_token,
-        "checkpoint": CHECKPOINT if run.checkpoint_sha256 else None, "checkpoint_sha256": run.checkpoint_sha256,
+        "checkpoint": protocol.CHECKPOINT_FILE if run.checkpoint_sha256 else None, "checkpoint_sha256": run.checkpoint_sha256,
     }
 
 
-@router.get("/maps/{map_id}", response_model=WorkerMapOut, summary="Get a claimed job's map",
+@router.get("/maps/{map_id}", response_model=protocol.WorkerMap, summary="Get a claimed job's map",
             responses={**links.WORKER, **links.errors((404, "no such map")), **links.PARAMETERS})
 def worker_map(map_id: DbId, session: SessionDep, _: WorkerAccess):
     """A claimed job's map in the JSON map format, with the version the claim named."""
     record = session.get(MapRecord, map_id)
     if record is None:
         raise NotFound("no such map")
-    return WorkerMapOut(map_id=record.id, map_version=map_version(record.created_at), map=crud.map_payload(record))
+    return protocol.WorkerMap(map_id=record.id, map_version=map_version(record.created_at), map=crud.map_payload(record))
 
 
 def map_version(created_at) -> str:
@@ -111,11 +95,11 @@ def map_version(created_at) -> str:
     return aware(created_at).isoformat()
 
 
-@router.post("/jobs/{job_id}/heartbeat", response_model=HeartbeatOut, summary="Renew a lease, report progress",
+@router.post("/jobs/{job_id}/heartbeat", response_model=protocol.HeartbeatReply, summary="Renew a lease, report progress",
              responses={**links.WORKER, **links.errors(links.LEASE_LOST, 408),
                         **links.errors((413, "more metric points than BEACON_MAX_HEARTBEAT_POINTS, or a body "
                                              "larger than BEACON_MAX_BODY_BYTES"), 422)})
-def heartbeat(job_id: DbId, body: HeartbeatIn, lease_token: LeaseToken, session: SessionDep,
+def heartbeat(job_id: DbId, body: protocol.Heartbeat, lease_token: LeaseToken, session: SessionDep,
               settings: SettingsDep, _: WorkerAccess):
     """Renew the lease, report progress (0..1) and append metric points (one statement). The
     answer's ``cancel_requested`` tells the worker to stop (then fail or release the job)."""
@@ -125,7 +109,7 @@ def heartbeat(job_id: DbId, body: HeartbeatIn, lease_token: LeaseToken, session:
     job = queue.heartbeat(session, job_id=job_id, lease_token=lease_token, progress=body.progress,
                           lease_seconds=settings.lease_seconds)
     metric_points.add(session, run_id=job.run_id, points=[m.model_dump() for m in body.metrics])
-    return HeartbeatOut(cancel_requested=job.cancel_requested, lease_expires_at=aware(job.lease_expires_at))
+    return protocol.HeartbeatReply(cancel_requested=job.cancel_requested, lease_expires_at=aware(job.lease_expires_at))
 
 
 @router.put("/jobs/{job_id}/artifacts/{name}", response_model=ArtifactOut, status_code=201,
@@ -138,15 +122,15 @@ def heartbeat(job_id: DbId, body: HeartbeatIn, lease_token: LeaseToken, session:
                 503)})
 async def upload_artifact(
     job_id: DbId, name: str, request: Request, lease_token: LeaseToken, _: WorkerAccess,
-    checksum: Annotated[str, Header(alias="X-Checksum-Sha256", description="hex SHA-256 of the body")],
+    checksum: Annotated[str, Header(alias=protocol.CHECKSUM_HEADER, description="hex SHA-256 of the body")],
 ):
     """Store a file of the job's run (the raw body, streamed; its SHA-256 must match
     ``X-Checksum-Sha256`` before it is kept). A file of the same name is replaced;
     ``checkpoint.pt`` is what a later attempt resumes from."""
     app = request.app
     validate_name(name)
-    if name == TRACEBACK:
-        raise ArtifactError(NAME_LOC, f"{TRACEBACK} is written by the service from a fail call's traceback")
+    if name == protocol.TRACEBACK_FILE:
+        raise ArtifactError(NAME_LOC, f"{protocol.TRACEBACK_FILE} is written by the service from a fail call's traceback")
     checksum = validate_checksum(checksum)
     # database work runs in the thread pool: a blocked event loop would stall every request
     run_id = await run_in_threadpool(_held_run_id, app.state.db, job_id, lease_token)
@@ -180,7 +164,7 @@ def download_checkpoint(job_id: DbId, lease_token: LeaseToken, session: SessionD
                         _: WorkerAccess):
     """The checkpoint to resume from; the claim's ``checkpoint_sha256`` is what it hashes to."""
     run_id = queue.held_job(session, job_id, lease_token).run_id
-    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == CHECKPOINT))
+    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == protocol.CHECKPOINT_FILE))
     if artifact is None:
         raise NotFound("no checkpoint for this job")
     return FileResponse(store.path(artifact.sha256), media_type="application/octet-stream",
@@ -188,10 +172,14 @@ def download_checkpoint(job_id: DbId, lease_token: LeaseToken, session: SessionD
 
 
 @router.post("/jobs/{job_id}/complete", status_code=204, summary="Complete a job with its result",
-             responses={**links.WORKER, **links.errors(links.LEASE_LOST), **links.BODY})
-def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: SessionDep, _: WorkerAccess):
+             responses={**links.WORKER, **links.errors(links.LEASE_LOST), **links.BODY,
+                        **links.errors((503, "result.json cannot be written to the artifact store"))})
+def complete(job_id: DbId, body: protocol.Completion, lease_token: LeaseToken, session: SessionDep, store: StoreDep,
+             _: WorkerAccess):
     """Finish the job with its result document (checked against the result.json schema:
-    finite, non-negative errors, increasing iterations) and store its metrics."""
+    finite, non-negative errors, increasing iterations), store its metrics and history, and
+    keep the document as the run's ``result.json`` (it replaces an uploaded one: the result
+    travels once, in this body)."""
     try:
         result = validate_result(body.result)
     except ValidationError as exc:
@@ -206,13 +194,16 @@ def complete(job_id: DbId, body: CompleteIn, lease_token: LeaseToken, session: S
     crud.store_result(session, run=run, result=result.model_dump(mode="json"))
     # the finished lease's digest: complete() has cleared it from the job, the token proved it
     crud.keep_artifacts_of_lease(session, run_id=run.id, lease_sha256=queue.token_digest(lease_token))
+    sha, size = store.save_bytes(protocol.result_file_bytes(body.result))
+    crud.put_artifact(session, run_id=run.id, name=protocol.RESULT_FILE, sha256=sha, size=size,
+                      content_type=content_type(protocol.RESULT_FILE), job=job)
     return Response(status_code=204)
 
 
 @router.post("/jobs/{job_id}/fail", status_code=204, summary="Fail a job's attempt",
              responses={**links.WORKER, **links.errors(links.LEASE_LOST), **links.BODY,
                         **links.errors((503, "the traceback cannot be written to the artifact store"))})
-def fail(job_id: DbId, body: FailIn, lease_token: LeaseToken, session: SessionDep, store: StoreDep,
+def fail(job_id: DbId, body: protocol.Failure, lease_token: LeaseToken, session: SessionDep, store: StoreDep,
          _: WorkerAccess):
     """Give up on this attempt: ``error`` (one line) is public; ``traceback`` is kept as the
     run's ``traceback.txt``, which only admin tokens can read. Retryable failures go back to
@@ -220,14 +211,14 @@ def fail(job_id: DbId, body: FailIn, lease_token: LeaseToken, session: SessionDe
     job = queue.fail(session, job_id=job_id, lease_token=lease_token, error=body.error, retryable=body.retryable)
     if body.traceback:
         sha, size = store.save_bytes(body.traceback.encode())
-        crud.put_artifact(session, run_id=job.run_id, name=TRACEBACK, sha256=sha, size=size,
-                          content_type=content_type(TRACEBACK), job=job)
+        crud.put_artifact(session, run_id=job.run_id, name=protocol.TRACEBACK_FILE, sha256=sha, size=size,
+                          content_type=content_type(protocol.TRACEBACK_FILE), job=job)
     return Response(status_code=204)
 
 
 @router.post("/jobs/{job_id}/release", status_code=204, summary="Hand a job back to the queue",
              responses={**links.WORKER, **links.errors(links.LEASE_LOST), **links.BODY})
-def release(job_id: DbId, body: WorkerIn, lease_token: LeaseToken, session: SessionDep, _: WorkerAccess):
+def release(job_id: DbId, body: protocol.WorkerBody, lease_token: LeaseToken, session: SessionDep, _: WorkerAccess):
     """Hand the job back to the queue (e.g. on SIGTERM, after uploading a checkpoint); this
     claim does not count against the attempts. A job whose cancel was requested is cancelled."""
     queue.release(session, job_id=job_id, lease_token=lease_token)

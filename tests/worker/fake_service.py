@@ -22,6 +22,7 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse, Response
 from starlette.routing import Route
 
+from beaconlib import protocol
 from beaconlib.sim.maps import load_map
 
 MAP_VERSION = "2024-01-01T00:00:00+00:00"
@@ -160,7 +161,8 @@ class FakeService:
         job, refused = self._held(request, "complete")
         if refused is not None:
             return refused
-        job.result = (await request.json())["result"]
+        job.result = protocol.Completion.model_validate(await request.json()).result
+        job.artifacts[protocol.RESULT_FILE] = protocol.result_file_bytes(job.result)  # as the service keeps it
         job.state = "succeeded"
         job.ended.set()
         return self._answer("complete", job.job_id, Response(status_code=204))

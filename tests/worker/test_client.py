@@ -11,8 +11,9 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse, Response
 from starlette.routing import Route
 
+from beaconlib import protocol
 from tests.worker.fake_service import serving
-from worker.client import MAX_TRACEBACK_CHARS, Lease, ServiceClient, Unreachable, bounded, one_line
+from worker.client import Lease, ServiceClient, Unreachable, bounded, one_line
 
 
 def flaky_upload_app(failures: int):
@@ -78,6 +79,6 @@ def test_errors_go_as_one_bounded_line():
 def test_a_long_traceback_keeps_its_frames_and_its_exception():
     tb = "Traceback (most recent call last):\n" + "x" * 300_000 + "\nValueError: the end"
     cut = bounded(tb)
-    assert len(cut) <= MAX_TRACEBACK_CHARS
+    assert len(cut) <= protocol.MAX_TRACEBACK_CHARS
     assert cut.startswith("Traceback (most recent call last):") and cut.endswith("ValueError: the end")
     assert "characters cut" in cut and bounded("short") == "short"

@@ -42,20 +42,20 @@ def worker_client(service):
     client.close()
 
 
-def held_job(service, worker_client, dataset_id: int) -> dict:
+def held_job(service, worker_client, dataset_id: int) -> Lease:
     """A claimed job whose run's stored spec names the dataset (as a submitted survey's does)."""
     base, app = service
     assert httpx.post(f"{base}/api/v1/experiments", json={"spec": SMOKE}, headers=SUBMIT).status_code == 201
     job = worker_client.claim("w1", [])
     with app.state.db.session() as session:
-        run = session.get(Run, job["run_id"])
+        run = session.get(Run, job.run_id)
         run.spec = {**run.spec, "kind": "survey", "survey": {"dataset": dataset_id}}
-    return job
+    return Lease.of(job, "w1")
 
 
 def test_the_job_survey_is_the_uploaded_one(service, worker_client, tmp_path):
-    job = held_job(service, worker_client, 1)
-    survey = load_job_survey(worker_client, job["lease"], {"kind": "survey", "survey": {"dataset": 1}})
+    lease = held_job(service, worker_client, 1)
+    survey = load_job_survey(worker_client, lease, {"kind": "survey", "survey": {"dataset": 1}})
     (tmp_path / "p.csv").write_text(POINTS)
     (tmp_path / "t.csv").write_text(TRANSMITTERS)
     uploaded = read_survey(tmp_path / "p.csv", tmp_path / "t.csv")
@@ -64,8 +64,8 @@ def test_the_job_survey_is_the_uploaded_one(service, worker_client, tmp_path):
 
 
 def test_files_land_in_the_folder_given(service, worker_client, tmp_path):
-    job = held_job(service, worker_client, 1)
-    points, transmitters = worker_client.dataset_files(job["lease"], 1, tmp_path / "d")
+    lease = held_job(service, worker_client, 1)
+    points, transmitters = worker_client.dataset_files(lease, 1, tmp_path / "d")
     assert (points, transmitters) == (tmp_path / "d" / "points.csv", tmp_path / "d" / "transmitters.csv")
     assert transmitters.read_text() == "id,x,y\nap1,0.0,0.0\nap2,10.0,0.0\n"
 
@@ -79,12 +79,12 @@ def test_no_stored_dataset_no_download(worker_client):
 
 
 def test_a_lost_lease_or_another_dataset_is_refused(service, worker_client, tmp_path):
-    job = held_job(service, worker_client, 1)
-    stale = Lease(job_id=job["lease"].job_id, token="stale", worker_id="w1")
+    lease = held_job(service, worker_client, 1)
+    stale = Lease(job_id=lease.job_id, token="stale", worker_id="w1")
     with pytest.raises(LeaseLost):
         worker_client.dataset_files(stale, 1, tmp_path)
     with pytest.raises(ServiceError, match="404"):
-        worker_client.dataset_files(job["lease"], 2, tmp_path)
+        worker_client.dataset_files(lease, 2, tmp_path)
 
 
 def test_a_file_that_does_not_match_its_checksum_is_refused(tmp_path):
@@ -109,7 +109,7 @@ def test_a_submitted_survey_spec_gives_the_worker_its_dataset(service, worker_cl
                        "methods": ["knn"]}}
     assert httpx.post(f"{base}/api/v1/experiments", json={"spec": spec}, headers=SUBMIT).status_code == 201
     job = worker_client.claim("w1", [])
-    survey = load_job_survey(worker_client, job["lease"], parse_spec(job["spec"]))
+    survey = load_job_survey(worker_client, Lease.of(job, "w1"), parse_spec(job.spec))
     assert survey is not None and len(survey) == 2 and survey.transmitters == ["ap1", "ap2"]
 
 

@@ -5,6 +5,7 @@ checkpoint, cancel at a given moment."""
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import threading
 import time
@@ -13,12 +14,13 @@ from contextlib import contextmanager
 import pytest
 import torch
 
+from beaconlib import protocol
 from beaconlib.specs import parse_spec
 from tests.grouping import require_exact_batching
 from tests.worker.fake_service import FakeService, serving
 from tests.worker.helpers import Exploit
 from worker.client import ServiceClient
-from worker.runner import CHECKPOINT, run_spec
+from worker.runner import run_spec
 from worker.serve import QueueWorker
 
 TRAIN = {"name": "train", "preset": "smoke", "placement": {"kind": "fixed", "layout": "grid", "count": 12},
@@ -70,7 +72,7 @@ def serving_in_thread(worker: QueueWorker):
 def valid_checkpoint(tmp_path_factory) -> bytes:
     out = tmp_path_factory.mktemp("pre")
     run_spec(parse_spec(TRAIN), out)  # leaves its last checkpoint, at iteration 20
-    return (out / CHECKPOINT).read_bytes()
+    return (out / protocol.CHECKPOINT_FILE).read_bytes()
 
 
 @pytest.mark.parametrize("case", ["malicious", "checksum mismatch", "planted", "valid"])
@@ -93,23 +95,30 @@ def test_a_checkpoint_that_cannot_be_trusted_is_not_loaded_and_the_job_runs_from
         assert make_worker(client, tmp_path).serve(once=True) == 1
     assert job.state == "succeeded" and not marker.exists()
     assert all(h["status"] == 200 for h in job.heartbeats)
+    # the live points are progress only (the result's history is the record): whichever came
+    # in, a resumed run trains from iteration 20, past the checkpoint a fresh one writes there
+    checkpoints = len(service.statuses(f"upload:{protocol.CHECKPOINT_FILE}"))
+    assert checkpoints == (0 if case == "valid" else 1)
     if case == "valid":  # the control: a good checkpoint is resumed from iteration 20
-        assert job.history("mse") == [30, 40]
+        assert set(job.history("mse")) <= {30, 40}
         assert "starting from scratch" not in caplog.text
         # and the result says which checkpoint it came from
         assert job.result["environment"]["resumed_from_checkpoint"] == hashlib.sha256(valid_checkpoint).hexdigest()
     else:
-        assert job.history("mse") == [10, 20, 30, 40]
+        assert set(job.history("mse")) <= {10, 20, 30, 40}
         assert "starting from scratch" in caplog.text
         assert {"malicious": "weights-only", "checksum mismatch": "does not match",
                 "planted": "could not be resumed"}[case] in caplog.text
         assert "resumed_from_checkpoint" not in job.result["environment"]
     assert job.result["history"]["iteration"] == [10, 20, 30, 40]
+    # the result travels once: in the completion, which the service keeps as result.json
+    assert f"upload:{protocol.RESULT_FILE}" not in {what for what, _, _ in service.calls}
+    assert json.loads(job.artifacts[protocol.RESULT_FILE]) == job.result
 
 
 @pytest.mark.parametrize("faults", [
     {"upload:recording.rrd": 500},
-    {"upload:result.json": 503},
+    {"heartbeat": 503},  # the lease cannot be renewed before the hand-in
     {"complete": 500},
     {"complete": 422},
     {"complete": 500, "fail": 500},  # not even the failure can be reported: left to its lease
@@ -159,7 +168,7 @@ def test_cancel_and_drain_stop_a_long_build_within_seconds(tmp_path, how):
             assert job.ended.wait(60)
             took = time.monotonic() - asked
     assert took < 10, took  # the build alone runs about two minutes
-    assert CHECKPOINT not in job.artifacts  # no training state yet: nothing to resume
+    assert protocol.CHECKPOINT_FILE not in job.artifacts  # no training state yet: nothing to resume
     if how == "cancel":
         assert job.state == "failed" and job.failure == {"worker_id": "w-test", "error": "cancelled on request",
                                                          "retryable": False}
@@ -218,12 +227,12 @@ def test_a_drained_group_resumes_as_a_group(tmp_path):
 
         threading.Thread(target=drain_midway, daemon=True).start()
         assert worker.process_group([client.claim("w-test", []) for _ in jobs]) == ["released"] * 3
-        assert all(j.checkpoint is not None or CHECKPOINT in j.artifacts for j in jobs)
+        assert all(j.checkpoint is not None or protocol.CHECKPOINT_FILE in j.artifacts for j in jobs)
         for job in jobs:  # back in the queue with its checkpoint
-            service.add_job(job.spec, checkpoint=job.artifacts[CHECKPOINT])
+            service.add_job(job.spec, checkpoint=job.artifacts[protocol.CHECKPOINT_FILE])
         worker.draining.clear()
         again = [client.claim("w-test", []) for _ in jobs]
-        assert all(j["checkpoint"] for j in again)
+        assert all(j.checkpoint for j in again)
         assert worker.process_group(again) == ["succeeded"] * 3
-    resumed = [service.jobs[j["job_id"]].result for j in again]
+    resumed = [service.jobs[j.job_id].result for j in again]
     assert all(r["environment"]["group_size"] == 3 and r["environment"]["resumed_from_checkpoint"] for r in resumed)

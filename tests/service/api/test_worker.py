@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import hashlib
 
+from beaconlib import protocol
 from tests.service.helpers import SMOKE, SUBMIT, WORKER, claim, held, result_doc, submit
 
 
@@ -56,7 +57,11 @@ def test_worker_protocol_lifecycle(client):
     assert len(hist["loss"]["iteration"]) <= 5 and hist["loss"]["iteration"][-1] == 9
     assert hist["mse"]["iteration"] == hist["loss"]["iteration"]
     arts = client.get(f"/api/v1/runs/{run_id}/artifacts", headers=SUBMIT).json()
-    assert [a["name"] for a in arts] == ["recording.rrd"]
+    # the result travels once: the completion's document is kept as the run's result.json,
+    # byte for byte the worker's own copy of it
+    assert [a["name"] for a in arts] == ["recording.rrd", "result.json"]
+    kept = client.get(f"/api/v1/runs/{run_id}/artifacts/result.json", headers=SUBMIT)
+    assert kept.content == protocol.result_file_bytes(result) and kept.headers["content-type"] == "application/json"
     dl = client.get(f"/api/v1/runs/{run_id}/artifacts/recording.rrd", headers=SUBMIT)
     assert dl.content == payload
     assert client.get(f"/api/v1/runs/{run_id}/artifacts/..%2F..%2Fetc%2Fpasswd", headers=SUBMIT).status_code in (404, 422)
