@@ -23,7 +23,8 @@ install: $(STAMP)
 # most long tests wait on other processes, so more workers than cores pays
 TEST_WORKERS ?= 4
 # one BLAS/OpenMP thread per test process: four processes of two spinning threads each on two
-# cores thrash (a 2 s training test took minutes at load 30); worker processes pin their own
+# cores thrash (a 2 s training test took minutes at load 30); the worker processes tests start
+# run one thread too (BEACON_THREADS, set in tests/conftest.py)
 test: $(STAMP)
 	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS)
 

@@ -9,6 +9,13 @@ from sqlalchemy import create_engine, text
 
 from service.migrate import upgrade
 
+# every worker process a test starts runs one BLAS/OpenMP thread (worker/threads.py reads
+# BEACON_THREADS; without it a worker takes every CPU). Four test processes, each with workers
+# of two spinning OpenMP threads, on two cores spend most of their CPU waiting on each other: a
+# 60-iteration smoke run took 17.7 CPU-s in a worker process at load 12 and 0.2 s in one thread.
+# A test of the default removes the variable from its child's environment.
+os.environ.setdefault("BEACON_THREADS", "1")
+
 # the server to make scratch databases on; each test session (and each benchmark) makes its
 # own database with a random name and drops it at the end, so two runs on one machine never
 # share or drop each other's schema

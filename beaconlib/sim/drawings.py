@@ -29,10 +29,8 @@ from pathlib import Path
 from xml.etree import ElementTree
 from xml.etree.ElementTree import ParseError
 
-import ezdxf
 import numpy as np
 import svgelements
-from ezdxf.filemanagement import dxf_stream_info
 
 from beaconlib.errors import BeaconLabError, LimitExceeded
 from beaconlib.limits import LOCAL_LIMITS, ReadLimits
@@ -269,6 +267,11 @@ def _dxf_document(data: bytes, limits: ReadLimits = LOCAL_LIMITS):
         raise BeaconLabError("dxf", f"larger than {MAX_DXF_BYTES} bytes")
     if data.startswith(b"AutoCAD Binary DXF"):
         raise BeaconLabError("dxf", "a binary DXF: save the drawing as ASCII DXF")
+    # ezdxf loads here, with the first drawing, not with the package: it is 0.4 CPU-s of every
+    # service and CLI start, and most never read a DXF
+    import ezdxf
+    from ezdxf.filemanagement import dxf_stream_info
+
     try:
         try:
             text = data.decode("utf-8")

@@ -34,7 +34,7 @@ from service.auth import InvalidToken
 from service.clock import aware
 from service.errors import Invalid, NotFound, ServiceError
 from service.models import Artifact, Experiment, Job, MapRecord, Run
-from service.pages import queries, recording
+from service.pages import queries
 from service.pages.assets import rerun_viewer_version
 from service.pages.session import COOKIE, Viewer, reader, signed_form, submitter, token_scopes
 from service.render import RenderError, error_map_png, error_map_top
@@ -213,6 +213,7 @@ MAX_RECORDING_RUNS = 100  # an experiment recording's runs (the first by id)
 def experiment_recording_file(request: Request, experiment_id: int):
     """Every run of the experiment in one Rerun recording, each under ``runs/<id>``
     (``service.pages.recording``), built from what is stored."""
+    from service.pages import recording  # rerun-sdk loads with the first recording, not at start-up
     reader(request)
     with _db(request) as session:
         experiment = session.get(Experiment, experiment_id)
