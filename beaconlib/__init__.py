@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 # the protocol's, not the science's
 from beaconlib import protocol
 from beaconlib.errors import BeaconLabError, Cancelled, LimitExceeded
-from beaconlib.grouping import group_key
+from beaconlib.grouping import Member, group_key
 from beaconlib.grouping import partition as group_specs
 from beaconlib.interrupt import stop_when
 from beaconlib.limits import ReadLimits
@@ -52,7 +52,7 @@ from beaconlib.runnable import check_runnable
 from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, from_dict, load_map, parse_nbp
 from beaconlib.sim.occupancy import from_occupancy, read_occ
 from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec, spec_json_schema
-from beaconlib.states import JobState
+from beaconlib.states import JobState, Outcome
 from beaconlib.survey.csv_format import read_survey, write_survey
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.tetam import read_tetam
@@ -72,7 +72,7 @@ if TYPE_CHECKING:
 __all__ = [
     "MAX_SWEEP_POINTS", "dataset_ref", "expand_sweep", "group_key", "group_specs", "run_group", "sweep_points",
     "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
-    "FloorPlan", "GridOut", "JobState", "LimitExceeded", "PathLossFit", "PlacementOut", "PRESETS", "ReadLimits", "ResultDocument", "RUNNERS",
+    "FloorPlan", "GridOut", "JobState", "Member", "Outcome", "LimitExceeded", "PathLossFit", "PlacementOut", "PRESETS", "ReadLimits", "ResultDocument", "RUNNERS",
     "Survey", "SurveySpec", "__version__", "channel_colour", "check_runnable", "clean", "environment",
     "fit_path_loss", "keep_range", "load_dataset", "rf_model",
     "format_validation_error", "from_dict", "from_dxf", "from_occupancy", "from_png", "from_svg", "load_map",

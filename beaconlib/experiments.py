@@ -20,7 +20,7 @@ import torch
 
 from beaconlib.baselines.runner import run_baselines
 from beaconlib.errors import BeaconLabError
-from beaconlib.grouping import group_key
+from beaconlib.grouping import Callback, Member, group_key
 from beaconlib.nbp.run import run_localization, run_localization_group
 from beaconlib.network.run import run_network
 from beaconlib.results import result_document
@@ -35,7 +35,6 @@ from beaconlib.version import __version__
 
 __all__ = ["RUNNERS", "Callback", "Runner", "environment", "run_experiment", "run_group", "runner_name"]
 
-Callback = Callable[[str, int, dict], bool | None]
 
 
 class Runner(Protocol):
@@ -115,23 +114,23 @@ def run_experiment(
 
 
 def run_group(
-    specs: list[ExperimentSpec],
+    members: list[Member | ExperimentSpec],
     *,
     plan: FloorPlan | None = None,
-    callbacks: list[Callback | None] | None = None,
-    resumes: list[dict | None] | None = None,
-    stops: list[Callable[[], bool] | None] | None = None,
     on_leave: Callable[[int, object], None] | None = None,
     device: str | None = None,
 ) -> list[dict | Exception]:
-    """Specs that share a ``group_key`` trained as one model (``beaconlib.nbp.group``): per
-    spec, the result document ``run_experiment`` gives it alone (with
-    ``environment.group_size``; its timings are its share), the ``Cancelled`` (with the
-    training state) that stopped it, or the exception that ended it: a member's failure is
-    its own, the others go on. ``stops``: per spec, a predicate that stops its build and
-    its evaluation (its callback stops its training); ``on_leave(i, outcome)``: told of a
-    member that leaves the group early, as it leaves."""
+    """Members (``beaconlib.Member``: a spec, its callback, the state it resumes from and
+    its stop; a bare spec is a member with none) whose specs share a ``group_key``, trained
+    as one model (``beaconlib.nbp.group``): per member, the result document
+    ``run_experiment`` gives it alone (with ``environment.group_size``; its timings are its
+    share), the ``Cancelled`` (with the training state) that stopped it, or the exception
+    that ended it (``beaconlib.Outcome.of`` says which): a member's failure is its own, the
+    others go on. ``on_leave(i, outcome)``: told of a member that leaves the group early, as
+    it leaves."""
     started = time.perf_counter()
+    members = [m if isinstance(m, Member) else Member(m) for m in members]
+    specs = [m.spec for m in members]
     keys = {group_key(spec) for spec in specs}
     if not specs or None in keys or len(keys) != 1:
         raise ValueError("run_group needs specs that share one group key (beaconlib.group_key)")
@@ -146,12 +145,8 @@ def run_group(
         except BeaconLabError as exc:
             out[i] = exc
 
-    def pick(values):
-        return None if values is None else [values[i] for i in runnable]
-
     left = None if on_leave is None else (lambda k, outcome: on_leave(runnable[k], outcome))
-    parts = run_localization_group([specs[i] for i in runnable], plan, callbacks=pick(callbacks),
-                                   resumes=pick(resumes), stops=pick(stops), on_leave=left, device=device)
+    parts = run_localization_group([members[i] for i in runnable], plan, on_leave=left, device=device)
     for i, part in zip(runnable, parts, strict=True):
         out[i] = part if isinstance(part, Exception) else _document(specs[i], part, started)
     return out

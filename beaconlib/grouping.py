@@ -3,14 +3,34 @@ same map, kind, channels, localizer architecture, iteration count, batch size an
 They may differ in everything else (seed, regulariser, learning rates, schedules, fixed
 layouts, propagation, evaluation). The service stores the key with each job at submit and a
 claim with ``max_jobs`` hands out queued jobs of one key together; ``beacon-worker run``
-groups a sweep's points by it."""
+groups a sweep's points by it; ``partition`` is the one grouping both make, and a group
+runs as a list of ``Member``s (``beaconlib.run_group``)."""
 
 from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable, Hashable, Sequence
+from dataclasses import dataclass
 
 from beaconlib.specs import ExperimentSpec
+
+# ``callback(kind, iteration, payload)`` of a member's training (``beaconlib.nbp.training``):
+# True stops it
+Callback = Callable[[str, int, dict], "bool | None"]
+
+
+@dataclass
+class Member:
+    """One run of a group: its spec, the callback its training reports to, the training
+    state it resumes from (a checkpoint's ``trainer``; members of a group start at one
+    iteration) and a predicate that stops its build and its evaluation (its callback stops
+    its training)."""
+
+    spec: ExperimentSpec
+    callback: Callback | None = None
+    resume: dict | None = None
+    stop: Callable[[], bool] | None = None
 
 
 def group_key(spec: ExperimentSpec) -> str | None:
@@ -32,22 +52,29 @@ def group_key(spec: ExperimentSpec) -> str | None:
     return hashlib.sha256(json.dumps(shared, sort_keys=True).encode()).hexdigest()[:32]
 
 
-def partition(specs: list[ExperimentSpec], size: int) -> list[list[int]]:
-    """Indices of ``specs`` in groups of at most ``size`` that share a key, in order of first
-    appearance; a spec without a key is a group of its own."""
-    if size < 1:
+def partition(specs: Sequence[ExperimentSpec], size: int | None = None, *,
+              also: Sequence[Hashable] | None = None) -> list[list[int]]:
+    """Indices of ``specs`` in groups that can train as one, in order of first appearance:
+    the same group key and, with ``also``, the same ``also[i]`` (a served job's map and
+    starting iteration), at most ``size`` a group (None: no bound; a full group opens the
+    next); a spec without a key is a group of its own. ``beacon-worker run`` groups a
+    sweep's points with it, ``beacon-worker serve`` the jobs of one claim."""
+    if size is not None and size < 1:
         raise ValueError("group size must be at least 1")
+    if also is not None and len(also) != len(specs):
+        raise ValueError("one 'also' value per spec")
     groups: list[list[int]] = []
-    open_group: dict[str, list[int]] = {}
+    open_group: dict[Hashable, list[int]] = {}
     for i, spec in enumerate(specs):
         key = group_key(spec)
         if key is None:
             groups.append([i])
             continue
-        current = open_group.get(key)
-        if current is None or len(current) >= size:
+        shared = key if also is None else (key, also[i])
+        current = open_group.get(shared)
+        if current is None or (size is not None and len(current) >= size):
             current = []
-            open_group[key] = current
+            open_group[shared] = current
             groups.append(current)
         current.append(i)
     return groups

@@ -21,6 +21,8 @@ from beaconlib import (
     Cancelled,
     ExperimentSpec,
     FloorPlan,
+    Member,
+    Outcome,
     Survey,
     load_map,
     protocol,
@@ -230,40 +232,47 @@ def run_spec(
     return files.finish(result, plan, provenance)
 
 
-def run_group_specs(
-    specs: list[ExperimentSpec], out_dirs: list[Path], *, plan: FloorPlan | None = None, device: str | None = None,
-    hooks: list[RunHooks] | None = None, resumes: list[Path | dict | None] | None = None,
-    provenances: list[dict | None] | None = None,
-) -> list[RunOutcome | Exception]:
+@dataclass
+class GroupRun:
+    """One spec of a group to run to its files: where they go, what the caller hears, the
+    checkpoint it resumes from (a file, or one ``load_checkpoint`` read) and its provenance
+    (``run_spec``'s)."""
+
+    spec: ExperimentSpec
+    out_dir: Path
+    hooks: RunHooks = field(default_factory=RunHooks)
+    resume: Path | dict | None = None
+    provenance: dict | None = None
+
+
+def run_group_specs(runs: list[GroupRun], *, plan: FloorPlan | None = None,
+                    device: str | None = None) -> list[RunOutcome | Exception]:
     """``run_spec`` for specs of one group key (``beaconlib.group_key``), trained as one
-    (``beaconlib.run_group``): per spec its outcome, the ``Cancelled`` that stopped it (its
-    checkpoint written first) or the exception that ended it. A member's hooks stop only
-    that member (its build, training and evaluation); ``hooks.left`` hears at once of a
-    member that leaves the group early. ``resumes``: per spec, a checkpoint (all at one
-    iteration)."""
-    hooks = hooks or [RunHooks() for _ in specs]
-    provenances = provenances or [None] * len(specs)
-    resumes = resumes or [None] * len(specs)
-    files = [_RunFiles(spec, out, h, r) for spec, out, h, r in zip(specs, out_dirs, hooks, resumes, strict=True)]
+    (``beaconlib.run_group``): per run its outcome, the ``Cancelled`` that stopped it (its
+    checkpoint written first) or the exception that ended it. A run's hooks stop only that
+    run (its build, training and evaluation); ``hooks.left`` hears at once of one that
+    leaves the group early. Resumed runs start at one iteration."""
+    files = [_RunFiles(r.spec, r.out_dir, r.hooks, r.resume) for r in runs]
     if plan is None:
-        plan = load_map(specs[0].map)
+        plan = load_map(runs[0].spec.map)
 
     def on_leave(i: int, outcome: object) -> None:
         if files[i].hooks.left:
             files[i].hooks.left(outcome)
 
-    parts = run_group(specs, plan=plan, callbacks=[f.callback for f in files], resumes=[f.state for f in files],
-                      stops=[f.should_stop if f.hooks.should_stop else None for f in files], on_leave=on_leave,
-                      device=device)
+    members = [Member(f.spec, callback=f.callback, resume=f.state, stop=f.should_stop if f.hooks.should_stop else None)
+               for f in files]
+    parts = run_group(members, plan=plan, on_leave=on_leave, device=device)
     out: list[RunOutcome | Exception] = []
-    for f, part, provenance in zip(files, parts, provenances, strict=True):
+    for f, part, run in zip(files, parts, runs, strict=True):
         try:
-            if isinstance(part, Cancelled):
+            ended = Outcome.of(part)
+            if ended is Outcome.STOPPED:
                 out.append(f.cancelled(part))
-            elif isinstance(part, Exception):
+            elif ended is Outcome.FAILED:
                 out.append(part)
             else:
-                out.append(f.finish(part, plan, provenance))
+                out.append(f.finish(part, plan, run.provenance))
         except Exception as exc:  # writing this member's files: its failure alone
             out.append(exc)
     return out

@@ -33,10 +33,12 @@ from beaconlib import (
     Cancelled,
     ExperimentSpec,
     FloorPlan,
+    JobState,
+    Outcome,
     Survey,
     format_validation_error,
     from_dict,
-    group_key,
+    group_specs,
     parse_spec,
     protocol,
 )
@@ -44,6 +46,7 @@ from worker.client import AuthRefused, Lease, LeaseLost, ServiceClient, ServiceE
 from worker.datasets import load_job_survey
 from worker.runner import (
     CheckpointError,
+    GroupRun,
     RunHooks,
     RunOutcome,
     load_checkpoint,
@@ -116,14 +119,11 @@ def _provenance(member: _Member) -> dict | None:
 
 
 def _partition(members: list[_Member]) -> list[list[_Member]]:
-    """Members that can train as one (one group key, one map, one starting iteration),
-    each such set a part; every other member a part of its own."""
-    parts: dict[tuple, list[_Member]] = {}
-    for m in members:
-        key = group_key(m.spec)
-        start = m.resume["trainer"].get("iteration") if m.resume is not None else 0
-        parts.setdefault((key, m.claim.map_id, start) if key is not None else (id(m),), []).append(m)
-    return list(parts.values())
+    """Members that can train as one (``beaconlib.group_specs``: one group key, and here one
+    map and one starting iteration), each such set a part; every other member a part of its
+    own. The claim bounded their number already."""
+    starts = [(m.claim.map_id, m.resume["trainer"].get("iteration") if m.resume is not None else 0) for m in members]
+    return [[members[i] for i in part] for part in group_specs([m.spec for m in members], also=starts)]
 
 
 def default_group_size() -> int:
@@ -260,7 +260,7 @@ class QueueWorker:
                     if m.settled is not None:
                         outcomes[m.lease.job_id] = m.settled
                         continue
-                    if isinstance(result, Exception) and not isinstance(result, Cancelled) and m.resume is not None:
+                    if Outcome.of(result) is Outcome.FAILED and m.resume is not None:
                         result = self._execute(m)  # alone, where a checkpoint that does not resume is dropped
                     outcomes[m.lease.job_id] = self._guarded(m.lease, partial(self._settle, m, result))
         finally:
@@ -279,10 +279,8 @@ class QueueWorker:
         for m in members:
             m.hooks.left = partial(self._left, m)
         try:
-            return run_group_specs([m.spec for m in members], [m.out_dir for m in members], plan=members[0].plan,
-                                   device=self.device, hooks=[m.hooks for m in members],
-                                   resumes=[m.resume for m in members],
-                                   provenances=[_provenance(m) for m in members])
+            return run_group_specs([GroupRun(m.spec, m.out_dir, m.hooks, m.resume, _provenance(m)) for m in members],
+                                   plan=members[0].plan, device=self.device)
         except AuthRefused:
             raise
         except Exception as exc:
@@ -294,8 +292,9 @@ class QueueWorker:
         """A member left its group early: settle it now when nothing more can come of it (a
         cancel, a lost lease, its own failure); a drain's stop waits for its checkpoint."""
         control = member.control
-        if isinstance(outcome, Exception) or control.cancel_requested or control.lease_lost:
-            stopped = outcome if isinstance(outcome, Exception) else Cancelled()
+        failed = Outcome.of(outcome) is Outcome.FAILED
+        if failed or control.cancel_requested or control.lease_lost:
+            stopped = outcome if failed else Cancelled()
             member.settled = self._guarded(member.lease, partial(self._settle, member, stopped))
 
     def _fail(self, lease: Lease, exc: BaseException, *, retryable: bool, prefix: str = "") -> str:
@@ -418,19 +417,21 @@ class QueueWorker:
         """Tell the service how the member's run ended: hand in its result, or fail, cancel,
         release or drop its job."""
         job_id, lease, control = m.lease.job_id, m.lease, m.control
-        if isinstance(outcome, Cancelled):
-            if control.lease_lost:
-                log.warning("job %s: lease lost; dropping it", job_id)
-                return "lost"
-            if control.cancel_requested:
-                self.client.fail(lease, "cancelled on request", retryable=False)
-                return "cancelled"
+        ended = Outcome.of(outcome)
+        if ended is Outcome.STOPPED and control.lease_lost:
+            log.warning("job %s: lease lost; dropping it", job_id)
+            return "lost"
+        state = ended.state(cancel_requested=control.cancel_requested)
+        if state is JobState.CANCELLED:
+            self.client.fail(lease, "cancelled on request", retryable=False)
+            return state.value
+        if state is JobState.QUEUED:
             self.client.release(lease)
             log.warning("job %s: checkpointed and handed back to the queue", job_id)
             return "released"
         if isinstance(outcome, BeaconLabError | ValueError):
             return self._fail(lease, outcome, retryable=False)
-        if isinstance(outcome, BaseException):  # anything else may be transient: let another attempt try
+        if state is JobState.FAILED:  # anything else may be transient: let another attempt try
             log.error("job %s failed", job_id, exc_info=outcome)
             return self._fail(lease, outcome, retryable=True)
         try:

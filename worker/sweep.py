@@ -19,6 +19,7 @@ from beaconlib import (
     BeaconLabError,
     Cancelled,
     ExperimentSpec,
+    Outcome,
     expand_sweep,
     format_validation_error,
     group_specs,
@@ -54,24 +55,28 @@ def run_sweep(specs: list[ExperimentSpec], out_dir: Path, *, group: int, device:
     """Run every point (grouped where they can be); per point in point order its outcome,
     or the exception that ended it (its build, training, evaluation or files) while the
     other points run on. A stop (``Cancelled``) ends the sweep."""
-    from worker.runner import RunHooks, run_group_specs, run_spec  # torch: only when a sweep runs
+    from worker.runner import (  # torch: only when a sweep runs
+        GroupRun,
+        RunHooks,
+        run_group_specs,
+        run_spec,
+    )
 
     out_dir = Path(out_dir)
     outcomes: dict[int, RunOutcome | Exception] = {}
     for members in group_specs(specs, group):
-        dirs = [out_dir / f"point-{i:03d}" for i in members]
-        hooks = [RunHooks(progress=_point_progress(progress, i)) for i in members]
-        if len(members) == 1:
+        runs = [GroupRun(specs[i], out_dir / f"point-{i:03d}", RunHooks(progress=_point_progress(progress, i)))
+                for i in members]
+        if len(runs) == 1:
             try:
-                outcomes[members[0]] = run_spec(specs[members[0]], dirs[0], device=device, hooks=hooks[0])
+                outcomes[members[0]] = run_spec(runs[0].spec, runs[0].out_dir, device=device, hooks=runs[0].hooks)
             except Cancelled:
                 raise
             except Exception as exc:  # this point's failure alone, as in a group
                 outcomes[members[0]] = exc
             continue
-        results = run_group_specs([specs[i] for i in members], dirs, device=device, hooks=hooks)
-        for i, result in zip(members, results, strict=True):
-            if isinstance(result, Cancelled):
+        for i, result in zip(members, run_group_specs(runs, device=device), strict=True):
+            if Outcome.of(result) is Outcome.STOPPED:
                 raise result
             outcomes[i] = result
     return [outcomes[i] for i in range(len(specs))]

@@ -8,6 +8,7 @@ from contextlib import nullcontext
 import torch
 
 from beaconlib.errors import BeaconLabError, Cancelled
+from beaconlib.grouping import Member
 from beaconlib.interrupt import stop_when
 from beaconlib.nbp.beacon_layer import BeaconLayer
 from beaconlib.nbp.group import GroupTrainer, NotExact
@@ -52,31 +53,28 @@ def run_localization(spec: ExperimentSpec, plan: FloorPlan, *, callback=None, re
     return evaluate_trained(spec, plan, trainer, dev)
 
 
-def run_localization_group(specs: list[ExperimentSpec], plan: FloorPlan, *, callbacks=None, resumes=None,
-                           stops=None, on_leave=None, device=None) -> list[dict | Exception]:
-    """Several ``localization`` specs with a learned localizer, trained as one
-    (``beaconlib.nbp.group``): per spec, its result document part (the same as
-    ``run_localization`` gives it alone, plus ``environment.group_size``), the
+def run_localization_group(members: list[Member], plan: FloorPlan, *, on_leave=None,
+                           device=None) -> list[dict | Exception]:
+    """Several ``localization`` members (``beaconlib.Member``) with a learned localizer,
+    trained as one (``beaconlib.nbp.group``): per member, its result document part (the same
+    as ``run_localization`` gives it alone, plus ``environment.group_size``), the
     ``Cancelled`` (with its state) that stopped it, or the exception that ended it — one
     member's failure (its build, its resume, its training step, its evaluation) is its own.
-    Members resumed from checkpoints must be at the same iteration. ``stops``: per member,
-    a predicate that stops its build and its evaluation (its callback stops its training);
-    ``on_leave(i, outcome)``: told of a member that leaves the group before the end. Members
-    the batched localizer cannot give their numbers bit for bit (``NotExact``) train alone,
-    one after another."""
-    n = len(specs)
-    callbacks = list(callbacks) if callbacks is not None else [None] * n
-    resumes = list(resumes) if resumes is not None else [None] * n
-    stops = list(stops) if stops is not None else [None] * n
-    dev = resolve_device(device or specs[0].training.device) if specs else None
+    Members resumed from checkpoints must be at the same iteration. A member's ``stop``
+    stops its build and its evaluation (its callback stops its training); ``on_leave(i,
+    outcome)``: told of a member that leaves the group before the end. Members the batched
+    localizer cannot give their numbers bit for bit (``NotExact``) train alone, one after
+    another."""
+    n = len(members)
+    dev = resolve_device(device or members[0].spec.training.device) if members else None
     out: list[dict | Exception | None] = [None] * n
     trainers: dict[int, Trainer] = {}
-    for i, (spec, state, stop) in enumerate(zip(specs, resumes, stops, strict=True)):
+    for i, member in enumerate(members):
         try:
-            with stop_when(stop) if stop is not None else nullcontext():
-                trainer = build_trainer(spec, plan, dev)
-                if state is not None:
-                    trainer.load_state_dict(state)
+            with stop_when(member.stop) if member.stop is not None else nullcontext():
+                trainer = build_trainer(member.spec, plan, dev)
+                if member.resume is not None:
+                    trainer.load_state_dict(member.resume)
             trainers[i] = trainer
         except Exception as exc:  # Cancelled included: a stop during the build has no state yet
             out[i] = exc
@@ -87,9 +85,9 @@ def run_localization_group(specs: list[ExperimentSpec], plan: FloorPlan, *, call
         group = None
     if group is not None:
         left = None if on_leave is None else (lambda k, outcome: on_leave(order[k], outcome))
-        finished = dict(zip(order, group.run([callbacks[i] for i in order], on_leave=left), strict=True))
+        finished = dict(zip(order, group.run([members[i].callback for i in order], on_leave=left), strict=True))
     else:  # one member, or members the batch would not reproduce: each alone
-        finished = {i: _alone(trainers[i], callbacks[i]) for i in order}
+        finished = {i: _alone(trainers[i], members[i].callback) for i in order}
     for i in order:
         done, trainer = finished[i], trainers[i]
         if isinstance(done, Exception):
@@ -98,9 +96,10 @@ def run_localization_group(specs: list[ExperimentSpec], plan: FloorPlan, *, call
         if not done:
             out[i] = Cancelled(trainer.state_dict())
             continue
+        stop = members[i].stop
         try:
-            with stop_when(stops[i]) if stops[i] is not None else nullcontext():
-                result = evaluate_trained(specs[i], plan, trainer, dev)
+            with stop_when(stop) if stop is not None else nullcontext():
+                result = evaluate_trained(members[i].spec, plan, trainer, dev)
         except Exception as exc:  # Cancelled (with the trained state) or this member's failure
             out[i] = exc
             continue

@@ -11,7 +11,7 @@ import torch
 
 from beaconlib.errors import BeaconLabError, Cancelled
 from beaconlib.experiments import run_experiment, run_group
-from beaconlib.grouping import group_key
+from beaconlib.grouping import Member, group_key
 from beaconlib.nbp.group import GroupTrainer
 from beaconlib.nbp.run import build_trainer
 from beaconlib.specs import parse_spec
@@ -69,7 +69,8 @@ def test_a_member_that_stops_leaves_and_the_others_go_on(plan):
     def stop_at(at):
         return lambda kind, iteration, payload: kind == "metrics" and iteration >= at
 
-    outcomes = run_group(members, plan=plan, callbacks=[None, stop_at(30), None])
+    outcomes = run_group([Member(s, callback=c) for s, c in zip(members, [None, stop_at(30), None], strict=True)],
+                         plan=plan)
     stopped = outcomes[1]
     assert isinstance(stopped, Cancelled) and stopped.state["iteration"] == 30
     for i in (0, 2):
@@ -101,9 +102,9 @@ def test_checkpoints_hold_only_their_own_member(plan):
 
 def test_members_resumed_together_match_their_runs_alone(plan):
     members = [spec(0), spec(1)]
-    halfway = run_group(members, plan=plan, callbacks=[
-        (lambda kind, it, payload: kind == "metrics" and it >= 40)] * 2)
-    finished = run_group(members, plan=plan, resumes=[h.state for h in halfway])
+    halfway = run_group([Member(s, callback=lambda kind, it, payload: kind == "metrics" and it >= 40)
+                         for s in members], plan=plan)
+    finished = run_group([Member(s, resume=h.state) for s, h in zip(members, halfway, strict=True)], plan=plan)
     for s, g in zip(members, finished, strict=True):
         alone = run_experiment(s, plan=plan)
         for part in ("metrics", "placement", "history"):
@@ -155,7 +156,7 @@ def test_one_members_failure_is_its_own(plan):
             raise OSError("disk full")
 
     left = []
-    outcomes = run_group(members + [spec(3)], plan=plan, callbacks=[None, None, None, broken],
+    outcomes = run_group([*members, Member(spec(3), callback=broken)], plan=plan,
                          on_leave=lambda i, outcome: left.append((i, type(outcome).__name__)))
     assert isinstance(outcomes[1], BeaconLabError) and "kept no beacon" in str(outcomes[1])
     assert isinstance(outcomes[3], OSError)
