@@ -12,8 +12,9 @@ from service.migrate import upgrade
 # every worker process a test starts runs one BLAS/OpenMP thread (worker/threads.py reads
 # BEACON_THREADS; without it a worker takes every CPU). Four test processes, each with workers
 # of two spinning OpenMP threads, on two cores spend most of their CPU waiting on each other: a
-# 60-iteration smoke run took 17.7 CPU-s in a worker process at load 12 and 0.2 s in one thread.
-# A test of the default removes the variable from its child's environment.
+# 60-iteration smoke run (imports included) took 17.7 CPU-s in a two-thread worker process at load
+# 12 and 5.0 s in a one-thread one.
+# The test of the default (tests/worker/test_threads.py) removes it from its child's environment.
 os.environ.setdefault("BEACON_THREADS", "1")
 
 # the server to make scratch databases on; each test session (and each benchmark) makes its

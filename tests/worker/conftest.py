@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
 import pytest
 
 from tests.worker.helpers import run_cli
@@ -15,8 +13,6 @@ def learned_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("learned")
     spec = tmp / "spec.yaml"
     spec.write_text("name: smoke-learned\npreset: smoke\ntraining:\n  iterations: 200\n  log_every: 10\n")
-    # without BEACON_THREADS (tests/conftest.py sets it for every other child): the default
-    env = {k: v for k, v in os.environ.items() if k != "BEACON_THREADS"}
-    res = run_cli("run", str(spec), "--out", str(tmp / "out"), env=env)
+    res = run_cli("run", str(spec), "--out", str(tmp / "out"))
     assert res.returncode == 0, res.stderr
     return tmp / "out", res

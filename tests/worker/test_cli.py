@@ -7,7 +7,6 @@ import torch
 
 from beaconlib import ResultDocument
 from tests.worker.helpers import Exploit, run_cli
-from worker.threads import available_cpus
 
 
 @pytest.mark.slow  # starts a process (docs/testing.md)
@@ -17,7 +16,7 @@ def test_local_run_writes_result_and_prints_table(learned_run):
     ResultDocument.model_validate(doc)
     assert doc["kind"] == "localization" and doc["spec"]["name"] == "smoke-learned"
     assert set(doc["environment"]) == {"versions", "device", "seed", "threads", "omp_dynamic", "mkl_dynamic"}
-    assert doc["environment"]["threads"] == available_cpus()  # the default: every CPU it may use
+    assert doc["environment"]["threads"] == 1  # BEACON_THREADS (tests/conftest.py; the default: test_threads)
     assert doc["environment"]["omp_dynamic"] == doc["environment"]["mkl_dynamic"] == "FALSE"
     assert len(doc["history"]["iteration"]) == 20 and "rmse" in res.stdout
     assert "recording.rrd" in res.stdout

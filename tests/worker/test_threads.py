@@ -8,23 +8,26 @@ import sys
 import pytest
 
 from tests.worker.helpers import run_cli
+from worker.threads import available_cpus
 
 
 @pytest.mark.slow  # starts a process (docs/testing.md)
-@pytest.mark.parametrize("how", ["option", "environment"])
+@pytest.mark.parametrize("how", ["option", "environment", "default"])
 def test_run_fixes_its_thread_count_and_records_it(tmp_path, how):
     spec = tmp_path / "sel.json"
     spec.write_text(json.dumps({"kind": "beacon-selection", "selection": {"trials": 20, "c_max": 5}}))
     args = ["run", str(spec), "--out", str(tmp_path / "sel"), "-q"]
     env = dict(os.environ, OMP_DYNAMIC="TRUE", MKL_DYNAMIC="TRUE")  # overridden, not inherited
+    env.pop("BEACON_THREADS", None)  # tests/conftest.py sets it for every other child
     if how == "option":
         args += ["--threads", "1"]
-    else:
+    elif how == "environment":
         env["BEACON_THREADS"] = "1"
     res = run_cli(*args, env=env)
     assert res.returncode == 0, res.stderr
     environment = json.loads((tmp_path / "sel" / "result.json").read_text())["environment"]
-    assert environment["threads"] == 1
+    # the default: every CPU the process may run on
+    assert environment["threads"] == (available_cpus() if how == "default" else 1)
     assert environment["omp_dynamic"] == environment["mkl_dynamic"] == "FALSE"
 
 
