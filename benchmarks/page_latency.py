@@ -2,7 +2,10 @@
 service (uvicorn subprocess, a signed-in cookie), on SQLite and PostgreSQL: p50 / p99 of each
 list page (experiments, filtered, an experiment's table, leaderboard, queue, maps) against the
 200 ms target, and of a run page (spec, metrics, placement, error map, 3 x 2,000 history
-points) and its curves' JSON against 300 ms."""
+points) and its curves' JSON against 300 ms.
+
+Filling 100,000 runs takes minutes: ``--database-url`` measures one database, filled on the
+first use and reused (only migrated) after, so repeated measurements pay it once."""
 
 from __future__ import annotations
 
@@ -17,7 +20,7 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import httpx
-from sqlalchemy import insert
+from sqlalchemy import func, insert, select
 
 import _common  # noqa: F401
 from _common import report
@@ -29,16 +32,34 @@ from service.db import Database  # noqa: E402
 from service.migrate import upgrade  # noqa: E402
 from service.models import Experiment, Job, MetricPoint, Run  # noqa: E402
 from tests.conftest import postgres_available, scratch_database  # noqa: E402
-from tests.service.helpers import free_port, service_env, wait_healthy  # noqa: E402
+from tests.service.helpers import SUBMIT, free_port, service_env, wait_healthy  # noqa: E402
 
 STATES = [JobState.SUCCEEDED] * 7 + [JobState.FAILED, JobState.QUEUED, JobState.CANCELLED]
 POINTS = 100  # runs per experiment
 GRID = 40  # the error map's cells a side
 
 
+def populated(url: str, runs: int) -> int:
+    """The database at ``url`` migrated to head and holding ``runs`` benchmark runs (filled
+    when it holds none; refused when it holds another number); the id of the run with a full
+    history."""
+    upgrade(url)
+    db = Database(url)
+    try:
+        with db.session() as s:
+            held = s.scalar(select(func.count()).select_from(Run))
+            full = s.scalar(select(func.max(MetricPoint.run_id)))
+    finally:
+        db.dispose()
+    if held == 0:
+        return populate(url, runs)
+    if held != runs or full is None:
+        raise SystemExit(f"{url} holds {held} runs, not the benchmark's {runs}: use an empty database")
+    return full
+
+
 def populate(url: str, runs: int) -> int:
     """``runs`` runs in experiments of ``POINTS``; the id of the run with a full history."""
-    upgrade(url)
     db = Database(url)
     rng = random.Random(0)
     now = datetime.now(UTC)
@@ -115,26 +136,31 @@ def timed(client: httpx.Client, path: str, requests: int) -> tuple[float, float]
     return latencies[len(latencies) // 2], latencies[max(0, int(len(latencies) * 0.99) - 1)]
 
 
-def bench(url: str, label: str, runs: int, requests: int) -> None:
+def bench(url: str, label: str, runs: int, requests: int, only: set[str] | None = None) -> None:
     started = time.perf_counter()
-    full = populate(url, runs)
+    full = populated(url, runs)
     setup = time.perf_counter() - started
     newest = -(-runs // POINTS)
     pages = {
         "experiments": ("/ui/experiments", 200),
         "experiments_filtered": ("/ui/experiments?state=running&map=map1&kind=localization&q=sweep", 200),
+        "experiments_by_map": ("/ui/experiments?map=map2", 200),  # a third of the runs
+        "experiments_succeeded": ("/ui/experiments?state=succeeded&page=4", 200),  # 70 % of the runs
         "experiments_page_20": ("/ui/experiments?page=20", 200),
         "experiment_100_runs": (f"/ui/experiments/{newest - 3}?sort=-rmse", 200),
-        "leaderboard": ("/ui/leaderboard", 200),
+        "leaderboard": ("/ui/leaderboard", 200),  # the page keeps its rows until a run succeeds
+        "leaderboard_api": ("/api/v1/leaderboard", 200),  # grouped afresh on every request
         "queue": ("/ui/queue", 200),
         "maps": ("/ui/maps", 200),
         "run": (f"/ui/runs/{full}", 300),
         "run_history_json": (f"/ui/runs/{full}/history.json", 300),
     }
     with tempfile.TemporaryDirectory() as tmp, serving(url, Path(tmp) / "art") as api:
-        client = httpx.Client(base_url=api, timeout=600)  # a cold leaderboard takes seconds
+        client = httpx.Client(base_url=api, timeout=600, headers=SUBMIT)  # the API's token, the pages' cookie
         assert client.post("/ui/sign-in", data={"token": "sub-token"}).status_code in (200, 303)
         for name, (path, target) in pages.items():
+            if only and name not in only:
+                continue
             p50, p99 = timed(client, path, requests)
             report(f"page_latency_{label}_{name}", runs=runs, p50_ms=p50, p99_ms=p99, target_p99_ms=target,
                    ratio_to_target=p99 / target)
@@ -145,7 +171,14 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=100_000)
     parser.add_argument("--requests", type=int, default=100)
+    parser.add_argument("--database-url", help="measure this database only (filled on first use, reused after); "
+                                               "by default a scratch SQLite file and a scratch PostgreSQL database")
+    parser.add_argument("--only", help="comma-separated page names (experiments, leaderboard, run, ...)")
     args = parser.parse_args()
+    if args.database_url:
+        label = "postgres" if args.database_url.startswith("postgresql") else "sqlite"
+        bench(args.database_url, label, args.runs, args.requests, set(args.only.split(",")) if args.only else None)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         bench(f"sqlite:///{tmp}/runs.db", "sqlite", args.runs, args.requests)
     if postgres_available():

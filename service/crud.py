@@ -7,9 +7,9 @@ import json
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import Numeric, and_, case, cast, delete, func, literal, select
+from sqlalchemy import Numeric, case, cast, delete, func, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session, defer
+from sqlalchemy.orm import Session, aliased, defer
 
 from beaconlib import (
     BUILTIN_MAPS,
@@ -317,6 +317,9 @@ def delete_run(session: Session, *, run_id: int) -> Run:
 
 
 LEADERBOARD_GROUP = ("map_id", "propagation", "channels", "training_preset", "protocol", "method")
+# a group whose RMSEs all lie in here (or are 0) is summed as plain floats: no sum or square
+# of one can overflow or underflow; any other group's sums are taken again, exactly
+PLAIN_SUMS = (1e-150, 1e140)
 
 
 def leaderboard(session: Session, *, map_ref: str | None, propagation: str | None, channels: int | None):
@@ -324,51 +327,67 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
     succeeded ``localization`` runs' count, seeds, a ``scale`` and the sum and sum of squares
     of each RMSE divided by it (the mean and standard deviation are the caller's arithmetic,
     ``service.api.misc.leaderboard_row``) and the best single run (lowest RMSE, the lowest
-    id on a tie). No valid RMSE can overflow or underflow the sums, which would break the
-    leaderboard for every reader (1e155 overflowed ``sum(rmse * rmse)``: PostgreSQL raised,
-    SQLite gave null): on PostgreSQL they are ``numeric`` (exact, no float8 range), scale 1;
-    on SQLite (whose floats never raise) the scale is the group's largest RMSE, so each sum
-    is at most the count."""
-    runs = (
-        select(Run).join(Job, Job.run_id == Run.id)
-        .where(Job.state == JobState.SUCCEEDED, Run.rmse.is_not(None), Run.kind == "localization")
-    )
+    id on a tie), in the table's order (map name, set-up, mean RMSE).
+
+    Grouped in SQL, per seed first (in the order of the ``ix_runs_leaderboard`` index, which
+    holds every column read: no run's row, with its JSON columns, is read), then per group;
+    each group's best run is a walk of ``ix_runs_leaderboard_best`` in (rmse, id) order.
+    No valid RMSE can overflow or underflow the sums, which would break the leaderboard for
+    every reader (1e155 overflowed ``sum(rmse * rmse)``: PostgreSQL raised, SQLite gave
+    null): a group with an RMSE outside ``PLAIN_SUMS`` is summed again, on PostgreSQL as
+    ``numeric`` (exact, no float8 range; scale 1), on SQLite of rmse / its largest RMSE (the
+    scale; each sum at most the count)."""
+    conditions = [Job.state == JobState.SUCCEEDED, Run.rmse.is_not(None), Run.kind == "localization"]
     if map_ref:
-        runs = runs.where(Run.map_id == resolve_map(session, ref=map_ref).id)
+        conditions.append(Run.map_id == resolve_map(session, ref=map_ref).id)
     if propagation:
-        runs = runs.where(Run.propagation == propagation)
+        conditions.append(Run.propagation == propagation)
     if channels:
-        runs = runs.where(Run.channels == channels)
-    done = runs.subquery()
-    keys = [done.c[k] for k in LEADERBOARD_GROUP]
-    exact = session.get_bind().dialect.name == "postgresql"
-    if exact:
-        value, scale, source = cast(done.c.rmse, Numeric), literal(1.0), done
-    else:
-        peak = select(*keys, func.max(done.c.rmse).label("scale")).group_by(*keys).subquery()
-        source = done.join(peak, and_(*[peak.c[k] == done.c[k] for k in LEADERBOARD_GROUP]))
-        value = case((peak.c.scale > 0, done.c.rmse / peak.c.scale), else_=0.0)  # in [0, 1]
-        scale = func.max(peak.c.scale)
-    stats = (
-        select(*keys, func.count().label("runs"), func.count(done.c.seed.distinct()).label("seeds"),
-               scale.label("scale"), func.sum(value).label("total"), func.sum(value * value).label("squares"),
-               func.min(done.c.rmse).label("best"), func.avg(done.c.num_beacons).label("beacons"))
-        .select_from(source).group_by(*keys).subquery()
+        conditions.append(Run.channels == channels)
+    keys = [getattr(Run, k) for k in LEADERBOARD_GROUP]
+    low, high = PLAIN_SUMS
+    plain = Run.rmse <= high
+    per_seed = (
+        select(*keys, Run.seed, func.count().label("runs"), func.sum(case((plain, Run.rmse))).label("total"),
+               func.sum(case((plain & ((Run.rmse >= low) | (Run.rmse == 0)), Run.rmse * Run.rmse))).label("squares"),
+               func.min(Run.rmse).label("least"), func.max(Run.rmse).label("most"),
+               func.sum(Run.num_beacons).label("beacons"), func.count(Run.num_beacons).label("counted"))
+        .join(Job, Job.run_id == Run.id).where(*conditions).group_by(*keys, Run.seed).subquery()
     )
-    best = (
-        select(done.c.map_id, *[done.c[k] for k in LEADERBOARD_GROUP[1:]], func.min(done.c.id).label("run_id"))
-        .join(stats, and_(*[stats.c[k] == done.c[k] for k in LEADERBOARD_GROUP], stats.c.best == done.c.rmse))
-        .group_by(*keys).subquery()
+    group = [per_seed.c[k] for k in LEADERBOARD_GROUP]
+    other, other_job = aliased(Run), aliased(Job)
+    best = (select(other.id).join(other_job, other_job.run_id == other.id)
+            .where(other_job.state == JobState.SUCCEEDED, other.rmse.is_not(None), other.kind == "localization",
+                   *[getattr(other, k) == per_seed.c[k] for k in LEADERBOARD_GROUP])
+            .order_by(other.rmse, other.id).limit(1).correlate(per_seed).scalar_subquery())
+    stats = (
+        select(*group, func.sum(per_seed.c.runs).label("runs"), func.count(per_seed.c.seed).label("seeds"),
+               func.sum(per_seed.c.total).label("total"), func.sum(per_seed.c.squares).label("squares"),
+               func.min(per_seed.c.least).label("least"), func.max(per_seed.c.most).label("most"),
+               func.sum(per_seed.c.beacons).label("beacons"), func.sum(per_seed.c.counted).label("counted"),
+               best.label("best_id"))
+        .group_by(*group).subquery()
     )
     query = (
-        select(MapRecord.name, *[stats.c[k] for k in LEADERBOARD_GROUP[1:]], stats.c.runs, stats.c.seeds,
-               stats.c.scale, stats.c.total, stats.c.squares, stats.c.beacons, Run.id, Run.rmse, Run.max_error,
-               Run.num_beacons)
-        .join(best, and_(*[best.c[k] == stats.c[k] for k in LEADERBOARD_GROUP]))
-        .join(Run, Run.id == best.c.run_id)
-        .join(MapRecord, MapRecord.id == stats.c.map_id)
-        .order_by(MapRecord.name, stats.c.propagation, stats.c.channels, stats.c.training_preset, stats.c.protocol,
-                  # the mean (at most the largest RMSE)
-                  stats.c.total / stats.c.runs if exact else stats.c.scale * (stats.c.total / stats.c.runs))
+        select(MapRecord.name, *[stats.c[k] for k in LEADERBOARD_GROUP], stats.c.runs, stats.c.seeds, stats.c.total,
+               stats.c.squares, stats.c.least, stats.c.most, stats.c.beacons, stats.c.counted, Run.id, Run.rmse,
+               Run.max_error, Run.num_beacons)
+        .join(Run, Run.id == stats.c.best_id).join(MapRecord, MapRecord.id == stats.c.map_id)
     )
-    return session.execute(query).all()
+    exact = session.get_bind().dialect.name == "postgresql"
+    rows = []
+    for r in session.execute(query):
+        name, group_values = r[0], r[1:7]
+        runs, seeds, total, squares, least, most, beacons, counted = r[7:15]
+        scale = 1.0
+        if most > high or 0 < least < low:
+            value = cast(Run.rmse, Numeric) if exact else Run.rmse / most
+            scale = 1.0 if exact else most
+            total, squares = session.execute(
+                select(func.sum(value), func.sum(value * value)).join(Job, Job.run_id == Run.id)
+                .where(*conditions, *[k == v for k, v in zip(keys, group_values, strict=True)])).one()
+        rows.append((name, *group_values[1:], int(runs), seeds, scale, total, squares,
+                     float(beacons) / int(counted) if counted else None, *r[15:]))
+    # the mean (at most the largest RMSE) last: sorted here, where each group's scale is known
+    rows.sort(key=lambda r: (r[0], *((v is None, v) for v in r[1:5]), r[8] * (float(r[9]) / r[6])))
+    return rows

@@ -103,8 +103,15 @@ class Run(Base):
         Index("ix_runs_map_rmse", "map_id", "rmse", "id"),
         Index("ix_runs_rmse", "rmse", "id"),
         Index("ix_runs_experiment", "experiment_id"),
-        Index("ix_runs_leaderboard", "map_id", "propagation", "channels", "training_preset", "protocol", "method",
-              "rmse"),
+        # every column the leaderboard reads, in its order (kind, group, seed): it groups off
+        # the index alone; and each group's best run, in (rmse, id) order (migration 0007)
+        Index("ix_runs_leaderboard", "kind", "map_id", "propagation", "channels", "training_preset", "protocol",
+              "method", "seed", "rmse", "num_beacons", "id"),
+        Index("ix_runs_leaderboard_best", "kind", "map_id", "propagation", "channels", "training_preset", "protocol",
+              "method", "rmse", "id"),
+        # the experiments page's map and kind filters, read in the index alone
+        Index("ix_runs_map_kind_experiment", "map_id", "kind", "experiment_id"),
+        Index("ix_runs_kind_experiment", "kind", "experiment_id"),
     )
 
 
@@ -142,6 +149,7 @@ class Job(Base):
         CheckConstraint(f"(state = {sql_states(JobState.RUNNING)}) = (lease_token_sha256 IS NOT NULL)", name="ck_jobs_token_iff_running"),
         Index("ix_jobs_lease", "state", "lease_expires_at"),
         Index("ix_jobs_run_state", "run_id", "state"),  # covers the state filter of run listings
+        Index("ix_jobs_state_run", "state", "run_id"),  # the runs in a state, from the index alone
         Index("ix_jobs_group", "group_key", "state", "priority", "id"),  # a group claim's second statement
     )
 

@@ -1,7 +1,8 @@
 """What the pages read that the API's listings do not give in one query: experiments with their
 runs counted per state, the queue's counts and holders. Each reads the page's rows only (the
 counts of an experiments page are grouped over its own experiments' runs, through the
-``ix_runs_experiment`` index), so a page costs the same with 100 runs or 100,000."""
+``ix_runs_experiment`` index), so a page costs the same with 100 runs or 100,000; a filter
+reads index entries, never a run's row (``benchmarks/page_latency.py``)."""
 
 from __future__ import annotations
 
@@ -49,18 +50,23 @@ def experiments(session: Session, *, state: str | None, map_id: int | None, kind
     if text:
         conditions.append(Experiment.name.ilike(_like(text), escape="\\"))
     # an experiment matches when one of its runs matches every run filter: the runs that do are
-    # found once (through the jobs' state index, or the runs' map index), not per experiment
+    # found once, not per experiment, in indexes (migration 0007): the jobs' (state, run id),
+    # the runs' (map, kind, experiment) or (kind, experiment)
     run_filters = [Run.map_id == map_id] if map_id is not None else []
     run_filters += [Run.kind == kind] if kind else []
-    if state:  # driven from the jobs' state index: few runs are running or queued at once
+    if state:  # driven from the jobs' index: few runs are running or queued at once
         in_state = select(Job.run_id).where(Job.state == state)
         conditions.append(Experiment.id.in_(select(Run.experiment_id).where(Run.id.in_(in_state), *run_filters)))
     elif run_filters:
         conditions.append(Experiment.id.in_(select(Run.experiment_id).where(*run_filters)))
-    total = session.scalar(select(func.count()).select_from(Experiment).where(*conditions))
-    found = session.execute(select(Experiment.id, Experiment.name, Experiment.created_at).where(*conditions)
-                            .order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()
-    rows = {i: ExperimentRow(i, name, created) for i, name, created in found}
+    # the page and the count of all matches in one statement (the filters' runs found once)
+    found = session.execute(select(Experiment.id, Experiment.name, Experiment.created_at, func.count().over())
+                            .where(*conditions).order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()
+    if found:
+        total = found[0][3]
+    else:  # none, or a page past the last
+        total = session.scalar(select(func.count()).select_from(Experiment).where(*conditions)) if offset else 0
+    rows = {i: ExperimentRow(i, name, created) for i, name, created, _ in found}
     if rows:
         ids = list(rows)
         for eid, st, n in session.execute(

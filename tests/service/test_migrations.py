@@ -158,6 +158,41 @@ def test_0006_adds_datasets_and_keeps_what_0005_stored(database_url):
     engine.dispose()
 
 
+def test_0007_adds_the_pages_indexes_keeps_the_rows_and_goes_back(database_url):
+    from alembic import command
+
+    from service.migrate import alembic_config
+
+    upgrade(database_url, "0006")
+    engine = create_engine(database_url)
+    with engine.begin() as conn:
+        insert_experiment_and_run(conn)
+        conn.execute(text("INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, cancel_requested, "
+                          "progress, created_at) VALUES (1, 'succeeded', 0, 1, 3, false, 1, CURRENT_TIMESTAMP)"))
+    upgrade(database_url)
+
+    def indexes(conn) -> dict[str, list[str]]:
+        return {ix["name"]: ix["column_names"] for table in ("runs", "jobs") for ix in inspect(conn).get_indexes(table)}
+
+    with engine.connect() as conn:
+        found = indexes(conn)
+        assert found["ix_runs_leaderboard"][:8] == ["kind", "map_id", "propagation", "channels", "training_preset",
+                                                    "protocol", "method", "seed"]
+        assert found["ix_runs_leaderboard_best"][-2:] == ["rmse", "id"]
+        assert found["ix_runs_map_kind_experiment"] == ["map_id", "kind", "experiment_id"]
+        assert found["ix_jobs_state_run"] == ["state", "run_id"]
+        assert [conn.execute(text(f"SELECT count(*) FROM {t}")).scalar() for t in ("runs", "jobs")] == [1, 1]
+        assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
+    command.downgrade(alembic_config(database_url), "0006")
+    with engine.connect() as conn:
+        found = indexes(conn)
+        assert "ix_jobs_state_run" not in found and "ix_runs_leaderboard_best" not in found
+        assert found["ix_runs_leaderboard"][0] == "map_id"
+        assert conn.execute(text("SELECT count(*) FROM runs")).scalar() == 1
+    engine.dispose()
+    upgrade(database_url)  # and forward again
+
+
 @pytest.mark.parametrize("bad", [
     {"format": "xlsx"}, {"transmitters": 0}, {"points": 0}, {"dropped": -1}, {"heard": 1.5}, {"heard": -0.1},
     {"x0": 2.0}, {"y1": -1.0}, {"psize": -1}, {"tsha": "short"},

@@ -1,17 +1,21 @@
 """The hot queries read an index in order instead of sorting every match: run listings
-ordered by a metric and the queue's claim. Query plans on both databases, over a few
-thousand runs."""
+ordered by a metric and the queue's claim; the leaderboard and the experiments page's
+filters read indexes alone, never a run's row (with its JSON columns) on SQLite, which keeps
+those columns in the row. Query plans on both databases, over a few thousand runs (at that
+size PostgreSQL, whose rows hold their large JSON out of line, rightly scans its small
+table; its plans at 100,000 runs are benchmarks/page_latency.py's)."""
 
 import random
 from datetime import UTC, datetime
 
 import pytest
-from sqlalchemy import event, insert, update
+from sqlalchemy import event, func, insert, select, update
 
 from service import crud, queue
 from service.db import Database
 from service.migrate import upgrade
 from service.models import Experiment, Job, Run
+from service.pages import queries
 
 RUNS = 3000
 
@@ -29,7 +33,8 @@ def populate(database_url: str) -> Database:
             rmse = rng.uniform(0.03, 0.3) if state == "succeeded" else None
             runs.append({"id": i, "experiment_id": 1, "map_id": rng.choice([1, 2, 3]), "sweep_point": {}, "spec": {},
                          "kind": "localization", "method": "learned/learned", "propagation": "standard",
-                         "channels": 8, "rmse": rmse, "created_at": now})
+                         "channels": 8, "seed": i % 10, "training_preset": "quick", "protocol": "p", "rmse": rmse,
+                         "num_beacons": 20, "created_at": now})
             jobs.append({"id": i, "run_id": i, "state": state, "priority": 0, "attempts": 1, "max_attempts": 3,
                          "cancel_requested": False, "progress": 1.0, "created_at": now})
         s.execute(insert(Run), runs)
@@ -118,3 +123,51 @@ def test_the_service_refreshes_sqlite_statistics_at_start(tmp_path):
         tables = {r[0] for r in conn.exec_driver_sql("SELECT tbl FROM sqlite_stat1")}
     db.dispose()
     assert {"runs", "jobs"} <= tables
+
+
+def reads_run_rows(plan: str) -> bool:
+    """A SQLite plan that reads the runs table itself, not only an index of it: a scan or
+    search of ``runs`` without a covering index. Rows looked up one by one by their id are
+    allowed (the best run of a group; the runs of the jobs in a state)."""
+    return any(line.strip().startswith(("SCAN runs", "SEARCH runs")) and "COVERING INDEX" not in line
+               and "rowid=?" not in line for line in plan.splitlines())
+
+
+def test_the_leaderboard_groups_off_its_index(populated):
+    found = {}
+
+    def board(s):
+        found["rows"] = crud.leaderboard(s, map_ref=None, propagation=None, channels=None)
+
+    plans = plans_of(populated, board, "SELECT")
+    with populated.session() as s:
+        succeeded = dict(s.execute(select(Run.map_id, func.count()).join(Job, Job.run_id == Run.id)
+                                   .where(Job.state == "succeeded").group_by(Run.map_id)).all())
+    assert [(r[0], r[6], r[7]) for r in found["rows"]] == [(f"map{m}", succeeded[m], 10) for m in (1, 2, 3)]
+    assert "ix_runs_leaderboard_best" in "".join(plans), plans  # each group's best run: one index walk
+    if populated.engine.dialect.name == "sqlite":
+        assert "ix_runs_leaderboard" in plans[0] and not any(reads_run_rows(p) for p in plans), plans
+
+
+@pytest.mark.parametrize("filters", [{"map_id": 2}, {"kind": "localization"}, {"state": "succeeded"},
+                                     {"state": "queued", "map_id": 1}])
+def test_the_experiments_filters_read_indexes(populated, filters):
+    found = {}
+
+    def page(s):
+        found["page"] = queries.experiments(s, **{"state": None, "map_id": None, "kind": None, "text": None,
+                                                  **filters}, limit=25, offset=0)
+
+    plans = plans_of(populated, page, "SELECT")
+    rows, total = found["page"]
+    assert total == 1 and [r.id for r in rows] == [1]
+    if populated.engine.dialect.name == "sqlite":
+        assert not reads_run_rows(plans[0]), plans[0]  # the page and its count
+
+
+def test_a_page_past_the_last_still_counts_the_matches(populated):
+    with populated.session() as s:
+        for filters in ({}, {"state": "succeeded"}, {"map_id": 3, "kind": "localization"}):
+            args = {"state": None, "map_id": None, "kind": None, "text": None, **filters}
+            assert queries.experiments(s, **args, limit=25, offset=25) == ([], 1)
+        assert queries.experiments(s, state=None, map_id=4, kind=None, text=None, limit=25, offset=0) == ([], 0)
