@@ -102,14 +102,16 @@ class Run(Base):
         # page reads 50 index entries, not every matching run
         Index("ix_runs_map_rmse", "map_id", "rmse", "id"),
         Index("ix_runs_rmse", "rmse", "id"),
-        Index("ix_runs_experiment", "experiment_id"),
+        # an experiment's runs; with map and kind, whether one matches the experiments page's
+        # filters, read in the index alone (migration 0007)
+        Index("ix_runs_experiment", "experiment_id", "map_id", "kind", "id"),
         # every column the leaderboard reads, in its order (kind, group, seed): it groups off
         # the index alone; and each group's best run, in (rmse, id) order (migration 0007)
         Index("ix_runs_leaderboard", "kind", "map_id", "propagation", "channels", "training_preset", "protocol",
               "method", "seed", "rmse", "num_beacons", "id"),
         Index("ix_runs_leaderboard_best", "kind", "map_id", "propagation", "channels", "training_preset", "protocol",
               "method", "rmse", "id"),
-        # the experiments page's map and kind filters, read in the index alone
+        # the runs of a map or kind, for the experiments page's filters
         Index("ix_runs_map_kind_experiment", "map_id", "kind", "experiment_id"),
         Index("ix_runs_kind_experiment", "kind", "experiment_id"),
     )

@@ -49,16 +49,28 @@ def experiments(session: Session, *, state: str | None, map_id: int | None, kind
     conditions = []
     if text:
         conditions.append(Experiment.name.ilike(_like(text), escape="\\"))
-    # an experiment matches when one of its runs matches every run filter: the runs that do are
-    # found once, not per experiment, in indexes (migration 0007): the jobs' (state, run id),
-    # the runs' (map, kind, experiment) or (kind, experiment)
+    # an experiment matches when one of its runs matches every run filter. Two ways to find
+    # them, both in indexes alone (migration 0007), and the one that reads less is taken: when
+    # fewer runs match than there are experiments (a state few jobs are in, a rarely used map),
+    # those runs are listed once (the jobs' (state, run id) index, the runs' (map, kind,
+    # experiment) or (kind, experiment)); otherwise each experiment is asked whether it has
+    # one (the runs' (experiment, map, kind) index), which its first runs mostly answer
     run_filters = [Run.map_id == map_id] if map_id is not None else []
     run_filters += [Run.kind == kind] if kind else []
-    if state:  # driven from the jobs' index: few runs are running or queued at once
-        in_state = select(Job.run_id).where(Job.state == state)
-        conditions.append(Experiment.id.in_(select(Run.experiment_id).where(Run.id.in_(in_state), *run_filters)))
-    elif run_filters:
-        conditions.append(Experiment.id.in_(select(Run.experiment_id).where(*run_filters)))
+    if state or run_filters:
+        experiments_held = session.scalar(select(func.count()).select_from(Experiment))
+        candidates = (select(Job.run_id).where(Job.state == state) if state
+                      else select(Run.experiment_id).where(*run_filters))
+        few = session.scalar(select(func.count()).select_from(
+            candidates.limit(experiments_held + 1).subquery())) <= experiments_held
+        if few:
+            listed = select(Run.experiment_id).where(*run_filters)
+            conditions.append(Experiment.id.in_(listed.where(Run.id.in_(candidates)) if state else listed))
+        else:
+            has = select(Run.id).where(Run.experiment_id == Experiment.id, *run_filters)
+            if state:
+                has = has.join(Job, Job.run_id == Run.id).where(Job.state == state)
+            conditions.append(has.exists())
     # the page and the count of all matches in one statement (the filters' runs found once)
     found = session.execute(select(Experiment.id, Experiment.name, Experiment.created_at, func.count().over())
                             .where(*conditions).order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()

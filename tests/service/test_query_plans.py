@@ -149,9 +149,14 @@ def test_the_leaderboard_groups_off_its_index(populated):
         assert "ix_runs_leaderboard" in plans[0] and not any(reads_run_rows(p) for p in plans), plans
 
 
-@pytest.mark.parametrize("filters", [{"map_id": 2}, {"kind": "localization"}, {"state": "succeeded"},
-                                     {"state": "queued", "map_id": 1}])
-def test_the_experiments_filters_read_indexes(populated, filters):
+@pytest.mark.parametrize(("filters", "matches"), [
+    ({"map_id": 2}, 1), ({"kind": "localization"}, 1), ({"state": "succeeded"}, 1), ({"state": "queued", "map_id": 1}, 1),
+    # fewer matching runs than experiments: those runs are listed instead
+    ({"kind": "survey"}, 1), ({"state": "running"}, 0), ({"kind": "survey", "map_id": 4}, 0),
+])
+def test_the_experiments_filters_read_indexes(populated, filters, matches):
+    with populated.session() as s:
+        s.execute(update(Run).where(Run.id == 7).values(kind="survey"))
     found = {}
 
     def page(s):
@@ -160,9 +165,9 @@ def test_the_experiments_filters_read_indexes(populated, filters):
 
     plans = plans_of(populated, page, "SELECT")
     rows, total = found["page"]
-    assert total == 1 and [r.id for r in rows] == [1]
+    assert total == matches and [r.id for r in rows] == [1] * matches
     if populated.engine.dialect.name == "sqlite":
-        assert not reads_run_rows(plans[0]), plans[0]  # the page and its count
+        assert not any(reads_run_rows(p) for p in plans), plans
 
 
 def test_a_page_past_the_last_still_counts_the_matches(populated):
