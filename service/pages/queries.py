@@ -143,9 +143,15 @@ def shown(value) -> str:
     return repr(value)
 
 
+QUEUE_STATES = (JobState.QUEUED, JobState.RUNNING)
+
+
 def queue_counts(session: Session) -> dict[str, int]:
-    counts = dict.fromkeys(STATES, 0)
-    for st, n in session.execute(select(Job.state, func.count()).group_by(Job.state)):
+    """The queued and running jobs (the finished ones, most of a lab's, are the experiments
+    page's to count: counting them here read every job, 27 ms of each refresh at 100,000)."""
+    counts = {str(s): 0 for s in QUEUE_STATES}
+    for st, n in session.execute(select(Job.state, func.count()).where(Job.state.in_(QUEUE_STATES))
+                                 .group_by(Job.state)):
         counts[str(st)] = n
     return counts
 
