@@ -131,9 +131,30 @@ def _guarded_popen_init(self, args, *rest, **kwargs):
         raise AssertionError(f"this test starts a process ({shown}): mark it slow "
                              "(tests/conftest.py, docs/testing.md)")
     _popen_init(self, args, *rest, **kwargs)
+    if _started is not None:
+        _started.append(self)
 
 
 subprocess.Popen.__init__ = _guarded_popen_init
+
+# -- no process outlives the test that started it --------------------------------------------
+# A process test that fails half-way (a wait that timed out) used to leave its workers running:
+# they went on training and polling for the rest of the suite, on the same two cores, and the
+# load they added failed the next process tests in turn. What a test's body started is stopped
+# when the body ends (processes a fixture starts in its setup belong to the fixture).
+_started: list[subprocess.Popen] | None = None
+
+
+def _reap(processes: list[subprocess.Popen]) -> None:
+    running = [p for p in processes if p.poll() is None]
+    for proc in running:
+        proc.terminate()
+    for proc in running:
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
 
 
 @contextmanager
@@ -154,5 +175,11 @@ def pytest_runtest_setup(item):
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_call(item):
-    with _processes_if_slow(item):
-        return (yield)
+    global _started
+    _started = []
+    try:
+        with _processes_if_slow(item):
+            return (yield)
+    finally:
+        started, _started = _started, None
+        _reap(started)
