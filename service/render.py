@@ -4,7 +4,8 @@ Beside the map: a colour bar with the metric and its unit (map units: the coordi
 the floor plan; the built-in maps are 1 wide, so there a map unit is the map's width), a
 channel legend (one swatch per channel the placement uses, coloured as the beacons) and,
 under the map, a length scale bar. A survey run (``survey_png``) is drawn as its test
-points coloured by the best method's error in metres, with the walls and the transmitters.
+points coloured by the best method's error in metres, with the walls and the transmitters;
+a survey dataset (``survey_picture``) as its points, coloured so when a run scored them.
 
 The whole picture's longer side is at most ``pixels`` whatever the map's aspect ratio (a
 0.001 x 1 map once asked for an 800 x 800,000 image), and a run's picture is drawn once: it
@@ -231,6 +232,13 @@ def survey_png(width: float, height: float, walls: list, survey: dict, pixels: i
     """A survey run (map in metres): its test points coloured by the best method's error
     (the ramp up to its 99th percentile, the colour bar in metres), the walls and the
     transmitters (black squares), with a length scale bar in metres."""
+    best, points, errors, transmitters = survey_errors(survey)
+    return survey_picture(width, height, walls, transmitters, points, errors=errors, method=best, pixels=pixels)
+
+
+def survey_errors(survey: dict) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
+    """(best method, test points (N, 2), their errors (N,), transmitters (T, 2)) of a survey
+    result's ``survey`` section."""
     try:
         best = str(survey["dataset"]["best_method"])
         points = np.array(survey["test_points"]["xy"], dtype=float).reshape(-1, 2)
@@ -238,11 +246,31 @@ def survey_png(width: float, height: float, walls: list, survey: dict, pixels: i
         transmitters = np.array([[t["x"], t["y"]] for t in survey["transmitters"]], dtype=float).reshape(-1, 2)
     except (KeyError, TypeError, ValueError):
         raise RenderError("the stored survey has no test points and errors to draw") from None
-    if len(points) != len(errors) or not (np.isfinite(points).all() and np.isfinite(transmitters).all()):
+    if len(points) != len(errors):
         raise RenderError("the stored survey's test points and errors do not match")
-    finite = errors[np.isfinite(errors)]
-    hi = float(np.quantile(finite, 0.99)) if finite.size else 1.0
-    hi = hi if hi > 0 else 1.0
+    return best, points, errors, transmitters
+
+
+POINT = (150, 150, 150)  # a survey point without an error to colour it by
+
+
+def survey_picture(width: float, height: float, walls: list, transmitters: np.ndarray, points: np.ndarray, *,
+                   errors: np.ndarray | None = None, method: str | None = None, others: np.ndarray | None = None,
+                   title: str | None = None, pixels: int = MAX_PIXELS) -> bytes:
+    """A survey on its plan (metres): ``points`` coloured by ``errors`` (``method``'s, the
+    ramp up to their 99th percentile, the colour bar in metres) or, without errors, grey;
+    ``others`` (the points not scored, e.g. the training points) small and grey beneath;
+    the walls; the transmitters as black squares; a legend of the markers, a length scale
+    bar in metres and ``title`` above."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    transmitters = np.asarray(transmitters, dtype=float).reshape(-1, 2)
+    others = np.zeros((0, 2)) if others is None else np.asarray(others, dtype=float).reshape(-1, 2)
+    if not all(np.isfinite(a).all() for a in (points, transmitters, others)):
+        raise RenderError("the survey's points or transmitters are not finite numbers")
+    if errors is not None:
+        errors = np.asarray(errors, dtype=float).reshape(-1)
+        if len(errors) != len(points):
+            raise RenderError("the survey's points and errors do not match")
     lay = layout(width, height, pixels)
     ox, oy, right, bottom = lay.map
     h_px = bottom - oy
@@ -255,26 +283,47 @@ def survey_png(width: float, height: float, walls: list, survey: dict, pixels: i
             draw.line([(ox + x1 * sx, oy + h_px - y1 * sy), (ox + x2 * sx, oy + h_px - y2 * sy)], fill=FRAME, width=2)
     except (TypeError, ValueError, OverflowError):
         raise RenderError("the stored walls cannot be drawn") from None
-    colours = _viridis_like(np.where(np.isfinite(errors), errors / hi, 1.0))
-    for order in np.argsort(errors, kind="stable"):  # the largest errors on top
-        x, y = ox + points[order, 0] * sx, oy + h_px - points[order, 1] * sy
-        draw.ellipse([x - 3, y - 3, x + 3, y + 3], fill=tuple(int(c) for c in colours[order]))
+    for x, y in others:
+        x, y = ox + x * sx, oy + h_px - y * sy
+        draw.ellipse([x - 1.5, y - 1.5, x + 1.5, y + 1.5], fill=POINT)
+    if errors is not None:
+        finite = errors[np.isfinite(errors)]
+        hi = float(np.quantile(finite, 0.99)) if finite.size else 1.0
+        hi = hi if hi > 0 else 1.0
+        colours = [tuple(int(c) for c in rgb) for rgb in _viridis_like(np.where(np.isfinite(errors), errors / hi, 1.0))]
+        order = np.argsort(errors, kind="stable")  # the largest errors on top
+    else:
+        colours, order = [POINT] * len(points), range(len(points))
+    for i in order:
+        x, y = ox + points[i, 0] * sx, oy + h_px - points[i, 1] * sy
+        draw.ellipse([x - 3, y - 3, x + 3, y + 3], fill=colours[i])
     for x, y in transmitters:
         x, y = ox + x * sx, oy + h_px - y * sy
         draw.rectangle([x - 4, y - 4, x + 4, y + 4], fill=INK, outline=BACKGROUND)
     font = ImageFont.load_default()
-    _colour_bar(image, draw, lay, hi, "error", font, unit="m")
     left, top, _, _ = lay.legend
+    if errors is not None:
+        _colour_bar(image, draw, lay, hi, "error", font, unit="m")
+    else:  # where the colour bar would be
+        bar_left = lay.bar[0]
+        for i, line in enumerate(("no errors:", "no finished", "survey run")):
+            draw.text((bar_left, MARGIN + i * 12), line, fill=INK, font=font)
     draw.text((left, MARGIN), "markers", fill=INK, font=font)
     draw.rectangle([left, top, left + SWATCH - 1, top + SWATCH - 1], fill=INK)
     draw.text((left + SWATCH + 3, top - 1), "Tx", fill=INK, font=font)
-    draw.ellipse([left, top + ROW, left + SWATCH - 1, top + ROW + SWATCH - 1], fill=tuple(int(c) for c in
-                                                                                       _viridis_like(np.array(0.5))))
-    draw.text((left + SWATCH + 3, top + ROW - 1), "test", fill=INK, font=font)
+    swatch = tuple(int(c) for c in _viridis_like(np.array(0.5))) if errors is not None else POINT
+    draw.ellipse([left, top + ROW, left + SWATCH - 1, top + ROW + SWATCH - 1], fill=swatch)
+    draw.text((left + SWATCH + 3, top + ROW - 1), "test" if errors is not None else "point", fill=INK, font=font)
+    if len(others):
+        draw.ellipse([left + 2, top + 2 * ROW + 2, left + SWATCH - 3, top + 2 * ROW + SWATCH - 3], fill=POINT)
+        draw.text((left + SWATCH + 3, top + 2 * ROW - 1), "other", fill=INK, font=font)
     _scale_bar(draw, lay, sx, font, units="m")
-    strip_left, strip_top, strip_right, _ = lay.scale
-    draw.text((strip_left + (strip_right - strip_left) // 2, strip_top + 2), f"error of {best[:40]}", fill=INK,
-              font=font)
+    if method is not None:
+        strip_left, strip_top, strip_right, _ = lay.scale
+        draw.text((strip_left + (strip_right - strip_left) // 2, strip_top + 2), f"error of {method[:40]}", fill=INK,
+                  font=font)
+    if title:
+        image = _titled(image, title, font)
     out = io.BytesIO()
     image.save(out, format="PNG")
     return out.getvalue()

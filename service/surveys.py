@@ -12,10 +12,10 @@ from sqlalchemy import and_, func, or_, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from beaconlib import BeaconLabError, keep_range
+from beaconlib import BeaconLabError, JobState, keep_range
 from service.clock import now
 from service.errors import Conflict, NotFound, SpecInvalid
-from service.models import MAX_ID, DatasetRecord, MapRecord, Run
+from service.models import MAX_ID, DatasetRecord, Job, MapRecord, Run
 from service.survey_files import StoredSurvey
 
 
@@ -75,6 +75,27 @@ def runs_using(session: Session, dataset_id: int):
     else:
         match = [value.as_integer() == dataset_id for value in named]
     return select(Run.id).where(or_(and_(Run.kind == "survey", match[0]), and_(Run.kind == "localization", match[1])))
+
+
+def scored_by(session: Session, *, dataset_ids: list[int]) -> dict[int, int]:
+    """The latest succeeded survey run of each of ``dataset_ids`` that has one (dataset id ->
+    run id), in one statement (compared as ``runs_using`` compares)."""
+    if not dataset_ids:
+        return {}
+    named = Run.spec["survey"]["dataset"]
+    if session.get_bind().dialect.name == "postgresql":
+        value, wanted = named.as_string(), [str(i) for i in dataset_ids]
+    else:
+        value, wanted = named.as_integer(), list(dataset_ids)
+    rows = session.execute(select(value, func.max(Run.id)).join(Job, Job.run_id == Run.id)
+                           .where(Run.kind == "survey", Job.state == JobState.SUCCEEDED, value.in_(wanted))
+                           .group_by(value))
+    return {int(dataset): run for dataset, run in rows}
+
+
+def frame_size(data: DatasetRecord) -> tuple[float, float]:
+    """The width and height of a survey's frame: from (0, 0) to ``FRAME_MARGIN`` beyond its points."""
+    return max(data.x_max, 0.0) + FRAME_MARGIN, max(data.y_max, 0.0) + FRAME_MARGIN
 
 
 def delete_dataset(session: Session, *, ref: str) -> None:
@@ -138,8 +159,7 @@ def frame_map(session: Session, *, dataset_id: int) -> MapRecord:
     record = session.scalars(select(MapRecord).where(MapRecord.name == name)).first()
     if record is not None:
         return record
-    data = session.get(DatasetRecord, dataset_id)
-    width, height = max(data.x_max, 0.0) + FRAME_MARGIN, max(data.y_max, 0.0) + FRAME_MARGIN
+    width, height = frame_size(session.get(DatasetRecord, dataset_id))
     record = MapRecord(name=name, width=width, height=height, walls=[], sites=[[width / 2, height / 2]],
                        site_grid=None, builtin=False, created_at=now())
     try:

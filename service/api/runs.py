@@ -113,7 +113,7 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, store: St
     if png is None:
         record = session.get(MapRecord, run.map_id)
         try:
-            survey = _survey_section(session, store, run.id) if run.kind == "survey" else None
+            survey = survey_section(session, store, run.id) if run.kind == "survey" else None
             if survey is not None:
                 png = survey_png(record.width, record.height, record.walls, survey)
             else:
@@ -125,7 +125,7 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, store: St
     return Response(png, media_type="image/png")
 
 
-def _survey_section(session, store, run_id: int) -> dict | None:
+def survey_section(session, store, run_id: int) -> dict | None:
     """The ``survey`` section of a run's stored ``result.json`` (None without one)."""
     artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == protocol.RESULT_FILE))
     if artifact is None:

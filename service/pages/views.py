@@ -21,8 +21,8 @@ from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Redirect
 from fastapi.templating import Jinja2Templates
 from sqlalchemy import func, select
 
-from beaconlib import JobState, channel_colour
-from service import crud, metric_points
+from beaconlib import BeaconLabError, JobState, channel_colour, read_survey
+from service import crud, metric_points, surveys
 from service.api import experiments as experiments_api
 from service.api import maps as maps_api
 from service.api import runs as runs_api
@@ -32,12 +32,12 @@ from service.api.views import first_line
 from service.artifacts import PRIVATE, validate_name
 from service.auth import InvalidToken
 from service.clock import aware
-from service.errors import Invalid, NotFound, ServiceError
-from service.models import Artifact, Experiment, Job, MapRecord, Run
+from service.errors import Conflict, Invalid, NotFound, ServiceError
+from service.models import Artifact, DatasetRecord, Experiment, Job, MapRecord, Run
 from service.pages import queries
 from service.pages.assets import rerun_viewer_version
 from service.pages.session import COOKIE, Viewer, reader, signed_form, submitter, token_scopes
-from service.render import RenderError, error_map_png, error_map_top
+from service.render import RenderError, error_map_png, error_map_top, survey_errors, survey_picture
 from service.schemas import MAP_NAME_PATTERN
 from service.settings import Scope
 
@@ -557,12 +557,58 @@ def datasets_page(request: Request, page: Annotated[int, Query(ge=1, le=100_000)
     viewer = reader(request)
     with _db(request) as session:
         records, total = queries.datasets(session, limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
+        scored = surveys.scored_by(session, dataset_ids=[r.id for r in records])
         items = [{"id": r.id, "name": r.name, "format": r.format, "transmitters": r.transmitters, "points": r.points,
-                  "groups": r.groups, "heard": r.heard_fraction,
+                  "groups": r.groups, "heard": r.heard_fraction, "scored_by": scored.get(r.id),
                   "box": (r.x_min, r.y_min, r.x_max, r.y_max), "created": getattr(r, "created_at", None)}
                  for r in records]
     return render(request, viewer, "datasets.html", datasets=items, total=total, page=page,
                   pages=max(1, -(-total // PAGE_SIZE)))
+
+
+@router.get("/datasets/{dataset_id}/picture.png")
+def dataset_picture(request: Request, dataset_id: int):
+    """A dataset on its plan: the transmitters, and the points coloured by the error of its
+    latest succeeded survey run (its test points; the others grey beneath), on that run's
+    floor plan; without such a run, the points grey on a frame of their extent. Drawn by
+    ``service.render.survey_picture`` once per dataset and run, then cached."""
+    reader(request)
+    store, pictures = request.app.state.store, request.app.state.pictures
+    with _db(request) as session:
+        record = session.get(DatasetRecord, dataset_id)
+        if record is None:
+            raise NotFound(f"dataset {dataset_id} not found")
+        run_id = surveys.scored_by(session, dataset_ids=[dataset_id]).get(dataset_id)
+        run = session.execute(select(Run.map_id, Job.finished_at).join(Job, Job.run_id == Run.id)
+                              .where(Run.id == run_id)).first() if run_id else None
+        key = ("dataset", dataset_id, run_id, str(run.finished_at) if run else None)
+        png = pictures.get(key)
+        if png is not None:
+            return Response(png, media_type="image/png")
+        try:
+            section = runs_api.survey_section(session, store, run_id) if run else None
+        except RenderError:
+            section = None
+        plan = session.get(MapRecord, run.map_id) if section else None
+        width, height = (plan.width, plan.height) if plan else surveys.frame_size(record)
+        walls = plan.walls if plan else []
+        files = store.path(record.points_sha256), store.path(record.transmitters_sha256)
+        title = f"{record.name}: {record.points} points, {record.transmitters} transmitters" + (
+            f"; errors of run {run_id}" if section else "; no survey run has scored it yet")
+    try:
+        survey = read_survey(*files, limits=request.app.state.settings.limits)
+        if section:
+            method, points, errors, _ = survey_errors(section)
+            png = survey_picture(width, height, walls, survey.transmitter_xy, points, errors=errors, method=method,
+                                 others=survey.xy, title=title)
+        else:
+            png = survey_picture(width, height, walls, survey.transmitter_xy, survey.xy, title=title)
+    except RenderError as exc:
+        raise Conflict(f"dataset {dataset_id} cannot be drawn: {exc}") from None
+    except (BeaconLabError, OSError):  # the message would name the store's files
+        raise Conflict(f"dataset {dataset_id} cannot be drawn: its stored files cannot be read") from None
+    pictures.put(key, png)
+    return Response(png, media_type="image/png")
 
 
 # -- errors -------------------------------------------------------------------------------------
