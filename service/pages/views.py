@@ -21,7 +21,7 @@ from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Redirect
 from fastapi.templating import Jinja2Templates
 from sqlalchemy import func, select
 
-from beaconlib import BeaconLabError, JobState, channel_colour, read_survey
+from beaconlib import BeaconLabError, JobState, channel_colour, protocol, read_survey
 from service import crud, metric_points, surveys
 from service.api import experiments as experiments_api
 from service.api import maps as maps_api
@@ -254,7 +254,7 @@ def experiment_rerun_page(request: Request, experiment_id: int):
 # -- runs ---------------------------------------------------------------------------------------
 
 def _result_doc(session, store, run_id: int) -> dict | None:
-    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == runs_api.RESULT))
+    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == protocol.RESULT_FILE))
     if artifact is None or artifact.size > MAX_RESULT_BYTES:
         return None
     try:

@@ -107,6 +107,7 @@ def test_a_scored_dataset_colours_its_test_points_by_the_runs_error(client, tmp_
     run_id, survey = finish_survey_run(client, dataset, tmp_path)
     page = signed_in(client).get("/ui/datasets")
     assert f'href="/ui/runs/{run_id}">run {run_id}</a>' in page.text
+    assert client.get(f"/ui/runs/{run_id}").status_code == 200  # the run it links, with its result.json
     image = picture(client, dataset["id"])
     frame = (10.0, 7.0)  # the run's map: the same frame
     errors = np.array(survey["test_points"]["errors"]["knn"])
