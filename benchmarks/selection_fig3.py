@@ -29,7 +29,8 @@ over c = 4..9 (issue 26's reading), and c >= 10 is reported apart as a finding.
 Writes the curves to docs/selection_fig3.png (``--png``; Pillow only).
 
     python benchmarks/selection_fig3.py [trials] [--seeds 0,1,2,3,4] [--tdma slot|cycle]
-                                        [--in-range 14|null] [--resamples 2000] [--png PATH|none]
+                                        [--in-range 14|null] [--c-max 14] [--resamples 2000]
+                                        [--png PATH|none]
 """
 
 from __future__ import annotations
@@ -67,13 +68,16 @@ def main():
     parser.add_argument("--tdma", choices=("slot", "cycle"), default="slot")
     parser.add_argument("--in-range", default="14", help="beacons in range per deployment (the paper's m_b = 14); "
                         "'null': unconditioned")
+    parser.add_argument("--c-max", type=int, default=None, help="the largest c (default: 14); unconditioned, "
+                        "the exhaustive optimum of a deployment with more than 16 beacons in range costs "
+                        "C(n, c) subsets a size, so a smaller c_max is much faster")
     parser.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples of the pooled trials")
     parser.add_argument("--png", default=str(ROOT / "docs" / "selection_fig3.png"), help="'none': no picture")
     args = parser.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     in_range = None if args.in_range == "null" else int(args.in_range)
     sel = parse_spec({"kind": "beacon-selection", "selection": {"trials": args.trials, "tdma": args.tdma,
-                                                                 "beacons_in_range": in_range}}).selection
+                                                                 "beacons_in_range": in_range, "c_max": args.c_max}}).selection
     a = rss_constant(sel.path_loss_exponent, sel.sigma_db)
 
     started = time.perf_counter()
