@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass
 from typing import Any
 
 from pydantic import ValidationError
@@ -108,7 +109,9 @@ def scoped_key(token_digest: str | None, idempotency_key: str | None) -> str | N
 def submit_experiment(session: Session, *, body: dict, idempotency_key: str | None, max_attempts: int):
     """Create an experiment with one run (and job) per sweep point; returns (experiment, created).
     Every run's spec is checked to be runnable here (the checks a worker would make), so a
-    spec that could only fail later is a 422 now."""
+    spec that could only fail later is a 422 now. The steps: ``validate_submission`` (the
+    body alone), ``resolve_points`` (each point against what is stored) and
+    ``insert_experiment``; a replayed Idempotency-Key returns the experiment it made."""
     digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
     if idempotency_key:
         existing = session.scalar(select(Experiment).where(Experiment.idempotency_key == idempotency_key))
@@ -116,6 +119,16 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
             if existing.body_sha256 != digest:
                 raise Conflict("Idempotency-Key reused with a different body")
             return existing, False
+    base, points = validate_submission(body)
+    queued = resolve_points(session, points)
+    experiment = insert_experiment(session, body=body, base=base, points=queued, idempotency_key=idempotency_key,
+                                   body_sha256=digest, max_attempts=max_attempts)
+    return experiment, True
+
+
+def validate_submission(body: dict) -> tuple[ExperimentSpec, list[tuple[dict, dict]]]:
+    """The body's own checks: its spec, the size its sweep would store, and the sweep's
+    expansion; returns the base spec and (point, spec) per sweep point."""
     base = _validate(body["spec"], ("body", "spec"))
     # every point stores its own copy of the spec, sweep values included: a 450 kB spec (or
     # sweep value) swept 1,000 ways would be 450 MB from one small request. Estimated before
@@ -127,8 +140,25 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
     try:
         points = sweeps.expand(body["spec"], body.get("sweep"))
     except sweeps.SweepError as exc:
-        raise SpecInvalid([{"loc": ["body", *exc.path.split(".")], "msg": str(exc), "type": "value_error"}]) from None
-    specs, plans, stored = [], {}, 0
+        raise SpecInvalid([{"loc": ["body", *exc.loc], "msg": str(exc), "type": "value_error"}]) from None
+    return base, points
+
+
+@dataclass
+class QueuedPoint:
+    """A sweep point ready to be queued: its spec, the form its run stores, and its map."""
+
+    point: dict
+    spec: ExperimentSpec
+    normalised: dict
+    record: MapRecord
+
+
+def resolve_points(session: Session, points: list[tuple[dict, dict]]) -> list[QueuedPoint]:
+    """Each point against what is stored, in order (the first refusal is the 422): its spec
+    validated, its dataset (a name kept as the stored id) and its map resolved, the stored
+    size counted, and the spec checked to be runnable on that map."""
+    queued, plans, stored = [], {}, 0
     for point, spec_dict in points:
         prefix = ("body", "sweep", *next(iter(point), "spec").split(".")) if point else ("body", "spec")
         spec = _validate(spec_dict, prefix)
@@ -159,23 +189,32 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
                 plans[record.id] = plan_of(record)
             check_runnable(spec, plans[record.id])
         except BeaconLabError as exc:
-            loc = [*prefix[:2], *exc.field.split(".")] if not point else list(prefix)
+            loc = [*prefix[:2], *exc.loc] if not point else list(prefix)
             raise SpecInvalid([{"loc": loc, "msg": exc.message, "type": "value_error"}]) from None
-        specs.append((point, spec, normalised, record))
+        queued.append(QueuedPoint(point, spec, normalised, record))
+    return queued
+
+
+def insert_experiment(session: Session, *, body: dict, base: ExperimentSpec, points: list[QueuedPoint],
+                      idempotency_key: str | None, body_sha256: str, max_attempts: int) -> Experiment:
+    """The experiment, and a run and a queued job per point (a job's group key: the jobs of
+    this sweep a worker may train as one model). A concurrent submission with the same
+    Idempotency-Key is a 409."""
     t = now()
     experiment = Experiment(
         name=base.name, submitted=body, spec=base.model_dump(mode="json"), sweep=body.get("sweep"),
-        priority=body.get("priority", 0), idempotency_key=idempotency_key, body_sha256=digest, created_at=t,
+        priority=body.get("priority", 0), idempotency_key=idempotency_key, body_sha256=body_sha256, created_at=t,
     )
     session.add(experiment)
     try:
         session.flush()
     except IntegrityError:  # a concurrent submission with the same key won the race
         raise Conflict("a submission with this Idempotency-Key is in progress; retry") from None
-    for point, spec, normalised, record in specs:
+    for queued in points:
+        spec = queued.spec
         run = Run(
-            experiment_id=experiment.id, map_id=record.id, sweep_point=point,
-            spec=normalised, kind=spec.kind, method=spec.method_label,
+            experiment_id=experiment.id, map_id=queued.record.id, sweep_point=queued.point,
+            spec=queued.normalised, kind=spec.kind, method=spec.method_label,
             propagation=spec.propagation.preset, channels=spec.channels, seed=spec.seed,
             training_preset=spec.training.preset, protocol=spec.evaluation_protocol, created_at=t,
         )
@@ -187,7 +226,7 @@ def submit_experiment(session: Session, *, body: dict, idempotency_key: str | No
                         max_attempts=max_attempts, requires=requires, progress=0.0, created_at=t,
                         group_key=f"{experiment.id}:{key}" if key else None))
     session.flush()
-    return experiment, True
+    return experiment
 
 
 # -- runs -----------------------------------------------------------------------------------

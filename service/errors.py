@@ -4,7 +4,24 @@ store and the routers raise them; one handler (``service.app``) renders every on
 
 ``detail`` is a message, or for a 422 a list of FastAPI-style error entries
 (``{"loc": [...], "msg": ..., "type": ...}``, ``loc`` being the field's path) like those of
-request validation."""
+request validation; a ``beaconlib.BeaconLabError`` gives its ``loc`` as data, which the
+router prefixes with where the value was (``["body", "spec", ...]``).
+
+    ServiceError (500)
+     ├── Unauthorized (401)        no credentials where the route needs some
+     ├── Forbidden (403)           the token lacks the scope, or the file is private
+     ├── NotFound (404)
+     ├── Conflict (409)            contradicts what is stored
+     │    └── LeaseLost            the lease token does not hold the job
+     ├── PayloadTooLarge (413)     more than a limit allows
+     ├── Invalid (422)             refused past request validation: error entries
+     │    ├── SpecInvalid          a submitted spec or sweep that cannot be queued
+     │    └── ArtifactError        a bad artifact name or checksum
+     ├── StoreUnavailable (503)    the artifact store cannot be written
+     └── Busy (503)                too many uploads read at once: retry later
+
+The worker's client raises its own, named apart (``worker.client.ClientError``,
+``LeaseGone``); the two packages never import each other."""
 
 from __future__ import annotations
 

@@ -115,34 +115,35 @@ def spec_dataset(session: Session, *, survey, prefix: tuple, swept: bool) -> int
     dataset does not have, or a ``keep`` range beyond its transmitters (which a local run
     finds only when it has read the files)."""
 
-    def refuse(field: str, msg: str):
-        loc = list(prefix) if swept else [*prefix[:2], "survey", *field.split(".")]
+    def refuse(field: tuple, msg: str):
+        loc = list(prefix) if swept else [*prefix[:2], "survey", *field]
         return SpecInvalid([{"loc": loc, "msg": msg, "type": "value_error"}])
 
     ref = survey.dataset
     try:
         record = resolve_dataset(session, ref=str(ref), lock="share")
     except NotFound:
-        raise refuse("dataset", f"unknown dataset {ref!r}: the service takes a stored dataset's id or name "
+        raise refuse(("dataset",), f"unknown dataset {ref!r}: the service takes a stored dataset's id or name "
                                 "(upload it with POST /api/v1/datasets); file paths are for local runs") from None
     if survey.window is not None:
-        raise refuse("window", "a stored dataset is used as it was stored (a tetam upload is cut into 1 s "
+        raise refuse(("window",), "a stored dataset is used as it was stored (a tetam upload is cut into 1 s "
                                "windows); window is for local tetam folders")
     split = survey.split
     for side in ("train", "test") if split.by == "group" else ():
         unknown = sorted(set(getattr(split, side)) - set(record.groups))
         if unknown:
-            raise refuse(f"split.{side}", f"group(s) {unknown[:20]} are not in dataset {record.name!r}, whose "
+            raise refuse(("split", side), f"group(s) {unknown[:20]} are not in dataset {record.name!r}, whose "
                                           f"groups are {record.groups[:50]}")
     if split.by == "random" and (record.points < 3 or len(record.groups) == 1 and record.x_min == record.x_max
                                  and record.y_min == record.y_max):
-        raise refuse("split", f"dataset {record.name!r} has {record.points} sample(s) at one (group, position) or "
+        raise refuse(("split",), f"dataset {record.name!r} has {record.points} sample(s) at one (group, position) or "
                               "fewer than 3: a random split needs a test and a training part")
     if survey.keep is not None:
         try:
             keep_range(survey.keep.k_min, survey.keep.k_max, record.transmitters)
         except BeaconLabError as error:
-            raise refuse(error.field.removeprefix("survey."), f"{error.message} (dataset {record.name!r})") from None
+            loc = error.loc[1:] if len(error.loc) > 1 and error.loc[0] == "survey" else error.loc
+            raise refuse(loc, f"{error.message} (dataset {record.name!r})") from None
     return record.id
 
 

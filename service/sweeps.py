@@ -13,16 +13,22 @@ count = sweep_points
 
 
 class SweepError(ValueError):
-    def __init__(self, path: str, message: str):
+    """A sweep that cannot be expanded, at ``loc`` (``path`` is its dotted view)."""
+
+    def __init__(self, loc: tuple, message: str):
         super().__init__(message)
-        self.path = path
+        self.loc = tuple(loc)
+
+    @property
+    def path(self) -> str:
+        return ".".join(str(p) for p in self.loc)
 
 
 def set_path(spec: dict, dotted: str, value: Any) -> None:
     try:
         set_field(spec, dotted, value, field=f"sweep.{dotted}")
     except BeaconLabError as exc:
-        raise SweepError(exc.field, exc.message) from None
+        raise SweepError(exc.loc, exc.message) from None
 
 
 def expand(spec: dict, sweep: dict[str, list] | None) -> list[tuple[dict, dict]]:
@@ -30,4 +36,4 @@ def expand(spec: dict, sweep: dict[str, list] | None) -> list[tuple[dict, dict]]
     try:
         return expand_sweep(spec, sweep)
     except BeaconLabError as exc:
-        raise SweepError(exc.field, exc.message) from None
+        raise SweepError(exc.loc, exc.message) from None

@@ -5,7 +5,18 @@ The worker protocol's bodies are ``beaconlib.protocol``'s models, the ones the s
 validates them with: a claim is a typed ``Claim``, a heartbeat answers a ``HeartbeatReply``.
 A claim hands out a random lease token; every job-scoped call shows it in the
 ``X-Lease-Token`` header (the service answers 409 when it does not hold the job). The
-worker id travels along as a label only."""
+worker id travels along as a label only.
+
+What a call raises (named apart from the service's own ``service.errors``, which are the
+answers seen from the other side):
+
+    ClientError          a call that did not succeed: the method, path, status and reason
+     ├── AuthRefused     401 / 403: no token, a refused one, or one without the scope
+     ├── LeaseGone       409 on a job's call: the lease no longer holds the job
+     └── Unreachable     connection failures or 5xx until the retries ran out
+
+The worker package's other errors are about local things: ``runner.CheckpointError``,
+``specfile.SpecFileError``, ``devices.DeviceError``, ``slurm.LaunchError``."""
 
 from __future__ import annotations
 
@@ -61,19 +72,20 @@ class Paths:
         return f"{API}/datasets/{ref}"
 
 
-class ServiceError(Exception):
-    pass
+class ClientError(Exception):
+    """A call to the service that did not succeed (a refusal, with the service's reason)."""
 
 
-class AuthRefused(ServiceError):
-    pass
+class AuthRefused(ClientError):
+    """No token, a refused token, or a token without the call's scope (401, 403)."""
 
 
-class LeaseLost(ServiceError):
-    pass
+class LeaseGone(ClientError):
+    """The service no longer holds the job for this lease (409 on a job's call): expired,
+    reassigned, finished or cancelled. The worker drops the job."""
 
 
-class Unreachable(ServiceError):
+class Unreachable(ClientError):
     """Connection failures or 5xx answers until the retry budget ran out."""
 
 
@@ -174,7 +186,7 @@ class ServiceClient:
     def checked(self, res: httpx.Response, method: str, path: str) -> httpx.Response:
         """``res`` if it is a success; else the error it means: ``AuthRefused`` (no token,
         a refused token, or a token without the scope, with the service's reason),
-        ``LeaseLost`` (409 on a job), ``ServiceError``."""
+        ``LeaseGone`` (409 on a job), ``ClientError``."""
         if res.status_code == 401 and not self.has_token:
             raise AuthRefused(f"no token given, and the service at {self.http.base_url} needs one: pass --token, "
                               "set BEACON_TOKEN, or start a local service with `beacon-lab up` (it keeps one)")
@@ -183,9 +195,9 @@ class ServiceClient:
         if res.status_code == 403:
             raise AuthRefused(f"the service accepted the token but refused the call: {_detail(res)}")
         if res.status_code == 409 and "/worker/jobs/" in path:
-            raise LeaseLost(_detail(res))
+            raise LeaseGone(_detail(res))
         if res.status_code >= 400:
-            raise ServiceError(f"{method} {path} -> {res.status_code}: {_detail(res)}")
+            raise ClientError(f"{method} {path} -> {res.status_code}: {_detail(res)}")
         return res
 
     # -- worker protocol ------------------------------------------------------------------
@@ -210,7 +222,7 @@ class ServiceClient:
         if key not in self._maps:
             answer = protocol.WorkerMap.model_validate(self.request("GET", Paths.worker_map(map_id)).json())
             if answer.map_version != version:
-                raise ServiceError(f"map {map_id} changed since the claim (version {answer.map_version})")
+                raise ClientError(f"map {map_id} changed since the claim (version {answer.map_version})")
             self._maps[key] = answer.map
         return self._maps[key]
 
@@ -245,7 +257,7 @@ class ServiceClient:
             res = self.request("GET", lease.path(f"datasets/{int(dataset_id)}/files/{name}"), headers=lease.headers)
             expected = res.headers.get(protocol.CHECKSUM_HEADER)
             if expected != hashlib.sha256(res.content).hexdigest():
-                raise ServiceError(f"dataset {dataset_id}'s {name} file does not match its checksum ({expected})")
+                raise ClientError(f"dataset {dataset_id}'s {name} file does not match its checksum ({expected})")
             path = dest_dir / f"{name}.csv"
             path.write_bytes(res.content)
             paths.append(path)

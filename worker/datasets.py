@@ -22,7 +22,7 @@ def survey_dataset_id(spec: ExperimentSpec | dict) -> int | None:
 def load_job_survey(client: ServiceClient, lease: Lease, spec: ExperimentSpec | dict) -> Survey | None:
     """The survey of the held job's dataset (downloaded to a temporary folder, removed
     after reading), or None when ``spec`` names no stored dataset. A file that does not read
-    is the reader's ``BeaconLabError``; a failed download the client's ``ServiceError``."""
+    is the reader's ``BeaconLabError``; a failed download the client's ``ClientError``."""
     dataset_id = survey_dataset_id(spec)
     if dataset_id is None:
         return None

@@ -21,7 +21,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from beaconlib import BeaconLabError, JobState, load_map, parse_nbp, parse_value
-from worker.client import AuthRefused, Paths, ServiceClient, ServiceError
+from worker.client import AuthRefused, ClientError, Paths, ServiceClient
 from worker.console import Ticker, err, fail, fmt, out
 from worker.local import default_api, default_token
 from worker.specfile import SpecFileError, names_a_file, read_spec_file, validate, with_overrides
@@ -65,7 +65,7 @@ def guarded(fn):
             return fn(client, *args, **kwargs)
         except AuthRefused as exc:
             fail(str(exc), 3)
-        except (ServiceError, OSError) as exc:
+        except (ClientError, OSError) as exc:
             fail(str(exc), 1)
         finally:
             client.close()

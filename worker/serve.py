@@ -42,7 +42,7 @@ from beaconlib import (
     parse_spec,
     protocol,
 )
-from worker.client import AuthRefused, Lease, LeaseLost, ServiceClient, ServiceError, Unreachable
+from worker.client import AuthRefused, ClientError, Lease, LeaseGone, ServiceClient, Unreachable
 from worker.datasets import load_job_survey
 from worker.runner import (
     CheckpointError,
@@ -211,12 +211,12 @@ class QueueWorker:
         into this job's outcome (only a refused token goes further)."""
         try:
             return step()
-        except LeaseLost as exc:
+        except LeaseGone as exc:
             log.warning("job %s: lease lost (%s); dropping it", lease.job_id, exc)
             return "lost"
         except AuthRefused:
             raise
-        except ServiceError as exc:
+        except ClientError as exc:
             log.error("job %s: could not report to the service (%s); its lease will expire", lease.job_id, exc)
             return "abandoned"
         except Exception as exc:  # a worker-side fault around the run: fail this job, keep serving
@@ -304,7 +304,7 @@ class QueueWorker:
             self.client.fail(lease, f"{prefix}{type(exc).__name__}: {exc}", retryable=retryable, traceback=tb)
         except AuthRefused:
             raise
-        except ServiceError as err:
+        except ClientError as err:
             log.error("job %s: could not report the failure (%s); its lease will expire", lease.job_id, err)
             return "abandoned"
         return "failed"
@@ -314,9 +314,9 @@ class QueueWorker:
         None (start from scratch) when it is missing, altered or refused."""
         try:
             path = self.client.download_checkpoint(lease, out_dir / "resume.pt")
-        except (LeaseLost, AuthRefused, Unreachable):
+        except (LeaseGone, AuthRefused, Unreachable):
             raise
-        except ServiceError as exc:
+        except ClientError as exc:
             log.warning("job %s: checkpoint unavailable (%s); starting from scratch", lease.job_id, exc)
             return None
         try:
@@ -346,9 +346,9 @@ class QueueWorker:
             self.client.fail(lease, f"invalid {'map' if 'survey' not in exc.field else 'dataset'}: {exc}",
                              retryable=False)
             return "failed"
-        except (LeaseLost, AuthRefused, Unreachable):
+        except (LeaseGone, AuthRefused, Unreachable):
             raise
-        except ServiceError as exc:  # e.g. the map changed since the claim: a later claim sees the new one
+        except ClientError as exc:  # e.g. the map changed since the claim: a later claim sees the new one
             return self._fail(lease, exc, retryable=True, prefix="map unavailable: ")
         out_dir.mkdir(parents=True, exist_ok=True)
         resume = self._resume(job, lease, out_dir) if job.checkpoint else None
@@ -372,11 +372,11 @@ class QueueWorker:
         def upload_checkpoint(path: Path):
             try:
                 self.client.upload(lease, protocol.CHECKPOINT_FILE, path)
-            except LeaseLost:
+            except LeaseGone:
                 control.lease_lost = True
             except AuthRefused:
                 raise
-            except ServiceError as exc:  # a missed checkpoint costs a longer resume, not the run
+            except ClientError as exc:  # a missed checkpoint costs a longer resume, not the run
                 log.warning("job %s: checkpoint upload failed: %s", lease.job_id, exc)
 
         return RunHooks(progress=lambda it, total, _m: control.set_progress(it, total), checkpoint=upload_checkpoint,
@@ -440,9 +440,9 @@ class QueueWorker:
             if outcome.placements_path is not None:
                 self.client.upload(lease, protocol.PLACEMENTS_FILE, outcome.placements_path)
             self.client.complete(lease, outcome.result)  # the service keeps it as the run's result.json
-        except (LeaseLost, AuthRefused):
+        except (LeaseGone, AuthRefused):
             raise
-        except ServiceError as exc:
+        except ClientError as exc:
             # retries spent on an unreachable service: another attempt may hand it in; a
             # refusal (4xx: too large, an invalid result) would only be refused again
             log.error("job %s: could not hand in the result: %s", job_id, exc)
@@ -468,7 +468,7 @@ class QueueWorker:
             try:
                 answer = self.client.heartbeat(lease, control.progress, batch)
                 control.cancel_requested = answer.cancel_requested
-            except LeaseLost:
+            except LeaseGone:
                 control.lease_lost = True
                 return
             except Unreachable as exc:  # service away: keep the batch, try again next beat

@@ -50,8 +50,12 @@ QUERY_FIELDS = {"scale": "scale", "cell": "scale", "layers": "layers", "bounds":
                 "site_grid": "nx", "site_grid.nx": "nx", "site_grid.ny": "ny"}
 
 
-def _invalid(exc: BeaconLabError, prefix: list[str]) -> Invalid:
-    return Invalid.at([*prefix, *[p for p in exc.field.replace(" ", "_").split(".") if p]], exc.message)
+def _invalid(exc: BeaconLabError, prefix: list[str], loc: tuple | None = None) -> Invalid:
+    """A 422 at ``prefix`` + the error's ``loc`` (or ``loc``): empty parts left out, a
+    part's spaces as underscores ("wall 3" -> "wall_3")."""
+    parts = exc.loc if loc is None else loc
+    return Invalid.at([*prefix, *[p.replace(" ", "_") if isinstance(p, str) else p for p in parts if p != ""]],
+                      exc.message)
 
 
 @router.post("", status_code=201, response_model=MapOut, summary="Create a map from the JSON map format",
@@ -65,7 +69,7 @@ def create_map(body: MapIn, session: SessionDep, settings: SettingsDep, _: Submi
     try:
         plan = from_dict(body.model_dump(), limits=settings.limits)
     except LimitExceeded as exc:
-        raise PayloadTooLarge.over(["body", *exc.field.split(".")], exc.message, exc.limit) from None
+        raise PayloadTooLarge.over(["body", *exc.loc], exc.message, exc.limit) from None
     except BeaconLabError as exc:
         raise _invalid(exc, ["body"]) from None
     return map_out(crud.create_map(session, plan=plan))
@@ -76,9 +80,12 @@ def _file_error(exc: BeaconLabError, fmt: str) -> Invalid:
     ["body", "file", place in the file]."""
     if exc.field in QUERY_FIELDS:
         return Invalid.at(["query", QUERY_FIELDS[exc.field]], exc.message)
-    head, _, rest = exc.field.partition(" ")
-    place = rest if head == fmt else exc.field
-    return Invalid.at(["body", "file", *[p for p in place.replace(" ", "_").split(".") if p]], exc.message)
+    loc = exc.loc
+    first = loc[0] if loc and isinstance(loc[0], str) else None
+    # "svg path 3" names a place in the file; "svg" alone, the file as a whole
+    if first is not None and (loc == (fmt,) or first.startswith(f"{fmt} ")):
+        loc = (first[len(fmt) + 1:], *loc[1:])
+    return _invalid(exc, ["body", "file"], loc)
 
 
 def _bounds(text: str) -> tuple[float, float, float, float]:

@@ -17,7 +17,7 @@ from service.models import Run
 from tests.service.helpers import SMOKE, SUBMIT
 from tests.worker.fake_service import serving
 from tests.worker.helpers import real_service
-from worker.client import Lease, LeaseLost, ServiceClient, ServiceError
+from worker.client import ClientError, Lease, LeaseGone, ServiceClient
 from worker.datasets import load_job_survey, survey_dataset_id
 
 TRANSMITTERS = "id,x,y\nap1,0,0\nap2,10,0\n"
@@ -81,9 +81,9 @@ def test_no_stored_dataset_no_download(worker_client):
 def test_a_lost_lease_or_another_dataset_is_refused(service, worker_client, tmp_path):
     lease = held_job(service, worker_client, 1)
     stale = Lease(job_id=lease.job_id, token="stale", worker_id="w1")
-    with pytest.raises(LeaseLost):
+    with pytest.raises(LeaseGone):
         worker_client.dataset_files(stale, 1, tmp_path)
-    with pytest.raises(ServiceError, match="404"):
+    with pytest.raises(ClientError, match="404"):
         worker_client.dataset_files(lease, 2, tmp_path)
 
 
@@ -95,7 +95,7 @@ def test_a_file_that_does_not_match_its_checksum_is_refused(tmp_path):
     with serving(app) as base:
         client = ServiceClient(base, "wrk-token", retry_seconds=5)
         try:
-            with pytest.raises(ServiceError, match="checksum"):
+            with pytest.raises(ClientError, match="checksum"):
                 client.dataset_files(Lease(job_id=1, token="t", worker_id="w1"), 3, tmp_path)
         finally:
             client.close()
