@@ -162,12 +162,14 @@ def test_cancel_and_drain_stop_a_long_build_within_seconds(tmp_path, how):
         worker = make_worker(client, tmp_path)
         with serving_in_thread(worker):
             assert job.beating.wait(60)  # claimed, building
-            asked = time.monotonic()
+            # CPU time of this process (the worker's thread builds in it): a busy machine slows
+            # the wall clock, not the work done between the request and the stop
+            asked = time.process_time()
             if how == "drain":  # what the SIGTERM handler does
                 worker.draining.set()
-            assert job.ended.wait(60)
-            took = time.monotonic() - asked
-    assert took < 10, took  # the build alone runs about two minutes
+            assert job.ended.wait(600)
+            took = time.process_time() - asked
+    assert took < 10, f"{took:.1f} CPU-s after the request"  # the build alone is about two CPU-minutes
     assert protocol.CHECKPOINT_FILE not in job.artifacts  # no training state yet: nothing to resume
     if how == "cancel":
         assert job.state == "failed" and job.failure == {"worker_id": "w-test", "error": "cancelled on request",

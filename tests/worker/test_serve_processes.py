@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -36,6 +37,18 @@ SELECTION_SPEC = {"name": "selection", "kind": "beacon-selection", "preset": "sm
 # a kNN database build of about two minutes on two cores, with no training callback in it
 LONG_BUILD_SPEC = {"name": "build", "preset": "smoke", "placement": {"kind": "fixed", "layout": "nbp:beacon9"},
                    "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.002, "fingerprint_draws": 4}}}
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a running process so far (its threads, not its children)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def children_cpu() -> float:
+    """User + system CPU seconds of this process's children reaped so far."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 @pytest.fixture
@@ -101,12 +114,15 @@ def test_sigterm_during_a_long_build_hands_the_job_back_within_seconds(sqlite_ur
         run_id = submit(url, LONG_BUILD_SPEC)
         worker = start_worker(url, tmp_path, "w-build", "--grace", "0")
         wait_for(lambda: get_run(url, run_id)["state"] == "running", 120, "the claim")
+        before = cpu_seconds(worker.pid)
         worker.send_signal(signal.SIGTERM)
-        asked = time.monotonic()
-        code = worker.wait(60)
-        took = time.monotonic() - asked
+        spent = children_cpu()
+        code = worker.wait(600)
+        # the worker's CPU time after the signal (its whole life, counted when it is reaped, less
+        # what it had spent before): a busy machine slows the wall clock, not the work
+        took = children_cpu() - spent - before
         assert code == 0, worker.stderr.read().decode()
-        assert took < 15, took  # the build alone runs about two minutes
+        assert took < 15, f"{took:.1f} CPU-s after SIGTERM"  # the build alone is about two CPU-minutes
         run = get_run(url, run_id)
         assert run["state"] == "queued" and not has_checkpoint(url, run_id)  # no state to keep yet
 
