@@ -15,9 +15,11 @@ with a keep-k study, ``curves/keep/keep_<selector>`` (mean error in metres again
 timeline ``k``, ``..._p75`` beside it); its maps are in metres. Coordinates are map units with y flipped
 (view y points down), so the floor plan reads as drawn.
 
-The default blueprint is built from what the run logged: a floor-plan view (walls, sites,
-beacons), one view per image, one plot per scale (``beacons`` in the hundreds would flatten
-``alpha`` or ``entropy``), and nothing for what the run has not."""
+The default blueprint is built from what the run logged: the floor plan with the beacons
+over the error map and its colour bar (walls, sites and beacons alone before a run has an
+error map), one view per other image, one plot per scale (``beacons`` in the hundreds would
+flatten ``alpha`` or ``entropy``), nothing for what the run has not, and the time cursor
+following the newest data."""
 
 from __future__ import annotations
 
@@ -90,19 +92,34 @@ class Contents:
     timeline: str | None = None  # the one the viewer opens on
 
 
+ERROR_MAP = "/map/error_map"
+
+
 def blueprint(contents: Contents) -> rrb.Blueprint:
-    """Views for what ``contents`` holds only; one time-series plot per scale."""
+    """Views for what ``contents`` holds only; one time-series plot per scale. The first
+    spatial view is the floor plan with the beacons and, once the run has one, the error map
+    under them (draw order -10) with its colour bar and the channel legend; any other map
+    (CRLB, a fit's residual) has a view of its own. The time cursor follows the newest data,
+    so the first view shows the final placement and the whole of every curve."""
     placement = ["/map/beacons", "/map/channel_legend"] if contents.beacons else []
     placement += ["/map/transmitters", "/map/test_points"] if contents.survey else []
+    on_map = {"/map/walls": rr.LineStrips2D.from_fields(colors=[WALL_ON_MAP]).visualizer()}
     spatial: list[rrb.View] = []
-    if contents.plan or contents.beacons or contents.survey:
+    images = dict(contents.images)
+    if ERROR_MAP in images:
+        title = images.pop(ERROR_MAP)  # "Error map: RMSE (map units)"
+        spatial.append(rrb.Spatial2DView(
+            name=f"Beacons on the {title[:1].lower()}{title[1:]}", origin="/",
+            contents=[ERROR_MAP, f"/legends{ERROR_MAP}/**", "/map/walls", "/map/bounds", *placement],
+            overrides=on_map))
+    elif contents.plan or contents.beacons or contents.survey:
         spatial.append(rrb.Spatial2DView(
             name="Floor plan & placement", origin="/", background=(255, 255, 255),
             contents=["/map/walls", "/map/sites", "/map/bounds", *placement]))
-    for entity, name in contents.images:
+    for entity, name in images.items():
         spatial.append(rrb.Spatial2DView(
             name=name, origin="/", contents=[entity, f"/legends{entity}/**", "/map/walls", "/map/bounds", *placement],
-            overrides={"/map/walls": rr.LineStrips2D.from_fields(colors=[WALL_ON_MAP]).visualizer()}))
+            overrides=on_map))
     plots = [rrb.TimeSeriesView(name=title, origin="/", contents=paths) for title, paths in contents.plots.items()]
     columns: list[rrb.Container] = []
     if spatial:
@@ -113,7 +130,7 @@ def blueprint(contents: Contents) -> rrb.Blueprint:
         columns.append(rrb.Vertical(rrb.TextDocumentView(name="Run", origin="/run")))
     return rrb.Blueprint(
         rrb.Horizontal(*columns) if len(columns) > 1 else columns[0],
-        rrb.TimePanel(state="collapsed", timeline=contents.timeline),
+        rrb.TimePanel(state="collapsed", timeline=contents.timeline, play_state="following"),
         collapse_panels=True,
     )
 

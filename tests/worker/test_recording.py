@@ -1,6 +1,8 @@
 """The run recordings, written by real runs on a small plan and read back from the .rrd:
 beacons on every fixed layout, one entity and one colour per series, and a blueprint with
-a view per scale and no view for what the run does not have."""
+the beacons over the error map and its colour bar in one view, a plot per scale, no view
+for what the run does not have and none of an entity without data, the time cursor
+following the newest data."""
 
 from __future__ import annotations
 
@@ -87,12 +89,14 @@ def views(path: Path) -> list[dict]:
 
 
 def time_panel(path: Path) -> dict:
+    """The time panel's blueprint components, from all its chunks."""
     reader = rrc.RrdReader(str(path))
+    found = {}
     for chunk in reader.store(store=reader.blueprints()[0]).stream():
         if chunk.entity_path == "/time_panel":
             batch = chunk.to_record_batch()
-            return {n.split(":")[-1]: batch.column(n).to_pylist()[0] for n in batch.schema.names if ":" in n}
-    return {}
+            found.update({n.split(":")[-1]: batch.column(n).to_pylist()[0] for n in batch.schema.names if ":" in n})
+    return found
 
 
 def rgba(colour) -> int:
@@ -181,7 +185,14 @@ def test_a_learned_recording_has_one_entity_and_one_colour_per_series(runs):
     assert legend == sorted(used)
 
 
-def test_the_learned_blueprint_has_a_plot_per_scale_and_no_empty_view(runs):
+def shown_entities_have_data(path: Path, found: list[dict]) -> None:
+    """Every entity a view names (its globs aside) holds rows in the recording."""
+    rows = entity_rows(path)
+    named = {entry for v in found for entry in v["contents"] if not entry.endswith("/**")}
+    assert named and all(rows.get(entity, 0) > 0 for entity in named), {e: rows.get(e, 0) for e in named}
+
+
+def test_the_learned_blueprint_shows_the_curves_and_the_beacons_over_the_error_map(runs):
     _, path = runs["learned"]
     found = views(path)
     plots = {v["name"]: v["contents"] for v in found if v["class"] == "TimeSeries"}
@@ -189,22 +200,23 @@ def test_the_learned_blueprint_has_a_plot_per_scale_and_no_empty_view(runs):
         ["/metrics/log10_loss", "/metrics/log10_mse"], ["/metrics/alpha"], ["/metrics/lambda"],
         ["/metrics/entropy"], ["/metrics/beacons"]])
     assert not any(name.lower().startswith("curves") for name in plots)  # nothing on c or k here
-    spatial = {v["name"]: v["contents"] for v in found if v["class"] == "2D"}
-    plan_view = spatial.pop("Floor plan & placement")
-    assert {"/map/walls", "/map/sites", "/map/beacons"} <= set(plan_view)
-    assert not any("error_map" in entry for entry in plan_view)  # the error map has its own view
-    ((name, error_view),) = spatial.items()
-    assert "RMSE" in name and "map units" in name
-    assert {"/map/error_map", "/legends/map/error_map/**", "/map/beacons"} <= set(error_view)
-    assert time_panel(path)["timeline"] == ["iteration"]
+    # one floor plan: the beacons and their channels' legend over the error map and its colour bar
+    ((name, plan_view),) = [(v["name"], v["contents"]) for v in found if v["class"] == "2D"]
+    assert name == "Beacons on the error map: RMSE (map units)"
+    assert {"/map/error_map", "/legends/map/error_map/**", "/map/walls", "/map/beacons",
+            "/map/channel_legend"} <= set(plan_view)
+    shown_entities_have_data(path, found)
+    panel = time_panel(path)
+    assert panel["timeline"] == ["iteration"] and panel["play_state"] == [3]  # following: the newest data
 
 
 def test_the_knn_blueprint_has_its_curve_and_the_beacons_but_no_training_plots(runs):
     _, path = runs["knn"]
     found = views(path)
     assert [v["contents"] for v in found if v["class"] == "TimeSeries"] == [["/curves/knn/validation_rmse"]]
-    spatial = [v for v in found if v["class"] == "2D"]
-    assert len(spatial) == 2 and all("/map/beacons" in v["contents"] for v in spatial)
+    (spatial,) = [v for v in found if v["class"] == "2D"]
+    assert {"/map/error_map", "/legends/map/error_map/**", "/map/beacons"} <= set(spatial["contents"])
+    shown_entities_have_data(path, found)
     assert time_panel(path)["timeline"] == ["k"]
 
 
@@ -254,8 +266,8 @@ def test_a_survey_recording_has_the_transmitters_and_test_points_coloured_by_err
     assert len(column(found["/map/transmitters"], "Points2D:positions")[0]) == 6
     colours = column(found["/map/test_points"], "Points2D:colors")[0]
     assert len(colours) == 30 and len(set(colours)) > 5  # one colour per error, not one for all
-    (plan_view,) = [v for v in views(outcome.recording_path) if v["name"] == "Floor plan & placement"]
-    assert "/map/test_points" in plan_view["contents"]
+    (plan_view,) = [v for v in views(outcome.recording_path) if v["name"] == "Beacons on the error map: mean error (m)"]
+    assert {"/map/error_map", "/map/transmitters", "/map/test_points"} <= set(plan_view["contents"])
 
 
 def test_a_survey_recording_has_the_fit_residual_map_and_the_keep_k_curves(tmp_path):
@@ -278,4 +290,4 @@ def test_a_survey_recording_has_the_fit_residual_map_and_the_keep_k_curves(tmp_p
     assert plots["keep k transmitters: mean error on the test points (m)"] == [
         "/curves/keep/keep_crlb-greedy", "/curves/keep/keep_random"]
     names = [v["name"] for v in views(outcome.recording_path)]
-    assert "Fit residual: measured - model (dB)" in names and "Error map: mean error (m)" in names
+    assert "Fit residual: measured - model (dB)" in names and "Beacons on the error map: mean error (m)" in names
