@@ -1,10 +1,11 @@
 import pytest
+from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import create_engine, inspect, text
 from sqlalchemy.exc import IntegrityError
 
-from service.migrate import upgrade
+from service.migrate import alembic_config, upgrade
 from service.models import Base
 
 
@@ -140,14 +141,21 @@ INSERT_DATASET = text(f"INSERT INTO datasets ({DATASET_COLUMNS}) VALUES (:name, 
                       "CURRENT_TIMESTAMP)")
 
 
-def test_0006_adds_datasets_and_keeps_what_0005_stored(database_url):
-    upgrade(database_url, "0005")
+def stored_at(database_url: str, revision: str, job: str):
+    """An engine on the database migrated to ``revision``, holding experiment 1 with run 1 and
+    its job (``job``: the values after run_id of an INSERT of state, priority, attempts,
+    max_attempts, cancel_requested, progress, created_at and group_key)."""
+    upgrade(database_url, revision)
     engine = create_engine(database_url)
     with engine.begin() as conn:
         insert_experiment_and_run(conn)
         conn.execute(text("INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, cancel_requested, "
-                          "progress, created_at, group_key) VALUES (1, 'queued', 0, 0, 3, false, 0, "
-                          "CURRENT_TIMESTAMP, '1:k')"))
+                          f"progress, created_at, group_key) VALUES (1, {job})"))
+    return engine
+
+
+def test_0006_adds_datasets_and_keeps_what_0005_stored(database_url):
+    engine = stored_at(database_url, "0005", "'queued', 0, 0, 3, false, 0, CURRENT_TIMESTAMP, '1:k'")
     upgrade(database_url)
     with engine.connect() as conn:
         counts = [conn.execute(text(f"SELECT count(*) FROM {t}")).scalar() for t in ("experiments", "runs", "jobs")]
@@ -159,16 +167,7 @@ def test_0006_adds_datasets_and_keeps_what_0005_stored(database_url):
 
 
 def test_0007_adds_the_pages_indexes_keeps_the_rows_and_goes_back(database_url):
-    from alembic import command
-
-    from service.migrate import alembic_config
-
-    upgrade(database_url, "0006")
-    engine = create_engine(database_url)
-    with engine.begin() as conn:
-        insert_experiment_and_run(conn)
-        conn.execute(text("INSERT INTO jobs (run_id, state, priority, attempts, max_attempts, cancel_requested, "
-                          "progress, created_at) VALUES (1, 'succeeded', 0, 1, 3, false, 1, CURRENT_TIMESTAMP)"))
+    engine = stored_at(database_url, "0006", "'succeeded', 0, 1, 3, false, 1, CURRENT_TIMESTAMP, NULL")
     upgrade(database_url)
 
     def indexes(conn) -> dict[str, list[str]]:
