@@ -37,6 +37,7 @@ API = "/api/v1"
 class Paths:
     """Every path of the service that the worker and the command line call."""
 
+    HEALTH = "/healthz"  # answers 200 once the service is up (no token)
     CLAIM = f"{API}/worker/claim"
     MAPS = f"{API}/maps"
     MAP_UPLOAD = f"{API}/maps/upload"

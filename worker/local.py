@@ -25,6 +25,8 @@ from pathlib import Path
 
 import httpx
 
+from worker.client import Paths
+
 DEFAULT_API = "http://127.0.0.1:8000"
 STATE_FILE, TOKEN_FILE = "local.json", "token"
 
@@ -167,7 +169,7 @@ def _wait_healthy(api: str, proc: subprocess.Popen, timeout: float, on_wait) -> 
         if proc.poll() is not None:
             raise RuntimeError(f"the service exited with code {proc.returncode}; see {home() / 'service.log'}")
         try:
-            if httpx.get(api + "/healthz", timeout=2).status_code == 200:
+            if httpx.get(api + Paths.HEALTH, timeout=2).status_code == 200:
                 return
         except httpx.HTTPError:
             pass

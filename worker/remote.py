@@ -50,7 +50,7 @@ def probe(base: str) -> None:
     """Nothing listening at ``base``: say so at once (exit 1) with what starts a service,
     rather than retrying a refused connection. Other problems are left to the retries."""
     try:
-        httpx.get(base.rstrip("/") + "/healthz", timeout=5)
+        httpx.get(base.rstrip("/") + Paths.HEALTH, timeout=5)
     except httpx.ConnectError:
         fail(f"no Beacon Lab service answers at {base} (connection refused): start one with `beacon-lab up`, "
              "or give --api / BEACON_API", 1)
