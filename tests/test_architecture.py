@@ -37,6 +37,11 @@ LOCAL_IMPORTS = {
     ("worker.cli", "worker.runner"): "only run trains",
     ("worker.cli", "worker.serve"): "only run (a sweep's group size) and serve",
     ("worker.sweep", "worker.runner"): "submit expands and checks a sweep without torch",
+    # the service starts without them (0.8 CPU-s of each start, a371626): ezdxf loads with the
+    # first DXF drawing read, rerun-sdk with the first experiment recording rendered
+    ("beaconlib.sim.drawings", "ezdxf"): "loaded with the first DXF drawing",
+    ("beaconlib.sim.drawings", "ezdxf.filemanagement"): "loaded with the first DXF drawing",
+    ("service.pages.views", "service.pages"): "service.pages.recording (rerun-sdk) loads with the first recording",
 }
 SCIENCE_LIBRARIES = {
     "numpy", "torch", "scipy", "sklearn", "pydantic", "pydantic_core", "beaconlib",
