@@ -44,7 +44,6 @@ from service.settings import Scope
 ROOT = "/ui"
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[1] / "templates"))
 PAGE_SIZE = 25
-PLACEMENTS = "placements.json"  # a learned placement's snapshots, as the worker uploads them
 MAX_RESULT_BYTES = 20 * 1024 * 1024  # a result.json read for its environment section
 CURVES = ("loss", "mse", "lambda", "alpha", "beacons")  # the series the run page plots
 SORTS = {"id", "state", "progress", "rmse", "max_error", "num_beacons", "seed"}
@@ -209,7 +208,7 @@ def cancel_experiment(request: Request, experiment_id: int, csrf: Annotated[str,
 MAX_RECORDING_RUNS = 100  # an experiment recording's runs (the first by id)
 
 
-@router.get("/experiments/{experiment_id}/recording.rrd")
+@router.get("/experiments/{experiment_id}/" + protocol.RECORDING_FILE)
 def experiment_recording_file(request: Request, experiment_id: int):
     """Every run of the experiment in one Rerun recording, each under ``runs/<id>``
     (``service.pages.recording``), built from what is stored."""
@@ -248,7 +247,7 @@ def experiment_rerun_page(request: Request, experiment_id: int):
         name = experiment.name
     return render(request, viewer, "rerun.html", title=f"Experiment {experiment_id}", name=name,
                   back=f"{ROOT}/experiments/{experiment_id}",
-                  recording=f"{ROOT}/experiments/{experiment_id}/recording.rrd", viewer_version=rerun_viewer_version())
+                  recording=f"{ROOT}/experiments/{experiment_id}/{protocol.RECORDING_FILE}", viewer_version=rerun_viewer_version())
 
 
 # -- runs ---------------------------------------------------------------------------------------
@@ -278,8 +277,8 @@ def run_page(request: Request, run_id: int):
             run=run, job=job, state=str(job.state), map_name=map_name, experiment_name=experiment_name,
             spec_json=json.dumps(run.spec, indent=2, sort_keys=True), metrics=run.metrics or {},
             environment=(doc or {}).get("environment") or {}, artifacts=artifacts, error=first_line(job.error),
-            has_error_map=run.error_map is not None, has_recording=any(a.name == "recording.rrd" for a in artifacts),
-            placements=f"{ROOT}/runs/{run_id}/files/{PLACEMENTS}" if any(a.name == PLACEMENTS for a in artifacts)
+            has_error_map=run.error_map is not None, has_recording=any(a.name == protocol.RECORDING_FILE for a in artifacts),
+            placements=f"{ROOT}/runs/{run_id}/files/{protocol.PLACEMENTS_FILE}" if any(a.name == protocol.PLACEMENTS_FILE for a in artifacts)
             else None, channel_colours=json.dumps({c: _hex(c) for c in range(max(run.channels, 1))}),
             plan=_plan_svg(record, (run.placement or {}).get("beacons", [])) if record else None,
             worker=job.lease_owner if _trusted(viewer) else None,
@@ -401,12 +400,12 @@ def rerun_page(request: Request, run_id: int):
     viewer = reader(request)
     with _db(request) as session:
         run, _job, _ = crud.get_run(session, run_id=run_id)
-        has = session.scalar(select(Artifact.id).where(Artifact.run_id == run_id, Artifact.name == "recording.rrd"))
+        has = session.scalar(select(Artifact.id).where(Artifact.run_id == run_id, Artifact.name == protocol.RECORDING_FILE))
         if has is None:
             raise NotFound(f"run {run_id} has no recording (yet)")
     return render(request, viewer, "rerun.html", title=f"Run {run_id}", name=run.spec.get("name") if run.spec else "",
                   back=f"{ROOT}/runs/{run_id}",
-                  recording=f"{ROOT}/runs/{run_id}/files/recording.rrd", viewer_version=rerun_viewer_version())
+                  recording=f"{ROOT}/runs/{run_id}/files/{protocol.RECORDING_FILE}", viewer_version=rerun_viewer_version())
 
 
 # -- compare ------------------------------------------------------------------------------------
