@@ -141,12 +141,14 @@ subprocess.Popen.__init__ = _guarded_popen_init
 # A process test that fails half-way (a wait that timed out) used to leave its workers running:
 # they went on training and polling for the rest of the suite, on the same two cores, and the
 # load they added failed the next process tests in turn. What a test's body started is stopped
-# when the body ends (processes a fixture starts in its setup belong to the fixture).
+# when the body ends. Processes a fixture starts in its setup belong to the fixture, and so
+# does one a test body starts for a fixture that outlives the test (a module's shared worker):
+# its starter sets ``proc.outlives_its_test = True`` and the fixture's teardown stops it.
 _started: list[subprocess.Popen] | None = None
 
 
 def _reap(processes: list[subprocess.Popen]) -> None:
-    running = [p for p in processes if p.poll() is None]
+    running = [p for p in processes if p.poll() is None and not getattr(p, "outlives_its_test", False)]
     for proc in running:
         proc.terminate()
     for proc in running:
@@ -154,7 +156,10 @@ def _reap(processes: list[subprocess.Popen]) -> None:
             proc.wait(10)
         except subprocess.TimeoutExpired:
             proc.kill()
-            proc.wait(10)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:  # unkillable for now: never mask the test's own result
+                pass
 
 
 @contextmanager

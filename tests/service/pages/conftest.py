@@ -64,6 +64,7 @@ class Lab:
                 [sys.executable, "-m", "worker", "serve", "--api", self.url, "--worker-id", "ui-worker",
                  "--work-dir", str(self.tmp / "work"), "--heartbeat", "0.5", "--group", "1"],
                 env=env, stdout=subprocess.DEVNULL, stderr=open(self.tmp / "worker.log", "w"))  # noqa: SIM115
+            self.worker.outlives_its_test = True  # the module's worker: stopped by the lab fixture
 
     def stop_worker(self) -> None:
         if self.worker is not None:
