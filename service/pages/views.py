@@ -580,7 +580,9 @@ def dataset_picture(request: Request, dataset_id: int):
         run_id = surveys.scored_by(session, dataset_ids=[dataset_id]).get(dataset_id)
         run = session.execute(select(Run.map_id, Job.finished_at).join(Job, Job.run_id == Run.id)
                               .where(Run.id == run_id)).first() if run_id else None
-        key = ("dataset", dataset_id, run_id, str(run.finished_at) if run else None)
+        # what is drawn, not only the id: SQLite gives a deleted dataset's id to the next one
+        key = ("dataset", dataset_id, record.name, record.points_sha256, record.transmitters_sha256, run_id,
+               str(run.finished_at) if run else None)
         png = pictures.get(key)
         if png is not None:
             return Response(png, media_type="image/png")
@@ -592,16 +594,20 @@ def dataset_picture(request: Request, dataset_id: int):
         width, height = (plan.width, plan.height) if plan else surveys.frame_size(record)
         walls = plan.walls if plan else []
         files = store.path(record.points_sha256), store.path(record.transmitters_sha256)
-        title = f"{record.name}: {record.points} points, {record.transmitters} transmitters" + (
-            f"; errors of run {run_id}" if section else "; no survey run has scored it yet")
+        title = f"{record.name}: {record.points} points, {record.transmitters} transmitters"
     try:
         survey = read_survey(*files, limits=request.app.state.settings.limits)
-        if section:
-            method, points, errors, _ = survey_errors(section)
+        try:
+            scored = survey_errors(section) if section else None
+        except RenderError:  # a result without the errors to draw: the points grey, as unscored
+            scored = None
+        if scored:
+            method, points, errors, _ = scored
             png = survey_picture(width, height, walls, survey.transmitter_xy, points, errors=errors, method=method,
-                                 others=survey.xy, title=title)
+                                 others=survey.xy, title=f"{title}; errors of run {run_id}")
         else:
-            png = survey_picture(width, height, walls, survey.transmitter_xy, survey.xy, title=title)
+            png = survey_picture(width, height, walls, survey.transmitter_xy, survey.xy,
+                                 title=f"{title}; no survey run has scored it yet")
     except RenderError as exc:
         raise Conflict(f"dataset {dataset_id} cannot be drawn: {exc}") from None
     except (BeaconLabError, OSError):  # the message would name the store's files

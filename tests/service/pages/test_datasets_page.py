@@ -16,7 +16,7 @@ from PIL import Image
 from beaconlib import parse_spec, read_survey
 from beaconlib.survey.run import run_survey
 from service import render
-from tests.service.helpers import SUBMIT, claim, held, submit
+from tests.service.helpers import ADMIN, SUBMIT, claim, held, submit
 
 # three transmitters and twelve points on a 10 x 7 m floor: day1 trains, day2 is the test set
 TRANSMITTERS = [("ap1", 0.5, 0.5), ("ap2", 9.5, 0.5), ("ap3", 5.0, 6.5)]
@@ -118,3 +118,16 @@ def test_a_scored_dataset_colours_its_test_points_by_the_runs_error(client, tmp_
     trained = [(x, y) for x, y, group in POINTS if group == "day1"]
     assert all(pixel(image, *frame, x, y) == render.POINT for x, y in trained)
     assert all(pixel(image, *frame, x, y) == render.INK for _, x, y in TRANSMITTERS)
+
+
+def test_a_new_dataset_that_reuses_a_deleted_ones_id_gets_its_own_picture(client):
+    first = upload(client, name="first")
+    signed_in(client)
+    before = client.get(f"/ui/datasets/{first['id']}/picture.png")
+    assert before.status_code == 200
+    assert client.delete(f"/api/v1/datasets/{first['id']}", headers=ADMIN).status_code in (200, 204)
+    second = upload(client, name="second-with-a-longer-name")
+    after = client.get(f"/ui/datasets/{second['id']}/picture.png")
+    assert after.status_code == 200 and after.headers["content-type"] == "image/png"
+    if second["id"] == first["id"]:  # SQLite hands the id on: the cache must not
+        assert after.content != before.content  # the title names the new dataset
