@@ -386,9 +386,13 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
     keys = [getattr(Run, k) for k in LEADERBOARD_GROUP]
     low, high = PLAIN_SUMS
     plain = Run.rmse <= high
+    exact = session.get_bind().dialect.name == "postgresql"
+    # PostgreSQL sums numeric, exactly: float8 sums cancel in squares - total^2 / n (equal RMSEs
+    # gave a std of 7e-9, not 0); SQLite has no exact type and sums floats
+    value = cast(Run.rmse, Numeric) if exact else Run.rmse
     per_seed = (
-        select(*keys, Run.seed, func.count().label("runs"), func.sum(case((plain, Run.rmse))).label("total"),
-               func.sum(case((plain & ((Run.rmse >= low) | (Run.rmse == 0)), Run.rmse * Run.rmse))).label("squares"),
+        select(*keys, Run.seed, func.count().label("runs"), func.sum(case((plain, value))).label("total"),
+               func.sum(case((plain & ((Run.rmse >= low) | (Run.rmse == 0)), value * value))).label("squares"),
                func.min(Run.rmse).label("least"), func.max(Run.rmse).label("most"),
                func.sum(Run.num_beacons).label("beacons"), func.count(Run.num_beacons).label("counted"))
         .join(Job, Job.run_id == Run.id).where(*conditions).group_by(*keys, Run.seed).subquery()
@@ -413,7 +417,6 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
                Run.max_error, Run.num_beacons)
         .join(Run, Run.id == stats.c.best_id).join(MapRecord, MapRecord.id == stats.c.map_id)
     )
-    exact = session.get_bind().dialect.name == "postgresql"
     rows = []
     for r in session.execute(query):
         name, group_values = r[0], r[1:7]

@@ -117,6 +117,23 @@ def test_the_leaderboard_never_mixes_presets_or_protocols(client):
                    ("smoke", "grid 0.05+0.025, 4 draws, block 2", 2, 2, 0.2)]
 
 
+def test_equal_rmses_have_a_std_of_zero_on_postgresql(client):
+    """PostgreSQL sums the leaderboard's RMSEs exactly (numeric): float sums cancel in
+    squares - total^2 / n and gave a std of about 7e-9 for equal RMSEs. SQLite has no exact
+    type: there the std is zero to round-off."""
+    submit(client, {"spec": SMOKE, "sweep": {"seed": list(range(7))}})
+    while (res := claim(client)).status_code == 200:
+        job = res.json()
+        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
+                    json={"worker_id": "w1", "result": result_doc(job, {"rmse": 0.1234567})})
+    (row,) = client.get("/api/v1/leaderboard", headers=SUBMIT).json()
+    assert row["runs"] == 7 and row["rmse_mean"] == pytest.approx(0.1234567, rel=1e-15)
+    if client.app.state.db.engine.dialect.name == "postgresql":
+        assert row["rmse_std"] == 0.0
+    else:
+        assert row["rmse_std"] == pytest.approx(0.0, abs=1e-7)
+
+
 def test_a_survey_runs_png_has_its_test_points_coloured_by_error_and_its_transmitters(client, tmp_path):
     plan = synthetic_plan()
     body = {"name": "floor", "width": WIDTH, "height": HEIGHT, "walls": plan.walls.tolist(),
