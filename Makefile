@@ -20,13 +20,14 @@ install: $(STAMP)
 	@echo "installed into $(VENV): . $(VENV)/bin/activate, then beacon-lab up (README, quick start)"
 
 # the whole suite (real processes, PostgreSQL, the browser, Slurm), in parallel processes:
-# most long tests wait on other processes, so more workers than cores pays
+# most long tests wait on other processes, so more workers than cores pays; worksteal lets an
+# idle process take tests queued on a busy one (docs/testing.md)
 TEST_WORKERS ?= 4
 # one BLAS/OpenMP thread per test process: four processes of two spinning threads each on two
 # cores thrash (a 2 s training test took minutes at load 30); the worker processes tests start
 # run one thread too (BEACON_THREADS, set in tests/conftest.py)
 test: $(STAMP)
-	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS)
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 # the fast loop: unit tests only (no real processes, no built-in maps, no PostgreSQL)
 check: $(STAMP)

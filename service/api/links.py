@@ -131,4 +131,5 @@ CLAIM = responses(
     UploadArtifact=_link("upload_artifact", **_HELD),
     DownloadCheckpoint=_link("download_checkpoint", **_HELD),
     GetItsMap=_link("worker_map", map_id="$response.body#/map_id"),
+    GetItsRun=_link("get_run", run_id="$response.body#/run_id"),
 )
