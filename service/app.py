@@ -141,6 +141,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.scratch = survey_files.prepare_scratch(settings.artifact_dir / ".scratch")
     app.state.upload_slots = threading.BoundedSemaphore(settings.max_concurrent_uploads)
     app.state.pictures = PngCache()
+    app.state.leaderboard = misc.LeaderboardCache()  # the API's and the page's
     if not settings.tokens and not settings.anonymous_read:
         log.warning("no BEACON_TOKENS configured: every authenticated endpoint will refuse requests")
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import threading
 from contextlib import contextmanager
 from datetime import timedelta
 from pathlib import Path
@@ -19,7 +18,7 @@ from urllib.parse import urlencode
 from fastapi import APIRouter, File, Form, Query, Request, UploadFile
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
-from sqlalchemy import func, select
+from sqlalchemy import select
 
 from beaconlib import BeaconLabError, JobState, channel_colour, protocol, read_survey
 from service import crud, metric_points, surveys
@@ -27,7 +26,6 @@ from service.api import experiments as experiments_api
 from service.api import maps as maps_api
 from service.api import runs as runs_api
 from service.api.deps import upload_slot
-from service.api.misc import leaderboard_row
 from service.api.views import first_line
 from service.artifacts import PRIVATE, validate_name
 from service.auth import InvalidToken
@@ -444,37 +442,12 @@ def leaderboard_page(request: Request, map: Annotated[str | None, Query(max_leng
     viewer = reader(request)
     with _db(request) as session:
         try:
-            rows, notice = LEADERBOARD.rows(session, map or None), None
+            rows, notice = request.app.state.leaderboard.rows(session, map or None), None
         except NotFound:
             rows, notice = [], f"no map named {map!r}"
     return render(request, viewer, "leaderboard.html", rows=rows, map=map, notice=notice)
 
 
-class LeaderboardCache:
-    """The leaderboard grouped once per set of succeeded jobs: at 100,000 runs the grouping
-    takes seconds on SQLite, and only a job that succeeds changes it (the set's count and id
-    sum, read from the jobs' (state, priority, id) index, are the version)."""
-
-    def __init__(self, size: int = 32):
-        self.size, self.items, self.lock = size, {}, threading.Lock()
-
-    def rows(self, session, map_ref: str | None) -> list:
-        version = tuple(session.execute(select(func.count(), func.coalesce(func.sum(Job.id), 0))
-                                        .where(Job.state == JobState.SUCCEEDED)).one())
-        key = (map_ref, version)
-        with self.lock:
-            if key in self.items:
-                return self.items[key]
-        rows = [leaderboard_row(r) for r in crud.leaderboard(session, map_ref=map_ref, propagation=None,
-                                                              channels=None)]
-        with self.lock:
-            self.items = {k: v for k, v in self.items.items() if k[1] == version and k != key}
-            if len(self.items) < self.size:
-                self.items[key] = rows
-        return rows
-
-
-LEADERBOARD = LeaderboardCache()
 
 
 @router.get("/queue", response_class=HTMLResponse)

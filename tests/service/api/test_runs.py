@@ -11,7 +11,7 @@ from PIL import Image
 from beaconlib import clean, parse_spec, read_survey, run_experiment, write_survey
 from service.render import INK
 from tests.beaconlib.survey.conftest import HEIGHT, WIDTH, synthetic_plan, synthetic_survey
-from tests.service.helpers import SMOKE, SUBMIT, claim, held, result_doc, submit
+from tests.service.helpers import ADMIN, SMOKE, SUBMIT, claim, held, result_doc, submit
 
 
 def test_cancel_and_retry(client):
@@ -115,6 +115,25 @@ def test_the_leaderboard_never_mixes_presets_or_protocols(client):
     assert got == [("quick", "grid 0.05+0.025, 4 draws, block 2", 2, 2, 0.6),  # the top-level smoke sets it
                    ("smoke", "grid 0.05+0.025, 2 draws, block 2", 2, 2, 0.3),
                    ("smoke", "grid 0.05+0.025, 4 draws, block 2", 2, 2, 0.2)]
+
+
+def test_the_kept_leaderboard_follows_every_success_and_deletion(client):
+    """The API and the page keep the grouped rows until the set of succeeded jobs changes
+    (api.misc.LeaderboardCache): each success and each deleted run is seen at once."""
+    submit(client, {"spec": SMOKE, "sweep": {"seed": [0, 1, 2]}})
+    seen, done = [], []
+    while (res := claim(client)).status_code == 200:
+        job = res.json()
+        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
+                    json={"worker_id": "w1", "result": result_doc(job, {"rmse": 0.1 * (len(done) + 1)})})
+        done.append(job["run_id"])
+        (row,) = client.get("/api/v1/leaderboard", headers=SUBMIT).json()
+        seen.append((row["runs"], round(row["rmse_mean"], 9)))
+        assert client.get("/api/v1/leaderboard", headers=SUBMIT).json() == [row]  # the kept rows: the same
+    assert seen == [(1, 0.1), (2, 0.15), (3, 0.2)]
+    assert client.delete(f"/api/v1/runs/{done[-1]}", headers=ADMIN).status_code == 204
+    (row,) = client.get("/api/v1/leaderboard", headers=SUBMIT).json()
+    assert (row["runs"], round(row["rmse_mean"], 9)) == (2, 0.15)
 
 
 def test_equal_rmses_have_a_std_of_zero_on_postgresql(client):
