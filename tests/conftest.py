@@ -8,6 +8,7 @@ import pytest
 from sqlalchemy import create_engine, text
 
 from service.migrate import upgrade
+from tests.service.helpers import stop_processes
 
 # every worker process a test starts runs one BLAS/OpenMP thread (worker/threads.py reads
 # BEACON_THREADS; without it a worker takes every CPU). Four test processes, each with workers
@@ -148,18 +149,7 @@ _started: list[subprocess.Popen] | None = None
 
 
 def _reap(processes: list[subprocess.Popen]) -> None:
-    running = [p for p in processes if p.poll() is None and not getattr(p, "outlives_its_test", False)]
-    for proc in running:
-        proc.terminate()
-    for proc in running:
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:  # unkillable for now: never mask the test's own result
-                pass
+    stop_processes(*(p for p in processes if not getattr(p, "outlives_its_test", False)))  # never raises
 
 
 @contextmanager

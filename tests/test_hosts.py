@@ -20,7 +20,7 @@ import pytest
 
 from service.migrate import upgrade
 from tests.hosts import hosts, namespaces_unavailable, postgres_bin, private_postgres
-from tests.service.helpers import SUBMIT, TOKENS, wait_for
+from tests.service.helpers import SUBMIT, TOKENS, stop_processes, wait_for
 
 pytestmark = pytest.mark.slow  # real processes on a real (virtual) network
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,13 +91,7 @@ class Deployment:
                     env=env, stdout=log, stderr=log, cwd=ROOT)
 
     def stop(self) -> None:
-        for proc in self.workers.values():
-            proc.terminate()
-        for proc in self.workers.values():
-            try:
-                proc.wait(60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        stop_processes(*self.workers.values(), grace=60)
         if self.service is not None and self.service.poll() is None:
             self.stop_service()
 

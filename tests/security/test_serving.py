@@ -13,7 +13,13 @@ import time
 import httpx
 import pytest
 
-from tests.service.helpers import free_port, running_service, service_env, wait_healthy
+from tests.service.helpers import (
+    free_port,
+    running_service,
+    service_env,
+    stop_processes,
+    wait_healthy,
+)
 
 pytestmark = pytest.mark.slow  # a real service process per test (docs/testing.md)
 
@@ -86,11 +92,7 @@ def test_serve_with_two_workers_comes_up_under_load(tmp_path):
     finally:
         for burner in burners:
             burner.kill()
-        proc.terminate()
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_processes(proc, grace=30)
 
 
 def started(log) -> set[str]:

@@ -46,11 +46,24 @@ def running_service(database_url: str, artifact_dir, port: int | None = None, **
         wait_healthy(url, proc)
         yield url, proc
     finally:
+        stop_processes(proc)
+
+
+def stop_processes(*procs: subprocess.Popen, grace: float = 10) -> None:
+    """SIGTERM to each process still running, then ``grace`` seconds for each to exit before
+    SIGKILL (and 10 s more to reap it; one that still will not go is left, never raised on)."""
+    running = [p for p in procs if p.poll() is None]
+    for proc in running:
         proc.terminate()
+    for proc in running:
         try:
-            proc.wait(10)
+            proc.wait(grace)
         except subprocess.TimeoutExpired:
             proc.kill()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                pass
 
 
 def wait_for(predicate, timeout: float, what: str, logs=lambda: ""):

@@ -16,6 +16,8 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+from tests.service.helpers import stop_processes
+
 DAEMONS = ("munged", "mungekey", "slurmctld", "slurmd", "sbatch", "squeue", "scancel", "sinfo")
 
 
@@ -146,11 +148,4 @@ def slurm_cluster(root: Path, *, cpus: int = 8, kill_wait: int = 10):
         yield cluster
     finally:
         subprocess.run([_program("scancel"), "--full", "--user", "root"], env=env, capture_output=True, timeout=30)
-        for proc in reversed(procs):
-            proc.terminate()
-        for proc in reversed(procs):
-            try:
-                proc.wait(20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(10)
+        stop_processes(*reversed(procs), grace=20)

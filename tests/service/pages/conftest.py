@@ -12,7 +12,7 @@ import time
 import httpx
 import pytest
 
-from tests.service.helpers import SUBMIT, running_service
+from tests.service.helpers import SUBMIT, running_service, stop_processes
 
 CHROMIUM = "/usr/bin/chromium"
 # Debian's Chromium as the lead's brief gives it; SwiftShader draws WebGL without a GPU
@@ -68,11 +68,7 @@ class Lab:
 
     def stop_worker(self) -> None:
         if self.worker is not None:
-            self.worker.terminate()
-            try:
-                self.worker.wait(30)
-            except subprocess.TimeoutExpired:
-                self.worker.kill()
+            stop_processes(self.worker, grace=30)
             self.worker = None
 
     def wait_finished(self, experiment_id: int, timeout: float = 600) -> list[dict]:
