@@ -10,7 +10,7 @@ soak, and the claim latency p50/p99 as the workers saw it (each worker process h
 real ``beacon-worker serve`` with its claim call timed, see ``worker`` below).
 
 Usage: python benchmarks/soak.py [--workers 16] [--jobs 1000] [--kill-every 5] [--postgres URL]
-(tests/test_soak.py runs a short one: 4 workers, 40 jobs)."""
+(tests/test_soak.py runs a short one: 4 workers, 48 jobs, 3 kills)."""
 
 from __future__ import annotations
 

@@ -26,10 +26,11 @@ def test_killed_workers_lose_no_job_and_no_metric_point(tmp_path):
     _require_postgres()
     soak = load_soak()
     with scratch_database("beacon_soak") as url:
-        # three kills, each of a worker holding a job, five seconds apart
-        figures = soak.soak(url, workers=4, jobs=24, kill_every=5.0, max_kills=3, service_processes=2,
+        # three kills, each of a worker holding a job, two seconds apart: the 48 jobs outlast them
+        # on an idle machine too (24 jobs, five seconds apart, were all done after two kills)
+        figures = soak.soak(url, workers=4, jobs=48, kill_every=2.0, max_kills=3, service_processes=2,
                             lease_seconds=10.0, timeout=480.0, folder=tmp_path, log=lambda _line: None)
     assert figures["kills"] == 3  # the soak killed workers in the middle of their jobs ...
     assert sum(n for attempts, n in figures["attempts"].items() if attempts > 1) >= 1  # ... and they were redone
-    assert figures["metric_points"] == 24 * 5 * 10  # five series of ten points per run, each once
-    assert figures["claims"] >= 24 and figures["claim_p50_ms"] > 0
+    assert figures["metric_points"] == 48 * 5 * 10  # five series of ten points per run, each once
+    assert figures["claims"] >= 48 and figures["claim_p50_ms"] > 0
