@@ -22,7 +22,7 @@ from worker.devices import DeviceError, plan_serving
 from worker.local import default_api
 from worker.specfile import SpecFileError, read_spec_file, validate, with_overrides
 from worker.sweep import failure_line, run_sweep, sweep_specs
-from worker.threads import THREADS_ENV, default_threads, pin_environment
+from worker.threads import CHOSEN, THREADS_ENV, busy_note, default_threads, pin_environment
 
 # The client commands (``--help``, ``submit``, ``maps``, ``runs``) answer in well under a
 # second: torch, rerun and scikit-learn (seconds to import) load only inside ``run`` and
@@ -46,7 +46,8 @@ def use_threads(threads: int) -> int:
     return threads
 
 
-THREADS_HELP = f"CPU threads per job (default: ${THREADS_ENV}, else the CPUs available, shared out by --concurrency)"
+THREADS_HELP = (f"CPU threads per job (default: ${THREADS_ENV}, else the caller's $OMP_NUM_THREADS or "
+                "$MKL_NUM_THREADS, else the CPUs available, shared out by --concurrency)")
 
 
 @cli.command()
@@ -80,6 +81,9 @@ def run(
     except SpecFileError as exc:
         fail(str(exc))
     use_threads(threads or default_threads())
+    note = None if threads or quiet else busy_note(*CHOSEN)
+    if note:
+        err.print(note, highlight=False, soft_wrap=True)
     from worker.runner import CheckpointError, RunHooks, run_spec
     from worker.serve import default_group_size
 

@@ -26,6 +26,7 @@ from pathlib import Path
 import httpx
 
 from worker.client import Paths
+from worker.threads import CHOSEN
 
 DEFAULT_API = "http://127.0.0.1:8000"
 STATE_FILE, TOKEN_FILE = "local.json", "token"
@@ -129,6 +130,16 @@ def _spawn(args: list[str], log: Path, env: dict) -> subprocess.Popen:
                                 stdin=subprocess.DEVNULL, start_new_session=True)
 
 
+def shared_threads(workers: int) -> int | None:
+    """Threads per local worker when nobody chose a count: the CPUs shared out, so ``--workers
+    2`` on two cores runs two one-thread workers rather than two that each claim both. None
+    (each worker's own default, worker/threads.py) for one worker or a count the caller set."""
+    count, source = CHOSEN
+    if workers < 2 or source != "cpus":
+        return None
+    return max(1, count // workers)
+
+
 def start(workers: int = 1, port: int = 8000, threads: int | None = None, timeout: float = 120.0,
           on_wait=None) -> tuple[LocalService, str]:
     """Start the service and ``workers`` workers; returns the record and the submit token.
@@ -153,6 +164,7 @@ def start(workers: int = 1, port: int = 8000, threads: int | None = None, timeou
     worker_env = {**os.environ, "BEACON_API": api, "BEACON_TOKEN": worker_token}
     worker_env.pop("BEACON_TOKENS", None)
     args = ["-m", "worker", "serve", "--work-dir", str(folder / "scratch")]
+    threads = threads or shared_threads(workers)
     if threads:
         args += ["--threads", str(threads)]
     procs = [_spawn([*args, "--worker-id", f"local-{i + 1}"], folder / f"worker-{i + 1}.log", worker_env)

@@ -146,9 +146,9 @@ def load_checkpoint(path: Path, sha256: str | None = None) -> dict:
 
 # -- one run ----------------------------------------------------------------------------------
 def threading_environment() -> dict:
-    """The thread pool the run had and the dynamic-threading flags it ran under."""
+    """The thread pool the run had and the threading flags it ran under (worker/threads.py)."""
     return {"threads": torch.get_num_threads(), "omp_dynamic": os.environ.get("OMP_DYNAMIC"),
-            "mkl_dynamic": os.environ.get("MKL_DYNAMIC")}
+            "mkl_dynamic": os.environ.get("MKL_DYNAMIC"), "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY")}
 
 
 class _RunFiles:

@@ -15,7 +15,8 @@ def test_local_run_writes_result_and_prints_table(learned_run):
     doc = json.loads((out / "result.json").read_text())
     ResultDocument.model_validate(doc)
     assert doc["kind"] == "localization" and doc["spec"]["name"] == "smoke-learned"
-    assert set(doc["environment"]) == {"versions", "device", "seed", "threads", "omp_dynamic", "mkl_dynamic"}
+    assert set(doc["environment"]) == {"versions", "device", "seed", "threads", "omp_dynamic", "mkl_dynamic",
+                                        "omp_wait_policy"}
     assert doc["environment"]["threads"] == 1  # BEACON_THREADS (tests/conftest.py; the default: test_threads)
     assert doc["environment"]["omp_dynamic"] == doc["environment"]["mkl_dynamic"] == "FALSE"
     assert len(doc["history"]["iteration"]) == 20 and "rmse" in res.stdout
