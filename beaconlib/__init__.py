@@ -9,6 +9,8 @@ subpackages show the design:
 - ``beaconlib.selection``: seed 002, beacon subsets chosen by the Cramér-Rao bound;
 - ``beaconlib.network``: seed 003, kernel localization of sensor networks;
 - ``beaconlib.survey``: real buildings, surveys of RSS at known points;
+- ``beaconlib.placement``: the placement engine (optimized, robust and incremental layouts
+  by the RF model's information bound) and the install sheet;
 - top level: specs and presets, the result contract, the worker protocol (``protocol``:
   the bodies of the service's worker API and the artifact names), the submit-time checks
   (``runnable``), errors, cooperative stops (``interrupt``) and the runner registry
@@ -37,6 +39,7 @@ from beaconlib.interrupt import stop_when
 from beaconlib.limits import ReadLimits
 from beaconlib.overrides import parse_assignment, parse_value, set_path
 from beaconlib.palette import CHANNEL_COLOURS, channel_colour
+from beaconlib.placement.sheet import sheet_csv, sheet_rows
 from beaconlib.presets import PRESETS
 from beaconlib.results import (
     BeaconOut,
@@ -79,7 +82,7 @@ __all__ = [
     "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey", "read_tetam",
     "result_document", "result_json_schema", "run_experiment", "set_path", "spec_json_schema",
     "stop_when", "validate_result", "write_survey",
-    "protocol",
+    "protocol", "sheet_csv", "sheet_rows",
 ]
 _LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experiments",
          "run_experiment": "beaconlib.experiments", "run_group": "beaconlib.experiments", "PathLossFit": "beaconlib.survey.fit",

@@ -18,15 +18,18 @@ import numpy as np
 import sklearn
 import torch
 
-from beaconlib.baselines.runner import run_baselines
+from beaconlib.baselines.runner import run_baseline, run_baselines
 from beaconlib.errors import BeaconLabError
 from beaconlib.grouping import Callback, Member, group_key
 from beaconlib.nbp.run import run_localization, run_localization_group
 from beaconlib.network.run import run_network
+from beaconlib.placement.run import bound_report, optimized_design
 from beaconlib.results import result_document
 from beaconlib.runnable import check_runnable
 from beaconlib.selection.study import run_selection
+from beaconlib.sim.layouts import Placement
 from beaconlib.sim.maps import FloorPlan, load_map
+from beaconlib.sim.propagation import RFModel
 from beaconlib.specs import ExperimentSpec
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.run import run_survey
@@ -110,7 +113,41 @@ def run_experiment(
     if fit is not None:
         result["metrics"].update({"propagation_fit_rms_db": fit.rms_db, "propagation_fit_sigma_db": fit.sigma_db,
                                   "propagation_fit_readings": fit.readings})
+    if spec.kind == "localization":
+        _placement_report(spec, plan, result)
     return _document(spec, result, started)
+
+
+def _placement_report(spec: ExperimentSpec, plan: FloorPlan, result: dict) -> None:
+    """What every localization result says of its placement (``placement.run.bound_report``:
+    the bound it predicts, chance, the bound with each beacon failed) and, for an optimized
+    placement with ``placement.front``, an optimized layout at each of those counts scored
+    by the kNN localizer."""
+    if result.get("placement"):
+        metrics, failures = bound_report(spec, plan, result["placement"])
+        result["metrics"].update(metrics)
+        if failures:
+            result["failures"] = {**result.get("failures", {}), **failures}
+    if spec.placement.kind == "optimized" and spec.placement.front and result.get("design"):
+        result["design"]["scored"] = score_front(spec, plan)
+
+
+def score_front(spec: ExperimentSpec, plan: FloorPlan) -> dict:
+    """The count-against-accuracy front: an optimized layout at each ``placement.front``
+    count, its objective and the kNN localizer's RMSE and P75 on it (the spec's kNN
+    settings and evaluation protocol)."""
+    rf = RFModel.from_spec(spec)
+    knn = spec.model_copy(update={"inference": spec.inference.model_copy(update={"kind": "knn"})})
+    out: dict[str, list] = {"beacons": [], "objective": [], "rmse": [], "p75_error": []}
+    for count in sorted(set(spec.placement.front)):
+        design = optimized_design(spec, plan, count=count, rf=rf)
+        placement = Placement(design.positions, design.channel, spec.channels)
+        scored = run_baseline(knn, plan, placement, rf, analyse_failures=False)["metrics"]
+        out["beacons"].append(len(placement))
+        out["objective"].append(design.bound)
+        out["rmse"].append(scored["rmse"])
+        out["p75_error"].append(scored["p75_error"])
+    return out
 
 
 def run_group(
@@ -148,6 +185,8 @@ def run_group(
     left = None if on_leave is None else (lambda k, outcome: on_leave(runnable[k], outcome))
     parts = run_localization_group([members[i] for i in runnable], plan, on_leave=left, device=device)
     for i, part in zip(runnable, parts, strict=True):
+        if not isinstance(part, Exception):
+            _placement_report(specs[i], plan, part)
         out[i] = part if isinstance(part, Exception) else _document(specs[i], part, started)
     return out
 

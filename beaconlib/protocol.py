@@ -35,6 +35,7 @@ RECORDING_FILE = "recording.rrd"  # the Rerun recording
 CHECKPOINT_FILE = "checkpoint.pt"  # what a later attempt resumes from (private)
 TRACEBACK_FILE = "traceback.txt"  # written by the service from a fail's traceback (private)
 PLACEMENTS_FILE = "placements.json"  # a learned placement's snapshots, for the run page
+INSTALL_SHEET_FILE = "install_sheet.csv"  # a local run's placement as the list to mount (the service serves it)
 
 LEASE_HEADER = "X-Lease-Token"
 WORKER_HEADER = "X-Worker-Id"

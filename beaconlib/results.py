@@ -337,6 +337,69 @@ class EnvironmentOut(_Strict):
         return self
 
 
+def _series_table(value: dict | None, names: set[str], loc: str) -> dict | None:
+    """Named number series of equal length (nulls allowed), only ``names``."""
+    if value is None:
+        return None
+    unknown = sorted(set(value) - names)
+    if unknown:
+        _fail((unknown[0],), f"unknown series; one of {sorted(names)}", unknown[0])
+    length = None
+    for name, values in value.items():
+        values = _number_list(values, (name,), MAX_HISTORY_POINTS)
+        if length is not None and len(values) != length:
+            _fail((name,), f"{len(values)} values where the others have {length}", len(values))
+        length = len(values)
+    return value
+
+
+class DesignOut(_Strict):
+    """The placement engine's answer (``placement.kind`` optimized, or a learned run's warm
+    start): the objective minimised and its value (map units), the locked beacons (the
+    placement's first ``locked``), what each added beacon gains (the objective without it
+    less with it), the objective's trace (greedy steps, then swaps: ``phase`` 0 / 1), the
+    front (the objective of the greedy layout at each count) and, where asked, the front's
+    counts scored by the kNN localizer."""
+
+    objective: Literal["a-optimal", "d-optimal", "p75"]
+    value: NonNegFinite
+    bound: NonNegFinite
+    robust_value: NonNegFinite | None = None
+    locked: Annotated[StrictInt, Field(ge=0, le=MAX_BEACONS)]
+    gains: Annotated[list[Finite], Field(max_length=MAX_BEACONS)]
+    target_met: StrictBool | None = None
+    seconds: NonNegFinite
+    evaluations: Annotated[StrictInt, Field(ge=0, le=MAX_INT)]
+    trace: dict[str, list[Any]]
+    front: dict[str, list[Any]]
+    scored: dict[str, list[Any]] | None = None
+
+    @field_validator("trace")
+    @classmethod
+    def _trace(cls, value):
+        return _series_table(value, {"step", "beacons", "objective", "expected", "phase"}, "trace")
+
+    @field_validator("front")
+    @classmethod
+    def _front(cls, value):
+        return _series_table(value, {"beacons", "objective"}, "front")
+
+    @field_validator("scored")
+    @classmethod
+    def _scored(cls, value):
+        return _series_table(value, {"beacons", "objective", "rmse", "p75_error", "chance_rmse"}, "scored")
+
+
+class FailuresOut(_Strict):
+    """Each beacon failed in turn (in the placement's order): the localizer's RMSE (trained
+    with every beacon; ``evaluation.failure_draws`` draws a point) and the bound, with the
+    RMSE under the same draws with none failed."""
+
+    rmse: Annotated[list[NonNegFinite], Field(max_length=MAX_BEACONS)] | None = None
+    none_rmse: NonNegFinite | None = None
+    bound: Annotated[list[NonNegFinite], Field(max_length=MAX_BEACONS)] | None = None
+
+
 class ResultDocument(BaseModel):
     """What every run writes to ``result.json`` and a worker sends on completion."""
 
@@ -353,6 +416,8 @@ class ResultDocument(BaseModel):
     curve: dict[str, list[Any]] | None = Field(None, description="series of equal length")
     estimates: EstimatesOut | None = None
     survey: SurveyOut | None = None
+    design: DesignOut | None = None
+    failures: FailuresOut | None = None
     timing: Annotated[dict[Name, Annotated[NonNegFinite, Field(strict=True)]], Field(max_length=100)]
     environment: EnvironmentOut
 

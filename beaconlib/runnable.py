@@ -130,10 +130,35 @@ def _table(field: str, entries: float, bytes_per_entry: int, what: str) -> None:
                              f"at most {MAX_TABLE_BYTES / 2**30:g} GiB")
 
 
+def _check_optimized(spec: ExperimentSpec, plan: FloorPlan) -> int:
+    """An optimized placement's counts against the map's sites; returns the most beacons it
+    can hold (locked and added)."""
+    p = spec.placement
+    if p.locked_run is not None and p.locked is None:
+        raise BeaconLabError("placement.locked_run", "a run's placement is locked by the service at submit; "
+                             "a local run takes the beacons themselves in placement.locked")
+    if p.count is not None and p.count > plan.num_sites:
+        raise BeaconLabError("placement.count", f"at most the map's {plan.num_sites} candidate sites, got {p.count}")
+    for i, count in enumerate(p.front or []):
+        if count > plan.num_sites:
+            raise BeaconLabError(f"placement.front.{i}", f"at most the map's {plan.num_sites} candidate sites, "
+                                 f"got {count}")
+    for i, b in enumerate(p.locked or []):
+        if not (0 <= b.x <= plan.width and 0 <= b.y <= plan.height):
+            raise BeaconLabError(f"placement.locked.{i}", f"beacon ({b.x:g}, {b.y:g}) lies outside the "
+                                 f"{plan.width:g} x {plan.height:g} map")
+    if spec.inference.kind == "ranging":
+        raise BeaconLabError("inference.kind", "ranging needs one beacon per channel, which an optimized "
+                             "placement does not promise; use knn or kernel-svm")
+    return len(p.locked or []) + (p.count if p.count is not None else plan.num_sites)
+
+
 def _check_localization(spec: ExperimentSpec, plan: FloorPlan) -> None:
     p, inf, t, e = spec.placement, spec.inference, spec.training, spec.evaluation
     if p.kind == "fixed":
         beacons = len(_placement(spec, plan))
+    elif p.kind == "optimized":
+        beacons = _check_optimized(spec, plan)
     else:
         if p.budget is not None and p.budget > plan.num_sites:
             raise BeaconLabError("placement.budget", f"at most the map's {plan.num_sites} sites, got {p.budget}")

@@ -58,11 +58,34 @@ class RegularizerSpec(_Strict):
 
 
 class PlacementSpec(_Strict):
-    kind: Literal["learned", "fixed"] = "learned"
+    kind: Literal["learned", "fixed", "optimized"] = "learned"
     layout: Annotated[str, Field(min_length=1, max_length=100)] | None = Field(
         None, description="fixed: nbp:<name>, grid, perimeter or random")
     beacons: Annotated[list[BeaconSpec], Field(max_length=10_000)] | None = None
-    count: Annotated[int, Field(ge=1, le=10_000)] | None = None
+    count: Annotated[int, Field(ge=1, le=10_000)] | None = Field(
+        None, description="fixed generators: how many; optimized: how many to add (with target: at most); "
+        "learned with init 'optimized': the warm start's count (default: budget)")
+    # the placement engine (kind "optimized", beaconlib.placement; docs/spec.md)
+    objective: Literal["a-optimal", "d-optimal", "p75"] = Field(
+        "a-optimal", description="optimized: the bound minimised over the evaluation points: the RMSE bound "
+        "sqrt(mean CRLB), the error ellipse's geometric size, or the 75th percentile of the per-point bound")
+    target: PositiveFloat | None = Field(
+        None, description="optimized: the fewest beacons whose objective (map units) reaches this")
+    robust: bool = Field(False, description="optimized: swaps minimise the worst objective with one beacon failed")
+    locked: Annotated[list[BeaconSpec], Field(max_length=10_000)] | None = Field(
+        None, description="optimized: beacons already mounted; they stay, the engine adds count more")
+    locked_run: Annotated[int, Field(ge=1, le=2**63 - 1)] | None = Field(
+        None, description="optimized: lock the placement of this stored run (the service writes its beacons "
+        "into locked at submit; with locked given too, locked is what runs and this the provenance)")
+    ambiguity: bool = Field(True, description="optimized (a-optimal, p75): the swaps also count far "
+                            "confusions, readings alike at distant points, which the local bound cannot see")
+    swap_passes: Annotated[int, Field(ge=0, le=20)] = 3
+    lazy: bool = Field(True, description="optimized: lazy (accelerated) greedy evaluation")
+    front: Annotated[list[Annotated[int, Field(ge=1, le=10_000)]], Field(max_length=8)] | None = Field(
+        None, description="optimized: beacon counts at which an optimized layout is also scored by the kNN "
+        "localizer (the count-against-accuracy front; the objective is traced at every count)")
+    init: Literal["random", "optimized"] = Field(
+        "random", description="learned: start the beacon layer from random logits or from the optimized layout")
     snap: bool = False
     relaxation: Literal["softmax-anneal", "gumbel-softmax", "straight-through"] = "softmax-anneal"
     budget: Annotated[int, Field(ge=1, le=10_000)] | None = None
@@ -74,6 +97,22 @@ class PlacementSpec(_Strict):
     def _fixed_needs_layout(self):
         if self.kind == "fixed" and self.layout is None and self.beacons is None:
             raise ValueError("a fixed placement needs 'layout' or 'beacons'")
+        engine_only = [name for name in ("target", "locked", "locked_run", "front")
+                       if getattr(self, name) is not None and self.kind != "optimized"]
+        if self.robust and self.kind != "optimized":
+            engine_only.append("robust")
+        if engine_only:
+            raise ValueError(f"placement.{engine_only[0]} applies to kind 'optimized' only")
+        if self.kind == "optimized":
+            if self.count is None and self.target is None:
+                raise ValueError("an optimized placement needs 'count' (beacons to add) or 'target'")
+            if self.layout is not None or self.beacons is not None:
+                raise ValueError("an optimized placement chooses its beacons: no 'layout' or 'beacons' "
+                                 "(beacons already mounted go in 'locked')")
+        if self.init == "optimized" and self.kind != "learned":
+            raise ValueError("placement.init applies to kind 'learned' only")
+        if self.init == "optimized" and self.count is None and self.budget is None:
+            raise ValueError("placement.init 'optimized' needs 'count' or 'budget' (the warm start's beacons)")
         return self
 
 
@@ -162,6 +201,9 @@ class EvaluationSpec(_Strict):
     draws: Annotated[int, Field(ge=1, le=1000)]
     block: Annotated[int, Field(ge=1, le=1000)]
     phase_draws: Literal["sliced", "continuous"] = "sliced"
+    failure_draws: Annotated[int, Field(ge=0, le=100)] = Field(
+        2, description="draws per point of the error with each beacon failed in turn (0: no failure analysis; "
+        "placements of more than 64 beacons are not analysed)")
 
 
 class SelectionSpec(_Strict):
@@ -336,8 +378,15 @@ class ExperimentSpec(_Strict):
                 placement += f"(k={p.budget})"
         elif p.beacons is not None:
             placement = "explicit"
+        elif p.kind == "optimized":
+            placement = "optimized" + (f"[{p.objective}]" if p.objective != "a-optimal" else "")
+            placement += "-robust" if p.robust else ""
+            placement += f"(+{p.count})" if p.count is not None and p.locked else f"({p.count})" if p.count else ""
+            placement += f"(<={p.target:g})" if p.target is not None else ""
         else:
             placement = p.layout if p.count is None else f"{p.layout}({p.count})"
+        if p.kind == "learned" and p.init == "optimized":
+            placement += "[warm]"
         return f"{placement}/{self.inference.kind}"
 
     @model_validator(mode="after")
@@ -346,8 +395,11 @@ class ExperimentSpec(_Strict):
         if (self.kind == "survey") != (self.survey is not None):
             raise ValueError("a survey spec needs a 'survey' section, and only a survey spec has one")
         if self.kind == "localization":
-            if inf.kind != "learned" and p.kind != "fixed":
-                raise ValueError(f"inference.kind {inf.kind!r} needs placement.kind 'fixed'")
+            if inf.kind != "learned" and p.kind == "learned":
+                raise ValueError(f"inference.kind {inf.kind!r} needs placement.kind 'fixed' or 'optimized'")
+            for i, b in enumerate(p.locked or []):
+                if b.channel >= self.channels:
+                    raise ValueError(f"placement.locked.{i}.channel must be < channels ({self.channels})")
             if p.beacons is not None:
                 for i, b in enumerate(p.beacons):
                     if b.channel >= self.channels:

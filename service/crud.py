@@ -169,6 +169,8 @@ def resolve_points(session: Session, points: list[tuple[dict, dict]]) -> list[Qu
         elif spec.kind == "localization" and spec.propagation.fit is not None:  # the same for a fitted model
             normalised["propagation"]["fit"]["dataset"] = surveys.fit_dataset(
                 session, fit=spec.propagation.fit, prefix=prefix, swept=bool(point))
+        if spec.kind == "localization" and spec.placement.locked_run is not None and spec.placement.locked is None:
+            spec, normalised = _lock_run(session, spec, normalised, prefix)
         stored += len(json.dumps(normalised))
         _check_stored_size(stored, len(points))
         if spec.network.signal_csv is not None or spec.network.base_positions_csv is not None:
@@ -193,6 +195,22 @@ def resolve_points(session: Session, points: list[tuple[dict, dict]]) -> list[Qu
             raise SpecInvalid([{"loc": loc, "msg": exc.message, "type": "value_error"}]) from None
         queued.append(QueuedPoint(point, spec, normalised, record))
     return queued
+
+
+def _lock_run(session: Session, spec: ExperimentSpec, normalised: dict, prefix: tuple) -> tuple[ExperimentSpec, dict]:
+    """``placement.locked_run``: that run's beacons written into ``placement.locked`` (the
+    stored spec then says what was locked, whatever happens to the run later)."""
+    loc = [*prefix[:2], "placement", "locked_run"]
+    run = session.get(Run, spec.placement.locked_run)
+    if run is None or not (run.placement or {}).get("beacons"):
+        raise SpecInvalid([{"loc": loc, "msg": f"no run {spec.placement.locked_run} with a placement to lock",
+                            "type": "value_error"}])
+    if run.placement.get("channels") != spec.channels:
+        raise SpecInvalid([{"loc": loc, "msg": f"run {run.id} placed beacons on {run.placement.get('channels')} "
+                            f"channels; this spec has {spec.channels}", "type": "value_error"}])
+    normalised = {**normalised, "placement": {**normalised["placement"], "locked": [
+        {"x": b["x"], "y": b["y"], "channel": b["channel"]} for b in run.placement["beacons"]]}}
+    return _validate(normalised, prefix), normalised
 
 
 def insert_experiment(session: Session, *, body: dict, base: ExperimentSpec, points: list[QueuedPoint],

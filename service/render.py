@@ -348,3 +348,45 @@ class PngCache:
             self._items.move_to_end(key)
             while len(self._items) > self.size:
                 self._items.popitem(last=False)
+
+
+def install_sheet_png(width: float, height: float, walls: list, placement: dict, design: dict | None = None,
+                      pixels: int = MAX_PIXELS, title: str | None = None) -> bytes:
+    """The install sheet as a picture: the plan's walls (dark on white), each beacon a
+    numbered marker coloured by its channel (a ring for the ones already mounted), the
+    channel legend, a length scale bar and a title line (the count, and what is new)."""
+    lay = layout(width, height, pixels)
+    ox, oy, right, bottom = lay.map
+    w_px, h_px = right - ox, bottom - oy
+    sx, sy = w_px / width, h_px / height
+    image = Image.new("RGB", lay.size, BACKGROUND)
+    draw = ImageDraw.Draw(image)
+    draw.rectangle([ox - 1, oy - 1, right, bottom], outline=FRAME)
+    font = ImageFont.load_default()
+    beacons = placement.get("beacons") or []
+    locked = int((design or {}).get("locked", 0))
+    try:
+        for x1, y1, x2, y2 in walls:
+            draw.line([(ox + x1 * sx, oy + h_px - y1 * sy), (ox + x2 * sx, oy + h_px - y2 * sy)], fill=INK, width=2)
+        for i, b in enumerate(beacons):
+            x, y = ox + b["x"] * sx, oy + h_px - b["y"] * sy
+            colour = channel_colour(b["channel"])
+            if i < locked:
+                draw.ellipse([x - 7, y - 7, x + 7, y + 7], fill=BACKGROUND, outline=colour, width=3)
+            else:
+                draw.ellipse([x - 7, y - 7, x + 7, y + 7], fill=colour, outline=INK)
+            label = str(i + 1)
+            box = draw.textbbox((0, 0), label, font=font)
+            draw.text((x + 8, y - 8 - (box[3] - box[1]) // 2), label, fill=INK, font=font)
+        channels = sorted({int(b["channel"]) for b in beacons})
+    except (KeyError, TypeError, ValueError, OverflowError):
+        raise RenderError("the stored walls or placement cannot be drawn") from None
+    _legend(draw, lay, channels, font)
+    _scale_bar(draw, lay, sx, font)
+    added = len(beacons) - locked
+    heading = title or (f"install sheet: {len(beacons)} beacons" +
+                        (f" ({locked} mounted, rings; {added} new)" if locked else ""))
+    image = _titled(image, heading, font)
+    out = io.BytesIO()
+    image.save(out, format="PNG")
+    return out.getvalue()

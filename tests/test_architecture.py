@@ -22,11 +22,13 @@ import pytest
 import beaconlib
 
 ROOT = Path(__file__).resolve().parents[1]
-METHODS = ("nbp", "baselines", "selection", "network", "survey")
+METHODS = ("nbp", "baselines", "selection", "network", "survey", "placement")
 # the kernel-SVM baseline is seed 003's disc classifier on a floor plan; a survey runs seed
 # 003's discs on fingerprints and trains seed 000's localizer on the fitted simulator; its keep-k
-# study ranks transmitters by seed 002's CRLB
-ALLOWED_METHOD_EDGES = {("baselines", "network"), ("survey", "network"), ("survey", "nbp"), ("survey", "selection")}
+# study ranks transmitters by seed 002's CRLB; the fixed-placement runners take an optimized
+# placement (and the learned one its warm start) from the placement engine
+ALLOWED_METHOD_EDGES = {("baselines", "network"), ("survey", "network"), ("survey", "nbp"), ("survey", "selection"),
+                        ("baselines", "placement"), ("nbp", "placement")}
 # (module, imported module): why it is imported in a function
 LOCAL_IMPORTS = {
     ("beaconlib.sim.layouts", "torch"): "the service reads layouts and never needs torch",

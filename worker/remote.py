@@ -248,6 +248,26 @@ def runs_error_map(run_id: int = typer.Argument(...),
     out.print(f"run {run_id}: error map written to {out_file}")
 
 
+@runs.command("install-sheet")
+def runs_install_sheet(run_id: int = typer.Argument(...),
+                       out_file: Path = typer.Option(None, "--out", "-o", help="a .csv (the list) or .png (the plan "
+                                                     "with numbered markers); default: run-<id>-install-sheet.csv"),
+                       api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
+                       token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP)):
+    """Save a finished run's install sheet: the beacons to mount, numbered, with position and channel."""
+    out_file = out_file or Path(f"run-{run_id}-install-sheet.csv")
+    kind = "png" if out_file.suffix.lower() == ".png" else "csv"
+    if out_file.suffix.lower() not in (".png", ".csv"):
+        fail(f"--out {out_file}: an install sheet is a .csv or a .png file")
+    res = guarded(lambda c: c.request("GET", Paths.run(run_id, "install-sheet"), params={"format": kind}))(
+        connect(api, token))
+    try:
+        out_file.write_bytes(res.content)
+    except OSError as exc:
+        fail(f"--out {out_file}: cannot be written ({exc.strerror or type(exc).__name__})")
+    out.print(f"run {run_id}: install sheet written to {out_file}")
+
+
 # -- submit ------------------------------------------------------------------------------------
 def parse_sweeps(items: list[str]) -> dict:
     sweeps = {}

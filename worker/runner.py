@@ -28,6 +28,7 @@ from beaconlib import (
     protocol,
     run_experiment,
     run_group,
+    sheet_csv,
     stop_when,
 )
 from worker.client import file_sha256, one_line
@@ -203,6 +204,8 @@ class _RunFiles:
         result["timing"]["recording_write_seconds"] = time.perf_counter() - started
         doc = write_result(self.out_dir / protocol.RESULT_FILE, result)
         placements = write_placements(self.out_dir / protocol.PLACEMENTS_FILE, self.snapshots) if self.snapshots else None
+        if doc.get("placement"):  # the list to mount, beside the result (served runs: GET .../install-sheet)
+            (self.out_dir / protocol.INSTALL_SHEET_FILE).write_text(sheet_csv(doc["placement"], doc.get("design")))
         return RunOutcome(doc, self.out_dir / protocol.RESULT_FILE, self.out_dir / protocol.RECORDING_FILE, recording.seconds,
                           self.snapshots, placements)
 

@@ -12,8 +12,9 @@ from beaconlib.baselines.knn import KnnLocalizer, select_k
 from beaconlib.baselines.ranging import RangingLocalizer, check_one_beacon_per_channel
 from beaconlib.baselines.sizes import VALIDATION_STEP_FACTOR, check_database_sizes
 from beaconlib.network.discs import DiscLocalizer
-from beaconlib.sim.evaluation import EvalConfig, eval_generator, evaluate
-from beaconlib.sim.layouts import Placement, fixed_placement
+from beaconlib.placement.run import resolve_placement
+from beaconlib.sim.evaluation import EvalConfig, eval_generator, evaluate, failure_part
+from beaconlib.sim.layouts import Placement
 from beaconlib.sim.maps import FloorPlan
 from beaconlib.sim.propagation import RFModel
 
@@ -34,7 +35,8 @@ def log_powers(x: np.ndarray) -> np.ndarray:
     return np.log(x + 1e-6)
 
 
-def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, callback=None) -> dict:
+def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, callback=None,
+                 analyse_failures: bool = True) -> dict:
     inf = spec.inference
     gen = torch.Generator().manual_seed(spec.seed)
     history: dict[str, list] = {}
@@ -74,8 +76,10 @@ def run_baseline(spec, plan: FloorPlan, placement: Placement, rf: RFModel, *, ca
     started = time.perf_counter()
     evaluated = evaluate(plan, rf, placement.positions, placement.assignment(), predict,
                          EvalConfig.from_spec(spec), eval_generator(spec.seed))
+    failures, failure_metrics = failure_part(spec, plan, rf, placement, predict) if analyse_failures else (None, {})
     return {
-        "metrics": {**evaluated.metrics, **extras},
+        **({"failures": failures} if failures else {}),
+        "metrics": {**evaluated.metrics, **extras, **failure_metrics},
         "placement": placement.to_dict(),
         "error_map": evaluated.error_map_dict(),
         "history": history,
@@ -87,5 +91,10 @@ def run_baselines(spec, plan: FloorPlan, *, callback=None, resume=None, device=N
     """A ``localization`` spec with a baseline localizer (kNN, kernel SVM, ranging) on its
     fixed placement, run on the CPU (nothing here trains by gradient: ``resume`` and
     ``device`` do not apply)."""
-    result = run_baseline(spec, plan, fixed_placement(spec, plan), RFModel.from_spec(spec), callback=callback)
+    rf = RFModel.from_spec(spec)
+    placement, design = resolve_placement(spec, plan, rf)
+    result = run_baseline(spec, plan, placement, rf, callback=callback)
+    if design is not None:
+        result["design"] = design
+        result["timing"]["optimize_seconds"] = design["seconds"]
     return {**result, "environment": {"device": "cpu"}}

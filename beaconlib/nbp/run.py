@@ -14,8 +14,8 @@ from beaconlib.nbp.beacon_layer import BeaconLayer
 from beaconlib.nbp.group import GroupTrainer, NotExact
 from beaconlib.nbp.localizer import Localizer
 from beaconlib.nbp.training import TrainConfig, Trainer, resolve_device
-from beaconlib.sim.evaluation import EvalConfig, eval_generator, evaluate
-from beaconlib.sim.layouts import fixed_placement
+from beaconlib.placement.run import design_document, optimized_design, resolve_placement
+from beaconlib.sim.evaluation import EvalConfig, eval_generator, evaluate, failure_part
 from beaconlib.sim.maps import FloorPlan
 from beaconlib.sim.propagation import RFModel
 from beaconlib.specs import ExperimentSpec
@@ -30,14 +30,36 @@ def build_trainer(spec: ExperimentSpec, plan: FloorPlan, device: torch.device) -
     localizer = Localizer(spec.channels, width=inf.width, blocks=inf.blocks, input_transform=inf.input_transform,
                           layers=inf.layers)
     config = TrainConfig.from_spec(spec)
+    rf = RFModel.from_spec(spec)
     if p.kind == "learned":
         layer = BeaconLayer(
             plan.num_sites, spec.channels, relaxation=p.relaxation, budget=p.budget,
             init_std=p.init_std, init_none_bias=p.init_none_bias, generator=init,
         )
-        return Trainer(plan, RFModel.from_spec(spec), localizer, config, beacon_layer=layer, seed=spec.seed, device=device)
-    fixed = fixed_placement(spec, plan)
-    return Trainer(plan, RFModel.from_spec(spec), localizer, config, fixed=fixed, seed=spec.seed, device=device)
+        design = None
+        if p.init == "optimized":  # the warm start: the engine's layout as the logits' prior
+            found = optimized_design(spec, plan, count=p.count or p.budget, rf=rf)
+            warm_start(layer, plan, found.positions, found.channel)
+            design = design_document(found)
+        trainer = Trainer(plan, rf, localizer, config, beacon_layer=layer, seed=spec.seed, device=device)
+    else:
+        fixed, design = resolve_placement(spec, plan, rf)
+        trainer = Trainer(plan, rf, localizer, config, fixed=fixed, seed=spec.seed, device=device)
+    trainer.design = design  # the engine's answer (optimized placement or warm start), for the result
+    return trainer
+
+
+WARM_LOGIT = 3.0  # at alpha = 1 a chosen (site, channel) starts at p = e^3 / (e^3 + C): 0.72 with 8 channels
+
+
+def warm_start(layer: BeaconLayer, plan: FloorPlan, positions, channel) -> None:
+    """Logits that start the layer at a layout: ``WARM_LOGIT`` on the chosen channel of the
+    chosen sites and on "no beacon" everywhere else, the random init kept on top."""
+    with torch.no_grad():
+        chosen = torch.zeros(plan.num_sites, dtype=torch.long)  # 0: no beacon
+        sites = torch.as_tensor(plan.snap(positions), dtype=torch.long)
+        chosen[sites] = torch.as_tensor(channel, dtype=torch.long) + 1
+        layer.logits[torch.arange(plan.num_sites), chosen] += WARM_LOGIT
 
 
 def run_localization(spec: ExperimentSpec, plan: FloorPlan, *, callback=None, resume=None, device=None) -> dict:
@@ -131,10 +153,12 @@ def evaluate_trained(spec: ExperimentSpec, plan: FloorPlan, trainer: Trainer, de
     except Cancelled as stop:  # stopped in the evaluation: resume from the trained state
         raise Cancelled(stop.state if stop.state is not None else trainer.state_dict()) from None
     eval_seconds = time.perf_counter() - started
+    failures, failure_metrics = failure_part(spec, plan, trainer.rf, placement, trainer.predictor(), dev)
     history = dict(trainer.history)
     return {
         "metrics": {
             **evaluated.metrics,
+            **failure_metrics,
             "final_mse": history["mse"][-1] if history.get("mse") else None,
             "iterations": trainer.iteration,
         },
@@ -147,4 +171,6 @@ def evaluate_trained(spec: ExperimentSpec, plan: FloorPlan, trainer: Trainer, de
             "iterations_per_second": trainer.iteration / max(trainer.train_seconds, 1e-9),
         },
         "environment": {"device": str(dev)},
+        **({"design": trainer.design} if getattr(trainer, "design", None) else {}),
+        **({"failures": failures} if failures else {}),
     }

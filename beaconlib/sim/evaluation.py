@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -129,3 +129,40 @@ def evaluate(
         xs=lattice.xs,
         ys=lattice.ys,
     )
+
+
+def failure_errors(plan: FloorPlan, rf: RFModel, positions: np.ndarray, assignment: torch.Tensor,
+                   predict: Predictor, config: EvalConfig, seed: int, draws: int,
+                   device: str | torch.device = "cpu") -> dict:
+    """The localizer's RMSE with each beacon failed in turn (its assignment row zeroed: it
+    sends nothing; the localizer is the one trained with every beacon), over ``draws``
+    draws a point, every failure with the same random stream; and, as the like-for-like
+    reference, the RMSE with none failed under the same draws."""
+    cfg = replace(config, draws=draws, block=draws)
+    def rmse(a):
+        return evaluate(plan, rf, positions, a, predict, cfg, eval_generator(seed, device), device)\
+            .metrics["rmse"]
+    out = []
+    for i in range(len(positions)):
+        failed = assignment.clone()
+        failed[i] = 0
+        out.append(rmse(failed))
+    return {"rmse": out, "none_rmse": rmse(assignment)}
+
+
+MAX_FAILURE_BEACONS = 64  # placements beyond this are not analysed beacon by beacon
+
+
+def failure_part(spec, plan: FloorPlan, rf: RFModel, placement, predict: Predictor,
+                 device: str | torch.device = "cpu") -> tuple[dict | None, dict]:
+    """A result's ``failures`` section (``rmse`` per beacon failed, ``none_rmse``) and the
+    metrics ``failure_worst_rmse`` / ``failure_mean_rmse`` / ``failure_none_rmse``, for a
+    placement of 1 to ``MAX_FAILURE_BEACONS`` beacons when ``evaluation.failure_draws`` is
+    not 0; else (None, {})."""
+    draws = spec.evaluation.failure_draws
+    if not draws or not 0 < len(placement.positions) <= MAX_FAILURE_BEACONS:
+        return None, {}
+    found = failure_errors(plan, rf, placement.positions, placement.assignment(), predict,
+                           EvalConfig.from_spec(spec), spec.seed, draws, device)
+    return found, {"failure_worst_rmse": max(found["rmse"]), "failure_mean_rmse": float(np.mean(found["rmse"])),
+                   "failure_none_rmse": found["none_rmse"]}

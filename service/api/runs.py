@@ -1,6 +1,5 @@
 from __future__ import annotations
 
-import json
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request, Response
@@ -8,7 +7,7 @@ from fastapi.responses import FileResponse
 from sqlalchemy import select
 
 from beaconlib import JobState, protocol
-from service import crud, metric_points, queue
+from service import crud, metric_points, queue, sheets
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, StoreDep, Text
 from service.api.views import artifact_out, run_out, run_summary
@@ -127,14 +126,35 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, store: St
 
 def survey_section(session, store, run_id: int) -> dict | None:
     """The ``survey`` section of a run's stored ``result.json`` (None without one)."""
-    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == protocol.RESULT_FILE))
-    if artifact is None:
-        return None
-    try:
-        survey = json.loads(store.path(artifact.sha256).read_bytes()).get("survey")
-    except (OSError, ValueError, AttributeError):
-        raise RenderError("the run's result.json cannot be read") from None
-    return survey if isinstance(survey, dict) else None
+    return sheets.result_section(session, store, run_id, "survey")
+
+
+@router.get("/{run_id}/install-sheet", summary="A run's install sheet: the beacons to mount",
+            responses={200: {"content": {"text/csv": {}, "image/png": {}}}, **links.READ,
+                       **links.errors((404, "no such run, or it has no placement yet"),
+                                      (409, "the stored placement cannot be drawn on its map")),
+                       **links.PARAMETERS})
+def get_install_sheet(run_id: DbId, request: Request, session: SessionDep, store: StoreDep, _: ReadAccess,
+                      format: Literal["csv", "png"] = "csv"):
+    """The run's placement as the list a person mounts beacons from: one row a beacon,
+    numbered, with x and y in the plan's units, the channel and, for an optimized placement,
+    whether it was already mounted and what it gains (``format=csv``); or the plan with
+    numbered markers by channel, a legend and a scale bar (``format=png``, drawn once)."""
+    sheet = sheets.install_sheet(session, store, request.app.state.pictures, run_id, format)
+    disposition = {"Content-Disposition": f'attachment; filename="{sheet.filename}"'} if format == "csv" else {}
+    return Response(sheet.body, media_type=sheet.media_type, headers=disposition)
+
+
+@router.get("/{run_id}/placement-report", summary="What a run's placement answers: design, front, failures",
+            responses={**links.READ, **links.errors((404, "no such run, or it has no result yet")),
+                       **links.PARAMETERS})
+def get_placement_report(run_id: DbId, session: SessionDep, store: StoreDep, _: ReadAccess):
+    """From the run's ``result.json``: ``design`` (an optimized placement's objective, its
+    trace, the count-against-accuracy front, what each added beacon gains) and
+    ``failures`` (each beacon failed in turn: the localizer's RMSE and the bound), each null
+    where the run has none, with the placement metrics (``crlb_bound``, ``chance_rmse``,
+    ``failure_*``)."""
+    return sheets.placement_report(session, store, run_id)
 
 
 @router.get("/{run_id}/history", summary="A run's metric series",

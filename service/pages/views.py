@@ -21,7 +21,7 @@ from fastapi.templating import Jinja2Templates
 from sqlalchemy import select
 
 from beaconlib import BeaconLabError, JobState, channel_colour, protocol, read_survey
-from service import crud, metric_points, surveys
+from service import crud, metric_points, sheets, surveys
 from service.api import experiments as experiments_api
 from service.api import maps as maps_api
 from service.api import runs as runs_api
@@ -283,6 +283,7 @@ def run_page(request: Request, run_id: int):
             live=not JobState(job.state).final, curves=CURVES,
             can_cancel=viewer.can_submit and not JobState(job.state).final,
             can_retry=viewer.can_submit and JobState(job.state).retryable,
+            report=placement_view(doc, run.metrics or {}),
         )
     return render(request, viewer, "run.html", **context)
 
@@ -325,6 +326,58 @@ def run_history(request: Request, run_id: int):
         return JSONResponse({"id": run.id, "state": str(job.state), "progress": job.progress,
                              "final": JobState(job.state).final, "series": series},
                             headers={"Cache-Control": "no-store"})
+
+
+@router.get("/runs/{run_id}/install-sheet.{ext}")
+def run_install_sheet(request: Request, run_id: int, ext: str):
+    """The run's install sheet: ``.csv`` (the list to mount) or ``.png`` (the plan with
+    numbered markers, legend and scale bar)."""
+    reader(request)
+    if ext not in ("csv", "png"):
+        raise NotFound("an install sheet is install-sheet.csv or install-sheet.png")
+    with _db(request) as session:
+        sheet = sheets.install_sheet(session, request.app.state.store, request.app.state.pictures, run_id, ext)
+    disposition = {"Content-Disposition": f'attachment; filename="{sheet.filename}"'} if ext == "csv" else {}
+    return Response(sheet.body, media_type=sheet.media_type, headers=disposition)
+
+
+def placement_view(doc: dict | None, metrics: dict) -> dict | None:
+    """What the run page shows of a placement: the bound against chance, an optimized
+    placement's front (as a table and an SVG plot) and each beacon failed in turn."""
+    if not doc or not doc.get("placement"):
+        return None
+    design, failures = doc.get("design") or None, doc.get("failures") or None
+    front = []
+    if design and isinstance(design.get("front"), dict):
+        f = design["front"]
+        front = [{"beacons": k, "objective": v} for k, v in zip(f.get("beacons", []), f.get("objective", []),
+                                                                     strict=False)]
+    scored = []
+    if design and isinstance(design.get("scored"), dict):
+        sc = design["scored"]
+        scored = [dict(zip(sc, row, strict=False)) for row in zip(*sc.values(), strict=False)]
+    rows = []
+    if failures:
+        rmse, bound = failures.get("rmse") or [], failures.get("bound") or []
+        for i in range(max(len(rmse), len(bound))):
+            rows.append({"number": i + 1, "rmse": rmse[i] if i < len(rmse) else None,
+                         "bound": bound[i] if i < len(bound) else None})
+    worst = max((r["rmse"] for r in rows if r["rmse"] is not None), default=None)
+    return {"design": design, "front": front, "front_svg": _front_svg(front), "scored": scored,
+            "failures": rows, "worst": worst, "none_rmse": (failures or {}).get("none_rmse"),
+            "bound": metrics.get("crlb_bound"), "chance": metrics.get("chance_rmse"), "rmse": metrics.get("rmse")}
+
+
+def _front_svg(front: list[dict]) -> dict | None:
+    """Points of the count-against-bound plot (x: beacons, y: the bound), in a 0..1 box."""
+    points = [(r["beacons"], r["objective"]) for r in front if isinstance(r.get("objective"), (int, float))]
+    if len(points) < 2:
+        return None
+    xs, ys = [p[0] for p in points], [p[1] for p in points]
+    x0, x1, y1 = min(xs), max(xs), max(ys)
+    span = (x1 - x0) or 1
+    return {"points": " ".join(f"{(x - x0) / span * 300 + 40:.1f},{170 - y / (y1 or 1) * 150:.1f}" for x, y in points),
+            "x0": x0, "x1": x1, "y1": y1}
 
 
 @router.get("/runs/{run_id}/error-map.png")

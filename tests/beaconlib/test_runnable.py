@@ -86,11 +86,12 @@ def with_value(path: str, value) -> dict:
     data: dict = {"placement": {"kind": "fixed", "beacons": [{"x": 0.1, "y": 0.1, "channel": 0}]}}
     node = data
     *parents, leaf = path.split(".")
-    for part in parents:
+    for i, part in enumerate(parents):
         if part == "0":
             node = node[0]
             continue
-        node = node.setdefault(part, {})
+        # a list of beacons (placement.beacons, placement.locked) where the path goes on with 0
+        node = node.setdefault(part, [{"x": 0.1, "y": 0.1, "channel": 0}] if parents[i + 1:i + 2] == ["0"] else {})
     node[leaf] = value
     return data
 
