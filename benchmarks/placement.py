@@ -35,14 +35,22 @@ def plan_of(name: str):
     return office_plan(int(name.split(":")[1])) if name.startswith("office:") else load_map(name)
 
 
-def spec_of(name: str, layout: str, count: int, seed: int, draws: int, failures: int):
+def spec_of(name: str, layout: str, count: int, seed: int, draws: int, failures: int, inference: str = "knn",
+            iterations: int | None = None):
     from beaconlib import parse_spec
 
-    placement = {"kind": "optimized", "count": count} if layout == "optimized" else \
-        {"kind": "fixed", "layout": layout, "count": count}
-    return parse_spec({"name": f"{layout}-{count}", "map": name.replace(":", "-"), "channels": 8, "seed": seed, "preset": "quick",
-                       "placement": placement, "inference": {"kind": "knn"},
-                       "evaluation": {"draws": draws, "block": draws, "failure_draws": failures}})
+    if layout in ("cold", "warm"):  # the learned placement with an exact budget, from random or optimized logits
+        placement = {"kind": "learned", "budget": count, "init": "optimized" if layout == "warm" else "random"}
+    elif layout == "optimized":
+        placement = {"kind": "optimized", "count": count}
+    else:
+        placement = {"kind": "fixed", "layout": layout, "count": count}
+    data = {"name": f"{layout}-{count}", "map": name.replace(":", "-"), "channels": 8, "seed": seed, "preset": "quick",
+            "placement": placement, "inference": {"kind": inference},
+            "evaluation": {"draws": draws, "block": draws, "failure_draws": failures}}
+    if iterations:
+        data["training"] = {"iterations": iterations}
+    return parse_spec(data)
 
 
 def speed() -> None:
@@ -74,18 +82,22 @@ def accuracy(opts) -> None:
     done = set()
     if out.exists():
         done = {(r["map"], r["layout"], r["count"], r["seed"]) for r in map(json.loads, out.read_text().splitlines())}
+    layouts = opts.layouts or (("cold", "warm") if opts.inference == "warm" else LAYOUTS)
+    inference = "learned" if opts.inference == "warm" else opts.inference
     for name in opts.maps:
         plan = plan_of(name)
         for count in opts.counts:
             for seed in opts.seeds:
-                for layout in LAYOUTS:
-                    if (name, layout, count, seed) in done:
+                for layout, iterations in [(lay, it) for lay in layouts for it in opts.iterations or [None]]:
+                    tag = layout if iterations is None else f"{layout}@{iterations}"
+                    if (name, tag, count, seed) in done:
                         continue
-                    spec = spec_of(name, layout, count, seed, opts.draws, opts.failure_draws)
+                    spec = spec_of(name, layout, count, seed, opts.draws, opts.failure_draws, inference, iterations)
                     started = time.perf_counter()
                     doc = run_experiment(spec, plan=plan)
                     m = doc["metrics"]
-                    row = {"map": name, "layout": layout, "count": count, "seed": seed, "rmse": m["rmse"],
+                    row = {"map": name, "layout": tag, "count": count, "seed": seed, "rmse": m["rmse"],
+                           "inference": inference, "iterations": m.get("iterations"),
                            "p75_error": m["p75_error"], "crlb_bound": m["crlb_bound"], "chance_rmse": m["chance_rmse"],
                            "beacons": m["num_beacons"], "failure_worst_rmse": m.get("failure_worst_rmse"),
                            "failure_worst_bound": m.get("failure_worst_bound"),
@@ -109,15 +121,15 @@ def table(path: Path) -> None:
         seeds = sorted({r["seed"] for r in group})
         ratios = []
         for seed in seeds:
-            by = {r["layout"]: r for r in group if r["seed"] == seed}
+            by = {r["layout"].split("@")[0]: r for r in group if r["seed"] == seed}
             if "optimized" in by and all(k in by for k in LAYOUTS[1:]):
                 ratios.append(by["optimized"]["rmse"] / min(by[k]["rmse"] for k in LAYOUTS[1:]))
-        for layout in LAYOUTS:
+        for layout in sorted({r["layout"] for r in group}, key=lambda x: (x not in LAYOUTS, x)):
             rs = [r for r in group if r["layout"] == layout]
             if not rs:
                 continue
             rmse = np.array([r["rmse"] for r in rs])
-            ratio = f"{np.mean(ratios):.2f} ± {np.std(ratios):.2f}" if layout == "optimized" and ratios else ""
+            ratio = f"{np.mean(ratios):.2f} ± {np.std(ratios):.2f}" if layout.startswith("optimized") and ratios else ""
             print(f"| {name} | {count} | {layout} | {rmse.mean():.4f} ± {rmse.std():.4f} | "
                   f"{np.mean([r['p75_error'] for r in rs]):.4f} | {np.mean([r['crlb_bound'] for r in rs]):.4f} | "
                   f"{rs[0]['chance_rmse']:.3f} | {ratio} |")
@@ -132,6 +144,10 @@ def main() -> None:
     parser.add_argument("--draws", type=int, default=4)
     parser.add_argument("--failure-draws", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--inference", choices=["knn", "learned", "warm"], default="knn",
+                        help="the localizer scoring each layout; warm: cold against warm-started learned placement")
+    parser.add_argument("--layouts", nargs="+", help="default: optimized and the fixed patterns (warm: cold, warm)")
+    parser.add_argument("--iterations", type=int, nargs="+", help="training iterations (learned), each a row")
     parser.add_argument("--out", default="placement.jsonl")
     parser.add_argument("--table", action="store_true", help="print the table of --out and stop")
     opts = parser.parse_args()

@@ -101,10 +101,28 @@ def show(run_id: int = typer.Argument(...), api: str = API, token: str = TOKEN):
             if isinstance(v, int | float | str | type(None)):
                 table.add_row(k, fmt(v))
         out.print(table)
+    placement_lines(run_id, metrics)
     if files:
         out.print("files (beacon-worker download " f"{run_id} NAME):", highlight=False)
         for f in files:
             out.print(f"  {f['name']:<24} {f['size']:>12,} bytes", highlight=False)
+
+
+def placement_lines(run_id: int, metrics: dict) -> None:
+    """What a localization run's placement answers, in words: its RMSE against chance and
+    the bound, the worst single failure, and where its install sheet is."""
+    rmse, chance, bound = metrics.get("rmse"), metrics.get("chance_rmse"), metrics.get("crlb_bound")
+    if isinstance(rmse, int | float) and isinstance(chance, int | float) and chance > 0:
+        verdict = "near chance" if rmse > 0.5 * chance else f"{rmse / chance:.0%} of chance"
+        out.print(f"  {'vs chance':<13} RMSE {fmt(rmse)} against {fmt(chance)} for always answering the centre "
+                  f"({verdict}); the information bound predicted {fmt(bound)}", highlight=False, soft_wrap=True)
+    worst, none = metrics.get("failure_worst_rmse"), metrics.get("failure_none_rmse")
+    if isinstance(worst, int | float) and isinstance(none, int | float):
+        out.print(f"  {'one fails':<13} worst RMSE {fmt(worst)}, mean {fmt(metrics.get('failure_mean_rmse'))} "
+                  f"(none failed: {fmt(none)})", highlight=False, soft_wrap=True)
+    if isinstance(bound, int | float):
+        out.print(f"  {'install':<13} beacon-worker runs install-sheet {run_id} -o sheet.csv (or sheet.png)",
+                  highlight=False, soft_wrap=True)
 
 
 def download(run_id: int = typer.Argument(...),

@@ -23,6 +23,7 @@ following the newest data."""
 
 from __future__ import annotations
 
+import math
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -61,6 +62,11 @@ SERIES_COLOURS.update({f"keep_{s}": c for s, c in zip(SELECTORS, [(31, 119, 180)
                                                            strict=True)})
 SERIES_COLOURS.update({f"{k}_p75": c for k, c in list(SERIES_COLOURS.items()) if k.startswith("keep_")})
 SURVEY_UNIT = "m"
+PLOTS.update({"front_bound": f"placement: the bound ({UNIT}) vs beacons",
+              "trace_bound": f"placement: the objective ({UNIT}) vs step",
+              "trace_expected": f"placement: the objective ({UNIT}) vs step",
+              "failed_rmse": f"each beacon failed: error ({UNIT}) vs beacon",
+              "failed_bound": f"each beacon failed: error ({UNIT}) vs beacon"})
 
 
 def _plot_of(name: str) -> tuple[str, str]:
@@ -344,6 +350,29 @@ class RunRecording:
         if "k" in history:
             self.series({"k": history["k"], "validation_rmse": history["validation_rmse"]}, timeline="k",
                         prefix="curves/knn")
+        self.placement_answers(result.get("design"), result.get("failures"))
+
+    def placement_answers(self, design: dict | None, failures: dict | None) -> None:
+        """The placement engine's answers as plots: the bound against the beacon count (the
+        front, timeline ``beacons``), the objective's trace (timeline ``step``) and each
+        beacon failed in turn (timeline ``beacon``, numbered from 1 as the install sheet)."""
+        if design:
+            front = design.get("front") or {}
+            if front.get("beacons"):
+                self.series({"beacons": front["beacons"], "front_bound": front["objective"]}, timeline="beacons",
+                            prefix="placement/front")
+            trace = design.get("trace") or {}
+            if trace.get("step"):
+                values = {"trace_bound": trace["objective"]}
+                if any(v is not None for v in trace.get("expected", [])):
+                    values["trace_expected"] = [math.nan if v is None else v for v in trace["expected"]]
+                self.series({"step": trace["step"], **values}, timeline="step", prefix="placement/trace")
+        if failures:
+            count = len(failures.get("rmse") or failures.get("bound") or [])
+            values = {f"failed_{k}": failures[k] for k in ("rmse", "bound") if failures.get(k)}
+            if count and values:
+                self.series({"beacon": list(range(1, count + 1)), **values}, timeline="beacon",
+                            prefix="placement/failures")
 
     def close(self) -> None:
         started = time.perf_counter()

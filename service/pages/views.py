@@ -481,7 +481,8 @@ def compare_page(request: Request, run: Annotated[list[int] | None, Query(max_le
             items.append({"id": r.id, "name": (r.spec or {}).get("name", ""), "state": str(job.state),
                           "map": map_name, "method": r.method, "seed": r.seed, "point": r.sweep_point or {},
                           "metrics": {k: v for k, v in (r.metrics or {}).items() if isinstance(v, int | float)},
-                          "has_error_map": r.error_map is not None, "top": top, "experiment_id": r.experiment_id})
+                          "has_error_map": r.error_map is not None, "top": top, "experiment_id": r.experiment_id,
+                          "has_placement": bool((r.placement or {}).get("beacons"))})
     tops = [i["top"] for i in items if i["top"] is not None]
     names = sorted({k for i in items for k in i["metrics"]})
     return render(request, viewer, "compare.html", runs=items, ids=ids, hi=max(tops) if tops else None,

@@ -225,3 +225,33 @@ def test_a_service_that_is_down_is_reported_at_once_with_the_command_that_starts
         assert res.returncode == 1, res.stderr
         [line] = res.stderr.strip().splitlines()
         assert "no Beacon Lab service answers" in line and "beacon-lab up" in line
+
+
+def test_show_says_how_far_from_chance_and_the_install_sheet_is_saved(service, tmp_path):
+    from beaconlib import clean, parse_spec, run_experiment
+    from tests.service.helpers import WORKER
+
+    spec = {"name": "placed", "preset": "smoke", "map": "map1", "channels": 4, "evaluation": {"failure_draws": 1},
+            "placement": {"kind": "optimized", "count": 5},
+            "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.02}}}
+    # the highest priority: claimed before what earlier tests left queued
+    rid = httpx.post(f"{service}/api/v1/experiments", json={"spec": spec, "priority": 100},
+                     headers=SUBMIT).json()["runs"][0]["id"]
+    job = httpx.post(f"{service}/api/v1/worker/claim", json={"worker_id": "w1", "capabilities": []},
+                     headers=WORKER).json()
+    assert job["spec"]["name"] == "placed"
+    result = clean(run_experiment(parse_spec(job["spec"])))
+    done = httpx.post(f"{service}/api/v1/worker/jobs/{job['job_id']}/complete", json={"worker_id": "w1", "result": result},
+                      headers={**WORKER, "X-Lease-Token": job["lease_token"]})
+    assert done.status_code == 204, done.text
+    shown = cli(service, "show", str(rid))
+    assert shown.returncode == 0, shown.stderr
+    assert "always answering the centre" in shown.stdout and "one fails" in shown.stdout
+    assert f"runs install-sheet {rid}" in shown.stdout
+    png, csv_file = tmp_path / "sheet.png", tmp_path / "sheet.csv"
+    assert cli(service, "runs", "install-sheet", str(rid), "-o", str(png)).returncode == 0
+    assert Image.open(png).size[0] > 300
+    assert cli(service, "runs", "install-sheet", str(rid), "-o", str(csv_file)).returncode == 0
+    assert len(csv_file.read_text().splitlines()) == 2 + 5
+    wrong = cli(service, "runs", "install-sheet", str(rid), "-o", str(tmp_path / "sheet.txt"))
+    assert wrong.returncode == 2 and "a .csv or a .png" in wrong.stderr

@@ -39,6 +39,8 @@ SPECS = {
     "knn": {"preset": "smoke", "channels": 3, "placement": {"kind": "fixed", "layout": "grid", "count": 6},
             "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.05}}},
     "selection": {"kind": "beacon-selection", "selection": {"trials": 20, "c_max": 5}},
+    "optimized": {"preset": "smoke", "channels": 3, "placement": {"kind": "optimized", "count": 4},
+                  "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.05}}},
 }
 
 
@@ -198,7 +200,8 @@ def test_the_learned_blueprint_shows_the_curves_and_the_beacons_over_the_error_m
     plots = {v["name"]: v["contents"] for v in found if v["class"] == "TimeSeries"}
     assert sorted(map(sorted, plots.values())) == sorted([
         ["/metrics/log10_loss", "/metrics/log10_mse"], ["/metrics/alpha"], ["/metrics/lambda"],
-        ["/metrics/entropy"], ["/metrics/beacons"]])
+        ["/metrics/entropy"], ["/metrics/beacons"],
+        ["/placement/failures/failed_bound", "/placement/failures/failed_rmse"]])  # each beacon failed in turn
     assert not any(name.lower().startswith("curves") for name in plots)  # nothing on c or k here
     # one floor plan: the beacons and their channels' legend over the error map and its colour bar
     ((name, plan_view),) = [(v["name"], v["contents"]) for v in found if v["class"] == "2D"]
@@ -213,7 +216,8 @@ def test_the_learned_blueprint_shows_the_curves_and_the_beacons_over_the_error_m
 def test_the_knn_blueprint_has_its_curve_and_the_beacons_but_no_training_plots(runs):
     _, path = runs["knn"]
     found = views(path)
-    assert [v["contents"] for v in found if v["class"] == "TimeSeries"] == [["/curves/knn/validation_rmse"]]
+    assert [v["contents"] for v in found if v["class"] == "TimeSeries"] == [
+        ["/curves/knn/validation_rmse"], ["/placement/failures/failed_rmse", "/placement/failures/failed_bound"]]
     (spatial,) = [v for v in found if v["class"] == "2D"]
     assert {"/map/error_map", "/legends/map/error_map/**", "/map/beacons"} <= set(spatial["contents"])
     shown_entities_have_data(path, found)
@@ -291,3 +295,14 @@ def test_a_survey_recording_has_the_fit_residual_map_and_the_keep_k_curves(tmp_p
         "/curves/keep/keep_crlb-greedy", "/curves/keep/keep_random"]
     names = [v["name"] for v in views(outcome.recording_path)]
     assert "Fit residual: measured - model (dB)" in names and "Beacons on the error map: mean error (m)" in names
+
+
+def test_an_optimized_recording_plots_the_front_the_trace_and_each_failure_and_the_run_writes_its_sheet(runs):
+    outcome, path = runs["optimized"]
+    rows = entity_rows(path)
+    design = outcome.result["design"]
+    assert rows["/placement/front/front_bound"] == len(design["front"]["beacons"]) + 1  # + the series' style row
+    assert rows["/placement/trace/trace_bound"] == len(design["trace"]["step"]) + 1
+    assert rows["/placement/failures/failed_rmse"] == rows["/placement/failures/failed_bound"] == 4 + 1
+    sheet = (path.parent / "install_sheet.csv").read_text().splitlines()
+    assert sheet[1].startswith("number,x,y,channel,status,gain") and len(sheet) == 2 + 4

@@ -71,3 +71,22 @@ def test_the_objectives_rank_more_information_lower():
     few, many = _model([0, 0, 0]).information(), _model([0, 1, 2]).information()
     for objective in ("a-optimal", "d-optimal", "p75"):
         assert score(many, objective) < score(few, objective)
+
+
+def test_two_beacons_alike_in_opposite_corners_are_ambiguous_and_apart_in_channel_they_are_not():
+    from beaconlib.placement.information import Confusion
+
+    beacons = np.array([[0.1, 0.1], [0.9, 0.6]])
+
+    def ambiguity(channels):
+        model = ChannelModel(POINTS, RF, 2, 1.0, 0.7)
+        sig = site_signals(POINTS, beacons, np.zeros((len(POINTS), 2)), RF)
+        for j, c in enumerate(channels):
+            model.add(sig.s[:, j], sig.g[:, j], c)
+        return Confusion.of(model).current()
+
+    shared, apart = ambiguity([0, 0]), ambiguity([0, 1])
+    # on one channel a receiver by either beacon reads the same: confused with the far corner
+    near = np.linalg.norm(POINTS - beacons[0], axis=1) < 0.15
+    assert shared[near].mean() > 10 * apart[near].mean()
+    assert shared.mean() > apart.mean()

@@ -123,3 +123,17 @@ def test_robust_swaps_lower_the_worst_single_failure(lattice):
     assert robust.robust_value == pytest.approx(worst(robust), rel=1e-9)
     assert worst(robust) <= worst(plain) + 1e-12
     assert worst(plain) > plain.bound  # a beacon removed from an optimized layout raises the worst case
+
+
+def test_the_ambiguity_aware_swaps_lower_the_expected_error_the_bound_alone_leaves(lattice):
+    from beaconlib.placement.optimize import Engine
+
+    plain = _run(lattice, count=6, ambiguity=False)
+    aware = _run(lattice, count=6, ambiguity=True)
+    # the expected error of the plain layout, measured the same way
+    engine = Engine(PLAN, RF, 3, *lattice)
+    for p, c in zip(plain.positions, plain.channel, strict=True):
+        engine.add(int(PLAN.snap(p[None])[0]), int(c))
+    engine.use_ambiguity()
+    assert aware.value < engine.expected()
+    assert aware.value >= aware.bound  # the bound is its lower part
