@@ -32,7 +32,7 @@ from service.db import Database  # noqa: E402
 from service.migrate import upgrade  # noqa: E402
 from service.models import Experiment, Job, MetricPoint, Run  # noqa: E402
 from tests.conftest import postgres_available, scratch_database  # noqa: E402
-from tests.service.helpers import SUBMIT, free_port, service_env, wait_healthy  # noqa: E402
+from tests.service.helpers import SUBMIT, free_port, service_env, sign_in_form, wait_healthy  # noqa: E402
 
 STATES = [JobState.SUCCEEDED] * 7 + [JobState.FAILED, JobState.QUEUED, JobState.CANCELLED]
 POINTS = 100  # runs per experiment
@@ -157,7 +157,7 @@ def bench(url: str, label: str, runs: int, requests: int, only: set[str] | None 
     }
     with tempfile.TemporaryDirectory() as tmp, serving(url, Path(tmp) / "art") as api:
         client = httpx.Client(base_url=api, timeout=600, headers=SUBMIT)  # the API's token, the pages' cookie
-        assert client.post("/ui/sign-in", data={"token": "sub-token"}).status_code in (200, 303)
+        assert sign_in_form(client, "sub-token").status_code in (200, 303)
         for name, (path, target) in pages.items():
             if only and name not in only:
                 continue

@@ -90,6 +90,13 @@ class SlurmLaunch:
                 raise LaunchError(f"--sbatch-arg {arg!r}: one sbatch option on one line, e.g. --account=lab")
         if not re.match(r"^https?://", self.api):
             raise LaunchError(f"--api {self.api!r}: an http:// or https:// URL the compute nodes can reach")
+        # every option that enters the script: a control character (a newline above all) would
+        # end its line and start a shell line of the caller's choosing
+        for option, value in (("--api", self.api), ("--name", self.name), ("--log-dir", str(self.log_dir)),
+                              ("--partition", self.partition or ""), ("--time-limit", self.time_limit),
+                              ("--token-file", str(self.token_file)), ("--work-dir", self.work_dir)):
+            if any(ord(c) < 32 or ord(c) == 127 for c in value):
+                raise LaunchError(f"{option} {value!r}: control characters (a newline, a tab) are not allowed")
 
     @property
     def worker_grace(self) -> int:
@@ -148,6 +155,8 @@ def check_token_file(path: Path) -> Path:
     read it (a token others can read is refused, as ssh refuses such a key)."""
     try:
         mode = path.stat().st_mode
+        if not stat.S_ISREG(mode):  # a FIFO or a device would hang or never end the read
+            raise LaunchError(f"--token-file {path}: not a regular file")
         text = path.read_text().strip()
     except OSError as exc:
         raise LaunchError(f"--token-file {path}: cannot be read ({exc.strerror})") from None

@@ -4,6 +4,7 @@ from collections.abc import Iterator
 from typing import Annotated
 
 from fastapi import Depends, Header, Path, Query, Request
+from pydantic import BeforeValidator
 from sqlalchemy.orm import Session
 
 from beaconlib import protocol
@@ -58,7 +59,15 @@ DatabaseDep = Annotated[Database, Depends(get_database)]
 # the proof of a lease: the token the claim returned (the worker id is only a label)
 LeaseToken = Annotated[str, Header(alias=protocol.LEASE_HEADER, min_length=1, max_length=200)]
 
-DbId = Annotated[int, Path(ge=1, le=MAX_ID)]
+def _digits(value):
+    """An id in a path is its digits alone: ``1.0``, ``+1`` or ``1e0`` name no run (lax
+    integer parsing would take them for run 1)."""
+    if isinstance(value, str) and not value.isascii() or isinstance(value, str) and not value.isdigit():
+        raise ValueError("an id is a positive whole number written in digits alone")
+    return value
+
+
+DbId = Annotated[int, BeforeValidator(_digits), Path(ge=1, le=MAX_ID)]
 # a page offset the databases can bind (SQLite integers are 64-bit; nobody pages that far)
 Offset = Annotated[int, Query(ge=0, le=10_000_000)]
 # free-text filters: a name or label is at most 200 characters in every column

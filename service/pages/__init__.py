@@ -25,6 +25,23 @@ CSP = ("default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; style-src 'sel
        "base-uri 'none'; form-action 'self'; frame-ancestors 'none'")
 HEADERS = {"Content-Security-Policy": CSP, "X-Frame-Options": "DENY", "Referrer-Policy": "same-origin",
            "X-Content-Type-Options": "nosniff"}
+# /docs and /redoc: Swagger UI starts from one inline script of its own (no user content on
+# these pages); ReDoc runs a worker from a blob
+DOCS_CSP = ("default-src 'self'; script-src 'self' 'unsafe-inline'; style-src 'self' 'unsafe-inline'; "
+            "img-src 'self' data:; worker-src 'self' blob:; connect-src 'self'; object-src 'none'; "
+            "base-uri 'none'; form-action 'self'; frame-ancestors 'none'")
+# everything else (JSON, artifacts, pictures) renders nothing: a downloaded file that a browser
+# would open as a page runs no script, and no response is framed
+API_CSP = "default-src 'none'; frame-ancestors 'none'; sandbox"
+DOCS_PATHS = ("/docs", "/redoc")
+
+
+def security_headers(path: str) -> dict[str, str]:
+    """The headers every response of ``path`` carries (``SecurityHeaders``)."""
+    if path == ROOT or path.startswith(ROOT + "/"):
+        return HEADERS
+    csp = DOCS_CSP if any(path == p or path.startswith(p + "/") for p in DOCS_PATHS) else API_CSP
+    return {**HEADERS, "Content-Security-Policy": csp}
 
 
 def install(app: FastAPI) -> None:
@@ -67,24 +84,26 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(NotSignedIn, not_signed_in)
     app.add_exception_handler(NotAllowed, not_allowed)
 
-    app.add_middleware(PageHeaders)
+    app.add_middleware(SecurityHeaders)
 
 
-class PageHeaders:
-    """Plain ASGI: the pages' security headers (CSP, no framing) on every ``/ui`` response;
-    the API's responses pass untouched."""
+class SecurityHeaders:
+    """Plain ASGI: the security headers (CSP, no framing, no sniffing, the referrer kept to
+    this origin) on every response: the pages', the docs' (``DOCS_CSP``) and the API's,
+    artifacts and pictures included (``API_CSP``); a header a route set itself is kept."""
 
     def __init__(self, app):
         self.app = app
 
     async def __call__(self, scope, receive, send):
-        if scope["type"] != "http" or not scope["path"].startswith(ROOT):
+        if scope["type"] != "http":
             return await self.app(scope, receive, send)
+        headers = security_headers(scope["path"])
 
         async def send_with_headers(message):
             if message["type"] == "http.response.start":
                 present = {k.lower() for k, _ in message.get("headers", [])}
-                extra = [(k.lower().encode(), v.encode()) for k, v in HEADERS.items() if k.lower().encode() not in present]
+                extra = [(k.lower().encode(), v.encode()) for k, v in headers.items() if k.lower().encode() not in present]
                 message = {**message, "headers": [*message.get("headers", []), *extra]}
             await send(message)
 

@@ -24,6 +24,13 @@ from service.settings import Scope
 
 COOKIE = "beacon_session"
 CSRF_FIELD = "csrf"
+# sign-in's own CSRF token: the sign-in page sets it in a cookie (SameSite=Strict, so no other
+# site's page sends it) and in its form; a sign-in whose form and cookie disagree, or that
+# comes from another site, signs nobody in (login CSRF: another site signing a visitor in as
+# the attacker, so that what the visitor submits lands in the attacker's account)
+PRESIGN_COOKIE = "beacon_presign"
+PRESIGN_FIELD = "presign"
+PRESIGN_SECONDS = 3600
 
 
 @dataclass(frozen=True)
@@ -101,6 +108,19 @@ def same_origin(request: Request) -> bool:
     host = request.headers.get("host", "")
     rest = origin.split("://", 1)[-1]
     return rest.split("/", 1)[0] == host
+
+
+def same_site_request(request: Request) -> bool:
+    """The request came from this site: its Origin (or Referer) names this host, and the
+    browser's ``Sec-Fetch-Site`` (where it sends one) says ``same-origin`` or ``none``."""
+    fetch_site = request.headers.get("sec-fetch-site")
+    return same_origin(request) and fetch_site in (None, "same-origin", "none")
+
+
+def presign_matches(request: Request, presign: str | None) -> bool:
+    """The sign-in form's token is the one the sign-in page set in this browser's cookie."""
+    cookie = request.cookies.get(PRESIGN_COOKIE)
+    return bool(cookie and presign and hmac.compare_digest(cookie, presign))
 
 
 def signed_form(request: Request, csrf: str | None) -> Viewer:

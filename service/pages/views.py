@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import secrets
 from contextlib import contextmanager
 from datetime import timedelta
 from pathlib import Path
@@ -25,7 +26,7 @@ from service import crud, metric_points, sheets, surveys
 from service.api import experiments as experiments_api
 from service.api import maps as maps_api
 from service.api import runs as runs_api
-from service.api.deps import upload_slot
+from service.api.deps import DbId, upload_slot
 from service.api.views import first_line
 from service.artifacts import PRIVATE, validate_name
 from service.auth import InvalidToken
@@ -34,7 +35,18 @@ from service.errors import Conflict, Invalid, NotFound, ServiceError
 from service.models import Artifact, DatasetRecord, Experiment, Job, MapRecord, Run
 from service.pages import queries
 from service.pages.assets import rerun_viewer_version
-from service.pages.session import COOKIE, Viewer, reader, signed_form, submitter, token_scopes
+from service.pages.session import (
+    COOKIE,
+    PRESIGN_COOKIE,
+    PRESIGN_SECONDS,
+    Viewer,
+    presign_matches,
+    reader,
+    same_site_request,
+    signed_form,
+    submitter,
+    token_scopes,
+)
 from service.render import RenderError, error_map_png, error_map_top, survey_errors, survey_picture
 from service.schemas import MAP_NAME_PATTERN
 from service.settings import Scope
@@ -95,27 +107,43 @@ def home():
     return RedirectResponse(f"{ROOT}/experiments", status_code=303)
 
 
+def _sign_in_form(request: Request, status_code: int = 200, **context):
+    """The sign-in page with a fresh pre-session token in its form and its cookie."""
+    presign = secrets.token_urlsafe(32)
+    response = render(request, ANONYMOUS, "sign_in.html", status_code=status_code, presign=presign, **context)
+    response.set_cookie(PRESIGN_COOKIE, presign, max_age=PRESIGN_SECONDS, httponly=True, samesite="strict",
+                        path=f"{ROOT}/sign-in", secure=request.url.scheme == "https")
+    return response
+
+
 @router.get("/sign-in", response_class=HTMLResponse)
 def sign_in_page(request: Request, next: Annotated[str | None, Query(max_length=500)] = None):
-    return render(request, ANONYMOUS, "sign_in.html", next=safe_next(next), error=None)
+    return _sign_in_form(request, next=safe_next(next), error=None)
 
 
 @router.post("/sign-in")
 def sign_in(request: Request, token: Annotated[str, Form(max_length=500)] = "",
-            next: Annotated[str, Form(max_length=500)] = ""):
-    """A token that may read is kept in an HttpOnly, SameSite=Strict cookie."""
+            next: Annotated[str, Form(max_length=500)] = "",
+            presign: Annotated[str, Form(max_length=200)] = ""):
+    """A token that may read is kept in an HttpOnly, SameSite=Strict cookie; only a sign-in
+    from this site's own sign-in page (its pre-session token, its origin) signs anyone in."""
+    if not same_site_request(request) or not presign_matches(request, presign):
+        return _sign_in_form(request, status_code=403, next=safe_next(next),
+                             error="Sign in from this site's own sign-in page (reload it and try again).")
     token = token.strip()
     try:
         scopes, _digest = token_scopes(request, token)
     except InvalidToken:
-        return render(request, ANONYMOUS, "sign_in.html", status_code=401, next=safe_next(next),
-                      error="That token is not known to this service.")
+        return _sign_in_form(request, status_code=401, next=safe_next(next),
+                             error="That token is not known to this service.")
     if not scopes & {Scope.SUBMIT, Scope.ADMIN}:
-        return render(request, ANONYMOUS, "sign_in.html", status_code=403, next=safe_next(next),
-                      error="That token cannot read: a worker token reaches the worker protocol only.")
+        return _sign_in_form(request, status_code=403, next=safe_next(next),
+                             error="That token cannot read: a worker token reaches the worker protocol only.")
     response = RedirectResponse(safe_next(next), status_code=303)
     response.set_cookie(COOKIE, token, httponly=True, samesite="strict", path="/",
                         secure=request.url.scheme == "https")
+    response.delete_cookie(PRESIGN_COOKIE, path=f"{ROOT}/sign-in", httponly=True, samesite="strict",
+                           secure=request.url.scheme == "https")
     return response
 
 
@@ -167,7 +195,7 @@ def _sort_key(key: str):
 
 
 @router.get("/experiments/{experiment_id}", response_class=HTMLResponse)
-def experiment_page(request: Request, experiment_id: int,
+def experiment_page(request: Request, experiment_id: DbId,
                     sort: Annotated[str, Query(max_length=200)] = "id"):
     viewer = reader(request)
     with _db(request) as session:
@@ -196,7 +224,7 @@ def experiment_page(request: Request, experiment_id: int,
 
 
 @router.post("/experiments/{experiment_id}/cancel")
-def cancel_experiment(request: Request, experiment_id: int, csrf: Annotated[str, Form(max_length=200)] = ""):
+def cancel_experiment(request: Request, experiment_id: DbId, csrf: Annotated[str, Form(max_length=200)] = ""):
     viewer = submitter(request, csrf)
     with _db(request) as session:
         experiments_api.cancel_experiment(experiment_id, session, viewer.scopes)
@@ -207,7 +235,7 @@ MAX_RECORDING_RUNS = 100  # an experiment recording's runs (the first by id)
 
 
 @router.get("/experiments/{experiment_id}/" + protocol.RECORDING_FILE)
-def experiment_recording_file(request: Request, experiment_id: int):
+def experiment_recording_file(request: Request, experiment_id: DbId):
     """Every run of the experiment in one Rerun recording, each under ``runs/<id>``
     (``service.pages.recording``), built from what is stored."""
     from service.pages import recording  # rerun-sdk loads with the first recording, not at start-up
@@ -236,7 +264,7 @@ def experiment_recording_file(request: Request, experiment_id: int):
 
 
 @router.get("/experiments/{experiment_id}/rerun", response_class=HTMLResponse)
-def experiment_rerun_page(request: Request, experiment_id: int):
+def experiment_rerun_page(request: Request, experiment_id: DbId):
     viewer = reader(request)
     with _db(request) as session:
         experiment = session.get(Experiment, experiment_id)
@@ -262,7 +290,7 @@ def _result_doc(session, store, run_id: int) -> dict | None:
 
 
 @router.get("/runs/{run_id}", response_class=HTMLResponse)
-def run_page(request: Request, run_id: int):
+def run_page(request: Request, run_id: DbId):
     viewer = reader(request)
     with _db(request) as session:
         run, job, map_name = crud.get_run(session, run_id=run_id)
@@ -317,7 +345,7 @@ def _plan_svg(record: MapRecord, beacons: list) -> dict:
 
 
 @router.get("/runs/{run_id}/history.json")
-def run_history(request: Request, run_id: int):
+def run_history(request: Request, run_id: DbId):
     """The run's state and curves, for the page's plots (polled while it runs)."""
     reader(request)
     with _db(request) as session:
@@ -329,7 +357,7 @@ def run_history(request: Request, run_id: int):
 
 
 @router.get("/runs/{run_id}/install-sheet.{ext}")
-def run_install_sheet(request: Request, run_id: int, ext: str):
+def run_install_sheet(request: Request, run_id: DbId, ext: str):
     """The run's install sheet: ``.csv`` (the list to mount) or ``.png`` (the plan with
     numbered markers, legend and scale bar)."""
     reader(request)
@@ -381,7 +409,7 @@ def _front_svg(front: list[dict]) -> dict | None:
 
 
 @router.get("/runs/{run_id}/error-map.png")
-def run_error_map(request: Request, run_id: int,
+def run_error_map(request: Request, run_id: DbId,
                   hi: Annotated[float | None, Query(gt=0, allow_inf_nan=False)] = None):
     """The error map over the floor plan (colour bar with its unit, channel legend, length
     scale); ``hi``: a comparison's shared colour scale top."""
@@ -406,7 +434,7 @@ def run_error_map(request: Request, run_id: int,
 
 
 @router.get("/runs/{run_id}/files/{name}")
-def run_file(request: Request, run_id: int, name: str):
+def run_file(request: Request, run_id: DbId, name: str):
     """A file of the run, with the page's credentials (the Rerun viewer loads the recording
     from here); private files need an admin token as in the API."""
     viewer = reader(request)
@@ -422,7 +450,7 @@ def run_file(request: Request, run_id: int, name: str):
 
 
 @router.post("/runs/{run_id}/cancel")
-def cancel_run(request: Request, run_id: int, csrf: Annotated[str, Form(max_length=200)] = ""):
+def cancel_run(request: Request, run_id: DbId, csrf: Annotated[str, Form(max_length=200)] = ""):
     submitter(request, csrf)
     with _db(request) as session:
         runs_api.cancel_run(run_id, session, frozenset())
@@ -430,7 +458,7 @@ def cancel_run(request: Request, run_id: int, csrf: Annotated[str, Form(max_leng
 
 
 @router.post("/runs/{run_id}/retry")
-def retry_run(request: Request, run_id: int, csrf: Annotated[str, Form(max_length=200)] = ""):
+def retry_run(request: Request, run_id: DbId, csrf: Annotated[str, Form(max_length=200)] = ""):
     submitter(request, csrf)
     with _db(request) as session:
         runs_api.retry_run(run_id, session, frozenset())
@@ -447,7 +475,7 @@ def _back(request: Request, default: str) -> str:
 
 
 @router.get("/runs/{run_id}/rerun", response_class=HTMLResponse)
-def rerun_page(request: Request, run_id: int):
+def rerun_page(request: Request, run_id: DbId):
     viewer = reader(request)
     with _db(request) as session:
         run, _job, _ = crud.get_run(session, run_id=run_id)
@@ -593,7 +621,7 @@ def datasets_page(request: Request, page: Annotated[int, Query(ge=1, le=100_000)
 
 
 @router.get("/datasets/{dataset_id}/picture.png")
-def dataset_picture(request: Request, dataset_id: int):
+def dataset_picture(request: Request, dataset_id: DbId):
     """A dataset on its plan: the transmitters, and the points coloured by the error of its
     latest succeeded survey run (its test points; the others grey beneath), on that run's
     floor plan; without such a run, the points grey on a frame of their extent. Drawn by

@@ -113,3 +113,15 @@ def result_doc(job: dict, metrics: dict, **sections) -> dict:
     """A result document as a worker sends it (the service checks it against the schema)."""
     return {"kind": "localization", "spec": job["spec"], "metrics": metrics, "history": {"iteration": []},
             "timing": {"total_seconds": 1.0}, "environment": {"versions": {}, "device": "cpu", "seed": 0}, **sections}
+
+
+def sign_in_form(client, token: str = "sub-token", next: str | None = None, **kwargs):
+    """Sign in as a browser does: the sign-in page first (its pre-session token, in its form
+    and its cookie), then the form posted with the token. ``client``: a TestClient or an
+    ``httpx.Client`` on the service (either keeps the cookie)."""
+    import re
+
+    page = client.get("/ui/sign-in")
+    presign = re.search(r'name="presign" value="([^"]+)"', page.text).group(1)
+    data = {"token": token, "presign": presign, **({"next": next} if next is not None else {})}
+    return client.post("/ui/sign-in", data=data, **kwargs)

@@ -82,6 +82,10 @@ def test_a_cpu_launch_names_no_gpus_and_no_device(tmp_path):
     ({"api": "10.0.0.1:8000"}, "--api"),
     ({"sbatch_args": ["account=lab"]}, "--sbatch-arg"),
     ({"sbatch_args": ["--account=lab\nrm -rf /"]}, "--sbatch-arg"),
+    ({"name": "w\ntouch /tmp/pwned"}, "--name"),
+    ({"partition": "gpu\rtouch /tmp/pwned"}, "--partition"),
+    ({"log_dir": Path("logs\ntouch /tmp/pwned")}, "--log-dir"),
+    ({"time_limit": "60\n"}, "--time"),
 ])
 def test_launches_that_cannot_work_are_refused_naming_the_option(tmp_path, change, needle):
     launch = SlurmLaunch(**{"api": "http://h:1", "token_file": tmp_path / "t", "time_limit": "60", **change})
@@ -95,6 +99,15 @@ def test_a_token_file_others_can_read_is_refused(tmp_path):
     with pytest.raises(LaunchError, match="cannot be read"):
         check_token_file(tmp_path / "nowhere")
     assert check_token_file(token_file(tmp_path)) == (tmp_path / "worker.token").resolve()
+
+
+def test_a_token_file_that_is_not_a_regular_file_is_refused_at_once(tmp_path):
+    fifo = tmp_path / "token.fifo"
+    os.mkfifo(fifo, 0o600)  # reading it would wait for a writer forever
+    with pytest.raises(LaunchError, match="not a regular file"):
+        check_token_file(fifo)
+    with pytest.raises(LaunchError, match="not a regular file"):
+        check_token_file(tmp_path)  # a folder
 
 
 @pytest.mark.slow  # starts a process (docs/testing.md)

@@ -12,7 +12,7 @@ import httpx
 import pytest
 from PIL import Image, ImageStat
 
-from tests.service.helpers import SUBMIT
+from tests.service.helpers import SUBMIT, sign_in_form
 from tests.service.pages.conftest import SWEEP_SPEC, sign_in
 
 pytestmark = pytest.mark.slow
@@ -53,7 +53,10 @@ def test_sign_in_keeps_the_token_in_an_httponly_strict_cookie_and_sign_out_drops
     assert page.evaluate("document.cookie") == ""  # no script can read it
     page.click("#sign-out")
     page.wait_for_selector("#sign-in")
-    assert page.context.cookies() == []
+    assert not [c for c in page.context.cookies() if c["name"] == "beacon_session"]
+    # what is left is the sign-in page's own pre-session token: HttpOnly, strict, that page only
+    for c in page.context.cookies():
+        assert (c["name"], c["path"], c["httpOnly"], c["sameSite"]) == ("beacon_presign", "/ui/sign-in", True, "Strict")
     assert not [u for u in page.urls if "sub-token" in u]  # the token never travelled in a URL
 
 
@@ -193,7 +196,7 @@ def test_the_experiment_recording_holds_every_run_under_its_own_path(lab, sweep,
 
     lab.wait_finished(sweep["id"])
     with httpx.Client(base_url=lab.url, timeout=120) as c:
-        assert c.post("/ui/sign-in", data={"token": "sub-token"}).status_code == 303
+        assert sign_in_form(c, "sub-token").status_code == 303
         res = c.get(f"/ui/experiments/{sweep['id']}/recording.rrd")
     assert res.status_code == 200
     path = tmp_path / "experiment.rrd"

@@ -16,7 +16,7 @@ from PIL import Image
 from beaconlib import parse_spec, read_survey
 from beaconlib.survey.run import run_survey
 from service import render
-from tests.service.helpers import ADMIN, SUBMIT, claim, held, submit
+from tests.service.helpers import ADMIN, SUBMIT, claim, held, sign_in_form, submit
 
 # three transmitters and twelve points on a 10 x 7 m floor: day1 trains, day2 is the test set
 TRANSMITTERS = [("ap1", 0.5, 0.5), ("ap2", 9.5, 0.5), ("ap3", 5.0, 6.5)]
@@ -44,7 +44,7 @@ def upload(client, name="office") -> dict:
 
 
 def signed_in(client):
-    res = client.post("/ui/sign-in", data={"token": "sub-token"}, follow_redirects=False)
+    res = sign_in_form(client, "sub-token", follow_redirects=False)
     assert res.status_code == 303, res.text
     return client
 

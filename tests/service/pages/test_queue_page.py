@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 
-from tests.service.helpers import SMOKE, claim, submit
+from tests.service.helpers import SMOKE, claim, sign_in_form, submit
 
 
 def counts(html: str) -> dict[str, int]:
@@ -14,7 +14,7 @@ def counts(html: str) -> dict[str, int]:
 
 def test_the_queue_counts_its_queued_and_running_jobs(client):
     assert submit(client, {"spec": SMOKE, "sweep": {"seed": [0, 1, 2]}}).status_code == 201
-    assert client.post("/ui/sign-in", data={"token": "sub-token"}, follow_redirects=False).status_code == 303
+    assert sign_in_form(client, "sub-token", follow_redirects=False).status_code == 303
     assert counts(client.get("/ui/queue").text) == {"queued": 3, "running": 0}
     job = claim(client, worker="bench-worker").json()
     page = client.get("/ui/queue").text

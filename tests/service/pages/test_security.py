@@ -12,8 +12,9 @@ import pytest
 
 from service.app import create_app
 from service.migrate import upgrade
+from service.pages.session import COOKIE
 from service.settings import Settings
-from tests.service.helpers import SUBMIT, TOKENS
+from tests.service.helpers import SUBMIT, TOKENS, sign_in_form
 from tests.worker.fake_service import serving
 
 pytestmark = pytest.mark.slow  # a real service process per test (docs/testing.md)
@@ -41,7 +42,7 @@ def client(base: str) -> httpx.Client:
 @contextmanager
 def signed_in(base: str, token: str = "sub-token"):
     with client(base) as c:
-        res = c.post("/ui/sign-in", data={"token": token, "next": "/ui/experiments"})
+        res = sign_in_form(c, token, next="/ui/experiments")
         assert res.status_code == 303, res.text
         yield c
 
@@ -69,8 +70,8 @@ def test_pages_need_the_read_scope_as_the_api_does(service):
         for path in PAGES:
             assert c.get(path).status_code == 200, path
     with client(base) as c:  # a worker token reads nothing: it cannot sign in
-        res = c.post("/ui/sign-in", data={"token": "wrk-token"})
-        assert res.status_code == 403 and "set-cookie" not in res.headers
+        res = sign_in_form(c, "wrk-token")
+        assert res.status_code == 403 and f"{COOKIE}=" not in res.headers.get("set-cookie", "")
 
 
 def test_stored_names_and_spec_strings_are_escaped(service):
@@ -127,8 +128,8 @@ def test_a_reader_without_a_session_cannot_change_anything(service):
 def test_the_cookie_is_httponly_samesite_strict_and_no_token_is_in_a_url(service):
     base, _ = service
     with client(base) as c:
-        res = c.post("/ui/sign-in", data={"token": "sub-token", "next": "//evil.example/x"})
-        cookie = res.headers["set-cookie"]
+        res = sign_in_form(c, "sub-token", next="//evil.example/x")
+        cookie = next(v for k, v in res.headers.multi_items() if k == "set-cookie" and v.startswith(COOKIE))
         assert "HttpOnly" in cookie and "SameSite=strict" in cookie and "Path=/" in cookie
         assert res.headers["location"] == "/ui/experiments"  # never off this site
         assert "sub-token" not in res.headers["location"]
@@ -136,7 +137,7 @@ def test_the_cookie_is_httponly_samesite_strict_and_no_token_is_in_a_url(service
         assert "sub-token" not in page  # never written into a page either
         # the sign-in form is a POST: a GET with the token in its query signs nobody in
         res = c.get("/ui/sign-in", params={"token": "adm-token"})
-        assert "set-cookie" not in res.headers and "adm-token" not in res.text
+        assert f"{COOKIE}=" not in res.headers.get("set-cookie", "") and "adm-token" not in res.text
         out = c.post("/ui/sign-out", data={"csrf": csrf_of(page)})
         assert out.status_code == 303 and 'beacon_session=""' in out.headers["set-cookie"]
 
@@ -149,7 +150,9 @@ def test_pages_carry_a_strict_content_security_policy(service):
         assert "script-src 'self' 'wasm-unsafe-eval'" in csp and "frame-ancestors 'none'" in csp
         assert res.headers["x-frame-options"] == "DENY"
         assert "<script>" not in res.text  # no inline script: every script is a file of this site
-        assert "content-security-policy" not in c.get("/api/v1/maps", headers=SUBMIT).headers
+        # the API renders nothing: its own policy forbids everything and sandboxes a download
+        assert c.get("/api/v1/maps", headers=SUBMIT).headers["content-security-policy"] == \
+            "default-src 'none'; frame-ancestors 'none'; sandbox"
 
 
 def test_map_upload_refusals_are_shown_at_their_fields(service):
@@ -172,3 +175,23 @@ def test_map_upload_refusals_are_shown_at_their_fields(service):
         assert again.status_code == 422 and 'id="error-name"' in again.text
         no_csrf = c.post("/ui/maps", data={"name": "x", "format": "svg"}, files={"file": ("a.svg", svg, "image/svg+xml")})
         assert no_csrf.status_code == 403
+
+
+@pytest.mark.parametrize("headers", [{"Origin": "http://evil.example"}, {"Sec-Fetch-Site": "cross-site"},
+                                     {"Referer": "http://evil.example/page"}])
+def test_a_sign_in_from_another_site_signs_nobody_in(service, headers):
+    base, _ = service
+    with client(base) as c:
+        res = sign_in_form(c, "sub-token", next="/ui/experiments", headers=headers)
+        assert res.status_code == 403 and f"{COOKIE}=" not in res.headers.get("set-cookie", "")
+        assert "this site&#39;s own sign-in page" in res.text or "this site's own sign-in page" in res.text
+
+
+def test_a_sign_in_without_the_pages_own_token_signs_nobody_in(service):
+    base, _ = service
+    with client(base) as c:  # as another site's form would post: no pre-session cookie, a made-up token
+        res = c.post("/ui/sign-in", data={"token": "sub-token", "presign": "made-up"})
+        assert res.status_code == 403 and f"{COOKIE}=" not in res.headers.get("set-cookie", "")
+        c.get("/ui/sign-in")  # the cookie, but a form token of its own choosing
+        res = c.post("/ui/sign-in", data={"token": "sub-token", "presign": "made-up"})
+        assert res.status_code == 403 and f"{COOKIE}=" not in res.headers.get("set-cookie", "")
