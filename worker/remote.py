@@ -238,14 +238,17 @@ def runs_error_map(run_id: int = typer.Argument(...),
                    api: str = typer.Option(None, envvar="BEACON_API", help=API_HELP),
                    token: str = typer.Option(None, envvar="BEACON_TOKEN", help=TOKEN_HELP)):
     """Save a finished run's error map as a PNG (colour bar, scale and channel legend)."""
-    out_file = out_file or Path(f"run-{run_id}-error-map.png")
-    res = guarded(lambda c: c.request("GET", Paths.run(run_id, "error-map"), params={"format": "png"}))(
-        connect(api, token))
+    save_picture(run_id, "error-map", "png", out_file or Path(f"run-{run_id}-error-map.png"), "error map", api, token)
+
+
+def save_picture(run_id: int, call: str, kind: str, out_file: Path, what: str, api, token) -> None:
+    """``GET /runs/{id}/{call}?format={kind}`` written to ``out_file``."""
+    res = guarded(lambda c: c.request("GET", Paths.run(run_id, call), params={"format": kind}))(connect(api, token))
     try:
         out_file.write_bytes(res.content)
     except OSError as exc:
         fail(f"--out {out_file}: cannot be written ({exc.strerror or type(exc).__name__})")
-    out.print(f"run {run_id}: error map written to {out_file}")
+    out.print(f"run {run_id}: {what} written to {out_file}")
 
 
 @runs.command("install-sheet")
@@ -259,13 +262,7 @@ def runs_install_sheet(run_id: int = typer.Argument(...),
     kind = "png" if out_file.suffix.lower() == ".png" else "csv"
     if out_file.suffix.lower() not in (".png", ".csv"):
         fail(f"--out {out_file}: an install sheet is a .csv or a .png file")
-    res = guarded(lambda c: c.request("GET", Paths.run(run_id, "install-sheet"), params={"format": kind}))(
-        connect(api, token))
-    try:
-        out_file.write_bytes(res.content)
-    except OSError as exc:
-        fail(f"--out {out_file}: cannot be written ({exc.strerror or type(exc).__name__})")
-    out.print(f"run {run_id}: install sheet written to {out_file}")
+    save_picture(run_id, "install-sheet", kind, out_file, "install sheet", api, token)
 
 
 # -- submit ------------------------------------------------------------------------------------

@@ -125,3 +125,18 @@ def sign_in_form(client, token: str = "sub-token", next: str | None = None, **kw
     presign = re.search(r'name="presign" value="([^"]+)"', page.text).group(1)
     data = {"token": token, "presign": presign, **({"next": next} if next is not None else {})}
     return client.post("/ui/sign-in", data=data, **kwargs)
+
+
+def hand_in(client, job: dict, result: dict) -> None:
+    """What a worker does at the end of a claimed job: ``result.json`` uploaded, then the
+    completion with the result (both must be accepted)."""
+    import hashlib
+    import json
+
+    data = json.dumps(result).encode()
+    put = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/result.json", content=data,
+                     headers=held(job, **{"X-Checksum-Sha256": hashlib.sha256(data).hexdigest()}))
+    assert put.status_code == 201, put.text
+    done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
+                       json={"worker_id": "w1", "result": result})
+    assert done.status_code == 204, done.text

@@ -4,15 +4,13 @@ placement report, and a later run that locks its beacons (``placement.locked_run
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
-import json
 
 import pytest
 from PIL import Image
 
 from beaconlib import clean, parse_spec, run_experiment
-from tests.service.helpers import SUBMIT, claim, held, submit
+from tests.service.helpers import SUBMIT, claim, hand_in, submit
 
 pytestmark = pytest.mark.slow  # real runs: scikit-learn's kNN asks the CPU count of a process (docs/testing.md)
 
@@ -26,13 +24,7 @@ def _run_claimed(client, plan) -> dict:
     """Claim the next job, run it for real, hand in result.json and complete it."""
     job = claim(client).json()
     result = clean(run_experiment(parse_spec(job["spec"]), plan=plan))
-    data = json.dumps(result).encode()
-    put = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/result.json", content=data,
-                     headers=held(job, **{"X-Checksum-Sha256": hashlib.sha256(data).hexdigest()}))
-    assert put.status_code == 201
-    done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
-                       json={"worker_id": "w1", "result": result})
-    assert done.status_code == 204, done.text
+    hand_in(client, job, result)
     return result
 
 

@@ -1,8 +1,6 @@
 from __future__ import annotations
 
-import hashlib
 import io
-import json
 
 import numpy as np
 import pytest
@@ -11,7 +9,7 @@ from PIL import Image
 from beaconlib import clean, parse_spec, read_survey, run_experiment, write_survey
 from service.render import INK
 from tests.beaconlib.survey.conftest import HEIGHT, WIDTH, synthetic_plan, synthetic_survey
-from tests.service.helpers import ADMIN, SMOKE, SUBMIT, claim, held, result_doc, submit
+from tests.service.helpers import ADMIN, SMOKE, SUBMIT, claim, hand_in, held, result_doc, submit
 
 
 def test_cancel_and_retry(client):
@@ -169,13 +167,7 @@ def test_a_survey_runs_png_has_its_test_points_coloured_by_error_and_its_transmi
     # the worker's run of the claimed spec, on the survey it would download
     result = clean(run_experiment(parse_spec(job["spec"]), plan=plan,
                                   survey=read_survey(tmp_path / "p.csv", tmp_path / "t.csv")))
-    data = json.dumps(result).encode()
-    put = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/result.json", content=data,
-                     headers=held(job, **{"X-Checksum-Sha256": hashlib.sha256(data).hexdigest()}))
-    assert put.status_code == 201
-    done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
-                       json={"worker_id": "w1", "result": result})
-    assert done.status_code == 204
+    hand_in(client, job, result)
     response = client.get(f"/api/v1/runs/{run_id}/error-map?format=png", headers=SUBMIT)
     assert response.status_code == 200 and response.headers["content-type"] == "image/png"
     pixels = np.asarray(Image.open(io.BytesIO(response.content)).convert("RGB")).astype(int)
