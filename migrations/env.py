@@ -20,6 +20,11 @@ def run_migrations_online() -> None:
         return
     engine = make_engine(url)
     with engine.connect() as conn:
+        if conn.dialect.name == "sqlite":
+            # off while the migrations run: a migration that rebuilds a table (0008) drops it, and a
+            # DROP TABLE with foreign keys on deletes every row that refers to it; the pragma only
+            # takes outside a transaction, so on the driver's connection before any BEGIN
+            conn.connection.driver_connection.execute("PRAGMA foreign_keys=OFF")
         context.configure(connection=conn, target_metadata=target_metadata, render_as_batch=True)
         with context.begin_transaction():
             context.run_migrations()

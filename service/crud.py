@@ -24,7 +24,7 @@ from beaconlib import (
     parse_spec,
     protocol,
 )
-from service import metric_points, surveys, sweeps
+from service import counters, metric_points, surveys, sweeps
 from service.clock import now
 from service.errors import Conflict, NotFound, SpecInvalid
 from service.metric_points import finite
@@ -370,6 +370,7 @@ def delete_run(session: Session, *, run_id: int) -> Run:
         raise NotFound(f"run {run_id} not found")
     session.execute(delete(Run).where(Run.id == run_id))
     session.expunge(run)
+    counters.bump(session)  # gone from every cached result at once
     return run
 
 

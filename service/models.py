@@ -38,6 +38,9 @@ def sql_states(*states: JobState) -> str:
 
 # ids are INTEGER keys: they fit a 32-bit signed integer on every database
 MAX_ID = 2**31 - 1
+# ids are never given twice: a saved link to run 68 never shows another run (PostgreSQL's
+# sequences never reuse one; SQLite needs AUTOINCREMENT, migration 0008)
+NEVER_REUSED = {"sqlite_autoincrement": True}
 
 
 class Base(DeclarativeBase):
@@ -55,7 +58,7 @@ class MapRecord(Base):
     site_grid: Mapped[list | None] = mapped_column(JSON, nullable=True)
     builtin: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
-    __table_args__ = (CheckConstraint("width > 0 AND height > 0", name="ck_maps_positive_size"),)
+    __table_args__ = (CheckConstraint("width > 0 AND height > 0", name="ck_maps_positive_size"), NEVER_REUSED)
 
 
 class Experiment(Base):
@@ -70,6 +73,7 @@ class Experiment(Base):
     body_sha256: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     runs: Mapped[list[Run]] = relationship(back_populates="experiment", order_by="Run.id")
+    __table_args__ = (NEVER_REUSED,)
 
 
 class Run(Base):
@@ -114,6 +118,7 @@ class Run(Base):
         # the runs of a map or kind, for the experiments page's filters
         Index("ix_runs_map_kind_experiment", "map_id", "kind", "experiment_id"),
         Index("ix_runs_kind_experiment", "kind", "experiment_id"),
+        NEVER_REUSED,
     )
 
 
@@ -153,6 +158,7 @@ class Job(Base):
         Index("ix_jobs_run_state", "run_id", "state"),  # covers the state filter of run listings
         Index("ix_jobs_state_run", "state", "run_id"),  # the runs in a state, from the index alone
         Index("ix_jobs_group", "group_key", "state", "priority", "id"),  # a group claim's second statement
+        NEVER_REUSED,
     )
 
 
@@ -182,6 +188,7 @@ class Artifact(Base):
     __table_args__ = (
         UniqueConstraint("run_id", "name", name="uq_artifact_name"),
         CheckConstraint("size >= 0", name="ck_artifacts_size"),
+        NEVER_REUSED,
     )
 
 
@@ -221,7 +228,33 @@ class DatasetRecord(Base):
         CheckConstraint("x_min <= x_max AND y_min <= y_max", name="ck_datasets_bounding_box"),
         CheckConstraint("points_size >= 0 AND transmitters_size >= 0", name="ck_datasets_sizes"),
         CheckConstraint("length(points_sha256) = 64 AND length(transmitters_sha256) = 64", name="ck_datasets_digests"),
+        NEVER_REUSED,
     )
+
+class WebSession(Base):
+    """A signed-in browser (``service.pages.session``): the cookie holds a random id, this row
+    its SHA-256; the session reads with the scopes its token has now (a token taken out of
+    the service's settings ends every session it began)."""
+
+    __tablename__ = "web_sessions"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    id_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    token_sha256: Mapped[str] = mapped_column(String(64), index=False)
+    csrf: Mapped[str] = mapped_column(String(64))  # this session's form token, new at each sign-in
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    last_seen_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    expires_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    __table_args__ = (Index("ix_web_sessions_token", "token_sha256"), Index("ix_web_sessions_expires", "expires_at"))
+
+
+class Counter(Base):
+    """A named count bumped in the transaction that changes what it counts: ``results`` (a
+    job succeeded, a run or an experiment deleted) versions the caches of what results show."""
+
+    __tablename__ = "counters"
+    name: Mapped[str] = mapped_column(String(40), primary_key=True)
+    value: Mapped[int] = mapped_column(BigInteger)
+
 
 # A claim takes the first queued job by (priority DESC, id): the index holds that order, so
 # the claim reads one entry instead of sorting every queued job (benchmarks/queue_claims.py).

@@ -35,6 +35,7 @@ from sqlalchemy import bindparam, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from beaconlib import JobState
+from service import counters
 from service.clock import now
 from service.errors import LeaseLost
 from service.logs import first_line, on_commit
@@ -239,6 +240,7 @@ def complete(session: Session, *, job_id: int, lease_token: str | None, rmse: fl
     _close(job, JobState.SUCCEEDED, None)
     job.progress = 1.0
     on_commit(session, "job.completed", **fields, attempt=job.attempts, rmse=rmse)
+    counters.bump(session)  # a new result: the leaderboard's and the recordings' caches move
     return job
 
 

@@ -5,15 +5,14 @@ from decimal import Decimal, localcontext
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
-from sqlalchemy import func, select, text
+from sqlalchemy import text
 
-from beaconlib import JobState, spec_json_schema
-from service import crud
+from beaconlib import spec_json_schema
+from service import counters, crud
 from service.api import links
 from service.api.deps import SessionDep, Text
 from service.auth import ReadAccess
 from service.edge import StrictRoute
-from service.models import Job
 from service.schemas import LeaderboardRow
 
 health = APIRouter(tags=["misc"], route_class=StrictRoute)  # outside the API prefix
@@ -66,18 +65,19 @@ def leaderboard_row(r) -> LeaderboardRow:
 
 
 class LeaderboardCache:
-    """The leaderboard grouped once per set of succeeded jobs, for the API and the page (one
+    """The leaderboard grouped once per version of the results, for the API and the page (one
     per app: ``app.state.leaderboard``). At 100,000 runs the grouping takes 150 ms on SQLite,
-    and only a job that succeeds or a run deleted changes it: the set's count and id sum,
-    read from the jobs' (state, priority, id) index, are the version."""
+    and only a job that succeeds or a run deleted changes it: the ``results`` counter, bumped
+    in the very transaction of each (``service.counters``), is the version, so a deletion
+    and a completion that leave the succeeded jobs' count and id sum as they were still move
+    it (they once did not: a deleted run stayed best)."""
 
     def __init__(self, size: int = 32):
         self.size, self.items, self.lock = size, {}, threading.Lock()
 
     def rows(self, session, map_ref: str | None = None, propagation: str | None = None,
              channels: int | None = None) -> list[LeaderboardRow]:
-        version = tuple(session.execute(select(func.count(), func.coalesce(func.sum(Job.id), 0))
-                                        .where(Job.state == JobState.SUCCEEDED)).one())
+        version = counters.value(session)
         key = (map_ref, propagation, channels, version)
         with self.lock:
             if key in self.items:

@@ -206,3 +206,36 @@ def test_the_database_refuses_a_dataset_row_that_breaks_an_invariant(database_ur
     with pytest.raises(IntegrityError), engine.begin() as conn:  # names are unique
         conn.execute(INSERT_DATASET, GOOD_DATASET)
     engine.dispose()
+
+
+def test_0008_keeps_every_row_gives_no_id_twice_and_goes_back(database_url):
+    """From 0005 in one go (0006 and 0007's statements open the transaction 0008 runs in): on
+    SQLite the rebuilt tables keep every row, and every row that refers to them (a dropped
+    table with foreign keys on would have taken the job, the points and the files with it);
+    a deleted run's id is not given again; the sessions table and the results counter exist."""
+    engine = stored_at(database_url, "0005", "'succeeded', 0, 1, 3, false, 1, CURRENT_TIMESTAMP, NULL")
+    with engine.begin() as conn:
+        conn.execute(text("INSERT INTO metric_points (run_id, name, iteration, value) VALUES (1, 'loss', 1, 0.5)"))
+        conn.execute(text("INSERT INTO artifacts (run_id, name, size, sha256, content_type, created_at) "
+                          "VALUES (1, 'result.json', 2, 'x', 'application/json', CURRENT_TIMESTAMP)"))
+    upgrade(database_url)
+    tables = ("maps", "experiments", "runs", "jobs", "metric_points", "artifacts")
+
+    def counts(conn):
+        return [conn.execute(text(f"SELECT count(*) FROM {t}")).scalar() for t in tables]
+
+    with engine.begin() as conn:
+        assert counts(conn) == [3, 1, 1, 1, 1, 1]
+        assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
+        assert conn.execute(text("SELECT value FROM counters WHERE name = 'results'")).scalar() == 0
+        assert "web_sessions" in inspect(conn).get_table_names()
+        insert_experiment_and_run(conn)  # run 2
+        conn.execute(text("DELETE FROM runs WHERE id = 2"))
+        insert_experiment_and_run(conn)
+        assert conn.execute(text("SELECT max(id) FROM runs")).scalar() == 3
+    command.downgrade(alembic_config(database_url), "0007")
+    with engine.connect() as conn:
+        assert counts(conn) == [3, 3, 2, 1, 1, 1]
+        assert "counters" not in inspect(conn).get_table_names()
+    engine.dispose()
+    upgrade(database_url)  # and forward again

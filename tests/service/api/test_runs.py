@@ -134,6 +134,48 @@ def test_the_kept_leaderboard_follows_every_success_and_deletion(client):
     assert (row["runs"], round(row["rmse_mean"], 9)) == (2, 0.15)
 
 
+def test_a_deletion_and_a_completion_that_keep_the_count_and_id_sum_still_move_the_leaderboard(client):
+    """Two succeeded runs deleted and two others completed, so that the succeeded jobs'
+    count and id sum are what they were (the cache's old version): the deleted best run is
+    gone from the row at once."""
+    submit(client, {"spec": SMOKE, "sweep": {"seed": [0, 1, 2, 3]}})
+    jobs = [claim(client).json() for _ in range(4)]
+    first, second, third, fourth = jobs
+
+    def complete(job, rmse):
+        done = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
+                           json={"worker_id": "w1", "result": result_doc(job, {"rmse": rmse})})
+        assert done.status_code == 204, done.text
+
+    complete(first, 0.1)
+    complete(fourth, 0.4)
+    (row,) = client.get("/api/v1/leaderboard", headers=SUBMIT).json()
+    assert (row["best_run_id"], round(row["rmse_mean"], 9)) == (first["run_id"], 0.25)
+    for job in (first, fourth):
+        assert client.delete(f"/api/v1/runs/{job['run_id']}", headers=ADMIN).status_code == 204
+    complete(second, 0.3)
+    complete(third, 0.5)
+    assert second["job_id"] + third["job_id"] == first["job_id"] + fourth["job_id"]  # the same count and sum
+    (row,) = client.get("/api/v1/leaderboard", headers=SUBMIT).json()
+    assert (row["best_run_id"], row["runs"], round(row["rmse_mean"], 9)) == (second["run_id"], 2, 0.4)
+    page = client.get("/ui/leaderboard", headers=SUBMIT)
+    assert f"/ui/runs/{first['run_id']}" not in page.text
+
+
+def test_a_deleted_runs_id_is_never_given_to_another_run(client):
+    """The last run deleted, the next one submitted takes a new id (SQLite reused it before
+    migration 0008), and so do its experiment and job: a saved link never shows another run."""
+    first = submit(client, {"spec": SMOKE}).json()
+    (run,) = first["runs"]
+    job = claim(client).json()
+    assert client.delete(f"/api/v1/runs/{run['id']}", headers=ADMIN).status_code == 204
+    assert client.get(f"/api/v1/runs/{run['id']}", headers=SUBMIT).status_code == 404
+    second = submit(client, {"spec": {**SMOKE, "seed": 5}}).json()
+    assert second["runs"][0]["id"] > run["id"] and second["id"] > first["id"]
+    assert claim(client).json()["job_id"] > job["job_id"]
+    assert client.get(f"/api/v1/runs/{run['id']}", headers=SUBMIT).status_code == 404
+
+
 def test_equal_rmses_have_a_std_of_zero_on_postgresql(client):
     """PostgreSQL sums the leaderboard's RMSEs exactly (numeric): float sums cancel in
     squares - total^2 / n and gave a std of about 7e-9 for equal RMSEs. SQLite has no exact
