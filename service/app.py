@@ -27,6 +27,7 @@ from service.errors import ServiceError
 from service.logs import configure_logging, event, service_started
 from service.migrate import upgrade
 from service.pages import install as install_pages
+from service.ratelimit import Buckets
 from service.render import PngCache
 from service.settings import Settings, get_settings
 from service.text import ShownJSONResponse
@@ -142,6 +143,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.upload_slots = threading.BoundedSemaphore(settings.max_concurrent_uploads)
     app.state.pictures = PngCache()
     app.state.leaderboard = misc.LeaderboardCache()  # the API's and the page's
+    if settings.anonymous_read:  # what an anonymous reader may spend (service.ratelimit)
+        app.state.anonymous_limit = Buckets(settings.anonymous_burst, settings.anonymous_per_second)
     if not settings.tokens and not settings.anonymous_read:
         log.warning("no BEACON_TOKENS configured: every authenticated endpoint will refuse requests")
 

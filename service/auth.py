@@ -20,6 +20,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service.api import API_PREFIX
 from service.errors import Forbidden, Unauthorized
+from service.ratelimit import limit_anonymous
 from service.settings import Scope, token_digest
 
 bearer = HTTPBearer(auto_error=False)
@@ -107,6 +108,8 @@ def require(scope: Scope):
         if why is not None:
             status, detail = why
             raise (Unauthorized if status == 401 else Forbidden)(detail)
+        if not scopes:  # an anonymous reader: within its client's bucket (service.ratelimit)
+            limit_anonymous(request)
         return scopes
 
     check.required_scope = scope

@@ -115,3 +115,13 @@ class Busy(ServiceError):
 
     status = 503
     headers = {"Retry-After": "5"}
+
+
+class TooManyRequests(ServiceError):
+    """An anonymous reader past its bucket (``service.ratelimit``); ``Retry-After`` says when."""
+
+    status = 429
+
+    def __init__(self, detail: str, retry_after: int):
+        super().__init__(detail)
+        self.headers = {"Retry-After": str(retry_after)}

@@ -47,6 +47,16 @@ class Settings(BaseSettings):
     # Once read, only digests are kept (the validator below): nothing in the process holds a token.
     tokens: dict[str, frozenset[Scope]] = Field(default_factory=dict)
     anonymous_read: bool = False
+    # the pages' sign-in sessions (service.pages.session): one ends this long after sign-in,
+    # or after this long without a request, whichever comes first
+    session_hours: float = Field(12.0, gt=0, le=24 * 90)
+    session_idle_minutes: float = Field(60.0, gt=0, le=24 * 60 * 90)
+    # anonymous readers (where anonymous_read is on), per client address (service.ratelimit):
+    # a bucket of this many requests, refilled at this rate; a picture or a recording costs
+    # rate_limit_drawn_cost of it; 0 turns the limit off
+    anonymous_burst: int = Field(120, ge=0, le=1_000_000)
+    anonymous_per_second: float = Field(2.0, ge=0, le=1_000_000)
+    anonymous_drawn_cost: int = Field(10, ge=1, le=1000)
     lease_seconds: float = Field(60.0, gt=0)
     max_attempts: int = Field(3, ge=1)
     max_body_bytes: int = Field(10 * 1024 * 1024, ge=1)

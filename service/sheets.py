@@ -1,5 +1,6 @@
-"""A run's placement as the list to mount (the install sheet) and what its result says of it,
-for the API and the pages alike (one rule, one cache key)."""
+"""A run's pictures (its error map, its install sheet), its placement as the list to mount and
+what its result says of it, for the API and the pages alike (one rule, one cache key, one
+status for what cannot be drawn)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from beaconlib import protocol, sheet_csv
 from service import crud
 from service.errors import Conflict, NotFound
 from service.models import Artifact, MapRecord
-from service.render import RenderError, install_sheet_png
+from service.render import RenderError, error_map_png, install_sheet_png, survey_png
 
 MAX_RESULT_BYTES = 64 * 2**20  # a result.json read for a section: larger ones are not parsed here
 
@@ -35,6 +36,45 @@ class Sheet:
     body: bytes
     media_type: str
     filename: str
+
+
+SCALE_DIGITS = 3  # a colour scale's top is drawn (and cached) to 3 significant digits
+
+
+def picture_options(scale_max: float | None, title: str | None) -> tuple[float | None, str | None]:
+    """The options a picture is drawn with, normalized, so that options that draw the same
+    picture share its cache entry: the scale's top to ``SCALE_DIGITS`` significant digits,
+    the title with its runs of white space as one space."""
+    scale = None if scale_max is None else float(f"{scale_max:.{SCALE_DIGITS}g}")
+    words = " ".join(title.split()) if title else ""
+    return scale, words or None
+
+
+def error_map_picture(session, store, pictures, run_id: int, scale_max: float | None = None,
+                      title: str | None = None) -> bytes:
+    """The run's error map as a PNG over its floor plan with the beacons, drawn once per run,
+    finish and (normalized) options, then cached; a survey run's test points coloured by the
+    best method's error (the options apply to localization pictures). 404 without an error
+    map, 409 when what is stored cannot be drawn."""
+    run, job, _name = crud.get_run(session, run_id=run_id)
+    if run.error_map is None:
+        raise NotFound("this run has no error map (yet)")
+    scale_max, title = picture_options(scale_max, title)
+    key = ("error-map", run.id, str(job.finished_at), run.map_id, scale_max, title)
+    png = pictures.get(key)
+    if png is None:
+        record = session.get(MapRecord, run.map_id)
+        try:
+            survey = result_section(session, store, run.id, "survey") if run.kind == "survey" else None
+            if survey is not None:
+                png = survey_png(record.width, record.height, record.walls, survey)
+            else:
+                png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement,
+                                    hi=scale_max, title=title)
+        except RenderError as exc:  # what was stored cannot be drawn
+            raise Conflict(f"run {run_id}: {exc}") from None
+        pictures.put(key, png)
+    return png
 
 
 def install_sheet(session, store, pictures, run_id: int, format: str) -> Sheet:

@@ -16,8 +16,7 @@ from service.auth import AdminAccess, ReadAccess, SubmitAccess
 from service.edge import StrictRoute
 from service.errors import Conflict, Forbidden, NotFound
 from service.logs import on_commit
-from service.models import MAX_ID, Artifact, Job, MapRecord
-from service.render import RenderError, error_map_png, survey_png
+from service.models import MAX_ID, Artifact, Job
 from service.schemas import ArtifactOut, Page, RunOut, RunSummary
 from service.settings import Scope
 
@@ -101,26 +100,12 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, store: St
     survey run's PNG shows its test points coloured by the best method's error in metres,
     with the transmitters, from the run's ``result.json`` (``scale_max`` and ``title`` apply to
     localization pictures)."""
-    run, _job, _name = crud.get_run(session, run_id=run_id)
-    if run.error_map is None:
-        raise NotFound("this run has no error map (yet)")
     if format == "json":
+        run, _job, _name = crud.get_run(session, run_id=run_id)
+        if run.error_map is None:
+            raise NotFound("this run has no error map (yet)")
         return run.error_map
-    pictures = request.app.state.pictures  # drawn once per run and finish, capped in pixels
-    key = (run.id, str(_job.finished_at), run.map_id, scale_max, title)
-    png = pictures.get(key)
-    if png is None:
-        record = session.get(MapRecord, run.map_id)
-        try:
-            survey = survey_section(session, store, run.id) if run.kind == "survey" else None
-            if survey is not None:
-                png = survey_png(record.width, record.height, record.walls, survey)
-            else:
-                png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement,
-                                    hi=scale_max, title=title)
-        except RenderError as exc:  # what was stored cannot be drawn
-            raise Conflict(f"run {run_id}: {exc}") from None
-        pictures.put(key, png)
+    png = sheets.error_map_picture(session, store, request.app.state.pictures, run_id, scale_max, title)
     return Response(png, media_type="image/png")
 
 

@@ -68,8 +68,10 @@ def install(app: FastAPI) -> None:
         detail = exc.detail
         if isinstance(detail, list):
             detail = "; ".join(f"{'.'.join(map(str, e.get('loc', [])))}: {e.get('msg')}" for e in detail)
-        return render(request, viewer_of(request), "error.html", status_code=exc.status, status=exc.status,
-                      detail=str(detail))
+        response = render(request, viewer_of(request), "error.html", status_code=exc.status, status=exc.status,
+                          detail=str(detail))
+        response.headers.update(exc.headers or {})  # Retry-After of a 429 or a 503
+        return response
 
     async def not_signed_in(request: Request, exc: NotSignedIn):
         target = request.url.path + (f"?{request.url.query}" if request.url.query else "")

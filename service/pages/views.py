@@ -36,18 +36,21 @@ from service.models import Artifact, DatasetRecord, Experiment, Job, MapRecord, 
 from service.pages import queries
 from service.pages.assets import rerun_viewer_version
 from service.pages.session import (
+    ANONYMOUS,
     COOKIE,
     PRESIGN_COOKIE,
     PRESIGN_SECONDS,
     Viewer,
+    end_session,
     presign_matches,
     reader,
     same_site_request,
     signed_form,
+    start_session,
     submitter,
     token_scopes,
 )
-from service.render import RenderError, error_map_png, error_map_top, survey_errors, survey_picture
+from service.render import RenderError, error_map_top, survey_errors, survey_picture
 from service.schemas import MAP_NAME_PATTERN
 from service.settings import Scope
 
@@ -99,9 +102,6 @@ def safe_next(target: str | None) -> str:
     return f"{ROOT}/experiments"
 
 
-ANONYMOUS = Viewer(frozenset(), None)
-
-
 @router.get("")
 def home():
     return RedirectResponse(f"{ROOT}/experiments", status_code=303)
@@ -125,14 +125,15 @@ def sign_in_page(request: Request, next: Annotated[str | None, Query(max_length=
 def sign_in(request: Request, token: Annotated[str, Form(max_length=500)] = "",
             next: Annotated[str, Form(max_length=500)] = "",
             presign: Annotated[str, Form(max_length=200)] = ""):
-    """A token that may read is kept in an HttpOnly, SameSite=Strict cookie; only a sign-in
-    from this site's own sign-in page (its pre-session token, its origin) signs anyone in."""
+    """A token that may read starts a session, whose id is kept in an HttpOnly,
+    SameSite=Strict cookie; only a sign-in from this site's own sign-in page (its pre-session
+    token, its origin) signs anyone in."""
     if not same_site_request(request) or not presign_matches(request, presign):
         return _sign_in_form(request, status_code=403, next=safe_next(next),
                              error="Sign in from this site's own sign-in page (reload it and try again).")
     token = token.strip()
     try:
-        scopes, _digest = token_scopes(request, token)
+        scopes, digest = token_scopes(request, token)
     except InvalidToken:
         return _sign_in_form(request, status_code=401, next=safe_next(next),
                              error="That token is not known to this service.")
@@ -140,7 +141,9 @@ def sign_in(request: Request, token: Annotated[str, Form(max_length=500)] = "",
         return _sign_in_form(request, status_code=403, next=safe_next(next),
                              error="That token cannot read: a worker token reaches the worker protocol only.")
     response = RedirectResponse(safe_next(next), status_code=303)
-    response.set_cookie(COOKIE, token, httponly=True, samesite="strict", path="/",
+    # the cookie holds a new session's random id, never the token (service.pages.session)
+    response.set_cookie(COOKIE, start_session(request, digest), httponly=True, samesite="strict", path="/",
+                        max_age=int(request.app.state.settings.session_hours * 3600),
                         secure=request.url.scheme == "https")
     response.delete_cookie(PRESIGN_COOKIE, path=f"{ROOT}/sign-in", httponly=True, samesite="strict",
                            secure=request.url.scheme == "https")
@@ -151,6 +154,7 @@ def sign_in(request: Request, token: Annotated[str, Form(max_length=500)] = "",
 def sign_out(request: Request, csrf: Annotated[str, Form(max_length=200)] = ""):
     """Needs the session's CSRF token too: another site must not sign anyone out."""
     signed_form(request, csrf)
+    end_session(request)
     response = RedirectResponse(f"{ROOT}/sign-in", status_code=303)
     response.delete_cookie(COOKIE, path="/", httponly=True, samesite="strict", secure=request.url.scheme == "https")
     return response
@@ -415,21 +419,7 @@ def run_error_map(request: Request, run_id: DbId,
     scale); ``hi``: a comparison's shared colour scale top."""
     reader(request)
     with _db(request) as session:
-        run, job, _ = crud.get_run(session, run_id=run_id)
-        if run.error_map is None:
-            raise NotFound("this run has no error map (yet)")
-        if run.kind == "survey" or hi is None:  # the API's picture (and its cache)
-            return runs_api.get_error_map(run_id, request, session, request.app.state.store, frozenset(), "png")
-        pictures = request.app.state.pictures
-        key = (run.id, str(job.finished_at), run.map_id, hi)
-        png = pictures.get(key)
-        if png is None:
-            record = session.get(MapRecord, run.map_id)
-            try:
-                png = error_map_png(run.error_map, record.width, record.height, record.walls, run.placement, hi=hi)
-            except RenderError as exc:
-                raise NotFound(f"run {run_id}: {exc}") from None
-            pictures.put(key, png)
+        png = sheets.error_map_picture(session, request.app.state.store, request.app.state.pictures, run_id, hi)
     return Response(png, media_type="image/png")
 
 

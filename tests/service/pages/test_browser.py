@@ -49,8 +49,10 @@ def test_sign_in_keeps_the_token_in_an_httponly_strict_cookie_and_sign_out_drops
     page.wait_for_selector("#sign-out")
     assert page.inner_text("#who") == "signed in (submit)"
     (cookie,) = page.context.cookies()
-    assert cookie["httpOnly"] and cookie["sameSite"] == "Strict" and cookie["value"] == "sub-token"
+    assert cookie["httpOnly"] and cookie["sameSite"] == "Strict" and "sub-token" not in cookie["value"]
     assert page.evaluate("document.cookie") == ""  # no script can read it
+    session_id = cookie["value"]  # a session's id, not the token: the API does not take it
+    assert httpx.get(lab.url + "/api/v1/runs", headers={"Authorization": f"Bearer {session_id}"}).status_code == 401
     page.click("#sign-out")
     page.wait_for_selector("#sign-in")
     assert not [c for c in page.context.cookies() if c["name"] == "beacon_session"]
@@ -58,6 +60,33 @@ def test_sign_in_keeps_the_token_in_an_httponly_strict_cookie_and_sign_out_drops
     for c in page.context.cookies():
         assert (c["name"], c["path"], c["httpOnly"], c["sameSite"]) == ("beacon_presign", "/ui/sign-in", True, "Strict")
     assert not [u for u in page.urls if "sub-token" in u]  # the token never travelled in a URL
+    # the ended session's cookie put back (a copy an attacker kept) opens nothing
+    page.context.add_cookies([{"name": "beacon_session", "value": session_id, "url": lab.url}])
+    page.goto(lab.url + "/ui/experiments")
+    assert page.inner_text("#who") == "reading anonymously"
+
+
+EVIL_PAGE = """<!doctype html><html><body>
+<form id="f" method="post" action="{url}/ui/sign-in">
+<input name="token" value="sub-token"><input name="presign" value="guessed"><input name="next" value="/ui/experiments">
+</form><script>document.getElementById("f").submit()</script></body></html>"""
+
+
+def test_another_sites_page_cannot_sign_a_visitor_in(lab, page):
+    """Login CSRF in the browser: a page of another site submits the sign-in form with the
+    attacker's token; the visitor is signed in as nobody (no session cookie), whether or not
+    they opened the sign-in page before (its pre-session cookie is theirs, not the attacker's)."""
+    page.route("http://evil.example/**", lambda route: route.fulfill(
+        status=200, content_type="text/html", body=EVIL_PAGE.format(url=lab.url)))
+    for visited_sign_in_first in (False, True):
+        if visited_sign_in_first:
+            page.goto(lab.url + "/ui/sign-in")
+        with page.expect_response(lambda r: r.url.endswith("/ui/sign-in") and r.request.method == "POST") as answer:
+            page.goto("http://evil.example/attack")
+        assert answer.value.status == 403
+        assert not [c for c in page.context.cookies() if c["name"] == "beacon_session"]
+        page.goto(lab.url + "/ui/experiments")
+        assert page.inner_text("#who") == "reading anonymously"
 
 
 def test_a_reader_sees_no_cancel_and_a_forged_cancel_is_refused(lab, page):

@@ -142,6 +142,79 @@ def test_the_cookie_is_httponly_samesite_strict_and_no_token_is_in_a_url(service
         assert out.status_code == 303 and 'beacon_session=""' in out.headers["set-cookie"]
 
 
+def test_the_cookie_is_a_session_id_not_the_token_and_sign_out_ends_it(service):
+    """The cookie opens nothing in the API; a copy of it reads the pages only while its
+    session lasts: after sign-out the copy is a stranger; each sign-in has its own CSRF token."""
+    base, anonymous = service
+    with signed_in(base) as c:
+        cookie = c.cookies[COOKIE]
+        assert "sub-token" not in cookie and len(cookie) >= 40
+        assert httpx.get(base + "/api/v1/runs", headers={"Authorization": f"Bearer {cookie}"}).status_code == 401
+        first = csrf_of(c.get("/ui/experiments").text)
+        with client(base) as copy:
+            copy.cookies.set(COOKIE, cookie)
+            assert 'id="sign-out"' in copy.get("/ui/experiments").text  # the copy is the session, for now
+            assert c.post("/ui/sign-out", data={"csrf": first}).status_code == 303
+            after = copy.get("/ui/experiments")
+            assert 'id="sign-out"' not in after.text
+            assert after.status_code == (200 if anonymous else 303)
+            assert copy.post("/ui/sign-out", data={"csrf": first}).status_code == 401  # nothing left to end
+    with signed_in(base) as c, signed_in(base) as again:  # the same token, two sign-ins: two form tokens
+        assert csrf_of(c.get("/ui/experiments").text) != csrf_of(again.get("/ui/experiments").text) != first
+
+
+@pytest.fixture
+def one_service(tmp_path):
+    """A migrated SQLite file and a way to serve it with given settings (restarts included)."""
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    upgrade(url)
+
+    @contextmanager
+    def serve(**settings):
+        app = create_app(Settings(**{"database_url": url, "artifact_dir": tmp_path / "art", "tokens": TOKENS,
+                                     **settings}), migrate=False)
+        with serving(app) as base:
+            yield base
+        app.state.db.dispose()
+
+    serve.url = url
+    return serve
+
+
+def _sessions(url: str, sql: str | None = None) -> int:
+    from sqlalchemy import create_engine, text  # noqa: PLC0415
+
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        if sql:
+            conn.execute(text(sql))
+        count = conn.execute(text("SELECT count(*) FROM web_sessions")).scalar()
+    engine.dispose()
+    return count
+
+
+@pytest.mark.parametrize("ending", ["idle", "expired", "token revoked"])
+def test_a_session_ends_when_idle_past_its_age_or_its_token_revoked(one_service, ending):
+    with one_service() as base, signed_in(base) as c:
+        assert 'id="sign-out"' in c.get("/ui/experiments").text
+        assert _sessions(one_service.url) == 1
+        if ending == "idle":  # its last request longer ago than session_idle_minutes (60)
+            _sessions(one_service.url, "UPDATE web_sessions SET last_seen_at = datetime('now', '-61 minutes')")
+        elif ending == "expired":
+            _sessions(one_service.url, "UPDATE web_sessions SET expires_at = datetime('now', '-1 minutes')")
+        if ending != "token revoked":
+            res = c.get("/ui/experiments")
+            assert res.status_code == 303 and res.headers["location"].startswith("/ui/sign-in")
+            assert _sessions(one_service.url) == 0  # deleted once seen over
+        cookie = c.cookies[COOKIE]
+    if ending == "token revoked":  # the service restarted without the token: its sessions end
+        with one_service(tokens={k: v for k, v in TOKENS.items() if k != "sub-token"}) as base, client(base) as c:
+            c.cookies.set(COOKIE, cookie)
+            res = c.get("/ui/experiments")
+            assert res.status_code == 303 and res.headers["location"].startswith("/ui/sign-in")
+            assert _sessions(one_service.url) == 0
+
+
 def test_pages_carry_a_strict_content_security_policy(service):
     base, _ = service
     with signed_in(base) as c:
