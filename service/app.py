@@ -18,7 +18,7 @@ from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 
 from service import crud, queue, survey_files
 from service.api import API_PREFIX, datasets, experiments, maps, misc, runs, worker
-from service.artifacts import ArtifactStore
+from service.artifacts import ArtifactStore, BuiltFiles
 from service.auth import Authenticate, check_route_scopes
 from service.db import Database
 from service.docs import add_docs
@@ -142,6 +142,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.scratch = survey_files.prepare_scratch(settings.artifact_dir / ".scratch")
     app.state.upload_slots = threading.BoundedSemaphore(settings.max_concurrent_uploads)
     app.state.pictures = PngCache()
+    # experiment recordings, built once per state of their runs (service.pages.views)
+    app.state.recordings = BuiltFiles(settings.artifact_dir / ".recordings", ".rrd")
     app.state.leaderboard = misc.LeaderboardCache()  # the API's and the page's
     if settings.anonymous_read:  # what an anonymous reader may spend (service.ratelimit)
         app.state.anonymous_limit = Buckets(settings.anonymous_burst, settings.anonymous_per_second)

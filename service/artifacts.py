@@ -9,6 +9,7 @@ import hashlib
 import os
 import re
 import tempfile
+import threading
 import time
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
@@ -124,8 +125,64 @@ class ArtifactStore:
         return deleted
 
 
+class BuiltFiles:
+    """Files built on request from what is stored (an experiment's recording), kept in
+    ``root`` by the fingerprint of what they were built from: a second request for the same
+    fingerprint streams the file (no build, no memory), and a process builds one at a time
+    (a burst of requests costs one build's memory, not one each). The ``keep`` files used
+    last stay; older ones are deleted. Outside the content-addressed layout: the store's
+    collection never sees them."""
+
+    def __init__(self, root: Path, suffix: str, keep: int = 32):
+        self.root, self.suffix, self.keep = Path(root), suffix, keep
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.lock = threading.Lock()
+
+    def path(self, fingerprint: str) -> Path:
+        return self.root / (hashlib.sha256(fingerprint.encode()).hexdigest() + self.suffix)
+
+    def get(self, fingerprint: str) -> Path | None:
+        path = self.path(fingerprint)
+        try:
+            os.utime(path)  # used now: the last to go
+        except FileNotFoundError:
+            return None
+        return path
+
+    def get_or_build(self, fingerprint: str, build: Callable[[], bytes]) -> Path:
+        """The file for ``fingerprint``, built by ``build()`` if no process has built it yet."""
+        if (path := self.get(fingerprint)) is not None:
+            return path
+        with self.lock:
+            if (path := self.get(fingerprint)) is not None:
+                return path
+            data = build()
+            path = self.path(fingerprint)
+            try:
+                fd, tmp = tempfile.mkstemp(dir=self.root, prefix=UPLOAD_PREFIX)
+                with os.fdopen(fd, "wb") as out:
+                    out.write(data)
+                os.replace(tmp, path)
+            except OSError as exc:
+                raise _unavailable(exc) from None
+            self._trim()
+            return path
+
+    def _trim(self) -> None:
+        files = sorted(self.root.glob("*" + self.suffix), key=_mtime)
+        for old in files[:-self.keep]:
+            old.unlink(missing_ok=True)
+
+
 def _unavailable(exc: OSError) -> StoreUnavailable:
     return StoreUnavailable(f"artifact store not writable: {exc.strerror}")
+
+
+def _mtime(path: Path) -> float:
+    try:
+        return path.stat().st_mtime
+    except FileNotFoundError:
+        return 0.0
 
 
 def _older(path: Path, cutoff: float) -> bool:

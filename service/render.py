@@ -390,3 +390,25 @@ def install_sheet_png(width: float, height: float, walls: list, placement: dict,
     out = io.BytesIO()
     image.save(out, format="PNG")
     return out.getvalue()
+
+
+THUMBNAIL_PIXELS = 240
+
+
+def plan_thumbnail_png(width: float, height: float, walls: list, pixels: int = THUMBNAIL_PIXELS) -> bytes:
+    """A small picture of a floor plan (its walls, dark on white, in a frame) for a listing of
+    maps: its size is the picture's, whatever the number of walls (a page of 25 maps of
+    10,000 walls each embedded every wall: 20 MB of HTML)."""
+    w_px, h_px = image_size(width, height, pixels)
+    image = Image.new("RGB", (w_px + 2, h_px + 2), BACKGROUND)
+    draw = ImageDraw.Draw(image)
+    draw.rectangle([0, 0, w_px + 1, h_px + 1], outline=FRAME)
+    sx, sy = w_px / width, h_px / height
+    try:
+        for x1, y1, x2, y2 in walls:
+            draw.line([(1 + x1 * sx, 1 + h_px - y1 * sy), (1 + x2 * sx, 1 + h_px - y2 * sy)], fill=INK, width=1)
+    except (TypeError, ValueError, OverflowError):
+        raise RenderError("the stored walls cannot be drawn") from None
+    out = io.BytesIO()
+    image.save(out, format="PNG", optimize=False)
+    return out.getvalue()

@@ -13,7 +13,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, defer
 
 from beaconlib import JobState
-from service.models import DatasetRecord, Experiment, Job, MapRecord, Run
+from service.models import DatasetRecord, Experiment, Job, MapRecord, MetricPoint, Run
 
 STATES = [s.value for s in JobState]
 
@@ -173,12 +173,42 @@ def queued_next(session: Session, limit: int = 20):
         .where(Job.state == JobState.QUEUED).order_by(Job.priority.desc(), Job.id).limit(limit)).all()
 
 
-def maps(session: Session, limit: int, offset: int):
+@dataclass(frozen=True)
+class MapRow:
+    """A map as the maps page lists it: its counts, never its walls (the picture is drawn
+    apart, ``plan.png``)."""
+
+    id: int
+    name: str
+    width: float
+    height: float
+    builtin: bool
+    walls: int
+    sites: int
+
+
+def maps(session: Session, limit: int, offset: int) -> tuple[list[MapRow], int]:
     total = session.scalar(select(func.count()).select_from(MapRecord))
-    return session.scalars(select(MapRecord).order_by(MapRecord.id).limit(limit).offset(offset)).all(), total
+    rows = session.execute(select(MapRecord.id, MapRecord.name, MapRecord.width, MapRecord.height, MapRecord.builtin,
+                                  func.json_array_length(MapRecord.walls), func.json_array_length(MapRecord.sites))
+                           .order_by(MapRecord.id).limit(limit).offset(offset)).all()
+    return [MapRow(*r[:5], walls=r[5] or 0, sites=r[6] or 0) for r in rows], total
 
 
 def datasets(session: Session, limit: int, offset: int):
     total = session.scalar(select(func.count()).select_from(DatasetRecord))
     rows = session.scalars(select(DatasetRecord).order_by(DatasetRecord.id.desc()).limit(limit).offset(offset)).all()
     return rows, total
+
+
+def recording_fingerprint(session: Session, experiment_id: int, max_runs: int) -> str:
+    """What an experiment's recording is built from, in a string that changes whenever the
+    recording would: each of its first ``max_runs`` runs with its job's state, progress,
+    attempts and finish, and the count and newest id of their metric points."""
+    rows = session.execute(select(Run.id, Job.state, Job.progress, Job.attempts, Job.finished_at)
+                           .join(Job, Job.run_id == Run.id).where(Run.experiment_id == experiment_id)
+                           .order_by(Run.id).limit(max_runs)).all()
+    ids = [r[0] for r in rows]
+    points = (tuple(session.execute(select(func.count(), func.max(MetricPoint.id))
+                                    .where(MetricPoint.run_id.in_(ids))).one()) if ids else ())
+    return repr((experiment_id, [tuple(str(v) for v in r) for r in rows], points))

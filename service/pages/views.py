@@ -50,7 +50,15 @@ from service.pages.session import (
     submitter,
     token_scopes,
 )
-from service.render import RenderError, error_map_top, survey_errors, survey_picture
+from service.render import (
+    THUMBNAIL_PIXELS,
+    RenderError,
+    error_map_top,
+    image_size,
+    plan_thumbnail_png,
+    survey_errors,
+    survey_picture,
+)
 from service.schemas import MAP_NAME_PATTERN
 from service.settings import Scope
 
@@ -241,9 +249,24 @@ MAX_RECORDING_RUNS = 100  # an experiment recording's runs (the first by id)
 @router.get("/experiments/{experiment_id}/" + protocol.RECORDING_FILE)
 def experiment_recording_file(request: Request, experiment_id: DbId):
     """Every run of the experiment in one Rerun recording, each under ``runs/<id>``
-    (``service.pages.recording``), built from what is stored."""
-    from service.pages import recording  # rerun-sdk loads with the first recording, not at start-up
+    (``service.pages.recording``), built from what is stored once per state of its runs
+    (their jobs' states, progress and attempts, their newest metric point) and then kept
+    (``app.state.recordings``): a reload streams the kept file."""
     reader(request)
+    with _db(request) as session:
+        experiment = session.get(Experiment, experiment_id)
+        if experiment is None:
+            raise NotFound(f"experiment {experiment_id} not found")
+        fingerprint = queries.recording_fingerprint(session, experiment_id, MAX_RECORDING_RUNS)
+    path = request.app.state.recordings.get_or_build(fingerprint, lambda: _experiment_recording(request, experiment_id))
+    return FileResponse(path, media_type="application/octet-stream",
+                        headers={"Content-Disposition": f'attachment; filename="experiment-{experiment_id}.rrd"',
+                                 "Cache-Control": "no-store"})
+
+
+def _experiment_recording(request: Request, experiment_id: int) -> bytes:
+    from service.pages import recording  # rerun-sdk loads with the first recording, not at start-up
+
     with _db(request) as session:
         experiment = session.get(Experiment, experiment_id)
         if experiment is None:
@@ -261,10 +284,7 @@ def experiment_recording_file(request: Request, experiment_id: DbId):
                          "history": metric_points.history(session, run_id=run.id, names=list(recording.PLOTS),
                                                           max_points=1000)})
         name = experiment.name
-    data = recording.experiment_recording(name, runs)
-    return Response(data, media_type="application/octet-stream",
-                    headers={"Content-Disposition": f'attachment; filename="experiment-{experiment_id}.rrd"',
-                             "Cache-Control": "no-store"})
+    return recording.experiment_recording(name, runs)
 
 
 @router.get("/experiments/{experiment_id}/rerun", response_class=HTMLResponse)
@@ -548,11 +568,31 @@ def _maps(request, viewer, page, *, errors, values, status_code, created):
     with _db(request) as session:
         records, total = queries.maps(session, limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
         items = [{"id": r.id, "name": r.name, "width": r.width, "height": r.height, "builtin": r.builtin,
-                  "walls": len(r.walls or []), "sites": len(r.sites or []), "plan": _plan_svg(r, [])}
+                  "walls": r.walls, "sites": r.sites, "size": image_size(r.width, r.height, THUMBNAIL_PIXELS)}
                  for r in records]
     return render(request, viewer, "maps.html", status_code=status_code, maps=items, total=total, page=page,
                   pages=max(1, -(-total // PAGE_SIZE)), errors=errors, values=values, created=created,
                   formats=["nbp", "svg", "dxf", "png", "occ"])
+
+
+@router.get("/maps/{map_id}/plan.png")
+def map_plan_picture(request: Request, map_id: DbId):
+    """The maps page's picture of a floor plan, drawn once per map (ids are never reused)."""
+    reader(request)
+    pictures = request.app.state.pictures
+    key = ("plan", map_id, THUMBNAIL_PIXELS)
+    png = pictures.get(key)
+    if png is None:
+        with _db(request) as session:
+            record = session.get(MapRecord, map_id)
+            if record is None:
+                raise NotFound(f"map {map_id} not found")
+            try:
+                png = plan_thumbnail_png(record.width, record.height, record.walls)
+            except RenderError as exc:
+                raise Conflict(f"map {map_id}: {exc}") from None
+        pictures.put(key, png)
+    return Response(png, media_type="image/png", headers={"Cache-Control": "private, max-age=3600"})
 
 
 UPLOAD_FIELDS = ("name", "format", "scale", "file")
