@@ -142,10 +142,15 @@ def test_the_cookie_is_httponly_samesite_strict_and_no_token_is_in_a_url(service
         assert out.status_code == 303 and 'beacon_session=""' in out.headers["set-cookie"]
 
 
-def test_the_cookie_is_a_session_id_not_the_token_and_sign_out_ends_it(service):
+@pytest.mark.parametrize("anonymous", [False, True], ids=["signed-in-only", "anonymous-read"])
+def test_the_cookie_is_a_session_id_not_the_token_and_sign_out_ends_it(one_service, anonymous):
     """The cookie opens nothing in the API; a copy of it reads the pages only while its
     session lasts: after sign-out the copy is a stranger; each sign-in has its own CSRF token."""
-    base, anonymous = service
+    with one_service(anonymous_read=anonymous) as base:
+        _cookie_is_a_session(base, anonymous)
+
+
+def _cookie_is_a_session(base: str, anonymous: bool) -> None:
     with signed_in(base) as c:
         cookie = c.cookies[COOKIE]
         assert "sub-token" not in cookie and len(cookie) >= 40
@@ -164,10 +169,10 @@ def test_the_cookie_is_a_session_id_not_the_token_and_sign_out_ends_it(service):
 
 
 @pytest.fixture
-def one_service(tmp_path):
-    """A migrated SQLite file and a way to serve it with given settings (restarts included)."""
-    url = f"sqlite:///{tmp_path / 's.db'}"
-    upgrade(url)
+def one_service(migrated_url, tmp_path):
+    """A migrated database (SQLite or PostgreSQL) and a way to serve it with given settings
+    (restarts included)."""
+    url = migrated_url
 
     @contextmanager
     def serve(**settings):
@@ -181,13 +186,17 @@ def one_service(tmp_path):
     return serve
 
 
-def _sessions(url: str, sql: str | None = None) -> int:
+def _sessions(url: str, column: str | None = None, minutes_ago: float = 0.0) -> int:
+    """How many sessions are stored; with ``column``, first set it to that long ago."""
+    from datetime import UTC, datetime, timedelta  # noqa: PLC0415
+
     from sqlalchemy import create_engine, text  # noqa: PLC0415
 
     engine = create_engine(url)
     with engine.begin() as conn:
-        if sql:
-            conn.execute(text(sql))
+        if column:
+            conn.execute(text(f"UPDATE web_sessions SET {column} = :t"),
+                         {"t": datetime.now(UTC) - timedelta(minutes=minutes_ago)})
         count = conn.execute(text("SELECT count(*) FROM web_sessions")).scalar()
     engine.dispose()
     return count
@@ -199,9 +208,9 @@ def test_a_session_ends_when_idle_past_its_age_or_its_token_revoked(one_service,
         assert 'id="sign-out"' in c.get("/ui/experiments").text
         assert _sessions(one_service.url) == 1
         if ending == "idle":  # its last request longer ago than session_idle_minutes (60)
-            _sessions(one_service.url, "UPDATE web_sessions SET last_seen_at = datetime('now', '-61 minutes')")
+            _sessions(one_service.url, "last_seen_at", minutes_ago=61)
         elif ending == "expired":
-            _sessions(one_service.url, "UPDATE web_sessions SET expires_at = datetime('now', '-1 minutes')")
+            _sessions(one_service.url, "expires_at", minutes_ago=1)
         if ending != "token revoked":
             res = c.get("/ui/experiments")
             assert res.status_code == 303 and res.headers["location"].startswith("/ui/sign-in")
