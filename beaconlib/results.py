@@ -391,13 +391,19 @@ class DesignOut(_Strict):
 
 
 class FailuresOut(_Strict):
-    """Each beacon failed in turn (in the placement's order): the localizer's RMSE (trained
-    with every beacon; ``evaluation.failure_draws`` draws a point) and the bound, with the
-    RMSE under the same draws with none failed."""
+    """Each beacon failed in turn (in the placement's order), or each of ``sets`` of ``k``
+    beacons failed at once: the localizer's RMSE (trained with every beacon;
+    ``evaluation.failure_draws`` draws a point) and the bound, with the RMSE under the same
+    draws with none failed."""
 
     rmse: Annotated[list[NonNegFinite], Field(max_length=MAX_BEACONS)] | None = None
     none_rmse: NonNegFinite | None = None
     bound: Annotated[list[NonNegFinite], Field(max_length=MAX_BEACONS)] | None = None
+    # evaluation.failure_k > 1: how many fail at once, and which (indices into the placement)
+    k: Annotated[int, Field(ge=2, le=3)] | None = None
+    sets: Annotated[list[Annotated[list[Annotated[int, Field(ge=0, le=MAX_BEACONS)]], Field(min_length=2,
+                                                                                           max_length=3)]],
+                    Field(max_length=MAX_BEACONS)] | None = None
 
 
 class ResultDocument(BaseModel):

@@ -204,6 +204,10 @@ class EvaluationSpec(_Strict):
     failure_draws: Annotated[int, Field(ge=0, le=100)] = Field(
         2, description="draws per point of the error with each beacon failed in turn (0: no failure analysis; "
         "placements of more than 64 beacons are not analysed)")
+    failure_k: Annotated[int, Field(ge=1, le=3)] = Field(
+        1, description="beacons failed at once in the failure analysis: 1 fails each in turn; 2 or 3 every set of "
+        "that many where there are at most 64 sets, else 64 sets drawn with the run's seed (the worst of them "
+        "reported as the worst case)")
 
 
 class SelectionSpec(_Strict):

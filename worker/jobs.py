@@ -118,7 +118,8 @@ def placement_lines(run_id: int, metrics: dict) -> None:
                   f"({verdict}); the information bound predicted {fmt(bound)}", highlight=False, soft_wrap=True)
     worst, none = metrics.get("failure_worst_rmse"), metrics.get("failure_none_rmse")
     if isinstance(worst, int | float) and isinstance(none, int | float):
-        out.print(f"  {'one fails':<13} worst RMSE {fmt(worst)}, mean {fmt(metrics.get('failure_mean_rmse'))} "
+        failing = "one fails" if not metrics.get("failure_k") else f"{int(metrics['failure_k'])} fail"
+        out.print(f"  {failing:<13} worst RMSE {fmt(worst)}, mean {fmt(metrics.get('failure_mean_rmse'))} "
                   f"(none failed: {fmt(none)})", highlight=False, soft_wrap=True)
     if isinstance(bound, int | float):
         out.print(f"  {'install':<13} beacon-worker runs install-sheet {run_id} -o sheet.csv (or sheet.png)",

@@ -16,6 +16,7 @@ from beaconlib.placement.information import (
     site_signals,
 )
 from beaconlib.placement.optimize import Design, optimize
+from beaconlib.sim.evaluation import failure_sets
 from beaconlib.sim.layouts import Placement, fixed_placement
 from beaconlib.sim.maps import FloorPlan, lattice_shape
 from beaconlib.sim.propagation import RFModel
@@ -81,7 +82,8 @@ def bound_report(spec: ExperimentSpec, plan: FloorPlan, placement: dict) -> tupl
     spec's objective of this placement: what the RF model's information predicts, map
     units), ``chance_rmse`` (always answering the centre) and, for up to
     ``MAX_FAILURE_BEACONS`` beacons, ``failure_worst_bound`` / ``failure_mean_bound`` (the
-    bound with any one beacon failed), with the per-beacon bounds for ``failures``."""
+    bound with any one beacon, or any set of ``evaluation.failure_k``, failed), with the bound
+    per beacon (or set) for ``failures``."""
     lattice = _lattice(spec, plan)
     points = lattice.points.numpy().astype(np.float64)
     rf = RFModel.from_spec(spec)
@@ -101,9 +103,15 @@ def bound_report(spec: ExperimentSpec, plan: FloorPlan, placement: dict) -> tupl
     if not 0 < len(beacons) <= MAX_FAILURE_BEACONS:
         return metrics, None
     failed = []
-    for j, c in enumerate(channel):
-        model.add(sig.s[:, j], sig.g[:, j], int(c), sign=-1.0)
+    sets = failure_sets(len(beacons), e.failure_k, spec.seed)
+    for chosen in sets:  # the sets the localizer's failure analysis fails too
+        for j in chosen:
+            model.add(sig.s[:, j], sig.g[:, j], int(channel[j]), sign=-1.0)
         failed.append(float(score(model.information(), objective)))
-        model.add(sig.s[:, j], sig.g[:, j], int(c))
+        for j in chosen:
+            model.add(sig.s[:, j], sig.g[:, j], int(channel[j]))
     metrics.update(failure_worst_bound=max(failed), failure_mean_bound=float(np.mean(failed)))
-    return metrics, {"bound": failed}
+    section = {"bound": failed}
+    if e.failure_k > 1:
+        section.update(k=e.failure_k, sets=[list(c) for c in sets])
+    return metrics, section

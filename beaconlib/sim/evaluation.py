@@ -8,6 +8,7 @@ the block). Mean / median / P75 / P90 of the Euclidean error come from a fixed-b
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -131,23 +132,46 @@ def evaluate(
     )
 
 
+MAX_FAILURE_SETS = 64  # beacon sets failed at once that are tried (all of them where there are no more)
+
+
+def failure_sets(count: int, k: int, seed: int) -> list[tuple[int, ...]]:
+    """The sets of ``k`` beacons (indices into a placement of ``count``) that the failure
+    analysis fails at once: each beacon in turn for k = 1; every k-set where there are at
+    most ``MAX_FAILURE_SETS``; else that many distinct k-sets drawn with ``seed`` (sorted).
+    The bound and the localizer are scored on the same sets."""
+    k = min(k, count)
+    if k <= 1:
+        return [(i,) for i in range(count)]
+    if math.comb(count, k) <= MAX_FAILURE_SETS:
+        return list(itertools.combinations(range(count), k))
+    rng, found = np.random.default_rng([seed, count, k]), set()
+    while len(found) < MAX_FAILURE_SETS:
+        found.add(tuple(sorted(int(i) for i in rng.choice(count, size=k, replace=False))))
+    return sorted(found)
+
+
 def failure_errors(plan: FloorPlan, rf: RFModel, positions: np.ndarray, assignment: torch.Tensor,
                    predict: Predictor, config: EvalConfig, seed: int, draws: int,
-                   device: str | torch.device = "cpu") -> dict:
-    """The localizer's RMSE with each beacon failed in turn (its assignment row zeroed: it
-    sends nothing; the localizer is the one trained with every beacon), over ``draws``
-    draws a point, every failure with the same random stream; and, as the like-for-like
-    reference, the RMSE with none failed under the same draws."""
+                   device: str | torch.device = "cpu", k: int = 1) -> dict:
+    """The localizer's RMSE with each set of ``failure_sets`` failed (their assignment rows
+    zeroed: they send nothing; the localizer is the one trained with every beacon), over
+    ``draws`` draws a point, every failure with the same random stream; and, as the
+    like-for-like reference, the RMSE with none failed under the same draws."""
     cfg = replace(config, draws=draws, block=draws)
     def rmse(a):
         return evaluate(plan, rf, positions, a, predict, cfg, eval_generator(seed, device), device)\
             .metrics["rmse"]
+    sets = failure_sets(len(positions), k, seed)
     out = []
-    for i in range(len(positions)):
+    for chosen in sets:
         failed = assignment.clone()
-        failed[i] = 0
+        failed[list(chosen)] = 0
         out.append(rmse(failed))
-    return {"rmse": out, "none_rmse": rmse(assignment)}
+    found = {"rmse": out, "none_rmse": rmse(assignment)}
+    if k > 1:
+        found.update(k=k, sets=[list(c) for c in sets])
+    return found
 
 
 MAX_FAILURE_BEACONS = 64  # placements beyond this are not analysed beacon by beacon
@@ -155,7 +179,8 @@ MAX_FAILURE_BEACONS = 64  # placements beyond this are not analysed beacon by be
 
 def failure_part(spec, plan: FloorPlan, rf: RFModel, placement, predict: Predictor,
                  device: str | torch.device = "cpu") -> tuple[dict | None, dict]:
-    """A result's ``failures`` section (``rmse`` per beacon failed, ``none_rmse``) and the
+    """A result's ``failures`` section (``rmse`` per beacon, or per set of
+    ``evaluation.failure_k`` beacons, failed; ``none_rmse``) and the
     metrics ``failure_worst_rmse`` / ``failure_mean_rmse`` / ``failure_none_rmse``, for a
     placement of 1 to ``MAX_FAILURE_BEACONS`` beacons when ``evaluation.failure_draws`` is
     not 0; else (None, {})."""
@@ -163,6 +188,9 @@ def failure_part(spec, plan: FloorPlan, rf: RFModel, placement, predict: Predict
     if not draws or not 0 < len(placement.positions) <= MAX_FAILURE_BEACONS:
         return None, {}
     found = failure_errors(plan, rf, placement.positions, placement.assignment(), predict,
-                           EvalConfig.from_spec(spec), spec.seed, draws, device)
-    return found, {"failure_worst_rmse": max(found["rmse"]), "failure_mean_rmse": float(np.mean(found["rmse"])),
-                   "failure_none_rmse": found["none_rmse"]}
+                           EvalConfig.from_spec(spec), spec.seed, draws, device, k=spec.evaluation.failure_k)
+    metrics = {"failure_worst_rmse": max(found["rmse"]), "failure_mean_rmse": float(np.mean(found["rmse"])),
+               "failure_none_rmse": found["none_rmse"]}
+    if found.get("k"):
+        metrics["failure_k"] = found["k"]
+    return found, metrics

@@ -410,13 +410,15 @@ def placement_view(doc: dict | None, metrics: dict) -> dict | None:
         scored = [dict(zip(sc, row, strict=False)) for row in zip(*sc.values(), strict=False)]
     rows = []
     if failures:
-        rmse, bound = failures.get("rmse") or [], failures.get("bound") or []
+        rmse, bound, sets = failures.get("rmse") or [], failures.get("bound") or [], failures.get("sets") or []
         for i in range(max(len(rmse), len(bound))):
-            rows.append({"number": i + 1, "rmse": rmse[i] if i < len(rmse) else None,
+            label = " + ".join(str(j + 1) for j in sets[i]) if i < len(sets) else str(i + 1)
+            rows.append({"number": label, "rmse": rmse[i] if i < len(rmse) else None,
                          "bound": bound[i] if i < len(bound) else None})
     worst = max((r["rmse"] for r in rows if r["rmse"] is not None), default=None)
     return {"design": design, "front": front, "front_svg": _front_svg(front), "scored": scored,
             "failures": rows, "worst": worst, "none_rmse": (failures or {}).get("none_rmse"),
+            "failed_at_once": (failures or {}).get("k") or 1,
             "bound": metrics.get("crlb_bound"), "chance": metrics.get("chance_rmse"), "rmse": metrics.get("rmse")}
 
 

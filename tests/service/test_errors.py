@@ -35,6 +35,7 @@ from service.errors import (
     ServiceError,
     SpecInvalid,
     StoreUnavailable,
+    TooManyRequests,
     Unauthorized,
 )
 from service.models import Base, Job
@@ -45,7 +46,8 @@ from tests.service.helpers import SUBMIT, TOKENS, WORKER
 from tests.service.test_migrations import insert_experiment_and_run
 
 STATUS = {Unauthorized: 401, Forbidden: 403, NotFound: 404, Conflict: 409, LeaseLost: 409, PayloadTooLarge: 413,
-          Invalid: 422, SpecInvalid: 422, ArtifactError: 422, StoreUnavailable: 503, Busy: 503}
+          Invalid: 422, SpecInvalid: 422, ArtifactError: 422, StoreUnavailable: 503, Busy: 503,
+          TooManyRequests: 429}
 
 
 def subclasses(cls: type) -> set[type]:
@@ -151,10 +153,22 @@ def _busy(client):
     return res, "2 uploads are being read; retry shortly"
 
 
+def _too_many(client):
+    """An anonymous reader (anonymous reads on) past a bucket of one request."""
+    from service.ratelimit import Buckets  # noqa: PLC0415
+
+    client.app.state.settings = client.app.state.settings.model_copy(update={"anonymous_read": True})
+    client.app.state.anonymous_limit = Buckets(burst=1, per_second=0.0)
+    assert client.get("/api/v1/runs").status_code == 200
+    res = client.get("/api/v1/runs")
+    assert res.headers["retry-after"] == "3600"
+    return res, None
+
+
 CASES = [(Unauthorized, _unauthorized), (Forbidden, _forbidden), (Forbidden, _private), (NotFound, _not_found),
          (Conflict, _conflict), (LeaseLost, _lease_lost), (PayloadTooLarge, _too_large), (Invalid, _invalid),
          (SpecInvalid, _spec_invalid), (ArtifactError, _artifact_name), (StoreUnavailable, _store_unavailable),
-         (Busy, _busy)]
+         (Busy, _busy), (TooManyRequests, _too_many)]
 
 
 def _insert_job(conn, state: str) -> None:

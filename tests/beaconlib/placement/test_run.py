@@ -99,3 +99,29 @@ def test_generated_office_plans_are_seeded_and_differ():
     np.testing.assert_array_equal(a.walls, b.walls)
     assert (a.width, len(a.walls)) != (c.width, len(c.walls)) or not np.array_equal(a.walls, c.walls)
     assert 0.8 <= a.width <= 1.0 and 0.5 <= a.height <= 0.7 and len(a.walls) > 8 and a.num_sites == 625
+
+
+def test_two_beacons_failed_at_once_cost_more_than_one_and_bound_and_localizer_share_the_sets():
+    """``evaluation.failure_k = 2``: every pair of a 5-beacon layout (10 sets) is failed, the
+    bound and the localizer on the same pairs; the worst pair is worse than the worst single."""
+    one = run_experiment(spec({"kind": "optimized", "count": 5}), plan=PLAN)
+    two = run_experiment(spec({"kind": "optimized", "count": 5},
+                              evaluation={"failure_draws": 1, "failure_k": 2}), plan=PLAN)
+    validate_result(two)
+    f = two["failures"]
+    assert f["k"] == 2 and f["sets"] == [list(c) for c in __import__("itertools").combinations(range(5), 2)]
+    assert len(f["rmse"]) == len(f["bound"]) == 10 and two["metrics"]["failure_k"] == 2
+    assert two["metrics"]["failure_worst_bound"] > one["metrics"]["failure_worst_bound"]
+    assert two["metrics"]["failure_worst_rmse"] > one["metrics"]["failure_worst_rmse"]
+    assert "failure_k" not in one["metrics"] and "sets" not in one["failures"]
+
+
+def test_many_sets_are_drawn_with_the_seed_and_never_repeat():
+    from beaconlib.sim.evaluation import MAX_FAILURE_SETS, failure_sets
+
+    drawn = failure_sets(20, 3, seed=4)  # 1,140 triples: 64 drawn
+    assert len(drawn) == MAX_FAILURE_SETS == len(set(drawn)) and drawn == failure_sets(20, 3, seed=4)
+    assert drawn != failure_sets(20, 3, seed=5) and all(len(set(c)) == 3 for c in drawn)
+    assert failure_sets(4, 1, 0) == [(0,), (1,), (2,), (3,)]
+    with pytest.raises(ValidationError, match="failure_k"):
+        parse_spec({**FAST, "evaluation": {"failure_k": 4}})
