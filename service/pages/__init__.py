@@ -10,6 +10,7 @@ from pathlib import Path
 from urllib.parse import urlencode
 
 from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
@@ -82,6 +83,17 @@ def install(app: FastAPI) -> None:
         return render(request, viewer_of(request), "error.html", status_code=exc.status, status=exc.status,
                       detail=exc.detail)
 
+    api_invalid = app.exception_handlers.get(RequestValidationError)
+
+    async def invalid_request(request: Request, exc: RequestValidationError):
+        """A page's refused parameter is a page naming the field (never the API's raw JSON)."""
+        if not request.url.path.startswith(ROOT + "/") or api_invalid is None:
+            return await api_invalid(request, exc)
+        detail = "; ".join(f"{'.'.join(str(part) for part in e.get('loc', [])[1:]) or 'request'}: {e.get('msg')}"
+                           for e in exc.errors())
+        return render(request, viewer_of(request), "error.html", status_code=422, status=422, detail=detail)
+
+    app.add_exception_handler(RequestValidationError, invalid_request)
     app.add_exception_handler(ServiceError, service_error)
     app.add_exception_handler(NotSignedIn, not_signed_in)
     app.add_exception_handler(NotAllowed, not_allowed)

@@ -171,13 +171,13 @@ def sign_out(request: Request, csrf: Annotated[str, Form(max_length=200)] = ""):
 # -- experiments --------------------------------------------------------------------------------
 
 @router.get("/experiments", response_class=HTMLResponse)
-def experiments_page(request: Request, state: JobState | None = None,
+def experiments_page(request: Request, state: Annotated[str | None, Query(max_length=20)] = None,
                      map: Annotated[str | None, Query(max_length=200)] = None,
                      kind: Annotated[str | None, Query(max_length=40)] = None,
                      q: Annotated[str | None, Query(max_length=200)] = None,
                      page: Annotated[int, Query(ge=1, le=100_000)] = 1):
     viewer = reader(request)
-    notice = None
+    state, notice = _state_filter(state)
     with _db(request) as session:
         map_id = None
         if map:
@@ -197,6 +197,17 @@ def experiments_page(request: Request, state: JobState | None = None,
     return render(request, viewer, "experiments.html", rows=rows, total=total, page=page, pages=pages,
                   filters=filters, map_names=map_names, notice=notice, link=link,
                   live=any(r.counts.get("running") or r.counts.get("queued") for r in rows))
+
+
+def _state_filter(given: str | None) -> tuple[JobState | None, str | None]:
+    """The filter form's state: '' (its default, "any") is no filter; an unknown one is
+    shown as a notice and not applied."""
+    if not given:
+        return None, None
+    try:
+        return JobState(given), None
+    except ValueError:
+        return None, f"no state {given!r}: one of {', '.join(JobState)}"
 
 
 def _sort_key(key: str):

@@ -249,3 +249,47 @@ def test_the_experiment_recording_holds_every_run_under_its_own_path(lab, sweep,
             if name.endswith(":space_origin"):
                 origins.update(batch.column(name).to_pylist()[0])
     assert {f"/runs/{r['id']}/map" for r in sweep["runs"]} <= origins
+
+
+# every form of the pages, as a user would first submit it: untouched (its defaults), the
+# browser's own checks bypassed (``form.submit()``, as a script or an old browser would)
+FORMS = [("/ui/experiments", "#filters", 200), ("/ui/leaderboard", "form.filters", 200),
+         ("/ui/compare", "form.filters", 422), ("/ui/maps", "#upload-map", 422), ("/ui/experiments/{id}", "#compare-form", 200),
+         ("/ui/sign-in", "form.card", 401)]
+
+
+def test_every_pages_form_submitted_with_its_defaults_answers_a_page(lab, sweep, page):
+    """A form sent as it stands answers an HTML page (a 422 names its field), never raw JSON
+    nor a 5xx; the experiments filter with its defaults filters nothing, and with each of
+    its fields set answers a page too."""
+    sign_in(page, lab.url)
+    for path, form, status in FORMS:
+        url = lab.url + path.format(id=sweep["id"])
+        if path == "/ui/sign-in":  # signed out first: the sign-in page of a stranger
+            page.context.clear_cookies()
+        page.goto(url)
+        with page.expect_navigation() as answer:
+            page.eval_on_selector(form, "f => f.submit()")
+        response = answer.value
+        assert response.status == status, (path, response.status, page.content()[:300])
+        assert response.headers["content-type"].startswith("text/html"), path
+        assert page.query_selector("main") is not None and not page.content().lstrip().startswith("{"), path
+    sign_in(page, lab.url)
+    page.goto(lab.url + "/ui/experiments")
+    shown = page.locator("tr[data-experiment]").count()
+    page.click("#filters button[type=submit]")
+    page.wait_for_load_state()
+    assert page.locator("tr[data-experiment]").count() == shown >= 1  # defaults: nothing filtered out
+    for field, value in (("#filter-state", "queued"), ("#filter-map", "map1"), ("#filter-kind", "localization")):
+        page.goto(lab.url + "/ui/experiments")
+        page.select_option(field, value)
+        with page.expect_navigation() as answer:
+            page.click("#filters button[type=submit]")
+        assert answer.value.status == 200, field
+    page.goto(lab.url + "/ui/experiments")
+    page.fill("#filter-q", "ui sweep")
+    with page.expect_navigation() as answer:
+        page.click("#filters button[type=submit]")
+    assert answer.value.status == 200 and page.locator("tr[data-experiment]").count() >= 1
+    response = page.goto(lab.url + "/ui/experiments?state=nonsense&map=&kind=&q=")
+    assert response.status == 200 and "no state 'nonsense'" in page.inner_text("main")
