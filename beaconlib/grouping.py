@@ -78,3 +78,42 @@ def partition(specs: Sequence[ExperimentSpec], size: int | None = None, *,
             groups.append(current)
         current.append(i)
     return groups
+
+
+# what does not change what a run computes (or only its round-off and speed): never a reason
+# to set two runs apart on the leaderboard
+NOT_CONFIG = ("name", "seed", "training.device", "training.compile", "training.log_every", "training.snapshot_every",
+              "training.checkpoint_every")
+
+
+def _flat(value, prefix: str = "") -> dict[str, object]:
+    if isinstance(value, dict):
+        out: dict[str, object] = {}
+        for k, v in value.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: value}
+
+
+def config_settings(spec: dict) -> dict[str, object]:
+    """A normalised spec (``ExperimentSpec.model_dump(mode="json")``) as dotted settings,
+    without the ones that do not change what a run computes (``NOT_CONFIG``)."""
+    return {k: v for k, v in _flat(spec).items() if k not in NOT_CONFIG}
+
+
+def config_key(spec: dict) -> str:
+    """32 hex digits shared by exactly the runs of one configuration: the whole normalised
+    spec but its seed, name and ``NOT_CONFIG`` (the leaderboard's row: runs that differ in
+    any other setting, ``--set training.iterations`` included, are never averaged)."""
+    canonical = json.dumps(config_settings(spec), sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(canonical.encode()).hexdigest()[:32]
+
+
+def distinguishing_settings(spec: dict) -> dict[str, object]:
+    """The settings of a normalised spec that differ from its preset's defaults (what a
+    leaderboard row or a run's list says it is, beyond map, channels and method)."""
+    from beaconlib.specs import parse_spec  # noqa: PLC0415
+
+    defaults = config_settings(parse_spec({"preset": spec.get("preset", "quick"), "kind": spec.get("kind")})
+                               .model_dump(mode="json"))
+    return {k: v for k, v in config_settings(spec).items() if defaults.get(k, object()) != v}

@@ -87,7 +87,7 @@ def populate(url: str, runs: int) -> int:
                              "protocol": "uniform", "rmse": rmse, "max_error": None if rmse is None else 2 * rmse,
                              "num_beacons": rng.randint(5, 60), "metrics": None if rmse is None else {"rmse": rmse},
                              "placement": placement if rmse else None, "error_map": grid if rmse else None,
-                             "created_at": now})
+                             "config_key": f"channels={point['channels']}", "created_at": now})
             job_rows.append({"id": i, "run_id": i, "state": state, "priority": 0, "attempts": 1, "max_attempts": 3,
                              "cancel_requested": False, "progress": 1.0 if state != JobState.RUNNING else 0.4,
                              "lease_owner": "w" if state == JobState.RUNNING else None,

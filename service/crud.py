@@ -19,6 +19,7 @@ from beaconlib import (
     FloorPlan,
     JobState,
     check_runnable,
+    config_key,
     from_dict,
     group_key,
     parse_spec,
@@ -234,7 +235,8 @@ def insert_experiment(session: Session, *, body: dict, base: ExperimentSpec, poi
             experiment_id=experiment.id, map_id=queued.record.id, sweep_point=queued.point,
             spec=queued.normalised, kind=spec.kind, method=spec.method_label,
             propagation=spec.propagation.preset, channels=spec.channels, seed=spec.seed,
-            training_preset=spec.training.preset, protocol=spec.evaluation_protocol, created_at=t,
+            training_preset=spec.training.preset, protocol=spec.evaluation_protocol,
+            config_key=config_key(queued.normalised), created_at=t,
         )
         session.add(run)
         session.flush()
@@ -374,7 +376,8 @@ def delete_run(session: Session, *, run_id: int) -> Run:
     return run
 
 
-LEADERBOARD_GROUP = ("map_id", "propagation", "channels", "training_preset", "protocol", "method")
+# a row: one configuration (config_key: the whole spec but the seed), shown by these columns
+LEADERBOARD_GROUP = ("map_id", "propagation", "channels", "training_preset", "protocol", "method", "config_key")
 # a group whose RMSEs all lie in here (or are 0) is summed as plain floats: no sum or square
 # of one can overflow or underflow; any other group's sums are taken again, exactly
 PLAIN_SUMS = (1e-150, 1e140)
@@ -433,13 +436,14 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
     query = (
         select(MapRecord.name, *[stats.c[k] for k in LEADERBOARD_GROUP], stats.c.runs, stats.c.seeds, stats.c.total,
                stats.c.squares, stats.c.least, stats.c.most, stats.c.beacons, stats.c.counted, Run.id, Run.rmse,
-               Run.max_error, Run.num_beacons)
+               Run.max_error, Run.num_beacons, Run.spec)
         .join(Run, Run.id == stats.c.best_id).join(MapRecord, MapRecord.id == stats.c.map_id)
     )
     rows = []
+    n = len(LEADERBOARD_GROUP)
     for r in session.execute(query):
-        name, group_values = r[0], r[1:7]
-        runs, seeds, total, squares, least, most, beacons, counted = r[7:15]
+        name, group_values = r[0], r[1:1 + n]
+        runs, seeds, total, squares, least, most, beacons, counted = r[1 + n:9 + n]
         scale = 1.0
         if most > high or 0 < least < low:
             value = cast(Run.rmse, Numeric) if exact else Run.rmse / most
@@ -448,7 +452,14 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
                 select(func.sum(value), func.sum(value * value)).join(Job, Job.run_id == Run.id)
                 .where(*conditions, *[k == v for k, v in zip(keys, group_values, strict=True)])).one()
         rows.append((name, *group_values[1:], int(runs), seeds, scale, total, squares,
-                     float(beacons) / int(counted) if counted else None, *r[15:]))
-    # the mean (at most the largest RMSE) last: sorted here, where each group's scale is known
-    rows.sort(key=lambda r: (r[0], *((v is None, v) for v in r[1:5]), r[8] * (float(r[9]) / r[6])))
+                     float(beacons) / int(counted) if counted else None, *r[9 + n:]))
+    # the mean (at most the largest RMSE) last: sorted here, where each group's scale is known;
+    # each row: name, the group's columns but the map, runs, seeds, scale, total, ...
+    runs_at = n
+
+    def order(row):
+        runs, scale, total = row[runs_at], row[runs_at + 2], row[runs_at + 3]
+        return (row[0], *((v is None, v) for v in row[1:5]), scale * (float(total) / runs))
+
+    rows.sort(key=order)
     return rows

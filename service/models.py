@@ -91,6 +91,8 @@ class Run(Base):
     seed: Mapped[int | None] = mapped_column(Integer, nullable=True)
     training_preset: Mapped[str | None] = mapped_column(String(20), nullable=True)
     protocol: Mapped[str | None] = mapped_column(String(200), nullable=True)  # ExperimentSpec.evaluation_protocol
+    # beaconlib.config_key of the spec: the leaderboard never averages two configurations (0009)
+    config_key: Mapped[str | None] = mapped_column(String(32), nullable=True)
     rmse: Mapped[float | None] = mapped_column(Float, nullable=True)
     max_error: Mapped[float | None] = mapped_column(Float, nullable=True)
     num_beacons: Mapped[int | None] = mapped_column(Integer, nullable=True)
@@ -112,9 +114,9 @@ class Run(Base):
         # every column the leaderboard reads, in its order (kind, group, seed): it groups off
         # the index alone; and each group's best run, in (rmse, id) order (migration 0007)
         Index("ix_runs_leaderboard", "kind", "map_id", "propagation", "channels", "training_preset", "protocol",
-              "method", "seed", "rmse", "num_beacons", "id"),
+              "method", "config_key", "seed", "rmse", "num_beacons", "id"),
         Index("ix_runs_leaderboard_best", "kind", "map_id", "propagation", "channels", "training_preset", "protocol",
-              "method", "rmse", "id"),
+              "method", "config_key", "rmse", "id"),
         # the runs of a map or kind, for the experiments page's filters
         Index("ix_runs_map_kind_experiment", "map_id", "kind", "experiment_id"),
         Index("ix_runs_kind_experiment", "kind", "experiment_id"),

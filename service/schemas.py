@@ -146,6 +146,10 @@ class LeaderboardRow(BaseModel):
     best_rmse: float
     best_max_error: float | None
     best_num_beacons: int | None
+    config_key: str = Field(description="the row's one configuration (beaconlib.config_key: the whole spec but "
+                            "the seed); runs of different configurations are never one row")
+    settings: dict[str, Any] = Field(description="the configuration's settings that differ from its preset's "
+                                     "defaults, beyond the row's columns (dotted names)")
 
 
 class DatasetFile(BaseModel):

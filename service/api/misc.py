@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request
 from sqlalchemy import text
 
-from beaconlib import spec_json_schema
+from beaconlib import distinguishing_settings, spec_json_schema
 from service import counters, crud
 from service.api import links
 from service.api.deps import SessionDep, Text
@@ -48,8 +48,8 @@ def leaderboard(request: Request, session: SessionDep, _: ReadAccess, map: Text 
 
 
 def leaderboard_row(r) -> LeaderboardRow:
-    (name, propagation, channels, preset, protocol, method, runs, seeds, scale, total, squares, beacons,
-     run_id, rmse, max_error, num_beacons) = r
+    (name, propagation, channels, preset, protocol, method, config, runs, seeds, scale, total, squares, beacons,
+     run_id, rmse, max_error, num_beacons, spec) = r
     # total and squares are of rmse / scale (crud.leaderboard), exact numerics or at most
     # runs: worked in decimals, so no step overflows; the mean and std are at most the
     # largest RMSE, a finite float
@@ -61,7 +61,18 @@ def leaderboard_row(r) -> LeaderboardRow:
     return LeaderboardRow(map=name, propagation=propagation, channels=channels, training_preset=preset,
                           protocol=protocol, method=method, runs=runs, seeds=seeds, rmse_mean=mean, rmse_std=std,
                           num_beacons_mean=None if beacons is None else float(beacons), best_run_id=run_id,
-                          best_rmse=rmse, best_max_error=max_error, best_num_beacons=num_beacons)
+                          best_rmse=rmse, best_max_error=max_error, best_num_beacons=num_beacons,
+                          config_key=config or "", settings=shared_settings(spec))
+
+
+def shared_settings(spec: dict | None) -> dict:
+    """What every run of a row shares beyond its columns: the settings of its (one)
+    configuration that differ from its preset's defaults."""
+    shown = {"map", "channels", "propagation.preset", "preset", "training.preset", "kind"}
+    try:
+        return {k: v for k, v in distinguishing_settings(spec or {}).items() if k not in shown}
+    except Exception:  # noqa: BLE001 (a stored spec this version no longer parses: nothing to add)
+        return {}
 
 
 class LeaderboardCache:

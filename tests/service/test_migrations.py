@@ -168,7 +168,7 @@ def test_0006_adds_datasets_and_keeps_what_0005_stored(database_url):
 
 def test_0007_adds_the_pages_indexes_keeps_the_rows_and_goes_back(database_url):
     engine = stored_at(database_url, "0006", "'succeeded', 0, 1, 3, false, 1, CURRENT_TIMESTAMP, NULL")
-    upgrade(database_url)
+    upgrade(database_url, "0007")
 
     def indexes(conn) -> dict[str, list[str]]:
         return {ix["name"]: ix["column_names"] for table in ("runs", "jobs") for ix in inspect(conn).get_indexes(table)}
@@ -181,7 +181,6 @@ def test_0007_adds_the_pages_indexes_keeps_the_rows_and_goes_back(database_url):
         assert found["ix_runs_map_kind_experiment"] == ["map_id", "kind", "experiment_id"]
         assert found["ix_jobs_state_run"] == ["state", "run_id"]
         assert [conn.execute(text(f"SELECT count(*) FROM {t}")).scalar() for t in ("runs", "jobs")] == [1, 1]
-        assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
     command.downgrade(alembic_config(database_url), "0006")
     with engine.connect() as conn:
         found = indexes(conn)
@@ -239,3 +238,23 @@ def test_0008_keeps_every_row_gives_no_id_twice_and_goes_back(database_url):
         assert "counters" not in inspect(conn).get_table_names()
     engine.dispose()
     upgrade(database_url)  # and forward again
+
+
+def test_0009_gives_every_stored_run_its_configuration_and_groups_the_leaderboard_by_it(database_url):
+    from beaconlib import config_key
+
+    engine = stored_at(database_url, "0008", "'succeeded', 0, 1, 3, false, 1, CURRENT_TIMESTAMP, NULL")
+    with engine.begin() as conn:
+        conn.execute(text("""UPDATE runs SET spec = '{"preset": "smoke", "seed": 3, "training": {"iterations": 7}}'"""))
+    upgrade(database_url)
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT config_key FROM runs")).scalar() == config_key(
+            {"preset": "smoke", "seed": 3, "training": {"iterations": 7}})
+        found = {ix["name"]: ix["column_names"] for ix in inspect(conn).get_indexes("runs")}
+        assert found["ix_runs_leaderboard"][7:9] == ["config_key", "seed"]
+        assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
+    command.downgrade(alembic_config(database_url), "0008")
+    with engine.connect() as conn:
+        assert "config_key" not in {c["name"] for c in inspect(conn).get_columns("runs")}
+    engine.dispose()
+    upgrade(database_url)

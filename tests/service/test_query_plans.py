@@ -34,7 +34,7 @@ def populate(database_url: str) -> Database:
             runs.append({"id": i, "experiment_id": 1, "map_id": rng.choice([1, 2, 3]), "sweep_point": {}, "spec": {},
                          "kind": "localization", "method": "learned/learned", "propagation": "standard",
                          "channels": 8, "seed": i % 10, "training_preset": "quick", "protocol": "p", "rmse": rmse,
-                         "num_beacons": 20, "created_at": now})
+                         "num_beacons": 20, "config_key": "c", "created_at": now})
             jobs.append({"id": i, "run_id": i, "state": state, "priority": 0, "attempts": 1, "max_attempts": 3,
                          "cancel_requested": False, "progress": 1.0, "created_at": now})
         s.execute(insert(Run), runs)
@@ -143,7 +143,7 @@ def test_the_leaderboard_groups_off_its_index(populated):
     with populated.session() as s:
         succeeded = dict(s.execute(select(Run.map_id, func.count()).join(Job, Job.run_id == Run.id)
                                    .where(Job.state == "succeeded").group_by(Run.map_id)).all())
-    assert [(r[0], r[6], r[7]) for r in found["rows"]] == [(f"map{m}", succeeded[m], 10) for m in (1, 2, 3)]
+    assert [(r[0], r[7], r[8]) for r in found["rows"]] == [(f"map{m}", succeeded[m], 10) for m in (1, 2, 3)]
     assert "ix_runs_leaderboard_best" in "".join(plans), plans  # each group's best run: one index walk
     if populated.engine.dialect.name == "sqlite":
         assert "ix_runs_leaderboard" in plans[0] and not any(reads_run_rows(p) for p in plans), plans

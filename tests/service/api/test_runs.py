@@ -9,7 +9,17 @@ from PIL import Image
 from beaconlib import clean, parse_spec, read_survey, run_experiment, write_survey
 from service.render import INK
 from tests.beaconlib.survey.conftest import HEIGHT, WIDTH, synthetic_plan, synthetic_survey
-from tests.service.helpers import ADMIN, SMOKE, SUBMIT, claim, hand_in, held, result_doc, submit
+from tests.service.helpers import (
+    ADMIN,
+    SMOKE,
+    SUBMIT,
+    claim,
+    hand_in,
+    held,
+    result_doc,
+    sign_in_form,
+    submit,
+)
 
 
 def test_cancel_and_retry(client):
@@ -113,6 +123,26 @@ def test_the_leaderboard_never_mixes_presets_or_protocols(client):
     assert got == [("quick", "grid 0.05+0.025, 4 draws, block 2", 2, 2, 0.6),  # the top-level smoke sets it
                    ("smoke", "grid 0.05+0.025, 2 draws, block 2", 2, 2, 0.3),
                    ("smoke", "grid 0.05+0.025, 4 draws, block 2", 2, 2, 0.2)]
+
+
+def test_a_leaderboard_row_holds_one_configuration_and_says_what_it_sets(client):
+    """Runs that differ only in an override (``training.iterations``) were one row, their
+    RMSEs averaged; now each configuration is its own row (the seeds of one configuration
+    still together), and the row names the setting that sets it apart."""
+    submit(client, {"spec": SMOKE, "sweep": {"seed": [0, 1]}})
+    submit(client, {"spec": {**SMOKE, "training": {"iterations": 150}}, "sweep": {"seed": [0, 1]}})
+    rmse = iter([0.1, 0.2, 0.5, 0.7])
+    while (res := claim(client)).status_code == 200:
+        job = res.json()
+        client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
+                    json={"worker_id": "w1", "result": result_doc(job, {"rmse": next(rmse)})})
+    board = client.get("/api/v1/leaderboard", headers=SUBMIT).json()
+    got = sorted((r["runs"], r["seeds"], round(r["rmse_mean"], 6), r["settings"].get("training.iterations"))
+                 for r in board)
+    assert got == [(2, 2, 0.15, None), (2, 2, 0.6, 150)]
+    assert len({r["config_key"] for r in board}) == 2
+    assert sign_in_form(client, follow_redirects=False).status_code == 303
+    assert "training.iterations=150" in client.get("/ui/leaderboard").text
 
 
 def test_the_kept_leaderboard_follows_every_success_and_deletion(client):
