@@ -33,7 +33,13 @@ from typing import TYPE_CHECKING
 # the protocol's, not the science's
 from beaconlib import protocol
 from beaconlib.errors import BeaconLabError, Cancelled, LimitExceeded
-from beaconlib.grouping import Member, config_key, distinguishing_settings, group_key
+from beaconlib.grouping import (
+    Member,
+    config_key,
+    config_settings,
+    distinguishing_settings,
+    group_key,
+)
 from beaconlib.grouping import partition as group_specs
 from beaconlib.interrupt import stop_when
 from beaconlib.limits import ReadLimits
@@ -73,7 +79,7 @@ if TYPE_CHECKING:
     from beaconlib.survey.run import load_dataset
 
 __all__ = [
-    "MAX_SWEEP_POINTS", "dataset_ref", "expand_sweep", "group_key", "config_key", "distinguishing_settings", "group_specs", "run_group", "sweep_points",
+    "MAX_SWEEP_POINTS", "dataset_ref", "expand_sweep", "group_key", "config_key", "config_settings", "distinguishing_settings", "group_specs", "run_group", "sweep_points",
     "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
     "FloorPlan", "GridOut", "JobState", "Member", "Outcome", "LimitExceeded", "PathLossFit", "PlacementOut", "PRESETS", "ReadLimits", "ResultDocument", "RUNNERS",
     "Survey", "SurveySpec", "__version__", "channel_colour", "check_runnable", "clean", "environment",

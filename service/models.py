@@ -120,6 +120,7 @@ class Run(Base):
         # the runs of a map or kind, for the experiments page's filters
         Index("ix_runs_map_kind_experiment", "map_id", "kind", "experiment_id"),
         Index("ix_runs_kind_experiment", "kind", "experiment_id"),
+        Index("ix_runs_experiment_rmse", "experiment_id", "rmse"),  # an experiment's best RMSE (0009)
         NEVER_REUSED,
     )
 

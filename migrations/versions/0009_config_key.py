@@ -3,7 +3,8 @@
 ``runs.config_key`` is ``beaconlib.config_key`` of the run's normalised spec (everything but
 its seed, its name and what does not change what it computes), filled in for the runs
 already stored; the leaderboard's two indexes hold it after the method, so the leaderboard
-still groups off an index alone.
+still groups off an index alone; and (experiment, rmse), the experiments page's best RMSE
+of each experiment.
 
 Revision ID: 0009
 Revises: 0008
@@ -50,9 +51,11 @@ def upgrade() -> None:
             bind.execute(sa.update(runs).where(runs.c.id == ident).values(config_key=config_key(spec or {})))
         last = rows[-1][0]
     _indexes(AFTER)
+    op.create_index("ix_runs_experiment_rmse", "runs", ["experiment_id", "rmse"])
 
 
 def downgrade() -> None:
+    op.drop_index("ix_runs_experiment_rmse", table_name="runs")
     _indexes(BEFORE)
     with op.batch_alter_table("runs") as batch:
         batch.drop_column("config_key")

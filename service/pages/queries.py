@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, defer
 
-from beaconlib import JobState
+from beaconlib import JobState, distinguishing_settings
 from service.models import DatasetRecord, Experiment, Job, MapRecord, MetricPoint, Run
 
 STATES = [s.value for s in JobState]
@@ -27,6 +27,21 @@ class ExperimentRow:
     maps: list[str] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
     running: list[tuple[int, float]] = field(default_factory=list)  # (run id, progress 0..1)
+    preset: str | None = None
+    settings: dict = field(default_factory=dict)  # what its base spec sets apart from its preset
+    swept: list[str] = field(default_factory=list)  # the sweep's keys
+    best_rmse: float | None = None
+    chance_rmse: float | None = None  # the best run's chance reference (always answering the centre)
+
+    @property
+    def segments(self) -> list[tuple[str, float]]:
+        """The progress bar by outcome: (state, fraction of all runs), finished ones first,
+        then the running ones' progress; a cancelled run is never shown as done."""
+        if not self.total:
+            return []
+        out = [(s, self.counts.get(s, 0) / self.total) for s in ("succeeded", "failed", "cancelled")]
+        out.append(("running", sum(p for _, p in self.running) / self.total))
+        return [(s, f) for s, f in out if f > 0]
 
     @property
     def total(self) -> int:
@@ -72,15 +87,27 @@ def experiments(session: Session, *, state: str | None, map_id: int | None, kind
                 has = has.join(Job, Job.run_id == Run.id).where(Job.state == state)
             conditions.append(has.exists())
     # the page and the count of all matches in one statement (the filters' runs found once)
-    found = session.execute(select(Experiment.id, Experiment.name, Experiment.created_at, func.count().over())
+    found = session.execute(select(Experiment.id, Experiment.name, Experiment.created_at, func.count().over(),
+                                   Experiment.spec, Experiment.sweep)
                             .where(*conditions).order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()
     if found:
         total = found[0][3]
     else:  # none, or a page past the last
         total = session.scalar(select(func.count()).select_from(Experiment).where(*conditions)) if offset else 0
-    rows = {i: ExperimentRow(i, name, created) for i, name, created, _ in found}
+    rows = {i: _experiment_row(i, name, created, spec, sweep) for i, name, created, _, spec, sweep in found}
     if rows:
         ids = list(rows)
+        # each experiment's best RMSE, off the (experiment, rmse) index (migration 0009)
+        for eid, best in session.execute(select(Run.experiment_id, func.min(Run.rmse))
+                                         .where(Run.experiment_id.in_(ids)).group_by(Run.experiment_id)):
+            rows[eid].best_rmse = best
+        for row in rows.values():  # its best run's chance: one row each, found through the same index
+            if row.best_rmse is None:
+                continue
+            metrics = session.scalar(select(Run.metrics).where(Run.experiment_id == row.id, Run.rmse == row.best_rmse)
+                                     .order_by(Run.id).limit(1))
+            chance = (metrics or {}).get("chance_rmse")
+            row.chance_rmse = chance if isinstance(chance, int | float) else None
         for eid, st, n in session.execute(
                 select(Run.experiment_id, Job.state, func.count()).join(Job, Job.run_id == Run.id)
                 .where(Run.experiment_id.in_(ids)).group_by(Run.experiment_id, Job.state)):
@@ -97,6 +124,23 @@ def experiments(session: Session, *, state: str | None, map_id: int | None, kind
                 .where(Run.experiment_id.in_(ids), Job.state == JobState.RUNNING).order_by(Run.id)):
             rows[eid].running.append((rid, float(progress or 0.0)))
     return list(rows.values()), total or 0
+
+
+SHOWN_ELSEWHERE = {"map", "kind", "name", "seed"}
+
+
+def _experiment_row(ident: int, name: str, created, spec: dict | None, sweep: dict | None) -> ExperimentRow:
+    """An experiments-page row with what sets its configuration apart (its preset, the
+    settings its base spec changes from the preset's, the keys it sweeps)."""
+    row = ExperimentRow(ident, name, created)
+    spec = spec or {}
+    row.preset = (spec.get("training") or {}).get("preset") or spec.get("preset")
+    try:
+        row.settings = {k: v for k, v in distinguishing_settings(spec).items() if k not in SHOWN_ELSEWHERE}
+    except Exception:  # noqa: BLE001 (a stored spec this version no longer parses)
+        row.settings = {}
+    row.swept = sorted((sweep or {}).keys())
+    return row
 
 
 def experiment_runs(session: Session, experiment_id: int):

@@ -21,7 +21,14 @@ from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Redirect
 from fastapi.templating import Jinja2Templates
 from sqlalchemy import select
 
-from beaconlib import BeaconLabError, JobState, channel_colour, protocol, read_survey
+from beaconlib import (
+    BeaconLabError,
+    JobState,
+    channel_colour,
+    config_settings,
+    protocol,
+    read_survey,
+)
 from service import crud, metric_points, sheets, surveys
 from service.api import experiments as experiments_api
 from service.api import maps as maps_api
@@ -534,10 +541,23 @@ def compare_page(request: Request, run: Annotated[list[int] | None, Query(max_le
                           "metrics": {k: v for k, v in (r.metrics or {}).items() if isinstance(v, int | float)},
                           "has_error_map": r.error_map is not None, "top": top, "experiment_id": r.experiment_id,
                           "has_placement": bool((r.placement or {}).get("beacons"))})
+            items[-1]["settings"] = {**config_settings(r.spec or {}), "seed": r.seed}
     tops = [i["top"] for i in items if i["top"] is not None]
     names = sorted({k for i in items for k in i["metrics"]})
     return render(request, viewer, "compare.html", runs=items, ids=ids, hi=max(tops) if tops else None,
-                  metric_names=names, notice=None)
+                  metric_names=names, notice=None, differences=spec_differences([i["settings"] for i in items]))
+
+
+def spec_differences(settings: list[dict]) -> list[tuple[str, list]]:
+    """The settings whose values differ between the runs (seed included: it is what a sweep
+    of seeds changes), each with every run's value (None where a run has no such setting)."""
+    keys = sorted({k for one in settings for k in one})
+    rows = []
+    for key in keys:
+        values = [one.get(key) for one in settings]
+        if any(v != values[0] for v in values[1:]):
+            rows.append((key, values))
+    return rows
 
 
 # -- leaderboard, queue, maps, datasets ---------------------------------------------------------

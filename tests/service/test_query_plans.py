@@ -128,9 +128,10 @@ def test_the_service_refreshes_sqlite_statistics_at_start(tmp_path):
 def reads_run_rows(plan: str) -> bool:
     """A SQLite plan that reads the runs table itself, not only an index of it: a scan or
     search of ``runs`` without a covering index. Rows looked up one by one by their id are
-    allowed (the best run of a group; the runs of the jobs in a state)."""
+    allowed (the best run of a group; the runs of the jobs in a state), and so is the one row
+    of an experiment's best run found by its (experiment, rmse) (its chance reference)."""
     return any(line.strip().startswith(("SCAN runs", "SEARCH runs")) and "COVERING INDEX" not in line
-               and "rowid=?" not in line for line in plan.splitlines())
+               and "rowid=?" not in line and "(experiment_id=? AND rmse=?)" not in line for line in plan.splitlines())
 
 
 def test_the_leaderboard_groups_off_its_index(populated):
