@@ -35,6 +35,7 @@ from beaconlib import protocol
 from beaconlib.errors import BeaconLabError, Cancelled, LimitExceeded
 from beaconlib.grouping import (
     Member,
+    compact_spec,
     config_key,
     config_settings,
     distinguishing_settings,
@@ -79,7 +80,7 @@ if TYPE_CHECKING:
     from beaconlib.survey.run import load_dataset
 
 __all__ = [
-    "MAX_SWEEP_POINTS", "dataset_ref", "expand_sweep", "group_key", "config_key", "config_settings", "distinguishing_settings", "group_specs", "run_group", "sweep_points",
+    "MAX_SWEEP_POINTS", "dataset_ref", "expand_sweep", "group_key", "compact_spec", "config_key", "config_settings", "distinguishing_settings", "group_specs", "run_group", "sweep_points",
     "BeaconLabError", "BeaconOut", "BUILTIN_MAPS", "Cancelled", "CHANNEL_COLOURS", "ExperimentSpec",
     "FloorPlan", "GridOut", "JobState", "Member", "Outcome", "LimitExceeded", "PathLossFit", "PlacementOut", "PRESETS", "ReadLimits", "ResultDocument", "RUNNERS",
     "Survey", "SurveySpec", "__version__", "channel_colour", "check_runnable", "clean", "environment",

@@ -117,3 +117,25 @@ def distinguishing_settings(spec: dict) -> dict[str, object]:
     defaults = config_settings(parse_spec({"preset": spec.get("preset", "quick"), "kind": spec.get("kind")})
                                .model_dump(mode="json"))
     return {k: v for k, v in config_settings(spec).items() if defaults.get(k, object()) != v}
+
+
+KEEP_IN_COMPACT = ("preset", "kind", "map", "seed", "name", "channels")
+
+
+def compact_spec(spec: dict) -> dict:
+    """A normalised spec as a person would write it: its preset, kind, map, seed, name and
+    channels, and every setting that differs from the preset's defaults, nested again (what
+    "run again with changes" starts from). ``parse_spec`` of it gives the spec back."""
+    from beaconlib.specs import parse_spec  # noqa: PLC0415
+
+    defaults = _flat(parse_spec({"preset": spec.get("preset", "quick"), "kind": spec.get("kind")})
+                     .model_dump(mode="json"))
+    out: dict = {}
+    for key, value in _flat(spec).items():
+        if key in KEEP_IN_COMPACT or defaults.get(key, object()) != value:
+            node = out
+            *parents, leaf = key.split(".")
+            for part in parents:
+                node = node.setdefault(part, {})
+            node[leaf] = value
+    return out

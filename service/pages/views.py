@@ -19,12 +19,14 @@ from urllib.parse import urlencode
 from fastapi import APIRouter, File, Form, Query, Request, UploadFile
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
+from pydantic import ValidationError
 from sqlalchemy import select
 
 from beaconlib import (
     BeaconLabError,
     JobState,
     channel_colour,
+    compact_spec,
     config_settings,
     protocol,
     read_survey,
@@ -66,7 +68,7 @@ from service.render import (
     survey_errors,
     survey_picture,
 )
-from service.schemas import MAP_NAME_PATTERN
+from service.schemas import MAP_NAME_PATTERN, ExperimentIn
 from service.settings import Scope
 
 ROOT = "/ui"
@@ -558,6 +560,84 @@ def spec_differences(settings: list[dict]) -> list[tuple[str, list]]:
         if any(v != values[0] for v in values[1:]):
             rows.append((key, values))
     return rows
+
+
+# -- new experiments ----------------------------------------------------------------------------
+
+MAX_SPEC_CHARS = 200_000  # the form's spec and sweep, each (the API's body limit is larger)
+SPEC_HELP = "JSON or YAML: the experiment spec, as `beacon-worker submit` takes it"
+
+
+def _parsed(text: str, field: str, errors: dict) -> object:
+    """A form field's JSON or YAML (JSON is YAML); a parse error is kept at the field."""
+    import yaml  # noqa: PLC0415
+
+    if not text.strip():
+        return None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        errors[field] = f"not JSON or YAML{where}: {getattr(exc, 'problem', None) or exc}"
+        return None
+
+
+def _new_form(request, viewer, *, status_code=200, spec_text="", sweep_text="", priority=0, errors=None,
+              from_run=None):
+    return render(request, viewer, "new.html", status_code=status_code, spec_text=spec_text, sweep_text=sweep_text,
+                  priority=priority, errors=errors or {}, from_run=from_run, help=SPEC_HELP)
+
+
+@router.get("/new", response_class=HTMLResponse)
+def new_experiment_page(request: Request, from_run: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None):
+    """The spec form; ``from_run``: prefilled with that run's spec as a person would write it
+    (its preset and what it sets apart from it: "run again with changes")."""
+    viewer = reader(request)
+    spec_text = json.dumps({"preset": "smoke", "map": "map1", "channels": 4, "placement": {"kind": "learned"}},
+                           indent=2)
+    if from_run is not None:
+        with _db(request) as session:
+            run, _job, _name = crud.get_run(session, run_id=from_run)
+            spec_text = json.dumps(compact_spec(run.spec or {}), indent=2)
+    return _new_form(request, viewer, spec_text=spec_text, from_run=from_run)
+
+
+@router.post("/new", response_class=HTMLResponse)
+def new_experiment(request: Request, csrf: Annotated[str, Form(max_length=200)] = "",
+                   spec: Annotated[str, Form(max_length=MAX_SPEC_CHARS)] = "",
+                   sweep: Annotated[str, Form(max_length=MAX_SPEC_CHARS)] = "",
+                   priority: Annotated[str, Form(max_length=20)] = "0"):
+    """Queue an experiment from the form, as ``POST /api/v1/experiments`` does (the same
+    checks, the same 422s, each shown at its field with the form as it was sent)."""
+    viewer = submitter(request, csrf)
+    errors: dict[str, str] = {}
+    body: dict = {"spec": _parsed(spec, "spec", errors), "sweep": _parsed(sweep, "sweep", errors)}
+    if "spec" not in errors and not isinstance(body["spec"], dict):
+        errors["spec"] = "give the spec as a mapping of settings, e.g. {\"preset\": \"smoke\"}"
+    if body["sweep"] is None:
+        body.pop("sweep")
+    try:
+        body["priority"] = int(priority or 0)
+    except ValueError:
+        errors["priority"] = "an integer from -1000 to 1000"
+    if not errors:
+        try:
+            checked = ExperimentIn.model_validate(body).model_dump(mode="json")
+            with _db(request) as session:
+                experiment, _ = crud.submit_experiment(session, body=checked, idempotency_key=None,
+                                                       max_attempts=request.app.state.settings.max_attempts)
+                experiment_id = experiment.id
+            return RedirectResponse(f"{ROOT}/experiments/{experiment_id}", status_code=303)
+        except ValidationError as exc:
+            for e in exc.errors():
+                errors[".".join(str(p) for p in e["loc"])] = e["msg"]
+        except Invalid as exc:
+            for e in exc.detail if isinstance(exc.detail, list) else [{"loc": ["body"], "msg": str(exc.detail)}]:
+                loc = [str(p) for p in e.get("loc", [])]
+                errors[".".join(loc[1:] if loc[:1] == ["body"] else loc) or "spec"] = str(e.get("msg"))
+    return _new_form(request, viewer, status_code=422, spec_text=spec, sweep_text=sweep, priority=priority,
+                     errors=errors)
 
 
 # -- leaderboard, queue, maps, datasets ---------------------------------------------------------
