@@ -226,6 +226,9 @@ def _sort_key(key: str):
     return value
 
 
+MAX_CURVE_RUNS = 30  # the runs an experiment page draws the curves of (the first started)
+
+
 @router.get("/experiments/{experiment_id}", response_class=HTMLResponse)
 def experiment_page(request: Request, experiment_id: DbId,
                     sort: Annotated[str, Query(max_length=200)] = "id"):
@@ -249,8 +252,12 @@ def experiment_page(request: Request, experiment_id: DbId,
     if field in SORTS or field.removeprefix("sweep:") in keys:
         rows.sort(key=_sort_key(field), reverse=descending)
     counts = {s: sum(r["state"] == s for r in rows) for s in queries.STATES}
+    started = [r for r in sorted(rows, key=lambda r: r["id"]) if r["state"] != "queued"][:MAX_CURVE_RUNS]
+    curve_groups = {str(r["id"]): ", ".join(f"{k}={queries.shown(v)}" for k, v in sorted(r["point"].items()) if k != "seed")
+                    or "every run" for r in started}
     return render(request, viewer, "experiment.html", experiment_id=experiment_id, name=name, spec=spec,
                   rows=rows, keys=keys, summary=summary, overall=overall, sort=sort, counts=counts,
+                  curve_runs=[r["id"] for r in started], curve_groups=curve_groups, curve_limit=MAX_CURVE_RUNS,
                   spec_json=json.dumps(spec, indent=2, sort_keys=True),
                   live=bool(counts["running"] or counts["queued"]))
 
@@ -546,8 +553,18 @@ def compare_page(request: Request, run: Annotated[list[int] | None, Query(max_le
             items[-1]["settings"] = {**config_settings(r.spec or {}), "seed": r.seed}
     tops = [i["top"] for i in items if i["top"] is not None]
     names = sorted({k for i in items for k in i["metrics"]})
+    differences = spec_differences([i["settings"] for i in items])
     return render(request, viewer, "compare.html", runs=items, ids=ids, hi=max(tops) if tops else None,
-                  metric_names=names, notice=None, differences=spec_differences([i["settings"] for i in items]))
+                  metric_names=names, notice=None, differences=differences,
+                  groups=configuration_labels([i["id"] for i in items], differences))
+
+
+def configuration_labels(ids: list[int], differences: list[tuple[str, list]]) -> dict[str, str]:
+    """Each run's configuration as a label (what sets it apart from the others, its seed
+    aside): runs with one label are one configuration, drawn as one mean ± std band."""
+    keys = [(k, values) for k, values in differences if k != "seed"]
+    return {str(rid): ", ".join(f"{k}={queries.shown(values[i])}" for k, values in keys) or "same configuration"
+            for i, rid in enumerate(ids)}
 
 
 def spec_differences(settings: list[dict]) -> list[tuple[str, list]]:

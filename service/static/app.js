@@ -9,18 +9,37 @@ function positive(values, log) {
   return log ? values.map((v) => (v > 0 ? v : null)) : values;
 }
 
-// one chart: [{label, iteration, value}] over iteration, on a log axis when asked
+function faded(colour) {
+  return colour + "33";  // the band: the line's colour, 20 % opaque
+}
+
+// one chart: [{label, iteration, value, lo?, hi?}] over iteration, on a log axis when asked;
+// a line with lo and hi is drawn with its band (mean ± std of a configuration's runs)
 function draw(el, lines, log) {
   const present = lines.filter((l) => l.iteration.length > 0);
   el.dataset.points = String(present.reduce((n, l) => n + l.iteration.length, 0));
+  el.dataset.bands = String(present.filter((l) => l.lo).length);
   if (!present.length) {
     el.hidden = true;
     return;
   }
   el.hidden = false;
-  const data = uPlot.join(present.map((l) => [l.iteration, positive(l.value, log)]));
+  const columns = [], series = [{ label: "iteration" }], bands = [];
+  present.forEach((l, i) => {
+    const colour = COLOURS[i % COLOURS.length];
+    columns.push([l.iteration, positive(l.value, log)]);
+    series.push({ label: l.label, stroke: colour, width: 1.5, spanGaps: true });
+    if (l.lo) {
+      columns.push([l.iteration, positive(l.hi, log)], [l.iteration, positive(l.lo, log)]);
+      series.push({ label: `${l.label} + std`, stroke: faded(colour), width: 0.5, spanGaps: true },
+                  { label: `${l.label} − std`, stroke: faded(colour), width: 0.5, spanGaps: true });
+      bands.push({ series: [series.length - 2, series.length - 1], fill: faded(colour) });
+    }
+  });
+  const data = uPlot.join(columns);
+  const shape = series.map((x) => x.label).join("|");
   const width = Math.max(280, el.clientWidth || 420);
-  if (el._uplot && el._uplot.series.length === present.length + 1) {
+  if (el._uplot && el._shape === shape) {
     el._uplot.setData(data);
     return;
   }
@@ -29,12 +48,40 @@ function draw(el, lines, log) {
     title: el.dataset.title, width, height: 220,
     scales: { x: { time: false }, y: log ? { distr: 3 } : {} },
     axes: [{ label: "iteration" }, {}],
-    series: [{ label: "iteration" }, ...present.map((l, i) => ({
-      label: l.label, stroke: COLOURS[i % COLOURS.length], width: 1.5, spanGaps: true,
-    }))],
+    series, bands,
   };
   el._uplot = new uPlot(opts, data, el);
+  el._shape = shape;
   el._lines = present;
+}
+
+// the runs of each configuration (root.dataset.groups: run id -> its configuration's label)
+// as one line, the mean over its runs at the iterations they share, with mean ± std as a band
+function bandLines(docs, name, groups) {
+  const byGroup = new Map();
+  for (const d of docs) {
+    const s = d.series[name];
+    if (!s || !s.iteration.length) continue;
+    const g = groups[String(d.id)] || `run ${d.id}`;
+    if (!byGroup.has(g)) byGroup.set(g, []);
+    byGroup.get(g).push(s);
+  }
+  const out = [];
+  for (const [g, list] of byGroup) {
+    const maps = list.map((s) => new Map(s.iteration.map((it, i) => [it, s.value[i]])));
+    const shared = list[0].iteration.filter((it) => maps.every((m) => m.get(it) !== undefined && m.get(it) !== null));
+    const value = [], lo = [], hi = [];
+    for (const it of shared) {
+      const vs = maps.map((m) => m.get(it));
+      const mean = vs.reduce((a, b) => a + b, 0) / vs.length;
+      const sd = vs.length > 1 ? Math.sqrt(vs.reduce((a, b) => a + (b - mean) ** 2, 0) / (vs.length - 1)) : 0;
+      value.push(mean); lo.push(mean - sd); hi.push(mean + sd);
+    }
+    const label = `${g} (${list.length} run${list.length > 1 ? "s" : ""})`;
+    out.push(list.length > 1 ? { label: `${label}: mean ± std`, iteration: shared, value, lo, hi }
+                             : { label, iteration: list[0].iteration, value: list[0].value });
+  }
+  return out;
 }
 
 async function fetchJson(url) {
@@ -74,11 +121,23 @@ async function runCharts(root) {
 async function compareCharts(root) {
   const ids = root.dataset.compare.split(",");
   const docs = await Promise.all(ids.map((id) => fetchJson(`${root.dataset.historyBase}${id}/history.json`)));
-  for (const el of chartsOf(root)) {
-    const name = el.dataset.series;
-    const lines = docs.map((d) => ({ label: `run ${d.id}`, ...(d.series[name] || { iteration: [], value: [] }) }));
-    draw(el, lines, el.dataset.log === "1");
+  const groups = root.dataset.groups ? JSON.parse(root.dataset.groups) : {};
+  const banded = Object.values(groups).some((g, i, all) => all.indexOf(g) !== i);  // a configuration with 2+ runs
+  const toggle = root.querySelector("#each-run");
+  if (toggle) toggle.closest("label").hidden = !banded;
+  function redraw() {
+    const each = !banded || (toggle && toggle.checked);
+    root.dataset.view = each ? "runs" : "bands";
+    for (const el of chartsOf(root)) {
+      const name = el.dataset.series;
+      const lines = each
+        ? docs.map((d) => ({ label: `run ${d.id}`, ...(d.series[name] || { iteration: [], value: [] }) }))
+        : bandLines(docs, name, groups);
+      draw(el, lines, el.dataset.log === "1");
+    }
   }
+  if (toggle) toggle.addEventListener("change", redraw);
+  redraw();
   root.dataset.loaded = "1";
 }
 

@@ -166,6 +166,10 @@ def test_two_runs_compared_overlay_their_curves_on_one_error_scale(lab, sweep, p
     page.check(f"#pick-{b}")
     page.click("#compare-selected")
     page.wait_for_selector('#charts[data-loaded]')
+    # two seeds of one configuration: one mean with its mean ± std band, then each run's own
+    labels = page.evaluate("document.querySelector('#chart-loss')._uplot.series.map(s => s.label)")
+    assert labels[1] == "same configuration (2 runs): mean ± std" and len(labels) == 4
+    page.check("#each-run")
     labels = page.evaluate("document.querySelector('#chart-loss')._uplot.series.map(s => s.label)")
     assert labels == ["iteration", f"run {a}", f"run {b}"]
     rmse = page.inner_text('tr[data-metric="rmse"]')
@@ -293,3 +297,49 @@ def test_every_pages_form_submitted_with_its_defaults_answers_a_page(lab, sweep,
     assert answer.value.status == 200 and page.locator("tr[data-experiment]").count() >= 1
     response = page.goto(lab.url + "/ui/experiments?state=nonsense&map=&kind=&q=")
     assert response.status == 200 and "no state 'nonsense'" in page.inner_text("main")
+
+
+WALK_SPEC = {"name": "walk-through", "preset": "smoke", "map": "map1", "channels": 4,
+             "placement": {"kind": "learned"}, "training": {"iterations": 60}}
+
+
+def test_a_walk_through_submits_from_the_pages_and_compares_a_sweep_as_a_band(lab, page):
+    """As a new user: queue a 3-seed sweep from the New page, watch it finish, see its curves
+    as one configuration's mean ± std band (on the experiment page and on compare, with a
+    toggle to each run), filter the experiments with the form's defaults, and read a
+    leaderboard whose row for it holds that one configuration."""
+    import json  # noqa: PLC0415
+
+    sign_in(page, lab.url)
+    page.click("#nav-new")
+    page.fill("#spec", json.dumps(WALK_SPEC))
+    page.fill("#sweep", '{"seed": [0, 1, 2]}')
+    with page.expect_navigation():
+        page.click("#new-submit")
+    experiment_id = int(page.url.rstrip("/").rsplit("/", 1)[1])
+    runs = lab.wait_finished(experiment_id)
+    assert [r["state"] for r in runs] == [FINISHED] * 3
+    page.goto(f"{lab.url}/ui/experiments/{experiment_id}")
+    page.wait_for_function("document.querySelector('#charts').dataset.loaded === '1'")
+    assert page.get_attribute("#charts", "data-view") == "bands"
+    assert page.get_attribute("#chart-loss", "data-bands") == "1"
+    for r in runs:
+        page.check(f"#pick-{r['id']}")
+    with page.expect_navigation():
+        page.click("#compare-selected")
+    page.wait_for_function("document.querySelector('#charts').dataset.loaded === '1'")
+    assert page.get_attribute("#charts", "data-view") == "bands"
+    assert page.get_attribute("#chart-loss", "data-bands") == "1"
+    assert "seed" in page.inner_text("#compare-differences")
+    page.check("#each-run")
+    assert page.get_attribute("#charts", "data-view") == "runs"
+    assert page.get_attribute("#chart-loss", "data-bands") == "0"
+    page.goto(lab.url + "/ui/experiments")
+    with page.expect_navigation():
+        page.click("#filters button[type=submit]")
+    assert page.locator(f'tr[data-experiment="{experiment_id}"]').count() == 1
+    page.goto(lab.url + "/ui/leaderboard")
+    rows = [row for row in page.locator("#leaderboard tbody tr").all() if "training.iterations=60" in row.inner_text()]
+    assert len(rows) == 1
+    cells = rows[0].locator("td").all_inner_texts()
+    assert cells[7:9] == ["3", "3"]  # runs and seeds: the one configuration's three seeds, nothing else
