@@ -17,7 +17,16 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from beaconlib import BeaconLabError, Cancelled, protocol
 from worker import jobs, logs, remote
 from worker.client import AuthRefused, ServiceClient
-from worker.console import Ticker, err, fail, metrics_table, out, result_table, viewer_command
+from worker.console import (
+    Ticker,
+    err,
+    fail,
+    metrics_table,
+    out,
+    result_table,
+    show_table,
+    viewer_command,
+)
 from worker.devices import DeviceError, plan_serving
 from worker.local import default_api
 from worker.specfile import SpecFileError, read_spec_file, validate, with_overrides
@@ -116,7 +125,7 @@ def run(
     except ValueError as exc:
         fail(str(exc))
     if not quiet:
-        out.print(result_table(parsed.name, outcome.result))
+        show_table(result_table(parsed.name, outcome.result))
         out.print(f"result:    {outcome.result_path}\nrecording: {outcome.recording_path}\n"
                   f"open it:   {viewer_command(outcome.recording_path)}", highlight=False, soft_wrap=True)
 
@@ -147,7 +156,7 @@ def run_points(points: list, out_dir: Path, group: int, device: str | None, quie
         rows = [{"run": label, **o.result["metrics"]} for label, o in zip(labels, outcomes, strict=True)
                 if not isinstance(o, Exception)]
         if rows:
-            out.print(metrics_table(f"sweep of {len(points)} points" + (f", {len(failed)} failed" if failed else ""),
+            show_table(metrics_table(f"sweep of {len(points)} points" + (f", {len(failed)} failed" if failed else ""),
                                     rows))
             out.print(f"results:   {out_dir}/point-*/{protocol.RESULT_FILE}", highlight=False)
     if failed:

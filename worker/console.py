@@ -27,11 +27,40 @@ def fail(message: str, code: int = 2):
 
 
 def fmt(value) -> str:
+    """A number as a table shows it: integers (beacon counts: JSON may carry them as 494.0)
+    as integers, other floats to 4 decimals; None as '-'."""
     if value is None:
         return "-"
     if isinstance(value, float):
+        if value.is_integer() and abs(value) < 1e15 and value != 0:
+            return str(int(value))
         return f"{value:.4f}"
     return str(value)
+
+
+def show_table(table: Table, console: Console | None = None) -> None:
+    """A table on a terminal, fitted to its width (rich folds a long cell inside its column,
+    never a number); piped or redirected, one record per line (``column: value`` joined by
+    two spaces, under the title), so a number is never cut across lines and ``grep`` finds a
+    whole row. An empty table says so."""
+    console = console or out
+    rows = len(table.rows)
+    if console.is_terminal:
+        console.print(table)
+        if not rows:
+            console.print("  (none)", highlight=False)
+        return
+    title = str(table.title) if table.title else ""
+    if title:
+        console.print(f"{title}:", highlight=False, soft_wrap=True)
+    cells = [list(column.cells) for column in table.columns]
+    for i in range(rows):
+        console.print("  " + "  ".join(f"{column.header}: {cells[c][i]}" for c, column in enumerate(table.columns)),
+                      highlight=False, soft_wrap=True, markup=False)
+    if not rows:
+        console.print("  (none)", highlight=False)
+    if table.caption:
+        console.print(f"  ({table.caption})", highlight=False, soft_wrap=True)
 
 
 def metrics_table(title: str, rows: list[dict]) -> Table:

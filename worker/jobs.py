@@ -12,7 +12,7 @@ from rich.table import Table
 
 from beaconlib import protocol
 from worker.client import Paths, ServiceClient
-from worker.console import fail, fmt, out
+from worker.console import fail, fmt, out, show_table
 from worker.remote import (
     API_HELP,
     TOKEN_HELP,
@@ -50,7 +50,7 @@ def cancel(run_ids: list[int] = typer.Argument(None, help="runs to cancel"),
         if experiment is not None:
             exp = _answer(client, "POST", Paths.experiment(experiment, "cancel"), f"experiment {experiment}")
             out.print(f"experiment {experiment}: cancel requested for its unfinished runs", highlight=False)
-            out.print(runs_table(f"experiment {experiment}", exp["runs"], {}))
+            show_table(runs_table(f"experiment {experiment}", exp["runs"], {}))
         for run_id in run_ids or []:
             run = _answer(client, "POST", Paths.run(run_id, "cancel"), f"run {run_id}")
             note = "" if run["state"] == "cancelled" else " (its worker stops at its next heartbeat)"
@@ -80,7 +80,7 @@ def show(run_id: int = typer.Argument(...), api: str = API, token: str = TOKEN):
 
     run, files = guarded(go)(connect(api, token))
     spec = run.get("spec") or {}
-    out.print(runs_table(f"run {run_id}: {spec.get('name', '')}", [run],
+    show_table(runs_table(f"run {run_id}: {spec.get('name', '')}", [run],
                          {run_id: run.get("metrics") or {}} if run.get("kind") == "survey" else {}))
     for key in ("experiment_id", "kind", "channels", "propagation", "attempts", "progress", "worker", "started_at",
                 "finished_at"):
@@ -100,7 +100,7 @@ def show(run_id: int = typer.Argument(...), api: str = API, token: str = TOKEN):
         for k, v in metrics.items():
             if isinstance(v, int | float | str | type(None)):
                 table.add_row(k, fmt(v))
-        out.print(table)
+        show_table(table)
     placement_lines(run_id, metrics)
     if files:
         out.print("files (beacon-worker download " f"{run_id} NAME):", highlight=False)
@@ -177,7 +177,7 @@ def leaderboard(map: str = typer.Option(None, "--map", help="only this map (a na
         table.add_row(r["map"], str(r["channels"]), r["training_preset"], r["protocol"], r["method"], str(r["runs"]),
                       str(r["seeds"]), f"{r['rmse_mean']:.4f}{spread}", fmt(r["num_beacons_mean"]),
                       f"{r['best_run_id']} ({r['best_rmse']:.4f})")
-    out.print(table)
+    show_table(table)
     if not rows:
         out.print("no succeeded localization runs yet", highlight=False)
 
@@ -186,6 +186,8 @@ def leaderboard(map: str = typer.Option(None, "--map", help="only this map (a na
 def datasets_list(api: str = API, token: str = TOKEN):
     """The stored survey datasets."""
     page = guarded(lambda c: c.request("GET", Paths.DATASETS, params={"limit": 500}).json())(connect(api, token))
+    if not page["items"]:
+        out.print("no datasets yet: beacon-worker datasets upload FOLDER --name NAME", highlight=False)
     for d in page["items"]:
         out.print(f"{d['id']:>4}  {d['name']:<32} {d['format']:<6} {d['points']} points, {d['transmitters']} "
                   f"transmitters, {d['num_groups']} groups", highlight=False)

@@ -22,7 +22,7 @@ from rich.table import Table
 
 from beaconlib import BeaconLabError, JobState, load_map, parse_nbp, parse_value
 from worker.client import AuthRefused, ClientError, Paths, ServiceClient
-from worker.console import Ticker, err, fail, fmt, out
+from worker.console import Ticker, err, fail, fmt, out, show_table
 from worker.local import default_api, default_token
 from worker.specfile import SpecFileError, names_a_file, read_spec_file, validate, with_overrides
 from worker.sweep import sweep_specs  # torch-free: submit validates every point of a sweep
@@ -229,7 +229,7 @@ def runs_list(experiment: int = typer.Option(None, help="only this experiment's 
         return items, survey_numbers(c, items)
 
     items, surveys = guarded(listed)(connect(api, token))
-    out.print(runs_table("runs, newest first", items, surveys))
+    show_table(runs_table("runs, newest first", items, surveys))
 
 
 @runs.command("error-map")
@@ -334,7 +334,7 @@ def submit_spec(client: ServiceClient, spec_path: Path, data: dict, sweeps: dict
                       f"Follow it: beacon-worker runs list --experiment {experiment['id']}; cancel it: "
                       f"beacon-worker cancel --experiment {experiment['id']}", highlight=False, soft_wrap=True)
         raise typer.Exit(130) from None
-    out.print(runs_table(f"experiment {experiment['id']}", experiment["runs"],
+    show_table(runs_table(f"experiment {experiment['id']}", experiment["runs"],
                          survey_numbers(client, experiment["runs"]) if wait else {}))
     if wait and any(r["state"] != JobState.SUCCEEDED for r in experiment["runs"]):
         raise typer.Exit(1)

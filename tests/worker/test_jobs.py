@@ -84,11 +84,35 @@ def test_runs_list_is_newest_first_with_map_sweep_point_and_units(service, tmp_p
     assert cli(service, "submit", str(spec)).returncode == 0
     listed = cli(service, "runs", "list", "--limit", "2")
     assert listed.returncode == 0, listed.stderr
-    rows = [line for line in listed.stdout.splitlines() if "map2" in line]
-    assert len(rows) == 2 and "seed=6" in rows[0] and "seed=5" in rows[1]  # newest first
-    ids = [int(row.split("│")[1]) for row in rows]
-    assert ids[0] > ids[1]
-    assert "sweep point" in listed.stdout and "unit" in listed.stdout and "lower is better" in listed.stdout
+    # piped: one record per line, each whole (a number never cut across lines)
+    rows = [line for line in listed.stdout.splitlines() if "map: map2" in line]
+    assert len(rows) == 2 and "sweep point: seed=6" in rows[0] and "sweep point: seed=5" in rows[1]  # newest first
+    ids = [int(row.split("run: ")[1].split()[0]) for row in rows]
+    assert ids[0] > ids[1] and all("state: queued" in row and "beacons: -" in row for row in rows)
+    assert listed.stdout.startswith("runs, newest first:") and "lower is better" in listed.stdout
+
+
+def test_piped_tables_are_one_record_a_line_with_integers_as_integers_and_say_when_empty():
+    import io
+
+    from rich.console import Console
+
+    from worker.console import show_table
+    from worker.remote import runs_table
+
+    wide = {"id": 7, "map": "a-map-with-a-very-long-name-indeed", "kind": "localization",
+            "method": "learned[gumbel-softmax]/learned", "state": "succeeded", "rmse": 0.2270993, "max_error": 0.9,
+            "num_beacons": 494.0, "sweep_point": {"seed": 1, "training.iterations": 40000}}
+    buffer = io.StringIO()
+    console = Console(file=buffer, width=80, force_terminal=False)
+    show_table(runs_table("runs", [wide], {}), console)
+    lines = buffer.getvalue().splitlines()
+    assert lines[0] == "runs:" and len(lines) == 3
+    assert "method: learned[gumbel-softmax]/learned" in lines[1] and "RMSE: 0.2271" in lines[1]
+    assert "beacons: 494  " in lines[1] + "  " and "494.0000" not in lines[1]
+    buffer = io.StringIO()
+    show_table(runs_table("runs", [], {}), Console(file=buffer, width=80, force_terminal=False))
+    assert "(none)" in buffer.getvalue()
 
 
 def test_the_runs_table_gives_units_a_surveys_best_method_and_fits_80_columns():
@@ -186,6 +210,8 @@ def test_leaderboard_and_datasets(service):
     board = cli(service, "leaderboard", "--map", "map1")
     assert board.returncode == 0, board.stderr
     assert "lower is better" in board.stdout
+    before = cli(service, "datasets", "list")
+    assert before.returncode == 0 and ("no datasets yet" in before.stdout) != ("transmitters" in before.stdout)
     uploaded = cli(service, "datasets", "upload", str(ROOT / "examples" / "data" / "tetam"))
     assert uploaded.returncode == 0, uploaded.stderr
     listed = cli(service, "datasets", "list")
