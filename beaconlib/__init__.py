@@ -59,7 +59,14 @@ from beaconlib.results import (
     validate_result,
 )
 from beaconlib.runnable import check_runnable
-from beaconlib.sim.maps import BUILTIN_MAPS, FloorPlan, from_dict, load_map, parse_nbp
+from beaconlib.sim.maps import (
+    BUILTIN_MAPS,
+    FloorPlan,
+    from_dict,
+    load_map,
+    map_format_of,
+    parse_nbp,
+)
 from beaconlib.sim.occupancy import from_occupancy, read_occ
 from beaconlib.specs import ExperimentSpec, format_validation_error, parse_spec, spec_json_schema
 from beaconlib.states import JobState, Outcome
@@ -75,7 +82,7 @@ from beaconlib.version import __version__
 if TYPE_CHECKING:
     from beaconlib.experiments import RUNNERS, environment, run_experiment, run_group
     from beaconlib.sim.drawings import from_dxf, from_svg
-    from beaconlib.sim.masks import from_png
+    from beaconlib.sim.masks import from_png, picture_like
     from beaconlib.survey.fit import PathLossFit, fit_path_loss, rf_model
     from beaconlib.survey.run import load_dataset
 
@@ -85,7 +92,7 @@ __all__ = [
     "FloorPlan", "GridOut", "JobState", "Member", "Outcome", "LimitExceeded", "PathLossFit", "PlacementOut", "PRESETS", "ReadLimits", "ResultDocument", "RUNNERS",
     "Survey", "SurveySpec", "__version__", "channel_colour", "check_runnable", "clean", "environment",
     "fit_path_loss", "keep_range", "load_dataset", "rf_model",
-    "format_validation_error", "from_dict", "from_dxf", "from_occupancy", "from_png", "from_svg", "load_map",
+    "format_validation_error", "from_dict", "from_dxf", "from_occupancy", "from_png", "from_svg", "load_map", "map_format_of", "picture_like",
     "parse_assignment", "parse_nbp", "parse_spec", "parse_value", "read_occ", "read_survey", "read_tetam",
     "result_document", "result_json_schema", "run_experiment", "set_path", "spec_json_schema",
     "stop_when", "validate_result", "write_survey",
@@ -97,7 +104,8 @@ _LAZY = {"RUNNERS": "beaconlib.experiments", "environment": "beaconlib.experimen
          "load_dataset": "beaconlib.survey.run",
          # the drawing and image readers (ezdxf, svgelements, Pillow: a third of a second) load
          # when a drawing or a mask is read, so a command line that reads none starts at once
-         "from_dxf": "beaconlib.sim.drawings", "from_svg": "beaconlib.sim.drawings", "from_png": "beaconlib.sim.masks"}
+         "from_dxf": "beaconlib.sim.drawings", "from_svg": "beaconlib.sim.drawings", "from_png": "beaconlib.sim.masks",
+         "picture_like": "beaconlib.sim.masks"}
 
 
 def __getattr__(name: str):

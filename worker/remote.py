@@ -20,7 +20,7 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from beaconlib import BeaconLabError, JobState, load_map, parse_nbp, parse_value
+from beaconlib import BeaconLabError, JobState, load_map, map_format_of, parse_nbp, parse_value
 from worker.client import AuthRefused, ClientError, Paths, ServiceClient
 from worker.console import Ticker, err, fail, fmt, out, show_table
 from worker.local import default_api, default_token
@@ -78,8 +78,6 @@ MAP_NAME = re.compile(r"[^A-Za-z0-9._-]+")
 
 # the service's formats (POST /maps/upload) and the JSON map format (POST /maps), by file ending
 MAP_FORMATS = ("nbp", "json", "svg", "dxf", "occ", "png")
-FORMAT_OF_SUFFIX = {".txt": "nbp", ".nbp": "nbp", ".json": "json", ".svg": "svg", ".dxf": "dxf", ".occ": "occ",
-                    ".png": "png"}
 
 
 def map_format(path: Path, given: str | None) -> str:
@@ -88,7 +86,7 @@ def map_format(path: Path, given: str | None) -> str:
         if given not in MAP_FORMATS:
             fail(f"--format {given!r}: one of {', '.join(MAP_FORMATS)}")
         return given
-    found = FORMAT_OF_SUFFIX.get(Path(path).suffix.lower())
+    found = map_format_of(Path(path).name)
     if found is None:
         fail(f"{path}: no map format for the ending {Path(path).suffix or '(none)'!r}; give --format "
              f"({', '.join(MAP_FORMATS)})")

@@ -298,3 +298,15 @@ def _builtin(name: str) -> FloorPlan:
         text = resources.files("beaconlib.data").joinpath(f"{name}.txt").read_text()
         _BUILTIN_CACHE[name] = parse_nbp(text, name=name)
     return _BUILTIN_CACHE[name]
+
+
+# a map file's format from its name's ending: the CLI's and the pages' uploads alike
+MAP_FORMAT_OF_SUFFIX = {".txt": "nbp", ".nbp": "nbp", ".json": "json", ".svg": "svg", ".dxf": "dxf", ".occ": "occ",
+                        ".png": "png"}
+
+
+def map_format_of(filename: str | None) -> str | None:
+    """The map format a file's name ends with (``plan.SVG`` -> ``svg``), None if none does."""
+    if not filename or "." not in filename:
+        return None
+    return MAP_FORMAT_OF_SUFFIX.get("." + filename.rsplit(".", 1)[1].lower())

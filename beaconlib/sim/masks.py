@@ -102,3 +102,26 @@ def from_png(
         if exc.field == "cell":  # the map's size: the pixel size makes it
             raise BeaconLabError("scale", exc.message) from None
         raise
+
+
+# a traced picture (a photo, an error map, a screenshot) gives a speckle of tiny walls; a floor
+# plan's mask gives long straight ones (measured: a 20 x 20 error-map PNG traced to 646 walls,
+# 91 % shorter than 1 % of its size; a generated office's mask to 88 walls, 23 %)
+PICTURE_MIN_WALLS = 200
+PICTURE_SHORT = 0.01  # of the plan's longer side
+PICTURE_SHORT_SHARE = 0.6
+
+
+def picture_like(plan) -> str | None:
+    """Why a traced raster plan looks like a picture rather than a floor plan (at least
+    ``PICTURE_MIN_WALLS`` walls, most shorter than 1 % of its size), or None."""
+    walls = np.asarray(plan.walls, dtype=np.float64).reshape(-1, 4)
+    if len(walls) < PICTURE_MIN_WALLS:
+        return None
+    lengths = np.hypot(walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1])
+    share = float(np.mean(lengths < PICTURE_SHORT * max(plan.width, plan.height)))
+    if share < PICTURE_SHORT_SHARE:
+        return None
+    return (f"this looks like a picture, not a floor plan: {share:.0%} of its {len(walls)} traced walls are shorter "
+            f"than {PICTURE_SHORT:.0%} of its size (a plan's mask has long straight walls: dark walls on a light "
+            "ground, or the other way with blocked=light; a photo or an error map is not a plan)")

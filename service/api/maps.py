@@ -18,6 +18,7 @@ from beaconlib import (
     from_png,
     from_svg,
     parse_nbp,
+    picture_like,
     read_occ,
 )
 from service import crud
@@ -116,11 +117,19 @@ def _read_plan(fmt: str, data: bytes, name: str, options: dict, limits: ReadLimi
     if fmt == "occ":
         text = data.decode("utf-8", errors="replace")
         grid = read_occ(text if "\n" in text else text + "\n", blocked_value=given.get("blocked_value", 1), limits=limits)
-        return from_occupancy(grid, cell=grid.cell * given.get("scale", 1.0), name=name, site_grid=site_grid,
-                              limits=limits)
+        return _not_a_picture(from_occupancy(grid, cell=grid.cell * given.get("scale", 1.0), name=name,
+                                             site_grid=site_grid, limits=limits))
     if "scale" not in given:
         raise Invalid.at(["query", "scale"], "a PNG mask needs scale: map units per pixel")
-    return from_png(data, name=name, site_grid=site_grid, **given)
+    return _not_a_picture(from_png(data, name=name, site_grid=site_grid, **given))
+
+
+def _not_a_picture(plan: FloorPlan) -> FloorPlan:
+    """A traced raster plan, refused (422 at the file) when it looks like a picture."""
+    why = picture_like(plan)
+    if why is not None:
+        raise Invalid.at(["body", "file"], why)
+    return plan
 
 
 @router.post("/upload", status_code=201, response_model=MapOut,

@@ -28,6 +28,7 @@ from beaconlib import (
     channel_colour,
     compact_spec,
     config_settings,
+    map_format_of,
     protocol,
     read_survey,
 )
@@ -702,7 +703,7 @@ def _maps(request, viewer, page, *, errors, values, status_code, created):
                  for r in records]
     return render(request, viewer, "maps.html", status_code=status_code, maps=items, total=total, page=page,
                   pages=max(1, -(-total // PAGE_SIZE)), errors=errors, values=values, created=created,
-                  formats=["nbp", "svg", "dxf", "png", "occ"])
+                  formats=["auto", "nbp", "svg", "dxf", "png", "occ"])
 
 
 @router.get("/maps/{map_id}/plan.png")
@@ -730,15 +731,21 @@ UPLOAD_FIELDS = ("name", "format", "scale", "file")
 
 @router.post("/maps", response_class=HTMLResponse)
 def upload_map(request: Request, file: Annotated[UploadFile, File()],
-               name: Annotated[str, Form(max_length=200)] = "", format: Annotated[str, Form(max_length=10)] = "nbp",
+               name: Annotated[str, Form(max_length=200)] = "", format: Annotated[str, Form(max_length=10)] = "auto",
                scale: Annotated[str, Form(max_length=50)] = "", csrf: Annotated[str, Form(max_length=200)] = ""):
     """The API's upload (``service.api.maps.upload_map``) from a form; each refusal is shown
     at its field."""
     viewer = submitter(request, csrf)
     values = {"name": name, "format": format, "scale": scale}
     errors: dict[str, str] = {}
-    if format not in maps_api.OPTIONS:
-        errors["format"] = f"one of {', '.join(maps_api.OPTIONS)}"
+    if format == "auto":  # from the file's name, as the CLI does
+        found = map_format_of(file.filename)
+        if found not in maps_api.OPTIONS:
+            errors["format"] = (f"no map format for the file {file.filename or '(no name)'!r}: choose one "
+                                f"({', '.join(maps_api.OPTIONS)})")
+        format = found or format
+    elif format not in maps_api.OPTIONS:
+        errors["format"] = f"auto or one of {', '.join(maps_api.OPTIONS)}"
     try:
         scale_value = float(scale) if scale.strip() else None
         if scale_value is not None and not (math.isfinite(scale_value) and scale_value > 0):

@@ -45,3 +45,34 @@ def test_a_page_of_maps_with_many_walls_stays_small_and_each_plan_is_a_picture(m
             ink = np.asarray(image.convert("L")) < 128
             assert ink.mean() > 0.05  # the walls are drawn
         assert client.get("/ui/maps/999999/plan.png").status_code == 404
+
+
+def test_the_upload_form_reads_the_format_from_the_files_name_and_refuses_a_picture(migrated_url, tmp_path):
+    """The form's default format is the file's ending's (as the CLI's); the examples' SVG,
+    DXF and PNG plans load; an error map's PNG is refused as a picture, not stored."""
+    import re
+    from pathlib import Path
+
+    from service.render import error_map_png
+
+    plans = Path(__file__).resolve().parents[3] / "examples" / "plans"
+    grid = np.linspace(0, 1, 20)
+    picture = error_map_png({"x": grid.tolist(), "y": grid.tolist(), "values": (np.add.outer(grid, grid) / 2).tolist(),
+                             "metric": "rmse"}, 1.0, 1.0, [[0, 0, 1, 0]], {"channels": 1, "beacons": []})
+    with make_client(migrated_url, tmp_path) as client:
+        assert sign_in_form(client, follow_redirects=False).status_code == 303
+        token = re.search(r'name="csrf" value="([0-9a-f]+)"', client.get("/ui/maps").text).group(1)
+
+        def upload(name, filename, data, **form):
+            return client.post("/ui/maps", data={"csrf": token, "name": name, **form},
+                               files={"file": (filename, data, "application/octet-stream")})
+
+        assert upload("office-svg", "office.svg", (plans / "office.svg").read_bytes()).status_code == 201
+        assert upload("office-png", "office.png", (plans / "office.png").read_bytes(), scale="0.1").status_code == 201
+        assert upload("office-dxf", "office.dxf", (plans / "office.dxf").read_bytes()).status_code == 201
+        unknown = upload("what", "plan.xyz", b"1 1\n")
+        assert unknown.status_code == 422 and 'id="error-format"' in unknown.text and "plan.xyz" in unknown.text
+        refused = upload("error-map", "error-map.png", picture, scale="0.01")
+        assert refused.status_code == 422 and "looks like a picture" in refused.text
+        names = [m["name"] for m in client.get("/api/v1/maps?limit=500", headers=SUBMIT).json()["items"]]
+        assert {"office-svg", "office-png", "office-dxf"} <= set(names) and "error-map" not in names
