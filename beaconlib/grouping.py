@@ -13,7 +13,7 @@ import json
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 
-from beaconlib.specs import ExperimentSpec
+from beaconlib.specs import ExperimentSpec, parse_spec
 
 # ``callback(kind, iteration, payload)`` of a member's training (``beaconlib.nbp.training``):
 # True stops it
@@ -112,8 +112,6 @@ def config_key(spec: dict) -> str:
 def distinguishing_settings(spec: dict) -> dict[str, object]:
     """The settings of a normalised spec that differ from its preset's defaults (what a
     leaderboard row or a run's list says it is, beyond map, channels and method)."""
-    from beaconlib.specs import parse_spec  # noqa: PLC0415
-
     defaults = config_settings(parse_spec({"preset": spec.get("preset", "quick"), "kind": spec.get("kind")})
                                .model_dump(mode="json"))
     return {k: v for k, v in config_settings(spec).items() if defaults.get(k, object()) != v}
@@ -126,8 +124,6 @@ def compact_spec(spec: dict) -> dict:
     """A normalised spec as a person would write it: its preset, kind, map, seed, name and
     channels, and every setting that differs from the preset's defaults, nested again (what
     "run again with changes" starts from). ``parse_spec`` of it gives the spec back."""
-    from beaconlib.specs import parse_spec  # noqa: PLC0415
-
     defaults = _flat(parse_spec({"preset": spec.get("preset", "quick"), "kind": spec.get("kind")})
                      .model_dump(mode="json"))
     out: dict = {}

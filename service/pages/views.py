@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Annotated
 from urllib.parse import urlencode
 
+import yaml
 from fastapi import APIRouter, File, Form, Query, Request, UploadFile
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
@@ -588,8 +589,6 @@ SPEC_HELP = "JSON or YAML: the experiment spec, as `beacon-worker submit` takes 
 
 def _parsed(text: str, field: str, errors: dict) -> object:
     """A form field's JSON or YAML (JSON is YAML); a parse error is kept at the field."""
-    import yaml  # noqa: PLC0415
-
     if not text.strip():
         return None
     try:
