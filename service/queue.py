@@ -307,5 +307,6 @@ def retry(job: Job) -> bool:
     if not JobState(job.state).retryable:
         return False
     job.state, job.attempts, job.cancel_requested = JobState.QUEUED, 0, False
-    job.error, job.finished_at, job.progress = None, None, 0.0
+    # a retried run starts clean: no earlier attempt's start or finish is shown as its own
+    job.error, job.started_at, job.finished_at, job.progress = None, None, None, 0.0
     return True

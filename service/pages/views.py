@@ -101,7 +101,9 @@ TEMPLATES.env.globals.update(ROOT=ROOT, STATES=queries.STATES, shown=queries.sho
 
 
 def render(request: Request, viewer: Viewer, template: str, status_code: int = 200, **context) -> HTMLResponse:
-    return TEMPLATES.TemplateResponse(request, template, {"viewer": viewer, **context}, status_code=status_code)
+    return TEMPLATES.TemplateResponse(request, template, {"viewer": viewer,
+                                                          "anonymous_read": request.app.state.settings.anonymous_read,
+                                                          **context}, status_code=status_code)
 
 
 def _db(request: Request):
@@ -365,6 +367,8 @@ def run_page(request: Request, run_id: DbId):
             can_cancel=viewer.can_submit and not JobState(job.state).final,
             can_retry=viewer.can_submit and JobState(job.state).retryable,
             report=placement_view(doc, run.metrics or {}),
+            # the temperature and lambda are a learned placement's: a fixed layout has neither
+            learned_placement=((run.spec or {}).get("placement") or {}).get("kind") == "learned",
         )
     return render(request, viewer, "run.html", **context)
 
