@@ -230,6 +230,67 @@ def _sort_key(key: str):
     return value
 
 
+PC_WIDTH, PC_HEIGHT, PC_MARGIN = 640, 240, 30  # the parallel-coordinates view, in SVG units
+
+
+def _ramp(t: float) -> str:
+    """A dark-blue -> green -> yellow colour for t in [0, 1] (the error maps' ramp)."""
+    stops = [(68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)]
+    x = min(max(t, 0.0), 1.0) * (len(stops) - 1)
+    i = min(int(x), len(stops) - 2)
+    f = x - i
+    r, g, b = (round(stops[i][c] * (1 - f) + stops[i + 1][c] * f) for c in range(3))
+    return f"#{r:02x}{g:02x}{b:02x}"
+
+
+def _axis(values: list, top: float, bottom: float):
+    """An axis of the parallel coordinates: (where a value goes, its ticks): numbers on a
+    linear scale (the lowest at the bottom), anything else as categories in sorted order."""
+    if all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+        lo, span = min(values), (max(values) - min(values)) or 1.0
+
+        def number(v):
+            return bottom - (v - lo) / span * (bottom - top)
+
+        return number, [(number(v), queries.shown(v)) for v in sorted({min(values), max(values)})]
+    order = sorted({queries.shown(v) for v in values})
+    gap = (bottom - top) / max(1, len(order) - 1)
+
+    def category(v):
+        return bottom - order.index(queries.shown(v)) * gap if len(order) > 1 else (top + bottom) / 2
+
+    return category, [(category(v), v) for v in order]
+
+
+def parallel_coordinates(rows: list[dict], keys: list[str]) -> dict | None:
+    """A sweep's settings against its RMSE as parallel coordinates: an axis per swept key
+    (numbers on a linear scale, anything else as categories in sorted order) and one for
+    the RMSE, one line per succeeded run coloured by its RMSE (low: dark); None with no
+    swept key or fewer than two scored runs."""
+    scored = [r for r in rows if r["rmse"] is not None]
+    if not keys or len(scored) < 2:
+        return None
+    names = [*keys, "RMSE"]
+    step = (PC_WIDTH - 2 * PC_MARGIN) / max(1, len(names) - 1)
+    top, bottom = PC_MARGIN, PC_HEIGHT - PC_MARGIN
+    axes, position = [], {}
+    for a, name in enumerate(names):
+        values = [r["rmse"] if name == "RMSE" else r["point"].get(name) for r in scored]
+        place, ticks = _axis(values, top, bottom)
+        position[name] = place
+        axes.append({"name": name, "x": PC_MARGIN + a * step, "ticks": ticks})
+    lo, hi = min(r["rmse"] for r in scored), max(r["rmse"] for r in scored)
+    lines = []
+    for r in sorted(scored, key=lambda r: -r["rmse"]):  # the best drawn last, on top
+        points = " ".join(f"{axes[a]['x']:.1f},{position[name](r['rmse'] if name == 'RMSE' else r['point'].get(name)):.1f}"
+                          for a, name in enumerate(names))
+        lines.append({"points": points, "colour": _ramp((r["rmse"] - lo) / ((hi - lo) or 1.0)),
+                      "title": f"run {r['id']}: " + ", ".join(f"{k}={queries.shown(r['point'].get(k))}" for k in keys)
+                      + f", RMSE {r['rmse']:.4g}"})
+    return {"width": PC_WIDTH, "height": PC_HEIGHT, "top": top, "bottom": bottom, "axes": axes, "lines": lines,
+            "low": lo, "high": hi}
+
+
 MAX_CURVE_RUNS = 30  # the runs an experiment page draws the curves of (the first started)
 
 
@@ -262,6 +323,7 @@ def experiment_page(request: Request, experiment_id: DbId,
     return render(request, viewer, "experiment.html", experiment_id=experiment_id, name=name, spec=spec,
                   rows=rows, keys=keys, summary=summary, overall=overall, sort=sort, counts=counts,
                   curve_runs=[r["id"] for r in started], curve_groups=curve_groups, curve_limit=MAX_CURVE_RUNS,
+                  parallel=parallel_coordinates(rows, keys),
                   spec_json=json.dumps(spec, indent=2, sort_keys=True),
                   live=bool(counts["running"] or counts["queued"]))
 
