@@ -18,8 +18,8 @@ from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from service.api import API_PREFIX
 from service.errors import Forbidden, Unauthorized
+from service.params import API_PREFIX
 from service.ratelimit import limit_anonymous
 from service.settings import Scope, token_digest
 

@@ -131,10 +131,6 @@ def _drop_pending(session: Session) -> None:
     session.info.pop(_PENDING, None)
 
 
-def first_line(text: str | None, limit: int = 200) -> str | None:
-    return None if text is None else text.strip().split("\n", 1)[0][:limit]
-
-
 def database_location(url: str) -> dict:
     """Where the database is, for the start line: its kind (sqlite, postgresql), host, port and
     name; never the user's password or the URL's query (which may carry one)."""

@@ -38,9 +38,10 @@ from beaconlib import JobState
 from service import counters
 from service.clock import now
 from service.errors import LeaseLost
-from service.logs import first_line, on_commit
+from service.logs import on_commit
 from service.models import Job
 from service.settings import token_digest  # the same SHA-256 hex digest as bearer tokens
+from service.text import LOG_LINE_CHARS, first_line
 
 
 def new_lease_token() -> tuple[str, str]:
@@ -257,7 +258,7 @@ def fail(session: Session, *, job_id: int, lease_token: str | None, error: str, 
     else:
         _close(job, JobState.FAILED, error)
     on_commit(session, "job.failed", logging.WARNING, **fields, retry=job.state == JobState.QUEUED,
-              error=first_line(error))
+              error=first_line(error, LOG_LINE_CHARS))
     return job
 
 

@@ -64,3 +64,14 @@ class ShownJSONResponse(JSONResponse):
     def render(self, content) -> bytes:
         body = super().render(content)
         return super().render(shown_value(content)) if _RENDERED.search(body) else body
+
+
+ERROR_LINE_CHARS = 1000  # what readers see of a run's error (the API and the pages)
+LOG_LINE_CHARS = 200  # what an event line carries of one
+
+
+def first_line(text: str | None, limit: int = ERROR_LINE_CHARS) -> str | None:
+    """What readers see of an error: its first line, at most ``limit`` characters
+    (tracebacks are the admin-only ``traceback.txt``; rows stored before errors were one
+    line may hold one)."""
+    return None if text is None else text.strip().split("\n", 1)[0][:limit]

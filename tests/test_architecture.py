@@ -7,6 +7,8 @@ statement, at any depth, read with ``ast``; ``if TYPE_CHECKING:`` blocks excepte
   disc classifier on a floor plan);
 - beaconlib imports nothing of the service, the worker, a web, database or Rerun library;
 - the service and the worker import beaconlib only through its facade and never each other;
+- in the service, the pages and the API's routers stand side by side: neither imports the
+  other, and only ``service.app`` imports the routers;
 - no import inside a function, except the few listed with their reason.
 """
 
@@ -179,6 +181,21 @@ def test_service_and_worker_import_beaconlib_only_through_its_facade(package, ot
                 assert target == "beaconlib", f"{name} imports {target}: use the facade"
                 missing = [n for n in names if n not in beaconlib.__all__]
                 assert not missing, f"{name} imports {missing}, which the facade does not export"
+
+
+def test_the_pages_and_the_api_stand_side_by_side():
+    """The pages never import the API's routers (what both do is in ``service.actions``,
+    ``service.sheets``, ``service.map_files``, ``service.params``...), and nothing below the
+    routers imports them: only ``service.app`` mounts them."""
+    for name, path in modules("service").items():
+        if name.startswith("service.api"):
+            assert not any(t.startswith("service.pages") for t, _, _ in imports(path)), f"{name} imports the pages"
+        if name.startswith("service.api") or name == "service.app":
+            continue
+        for target, _, names in imports(path):
+            reached = {target} | {f"{target}.{n}" for n in names}
+            assert not any(t == "service.api" or t.startswith("service.api.") for t in reached), \
+                f"{name} imports {target} {names}"
 
 
 @pytest.mark.slow  # starts a process (docs/testing.md)

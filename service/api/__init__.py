@@ -1,7 +1,7 @@
-"""The REST API's routers, one module per area, their paths relative to ``API_PREFIX``:
-``service.app.create_app`` mounts them all under it (``/healthz`` alone lies outside).
+"""The REST API's routers, one module per area, their paths relative to ``API_PREFIX``
+(defined in ``service.params``, beside the other names the API and the pages share):
+``service.app.create_app`` mounts them all under it (``/healthz`` alone lies outside)."""
 
-This module imports nothing, so ``service.auth`` can read the prefix from it although the
-routers import ``service.auth``."""
+from service.params import API_PREFIX
 
-API_PREFIX = "/api/v1"
+__all__ = ["API_PREFIX"]

@@ -5,8 +5,7 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, Request, Response
 from sqlalchemy import func, select
 
-from beaconlib import JobState
-from service import crud, queue
+from service import actions, crud
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, SettingsDep
 from service.api.views import run_summary
@@ -14,7 +13,6 @@ from service.auth import ReadAccess, SubmitAccess, token_of
 from service.clock import aware
 from service.edge import StrictRoute
 from service.errors import NotFound
-from service.logs import on_commit
 from service.models import Experiment, Job, MapRecord, Run
 from service.schemas import ExperimentIn, ExperimentOut, ExperimentSummary, Page
 
@@ -86,15 +84,5 @@ def get_experiment(experiment_id: DbId, session: SessionDep, _: ReadAccess):
 def cancel_experiment(experiment_id: DbId, session: SessionDep, _: SubmitAccess):
     """Cancel every run of the experiment: queued runs at once, running ones once their worker
     sees the request (its next heartbeat answers ``cancel_requested``); finished runs stay."""
-    experiment = _get(session, experiment_id)
-    jobs = session.scalars(select(Job).join(Run, Run.id == Job.run_id).where(Run.experiment_id == experiment.id)
-                           .with_for_update()).all()
-    before = {job.id: (job.state, job.cancel_requested) for job in jobs}
-    for job in jobs:
-        queue.cancel(session, job)
-    session.flush()
-    cancelled = sum(job.state == JobState.CANCELLED and before[job.id][0] != JobState.CANCELLED for job in jobs)
-    requested = sum(job.cancel_requested and not before[job.id][1] for job in jobs)
-    on_commit(session, "experiment.cancelled", experiment_id=experiment.id, cancelled=cancelled,
-              cancel_requested=requested)
+    experiment = actions.cancel_experiment(session, experiment_id)
     return _out(session, experiment)

@@ -6,17 +6,16 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
 from sqlalchemy import select
 
-from beaconlib import JobState, protocol
-from service import crud, metric_points, queue, sheets
+from beaconlib import JobState
+from service import actions, crud, metric_points, sheets
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, StoreDep, Text
 from service.api.views import artifact_out, run_out, run_summary
 from service.artifacts import PRIVATE, validate_name
 from service.auth import AdminAccess, ReadAccess, SubmitAccess
 from service.edge import StrictRoute
-from service.errors import Conflict, Forbidden, NotFound
-from service.logs import on_commit
-from service.models import MAX_ID, Artifact, Job
+from service.errors import Forbidden, NotFound
+from service.models import MAX_ID, Artifact
 from service.schemas import ArtifactOut, Page, RunOut, RunSummary
 from service.settings import Scope
 
@@ -67,8 +66,7 @@ def delete_run(run_id: DbId, session: SessionDep, _: AdminAccess):
     """Delete a run, its job, metrics and files, for an operator removing a result no reader
     should see (a test run, an outlier on the leaderboard). A worker holding the job loses
     its lease. Admin tokens only."""
-    run = crud.delete_run(session, run_id=run_id)
-    on_commit(session, "run.deleted", run_id=run_id, experiment_id=run.experiment_id)
+    actions.delete_run(session, run_id)
     return Response(status_code=204)
 
 
@@ -179,24 +177,13 @@ def download_artifact(run_id: DbId, name: str, session: SessionDep, store: Store
     return FileResponse(store.path(artifact.sha256), media_type=artifact.content_type, filename=name)
 
 
-def _job_for_update(session, run_id: int) -> Job:
-    job = session.scalar(select(Job).where(Job.run_id == run_id).with_for_update())
-    if job is None:
-        raise NotFound(f"run {run_id} not found")
-    return job
-
-
 @router.post("/{run_id}/cancel", response_model=RunOut, summary="Cancel a run",
              responses={**links.SUBMIT, **links.errors((404, "no such run"), (409, "the run has already finished")),
                         **links.PARAMETERS})
 def cancel_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     """A queued run is cancelled at once; a running one once its worker sees the request (its
     next heartbeat answers ``cancel_requested``) and stops, or its lease expires."""
-    job = _job_for_update(session, run_id)
-    if JobState(job.state).final:
-        raise Conflict(f"run {run_id} is already {job.state}")
-    queue.cancel(session, job)
-    session.flush()
+    actions.cancel_run(session, run_id)
     return run_out(*crud.get_run(session, run_id=run_id), show_worker=True)
 
 
@@ -207,12 +194,5 @@ def cancel_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
 def retry_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     """Queue the run again with its attempts at 0. It starts clean: the checkpoint of an
     earlier attempt and the metric history are dropped."""
-    job = _job_for_update(session, run_id)
-    if not queue.retry(job):
-        raise Conflict(f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")
-    # a retry starts clean: no earlier attempt's checkpoint is trusted to resume from, and no
-    # earlier attempt's points stay in the history
-    crud.drop_artifact(session, run_id=run_id, name=protocol.CHECKPOINT_FILE)
-    metric_points.clear(session, run_id=run_id)
-    session.flush()
+    actions.retry_run(session, run_id)
     return run_out(*crud.get_run(session, run_id=run_id), show_worker=True)

@@ -3,6 +3,7 @@
 from service.clock import aware
 from service.models import Artifact, Job, MapRecord, Run
 from service.schemas import ArtifactOut, MapOut, MapSummary, RunOut, RunSummary
+from service.text import first_line
 
 
 def artifact_out(a: Artifact) -> ArtifactOut:
@@ -26,12 +27,6 @@ def run_summary(run: Run, job: Job, map_name: str) -> RunSummary:
         progress=job.progress, rmse=run.rmse, max_error=run.max_error, num_beacons=run.num_beacons,
         sweep_point=run.sweep_point, created_at=aware(run.created_at),
     )
-
-
-def first_line(text: str | None) -> str | None:
-    """What readers see of an error: its first line (tracebacks are the admin-only
-    ``traceback.txt``; rows stored before errors were one line may hold one)."""
-    return None if text is None else text.strip().split("\n", 1)[0][:1000]
 
 
 def run_out(run: Run, job: Job, map_name: str, *, show_worker: bool) -> RunOut:

@@ -11,7 +11,7 @@ import time
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Request, Response
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse
 from pydantic import ValidationError
 from sqlalchemy import bindparam, select
 from starlette.concurrency import run_in_threadpool
@@ -67,17 +67,19 @@ def claim(body: protocol.ClaimRequest, request: Request, _: WorkerAccess):
             return Response(status_code=204)
         claimed = [_claim_reply(job, session.connection().execute(_CLAIM_DETAILS, {"run_id": job.run_id}).one(),
                                 settings.lease_seconds) for job in jobs]
-    return JSONResponse({**claimed[0], "group": claimed[1:]})
+    # the reply is the protocol's own model (one definition of a claim), serialised once
+    reply = protocol.GroupClaim(**dict(claimed[0]), group=claimed[1:])
+    return Response(reply.model_dump_json(), media_type="application/json")
 
 
-def _claim_reply(job: queue.Claimed, run, lease_seconds: float) -> dict:
-    return {
-        "job_id": job.job_id, "run_id": job.run_id, "attempt": job.attempt, "spec": run.spec,
-        "map_id": run.map_id, "map_version": map_version(run.created_at),
-        "lease_expires_at": aware(job.lease_expires_at).isoformat(), "lease_seconds": lease_seconds,
-        "lease_token": job.lease_token,
-        "checkpoint": protocol.CHECKPOINT_FILE if run.checkpoint_sha256 else None, "checkpoint_sha256": run.checkpoint_sha256,
-    }
+def _claim_reply(job: queue.Claimed, run, lease_seconds: float) -> protocol.Claim:
+    return protocol.Claim(
+        job_id=job.job_id, run_id=job.run_id, attempt=job.attempt, spec=run.spec, map_id=run.map_id,
+        map_version=map_version(run.created_at), lease_expires_at=aware(job.lease_expires_at),
+        lease_seconds=lease_seconds, lease_token=job.lease_token,
+        checkpoint=protocol.CHECKPOINT_FILE if run.checkpoint_sha256 else None,
+        checkpoint_sha256=run.checkpoint_sha256,
+    )
 
 
 @router.get("/maps/{map_id}", response_model=protocol.WorkerMap, summary="Get a claimed job's map",

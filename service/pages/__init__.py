@@ -11,7 +11,7 @@ from urllib.parse import urlencode
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, RedirectResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from service.errors import ServiceError
@@ -64,7 +64,9 @@ def install(app: FastAPI) -> None:
     api_error = app.exception_handlers.get(ServiceError)
 
     async def service_error(request: Request, exc: ServiceError):
-        if not request.url.path.startswith(ROOT + "/") or api_error is None:
+        if not request.url.path.startswith(ROOT + "/"):
+            if api_error is None:  # an app without the API's handler: the same body, plainly
+                return JSONResponse({"detail": exc.detail}, status_code=exc.status, headers=exc.headers)
             return await api_error(request, exc)
         detail = exc.detail
         if isinstance(detail, list):
@@ -87,7 +89,9 @@ def install(app: FastAPI) -> None:
 
     async def invalid_request(request: Request, exc: RequestValidationError):
         """A page's refused parameter is a page naming the field (never the API's raw JSON)."""
-        if not request.url.path.startswith(ROOT + "/") or api_invalid is None:
+        if not request.url.path.startswith(ROOT + "/"):
+            if api_invalid is None:
+                return JSONResponse({"detail": exc.errors()}, status_code=422)
             return await api_invalid(request, exc)
         detail = "; ".join(f"{'.'.join(str(part) for part in e.get('loc', [])[1:]) or 'request'}: {e.get('msg')}"
                            for e in exc.errors())

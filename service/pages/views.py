@@ -33,12 +33,7 @@ from beaconlib import (
     protocol,
     read_survey,
 )
-from service import crud, metric_points, sheets, surveys
-from service.api import experiments as experiments_api
-from service.api import maps as maps_api
-from service.api import runs as runs_api
-from service.api.deps import DbId, upload_slot
-from service.api.views import first_line
+from service import actions, crud, map_files, metric_points, sheets, surveys
 from service.artifacts import PRIVATE, validate_name
 from service.auth import InvalidToken
 from service.clock import aware
@@ -61,6 +56,7 @@ from service.pages.session import (
     submitter,
     token_scopes,
 )
+from service.params import DbId, upload_slot
 from service.render import (
     THUMBNAIL_PIXELS,
     RenderError,
@@ -72,6 +68,7 @@ from service.render import (
 )
 from service.schemas import MAP_NAME_PATTERN, ExperimentIn
 from service.settings import Scope
+from service.text import first_line
 
 ROOT = "/ui"
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[1] / "templates"))
@@ -330,9 +327,9 @@ def experiment_page(request: Request, experiment_id: DbId,
 
 @router.post("/experiments/{experiment_id}/cancel")
 def cancel_experiment(request: Request, experiment_id: DbId, csrf: Annotated[str, Form(max_length=200)] = ""):
-    viewer = submitter(request, csrf)
+    submitter(request, csrf)
     with _db(request) as session:
-        experiments_api.cancel_experiment(experiment_id, session, viewer.scopes)
+        actions.cancel_experiment(session, experiment_id)
     return RedirectResponse(f"{ROOT}/experiments/{experiment_id}", status_code=303)
 
 
@@ -560,7 +557,7 @@ def run_file(request: Request, run_id: DbId, name: str):
 def cancel_run(request: Request, run_id: DbId, csrf: Annotated[str, Form(max_length=200)] = ""):
     submitter(request, csrf)
     with _db(request) as session:
-        runs_api.cancel_run(run_id, session, frozenset())
+        actions.cancel_run(session, run_id)
     return RedirectResponse(_back(request, f"{ROOT}/runs/{run_id}"), status_code=303)
 
 
@@ -568,7 +565,7 @@ def cancel_run(request: Request, run_id: DbId, csrf: Annotated[str, Form(max_len
 def retry_run(request: Request, run_id: DbId, csrf: Annotated[str, Form(max_length=200)] = ""):
     submitter(request, csrf)
     with _db(request) as session:
-        runs_api.retry_run(run_id, session, frozenset())
+        actions.retry_run(session, run_id)
     return RedirectResponse(_back(request, f"{ROOT}/runs/{run_id}"), status_code=303)
 
 
@@ -798,19 +795,19 @@ UPLOAD_FIELDS = ("name", "format", "scale", "file")
 def upload_map(request: Request, file: Annotated[UploadFile, File()],
                name: Annotated[str, Form(max_length=200)] = "", format: Annotated[str, Form(max_length=10)] = "auto",
                scale: Annotated[str, Form(max_length=50)] = "", csrf: Annotated[str, Form(max_length=200)] = ""):
-    """The API's upload (``service.api.maps.upload_map``) from a form; each refusal is shown
-    at its field."""
+    """A map file from a form, read as the API's upload reads it (``service.map_files``: the
+    format from the file's name by default); each refusal is shown at its field."""
     viewer = submitter(request, csrf)
     values = {"name": name, "format": format, "scale": scale}
     errors: dict[str, str] = {}
     if format == "auto":  # from the file's name, as the CLI does
         found = map_format_of(file.filename)
-        if found not in maps_api.OPTIONS:
+        if found not in map_files.OPTIONS:
             errors["format"] = (f"no map format for the file {file.filename or '(no name)'!r}: choose one "
-                                f"({', '.join(maps_api.OPTIONS)})")
+                                f"({', '.join(map_files.OPTIONS)})")
         format = found or format
-    elif format not in maps_api.OPTIONS:
-        errors["format"] = f"auto or one of {', '.join(maps_api.OPTIONS)}"
+    elif format not in map_files.OPTIONS:
+        errors["format"] = f"auto or one of {', '.join(map_files.OPTIONS)}"
     try:
         scale_value = float(scale) if scale.strip() else None
         if scale_value is not None and not (math.isfinite(scale_value) and scale_value > 0):
@@ -823,9 +820,10 @@ def upload_map(request: Request, file: Annotated[UploadFile, File()],
         try:
             # the API's upload: the file read with no transaction open, the map committed after
             with contextmanager(upload_slot)(request):  # the API's cap on uploads read at once
-                created = maps_api.upload_map(db=request.app.state.db, settings=request.app.state.settings,
-                                              _=viewer.scopes, file=file, name=name, format=format,
-                                              scale=scale_value).name
+                plan = map_files.read_map_file(file, name, format, {"scale": scale_value},
+                                               request.app.state.settings.limits)
+            with _db(request) as session:  # committed before the page answers
+                created = crud.create_map(session, plan=plan).name
             return _maps(request, viewer, 1, errors={}, values={}, status_code=201, created=created)
         except Invalid as exc:
             for entry in exc.errors:
@@ -874,7 +872,7 @@ def dataset_picture(request: Request, dataset_id: DbId):
         if png is not None:
             return Response(png, media_type="image/png")
         try:
-            section = runs_api.survey_section(session, store, run_id) if run else None
+            section = sheets.result_section(session, store, run_id, "survey") if run else None
         except RenderError:
             section = None
         plan = session.get(MapRecord, run.map_id) if section else None
