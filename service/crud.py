@@ -84,9 +84,7 @@ def _validate(spec_dict: dict, prefix: tuple) -> ExperimentSpec:
     try:
         return parse_spec(spec_dict)
     except ValidationError as exc:
-        raise SpecInvalid([
-            {"loc": [*prefix, *err["loc"]], "msg": err["msg"], "type": err["type"]} for err in exc.errors()
-        ]) from None
+        raise SpecInvalid.of(exc.errors(), prefix) from None
 
 
 MAX_EXPERIMENT_SPEC_BYTES = 20 * 1024 * 1024  # the specs of all of an experiment's runs together
@@ -94,9 +92,8 @@ MAX_EXPERIMENT_SPEC_BYTES = 20 * 1024 * 1024  # the specs of all of an experimen
 
 def _check_stored_size(stored: int, points: int) -> None:
     if stored > MAX_EXPERIMENT_SPEC_BYTES:
-        raise SpecInvalid([{"loc": ["body", "sweep"], "type": "value_error",
-                            "msg": f"{points} point(s) would store {stored:,} bytes of specs or more; at most "
-                                   f"{MAX_EXPERIMENT_SPEC_BYTES:,}: sweep fewer points or smaller values"}])
+        raise SpecInvalid.at(["body", "sweep"], f"{points} point(s) would store {stored:,} bytes of specs or more; "
+                             f"at most {MAX_EXPERIMENT_SPEC_BYTES:,}: sweep fewer points or smaller values")
 
 
 def scoped_key(token_digest: str | None, idempotency_key: str | None) -> str | None:
@@ -141,7 +138,7 @@ def validate_submission(body: dict) -> tuple[ExperimentSpec, list[tuple[dict, di
     try:
         points = sweeps.expand(body["spec"], body.get("sweep"))
     except sweeps.SweepError as exc:
-        raise SpecInvalid([{"loc": ["body", *exc.loc], "msg": str(exc), "type": "value_error"}]) from None
+        raise SpecInvalid.at(["body", *exc.loc], str(exc)) from None
     return base, points
 
 
@@ -175,25 +172,24 @@ def resolve_points(session: Session, points: list[tuple[dict, dict]]) -> list[Qu
         stored += len(json.dumps(normalised))
         _check_stored_size(stored, len(points))
         if spec.network.signal_csv is not None or spec.network.base_positions_csv is not None:
-            raise SpecInvalid([{"loc": ["body", "spec", "network", "signal_csv"],
-                                "msg": "file paths are for local runs; the service cannot read them",
-                                "type": "value_error"}])
+            raise SpecInvalid.at(["body", "spec", "network", "signal_csv"],
+                                 "file paths are for local runs; the service cannot read them")
         try:
             if spec.kind == "survey" and not spec.needs_map:  # no floor plan: a frame over the survey's extent
                 record = surveys.frame_map(session, dataset_id=normalised["survey"]["dataset"])
             else:
                 record = resolve_map(session, ref=spec.map)
         except NotFound:
-            raise SpecInvalid([{"loc": [*prefix[:2], "map"] if not point else list(prefix),
-                                "msg": f"unknown map {spec.map!r}: use a built-in ({', '.join(BUILTIN_MAPS)}) "
-                                       "or a stored map's name or id", "type": "value_error"}]) from None
+            raise SpecInvalid.at([*prefix[:2], "map"] if not point else list(prefix),
+                                 f"unknown map {spec.map!r}: use a built-in ({', '.join(BUILTIN_MAPS)}) "
+                                 "or a stored map's name or id") from None
         try:
             if record.id not in plans:
                 plans[record.id] = plan_of(record)
             check_runnable(spec, plans[record.id])
         except BeaconLabError as exc:
             loc = [*prefix[:2], *exc.loc] if not point else list(prefix)
-            raise SpecInvalid([{"loc": loc, "msg": exc.message, "type": "value_error"}]) from None
+            raise SpecInvalid.at(loc, exc.message) from None
         queued.append(QueuedPoint(point, spec, normalised, record))
     return queued
 
@@ -204,11 +200,10 @@ def _lock_run(session: Session, spec: ExperimentSpec, normalised: dict, prefix: 
     loc = [*prefix[:2], "placement", "locked_run"]
     run = session.get(Run, spec.placement.locked_run)
     if run is None or not (run.placement or {}).get("beacons"):
-        raise SpecInvalid([{"loc": loc, "msg": f"no run {spec.placement.locked_run} with a placement to lock",
-                            "type": "value_error"}])
+        raise SpecInvalid.at(loc, f"no run {spec.placement.locked_run} with a placement to lock")
     if run.placement.get("channels") != spec.channels:
-        raise SpecInvalid([{"loc": loc, "msg": f"run {run.id} placed beacons on {run.placement.get('channels')} "
-                            f"channels; this spec has {spec.channels}", "type": "value_error"}])
+        raise SpecInvalid.at(loc, f"run {run.id} placed beacons on {run.placement.get('channels')} channels; "
+                             f"this spec has {spec.channels}")
     normalised = {**normalised, "placement": {**normalised["placement"], "locked": [
         {"x": b["x"], "y": b["y"], "channel": b["channel"]} for b in run.placement["beacons"]]}}
     return _validate(normalised, prefix), normalised

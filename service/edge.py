@@ -15,6 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 
+from service.errors import entry
 from service.text import ShownJSONResponse
 
 MAX_JSON_DEPTH = 64
@@ -70,8 +71,7 @@ class RejectNul:
                     bad = next((k for k, v in parse_qsl(query, keep_blank_values=True) if "\x00" in k + v), "query")
                     loc = ["query", bad]
             if loc is not None:
-                response = JSONResponse({"detail": [{"loc": loc, "msg": "text must not contain NUL bytes",
-                                                     "type": "value_error"}]}, 422)
+                response = JSONResponse({"detail": [entry(loc, "text must not contain NUL bytes")]}, 422)
                 return await response(scope, receive, send)
         return await self.app(scope, receive, send)
 
@@ -121,20 +121,18 @@ def parse_strict_json(body: bytes):
     try:
         text = body.decode("utf-8").removeprefix("\ufeff")
     except UnicodeDecodeError as exc:
-        raise HTTPException(422, [{"loc": ["body"], "msg": f"a JSON body must be UTF-8 text (byte {exc.start} is "
-                                                           "not)", "type": "value_error"}]) from None
+        raise HTTPException(422, [entry(["body"], f"a JSON body must be UTF-8 text (byte {exc.start} is not)")]) \
+            from None
     if "\x00" in text:  # no JSON text holds a raw NUL: UTF-16 or UTF-32 without a byte-order mark
-        raise HTTPException(422, [{"loc": ["body"], "msg": "a JSON body must be UTF-8 text (it has NUL bytes)",
-                                   "type": "value_error"}])
+        raise HTTPException(422, [entry(["body"], "a JSON body must be UTF-8 text (it has NUL bytes)")])
     try:
         value = json.loads(text)
     except RecursionError:
-        raise HTTPException(422, [{"loc": ["body"], "msg": f"nested deeper than {MAX_JSON_DEPTH} levels",
-                                   "type": "value_error"}]) from None
+        raise HTTPException(422, [entry(["body"], f"nested deeper than {MAX_JSON_DEPTH} levels")]) from None
     problem = json_problem(value)
     if problem is not None:
         path, reason = problem
-        raise HTTPException(422, [{"loc": ["body", *path], "msg": reason, "type": "value_error"}])
+        raise HTTPException(422, [entry(["body", *path], reason)])
     return value
 
 

@@ -75,7 +75,16 @@ class PayloadTooLarge(ServiceError):
     @classmethod
     def over(cls, loc: Iterable, msg: str, limit: str) -> PayloadTooLarge:
         """One entry like a 422's, whose ``ctx.limit`` names the bound (``svg_elements``)."""
-        return cls([{"loc": list(loc), "msg": msg, "type": "limit_exceeded", "ctx": {"limit": limit}}])
+        return cls([entry(loc, msg, "limit_exceeded", limit=limit)])
+
+
+def entry(loc: Iterable, msg: str, type: str = "value_error", **ctx) -> dict:
+    """One error entry as FastAPI's request validation writes them (every 422 and a 413's):
+    ``loc`` the field's path, ``msg`` what is wrong, ``type``, and ``ctx`` where given."""
+    out = {"loc": list(loc), "msg": msg, "type": type}
+    if ctx:
+        out["ctx"] = ctx
+    return out
 
 
 class Invalid(ServiceError):
@@ -90,7 +99,13 @@ class Invalid(ServiceError):
     @classmethod
     def at(cls, loc: Iterable, msg: str) -> Invalid:
         """One entry: ``loc`` is the field's path (``["body", "result", "spec"]``)."""
-        return cls([{"loc": list(loc), "msg": msg, "type": "value_error"}])
+        return cls([entry(loc, msg)])
+
+    @classmethod
+    def of(cls, errors: Iterable[dict], prefix: Iterable = ()) -> Invalid:
+        """A pydantic ``ValidationError``'s entries, their paths under ``prefix``."""
+        prefix = list(prefix)
+        return cls([entry([*prefix, *e["loc"]], e["msg"], e["type"]) for e in errors])
 
 
 class SpecInvalid(Invalid):
@@ -101,7 +116,7 @@ class ArtifactError(Invalid):
     """The upload itself is wrong: a bad name, a bad or mismatching checksum."""
 
     def __init__(self, loc: Iterable, msg: str):
-        super().__init__([{"loc": list(loc), "msg": msg, "type": "value_error"}])
+        super().__init__([entry(loc, msg)])
 
 
 class StoreUnavailable(ServiceError):

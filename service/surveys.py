@@ -117,7 +117,7 @@ def spec_dataset(session: Session, *, survey, prefix: tuple, swept: bool) -> int
 
     def refuse(field: tuple, msg: str):
         loc = list(prefix) if swept else [*prefix[:2], "survey", *field]
-        return SpecInvalid([{"loc": loc, "msg": msg, "type": "value_error"}])
+        return SpecInvalid.at(loc, msg)
 
     ref = survey.dataset
     try:
@@ -178,7 +178,7 @@ def fit_dataset(session: Session, *, fit, prefix: tuple, swept: bool) -> int:
 
     def refuse(field: str, msg: str):
         loc = list(prefix) if swept else [*prefix[:2], "propagation", "fit", field]
-        return SpecInvalid([{"loc": loc, "msg": msg, "type": "value_error"}])
+        return SpecInvalid.at(loc, msg)
 
     try:
         record = resolve_dataset(session, ref=str(fit.dataset), lock="share")

@@ -185,8 +185,7 @@ def complete(job_id: DbId, body: protocol.Completion, lease_token: LeaseToken, s
     try:
         result = validate_result(body.result)
     except ValidationError as exc:
-        raise Invalid([{"loc": ["body", "result", *err["loc"]], "msg": err["msg"], "type": err["type"]}
-                       for err in exc.errors()]) from None
+        raise Invalid.of(exc.errors(), ["body", "result"]) from None
     job = queue.complete(session, job_id=job_id, lease_token=lease_token, rmse=result.metrics.get("rmse"))
     run = session.get(Run, job.run_id)
     # attributable: the result is of the spec this run was queued with (raising here rolls
