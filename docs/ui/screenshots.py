@@ -76,7 +76,7 @@ def main() -> None:
             for name in opts.pages:
                 page.goto(url + pages[name])
                 if page.query_selector("#charts[data-compare]"):
-                    page.wait_for_function("document.querySelector('#charts').dataset.loaded === '1'")
+                    page.wait_for_selector('#charts[data-loaded="1"]', state="attached")
                 page.wait_for_load_state("networkidle")
                 page.screenshot(path=str(HERE / f"{name}.png"), full_page=True)
                 print("wrote", HERE / f"{name}.png")

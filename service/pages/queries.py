@@ -16,6 +16,7 @@ from beaconlib import JobState, distinguishing_settings
 from service.models import DatasetRecord, Experiment, Job, MapRecord, MetricPoint, Run
 
 STATES = [s.value for s in JobState]
+FINAL_STATES = [s.value for s in JobState if s.final]  # succeeded, failed, cancelled (beaconlib.JobState)
 
 
 @dataclass
@@ -39,7 +40,7 @@ class ExperimentRow:
         then the running ones' progress; a cancelled run is never shown as done."""
         if not self.total:
             return []
-        out = [(s, self.counts.get(s, 0) / self.total) for s in ("succeeded", "failed", "cancelled")]
+        out = [(s, self.counts.get(s, 0) / self.total) for s in FINAL_STATES]
         out.append(("running", sum(p for _, p in self.running) / self.total))
         return [(s, f) for s, f in out if f > 0]
 
@@ -50,7 +51,7 @@ class ExperimentRow:
     @property
     def done_fraction(self) -> float:
         """Finished runs plus the running ones' progress, over all runs."""
-        finished = sum(self.counts.get(s, 0) for s in ("succeeded", "failed", "cancelled"))
+        finished = sum(self.counts.get(s, 0) for s in FINAL_STATES)
         return (finished + sum(p for _, p in self.running)) / self.total if self.total else 0.0
 
 

@@ -304,7 +304,8 @@ def experiment_page(request: Request, experiment_id: DbId,
         rows = [{"id": run.id, "state": str(job.state), "progress": job.progress, "rmse": run.rmse,
                  "max_error": run.max_error, "num_beacons": run.num_beacons, "seed": run.seed,
                  "method": run.method, "point": run.sweep_point or {}, "error": first_line(job.error),
-                 "cancel_requested": job.cancel_requested,
+                 "cancel_requested": job.cancel_requested, "cancellable": not JobState(job.state).final,
+                 "retryable": JobState(job.state).retryable,
                  **{f"sweep:{k}": (run.sweep_point or {}).get(k) for k in keys}} for run, job in runs]
         summary = queries.sweep_summary([(r["point"], r["rmse"]) for r in rows], keys)
         overall = queries.mean_std([r["rmse"] for r in rows if r["rmse"] is not None])

@@ -109,10 +109,10 @@ def test_the_png_of_a_long_thin_map_is_drawn_once_and_small(client, monkeypatch)
 
     from PIL import Image
 
-    from service.api import runs
+    from service import sheets
 
     drawn = []
-    monkeypatch.setattr(runs, "error_map_png", lambda *a, **k: drawn.append(1) or error_map_png(*a, **k))
+    monkeypatch.setattr(sheets, "error_map_png", lambda *a, **k: drawn.append(1) or error_map_png(*a, **k))
 
     width, height = 0.2, 20.0
     made = client.post("/api/v1/maps", json={"name": "corridor", "width": width, "height": height, "walls": [],

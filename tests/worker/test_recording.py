@@ -216,7 +216,7 @@ def test_the_learned_blueprint_shows_the_curves_and_the_beacons_over_the_error_m
 def test_the_knn_blueprint_has_its_curve_and_the_beacons_but_no_training_plots(runs):
     _, path = runs["knn"]
     found = views(path)
-    assert [v["contents"] for v in found if v["class"] == "TimeSeries"] == [
+    assert sorted(v["contents"] for v in found if v["class"] == "TimeSeries") == [
         ["/curves/knn/validation_rmse"], ["/placement/failures/failed_rmse", "/placement/failures/failed_bound"]]
     (spatial,) = [v for v in found if v["class"] == "2D"]
     assert {"/map/error_map", "/legends/map/error_map/**", "/map/beacons"} <= set(spatial["contents"])

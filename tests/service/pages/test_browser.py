@@ -320,14 +320,14 @@ def test_a_walk_through_submits_from_the_pages_and_compares_a_sweep_as_a_band(la
     runs = lab.wait_finished(experiment_id)
     assert [r["state"] for r in runs] == [FINISHED] * 3
     page.goto(f"{lab.url}/ui/experiments/{experiment_id}")
-    page.wait_for_function("document.querySelector('#charts').dataset.loaded === '1'")
+    page.wait_for_selector('#charts[data-loaded="1"]', state="attached")
     assert page.get_attribute("#charts", "data-view") == "bands"
     assert page.get_attribute("#chart-loss", "data-bands") == "1"
     for r in runs:
         page.check(f"#pick-{r['id']}")
     with page.expect_navigation():
         page.click("#compare-selected")
-    page.wait_for_function("document.querySelector('#charts').dataset.loaded === '1'")
+    page.wait_for_selector('#charts[data-loaded="1"]', state="attached")
     assert page.get_attribute("#charts", "data-view") == "bands"
     assert page.get_attribute("#chart-loss", "data-bands") == "1"
     assert "seed" in page.inner_text("#compare-differences")
