@@ -149,23 +149,31 @@ def best_of(runs: list[dict]) -> dict | None:
     return min(done, key=lambda r: r["rmse"]) if done else None
 
 
-def table(runs: list[dict], labels: dict[int, str], setup: str) -> Table:
-    """The comparison, narrow enough for 80 columns: errors in map units, the best marked."""
+def table(runs: list[dict], labels: dict[int, str], setup: str, chance: dict[int, float] | None = None) -> Table:
+    """The comparison, narrow enough for 80 columns: errors in map units, the best marked,
+    each RMSE against chance (always answering the centre of the map), "near chance" above
+    half of it."""
     best = best_of(runs)
+    chance = chance or {}
+    known = [c for c in chance.values() if c]
+    told = f" Chance (always answering the centre): {known[0]:.4f}." if known else ""
     t = Table(title="Beacon Lab demo: where should 8 beacons go?", caption=f"{setup}. Errors in map units (map 1 "
-              "is 1 wide), lower is better; * the best.", caption_justify="left")
+              f"is 1 wide), lower is better; * the best.{told}", caption_justify="left")
     t.add_column("run", justify="right")
     t.add_column("placement", no_wrap=True)
     t.add_column("state", no_wrap=True)
     t.add_column("beacons", justify="right")
     t.add_column("RMSE", justify="right", no_wrap=True)
     t.add_column("max error", justify="right", no_wrap=True)
+    t.add_column("of chance", justify="right", no_wrap=True)
     for r in runs:
         mark = " *" if best is not None and r["id"] == best["id"] else "  "
+        c = chance.get(r["id"])
+        share = "-" if r["rmse"] is None or not c else (f"{r['rmse'] / c:.0%}" + (" near" if r["rmse"] > 0.5 * c else ""))
         t.add_row(str(r["id"]), labels.get(r["id"], r["method"]), r["state"],
                   "-" if r["num_beacons"] is None else str(r["num_beacons"]),
                   ("-" if r["rmse"] is None else f"{r['rmse']:.4f}") + mark,
-                  "-" if r["max_error"] is None else f"{r['max_error']:.4f}")
+                  "-" if r["max_error"] is None else f"{r['max_error']:.4f}", share)
     return t
 
 
@@ -420,7 +428,12 @@ def report(demo: Demo, runs: list[dict]) -> None:
     """The table, then the pictures and a command a recording (while the service still runs:
     it serves them)."""
     console.print()
-    console.print(table(runs, demo.labels, demo.setup))
+    chance = {}
+    for r in runs:  # each run's chance reference (its metrics: always answering the centre)
+        if r["state"] == JobState.SUCCEEDED:
+            metrics = demo.client.get(f"/api/v1/runs/{r['id']}").json().get("metrics") or {}
+            chance[r["id"]] = metrics.get("chance_rmse")
+    console.print(table(runs, demo.labels, demo.setup, chance))
     saved = []
     for r in runs:
         if r["state"] != JobState.SUCCEEDED:

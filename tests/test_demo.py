@@ -104,12 +104,14 @@ def test_demo_without_a_terminal_shows_progress_and_an_80_column_table(tmp_path)
         assert "succeeded" in row
         numbers = re.findall(r"\b\d+\.\d{4}\b", row)
         assert len(numbers) == 2, row  # RMSE, max error
+        assert re.search(r"\b\d+%( near)?", row), row  # the RMSE against chance
         rmse[label] = (float(numbers[0]), "*" in row)
     best = min(rmse, key=lambda k: rmse[k][0])
     assert [label for label, (_, marked) in rmse.items() if marked] == [best]  # the best marked, alone
     after = lines[lines.index(table[-1]) + 1:]
     caption = " ".join(" ".join(after[:after.index("")]).split())  # up to the blank line after it
     assert "map units" in caption and "lower is better" in caption and "seed 0" in caption and "preset" in caption
+    assert "Chance (always answering the centre): 0.35" in caption
 
     # what is printed works when printed: the venv's rerun on a file that is there; no
     # service URL once the service has stopped; the worker's shutdown log stays in its log
