@@ -11,7 +11,6 @@ import httpx
 import pytest
 
 from service.app import create_app
-from service.migrate import upgrade
 from service.pages.session import COOKIE
 from service.settings import Settings
 from tests.service.helpers import SUBMIT, TOKENS, sign_in_form
@@ -25,9 +24,10 @@ SPEC = {"name": EVIL, "preset": "smoke", "map": "map1", "channels": 4,
 
 
 @pytest.fixture(params=[False, True], ids=["signed-in-only", "anonymous-read"])
-def service(request, tmp_path):
-    url = f"sqlite:///{tmp_path / 'b.db'}"
-    upgrade(url)
+def service(request, migrated_url, tmp_path):
+    """The app served over HTTP on a migrated database (SQLite and PostgreSQL: sessions are
+    rows), anonymous reads off or on."""
+    url = migrated_url
     app = create_app(Settings(database_url=url, artifact_dir=tmp_path / "art", tokens=TOKENS,
                               anonymous_read=request.param), migrate=False)
     with serving(app) as base:
