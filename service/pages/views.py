@@ -13,7 +13,7 @@ import secrets
 from contextlib import contextmanager
 from datetime import timedelta
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 from urllib.parse import urlencode
 
 import yaml
@@ -438,6 +438,9 @@ def _hex(channel: int) -> str:
     return f"#{r:02x}{g:02x}{b:02x}"
 
 
+MAX_SVG_WALLS = 2000  # walls a page draws as SVG lines (10,000 made a 1 MB page); more: the plan's picture
+
+
 def _plan_svg(record: MapRecord, beacons: list) -> dict:
     """What the SVG floor plan of a template draws: view box, walls, beacons with colours."""
     drawn = []
@@ -447,8 +450,12 @@ def _plan_svg(record: MapRecord, beacons: list) -> dict:
                           "colour": _hex(int(b["channel"]))})
         except (KeyError, TypeError, ValueError):
             continue
-    walls = []
-    for w in record.walls or []:
+    walls, picture = [], None
+    if len(record.walls or []) > MAX_SVG_WALLS:  # a page embeds at most this many: the rest is a picture
+        picture, record_walls = f"{ROOT}/maps/{record.id}/plan.png?size=large", []
+    else:
+        record_walls = record.walls or []
+    for w in record_walls:
         try:
             x1, y1, x2, y2 = (float(v) for v in w)
         except (TypeError, ValueError):
@@ -456,7 +463,7 @@ def _plan_svg(record: MapRecord, beacons: list) -> dict:
         walls.append((x1, record.height - y1, x2, record.height - y2))
     size = max(record.width, record.height) or 1.0
     channels = sorted({b["channel"] for b in drawn})
-    return {"width": record.width, "height": record.height, "walls": walls, "beacons": drawn,
+    return {"width": record.width, "height": record.height, "walls": walls, "beacons": drawn, "picture": picture,
             "stroke": size / 250, "radius": size / 80,
             "legend": [(c, _hex(c)) for c in channels]}
 
@@ -769,23 +776,28 @@ def _maps(request, viewer, page, *, errors, values, status_code, created):
                   formats=["auto", "nbp", "svg", "dxf", "png", "occ"])
 
 
+PLAN_PIXELS = {"small": THUMBNAIL_PIXELS, "large": 800}  # the two sizes a plan's picture is drawn at
+
+
 @router.get("/maps/{map_id}/plan.png")
-def map_plan_picture(request: Request, map_id: DbId):
-    """The maps page's picture of a floor plan, drawn once per map (ids are never reused)."""
+def map_plan_picture(request: Request, map_id: DbId, size: Literal["small", "large"] = "small"):
+    """A floor plan's walls as a picture (the maps page's thumbnails; a run page's plan
+    where the map has more walls than a page embeds), drawn once per map and size (ids are
+    never reused); a deleted map's is gone at once."""
     reader(request)
     pictures = request.app.state.pictures
-    key = ("plan", map_id, THUMBNAIL_PIXELS)
-    png = pictures.get(key)
-    if png is None:
-        with _db(request) as session:
+    key = ("plan", map_id, PLAN_PIXELS[size])
+    with _db(request) as session:
+        if session.scalar(select(MapRecord.id).where(MapRecord.id == map_id)) is None:
+            raise NotFound(f"map {map_id} not found")
+        png = pictures.get(key)
+        if png is None:
             record = session.get(MapRecord, map_id)
-            if record is None:
-                raise NotFound(f"map {map_id} not found")
             try:
-                png = plan_thumbnail_png(record.width, record.height, record.walls)
+                png = plan_thumbnail_png(record.width, record.height, record.walls, pixels=PLAN_PIXELS[size])
             except RenderError as exc:
                 raise Conflict(f"map {map_id}: {exc}") from None
-        pictures.put(key, png)
+            pictures.put(key, png)
     return Response(png, media_type="image/png", headers={"Cache-Control": "private, max-age=3600"})
 
 

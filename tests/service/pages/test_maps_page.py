@@ -45,6 +45,21 @@ def test_a_page_of_maps_with_many_walls_stays_small_and_each_plan_is_a_picture(m
             ink = np.asarray(image.convert("L")) < 128
             assert ink.mean() > 0.05  # the walls are drawn
         assert client.get("/ui/maps/999999/plan.png").status_code == 404
+        assert client.get(f"/ui/maps/{maps['dense-0']}/plan.png?size=huge").status_code == 422  # two sizes only
+        large = Image.open(io.BytesIO(client.get(f"/ui/maps/{maps['dense-0']}/plan.png?size=large").content))
+        assert max(large.size) == 802
+        # a run on a map of 10,000 walls: its page draws the plan as that picture, not 10,000 lines
+        from tests.service.helpers import submit  # noqa: PLC0415
+
+        run_id = submit(client, {"spec": {"preset": "smoke", "name": "t", "map": "dense-1", "channels": 2,
+                                          "placement": {"kind": "fixed", "layout": "grid", "count": 4}}}
+                        ).json()["runs"][0]["id"]
+        run_page = client.get(f"/ui/runs/{run_id}")
+        assert run_page.status_code == 200 and len(run_page.content) < 100_000
+        assert f'href="/ui/maps/{maps["dense-1"]}/plan.png?size=large"' in run_page.text
+        # a deleted map's picture is gone at once (the cache is never asked first)
+        assert client.delete(f"/api/v1/maps/{maps['dense-2']}", headers=SUBMIT).status_code == 204
+        assert client.get(f"/ui/maps/{maps['dense-2']}/plan.png").status_code == 404
 
 
 def test_the_upload_form_reads_the_format_from_the_files_name_and_refuses_a_picture(migrated_url, tmp_path):
