@@ -1,5 +1,5 @@
-"""A newcomer's first hour, as the README's quick start types it: ``beacon-lab up``, a submit
-with ``--preset`` and ``--set`` that waits, the run's error map, ``beacon-lab down``; real
+"""A newcomer's first hour, as the README's quick start types it: ``beacon-lab up``, the first
+submit that waits, ``show``, the run's error map, ``beacon-lab down``; real
 processes, and no option the README does not show."""
 
 from __future__ import annotations
@@ -36,13 +36,16 @@ def test_up_submit_wait_error_map_down(tmp_path):
         assert f"{record.api}/ui " in up.stdout  # the pages' address
         assert stat.S_IMODE((home / "token").stat().st_mode) == 0o600
         assert stat.S_IMODE(home.stat().st_mode) == 0o700  # the database and logs too
-        submitted = command("beacon-worker", "submit", "examples/learned_map1.json", "--preset", "smoke",
-                            "--set", "training.iterations=60", "--set", "evaluation.draws=1", "--wait", home=home)
+        # the README's first submit: a run worth reading (far from chance), in about half a minute
+        submitted = command("beacon-worker", "submit", "examples/first_map1.json", "--wait", home=home)
         assert submitted.returncode == 0, submitted.stdout + submitted.stderr
         assert "succeeded" in submitted.stdout
         assert "experiment 1: " in submitted.stderr  # plain progress lines: stderr is no terminal here
+        shown = command("beacon-worker", "show", "1", home=home)
+        assert shown.returncode == 0 and "of chance" in shown.stdout and "near chance" not in shown.stdout
+        assert "install-sheet" in shown.stdout
         listed = command("beacon-worker", "runs", "list", home=home)
-        assert listed.returncode == 0 and "learned/learned" in listed.stdout
+        assert listed.returncode == 0 and "optimized" in listed.stdout
         picture = tmp_path / "map.png"
         fetched = command("beacon-worker", "runs", "error-map", "1", "-o", str(picture), home=home)
         assert fetched.returncode == 0, fetched.stderr
