@@ -31,8 +31,8 @@ function draw(el, lines, log) {
     series.push({ label: l.label, stroke: colour, width: 1.5, spanGaps: true });
     if (l.lo) {
       columns.push([l.iteration, positive(l.hi, log)], [l.iteration, positive(l.lo, log)]);
-      series.push({ label: `${l.label} + std`, stroke: faded(colour), width: 0.5, spanGaps: true },
-                  { label: `${l.label} − std`, stroke: faded(colour), width: 0.5, spanGaps: true });
+      series.push({ label: `${l.label} + std`, stroke: faded(colour), width: 0.5, spanGaps: true, edge: true },
+                  { label: `${l.label} − std`, stroke: faded(colour), width: 0.5, spanGaps: true, edge: true });
       bands.push({ series: [series.length - 2, series.length - 1], fill: faded(colour) });
     }
   });
@@ -51,6 +51,9 @@ function draw(el, lines, log) {
     series, bands,
   };
   el._uplot = new uPlot(opts, data, el);
+  // a band's two edges are drawn, not listed: the legend names each line once
+  const rows = el._uplot.root.querySelectorAll(".u-legend .u-series");
+  series.forEach((x, i) => { if (x.edge && rows[i]) rows[i].style.display = "none"; });
   el._shape = shape;
   el._lines = present;
 }
