@@ -16,6 +16,7 @@ from pathlib import Path
 
 from beaconlib import protocol
 from service.errors import ArtifactError, StoreUnavailable
+from service.settings import Scope
 
 # fullmatch, never match with "$": "$" also matches before a final newline ("result.json\n")
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,199}")
@@ -26,6 +27,29 @@ PRIVATE = frozenset({protocol.CHECKPOINT_FILE, protocol.TRACEBACK_FILE})
 UPLOAD_PREFIX = ".upload-"
 # where a refused name or checksum was in the request (the 422's ``loc``)
 NAME_LOC, CHECKSUM_LOC = ("path", "name"), ("header", protocol.CHECKSUM_HEADER)
+
+
+# who sees what of the files (one rule, the API's and the pages'): a submit or admin token sees
+# who ran a job and the names of the private files; only an admin token reads them
+TRUSTED = frozenset({Scope.SUBMIT, Scope.ADMIN})
+
+
+def trusted(scopes: frozenset) -> bool:
+    """Submit and admin tokens see who ran a job and which private files a run has;
+    anonymous readers do not."""
+    return bool(scopes & TRUSTED)
+
+
+def listed(name: str, scopes: frozenset) -> bool:
+    """Whether a run's file of this name is listed to a caller with ``scopes``."""
+    return name not in PRIVATE or trusted(scopes)
+
+
+def readable(name: str, scopes: frozenset) -> str | None:
+    """Why a caller with ``scopes`` may not read a run's file of this name (None: it may)."""
+    if name in PRIVATE and Scope.ADMIN not in scopes:
+        return f"{name} is private: only an admin token may read it"
+    return None
 
 
 def validate_name(name: str) -> str:

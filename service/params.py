@@ -39,3 +39,7 @@ DbId = Annotated[int, BeforeValidator(_digits), Path(ge=1, le=MAX_ID)]
 Offset = Annotated[int, Query(ge=0, le=10_000_000)]
 # free-text filters: a name or label is at most 200 characters in every column
 Text = Annotated[str | None, Query(max_length=200)]
+MAX_LISTED = 500  # rows one listing returns at most (its limit parameter)
+ListLimit = Annotated[int, Query(ge=1, le=MAX_LISTED)]
+MAX_CHANNELS = 64  # a spec's channels (beaconlib's ExperimentSpec.channels), as a filter
+ChannelFilter = Annotated[int | None, Query(ge=1, le=MAX_CHANNELS)]

@@ -30,6 +30,7 @@ from service.clock import aware
 from service.edge import StrictRoute
 from service.errors import Conflict, Invalid, NotFound
 from service.models import DatasetRecord, Run
+from service.params import ListLimit
 from service.schemas import MAP_NAME_PATTERN, DatasetFile, DatasetOut, DatasetSummary, Page
 
 router = APIRouter(prefix="/datasets", tags=["datasets"], route_class=StrictRoute)
@@ -126,7 +127,7 @@ def upload_dataset(
 
 @router.get("", response_model=Page[DatasetSummary], summary="List survey datasets",
             responses={**links.READ, **links.PARAMETERS})
-def list_datasets(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 100,
+def list_datasets(session: SessionDep, _: ReadAccess, limit: ListLimit = 100,
                   offset: Offset = 0):
     """Datasets by id, as summaries (no groups): ``limit`` up to 500 (default 100) from
     ``offset``; ``next_offset`` is null on the last page."""

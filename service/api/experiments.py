@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query, Request, Response
+from fastapi import APIRouter, Header, Request, Response
 from sqlalchemy import func, select
 
 from service import actions, crud
@@ -14,6 +14,7 @@ from service.clock import aware
 from service.edge import StrictRoute
 from service.errors import NotFound
 from service.models import Experiment, Job, MapRecord, Run
+from service.params import ListLimit
 from service.schemas import ExperimentIn, ExperimentOut, ExperimentSummary, Page
 
 router = APIRouter(prefix="/experiments", tags=["experiments"], route_class=StrictRoute)
@@ -52,7 +53,7 @@ def submit(body: ExperimentIn, request: Request, session: SessionDep, settings: 
 
 @router.get("", response_model=Page[ExperimentSummary], summary="List experiments",
             responses={**links.READ, **links.PARAMETERS})
-def list_experiments(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 50,
+def list_experiments(session: SessionDep, _: ReadAccess, limit: ListLimit = 50,
                      offset: Offset = 0):
     """Experiments newest first, each with how many runs it has: ``limit`` up to 500 (default
     50) from ``offset``."""

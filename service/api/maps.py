@@ -19,6 +19,7 @@ from service.edge import StrictRoute
 from service.errors import PayloadTooLarge
 from service.map_files import Format, invalid_at, read_map_file
 from service.models import MapRecord
+from service.params import ListLimit
 from service.schemas import MAP_NAME_PATTERN, MapIn, MapOut, MapSummary, Page
 
 router = APIRouter(prefix="/maps", tags=["maps"], route_class=StrictRoute)
@@ -90,7 +91,7 @@ def upload_map(
 
 @router.get("", response_model=Page[MapSummary], summary="List maps",
             responses={**links.READ, **links.PARAMETERS})
-def list_maps(session: SessionDep, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=500)] = 100,
+def list_maps(session: SessionDep, _: ReadAccess, limit: ListLimit = 100,
               offset: Offset = 0):
     """Maps by id, built-in ones included, as summaries (no walls or sites): ``limit`` up to
     500 (default 100) from ``offset``; ``next_offset`` is null on the last page."""

@@ -2,9 +2,8 @@ from __future__ import annotations
 
 import threading
 from decimal import Decimal, localcontext
-from typing import Annotated
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Request
 from sqlalchemy import text
 
 from beaconlib import distinguishing_settings, spec_json_schema
@@ -13,6 +12,7 @@ from service.api import links
 from service.api.deps import SessionDep, Text
 from service.auth import ReadAccess
 from service.edge import StrictRoute
+from service.params import ChannelFilter
 from service.schemas import LeaderboardRow
 
 health = APIRouter(tags=["misc"], route_class=StrictRoute)  # outside the API prefix
@@ -38,7 +38,7 @@ def experiment_schema():
             responses={**links.READ, **links.errors((404, "no map with the name or id given as map")),
                        **links.PARAMETERS})
 def leaderboard(request: Request, session: SessionDep, _: ReadAccess, map: Text = None, propagation: Text = None,
-                channels: Annotated[int | None, Query(ge=1, le=64)] = None):
+                channels: ChannelFilter = None):
     """For each set-up (map, propagation, channels, training preset, evaluation protocol) and
     method: the mean and standard deviation of the RMSE over its succeeded ``localization``
     runs, how many runs and seeds that is, and the best single run as its own columns. Runs

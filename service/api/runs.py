@@ -11,20 +11,15 @@ from service import actions, crud, metric_points, sheets
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, StoreDep, Text
 from service.api.views import artifact_out, run_out, run_summary
-from service.artifacts import PRIVATE, validate_name
+from service.artifacts import listed, readable, trusted, validate_name
 from service.auth import AdminAccess, ReadAccess, SubmitAccess
 from service.edge import StrictRoute
 from service.errors import Forbidden, NotFound
 from service.models import MAX_ID, Artifact
+from service.params import ChannelFilter, ListLimit
 from service.schemas import ArtifactOut, Page, RunOut, RunSummary
-from service.settings import Scope
 
 router = APIRouter(prefix="/runs", tags=["runs"], route_class=StrictRoute)
-
-
-def _trusted(scopes: frozenset) -> bool:
-    """Submit and admin tokens see who ran a job; anonymous readers do not."""
-    return bool(scopes & {Scope.SUBMIT, Scope.ADMIN})
 
 
 OrderBy = Literal["metrics.rmse", "-metrics.rmse", "metrics.max_error", "-metrics.max_error",
@@ -38,8 +33,8 @@ def list_runs(
     session: SessionDep, _: ReadAccess,
     experiment_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None, map: Text = None, kind: Text = None,
     method: Text = None, state: JobState | None = None,
-    channels: Annotated[int | None, Query(ge=1, le=64)] = None, propagation: Text = None,
-    order_by: OrderBy = "id", limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    channels: ChannelFilter = None, propagation: Text = None,
+    order_by: OrderBy = "id", limit: ListLimit = 50,
     offset: Offset = 0,
 ):
     """Run summaries, filtered by ``experiment_id``, ``map`` (a name or an id), ``kind``,
@@ -57,7 +52,7 @@ def list_runs(
 def get_run(run_id: DbId, session: SessionDep, scopes: ReadAccess):
     """The run: spec, state, progress, metrics, the first line of its error. Who ran it
     (``worker``) is shown to submit and admin tokens only."""
-    return run_out(*crud.get_run(session, run_id=run_id), show_worker=_trusted(scopes))
+    return run_out(*crud.get_run(session, run_id=run_id), show_worker=trusted(scopes))
 
 
 @router.delete("/{run_id}", status_code=204, summary="Delete a run (admin)",
@@ -157,7 +152,7 @@ def list_artifacts(run_id: DbId, session: SessionDep, scopes: ReadAccess):
     """The run's files; checkpoints and tracebacks are listed to submit and admin tokens only."""
     crud.get_run(session, run_id=run_id)
     return [artifact_out(a) for a in crud.artifacts_of(session, run_id=run_id)
-            if a.name not in PRIVATE or _trusted(scopes)]
+            if listed(a.name, scopes)]
 
 
 @router.get("/{run_id}/artifacts/{name}", summary="Download a file of a run",
@@ -169,8 +164,8 @@ def list_artifacts(run_id: DbId, session: SessionDep, scopes: ReadAccess):
 def download_artifact(run_id: DbId, name: str, session: SessionDep, store: StoreDep, scopes: ReadAccess):
     """Download a file of the run. ``checkpoint.pt`` and ``traceback.txt`` need an admin token."""
     validate_name(name)
-    if name in PRIVATE and Scope.ADMIN not in scopes:
-        raise Forbidden(f"{name} is private: only an admin token may read it")
+    if (why := readable(name, scopes)) is not None:
+        raise Forbidden(why)
     artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
     if artifact is None:
         raise NotFound(f"run {run_id} has no artifact {name!r}")

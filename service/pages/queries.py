@@ -13,7 +13,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, defer
 
 from beaconlib import JobState, distinguishing_settings
-from service.models import DatasetRecord, Experiment, Job, MapRecord, MetricPoint, Run
+from service.models import Experiment, Job, MapRecord, MetricPoint, Run
 
 STATES = [s.value for s in JobState]
 FINAL_STATES = [s.value for s in JobState if s.final]  # succeeded, failed, cancelled (beaconlib.JobState)
@@ -170,7 +170,7 @@ def sweep_summary(points: list[tuple[dict, float | None]], keys: list[str]) -> l
             continue
         groups: dict[str, list] = {}
         for point, rmse in points:
-            groups.setdefault(shown(point.get(key)), []).append(rmse)
+            groups.setdefault(cell(point.get(key)), []).append(rmse)
         for value, rmses in groups.items():
             measured = [r for r in rmses if r is not None]
             mean, std = mean_std(measured)
@@ -179,7 +179,7 @@ def sweep_summary(points: list[tuple[dict, float | None]], keys: list[str]) -> l
     return out
 
 
-def shown(value) -> str:
+def cell(value) -> str:
     """A swept value as a table cell: a string as it is, a number in its shortest form."""
     if isinstance(value, str):
         return value
@@ -238,12 +238,6 @@ def maps(session: Session, limit: int, offset: int) -> tuple[list[MapRow], int]:
                                   func.json_array_length(MapRecord.walls), func.json_array_length(MapRecord.sites))
                            .order_by(MapRecord.id).limit(limit).offset(offset)).all()
     return [MapRow(*r[:5], walls=r[5] or 0, sites=r[6] or 0) for r in rows], total
-
-
-def datasets(session: Session, limit: int, offset: int):
-    total = session.scalar(select(func.count()).select_from(DatasetRecord))
-    rows = session.scalars(select(DatasetRecord).order_by(DatasetRecord.id.desc()).limit(limit).offset(offset)).all()
-    return rows, total
 
 
 def recording_fingerprint(session: Session, experiment_id: int, max_runs: int) -> str:

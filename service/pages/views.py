@@ -34,7 +34,7 @@ from beaconlib import (
     read_survey,
 )
 from service import actions, crud, map_files, metric_points, sheets, surveys
-from service.artifacts import PRIVATE, validate_name
+from service.artifacts import listed, readable, trusted, validate_name
 from service.auth import InvalidToken
 from service.clock import aware
 from service.errors import Conflict, Invalid, NotFound, ServiceError
@@ -94,7 +94,7 @@ def _when(value) -> str:
 
 TEMPLATES.env.filters["num"] = _fmt
 TEMPLATES.env.filters["when"] = _when
-TEMPLATES.env.globals.update(ROOT=ROOT, STATES=queries.STATES, shown=queries.shown)
+TEMPLATES.env.globals.update(ROOT=ROOT, STATES=queries.STATES, cell=queries.cell)
 
 
 def render(request: Request, viewer: Viewer, template: str, status_code: int = 200, **context) -> HTMLResponse:
@@ -106,9 +106,6 @@ def render(request: Request, viewer: Viewer, template: str, status_code: int = 2
 def _db(request: Request):
     return request.app.state.db.session()
 
-
-def _trusted(viewer: Viewer) -> bool:
-    return viewer.can_submit
 
 
 # -- sign in and out ----------------------------------------------------------------------------
@@ -249,12 +246,12 @@ def _axis(values: list, top: float, bottom: float):
         def number(v):
             return bottom - (v - lo) / span * (bottom - top)
 
-        return number, [(number(v), queries.shown(v)) for v in sorted({min(values), max(values)})]
-    order = sorted({queries.shown(v) for v in values})
+        return number, [(number(v), queries.cell(v)) for v in sorted({min(values), max(values)})]
+    order = sorted({queries.cell(v) for v in values})
     gap = (bottom - top) / max(1, len(order) - 1)
 
     def category(v):
-        return bottom - order.index(queries.shown(v)) * gap if len(order) > 1 else (top + bottom) / 2
+        return bottom - order.index(queries.cell(v)) * gap if len(order) > 1 else (top + bottom) / 2
 
     return category, [(category(v), v) for v in order]
 
@@ -282,7 +279,7 @@ def parallel_coordinates(rows: list[dict], keys: list[str]) -> dict | None:
         points = " ".join(f"{axes[a]['x']:.1f},{position[name](r['rmse'] if name == 'RMSE' else r['point'].get(name)):.1f}"
                           for a, name in enumerate(names))
         lines.append({"points": points, "colour": _ramp((r["rmse"] - lo) / ((hi - lo) or 1.0)),
-                      "title": f"run {r['id']}: " + ", ".join(f"{k}={queries.shown(r['point'].get(k))}" for k in keys)
+                      "title": f"run {r['id']}: " + ", ".join(f"{k}={queries.cell(r['point'].get(k))}" for k in keys)
                       + f", RMSE {r['rmse']:.4g}"})
     return {"width": PC_WIDTH, "height": PC_HEIGHT, "top": top, "bottom": bottom, "axes": axes, "lines": lines,
             "low": lo, "high": hi}
@@ -316,7 +313,7 @@ def experiment_page(request: Request, experiment_id: DbId,
         rows.sort(key=_sort_key(field), reverse=descending)
     counts = {s: sum(r["state"] == s for r in rows) for s in queries.STATES}
     started = [r for r in sorted(rows, key=lambda r: r["id"]) if r["state"] != "queued"][:MAX_CURVE_RUNS]
-    curve_groups = {str(r["id"]): ", ".join(f"{k}={queries.shown(v)}" for k, v in sorted(r["point"].items()) if k != "seed")
+    curve_groups = {str(r["id"]): ", ".join(f"{k}={queries.cell(v)}" for k, v in sorted(r["point"].items()) if k != "seed")
                     or "every run" for r in started}
     return render(request, viewer, "experiment.html", experiment_id=experiment_id, name=name, spec=spec,
                   rows=rows, keys=keys, summary=summary, overall=overall, sort=sort, counts=counts,
@@ -410,7 +407,7 @@ def run_page(request: Request, run_id: DbId):
     with _db(request) as session:
         run, job, map_name = crud.get_run(session, run_id=run_id)
         artifacts = [a for a in crud.artifacts_of(session, run_id=run_id)
-                     if a.name not in PRIVATE or Scope.ADMIN in viewer.scopes]
+                     if listed(a.name, viewer.scopes)]
         doc = _result_doc(session, request.app.state.store, run_id) if job.state == JobState.SUCCEEDED else None
         record = session.get(MapRecord, run.map_id)
         experiment_name = session.scalar(select(Experiment.name).where(Experiment.id == run.experiment_id))
@@ -422,7 +419,7 @@ def run_page(request: Request, run_id: DbId):
             placements=f"{ROOT}/runs/{run_id}/files/{protocol.PLACEMENTS_FILE}" if any(a.name == protocol.PLACEMENTS_FILE for a in artifacts)
             else None, channel_colours=json.dumps({c: _hex(c) for c in range(max(run.channels, 1))}),
             plan=_plan_svg(record, (run.placement or {}).get("beacons", [])) if record else None,
-            worker=job.lease_owner if _trusted(viewer) else None,
+            worker=job.lease_owner if trusted(viewer.scopes) else None,
             live=not JobState(job.state).final, curves=CURVES,
             can_cancel=viewer.can_submit and not JobState(job.state).final,
             can_retry=viewer.can_submit and JobState(job.state).retryable,
@@ -551,8 +548,8 @@ def run_file(request: Request, run_id: DbId, name: str):
     from here); private files need an admin token as in the API."""
     viewer = reader(request)
     validate_name(name)
-    if name in PRIVATE and Scope.ADMIN not in viewer.scopes:
-        return _error(request, viewer, 403, f"{name} is private: only an admin token may read it")
+    if (why := readable(name, viewer.scopes)) is not None:
+        return _error(request, viewer, 403, why)
     with _db(request) as session:
         artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
         if artifact is None:
@@ -636,7 +633,7 @@ def configuration_labels(ids: list[int], differences: list[tuple[str, list]]) ->
     """Each run's configuration as a label (what sets it apart from the others, its seed
     aside): runs with one label are one configuration, drawn as one mean ± std band."""
     keys = [(k, values) for k, values in differences if k != "seed"]
-    return {str(rid): ", ".join(f"{k}={queries.shown(values[i])}" for k, values in keys) or "same configuration"
+    return {str(rid): ", ".join(f"{k}={queries.cell(values[i])}" for k, values in keys) or "same configuration"
             for i, rid in enumerate(ids)}
 
 
@@ -750,7 +747,7 @@ def queue_page(request: Request):
     with _db(request) as session:
         counts = queries.queue_counts(session)
         running = [{"job": j.id, "run": rid, "experiment": eid, "name": name, "map": map_name,
-                    "progress": j.progress, "worker": j.lease_owner if _trusted(viewer) else None,
+                    "progress": j.progress, "worker": j.lease_owner if trusted(viewer.scopes) else None,
                     "heartbeat": aware(j.lease_expires_at) - lease if j.lease_expires_at else None,
                     "started": j.started_at, "attempts": j.attempts}
                    for j, rid, eid, name, map_name in queries.running_jobs(session)]
@@ -853,7 +850,8 @@ def upload_map(request: Request, file: Annotated[UploadFile, File()],
 def datasets_page(request: Request, page: Annotated[int, Query(ge=1, le=100_000)] = 1):
     viewer = reader(request)
     with _db(request) as session:
-        records, total = queries.datasets(session, limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
+        # by id, as the API lists them and as the maps page lists maps
+        records, total = surveys.list_datasets(session, limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
         scored = surveys.scored_by(session, dataset_ids=[r.id for r in records])
         items = [{"id": r.id, "name": r.name, "format": r.format, "transmitters": r.transmitters, "points": r.points,
                   "groups": r.groups, "heard": r.heard_fraction, "scored_by": scored.get(r.id),

@@ -38,3 +38,25 @@ def test_the_sign_in_line_says_whether_anonymous_reading_is_on(migrated_url, tmp
     for anonymous, words in ((False, "not signed in"), (True, "reading anonymously")):
         with make_client(migrated_url, tmp_path, anonymous_read=anonymous) as client:
             assert f'<span id="who">{words}</span>' in client.get("/ui/sign-in").text
+
+
+def test_private_files_follow_one_rule_on_the_pages_and_in_the_api(migrated_url, tmp_path):
+    """A submit token sees that a run has a checkpoint (its name) but cannot read it, on the
+    pages as in the API (the page listed it to admins alone before); an admin reads it."""
+    import hashlib
+
+    with make_client(migrated_url, tmp_path) as client:
+        run_id = submit(client, {"spec": SMOKE}).json()["runs"][0]["id"]
+        job = claim(client).json()
+        data = b"not really a checkpoint"
+        put = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/checkpoint.pt", content=data,
+                         headers=held(job, **{"X-Checksum-Sha256": hashlib.sha256(data).hexdigest()}))
+        assert put.status_code == 201, put.text
+        names = [a["name"] for a in client.get(f"/api/v1/runs/{run_id}/artifacts", headers=SUBMIT).json()]
+        assert "checkpoint.pt" in names
+        assert client.get(f"/api/v1/runs/{run_id}/artifacts/checkpoint.pt", headers=SUBMIT).status_code == 403
+        assert sign_in_form(client, follow_redirects=False).status_code == 303
+        assert "checkpoint.pt" in client.get(f"/ui/runs/{run_id}").text
+        assert client.get(f"/ui/runs/{run_id}/files/checkpoint.pt").status_code == 403
+        admin = {"Authorization": "Bearer adm-token"}
+        assert client.get(f"/api/v1/runs/{run_id}/artifacts/checkpoint.pt", headers=admin).content == data
