@@ -24,6 +24,7 @@ from service.db import Database
 from service.docs import add_docs
 from service.edge import BodyDeadline, RejectNul, validation_error
 from service.errors import ServiceError
+from service.leaderboard import LeaderboardCache
 from service.logs import configure_logging, event, service_started
 from service.migrate import upgrade
 from service.pages import install as install_pages
@@ -144,7 +145,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.pictures = PngCache()
     # experiment recordings, built once per state of their runs (service.pages.views)
     app.state.recordings = BuiltFiles(settings.artifact_dir / ".recordings", ".rrd")
-    app.state.leaderboard = misc.LeaderboardCache()  # the API's and the page's
+    app.state.leaderboard = LeaderboardCache()  # the API's and the page's (service.leaderboard)
     if settings.anonymous_read:  # what an anonymous reader may spend (service.ratelimit)
         app.state.anonymous_limit = Buckets(settings.anonymous_burst, settings.anonymous_per_second)
     if not settings.tokens and not settings.anonymous_read:

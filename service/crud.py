@@ -8,9 +8,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import Numeric, case, cast, delete, func, select
+from sqlalchemy import delete, func, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session, aliased, defer
+from sqlalchemy.orm import Session, defer
 
 from beaconlib import (
     BUILTIN_MAPS,
@@ -369,92 +369,3 @@ def delete_run(session: Session, *, run_id: int) -> Run:
     session.expunge(run)
     counters.bump(session)  # gone from every cached result at once
     return run
-
-
-# a row: one configuration (config_key: the whole spec but the seed), shown by these columns
-LEADERBOARD_GROUP = ("map_id", "propagation", "channels", "training_preset", "protocol", "method", "config_key")
-# a group whose RMSEs all lie in here (or are 0) is summed as plain floats: no sum or square
-# of one can overflow or underflow; any other group's sums are taken again, exactly
-PLAIN_SUMS = (1e-150, 1e140)
-
-
-def leaderboard(session: Session, *, map_ref: str | None, propagation: str | None, channels: int | None):
-    """Per (map, propagation, channels, training preset, evaluation protocol, method): the
-    succeeded ``localization`` runs' count, seeds, a ``scale`` and the sum and sum of squares
-    of each RMSE divided by it (the mean and standard deviation are the caller's arithmetic,
-    ``service.api.misc.leaderboard_row``) and the best single run (lowest RMSE, the lowest
-    id on a tie), in the table's order (map name, set-up, mean RMSE).
-
-    Grouped in SQL, per seed first (in the order of the ``ix_runs_leaderboard`` index, which
-    holds every column read: no run's row, with its JSON columns, is read), then per group;
-    each group's best run is a walk of ``ix_runs_leaderboard_best`` in (rmse, id) order.
-    No valid RMSE can overflow or underflow the sums, which would break the leaderboard for
-    every reader (1e155 overflowed ``sum(rmse * rmse)``: PostgreSQL raised, SQLite gave
-    null): a group with an RMSE outside ``PLAIN_SUMS`` is summed again, on PostgreSQL as
-    ``numeric`` (exact, no float8 range; scale 1), on SQLite of rmse / its largest RMSE (the
-    scale; each sum at most the count)."""
-    conditions = [Job.state == JobState.SUCCEEDED, Run.rmse.is_not(None), Run.kind == "localization"]
-    if map_ref:
-        conditions.append(Run.map_id == resolve_map(session, ref=map_ref).id)
-    if propagation:
-        conditions.append(Run.propagation == propagation)
-    if channels:
-        conditions.append(Run.channels == channels)
-    keys = [getattr(Run, k) for k in LEADERBOARD_GROUP]
-    low, high = PLAIN_SUMS
-    plain = Run.rmse <= high
-    exact = session.get_bind().dialect.name == "postgresql"
-    # PostgreSQL sums numeric, exactly: float8 sums cancel in squares - total^2 / n (equal RMSEs
-    # gave a std of 7e-9, not 0); SQLite has no exact type and sums floats
-    value = cast(Run.rmse, Numeric) if exact else Run.rmse
-    per_seed = (
-        select(*keys, Run.seed, func.count().label("runs"), func.sum(case((plain, value))).label("total"),
-               func.sum(case((plain & ((Run.rmse >= low) | (Run.rmse == 0)), value * value))).label("squares"),
-               func.min(Run.rmse).label("least"), func.max(Run.rmse).label("most"),
-               func.sum(Run.num_beacons).label("beacons"), func.count(Run.num_beacons).label("counted"))
-        .join(Job, Job.run_id == Run.id).where(*conditions).group_by(*keys, Run.seed).subquery()
-    )
-    group = [per_seed.c[k] for k in LEADERBOARD_GROUP]
-    other, other_job = aliased(Run), aliased(Job)
-    best = (select(other.id).join(other_job, other_job.run_id == other.id)
-            .where(other_job.state == JobState.SUCCEEDED, other.rmse.is_not(None), other.kind == "localization",
-                   *[getattr(other, k) == per_seed.c[k] for k in LEADERBOARD_GROUP])
-            .order_by(other.rmse, other.id).limit(1).correlate(per_seed).scalar_subquery())
-    stats = (
-        select(*group, func.sum(per_seed.c.runs).label("runs"), func.count(per_seed.c.seed).label("seeds"),
-               func.sum(per_seed.c.total).label("total"), func.sum(per_seed.c.squares).label("squares"),
-               func.min(per_seed.c.least).label("least"), func.max(per_seed.c.most).label("most"),
-               func.sum(per_seed.c.beacons).label("beacons"), func.sum(per_seed.c.counted).label("counted"),
-               best.label("best_id"))
-        .group_by(*group).subquery()
-    )
-    query = (
-        select(MapRecord.name, *[stats.c[k] for k in LEADERBOARD_GROUP], stats.c.runs, stats.c.seeds, stats.c.total,
-               stats.c.squares, stats.c.least, stats.c.most, stats.c.beacons, stats.c.counted, Run.id, Run.rmse,
-               Run.max_error, Run.num_beacons, Run.spec)
-        .join(Run, Run.id == stats.c.best_id).join(MapRecord, MapRecord.id == stats.c.map_id)
-    )
-    rows = []
-    n = len(LEADERBOARD_GROUP)
-    for r in session.execute(query):
-        name, group_values = r[0], r[1:1 + n]
-        runs, seeds, total, squares, least, most, beacons, counted = r[1 + n:9 + n]
-        scale = 1.0
-        if most > high or 0 < least < low:
-            value = cast(Run.rmse, Numeric) if exact else Run.rmse / most
-            scale = 1.0 if exact else most
-            total, squares = session.execute(
-                select(func.sum(value), func.sum(value * value)).join(Job, Job.run_id == Run.id)
-                .where(*conditions, *[k == v for k, v in zip(keys, group_values, strict=True)])).one()
-        rows.append((name, *group_values[1:], int(runs), seeds, scale, total, squares,
-                     float(beacons) / int(counted) if counted else None, *r[9 + n:]))
-    # the mean (at most the largest RMSE) last: sorted here, where each group's scale is known;
-    # each row: name, the group's columns but the map, runs, seeds, scale, total, ...
-    runs_at = n
-
-    def order(row):
-        runs, scale, total = row[runs_at], row[runs_at + 2], row[runs_at + 3]
-        return (row[0], *((v is None, v) for v in row[1:5]), scale * (float(total) / runs))
-
-    rows.sort(key=order)
-    return rows

@@ -11,7 +11,7 @@ from datetime import UTC, datetime
 import pytest
 from sqlalchemy import event, func, insert, select, update
 
-from service import crud, queue
+from service import crud, leaderboard, queue
 from service.db import Database
 from service.migrate import upgrade
 from service.models import Experiment, Job, Run
@@ -138,7 +138,7 @@ def test_the_leaderboard_groups_off_its_index(populated):
     found = {}
 
     def board(s):
-        found["rows"] = crud.leaderboard(s, map_ref=None, propagation=None, channels=None)
+        found["rows"] = leaderboard.leaderboard(s, map_ref=None, propagation=None, channels=None)
 
     plans = plans_of(populated, board, "SELECT")
     with populated.session() as s:

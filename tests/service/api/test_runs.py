@@ -147,7 +147,7 @@ def test_a_leaderboard_row_holds_one_configuration_and_says_what_it_sets(client)
 
 def test_the_kept_leaderboard_follows_every_success_and_deletion(client):
     """The API and the page keep the grouped rows until the set of succeeded jobs changes
-    (api.misc.LeaderboardCache): each success and each deleted run is seen at once."""
+    (service.leaderboard.LeaderboardCache): each success and each deleted run is seen at once."""
     submit(client, {"spec": SMOKE, "sweep": {"seed": [0, 1, 2]}})
     seen, done = [], []
     while (res := claim(client)).status_code == 200:
