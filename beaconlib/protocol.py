@@ -10,6 +10,9 @@ client (``worker.client``) builds its bodies and reads the service's answers wit
     POST /api/v1/worker/jobs/{id}/complete    Completion (its ``result`` is the result document)
     POST /api/v1/worker/jobs/{id}/fail        Failure
     POST /api/v1/worker/jobs/{id}/release     WorkerBody
+    GET  /api/v1/worker/jobs/{id}/datasets/{dataset_id}/files/{name}   a survey job's dataset file
+
+The routes are declared once, below (``*_ROUTE``, relative to ``WORKER_BASE``).
 
 Every job-scoped call carries the claim's ``lease_token`` as ``X-Lease-Token``. The result
 travels once: the completion's ``result`` is the run's ``result.json`` (the service checks
@@ -28,6 +31,26 @@ from datetime import datetime
 from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
+
+# the worker API's routes, declared once: the service's router mounts them (relative to
+# WORKER_BASE), the worker's client calls ``worker_path`` of them
+API_BASE = "/api/v1"
+WORKER_BASE = f"{API_BASE}/worker"
+CLAIM_ROUTE = "/claim"
+MAP_ROUTE = "/maps/{map_id}"
+HEARTBEAT_ROUTE = "/jobs/{job_id}/heartbeat"
+ARTIFACT_ROUTE = "/jobs/{job_id}/artifacts/{name}"
+CHECKPOINT_ROUTE = "/jobs/{job_id}/checkpoint"
+COMPLETE_ROUTE = "/jobs/{job_id}/complete"
+FAIL_ROUTE = "/jobs/{job_id}/fail"
+RELEASE_ROUTE = "/jobs/{job_id}/release"
+DATASET_FILE_ROUTE = "/jobs/{job_id}/datasets/{dataset_id}/files/{name}"  # a survey job's dataset
+
+
+def worker_path(route: str, **params) -> str:
+    """The full path of one of the worker routes with its parameters filled in (ids as
+    integers: ``worker_path(HEARTBEAT_ROUTE, job_id=3)``)."""
+    return WORKER_BASE + route.format(**{k: int(v) if k.endswith("_id") else v for k, v in params.items()})
 
 # the files of a run, by name
 RESULT_FILE = "result.json"  # the result document (written by the service from the completion)

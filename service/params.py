@@ -9,10 +9,11 @@ from typing import Annotated
 from fastapi import Path, Query, Request
 from pydantic import BeforeValidator
 
+from beaconlib import protocol
 from service.errors import Busy
 from service.models import MAX_ID
 
-API_PREFIX = "/api/v1"  # where the REST API's routers are mounted (service.app)
+API_PREFIX = protocol.API_BASE  # where the REST API's routers are mounted (service.app)
 
 def upload_slot(request: Request) -> Iterator[None]:
     """One of the process's ``max_concurrent_uploads`` slots for an upload's read, held until

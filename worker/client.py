@@ -31,14 +31,14 @@ import httpx
 from beaconlib import protocol
 
 _CHUNK = 1 << 20
-API = "/api/v1"
+API = protocol.API_BASE
 
 
 class Paths:
     """Every path of the service that the worker and the command line call."""
 
     HEALTH = "/healthz"  # answers 200 once the service is up (no token)
-    CLAIM = f"{API}/worker/claim"
+    CLAIM = protocol.worker_path(protocol.CLAIM_ROUTE)
     MAPS = f"{API}/maps"
     MAP_UPLOAD = f"{API}/maps/upload"
     RUNS = f"{API}/runs"
@@ -48,12 +48,7 @@ class Paths:
 
     @staticmethod
     def worker_map(map_id: int) -> str:
-        return f"{API}/worker/maps/{int(map_id)}"
-
-    @staticmethod
-    def job(job_id: int, tail: str) -> str:
-        """A held job's call: ``heartbeat``, ``artifacts/NAME``, ``checkpoint``, ``complete``..."""
-        return f"{API}/worker/jobs/{int(job_id)}/{tail}"
+        return protocol.worker_path(protocol.MAP_ROUTE, map_id=map_id)
 
     @staticmethod
     def map(ref: str | int) -> str:
@@ -106,8 +101,9 @@ class Lease:
     def headers(self) -> dict[str, str]:
         return {protocol.LEASE_HEADER: self.token, protocol.WORKER_HEADER: self.worker_id}
 
-    def path(self, tail: str) -> str:
-        return Paths.job(self.job_id, tail)
+    def path(self, route: str, **params) -> str:
+        """The path of one of the held job's calls (``protocol.HEARTBEAT_ROUTE``...)."""
+        return protocol.worker_path(route, job_id=self.job_id, **params)
 
 
 def one_line(text: str, limit: int = protocol.MAX_ERROR_CHARS) -> str:
@@ -231,7 +227,7 @@ class ServiceClient:
         """Renew the lease and send metric points; a point the service would refuse (NaN, a
         coerced number) is a ``pydantic.ValidationError`` here, before anything is sent."""
         body = protocol.Heartbeat(worker_id=lease.worker_id, progress=progress, metrics=metrics)
-        res = self.request("POST", lease.path("heartbeat"), headers=lease.headers, json=body.model_dump())
+        res = self.request("POST", lease.path(protocol.HEARTBEAT_ROUTE), headers=lease.headers, json=body.model_dump())
         return protocol.HeartbeatReply.model_validate(res.json())
 
     def upload(self, lease: Lease, name: str, path: Path) -> dict:
@@ -239,11 +235,11 @@ class ServiceClient:
         path = Path(path)
         headers = {**lease.headers, protocol.CHECKSUM_HEADER: file_sha256(path),
                    "Content-Length": str(path.stat().st_size)}
-        return self.request("PUT", lease.path(f"artifacts/{name}"), headers=headers,
+        return self.request("PUT", lease.path(protocol.ARTIFACT_ROUTE, name=name), headers=headers,
                             content_factory=lambda: _file_chunks(path)).json()
 
     def download_checkpoint(self, lease: Lease, dest: Path) -> Path:
-        res = self.request("GET", lease.path("checkpoint"), headers=lease.headers)
+        res = self.request("GET", lease.path(protocol.CHECKPOINT_ROUTE), headers=lease.headers)
         Path(dest).write_bytes(res.content)
         return Path(dest)
 
@@ -255,7 +251,7 @@ class ServiceClient:
         dest_dir.mkdir(parents=True, exist_ok=True)
         paths = []
         for name in ("points", "transmitters"):
-            res = self.request("GET", lease.path(f"datasets/{int(dataset_id)}/files/{name}"), headers=lease.headers)
+            res = self.request("GET", lease.path(protocol.DATASET_FILE_ROUTE, dataset_id=dataset_id, name=name), headers=lease.headers)
             expected = res.headers.get(protocol.CHECKSUM_HEADER)
             if expected != hashlib.sha256(res.content).hexdigest():
                 raise ClientError(f"dataset {dataset_id}'s {name} file does not match its checksum ({expected})")
@@ -268,18 +264,18 @@ class ServiceClient:
         """Hand in the result document: the service keeps it as the run's ``result.json``
         (the result travels once, in this body)."""
         body = protocol.Completion(worker_id=lease.worker_id, result=result)
-        self.request("POST", lease.path("complete"), headers=lease.headers, json=body.model_dump())
+        self.request("POST", lease.path(protocol.COMPLETE_ROUTE), headers=lease.headers, json=body.model_dump())
 
     def fail(self, lease: Lease, error: str, retryable: bool, traceback: str | None = None) -> None:
         """``error`` goes as one line of at most 1000 characters; ``traceback`` (at most
         100,000 characters) is kept by the service for administrators."""
         body = protocol.Failure(worker_id=lease.worker_id, error=one_line(error), retryable=retryable,
                        traceback=bounded(traceback) if traceback else None)
-        self.request("POST", lease.path("fail"), headers=lease.headers, json=body.model_dump(exclude_none=True))
+        self.request("POST", lease.path(protocol.FAIL_ROUTE), headers=lease.headers, json=body.model_dump(exclude_none=True))
 
     def release(self, lease: Lease) -> None:
         body = protocol.WorkerBody(worker_id=lease.worker_id)
-        self.request("POST", lease.path("release"), headers=lease.headers, json=body.model_dump())
+        self.request("POST", lease.path(protocol.RELEASE_ROUTE), headers=lease.headers, json=body.model_dump())
 
 
 def _detail(res: httpx.Response) -> str:

@@ -12,7 +12,7 @@ from fastapi import Path as PathParam
 from fastapi.responses import FileResponse
 from pydantic import StringConstraints
 
-from beaconlib import dataset_ref
+from beaconlib import dataset_ref, protocol
 from service import queue, survey_files, surveys
 from service.api import links
 from service.api.deps import (
@@ -166,7 +166,7 @@ def delete_dataset(ref: DatasetRef, session: SessionDep, _: SubmitAccess):
     return Response(status_code=204)
 
 
-@worker_router.get("/jobs/{job_id}/datasets/{dataset_id}/files/{name}", summary="Download a claimed job's dataset",
+@worker_router.get(protocol.DATASET_FILE_ROUTE, summary="Download a claimed job's dataset",
                    responses={**_FILE, **links.WORKER,
                               **links.errors((404, "the job's run uses no dataset of this id"), links.LEASE_LOST),
                               **links.PARAMETERS})

@@ -42,7 +42,7 @@ def _claim_details_statement():
 _CLAIM_DETAILS = _claim_details_statement()
 
 
-@router.post("/claim", response_model=protocol.GroupClaim, summary="Claim the next job (or a group of them)",
+@router.post(protocol.CLAIM_ROUTE, response_model=protocol.GroupClaim, summary="Claim the next job (or a group of them)",
              responses={**links.CLAIM, 204: {"description": "no job available"}, **links.WORKER, **links.BODY})
 def claim(body: protocol.ClaimRequest, request: Request, _: WorkerAccess):
     """Take the best queued job this worker can run; with ``max_jobs`` > 1, also up to
@@ -82,7 +82,7 @@ def _claim_reply(job: queue.Claimed, run, lease_seconds: float) -> protocol.Clai
     )
 
 
-@router.get("/maps/{map_id}", response_model=protocol.WorkerMap, summary="Get a claimed job's map",
+@router.get(protocol.MAP_ROUTE, response_model=protocol.WorkerMap, summary="Get a claimed job's map",
             responses={**links.WORKER, **links.errors((404, "no such map")), **links.PARAMETERS})
 def worker_map(map_id: DbId, session: SessionDep, _: WorkerAccess):
     """A claimed job's map in the JSON map format, with the version the claim named."""
@@ -97,7 +97,7 @@ def map_version(created_at) -> str:
     return aware(created_at).isoformat()
 
 
-@router.post("/jobs/{job_id}/heartbeat", response_model=protocol.HeartbeatReply, summary="Renew a lease, report progress",
+@router.post(protocol.HEARTBEAT_ROUTE, response_model=protocol.HeartbeatReply, summary="Renew a lease, report progress",
              responses={**links.WORKER, **links.errors(links.LEASE_LOST, 408),
                         **links.errors((413, "more metric points than BEACON_MAX_HEARTBEAT_POINTS, or a body "
                                              "larger than BEACON_MAX_BODY_BYTES"), 422)})
@@ -114,7 +114,7 @@ def heartbeat(job_id: DbId, body: protocol.Heartbeat, lease_token: LeaseToken, s
     return protocol.HeartbeatReply(cancel_requested=job.cancel_requested, lease_expires_at=aware(job.lease_expires_at))
 
 
-@router.put("/jobs/{job_id}/artifacts/{name}", response_model=ArtifactOut, status_code=201,
+@router.put(protocol.ARTIFACT_ROUTE, response_model=ArtifactOut, status_code=201,
             summary="Upload a file of a job's run",
             responses={**links.WORKER, **links.errors(
                 links.LEASE_LOST, 408,
@@ -157,7 +157,7 @@ def _record_artifact(db, job_id, lease_token, run_id, name, sha, size) -> Artifa
         return artifact_out(artifact)
 
 
-@router.get("/jobs/{job_id}/checkpoint", summary="Download the checkpoint to resume from",
+@router.get(protocol.CHECKPOINT_ROUTE, summary="Download the checkpoint to resume from",
             responses={200: {"description": "the checkpoint's bytes; X-Checksum-Sha256 is their digest",
                              "content": {"application/octet-stream": {}}},
                        **links.WORKER, **links.errors((404, "the job's run has no checkpoint"), links.LEASE_LOST),
@@ -173,7 +173,7 @@ def download_checkpoint(job_id: DbId, lease_token: LeaseToken, session: SessionD
                         headers={"X-Checksum-Sha256": artifact.sha256})
 
 
-@router.post("/jobs/{job_id}/complete", status_code=204, summary="Complete a job with its result",
+@router.post(protocol.COMPLETE_ROUTE, status_code=204, summary="Complete a job with its result",
              responses={**links.WORKER, **links.errors(links.LEASE_LOST), **links.BODY,
                         **links.errors((503, "result.json cannot be written to the artifact store"))})
 def complete(job_id: DbId, body: protocol.Completion, lease_token: LeaseToken, session: SessionDep, store: StoreDep,
@@ -201,7 +201,7 @@ def complete(job_id: DbId, body: protocol.Completion, lease_token: LeaseToken, s
     return Response(status_code=204)
 
 
-@router.post("/jobs/{job_id}/fail", status_code=204, summary="Fail a job's attempt",
+@router.post(protocol.FAIL_ROUTE, status_code=204, summary="Fail a job's attempt",
              responses={**links.WORKER, **links.errors(links.LEASE_LOST), **links.BODY,
                         **links.errors((503, "the traceback cannot be written to the artifact store"))})
 def fail(job_id: DbId, body: protocol.Failure, lease_token: LeaseToken, session: SessionDep, store: StoreDep,
@@ -217,7 +217,7 @@ def fail(job_id: DbId, body: protocol.Failure, lease_token: LeaseToken, session:
     return Response(status_code=204)
 
 
-@router.post("/jobs/{job_id}/release", status_code=204, summary="Hand a job back to the queue",
+@router.post(protocol.RELEASE_ROUTE, status_code=204, summary="Hand a job back to the queue",
              responses={**links.WORKER, **links.errors(links.LEASE_LOST), **links.BODY})
 def release(job_id: DbId, body: protocol.WorkerBody, lease_token: LeaseToken, session: SessionDep, _: WorkerAccess):
     """Hand the job back to the queue (e.g. on SIGTERM, after uploading a checkpoint); this

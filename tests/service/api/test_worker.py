@@ -162,3 +162,19 @@ def test_max_jobs_out_of_range_is_a_field_error(client):
     for bad in (0, 65, "2", 1.5):
         r = group_claim(client, bad)
         assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "max_jobs"], bad
+
+
+def test_the_worker_routes_are_declared_once_and_the_service_mounts_each():
+    """Every ``*_ROUTE`` of the protocol is a route of the service under ``WORKER_BASE``, and
+    the service has no worker route the protocol does not declare (the client's paths are
+    ``protocol.worker_path`` of them)."""
+    from beaconlib import protocol
+    from service.app import create_app
+    from service.settings import Settings
+
+    declared = {protocol.WORKER_BASE + getattr(protocol, n) for n in dir(protocol) if n.endswith("_ROUTE")}
+    app = create_app(Settings(database_url="sqlite://", tokens={}), migrate=False)
+    mounted = {path for path in app.openapi()["paths"] if path.startswith(protocol.WORKER_BASE)}
+    assert declared == mounted
+    assert protocol.worker_path(protocol.ARTIFACT_ROUTE, job_id="7", name="result.json") == \
+        "/api/v1/worker/jobs/7/artifacts/result.json"
