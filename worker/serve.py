@@ -21,6 +21,7 @@ import traceback
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import StrEnum
 from functools import partial
 from pathlib import Path
 from typing import TypeVar
@@ -56,6 +57,18 @@ from worker.runner import (
 
 log = logging.getLogger("beacon.worker")
 T = TypeVar("T")
+
+
+class Handed(StrEnum):
+    """How a claimed job left this worker (what ``process`` returns): what the service was
+    told, or why it was told nothing."""
+
+    SUCCEEDED = "succeeded"  # its result handed in
+    FAILED = "failed"  # failed (retryable or not: the service decides whether it runs again)
+    CANCELLED = "cancelled"  # stopped on request, told as a failure that is not retried
+    RELEASED = "released"  # checkpointed and handed back to the queue (a drain)
+    LOST = "lost"  # its lease was gone: nothing to tell
+    ABANDONED = "abandoned"  # the service could not be told; the lease expires and requeues it
 
 
 class JobControl:
@@ -206,24 +219,24 @@ class QueueWorker:
     def _out_dir(self, claim: protocol.Claim) -> Path:
         return self.work_dir / f"job-{claim.job_id}-attempt-{claim.attempt}"
 
-    def _guarded(self, lease: Lease, step: Callable[[], T]) -> T | str:
+    def _guarded(self, lease: Lease, step: Callable[[], T]) -> T | Handed:
         """``step()``'s outcome, with trouble reaching the service or around the run turned
         into this job's outcome (only a refused token goes further)."""
         try:
             return step()
         except LeaseGone as exc:
             log.warning("job %s: lease lost (%s); dropping it", lease.job_id, exc)
-            return "lost"
+            return Handed.LOST
         except AuthRefused:
             raise
         except ClientError as exc:
             log.error("job %s: could not report to the service (%s); its lease will expire", lease.job_id, exc)
-            return "abandoned"
+            return Handed.ABANDONED
         except Exception as exc:  # a worker-side fault around the run: fail this job, keep serving
             log.exception("job %s: worker error", lease.job_id)
             return self._fail(lease, exc, retryable=True)
 
-    def process(self, job: protocol.Claim) -> str:
+    def process(self, job: protocol.Claim) -> Handed:
         """Run one claimed job to an outcome: succeeded, failed, cancelled, released, lost or
         abandoned (the service could not be told; the lease expires and requeues it)."""
         lease, control, beat = self._start(job)
@@ -235,7 +248,7 @@ class QueueWorker:
         log.info("job %s finished: %s after %.0f s", job.job_id, outcome, time.monotonic() - control.started)
         return outcome
 
-    def process_group(self, jobs: list[protocol.Claim]) -> list[str]:
+    def process_group(self, jobs: list[protocol.Claim]) -> list[Handed]:
         """Run claimed jobs of one group: those of one map that can train as one model and
         start at the same iteration (fresh, or resumed from checkpoints of one iteration) in
         groups (``run_group_specs``), any other alone. Every job keeps its own lease,
@@ -268,9 +281,9 @@ class QueueWorker:
                 control.done.set()
                 beat.join(timeout=30)
         for job, (_lease, control, _beat) in zip(jobs, started, strict=True):
-            log.info("job %s finished: %s after %.0f s", job.job_id, outcomes.get(job.job_id, "abandoned"),
+            log.info("job %s finished: %s after %.0f s", job.job_id, outcomes.get(job.job_id, Handed.ABANDONED),
                      time.monotonic() - control.started)
-        return [outcomes.get(job.job_id, "abandoned") for job in jobs]
+        return [outcomes.get(job.job_id, Handed.ABANDONED) for job in jobs]
 
     def _execute_group(self, members: list[_Member]) -> list[RunOutcome | BaseException]:
         """Train ``members`` as one; per member its outcome or what stopped it. A member that
@@ -297,7 +310,7 @@ class QueueWorker:
             stopped = outcome if failed else Cancelled()
             member.settled = self._guarded(member.lease, partial(self._settle, member, stopped))
 
-    def _fail(self, lease: Lease, exc: BaseException, *, retryable: bool, prefix: str = "") -> str:
+    def _fail(self, lease: Lease, exc: BaseException, *, retryable: bool, prefix: str = "") -> Handed:
         """Report ``exc`` (one line, the traceback aside); "abandoned" when that fails too."""
         tb = "".join(traceback.format_exception(exc))
         try:
@@ -306,8 +319,8 @@ class QueueWorker:
             raise
         except ClientError as err:
             log.error("job %s: could not report the failure (%s); its lease will expire", lease.job_id, err)
-            return "abandoned"
-        return "failed"
+            return Handed.ABANDONED
+        return Handed.FAILED
 
     def _resume(self, job: protocol.Claim, lease: Lease, out_dir: Path) -> dict | None:
         """The job's checkpoint, verified against the claim's checksum and loaded weights-only;
@@ -335,17 +348,17 @@ class QueueWorker:
         except ValidationError as exc:
             self.client.fail(lease, "invalid job: " + "; ".join(format_validation_error(exc).splitlines()),
                              retryable=False)
-            return "failed"
+            return Handed.FAILED
         except BeaconLabError as exc:
             self.client.fail(lease, f"invalid job: {exc}", retryable=False)
-            return "failed"
+            return Handed.FAILED
         try:
             plan = from_dict(self.client.map(job.map_id, job.map_version))
             survey = load_job_survey(self.client, lease, spec)
         except BeaconLabError as exc:
             self.client.fail(lease, f"invalid {'map' if 'survey' not in exc.field else 'dataset'}: {exc}",
                              retryable=False)
-            return "failed"
+            return Handed.FAILED
         except (LeaseGone, AuthRefused, Unreachable):
             raise
         except ClientError as exc:  # e.g. the map changed since the claim: a later claim sees the new one
@@ -382,11 +395,11 @@ class QueueWorker:
         return RunHooks(progress=lambda it, total, _m: control.set_progress(it, total), checkpoint=upload_checkpoint,
                         should_stop=should_stop, metrics=control.add_metrics)
 
-    def _run(self, job: protocol.Claim, lease: Lease, control: JobControl, out_dir: Path) -> str:
+    def _run(self, job: protocol.Claim, lease: Lease, control: JobControl, out_dir: Path) -> Handed:
         member = self._prepare(job, lease, control, out_dir)
         return member if isinstance(member, str) else self._run_member(member)
 
-    def _run_member(self, member: _Member) -> str:
+    def _run_member(self, member: _Member) -> Handed:
         return self._settle(member, self._execute(member))
 
     def _execute(self, m: _Member) -> RunOutcome | BaseException:
@@ -413,22 +426,22 @@ class QueueWorker:
         except Exception as exc:  # Cancelled included: _settle says what it means
             return exc
 
-    def _settle(self, m: _Member, outcome: RunOutcome | BaseException) -> str:
+    def _settle(self, m: _Member, outcome: RunOutcome | BaseException) -> Handed:
         """Tell the service how the member's run ended: hand in its result, or fail, cancel,
         release or drop its job."""
         job_id, lease, control = m.lease.job_id, m.lease, m.control
         ended = Outcome.of(outcome)
         if ended is Outcome.STOPPED and control.lease_lost:
             log.warning("job %s: lease lost; dropping it", job_id)
-            return "lost"
+            return Handed.LOST
         state = ended.state(cancel_requested=control.cancel_requested)
         if state is JobState.CANCELLED:
             self.client.fail(lease, "cancelled on request", retryable=False)
-            return state.value
+            return Handed.CANCELLED
         if state is JobState.QUEUED:
             self.client.release(lease)
             log.warning("job %s: checkpointed and handed back to the queue", job_id)
-            return "released"
+            return Handed.RELEASED
         if isinstance(outcome, BeaconLabError | ValueError):
             return self._fail(lease, outcome, retryable=False)
         if state is JobState.FAILED:  # anything else may be transient: let another attempt try
@@ -448,7 +461,7 @@ class QueueWorker:
             log.error("job %s: could not hand in the result: %s", job_id, exc)
             return self._fail(lease, exc, retryable=isinstance(exc, Unreachable),
                               prefix="could not hand in the result: ")
-        return "succeeded"
+        return Handed.SUCCEEDED
 
     def _renew(self, lease: Lease, control: JobControl) -> None:
         """One heartbeat: the lease is renewed before the uploads however short the run was.
