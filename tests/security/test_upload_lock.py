@@ -13,8 +13,7 @@ import time
 
 import pytest
 
-from service import survey_files
-from service.api import maps
+from service import map_files, survey_files
 from tests.security.helpers import claim, held, submit
 from tests.service.helpers import SUBMIT
 
@@ -92,7 +91,7 @@ def test_a_map_upload_holds_no_lock_while_its_file_is_read(client, monkeypatch, 
     if taken:  # a name already taken is still refused, once the file is read
         assert client.post("/api/v1/maps/upload", params={"name": "slow"}, headers=SUBMIT,
                            files={"file": ("m.txt", b"1000 1000\n2 2\n")}).status_code == 201
-    entered, release = paused(monkeypatch, maps, "parse_nbp")
+    entered, release = paused(monkeypatch, map_files, "parse_nbp")
     seen, res = beside(client, job, lambda: client.post(
         "/api/v1/maps/upload", params={"name": "slow"}, headers=SUBMIT,
         files={"file": ("m.txt", b"1000 1000\n2 2\n0 0 1000 1000\n")}), entered, release)
