@@ -143,7 +143,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.scratch = survey_files.prepare_scratch(settings.artifact_dir / ".scratch")
     app.state.upload_slots = threading.BoundedSemaphore(settings.max_concurrent_uploads)
     app.state.pictures = PngCache()
-    # experiment recordings, built once per state of their runs (service.pages.views)
+    # experiment recordings, built once per state of their runs (service.pages.experiments)
     app.state.recordings = BuiltFiles(settings.artifact_dir / ".recordings", ".rrd")
     app.state.leaderboard = LeaderboardCache()  # the API's and the page's (service.leaderboard)
     if settings.anonymous_read:  # what an anonymous reader may spend (service.ratelimit)

@@ -45,7 +45,7 @@ LOCAL_IMPORTS = {
     # first DXF drawing read, rerun-sdk with the first experiment recording rendered
     ("beaconlib.sim.drawings", "ezdxf"): "loaded with the first DXF drawing",
     ("beaconlib.sim.drawings", "ezdxf.filemanagement"): "loaded with the first DXF drawing",
-    ("service.pages.views", "service.pages"): "service.pages.recording (rerun-sdk) loads with the first recording",
+    ("service.pages.experiments", "service.pages"): "service.pages.recording (rerun-sdk) loads with the first recording",
 }
 SCIENCE_LIBRARIES = {
     "numpy", "torch", "scipy", "sklearn", "pydantic", "pydantic_core", "beaconlib",

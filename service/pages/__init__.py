@@ -15,9 +15,13 @@ from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Resp
 from fastapi.staticfiles import StaticFiles
 
 from service.errors import ServiceError
+
+# the pages by area, each registering its routes on the shared router (import order is
+# registration order)
+from service.pages import datasets, experiments, maps, queue, runs, sign_in  # noqa: F401
 from service.pages.assets import RERUN_PACKAGE, RERUN_VIEWER_FILES, rerun_viewer_file
+from service.pages.common import ROOT, render, router
 from service.pages.session import NotAllowed, NotSignedIn, viewer_of
-from service.pages.views import ROOT, render, router
 
 STATIC = Path(__file__).resolve().parents[1] / "static"
 # no inline script anywhere; 'wasm-unsafe-eval' lets the Rerun viewer compile its Wasm

@@ -1,4 +1,4 @@
-"""An experiment's recording is built once per state of its runs (service.pages.views,
+"""An experiment's recording is built once per state of its runs (service.pages.experiments,
 artifacts.BuiltFiles): a reload streams the kept file, a new metric point or a finished run
 builds it again, and a burst of requests builds it once."""
 
