@@ -125,7 +125,7 @@ def run(
     except ValueError as exc:
         fail(str(exc))
     if not quiet:
-        show_table(result_table(parsed.name, outcome.result))
+        show_table(result_table(parsed.name, outcome.result, parsed.method_label))
         out.print(f"result:    {outcome.result_path}\nrecording: {outcome.recording_path}\n"
                   f"open it:   {viewer_command(outcome.recording_path)}", highlight=False, soft_wrap=True)
 

@@ -74,12 +74,14 @@ def metrics_table(title: str, rows: list[dict]) -> Table:
     return table
 
 
-def result_table(title: str, result: dict) -> Table:
+def result_table(title: str, result: dict, method: str | None = None) -> Table:
     """A run's summary: for a survey run, a row per method (errors in the map's units on the
-    real test points), else the run's metrics."""
+    real test points), else the run's metrics with its method label (the spec's
+    ``method_label``, as the service's pages and tables give it: a spec's name may say
+    otherwise after a ``--set``)."""
     methods = (result.get("survey") or {}).get("methods")
     if not methods:
-        return metrics_table(title, [{"run": title, **result["metrics"]}])
+        return metrics_table(title, [{"run": title, **({"method": method} if method else {}), **result["metrics"]}])
     table = Table(title=f"{title}: error on the test points")
     stats = [k for k in ("mean", "median", "rmse", "p75", "p95", "floor_hit_rate") if any(k in m for m in methods.values())]
     for k in ("method", *stats):

@@ -27,3 +27,22 @@ def test_a_survey_run_shows_each_methods_errors():
 def test_other_runs_show_their_metrics():
     text = rendered(result_table("learned", {"metrics": {"rmse": 0.0652, "num_beacons": 55}}))
     assert "rmse" in text and "0.0652" in text and "method" not in text
+
+
+def test_a_local_runs_table_names_its_method_as_the_service_does():
+    """The spec's name says ``learned/learned`` after a ``--set placement.relaxation=...``;
+    the table gives the method label the pages and the service's tables give."""
+    import io
+
+    from rich.console import Console
+
+    from beaconlib import parse_spec
+    from worker.console import result_table, show_table
+
+    spec = parse_spec({"preset": "smoke", "name": "learned/learned map1",
+                       "placement": {"kind": "learned", "relaxation": "gumbel-softmax"}})
+    buffer = io.StringIO()
+    show_table(result_table(spec.name, {"metrics": {"rmse": 0.1, "num_beacons": 12.0}}, spec.method_label),
+               Console(file=buffer, width=80, force_terminal=False))
+    line = buffer.getvalue().splitlines()[1]
+    assert "method: learned[gumbel-softmax]/learned" in line and "num_beacons: 12" in line
