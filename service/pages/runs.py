@@ -205,20 +205,23 @@ def run_file(request: Request, run_id: DbId, name: str):
     return FileResponse(path, media_type=content_type, filename=name)
 
 
-@router.post("/runs/{run_id}/cancel")
-def cancel_run(request: Request, run_id: DbId, csrf: Annotated[str, Form(max_length=200)] = ""):
+def _run_form(request: Request, run_id: int, csrf: str, action) -> RedirectResponse:
+    """A run's state-changing form: a submitter's, with the session's CSRF token; the shared
+    ``action`` (``service.actions``), then back to the page it came from."""
     submitter(request, csrf)
     with _db(request) as session:
-        actions.cancel_run(session, run_id)
+        action(session, run_id)
     return RedirectResponse(_back(request, f"{ROOT}/runs/{run_id}"), status_code=303)
+
+
+@router.post("/runs/{run_id}/cancel")
+def cancel_run(request: Request, run_id: DbId, csrf: Annotated[str, Form(max_length=200)] = ""):
+    return _run_form(request, run_id, csrf, actions.cancel_run)
 
 
 @router.post("/runs/{run_id}/retry")
 def retry_run(request: Request, run_id: DbId, csrf: Annotated[str, Form(max_length=200)] = ""):
-    submitter(request, csrf)
-    with _db(request) as session:
-        actions.retry_run(session, run_id)
-    return RedirectResponse(_back(request, f"{ROOT}/runs/{run_id}"), status_code=303)
+    return _run_form(request, run_id, csrf, actions.retry_run)
 
 
 def _back(request: Request, default: str) -> str:

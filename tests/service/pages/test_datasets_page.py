@@ -5,9 +5,7 @@ the page shows each picture and links the run that scored it."""
 
 from __future__ import annotations
 
-import hashlib
 import io
-import json
 import math
 
 import numpy as np
@@ -16,9 +14,8 @@ from PIL import Image
 from beaconlib import parse_spec, read_survey
 from beaconlib.survey.run import run_survey
 from service import render
-from tests.service.helpers import ADMIN, SUBMIT, claim, held, sign_in_form, submit
+from tests.service.helpers import ADMIN, SUBMIT, claim, hand_in, sign_in_form, submit
 
-# three transmitters and twelve points on a 10 x 7 m floor: day1 trains, day2 is the test set
 TRANSMITTERS = [("ap1", 0.5, 0.5), ("ap2", 9.5, 0.5), ("ap3", 5.0, 6.5)]
 POINTS = [(x, y, "day1" if (i % 3) else "day2")
           for i, (x, y) in enumerate([(1, 2), (2, 5), (3, 1), (4, 4), (5, 2), (6, 5), (7, 1), (8, 4), (9, 2),
@@ -92,13 +89,7 @@ def finish_survey_run(client, dataset: dict, tmp_path) -> tuple[int, dict]:
     result = run_survey(parse_spec(job["spec"]), None, survey=read_survey(tmp_path / "p.csv", tmp_path / "t.csv"))
     doc = {"kind": "survey", "spec": job["spec"], "environment": {"versions": {}, "device": "cpu", "seed": 0},
            **result}
-    body = json.dumps(doc).encode()
-    res = client.put(f"/api/v1/worker/jobs/{job['job_id']}/artifacts/result.json", content=body,
-                     headers=held(job, **{"X-Checksum-Sha256": hashlib.sha256(body).hexdigest()}))
-    assert res.status_code == 201, res.text
-    res = client.post(f"/api/v1/worker/jobs/{job['job_id']}/complete", headers=held(job),
-                      json={"worker_id": "w1", "result": doc})
-    assert res.status_code == 204, res.text
+    hand_in(client, job, doc)
     return job["run_id"], result["survey"]
 
 
