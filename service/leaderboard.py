@@ -76,7 +76,7 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
     query = (
         select(MapRecord.name, *[stats.c[k] for k in LEADERBOARD_GROUP], stats.c.runs, stats.c.seeds, stats.c.total,
                stats.c.squares, stats.c.least, stats.c.most, stats.c.beacons, stats.c.counted, Run.id, Run.rmse,
-               Run.max_error, Run.num_beacons, Run.spec)
+               Run.max_error, Run.num_beacons, Run.spec, Run.metrics)
         .join(Run, Run.id == stats.c.best_id).join(MapRecord, MapRecord.id == stats.c.map_id)
     )
     rows = []
@@ -107,7 +107,7 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
 
 def leaderboard_row(r) -> LeaderboardRow:
     (name, propagation, channels, preset, protocol, method, config, runs, seeds, scale, total, squares, beacons,
-     run_id, rmse, max_error, num_beacons, spec) = r
+     run_id, rmse, max_error, num_beacons, spec, metrics) = r
     # total and squares are of rmse / scale (crud.leaderboard), exact numerics or at most
     # runs: worked in decimals, so no step overflows; the mean and std are at most the
     # largest RMSE, a finite float
@@ -120,7 +120,14 @@ def leaderboard_row(r) -> LeaderboardRow:
                           protocol=protocol, method=method, runs=runs, seeds=seeds, rmse_mean=mean, rmse_std=std,
                           num_beacons_mean=None if beacons is None else float(beacons), best_run_id=run_id,
                           best_rmse=rmse, best_max_error=max_error, best_num_beacons=num_beacons,
-                          config_key=config or "", settings=shared_settings(spec))
+                          config_key=config or "", settings=shared_settings(spec),
+                          chance_rmse=_chance(metrics))
+
+
+def _chance(metrics: dict | None) -> float | None:
+    """The row's chance reference: its best run's (one configuration: one map and protocol)."""
+    value = (metrics or {}).get("chance_rmse")
+    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
 
 
 def shared_settings(spec: dict | None) -> dict:

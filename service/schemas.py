@@ -150,6 +150,8 @@ class LeaderboardRow(BaseModel):
                             "the seed); runs of different configurations are never one row")
     settings: dict[str, Any] = Field(description="the configuration's settings that differ from its preset's "
                                      "defaults, beyond the row's columns (dotted names)")
+    chance_rmse: float | None = Field(None, description="always answering the centre of the evaluated area "
+                                      "(the best run's chance_rmse): how far the row is from chance")
 
 
 class DatasetFile(BaseModel):

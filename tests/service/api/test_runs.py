@@ -141,6 +141,7 @@ def test_a_leaderboard_row_holds_one_configuration_and_says_what_it_sets(client)
                  for r in board)
     assert got == [(2, 2, 0.15, None), (2, 2, 0.6, 150)]
     assert len({r["config_key"] for r in board}) == 2
+    assert all(r["chance_rmse"] is None for r in board)  # these results carry no chance reference
     assert sign_in_form(client, follow_redirects=False).status_code == 303
     assert "training.iterations=150" in client.get("/ui/leaderboard").text
 

@@ -70,3 +70,14 @@ def test_a_sweep_is_drawn_as_parallel_coordinates_of_its_settings_and_rmse(migra
         assert figure.count("<polyline") == 4 and figure.count('class="axis"') == 3
         assert ">RMSE</text>" in figure and ">channels</text>" in figure
         assert "#440154" in figure and "#fde725" in figure  # the best run dark, the worst yellow
+
+
+def test_each_leaderboard_row_stands_beside_chance(migrated_url, tmp_path):
+    with make_client(migrated_url, tmp_path) as client:
+        submit(client, {"spec": SMOKE, "sweep": {"seed": [0, 1]}})
+        _complete(client, claim(client).json(), 0.05)
+        _complete(client, claim(client).json(), 0.07)
+        (row,) = client.get("/api/v1/leaderboard", headers=SUBMIT).json()
+        assert row["chance_rmse"] == 0.35
+        assert sign_in_form(client, follow_redirects=False).status_code == 303
+        assert "17 %" in client.get("/ui/leaderboard").text  # 0.06 of 0.35
