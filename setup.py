@@ -10,7 +10,7 @@ setup(
     package_dir={"service.migrations": "migrations", "service.migrations.versions": "migrations/versions"},
     package_data={
         "beaconlib": ["data/*.txt", "data/*.json"],
-        "service": ["templates/*.html", "static/*.js", "static/*.css", "static/vendor/*/*"],
+        "service.pages": ["templates/*.html", "static/*.js", "static/*.css", "static/*.svg", "static/vendor/*/*"],
         "service.migrations": ["alembic.ini", "script.py.mako"],
     },
 )

@@ -1,17 +1,33 @@
-"""What a user can do to runs and experiments, once, for the API's routers and the pages
+"""What a user can do to runs and experiments (and a run's files, fetched), once, for the API's routers and the pages
 alike (neither calls the other): each action checks what it may act on, changes it, and
 logs its event when the transaction commits. The callers check who is asking."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from beaconlib import JobState, protocol
-from service import crud, metric_points, queue
-from service.errors import Conflict, NotFound
+from service import metric_points, queries, queue
+from service.artifacts import readable, validate_name
+from service.errors import Conflict, Forbidden, NotFound
 from service.logs import on_commit
 from service.models import Experiment, Job, Run
+
+
+def artifact_file(session: Session, store, run_id: int, name: str, scopes: frozenset) -> tuple[Path, str]:
+    """Where a run's file ``name`` is kept and its content type, for a reader with ``scopes``:
+    422 for a name no artifact can have, 403 for a private file (``service.artifacts.readable``:
+    one rule for the API and the pages), 404 when the run has no such file."""
+    validate_name(name)
+    if (why := readable(name, scopes)) is not None:
+        raise Forbidden(why)
+    artifact = queries.artifacts.named(session, run_id=run_id, name=name)
+    if artifact is None:
+        raise NotFound(f"run {run_id} has no artifact {name!r}")
+    return store.path(artifact.sha256), artifact.content_type
 
 
 def _job_for_update(session: Session, run_id: int) -> Job:
@@ -40,7 +56,7 @@ def retry_run(session: Session, run_id: int) -> None:
     was = str(job.state)
     if not queue.retry(job):
         raise Conflict(f"only failed or cancelled runs can be retried; run {run_id} is {job.state}")
-    crud.drop_artifact(session, run_id=run_id, name=protocol.CHECKPOINT_FILE)
+    queries.artifacts.drop(session, run_id=run_id, name=protocol.CHECKPOINT_FILE)
     metric_points.clear(session, run_id=run_id)
     session.flush()
     on_commit(session, "run.retried", run_id=run_id, job_id=job.id, was=was)
@@ -49,7 +65,7 @@ def retry_run(session: Session, run_id: int) -> None:
 def delete_run(session: Session, run_id: int) -> None:
     """Delete a run with its job, metric points and artifact rows; gone from every cached
     result at once (``service.counters``)."""
-    run = crud.delete_run(session, run_id=run_id)
+    run = queries.runs.delete(session, run_id=run_id)
     on_commit(session, "run.deleted", run_id=run_id, experiment_id=run.experiment_id)
 
 

@@ -16,7 +16,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DataError, IntegrityError, StatementError
 from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 
-from service import crud, queue, survey_files
+from service import queries, queue, survey_files
 from service.api import API_PREFIX, datasets, experiments, maps, misc, runs, worker
 from service.artifacts import ArtifactStore, BuiltFiles
 from service.auth import Authenticate, check_route_scopes
@@ -65,7 +65,7 @@ def collect_artifacts(db: Database, store: ArtifactStore, grace_seconds: float) 
 
     def referenced() -> set[str]:
         with db.session() as session:
-            return crud.referenced_digests(session)
+            return queries.artifacts.referenced_digests(session)
 
     deleted = store.collect(referenced, grace_seconds)
     # a pass that deleted nothing is a debug line: one every artifact_gc_seconds otherwise

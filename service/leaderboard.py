@@ -12,8 +12,8 @@ from sqlalchemy.orm import Session, aliased
 
 from beaconlib import JobState, distinguishing_settings
 from service import counters
-from service.crud import resolve_map
 from service.models import Job, MapRecord, Run
+from service.queries import maps
 from service.schemas import LeaderboardRow
 
 # a row: one configuration (config_key: the whole spec but the seed), shown by these columns
@@ -40,7 +40,7 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
     scale; each sum at most the count)."""
     conditions = [Job.state == JobState.SUCCEEDED, Run.rmse.is_not(None), Run.kind == "localization"]
     if map_ref:
-        conditions.append(Run.map_id == resolve_map(session, ref=map_ref).id)
+        conditions.append(Run.map_id == maps.resolve(session, ref=map_ref).id)
     if propagation:
         conditions.append(Run.propagation == propagation)
     if channels:
@@ -108,7 +108,7 @@ def leaderboard(session: Session, *, map_ref: str | None, propagation: str | Non
 def leaderboard_row(r) -> LeaderboardRow:
     (name, propagation, channels, preset, protocol, method, config, runs, seeds, scale, total, squares, beacons,
      run_id, rmse, max_error, num_beacons, spec, metrics) = r
-    # total and squares are of rmse / scale (crud.leaderboard), exact numerics or at most
+    # total and squares are of rmse / scale (leaderboard), exact numerics or at most
     # runs: worked in decimals, so no step overflows; the mean and std are at most the
     # largest RMSE, a finite float
     with localcontext() as ctx:

@@ -7,27 +7,35 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from sqlalchemy import select
-
 from beaconlib import protocol, sheet_csv
-from service import crud
+from service import queries
 from service.errors import Conflict, NotFound
-from service.models import Artifact, MapRecord
+from service.models import MapRecord
 from service.render import RenderError, error_map_png, install_sheet_png, survey_png
 
 MAX_RESULT_BYTES = 64 * 2**20  # a result.json read for a section: larger ones are not parsed here
 
 
-def result_section(session, store, run_id: int, name: str) -> dict | None:
-    """The ``name`` section of a run's stored ``result.json`` (None without one); a file that
-    cannot be read is a ``RenderError``."""
-    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == protocol.RESULT_FILE))
+def result_document(session, store, run_id: int) -> dict | None:
+    """A run's stored ``result.json`` as a dict (None without one, or past ``MAX_RESULT_BYTES``);
+    a file that cannot be read, or is no JSON object, is a ``RenderError``. The one reader of
+    stored results: the API's sections, the pictures and the run page all come through here."""
+    artifact = queries.artifacts.named(session, run_id=run_id, name=protocol.RESULT_FILE)
     if artifact is None or artifact.size > MAX_RESULT_BYTES:
         return None
     try:
-        section = json.loads(store.path(artifact.sha256).read_bytes()).get(name)
-    except (OSError, ValueError, AttributeError):
+        doc = json.loads(store.path(artifact.sha256).read_bytes())
+    except (OSError, ValueError):
         raise RenderError("the run's result.json cannot be read") from None
+    if not isinstance(doc, dict):
+        raise RenderError("the run's result.json is not a JSON object")
+    return doc
+
+
+def result_section(session, store, run_id: int, name: str) -> dict | None:
+    """The ``name`` section of a run's stored ``result.json`` (None without one); a file that
+    cannot be read is a ``RenderError``."""
+    section = (result_document(session, store, run_id) or {}).get(name)
     return section if isinstance(section, dict) else None
 
 
@@ -56,7 +64,7 @@ def error_map_picture(session, store, pictures, run_id: int, scale_max: float | 
     finish and (normalized) options, then cached; a survey run's test points coloured by the
     best method's error (the options apply to localization pictures). 404 without an error
     map, 409 when what is stored cannot be drawn."""
-    run, job, _name = crud.get_run(session, run_id=run_id)
+    run, job, _name = queries.runs.get(session, run_id=run_id)
     if run.error_map is None:
         raise NotFound("this run has no error map (yet)")
     scale_max, title = picture_options(scale_max, title)
@@ -80,7 +88,7 @@ def error_map_picture(session, store, pictures, run_id: int, scale_max: float | 
 def install_sheet(session, store, pictures, run_id: int, format: str) -> Sheet:
     """The run's install sheet as CSV (``format`` "csv") or PNG ("png", drawn once per run and
     finish); 404 without a placement, 409 when the stored one cannot be drawn."""
-    run, job, _name = crud.get_run(session, run_id=run_id)
+    run, job, _name = queries.runs.get(session, run_id=run_id)
     if run.placement is None:
         raise NotFound("this run has no placement (yet)")
     try:
@@ -104,7 +112,7 @@ def install_sheet(session, store, pictures, run_id: int, format: str) -> Sheet:
 def placement_report(session, store, run_id: int) -> dict:
     """``design`` and ``failures`` of the run's result (each None where it has none) and the
     placement metrics; 404 for a run with none of them, 409 for an unreadable result."""
-    run, _job, _name = crud.get_run(session, run_id=run_id)
+    run, _job, _name = queries.runs.get(session, run_id=run_id)
     try:
         design = result_section(session, store, run.id, "design")
         failures = result_section(session, store, run.id, "failures")

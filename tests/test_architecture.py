@@ -9,6 +9,10 @@ statement, at any depth, read with ``ast``; ``if TYPE_CHECKING:`` blocks excepte
 - the service and the worker import beaconlib only through its facade and never each other;
 - in the service, the pages and the API's routers stand side by side: neither imports the
   other, and only ``service.app`` imports the routers;
+- the service's reads and small writes live in ``service.queries`` (one module per entity),
+  below everything that serves a request: it imports no router, page, action or submission,
+  and nothing but ``service.queries`` builds a SELECT on a table of runs, jobs, maps,
+  experiments or artifacts in the routers and pages;
 - no import inside a function, except the few listed with their reason.
 """
 
@@ -196,6 +200,38 @@ def test_the_pages_and_the_api_stand_side_by_side():
             reached = {target} | {f"{target}.{n}" for n in names}
             assert not any(t == "service.api" or t.startswith("service.api.") for t in reached), \
                 f"{name} imports {target} {names}"
+
+
+UPPER = ("service.api", "service.pages", "service.actions", "service.submission", "service.app", "service.sheets",
+         "service.leaderboard")
+
+
+def test_the_queries_sit_below_what_serves_a_request():
+    for name, path in modules("service").items():
+        if not name.startswith("service.queries"):
+            continue
+        for target, _, names in imports(path):
+            reached = {target} | {f"{target}.{n}" for n in names}
+            assert not any(t == u or t.startswith(u + ".") for t in reached for u in UPPER), \
+                f"{name} imports {target} {names}: the queries are below it"
+
+
+def test_the_routers_and_pages_read_through_the_queries():
+    """No router or page imports the ORM records it would SELECT from (runs, jobs, maps,
+    experiments, artifacts): those reads are ``service.queries``'s. (The worker routes'
+    claim statement and the pages' sign-in sessions are their own modules' business.)"""
+    tables = {"Run", "Job", "MapRecord", "Experiment", "Artifact"}
+    allowed = {"service.api.worker": {"Artifact", "MapRecord", "Run"},  # the claim's prepared statement
+               # type hints only
+               "service.api.views": {"Artifact", "Job", "MapRecord", "Run"}, "service.api.experiments": {"Experiment"},
+               "service.pages.runs": {"MapRecord"}}
+    for name, path in modules("service").items():
+        if not (name.startswith("service.api") or name.startswith("service.pages")):
+            continue
+        for target, _, names in imports(path):
+            if target == "service.models":
+                extra = set(names) & tables - allowed.get(name, set())
+                assert not extra, f"{name} imports {sorted(extra)} from service.models: read through service.queries"
 
 
 @pytest.mark.slow  # starts a process (docs/testing.md)

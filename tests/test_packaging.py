@@ -42,6 +42,11 @@ def test_an_installed_wheel_migrates_a_database(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.splitlines()[0].startswith(str(target)), out.stdout
     assert (target / "service" / "migrations" / "alembic.ini").is_file()  # the top-level folder, shipped
+    # every template and static file of the pages, vendored assets and the favicon included
+    pages = ROOT / "service" / "pages"
+    shipped = {p.relative_to(pages) for d in ("templates", "static") for p in (pages / d).rglob("*") if p.is_file()}
+    missing = sorted(str(p) for p in shipped if not (target / "service" / "pages" / p).is_file())
+    assert not missing, f"the wheel lacks {missing}"
     assert "database at head" in out.stdout
     import sqlite3
 

@@ -13,7 +13,7 @@ from fastapi.responses import FileResponse
 from pydantic import StringConstraints
 
 from beaconlib import dataset_ref, protocol
-from service import queue, survey_files, surveys
+from service import queries, queue, survey_files
 from service.api import links
 from service.api.deps import (
     DatabaseDep,
@@ -29,7 +29,7 @@ from service.auth import ReadAccess, SubmitAccess, WorkerAccess
 from service.clock import aware
 from service.edge import StrictRoute
 from service.errors import Conflict, Invalid, NotFound
-from service.models import DatasetRecord, Run
+from service.models import DatasetRecord
 from service.params import ListLimit
 from service.schemas import MAP_NAME_PATTERN, DatasetFile, DatasetOut, DatasetSummary, Page
 
@@ -110,7 +110,7 @@ def upload_dataset(
     _expect(files, ("points", "transmitters") if format == "csv" else ("archive",), format)
     columns, ignore = _columns(column or []), ignore or []
     with db.session() as session:  # before any file is read; create_dataset checks again
-        if surveys.dataset_named(session, name=name) is not None:
+        if queries.datasets.dataset_named(session, name=name) is not None:
             raise Conflict(f"a dataset named {name!r} exists")
     with survey_files.scratch_folder(request.app.state.scratch) as scratch:
         folder = Path(scratch)
@@ -122,7 +122,7 @@ def upload_dataset(
             survey = survey_files.read_tetam_archive(archive.file, folder=folder, limits=settings.limits)
         stored = survey_files.store_survey(survey, store, folder, "transmitters" if format == "csv" else "archive")
     with db.session() as session:  # committed before the response (a 2xx is durable)
-        return dataset_out(surveys.create_dataset(session, name=name, format=format, stored=stored))
+        return dataset_out(queries.datasets.create_dataset(session, name=name, format=format, stored=stored))
 
 
 @router.get("", response_model=Page[DatasetSummary], summary="List survey datasets",
@@ -131,7 +131,7 @@ def list_datasets(session: SessionDep, _: ReadAccess, limit: ListLimit = 100,
                   offset: Offset = 0):
     """Datasets by id, as summaries (no groups): ``limit`` up to 500 (default 100) from
     ``offset``; ``next_offset`` is null on the last page."""
-    rows, total = surveys.list_datasets(session, limit=limit, offset=offset)
+    rows, total = queries.datasets.list_datasets(session, limit=limit, offset=offset)
     return Page[DatasetSummary].of([dataset_summary(r) for r in rows], total=total, offset=offset, limit=limit)
 
 
@@ -139,7 +139,7 @@ def list_datasets(session: SessionDep, _: ReadAccess, limit: ListLimit = 100,
             responses={**links.READ, **links.errors((404, "no dataset with this name or id")), **links.PARAMETERS})
 def get_dataset(ref: DatasetRef, session: SessionDep, _: ReadAccess):
     """A dataset, by name or id: its summary, its groups and its two stored files."""
-    return dataset_out(surveys.resolve_dataset(session, ref=ref))
+    return dataset_out(queries.datasets.resolve_dataset(session, ref=ref))
 
 
 def _file_response(store, record: DatasetRecord, name: str) -> FileResponse:
@@ -153,7 +153,7 @@ def _file_response(store, record: DatasetRecord, name: str) -> FileResponse:
                        **links.PARAMETERS})
 def download_dataset_file(ref: DatasetRef, name: FileName, session: SessionDep, store: StoreDep, _: ReadAccess):
     """``points`` or ``transmitters``: the generic CSV the dataset was stored as."""
-    return _file_response(store, surveys.resolve_dataset(session, ref=ref), name)
+    return _file_response(store, queries.datasets.resolve_dataset(session, ref=ref), name)
 
 
 @router.delete("/{ref}", status_code=204, summary="Delete a survey dataset",
@@ -162,7 +162,7 @@ def download_dataset_file(ref: DatasetRef, name: FileName, session: SessionDep, 
                           **links.PARAMETERS})
 def delete_dataset(ref: DatasetRef, session: SessionDep, _: SubmitAccess):
     """Delete a dataset no run uses. A new dataset may take its name."""
-    surveys.delete_dataset(session, ref=ref)
+    queries.datasets.delete_dataset(session, ref=ref)
     return Response(status_code=204)
 
 
@@ -175,7 +175,7 @@ def worker_dataset_file(job_id: DbId, dataset_id: DbId, name: FileName, lease_to
     """A file of the dataset the held job's spec names (``survey.dataset`` or
     ``propagation.fit.dataset``), for the
     worker holding the job's lease."""
-    run = session.get(Run, queue.held_job(session, job_id, lease_token).run_id)
+    run = queries.runs.record(session, run_id=queue.held_job(session, job_id, lease_token).run_id)
     used = dataset_ref(run.spec)  # survey.dataset, or a localization's propagation.fit.dataset
     record = session.get(DatasetRecord, dataset_id) if type(used) is int and used == dataset_id else None
     if record is None:

@@ -3,17 +3,15 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Request, Response
-from sqlalchemy import func, select
 
-from service import actions, crud
+from service import actions, queries, submission
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, SettingsDep
 from service.api.views import run_summary
 from service.auth import ReadAccess, SubmitAccess, token_of
 from service.clock import aware
 from service.edge import StrictRoute
-from service.errors import NotFound
-from service.models import Experiment, Job, MapRecord, Run
+from service.models import Experiment
 from service.params import ListLimit
 from service.schemas import ExperimentIn, ExperimentOut, ExperimentSummary, Page
 
@@ -21,10 +19,7 @@ router = APIRouter(prefix="/experiments", tags=["experiments"], route_class=Stri
 
 
 def _out(session, experiment: Experiment) -> ExperimentOut:
-    rows = session.execute(
-        select(Run, Job, MapRecord.name).join(Job, Job.run_id == Run.id)
-        .join(MapRecord, MapRecord.id == Run.map_id).where(Run.experiment_id == experiment.id).order_by(Run.id)
-    ).all()
+    rows = queries.experiments.with_maps(session, experiment_id=experiment.id)
     return ExperimentOut(id=experiment.id, name=experiment.name, priority=experiment.priority,
                          spec=experiment.spec, sweep=experiment.sweep, created_at=aware(experiment.created_at),
                          runs=[run_summary(*row) for row in rows])
@@ -41,9 +36,9 @@ def submit(body: ExperimentIn, request: Request, session: SessionDep, settings: 
     """Queue one run per sweep point. Each spec is validated and checked runnable (layouts,
     map, database sizes) before anything is stored; the 201 comes after the commit. A repeated
     ``Idempotency-Key`` from the same token with the same body replays (200)."""
-    experiment, created = crud.submit_experiment(
+    experiment, created = submission.submit_experiment(
         session, body=body.model_dump(mode="json"),
-        idempotency_key=crud.scoped_key(token_of(request), idempotency_key),
+        idempotency_key=submission.scoped_key(token_of(request), idempotency_key),
         max_attempts=settings.max_attempts,
     )
     if not created:
@@ -57,27 +52,17 @@ def list_experiments(session: SessionDep, _: ReadAccess, limit: ListLimit = 50,
                      offset: Offset = 0):
     """Experiments newest first, each with how many runs it has: ``limit`` up to 500 (default
     50) from ``offset``."""
-    total = session.scalar(select(func.count()).select_from(Experiment))
-    rows = session.scalars(select(Experiment).order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()
-    items = [ExperimentSummary(id=e.id, name=e.name, priority=e.priority, created_at=aware(e.created_at),
-                               runs=session.scalar(select(func.count()).select_from(Run)
-                                                   .where(Run.experiment_id == e.id)))
-             for e in rows]
+    rows, total = queries.experiments.newest(session, limit=limit, offset=offset)
+    items = [ExperimentSummary(id=e.id, name=e.name, priority=e.priority, created_at=aware(e.created_at), runs=runs)
+             for e, runs in rows]
     return Page[ExperimentSummary].of(items, total=total, offset=offset, limit=limit)
-
-
-def _get(session, experiment_id: int) -> Experiment:
-    experiment = session.get(Experiment, experiment_id)
-    if experiment is None:
-        raise NotFound(f"experiment {experiment_id} not found")
-    return experiment
 
 
 @router.get("/{experiment_id}", response_model=ExperimentOut, summary="Get an experiment",
             responses={**links.READ, **links.errors((404, "no such experiment")), **links.PARAMETERS})
 def get_experiment(experiment_id: DbId, session: SessionDep, _: ReadAccess):
     """The experiment: its normalised base spec, its sweep, and the summary of each run."""
-    return _out(session, _get(session, experiment_id))
+    return _out(session, queries.experiments.get(session, experiment_id=experiment_id))
 
 
 @router.post("/{experiment_id}/cancel", response_model=ExperimentOut, summary="Cancel an experiment's runs",

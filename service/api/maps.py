@@ -3,14 +3,13 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, File, Path, Query, Response, UploadFile
-from sqlalchemy import func, select
 
 from beaconlib import (
     BeaconLabError,
     LimitExceeded,
     from_dict,
 )
-from service import crud
+from service import queries
 from service.api import links
 from service.api.deps import DatabaseDep, Offset, SessionDep, SettingsDep, UploadSlot
 from service.api.views import map_out, map_summary
@@ -18,7 +17,6 @@ from service.auth import ReadAccess, SubmitAccess
 from service.edge import StrictRoute
 from service.errors import PayloadTooLarge
 from service.map_files import Format, invalid_at, read_map_file
-from service.models import MapRecord
 from service.params import ListLimit
 from service.schemas import MAP_NAME_PATTERN, MapIn, MapOut, MapSummary, Page
 
@@ -40,7 +38,7 @@ def create_map(body: MapIn, session: SessionDep, settings: SettingsDep, _: Submi
         raise PayloadTooLarge.over(["body", *exc.loc], exc.message, exc.limit) from None
     except BeaconLabError as exc:
         raise invalid_at(exc, ["body"]) from None
-    return map_out(crud.create_map(session, plan=plan))
+    return map_out(queries.maps.create(session, plan=plan))
 
 
 @router.post("/upload", status_code=201, response_model=MapOut,
@@ -86,7 +84,7 @@ def upload_map(
                "y_up": y_up}
     plan = read_map_file(file, name, format, options, settings.limits)
     with db.session() as session:  # committed before the response (a 2xx is durable)
-        return map_out(crud.create_map(session, plan=plan))
+        return map_out(queries.maps.create(session, plan=plan))
 
 
 @router.get("", response_model=Page[MapSummary], summary="List maps",
@@ -95,8 +93,7 @@ def list_maps(session: SessionDep, _: ReadAccess, limit: ListLimit = 100,
               offset: Offset = 0):
     """Maps by id, built-in ones included, as summaries (no walls or sites): ``limit`` up to
     500 (default 100) from ``offset``; ``next_offset`` is null on the last page."""
-    total = session.scalar(select(func.count()).select_from(MapRecord))
-    rows = session.scalars(select(MapRecord).order_by(MapRecord.id).limit(limit).offset(offset)).all()
+    rows, total = queries.maps.page(session, limit=limit, offset=offset)
     return Page[MapSummary].of([map_summary(r) for r in rows], total=total, offset=offset, limit=limit)
 
 
@@ -104,7 +101,7 @@ def list_maps(session: SessionDep, _: ReadAccess, limit: ListLimit = 100,
             responses={**links.READ, **links.errors((404, "no map with this name or id")), **links.PARAMETERS})
 def get_map(ref: MapRef, session: SessionDep, _: ReadAccess):
     """A map, by name or id, with its walls and sites."""
-    return map_out(crud.resolve_map(session, ref=ref))
+    return map_out(queries.maps.resolve(session, ref=ref))
 
 
 @router.delete("/{ref}", status_code=204, summary="Delete a map",
@@ -113,5 +110,5 @@ def get_map(ref: MapRef, session: SessionDep, _: ReadAccess):
                           **links.PARAMETERS})
 def delete_map(ref: MapRef, session: SessionDep, _: SubmitAccess):
     """Delete a map no run uses (built-in maps stay). A new map may take its name."""
-    crud.delete_map(session, ref=ref)
+    queries.maps.delete(session, ref=ref)
     return Response(status_code=204)

@@ -4,18 +4,17 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
-from sqlalchemy import select
 
 from beaconlib import JobState
-from service import actions, crud, metric_points, sheets
+from service import actions, metric_points, queries, sheets
 from service.api import links
 from service.api.deps import DbId, Offset, SessionDep, StoreDep, Text
 from service.api.views import artifact_out, run_out, run_summary
-from service.artifacts import listed, readable, trusted, validate_name
+from service.artifacts import listed, trusted
 from service.auth import AdminAccess, ReadAccess, SubmitAccess
 from service.edge import StrictRoute
-from service.errors import Forbidden, NotFound
-from service.models import MAX_ID, Artifact
+from service.errors import NotFound
+from service.models import MAX_ID
 from service.params import ChannelFilter, ListLimit
 from service.schemas import ArtifactOut, Page, RunOut, RunSummary
 
@@ -43,7 +42,7 @@ def list_runs(
     from ``offset``."""
     filters = {"experiment_id": experiment_id, "map": map, "kind": kind, "method": method, "state": state,
                "channels": channels, "propagation": propagation}
-    rows, total = crud.list_runs(session, filters=filters, order_by=order_by, limit=limit, offset=offset)
+    rows, total = queries.runs.page(session, filters=filters, order_by=order_by, limit=limit, offset=offset)
     return Page[RunSummary].of([run_summary(*row) for row in rows], total=total, offset=offset, limit=limit)
 
 
@@ -52,7 +51,7 @@ def list_runs(
 def get_run(run_id: DbId, session: SessionDep, scopes: ReadAccess):
     """The run: spec, state, progress, metrics, the first line of its error. Who ran it
     (``worker``) is shown to submit and admin tokens only."""
-    return run_out(*crud.get_run(session, run_id=run_id), show_worker=trusted(scopes))
+    return run_out(*queries.runs.get(session, run_id=run_id), show_worker=trusted(scopes))
 
 
 @router.delete("/{run_id}", status_code=204, summary="Delete a run (admin)",
@@ -70,7 +69,7 @@ def delete_run(run_id: DbId, session: SessionDep, _: AdminAccess):
                        **links.PARAMETERS})
 def get_placement(run_id: DbId, session: SessionDep, _: ReadAccess):
     """The placement the run found, ``{channels, beacons}``, once it has finished with one."""
-    run, _job, _name = crud.get_run(session, run_id=run_id)
+    run, _job, _name = queries.runs.get(session, run_id=run_id)
     if run.placement is None:
         raise NotFound("this run has no placement (yet)")
     return run.placement
@@ -94,7 +93,7 @@ def get_error_map(run_id: DbId, request: Request, session: SessionDep, store: St
     with the transmitters, from the run's ``result.json`` (``scale_max`` and ``title`` apply to
     localization pictures)."""
     if format == "json":
-        run, _job, _name = crud.get_run(session, run_id=run_id)
+        run, _job, _name = queries.runs.get(session, run_id=run_id)
         if run.error_map is None:
             raise NotFound("this run has no error map (yet)")
         return run.error_map
@@ -142,7 +141,7 @@ def get_history(run_id: DbId, session: SessionDep, _: ReadAccess,
                 max_points: Annotated[int, Query(ge=2, le=100_000)] = 1000):
     """The metrics the worker reported, one series per name (``name`` repeated to choose some),
     each thinned to ``max_points`` (default 1000) keeping the last point."""
-    crud.get_run(session, run_id=run_id)
+    queries.runs.get(session, run_id=run_id)
     return metric_points.history(session, run_id=run_id, names=name, max_points=max_points)
 
 
@@ -150,8 +149,8 @@ def get_history(run_id: DbId, session: SessionDep, _: ReadAccess,
             responses={**links.READ, **links.errors((404, "no such run")), **links.PARAMETERS})
 def list_artifacts(run_id: DbId, session: SessionDep, scopes: ReadAccess):
     """The run's files; checkpoints and tracebacks are listed to submit and admin tokens only."""
-    crud.get_run(session, run_id=run_id)
-    return [artifact_out(a) for a in crud.artifacts_of(session, run_id=run_id)
+    queries.runs.get(session, run_id=run_id)
+    return [artifact_out(a) for a in queries.artifacts.of_run(session, run_id=run_id)
             if listed(a.name, scopes)]
 
 
@@ -163,13 +162,8 @@ def list_artifacts(run_id: DbId, session: SessionDep, scopes: ReadAccess):
                                       (422, "a parameter is invalid, or the name is not an artifact name"))})
 def download_artifact(run_id: DbId, name: str, session: SessionDep, store: StoreDep, scopes: ReadAccess):
     """Download a file of the run. ``checkpoint.pt`` and ``traceback.txt`` need an admin token."""
-    validate_name(name)
-    if (why := readable(name, scopes)) is not None:
-        raise Forbidden(why)
-    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
-    if artifact is None:
-        raise NotFound(f"run {run_id} has no artifact {name!r}")
-    return FileResponse(store.path(artifact.sha256), media_type=artifact.content_type, filename=name)
+    path, content_type = actions.artifact_file(session, store, run_id, name, scopes)
+    return FileResponse(path, media_type=content_type, filename=name)
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut, summary="Cancel a run",
@@ -179,7 +173,7 @@ def cancel_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     """A queued run is cancelled at once; a running one once its worker sees the request (its
     next heartbeat answers ``cancel_requested``) and stops, or its lease expires."""
     actions.cancel_run(session, run_id)
-    return run_out(*crud.get_run(session, run_id=run_id), show_worker=True)
+    return run_out(*queries.runs.get(session, run_id=run_id), show_worker=True)
 
 
 @router.post("/{run_id}/retry", response_model=RunOut, summary="Retry a failed or cancelled run",
@@ -190,4 +184,4 @@ def retry_run(run_id: DbId, session: SessionDep, _: SubmitAccess):
     """Queue the run again with its attempts at 0. It starts clean: the checkpoint of an
     earlier attempt and the metric history are dropped."""
     actions.retry_run(session, run_id)
-    return run_out(*crud.get_run(session, run_id=run_id), show_worker=True)
+    return run_out(*queries.runs.get(session, run_id=run_id), show_worker=True)

@@ -2,6 +2,7 @@
 
 from service.clock import aware
 from service.models import Artifact, Job, MapRecord, Run
+from service.queries.maps import MapRow
 from service.schemas import ArtifactOut, MapOut, MapSummary, RunOut, RunSummary
 from service.text import first_line
 
@@ -11,13 +12,13 @@ def artifact_out(a: Artifact) -> ArtifactOut:
                        created_at=aware(a.created_at), attempt=a.attempt)
 
 
-def map_summary(r: MapRecord) -> MapSummary:
-    return MapSummary(id=r.id, name=r.name, width=r.width, height=r.height, num_walls=len(r.walls),
-                      num_sites=len(r.sites), builtin=r.builtin, created_at=aware(r.created_at))
+def map_summary(r: MapRow) -> MapSummary:
+    return MapSummary(id=r.id, name=r.name, width=r.width, height=r.height, num_walls=r.walls,
+                      num_sites=r.sites, builtin=r.builtin, created_at=aware(r.created_at))
 
 
 def map_out(r: MapRecord) -> MapOut:
-    return MapOut(**map_summary(r).model_dump(), walls=r.walls, sites=r.sites)
+    return MapOut(**map_summary(MapRow.of(r)).model_dump(), walls=r.walls, sites=r.sites)
 
 
 def run_summary(run: Run, job: Job, map_name: str) -> RunSummary:

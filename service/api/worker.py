@@ -17,7 +17,7 @@ from sqlalchemy import bindparam, select
 from starlette.concurrency import run_in_threadpool
 
 from beaconlib import parse_spec, protocol, validate_result
-from service import crud, metric_points, queue
+from service import metric_points, queries, queue
 from service.api import links
 from service.api.deps import DbId, LeaseToken, SessionDep, SettingsDep, StoreDep
 from service.api.views import artifact_out
@@ -89,7 +89,7 @@ def worker_map(map_id: DbId, session: SessionDep, _: WorkerAccess):
     record = session.get(MapRecord, map_id)
     if record is None:
         raise NotFound("no such map")
-    return protocol.WorkerMap(map_id=record.id, map_version=map_version(record.created_at), map=crud.map_payload(record))
+    return protocol.WorkerMap(map_id=record.id, map_version=map_version(record.created_at), map=queries.maps.map_payload(record))
 
 
 def map_version(created_at) -> str:
@@ -152,7 +152,7 @@ def _held_run_id(db, job_id: int, lease_token: str) -> int:
 def _record_artifact(db, job_id, lease_token, run_id, name, sha, size) -> ArtifactOut:
     with db.session() as session:
         job = queue.held_job(session, job_id, lease_token)  # still held once the bytes are in
-        artifact = crud.put_artifact(session, run_id=run_id, name=name, sha256=sha, size=size,
+        artifact = queries.artifacts.put(session, run_id=run_id, name=name, sha256=sha, size=size,
                                      content_type=content_type(name), job=job)
         return artifact_out(artifact)
 
@@ -166,7 +166,7 @@ def download_checkpoint(job_id: DbId, lease_token: LeaseToken, session: SessionD
                         _: WorkerAccess):
     """The checkpoint to resume from; the claim's ``checkpoint_sha256`` is what it hashes to."""
     run_id = queue.held_job(session, job_id, lease_token).run_id
-    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == protocol.CHECKPOINT_FILE))
+    artifact = queries.artifacts.named(session, run_id=run_id, name=protocol.CHECKPOINT_FILE)
     if artifact is None:
         raise NotFound("no checkpoint for this job")
     return FileResponse(store.path(artifact.sha256), media_type="application/octet-stream",
@@ -192,11 +192,11 @@ def complete(job_id: DbId, body: protocol.Completion, lease_token: LeaseToken, s
     # the job's transition back with everything else)
     if parse_spec(result.spec).model_dump(mode="json") != parse_spec(run.spec).model_dump(mode="json"):
         raise Invalid.at(["body", "result", "spec"], f"is not the spec of run {run.id}")
-    crud.store_result(session, run=run, result=result.model_dump(mode="json"))
+    queries.runs.store_result(session, run=run, result=result.model_dump(mode="json"))
     # the finished lease's digest: complete() has cleared it from the job, the token proved it
-    crud.keep_artifacts_of_lease(session, run_id=run.id, lease_sha256=queue.token_digest(lease_token))
+    queries.artifacts.keep_of_lease(session, run_id=run.id, lease_sha256=queue.token_digest(lease_token))
     sha, size = store.save_bytes(protocol.result_file_bytes(body.result))
-    crud.put_artifact(session, run_id=run.id, name=protocol.RESULT_FILE, sha256=sha, size=size,
+    queries.artifacts.put(session, run_id=run.id, name=protocol.RESULT_FILE, sha256=sha, size=size,
                       content_type=content_type(protocol.RESULT_FILE), job=job)
     return Response(status_code=204)
 
@@ -212,7 +212,7 @@ def fail(job_id: DbId, body: protocol.Failure, lease_token: LeaseToken, session:
     job = queue.fail(session, job_id=job_id, lease_token=lease_token, error=body.error, retryable=body.retryable)
     if body.traceback:
         sha, size = store.save_bytes(body.traceback.encode())
-        crud.put_artifact(session, run_id=job.run_id, name=protocol.TRACEBACK_FILE, sha256=sha, size=size,
+        queries.artifacts.put(session, run_id=job.run_id, name=protocol.TRACEBACK_FILE, sha256=sha, size=size,
                           content_type=content_type(protocol.TRACEBACK_FILE), job=job)
     return Response(status_code=204)
 

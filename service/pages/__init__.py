@@ -1,5 +1,5 @@
 """The lab in a browser: pages served by the service itself under ``/ui`` (same process, same
-tokens). ``install(app)`` adds the routes, the vendored assets (``service/static``: htmx and
+tokens). ``install(app)`` adds the routes, the vendored assets (``service/pages/static``: htmx and
 uPlot from their npm packages, with their licences) and the Rerun web viewer's files from
 the installed ``rerun-notebook`` package (the same version as ``rerun-sdk``), and renders the
 service's errors on these paths as pages."""
@@ -23,7 +23,7 @@ from service.pages.assets import RERUN_PACKAGE, RERUN_VIEWER_FILES, rerun_viewer
 from service.pages.common import ROOT, render, router
 from service.pages.session import NotAllowed, NotSignedIn, viewer_of
 
-STATIC = Path(__file__).resolve().parents[1] / "static"
+STATIC = Path(__file__).resolve().parent / "static"
 # no inline script anywhere; 'wasm-unsafe-eval' lets the Rerun viewer compile its Wasm
 CSP = ("default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; style-src 'self' 'unsafe-inline'; "
        "img-src 'self' data: blob:; connect-src 'self'; worker-src 'self' blob:; object-src 'none'; "

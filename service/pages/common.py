@@ -10,19 +10,19 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse
 from fastapi.templating import Jinja2Templates
 
+from beaconlib import JobState
 from service.clock import aware
-from service.pages import queries
 from service.pages.session import (
     Viewer,
 )
 
 ROOT = "/ui"
-TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[1] / "templates"))
+TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parent / "templates"))
 PAGE_SIZE = 25
-MAX_RESULT_BYTES = 20 * 1024 * 1024  # a result.json read for its environment section
 CURVES = ("loss", "mse", "lambda", "alpha", "beacons")  # the series the run page plots
 SORTS = {"id", "state", "progress", "rmse", "max_error", "num_beacons", "seed"}
 router = APIRouter(prefix=ROOT, include_in_schema=False)
+STATES = [s.value for s in JobState]  # a state filter's choices
 
 
 def _fmt(value, digits: int = 4) -> str:
@@ -38,9 +38,47 @@ def _when(value) -> str:
     return "–" if value is None else value.strftime("%Y-%m-%d %H:%M:%S UTC")
 
 
+# -- what a table shows -----------------------------------------------------------------------
+def mean_std(values: list[float]) -> tuple[float | None, float | None]:
+    """Mean and sample standard deviation (None with fewer than two values)."""
+    if not values:
+        return None, None
+    mean = sum(values) / len(values)
+    if len(values) < 2:
+        return mean, None
+    return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / (len(values) - 1))
+
+
+def sweep_summary(points: list[tuple[dict, float | None]], keys: list[str]) -> list[dict]:
+    """For each swept key but ``seed``, per value: the runs, and the mean ± std of their RMSE
+    (over the runs that have one)."""
+    out = []
+    for key in keys:
+        if key == "seed":
+            continue
+        groups: dict[str, list] = {}
+        for point, rmse in points:
+            groups.setdefault(cell(point.get(key)), []).append(rmse)
+        for value, rmses in groups.items():
+            measured = [r for r in rmses if r is not None]
+            mean, std = mean_std(measured)
+            out.append({"key": key, "value": value, "runs": len(rmses), "measured": len(measured),
+                        "mean": mean, "std": std})
+    return out
+
+
+def cell(value) -> str:
+    """A swept value as a table cell: a string as it is, a number in its shortest form."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return f"{value:g}"
+    return repr(value)
+
+
 TEMPLATES.env.filters["num"] = _fmt
 TEMPLATES.env.filters["when"] = _when
-TEMPLATES.env.globals.update(ROOT=ROOT, STATES=queries.STATES, cell=queries.cell)
+TEMPLATES.env.globals.update(ROOT=ROOT, STATES=STATES, cell=cell)
 
 
 def render(request: Request, viewer: Viewer, template: str, status_code: int = 200, **context) -> HTMLResponse:

@@ -6,15 +6,14 @@ from typing import Annotated
 
 from fastapi import Query, Request
 from fastapi.responses import HTMLResponse, Response
-from sqlalchemy import select
 
 from beaconlib import (
     BeaconLabError,
     read_survey,
 )
-from service import sheets, surveys
+from service import queries, sheets
 from service.errors import Conflict, NotFound
-from service.models import DatasetRecord, Job, MapRecord, Run
+from service.models import DatasetRecord
 from service.pages.common import PAGE_SIZE, _db, render, router
 from service.pages.session import (
     reader,
@@ -32,8 +31,8 @@ def datasets_page(request: Request, page: Annotated[int, Query(ge=1, le=100_000)
     viewer = reader(request)
     with _db(request) as session:
         # by id, as the API lists them and as the maps page lists maps
-        records, total = surveys.list_datasets(session, limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
-        scored = surveys.scored_by(session, dataset_ids=[r.id for r in records])
+        records, total = queries.datasets.list_datasets(session, limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
+        scored = queries.datasets.scored_by(session, dataset_ids=[r.id for r in records])
         items = [{"id": r.id, "name": r.name, "format": r.format, "transmitters": r.transmitters, "points": r.points,
                   "groups": r.groups, "heard": r.heard_fraction, "scored_by": scored.get(r.id),
                   "box": (r.x_min, r.y_min, r.x_max, r.y_max), "created": getattr(r, "created_at", None)}
@@ -54,9 +53,8 @@ def dataset_picture(request: Request, dataset_id: DbId):
         record = session.get(DatasetRecord, dataset_id)
         if record is None:
             raise NotFound(f"dataset {dataset_id} not found")
-        run_id = surveys.scored_by(session, dataset_ids=[dataset_id]).get(dataset_id)
-        run = session.execute(select(Run.map_id, Job.finished_at).join(Job, Job.run_id == Run.id)
-                              .where(Run.id == run_id)).first() if run_id else None
+        run_id = queries.datasets.scored_by(session, dataset_ids=[dataset_id]).get(dataset_id)
+        run = queries.runs.finish_of(session, run_id=run_id) if run_id else None
         # what is drawn, not only the id: SQLite gives a deleted dataset's id to the next one
         key = ("dataset", dataset_id, record.name, record.points_sha256, record.transmitters_sha256, run_id,
                str(run.finished_at) if run else None)
@@ -67,8 +65,8 @@ def dataset_picture(request: Request, dataset_id: DbId):
             section = sheets.result_section(session, store, run_id, "survey") if run else None
         except RenderError:
             section = None
-        plan = session.get(MapRecord, run.map_id) if section else None
-        width, height = (plan.width, plan.height) if plan else surveys.frame_size(record)
+        plan = queries.maps.get(session, map_id=run.map_id) if section else None
+        width, height = (plan.width, plan.height) if plan else queries.datasets.frame_size(record)
         walls = plan.walls if plan else []
         files = store.path(record.points_sha256), store.path(record.transmitters_sha256)
         title = f"{record.name}: {record.points} points, {record.transmitters} transmitters"

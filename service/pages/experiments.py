@@ -12,19 +12,27 @@ import yaml
 from fastapi import Form, Query, Request
 from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse
 from pydantic import ValidationError
-from sqlalchemy import select
 
 from beaconlib import (
     JobState,
     compact_spec,
     protocol,
 )
-from service import actions, crud, metric_points
+from service import actions, metric_points, queries, submission
 from service.errors import Invalid, NotFound
-from service.models import Experiment, MapRecord, Run
-from service.pages import queries
 from service.pages.assets import rerun_viewer_version
-from service.pages.common import PAGE_SIZE, ROOT, SORTS, _db, render, router
+from service.pages.common import (
+    PAGE_SIZE,
+    ROOT,
+    SORTS,
+    STATES,
+    _db,
+    cell,
+    mean_std,
+    render,
+    router,
+    sweep_summary,
+)
 from service.pages.session import (
     reader,
     submitter,
@@ -47,12 +55,12 @@ def experiments_page(request: Request, state: Annotated[str | None, Query(max_le
         map_id = None
         if map:
             try:
-                map_id = crud.resolve_map(session, ref=map).id
+                map_id = queries.maps.resolve(session, ref=map).id
             except NotFound:
                 notice, map_id = f"no map named {map!r}", -1
-        rows, total = queries.experiments(session, state=state, map_id=map_id, kind=kind or None, text=q or None,
+        rows, total = queries.experiments.page(session, state=state, map_id=map_id, kind=kind or None, text=q or None,
                                           limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
-        map_names = session.scalars(select(MapRecord.name).order_by(MapRecord.name).limit(500)).all()
+        map_names = queries.maps.names(session)
     filters = {k: v for k, v in {"state": state, "map": map, "kind": kind, "q": q}.items() if v}
     pages = max(1, -(-total // PAGE_SIZE))
 
@@ -104,12 +112,12 @@ def _axis(values: list, top: float, bottom: float):
         def number(v):
             return bottom - (v - lo) / span * (bottom - top)
 
-        return number, [(number(v), queries.cell(v)) for v in sorted({min(values), max(values)})]
-    order = sorted({queries.cell(v) for v in values})
+        return number, [(number(v), cell(v)) for v in sorted({min(values), max(values)})]
+    order = sorted({cell(v) for v in values})
     gap = (bottom - top) / max(1, len(order) - 1)
 
     def category(v):
-        return bottom - order.index(queries.cell(v)) * gap if len(order) > 1 else (top + bottom) / 2
+        return bottom - order.index(cell(v)) * gap if len(order) > 1 else (top + bottom) / 2
 
     return category, [(category(v), v) for v in order]
 
@@ -137,7 +145,7 @@ def parallel_coordinates(rows: list[dict], keys: list[str]) -> dict | None:
         points = " ".join(f"{axes[a]['x']:.1f},{position[name](r['rmse'] if name == 'RMSE' else r['point'].get(name)):.1f}"
                           for a, name in enumerate(names))
         lines.append({"points": points, "colour": _ramp((r["rmse"] - lo) / ((hi - lo) or 1.0)),
-                      "title": f"run {r['id']}: " + ", ".join(f"{k}={queries.cell(r['point'].get(k))}" for k in keys)
+                      "title": f"run {r['id']}: " + ", ".join(f"{k}={cell(r['point'].get(k))}" for k in keys)
                       + f", RMSE {r['rmse']:.4g}"})
     return {"width": PC_WIDTH, "height": PC_HEIGHT, "top": top, "bottom": bottom, "axes": axes, "lines": lines,
             "low": lo, "high": hi}
@@ -151,10 +159,8 @@ def experiment_page(request: Request, experiment_id: DbId,
                     sort: Annotated[str, Query(max_length=200)] = "id"):
     viewer = reader(request)
     with _db(request) as session:
-        experiment = session.get(Experiment, experiment_id)
-        if experiment is None:
-            raise NotFound(f"experiment {experiment_id} not found")
-        runs = queries.experiment_runs(session, experiment_id)
+        experiment = queries.experiments.get(session, experiment_id=experiment_id)
+        runs = queries.experiments.runs_of(session, experiment_id=experiment_id)
         keys = list((experiment.sweep or {}).keys())
         rows = [{"id": run.id, "state": str(job.state), "progress": job.progress, "rmse": run.rmse,
                  "max_error": run.max_error, "num_beacons": run.num_beacons, "seed": run.seed,
@@ -162,16 +168,16 @@ def experiment_page(request: Request, experiment_id: DbId,
                  "cancel_requested": job.cancel_requested, "cancellable": not JobState(job.state).final,
                  "retryable": JobState(job.state).retryable,
                  **{f"sweep:{k}": (run.sweep_point or {}).get(k) for k in keys}} for run, job in runs]
-        summary = queries.sweep_summary([(r["point"], r["rmse"]) for r in rows], keys)
-        overall = queries.mean_std([r["rmse"] for r in rows if r["rmse"] is not None])
+        summary = sweep_summary([(r["point"], r["rmse"]) for r in rows], keys)
+        overall = mean_std([r["rmse"] for r in rows if r["rmse"] is not None])
         name, spec = experiment.name, experiment.spec
     descending = sort.startswith("-")
     field = sort.lstrip("-")
     if field in SORTS or field.removeprefix("sweep:") in keys:
         rows.sort(key=_sort_key(field), reverse=descending)
-    counts = {s: sum(r["state"] == s for r in rows) for s in queries.STATES}
+    counts = {s: sum(r["state"] == s for r in rows) for s in STATES}
     started = [r for r in sorted(rows, key=lambda r: r["id"]) if r["state"] != "queued"][:MAX_CURVE_RUNS]
-    curve_groups = {str(r["id"]): ", ".join(f"{k}={queries.cell(v)}" for k, v in sorted(r["point"].items()) if k != "seed")
+    curve_groups = {str(r["id"]): ", ".join(f"{k}={cell(v)}" for k, v in sorted(r["point"].items()) if k != "seed")
                     or "every run" for r in started}
     return render(request, viewer, "experiment.html", experiment_id=experiment_id, name=name, spec=spec,
                   rows=rows, keys=keys, summary=summary, overall=overall, sort=sort, counts=counts,
@@ -200,10 +206,9 @@ def experiment_recording_file(request: Request, experiment_id: DbId):
     (``app.state.recordings``): a reload streams the kept file."""
     reader(request)
     with _db(request) as session:
-        experiment = session.get(Experiment, experiment_id)
-        if experiment is None:
-            raise NotFound(f"experiment {experiment_id} not found")
-        fingerprint = queries.recording_fingerprint(session, experiment_id, MAX_RECORDING_RUNS)
+        queries.experiments.get(session, experiment_id=experiment_id)
+        fingerprint = queries.experiments.recording_fingerprint(session, experiment_id=experiment_id,
+                                                                max_runs=MAX_RECORDING_RUNS)
     path = request.app.state.recordings.get_or_build(fingerprint, lambda: _experiment_recording(request, experiment_id))
     return FileResponse(path, media_type="application/octet-stream",
                         headers={"Content-Disposition": f'attachment; filename="experiment-{experiment_id}.rrd"',
@@ -214,15 +219,12 @@ def _experiment_recording(request: Request, experiment_id: int) -> bytes:
     from service.pages import recording  # rerun-sdk loads with the first recording, not at start-up
 
     with _db(request) as session:
-        experiment = session.get(Experiment, experiment_id)
-        if experiment is None:
-            raise NotFound(f"experiment {experiment_id} not found")
+        experiment = queries.experiments.get(session, experiment_id=experiment_id)
         maps: dict[int, dict] = {}
         runs = []
-        for run in session.scalars(select(Run).where(Run.experiment_id == experiment_id).order_by(Run.id)
-                                   .limit(MAX_RECORDING_RUNS)):
+        for run in queries.experiments.recording_runs(session, experiment_id=experiment_id, limit=MAX_RECORDING_RUNS):
             if run.map_id not in maps:
-                record = session.get(MapRecord, run.map_id)
+                record = queries.maps.get(session, map_id=run.map_id)
                 maps[run.map_id] = {"width": record.width, "height": record.height, "walls": record.walls}
             runs.append({"id": run.id, "point": run.sweep_point, "placement": run.placement,
                          "error_map": run.error_map if run.kind != "survey" else None,
@@ -237,10 +239,7 @@ def _experiment_recording(request: Request, experiment_id: int) -> bytes:
 def experiment_rerun_page(request: Request, experiment_id: DbId):
     viewer = reader(request)
     with _db(request) as session:
-        experiment = session.get(Experiment, experiment_id)
-        if experiment is None:
-            raise NotFound(f"experiment {experiment_id} not found")
-        name = experiment.name
+        name = queries.experiments.get(session, experiment_id=experiment_id).name
     return render(request, viewer, "rerun.html", title=f"Experiment {experiment_id}", name=name,
                   back=f"{ROOT}/experiments/{experiment_id}",
                   recording=f"{ROOT}/experiments/{experiment_id}/{protocol.RECORDING_FILE}", viewer_version=rerun_viewer_version())
@@ -281,7 +280,7 @@ def new_experiment_page(request: Request, from_run: Annotated[int | None, Query(
                            indent=2)
     if from_run is not None:
         with _db(request) as session:
-            run, _job, _name = crud.get_run(session, run_id=from_run)
+            run, _job, _name = queries.runs.get(session, run_id=from_run)
             spec_text = json.dumps(compact_spec(run.spec or {}), indent=2)
     return _new_form(request, viewer, spec_text=spec_text, from_run=from_run)
 
@@ -308,7 +307,7 @@ def new_experiment(request: Request, csrf: Annotated[str, Form(max_length=200)] 
         try:
             checked = ExperimentIn.model_validate(body).model_dump(mode="json")
             with _db(request) as session:
-                experiment, _ = crud.submit_experiment(session, body=checked, idempotency_key=None,
+                experiment, _ = submission.submit_experiment(session, body=checked, idempotency_key=None,
                                                        max_attempts=request.app.state.settings.max_attempts)
                 experiment_id = experiment.id
             return RedirectResponse(f"{ROOT}/experiments/{experiment_id}", status_code=303)

@@ -9,15 +9,12 @@ from typing import Annotated, Literal
 
 from fastapi import File, Form, Query, Request, UploadFile
 from fastapi.responses import HTMLResponse, Response
-from sqlalchemy import select
 
 from beaconlib import (
     map_format_of,
 )
-from service import crud, map_files
+from service import map_files, queries
 from service.errors import Conflict, Invalid, NotFound, ServiceError
-from service.models import MapRecord
-from service.pages import queries
 from service.pages.common import PAGE_SIZE, _db, render, router
 from service.pages.session import (
     reader,
@@ -41,7 +38,7 @@ def maps_page(request: Request, page: Annotated[int, Query(ge=1, le=100_000)] = 
 
 def _maps(request, viewer, page, *, errors, values, status_code, created):
     with _db(request) as session:
-        records, total = queries.maps(session, limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
+        records, total = queries.maps.page(session, limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
         items = [{"id": r.id, "name": r.name, "width": r.width, "height": r.height, "builtin": r.builtin,
                   "walls": r.walls, "sites": r.sites, "size": image_size(r.width, r.height, THUMBNAIL_PIXELS)}
                  for r in records]
@@ -62,11 +59,11 @@ def map_plan_picture(request: Request, map_id: DbId, size: Literal["small", "lar
     pictures = request.app.state.pictures
     key = ("plan", map_id, PLAN_PIXELS[size])
     with _db(request) as session:
-        if session.scalar(select(MapRecord.id).where(MapRecord.id == map_id)) is None:
+        if not queries.maps.exists(session, map_id=map_id):
             raise NotFound(f"map {map_id} not found")
         png = pictures.get(key)
         if png is None:
-            record = session.get(MapRecord, map_id)
+            record = queries.maps.get(session, map_id=map_id)
             try:
                 png = plan_thumbnail_png(record.width, record.height, record.walls, pixels=PLAN_PIXELS[size])
             except RenderError as exc:
@@ -110,7 +107,7 @@ def upload_map(request: Request, file: Annotated[UploadFile, File()],
                 plan = map_files.read_map_file(file, name, format, {"scale": scale_value},
                                                request.app.state.settings.limits)
             with _db(request) as session:  # committed before the page answers
-                created = crud.create_map(session, plan=plan).name
+                created = queries.maps.create(session, plan=plan).name
             return _maps(request, viewer, 1, errors={}, values={}, status_code=201, created=created)
         except Invalid as exc:
             for entry in exc.errors:

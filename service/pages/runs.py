@@ -8,7 +8,6 @@ from typing import Annotated
 
 from fastapi import Form, Query, Request
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
-from sqlalchemy import select
 
 from beaconlib import (
     JobState,
@@ -16,13 +15,12 @@ from beaconlib import (
     config_settings,
     protocol,
 )
-from service import actions, crud, metric_points, sheets
-from service.artifacts import listed, readable, trusted, validate_name
+from service import actions, metric_points, queries, sheets
+from service.artifacts import listed, trusted
 from service.errors import NotFound
-from service.models import Artifact, Experiment, MapRecord
-from service.pages import queries
+from service.models import MapRecord
 from service.pages.assets import rerun_viewer_version
-from service.pages.common import CURVES, MAX_RESULT_BYTES, ROOT, _db, _error, render, router
+from service.pages.common import CURVES, ROOT, _db, cell, render, router
 from service.pages.session import (
     reader,
     submitter,
@@ -38,26 +36,23 @@ from service.text import first_line
 # -- runs ---------------------------------------------------------------------------------------
 
 def _result_doc(session, store, run_id: int) -> dict | None:
-    artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == protocol.RESULT_FILE))
-    if artifact is None or artifact.size > MAX_RESULT_BYTES:
-        return None
+    """The run's result for its environment section; one that cannot be read shows none."""
     try:
-        doc = json.loads(store.path(artifact.sha256).read_bytes())
-    except (OSError, ValueError):
+        return sheets.result_document(session, store, run_id)
+    except RenderError:
         return None
-    return doc if isinstance(doc, dict) else None
 
 
 @router.get("/runs/{run_id}", response_class=HTMLResponse)
 def run_page(request: Request, run_id: DbId):
     viewer = reader(request)
     with _db(request) as session:
-        run, job, map_name = crud.get_run(session, run_id=run_id)
-        artifacts = [a for a in crud.artifacts_of(session, run_id=run_id)
+        run, job, map_name = queries.runs.get(session, run_id=run_id)
+        artifacts = [a for a in queries.artifacts.of_run(session, run_id=run_id)
                      if listed(a.name, viewer.scopes)]
         doc = _result_doc(session, request.app.state.store, run_id) if job.state == JobState.SUCCEEDED else None
-        record = session.get(MapRecord, run.map_id)
-        experiment_name = session.scalar(select(Experiment.name).where(Experiment.id == run.experiment_id))
+        record = queries.maps.get(session, map_id=run.map_id)
+        experiment_name = queries.experiments.get(session, experiment_id=run.experiment_id).name
         context = dict(
             run=run, job=job, state=str(job.state), map_name=map_name, experiment_name=experiment_name,
             spec_json=json.dumps(run.spec, indent=2, sort_keys=True), metrics=run.metrics or {},
@@ -117,7 +112,7 @@ def run_history(request: Request, run_id: DbId):
     """The run's state and curves, for the page's plots (polled while it runs)."""
     reader(request)
     with _db(request) as session:
-        run, job, _ = crud.get_run(session, run_id=run_id)
+        run, job, _ = queries.runs.get(session, run_id=run_id)
         series = metric_points.history(session, run_id=run_id, names=list(CURVES), max_points=2000)
         return JSONResponse({"id": run.id, "state": str(job.state), "progress": job.progress,
                              "final": JobState(job.state).final, "series": series},
@@ -194,14 +189,8 @@ def run_file(request: Request, run_id: DbId, name: str):
     """A file of the run, with the page's credentials (the Rerun viewer loads the recording
     from here); private files need an admin token as in the API."""
     viewer = reader(request)
-    validate_name(name)
-    if (why := readable(name, viewer.scopes)) is not None:
-        return _error(request, viewer, 403, why)
     with _db(request) as session:
-        artifact = session.scalar(select(Artifact).where(Artifact.run_id == run_id, Artifact.name == name))
-        if artifact is None:
-            raise NotFound(f"run {run_id} has no file {name!r}")
-        path, content_type = request.app.state.store.path(artifact.sha256), artifact.content_type
+        path, content_type = actions.artifact_file(session, request.app.state.store, run_id, name, viewer.scopes)
     return FileResponse(path, media_type=content_type, filename=name)
 
 
@@ -237,9 +226,8 @@ def _back(request: Request, default: str) -> str:
 def rerun_page(request: Request, run_id: DbId):
     viewer = reader(request)
     with _db(request) as session:
-        run, _job, _ = crud.get_run(session, run_id=run_id)
-        has = session.scalar(select(Artifact.id).where(Artifact.run_id == run_id, Artifact.name == protocol.RECORDING_FILE))
-        if has is None:
+        run, _job, _ = queries.runs.get(session, run_id=run_id)
+        if queries.artifacts.named(session, run_id=run_id, name=protocol.RECORDING_FILE) is None:
             raise NotFound(f"run {run_id} has no recording (yet)")
     return render(request, viewer, "rerun.html", title=f"Run {run_id}", name=run.spec.get("name") if run.spec else "",
                   back=f"{ROOT}/runs/{run_id}",
@@ -258,7 +246,7 @@ def compare_page(request: Request, run: Annotated[list[int] | None, Query(max_le
     items = []
     with _db(request) as session:
         for rid in ids:
-            r, job, map_name = crud.get_run(session, run_id=rid)
+            r, job, map_name = queries.runs.get(session, run_id=rid)
             top = None
             if r.error_map is not None and r.kind != "survey":
                 try:
@@ -283,7 +271,7 @@ def configuration_labels(ids: list[int], differences: list[tuple[str, list]]) ->
     """Each run's configuration as a label (what sets it apart from the others, its seed
     aside): runs with one label are one configuration, drawn as one mean ± std band."""
     keys = [(k, values) for k, values in differences if k != "seed"]
-    return {str(rid): ", ".join(f"{k}={queries.cell(values[i])}" for k, values in keys) or "same configuration"
+    return {str(rid): ", ".join(f"{k}={cell(values[i])}" for k, values in keys) or "same configuration"
             for i, rid in enumerate(ids)}
 
 

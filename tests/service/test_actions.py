@@ -8,10 +8,10 @@ import logging
 import pytest
 
 from beaconlib import JobState
-from service import actions, counters, crud, queue
+from service import actions, counters, queue, submission
 from service.db import Database
 from service.errors import Conflict, NotFound
-from service.models import Job
+from service.models import Job, Run
 
 
 @pytest.fixture
@@ -23,7 +23,7 @@ def db(migrated_url):
 
 def _experiment(db: Database, seeds=(0, 1)) -> list[int]:
     with db.session() as session:
-        experiment, _ = crud.submit_experiment(session, body={"spec": {"preset": "smoke"}, "sweep": {"seed": list(seeds)}},
+        experiment, _ = submission.submit_experiment(session, body={"spec": {"preset": "smoke"}, "sweep": {"seed": list(seeds)}},
                                                idempotency_key=None, max_attempts=3)
         return [run.id for run in experiment.runs]
 
@@ -58,7 +58,7 @@ def test_cancelling_an_experiment_cancels_the_queued_and_asks_the_running(db):
                                     check_expired=False)
     assert [c.run_id for c in claimed] == [first]
     with db.session() as session:
-        experiment = session.get(crud.Run, first).experiment_id
+        experiment = session.get(Run, first).experiment_id
         actions.cancel_experiment(session, experiment)
     assert _state(db, second) is JobState.CANCELLED
     with db.session() as session:

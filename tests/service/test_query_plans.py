@@ -11,11 +11,10 @@ from datetime import UTC, datetime
 import pytest
 from sqlalchemy import event, func, insert, select, update
 
-from service import crud, leaderboard, queue
+from service import leaderboard, queries, queue
 from service.db import Database
 from service.migrate import upgrade
 from service.models import Experiment, Job, Run
-from service.pages import queries
 
 RUNS = 3000
 
@@ -84,7 +83,7 @@ def listing_plans(db: Database, **filters) -> tuple[list, list[str]]:
     found = {}
 
     def listing(s):
-        found["rows"] = crud.list_runs(s, filters=filters, order_by="metrics.rmse", limit=50, offset=0)[0]
+        found["rows"] = queries.runs.page(s, filters=filters, order_by="metrics.rmse", limit=50, offset=0)[0]
 
     plans = plans_of(db, listing, "SELECT runs.id")
     return found["rows"], plans
@@ -161,7 +160,7 @@ def test_the_experiments_filters_read_indexes(populated, filters, matches):
     found = {}
 
     def page(s):
-        found["page"] = queries.experiments(s, **{"state": None, "map_id": None, "kind": None, "text": None,
+        found["page"] = queries.experiments.page(s, **{"state": None, "map_id": None, "kind": None, "text": None,
                                                   **filters}, limit=25, offset=0)
 
     plans = plans_of(populated, page, "SELECT")
@@ -175,5 +174,5 @@ def test_a_page_past_the_last_still_counts_the_matches(populated):
     with populated.session() as s:
         for filters in ({}, {"state": "succeeded"}, {"map_id": 3, "kind": "localization"}):
             args = {"state": None, "map_id": None, "kind": None, "text": None, **filters}
-            assert queries.experiments(s, **args, limit=25, offset=25) == ([], 1)
-        assert queries.experiments(s, state=None, map_id=4, kind=None, text=None, limit=25, offset=0) == ([], 0)
+            assert queries.experiments.page(s, **args, limit=25, offset=25) == ([], 1)
+        assert queries.experiments.page(s, state=None, map_id=4, kind=None, text=None, limit=25, offset=0) == ([], 0)

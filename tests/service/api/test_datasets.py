@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from sqlalchemy import select
 
 from beaconlib import ExperimentSpec, ReadLimits, read_survey, read_tetam, write_survey
-from service import crud
+from service import queries
 from service.app import collect_artifacts
 from service.models import DatasetRecord, Experiment, Run
 from tests.service.conftest import make_client
@@ -319,7 +319,7 @@ def test_the_artifact_collector_keeps_a_datasets_files(client):
     upload(client)
     with client.app.state.db.session() as session:
         [row] = session.scalars(select(DatasetRecord)).all()
-        assert crud.referenced_digests(session) >= {row.points_sha256, row.transmitters_sha256}
+        assert queries.artifacts.referenced_digests(session) >= {row.points_sha256, row.transmitters_sha256}
     assert collect_artifacts(client.app.state.db, client.app.state.store, grace_seconds=0) == 0
     for name in ("points", "transmitters"):
         assert client.get(f"/api/v1/datasets/office/files/{name}", headers=SUBMIT).status_code == 200

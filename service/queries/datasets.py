@@ -1,5 +1,5 @@
-"""Survey datasets in the database, keyword-only like ``service.crud``: create, find by name
-or id, list, delete (unused ones only), and the reference a ``survey`` spec makes.
+"""Survey datasets in the database: create, find by name or id, list, delete (unused ones
+only), and the reference a ``survey`` spec (or a fitted propagation) makes.
 
 A run uses a dataset when its stored spec's ``survey.dataset`` is the dataset's id (submit
 resolves a name to the id, ``spec_dataset``). The reference is checked under a row lock on

@@ -1,22 +1,52 @@
-"""What the pages read that the API's listings do not give in one query: experiments with their
-runs counted per state, the queue's counts and holders. Each reads the page's rows only (the
-counts of an experiments page are grouped over its own experiments' runs, through the
+"""Experiments: the experiments page's rows (filtered, each with its runs counted per state,
+its best RMSE beside chance and what sets its configuration apart), the API's listing, an
+experiment with its runs, and what its recording is built from. Each reads the page's rows
+only (the counts of a page are grouped over its own experiments' runs, through the
 ``ix_runs_experiment`` index), so a page costs the same with 100 runs or 100,000; a filter
 reads index entries, never a run's row (``benchmarks/page_latency.py``)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, defer
 
 from beaconlib import JobState, distinguishing_settings
+from service.errors import NotFound
 from service.models import Experiment, Job, MapRecord, MetricPoint, Run
 
-STATES = [s.value for s in JobState]
-FINAL_STATES = [s.value for s in JobState if s.final]  # succeeded, failed, cancelled (beaconlib.JobState)
+FINAL = [s.value for s in JobState if s.final]  # succeeded, failed, cancelled: the bar's order
+
+
+def get(session: Session, *, experiment_id: int) -> Experiment:
+    experiment = session.get(Experiment, experiment_id)
+    if experiment is None:
+        raise NotFound(f"experiment {experiment_id} not found")
+    return experiment
+
+
+def newest(session: Session, *, limit: int, offset: int) -> tuple[list[tuple[Experiment, int]], int]:
+    """Experiments newest first with how many runs each has (one grouped count for the
+    page), and how many experiments there are."""
+    total = session.scalar(select(func.count()).select_from(Experiment))
+    rows = session.scalars(select(Experiment).order_by(Experiment.id.desc()).limit(limit).offset(offset)).all()
+    counts = dict(session.execute(select(Run.experiment_id, func.count()).where(
+        Run.experiment_id.in_([e.id for e in rows])).group_by(Run.experiment_id)).all()) if rows else {}
+    return [(e, counts.get(e.id, 0)) for e in rows], total
+
+
+def with_maps(session: Session, *, experiment_id: int):
+    """(run, job, map name) of every run of the experiment, by id."""
+    return session.execute(
+        select(Run, Job, MapRecord.name).join(Job, Job.run_id == Run.id)
+        .join(MapRecord, MapRecord.id == Run.map_id).where(Run.experiment_id == experiment_id).order_by(Run.id)
+    ).all()
+
+
+def recording_runs(session: Session, *, experiment_id: int, limit: int) -> list[Run]:
+    """The first ``limit`` runs of the experiment, whole (an experiment's recording draws them)."""
+    return list(session.scalars(select(Run).where(Run.experiment_id == experiment_id).order_by(Run.id).limit(limit)))
 
 
 @dataclass
@@ -40,7 +70,7 @@ class ExperimentRow:
         then the running ones' progress; a cancelled run is never shown as done."""
         if not self.total:
             return []
-        out = [(s, self.counts.get(s, 0) / self.total) for s in FINAL_STATES]
+        out = [(s, self.counts.get(s, 0) / self.total) for s in FINAL]
         out.append(("running", sum(p for _, p in self.running) / self.total))
         return [(s, f) for s, f in out if f > 0]
 
@@ -51,7 +81,7 @@ class ExperimentRow:
     @property
     def done_fraction(self) -> float:
         """Finished runs plus the running ones' progress, over all runs."""
-        finished = sum(self.counts.get(s, 0) for s in FINAL_STATES)
+        finished = sum(self.counts.get(s, 0) for s in FINAL)
         return (finished + sum(p for _, p in self.running)) / self.total if self.total else 0.0
 
 
@@ -59,7 +89,7 @@ def _like(text: str) -> str:
     return "%" + text.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
 
 
-def experiments(session: Session, *, state: str | None, map_id: int | None, kind: str | None, text: str | None,
+def page(session: Session, *, state: str | None, map_id: int | None, kind: str | None, text: str | None,
                 limit: int, offset: int) -> tuple[list[ExperimentRow], int]:
     """One page of experiments, newest first, filtered; and how many match."""
     conditions = []
@@ -144,103 +174,14 @@ def _experiment_row(ident: int, name: str, created, spec: dict | None, sweep: di
     return row
 
 
-def experiment_runs(session: Session, experiment_id: int):
+def runs_of(session: Session, *, experiment_id: int):
     """(run, job) of every run of the experiment, by id (the heavy JSON columns unread)."""
     return session.execute(
         select(Run, Job).join(Job, Job.run_id == Run.id).where(Run.experiment_id == experiment_id)
         .options(defer(Run.spec), defer(Run.placement), defer(Run.error_map)).order_by(Run.id)).all()
 
 
-def mean_std(values: list[float]) -> tuple[float | None, float | None]:
-    """Mean and sample standard deviation (None with fewer than two values)."""
-    if not values:
-        return None, None
-    mean = sum(values) / len(values)
-    if len(values) < 2:
-        return mean, None
-    return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / (len(values) - 1))
-
-
-def sweep_summary(points: list[tuple[dict, float | None]], keys: list[str]) -> list[dict]:
-    """For each swept key but ``seed``, per value: the runs, and the mean ± std of their RMSE
-    (over the runs that have one)."""
-    out = []
-    for key in keys:
-        if key == "seed":
-            continue
-        groups: dict[str, list] = {}
-        for point, rmse in points:
-            groups.setdefault(cell(point.get(key)), []).append(rmse)
-        for value, rmses in groups.items():
-            measured = [r for r in rmses if r is not None]
-            mean, std = mean_std(measured)
-            out.append({"key": key, "value": value, "runs": len(rmses), "measured": len(measured),
-                        "mean": mean, "std": std})
-    return out
-
-
-def cell(value) -> str:
-    """A swept value as a table cell: a string as it is, a number in its shortest form."""
-    if isinstance(value, str):
-        return value
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return f"{value:g}"
-    return repr(value)
-
-
-QUEUE_STATES = (JobState.QUEUED, JobState.RUNNING)
-
-
-def queue_counts(session: Session) -> dict[str, int]:
-    """The queued and running jobs (the finished ones, most of a lab's, are the experiments
-    page's to count: counting them here read every job, 27 ms of each refresh at 100,000)."""
-    counts = {str(s): 0 for s in QUEUE_STATES}
-    for st, n in session.execute(select(Job.state, func.count()).where(Job.state.in_(QUEUE_STATES))
-                                 .group_by(Job.state)):
-        counts[str(st)] = n
-    return counts
-
-
-def running_jobs(session: Session, limit: int = 200):
-    """(job, run id, experiment id, experiment name, map name) of the running jobs, oldest first."""
-    return session.execute(
-        select(Job, Run.id, Run.experiment_id, Experiment.name, MapRecord.name)
-        .join(Run, Run.id == Job.run_id).join(Experiment, Experiment.id == Run.experiment_id)
-        .join(MapRecord, MapRecord.id == Run.map_id)
-        .where(Job.state == JobState.RUNNING).order_by(Job.started_at, Job.id).limit(limit)).all()
-
-
-def queued_next(session: Session, limit: int = 20):
-    """The next queued jobs in claim order (priority, then id)."""
-    return session.execute(
-        select(Job, Run.id, Run.experiment_id, Experiment.name)
-        .join(Run, Run.id == Job.run_id).join(Experiment, Experiment.id == Run.experiment_id)
-        .where(Job.state == JobState.QUEUED).order_by(Job.priority.desc(), Job.id).limit(limit)).all()
-
-
-@dataclass(frozen=True)
-class MapRow:
-    """A map as the maps page lists it: its counts, never its walls (the picture is drawn
-    apart, ``plan.png``)."""
-
-    id: int
-    name: str
-    width: float
-    height: float
-    builtin: bool
-    walls: int
-    sites: int
-
-
-def maps(session: Session, limit: int, offset: int) -> tuple[list[MapRow], int]:
-    total = session.scalar(select(func.count()).select_from(MapRecord))
-    rows = session.execute(select(MapRecord.id, MapRecord.name, MapRecord.width, MapRecord.height, MapRecord.builtin,
-                                  func.json_array_length(MapRecord.walls), func.json_array_length(MapRecord.sites))
-                           .order_by(MapRecord.id).limit(limit).offset(offset)).all()
-    return [MapRow(*r[:5], walls=r[5] or 0, sites=r[6] or 0) for r in rows], total
-
-
-def recording_fingerprint(session: Session, experiment_id: int, max_runs: int) -> str:
+def recording_fingerprint(session: Session, *, experiment_id: int, max_runs: int) -> str:
     """What an experiment's recording is built from, in a string that changes whenever the
     recording would: each of its first ``max_runs`` runs with its job's state, progress,
     attempts and finish, and the count and newest id of their metric points."""
