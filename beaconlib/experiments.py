@@ -2,10 +2,11 @@
 of ``beaconlib.results`` (JSON-ready; ``validate_result`` accepts it), the same for every
 method so that all of them compare.
 
-Each method family has one runner behind the ``Runner`` protocol, registered in
-``RUNNERS`` under the name ``runner_name(spec)`` gives (the subpackage it lives in); a runner returns the method's part of the document (metrics, placement, error
-map, history, estimates, its timings and, where it chose one, the ``environment`` device)
-and ``run_experiment`` adds what every run has: kind, spec, total time, versions and seed."""
+Each method family has one runner behind the ``Runner`` protocol, registered in ``RUNNERS``
+under the name ``runner_name(spec)`` gives (the subpackage it lives in); a runner returns
+the method's part of the document (metrics, placement, error map, history, estimates, its
+timings and, where it chose one, the ``environment`` device) and ``run_experiment`` adds
+what every run has: kind, spec, total time, versions and seed."""
 
 from __future__ import annotations
 

@@ -102,14 +102,23 @@ def resolve(data: Any) -> Any:
         return data
     inference = data.get("inference") or {}
     if isinstance(inference, dict):
-        data["inference"] = {**preset_values(name, "inference"), **{k: v for k, v in inference.items() if v is not None}}
+        data["inference"] = {
+            **preset_values(name, "inference"),
+            **{k: v for k, v in inference.items() if v is not None},
+        }
     placement = data.get("placement") or {}
     regularizer = (placement.get("regularizer") or {}) if isinstance(placement, dict) else None
     if isinstance(regularizer, dict):
         map_name = data.get("map")
-        per_map = {"eta": PAPER_ETA[map_name]} if name == "paper" and isinstance(map_name, str) \
-            and map_name in PAPER_ETA else {}
-        data["placement"] = {**placement, "regularizer": {**preset_values(name, "regularizer"), **per_map, **regularizer}}
+        per_map = (
+            {"eta": PAPER_ETA[map_name]}
+            if name == "paper" and isinstance(map_name, str) and map_name in PAPER_ETA
+            else {}
+        )
+        data["placement"] = {
+            **placement,
+            "regularizer": {**preset_values(name, "regularizer"), **per_map, **regularizer},
+        }
     return data
 
 

@@ -170,7 +170,9 @@ def _check_localization(spec: ExperimentSpec, plan: FloorPlan) -> None:
     if inf.kind == "learned":
         sites = plan.num_sites if p.kind == "learned" else beacons
         if t.locations == "uniform":
-            _table("training.location_count", t.location_count * sites, SAMPLE_BYTES_PER_ENTRY, "training location tables")
+            _table(
+                "training.location_count", t.location_count * sites, SAMPLE_BYTES_PER_ENTRY, "training location tables"
+            )
         else:
             lattice = _grid("training.lattice_step", plan, t.lattice_step)
             _table("training.lattice_step", lattice * sites, LATTICE_BYTES_PER_ENTRY, "training lattice tables")
@@ -212,10 +214,13 @@ def _check_fig3(spec: ExperimentSpec) -> None:
                   + m * math.log(p) + (others - m) * math.log1p(-p))
         draws = sel.trials * math.exp(-log_pm) if -log_pm < 700 else math.inf
         if draws > MAX_DEPLOYMENT_DRAWS:
-            raise BeaconLabError("selection.beacons_in_range", f"with {sel.nodes} nodes about {others * p:.0f} "
-                                 f"beacons are in range; exactly {m} happens once in ~{math.exp(min(-log_pm, 700)):.2g} "
-                                 f"deployments: ~{draws:.2g} draws for {sel.trials:,} trials (at most "
-                                 f"{MAX_DEPLOYMENT_DRAWS:.0e})")
+            raise BeaconLabError(
+                "selection.beacons_in_range",
+                f"with {sel.nodes} nodes about {others * p:.0f} "
+                f"beacons are in range; exactly {m} happens once in ~{math.exp(min(-log_pm, 700)):.2g} "
+                f"deployments: ~{draws:.2g} draws for {sel.trials:,} trials (at most "
+                f"{MAX_DEPLOYMENT_DRAWS:.0e})",
+            )
         return
     # whatever falls in range: the exhaustive optimum lists every subset of each size
     n = round(others * p)

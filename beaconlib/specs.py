@@ -1,9 +1,9 @@
 """Experiment specs: the pydantic models shared by the service and the worker.
 
 A spec names a ``kind`` (``localization``, ``beacon-selection``, ``network-localization``,
-``survey``: see ``beaconlib.survey_spec``) and its sections. Presets fill every field the user leaves out, so a validated spec is
-the normalised, fully explicit form that is stored and run. Unknown fields are rejected
-and every error names its field path."""
+``survey``: see ``beaconlib.survey_spec``) and its sections. Presets fill every field the
+user leaves out, so a validated spec is the normalised, fully explicit form that is stored
+and run. Unknown fields are rejected and every error names its field path."""
 
 from __future__ import annotations
 

@@ -99,12 +99,27 @@ def bench(database_url: str, label: str, beats: int, members: int, processes: in
             stored = sum(http.get(f"/api/v1/runs/{job['run_id']}/history?name=mse&max_points=2",
                                   headers=SUBMIT).json()["mse"]["iteration"][-1] == last for job in jobs)
         points = members * beats * POINTS
-        report(f"heartbeat_ingest_{label}", server_processes=processes, members=members, points=points, seconds=seconds,
-               points_per_second=points / seconds, target_points_per_second=100_000,
-               ratio_to_target=points / seconds / 100_000, runs_with_history=stored)
-        report(f"run_listing_{label}", samples_quiet=len(quiet), quiet_p50_ms=statistics.median(quiet) * 1e3, quiet_p99_ms=p99(quiet) * 1e3,
-               busy_p50_ms=statistics.median(sampled) * 1e3, busy_p99_ms=p99(sampled) * 1e3,
-               busy_samples=len(sampled), p99_ratio_busy_to_quiet=p99(sampled) / p99(quiet))
+        report(
+            f"heartbeat_ingest_{label}",
+            server_processes=processes,
+            members=members,
+            points=points,
+            seconds=seconds,
+            points_per_second=points / seconds,
+            target_points_per_second=100_000,
+            ratio_to_target=points / seconds / 100_000,
+            runs_with_history=stored,
+        )
+        report(
+            f"run_listing_{label}",
+            samples_quiet=len(quiet),
+            quiet_p50_ms=statistics.median(quiet) * 1e3,
+            quiet_p99_ms=p99(quiet) * 1e3,
+            busy_p50_ms=statistics.median(sampled) * 1e3,
+            busy_p99_ms=p99(sampled) * 1e3,
+            busy_samples=len(sampled),
+            p99_ratio_busy_to_quiet=p99(sampled) / p99(quiet),
+        )
 
 
 def main() -> None:

@@ -5,10 +5,10 @@ Fig. 4(a) gives a test error of 0.27 for this set-up (R = 2, Gaussian kernel, si
 Run it in a fresh process (peak RSS is the process's maximum).
 
 ``--offsets N`` runs the example with the base grid at N x N offsets in its cells
-(``network.base_offset`` (i/N, j/N), and ((i + 1/2)/N, (j + 1/2)/N)) and prints the test error's median and range over them
-beside the cell-centre grid's (0.5), without an intercept (the example's literal Eq. 2-4
-form) and with one: where the grid sits moves the error (issue 26), so the
-coarse study is reported over offsets rather than at one."""
+(``network.base_offset`` (i/N, j/N), and ((i + 1/2)/N, (j + 1/2)/N)) and prints the test
+error's median and range over them beside the cell-centre grid's (0.5), without an intercept
+(the example's literal Eq. 2-4 form) and with one: where the grid sits moves the error
+(issue 26), so the coarse study is reported over offsets rather than at one."""
 
 from __future__ import annotations
 

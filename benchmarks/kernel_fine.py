@@ -57,7 +57,10 @@ SETTINGS = [
     ("second tier + intercept (SVC)", {"kernel": "second-tier", "intercept": True}),
     ("second tier, sigma 4", {"kernel": "second-tier", "sigma": 4.0}),
     ("second tier, discs over the field", {"kernel": "second-tier", "disc_area": "field"}),
-    ("second tier, perturbed grid edge to edge, sigma 4", {"kernel": "second-tier", "base_grid": "field-edges", "sigma": 4.0}),
+    (
+        "second tier, perturbed grid edge to edge, sigma 4",
+        {"kernel": "second-tier", "base_grid": "field-edges", "sigma": 4.0},
+    ),
     ("second tier, exact grid (cell centres)", {"kernel": "second-tier", **EXACT}),
     ("second tier, exact grid, discs over the field", {"kernel": "second-tier", **EXACT, "disc_area": "field"}),
     ("second tier, exact grid edge to edge", {"kernel": "second-tier", **EDGES}),

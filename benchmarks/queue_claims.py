@@ -91,10 +91,19 @@ def bench(database_url: str, label: str, jobs: int, claimers: int, workers: int)
         doubles = len(claimed) - len(set(claimed))
         ceiling = healthz_rate(url, claimers, jobs)
         target = 500 if label == "sqlite" else 2000
-        report(f"queue_claims_{label}_{claimers}", server_processes=workers, jobs=jobs, claimed=len(claimed), double_claims=doubles,
-               lost=jobs - len(set(claimed)), claims_per_s=len(claimed) / seconds, target=target,
-               ratio_to_target=len(claimed) / seconds / target, healthz_per_s=ceiling,
-               claims_per_healthz=len(claimed) / seconds / ceiling)
+        report(
+            f"queue_claims_{label}_{claimers}",
+            server_processes=workers,
+            jobs=jobs,
+            claimed=len(claimed),
+            double_claims=doubles,
+            lost=jobs - len(set(claimed)),
+            claims_per_s=len(claimed) / seconds,
+            target=target,
+            ratio_to_target=len(claimed) / seconds / target,
+            healthz_per_s=ceiling,
+            claims_per_healthz=len(claimed) / seconds / ceiling,
+        )
 
 
 def main():

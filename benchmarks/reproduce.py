@@ -76,9 +76,22 @@ def run_one(spec: dict, path: Path, threads: int) -> None:
     started = time.perf_counter()
     result = run_experiment(parse_spec(spec))
     wall = time.perf_counter() - started
-    path.write_text(json.dumps({"spec": spec, "metrics": result["metrics"], "timing": result["timing"],
-                                "placement": result["placement"], "error_map": result.get("error_map"), "wall_s": wall, "threads": threads,
-                                "commit": commit(), "date": time.strftime("%Y-%m-%d")}, default=float))
+    path.write_text(
+        json.dumps(
+            {
+                "spec": spec,
+                "metrics": result["metrics"],
+                "timing": result["timing"],
+                "placement": result["placement"],
+                "error_map": result.get("error_map"),
+                "wall_s": wall,
+                "threads": threads,
+                "commit": commit(),
+                "date": time.strftime("%Y-%m-%d"),
+            },
+            default=float,
+        )
+    )
 
 
 def run_all(todo: list[tuple[dict, Path]], jobs: int) -> None:
@@ -157,7 +170,10 @@ def tables(out: Path, maps: list[str], seeds: list[int], methods: list[str], lay
     for map_name in maps:
         ratios, beacons = [], []
         for seed in seeds:
-            learned, human = loaded.get((map_name, "learned/learned", seed)), loaded.get((map_name, "human/learned", seed))
+            learned, human = (
+                loaded.get((map_name, "learned/learned", seed)),
+                loaded.get((map_name, "human/learned", seed)),
+            )
             if learned and human:
                 ratios.append(learned["metrics"]["rmse"] / human["metrics"]["rmse"])
                 beacons.append(learned["metrics"]["num_beacons"])

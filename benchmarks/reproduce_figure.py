@@ -93,7 +93,9 @@ def draw(runs: dict, maps: list[str], path: Path, title: str) -> None:
     ImageDraw.Draw(text).text((2, 2), label, fill="black", font=font)
     text = text.rotate(90, expand=True)
     img.paste(text, (14, int(height / 2 - text.height / 2)), text)
-    legend = "bar: mean over seeds; whiskers: ± 1 std; dots: one seed each; diamond: the paper's Tables I/II (full budget)"
+    legend = (
+        "bar: mean over seeds; whiskers: ± 1 std; dots: one seed each; diamond: the paper's Tables I/II (full budget)"
+    )
     d.text((width / 2, height - 22), legend, fill=(60, 60, 60), font=small, anchor="mm")
     path.parent.mkdir(parents=True, exist_ok=True)
     img.save(path)
@@ -109,7 +111,11 @@ def main():
     runs = load(args.out_dir, args.maps, args.seeds)
     seeds = sorted({s for v in runs.values() for s, _ in v})
     recorded = [r for v in runs.values() for _, r in v]
-    note = ", ".join(sorted({r["date"] for r in recorded})) + ", commit " + ", ".join(sorted({r["commit"] for r in recorded}))
+    note = (
+        ", ".join(sorted({r["date"] for r in recorded}))
+        + ", commit "
+        + ", ".join(sorted({r["commit"] for r in recorded}))
+    )
     title = f"Seed 000 Tables I/II, quick preset and protocol, held-out seeds {', '.join(map(str, seeds))} ({note})"
     draw(runs, args.maps, args.png, title)
     print(f"wrote {args.png}")

@@ -44,11 +44,24 @@ def populate(url: str, runs: int) -> None:
         for i in ids:
             state = rng.choice(STATES)
             rmse = rng.uniform(0.03, 0.3) if state == JobState.SUCCEEDED else None
-            run_rows.append({"id": i, "experiment_id": 1, "map_id": rng.choice([1, 2, 3]), "sweep_point": {},
-                             "spec": {"seed": i}, "kind": "localization", "method": rng.choice(["learned/learned", "nbp:beacon9/knn"]),
-                             "propagation": "standard", "channels": 8, "rmse": rmse,
-                             "max_error": None if rmse is None else 2 * rmse, "num_beacons": rng.randint(5, 600),
-                             "metrics": None if rmse is None else {"rmse": rmse}, "created_at": now})
+            run_rows.append(
+                {
+                    "id": i,
+                    "experiment_id": 1,
+                    "map_id": rng.choice([1, 2, 3]),
+                    "sweep_point": {},
+                    "spec": {"seed": i},
+                    "kind": "localization",
+                    "method": rng.choice(["learned/learned", "nbp:beacon9/knn"]),
+                    "propagation": "standard",
+                    "channels": 8,
+                    "rmse": rmse,
+                    "max_error": None if rmse is None else 2 * rmse,
+                    "num_beacons": rng.randint(5, 600),
+                    "metrics": None if rmse is None else {"rmse": rmse},
+                    "created_at": now,
+                }
+            )
             job_rows.append({"id": i, "run_id": i, "state": state, "priority": 0, "attempts": 1, "max_attempts": 3,
                              "cancel_requested": False, "progress": 1.0, "created_at": now})
             metric_rows += [{"run_id": i, "name": "mse", "iteration": it, "value": 1.0 / it} for it in (100, 200, 300)]

@@ -76,8 +76,12 @@ def main():
     args = parser.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     in_range = None if args.in_range == "null" else int(args.in_range)
-    sel = parse_spec({"kind": "beacon-selection", "selection": {"trials": args.trials, "tdma": args.tdma,
-                                                                 "beacons_in_range": in_range, "c_max": args.c_max}}).selection
+    sel = parse_spec(
+        {
+            "kind": "beacon-selection",
+            "selection": {"trials": args.trials, "tdma": args.tdma, "beacons_in_range": in_range, "c_max": args.c_max},
+        }
+    ).selection
     a = rss_constant(sel.path_loss_exponent, sel.sigma_db)
 
     started = time.perf_counter()
@@ -100,8 +104,16 @@ def main():
     curve = fig3_curve(cs, optimum, values, replicates=replicates)
     bootstrap_seconds = time.perf_counter() - t0
     seconds = time.perf_counter() - started
-    report("selection_fig3", tdma=sel.tdma, beacons_in_range=str(sel.beacons_in_range), seeds=len(seeds), trials_per_seed=sel.trials,
-           seconds=seconds, study_seconds=study_seconds, bootstrap_seconds=bootstrap_seconds)
+    report(
+        "selection_fig3",
+        tdma=sel.tdma,
+        beacons_in_range=str(sel.beacons_in_range),
+        seeds=len(seeds),
+        trials_per_seed=sel.trials,
+        seconds=seconds,
+        study_seconds=study_seconds,
+        bootstrap_seconds=bootstrap_seconds,
+    )
 
     print(f"\nTDMA model: {sel.tdma}; beacons in range: {sel.beacons_in_range or 'unconditioned'}; "
           f"{len(optimum):,} trials ({len(seeds)} seeds x {sel.trials:,}); "

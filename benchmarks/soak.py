@@ -207,11 +207,21 @@ def soak(database_url: str, *, workers: int = 16, jobs: int = 1000, kill_every: 
         series += len(history)
     attempts = Counter(runs[r]["attempts"] for r in run_ids)
     claims = [float(line) for line in (folder / CLAIM_LOG).read_text().split()]
-    figures = {"workers": workers, "jobs": jobs, "service_processes": service_processes, "kills": kills, "seconds": round(elapsed, 1),
-               "jobs_per_minute": round(jobs / elapsed * 60, 1), "claims": len(claims),
-               "claim_p50_ms": round(percentile(claims, 50), 2), "claim_p99_ms": round(percentile(claims, 99), 2),
-               "attempts": dict(sorted(attempts.items())), "metric_series": series,
-               "metric_points": series * len(expected), "folder": str(folder)}
+    figures = {
+        "workers": workers,
+        "jobs": jobs,
+        "service_processes": service_processes,
+        "kills": kills,
+        "seconds": round(elapsed, 1),
+        "jobs_per_minute": round(jobs / elapsed * 60, 1),
+        "claims": len(claims),
+        "claim_p50_ms": round(percentile(claims, 50), 2),
+        "claim_p99_ms": round(percentile(claims, 99), 2),
+        "attempts": dict(sorted(attempts.items())),
+        "metric_series": series,
+        "metric_points": series * len(expected),
+        "folder": str(folder),
+    }
     log(f"[soak] {json.dumps(figures)}")
     return figures
 

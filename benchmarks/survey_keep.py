@@ -37,7 +37,10 @@ def commit() -> str:
 
 def run_example() -> dict:
     spec = json.loads(SPEC.read_text())
-    spec["map"], spec["survey"]["dataset"] = str(SPEC.parent / spec["map"]), str(SPEC.parent / spec["survey"]["dataset"])
+    spec["map"], spec["survey"]["dataset"] = (
+        str(SPEC.parent / spec["map"]),
+        str(SPEC.parent / spec["survey"]["dataset"]),
+    )
     parsed = parse_spec(spec)
     return clean(run_experiment(parsed, plan=load_map(parsed.map)))
 

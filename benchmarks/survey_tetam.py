@@ -68,7 +68,11 @@ def main() -> None:
     survey = read_tetam(args.root)
     survey = replace(survey, xy=survey.xy - origin, transmitter_xy=survey.transmitter_xy - origin)
     tracks = [g for g in survey.groups if not g.startswith("set_")]
-    result = run_experiment(parse_spec(spec(["set_2", *tracks], args.max_per_point, args.iterations, args.methods)), plan=plan, survey=survey)
+    result = run_experiment(
+        parse_spec(spec(["set_2", *tracks], args.max_per_point, args.iterations, args.methods)),
+        plan=plan,
+        survey=survey,
+    )
     validate_result(result)
     if args.out is not None:
         args.out.write_text(json.dumps(result))

@@ -169,7 +169,9 @@ def table(runs: list[dict], labels: dict[int, str], setup: str, chance: dict[int
     for r in runs:
         mark = " *" if best is not None and r["id"] == best["id"] else "  "
         c = chance.get(r["id"])
-        share = "-" if r["rmse"] is None or not c else (f"{r['rmse'] / c:.0%}" + (" near" if r["rmse"] > 0.5 * c else ""))
+        share = (
+            "-" if r["rmse"] is None or not c else (f"{r['rmse'] / c:.0%}" + (" near" if r["rmse"] > 0.5 * c else ""))
+        )
         t.add_row(str(r["id"]), labels.get(r["id"], r["method"]), r["state"],
                   "-" if r["num_beacons"] is None else str(r["num_beacons"]),
                   ("-" if r["rmse"] is None else f"{r['rmse']:.4f}") + mark,
@@ -339,7 +341,9 @@ class Demo:
 
     def follow(self, started: float) -> list[dict]:
         stages = Stages(self.iterations, self.compiles)
-        display = LiveProgress(self.labels, stages) if sys.stdout.isatty() else PlainProgress(self.labels, stages, started)
+        display = (
+            LiveProgress(self.labels, stages) if sys.stdout.isatty() else PlainProgress(self.labels, stages, started)
+        )
         with display:
             while True:
                 runs = self.runs()

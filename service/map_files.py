@@ -90,7 +90,9 @@ def _read_plan(fmt: str, data: bytes, name: str, options: dict, limits: ReadLimi
         return from_dxf(data, name=name, site_grid=site_grid, **given)
     if fmt == "occ":
         text = data.decode("utf-8", errors="replace")
-        grid = read_occ(text if "\n" in text else text + "\n", blocked_value=given.get("blocked_value", 1), limits=limits)
+        grid = read_occ(
+            text if "\n" in text else text + "\n", blocked_value=given.get("blocked_value", 1), limits=limits
+        )
         return _not_a_picture(from_occupancy(grid, cell=grid.cell * given.get("scale", 1.0), name=name,
                                              site_grid=site_grid, limits=limits))
     if "scale" not in given:

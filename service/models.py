@@ -156,7 +156,10 @@ class Job(Base):
             f"(state = {sql_states(JobState.RUNNING)}) = (lease_owner IS NOT NULL AND lease_expires_at IS NOT NULL)",
             name="ck_jobs_lease_iff_running",
         ),
-        CheckConstraint(f"(state = {sql_states(JobState.RUNNING)}) = (lease_token_sha256 IS NOT NULL)", name="ck_jobs_token_iff_running"),
+        CheckConstraint(
+            f"(state = {sql_states(JobState.RUNNING)}) = (lease_token_sha256 IS NOT NULL)",
+            name="ck_jobs_token_iff_running",
+        ),
         Index("ix_jobs_lease", "state", "lease_expires_at"),
         Index("ix_jobs_run_state", "run_id", "state"),  # covers the state filter of run listings
         Index("ix_jobs_state_run", "state", "run_id"),  # the runs in a state, from the index alone

@@ -201,8 +201,13 @@ def _group(session: Session, first: Claimed, *, worker_id: str, capabilities: li
         return [first]
     t = now()
     tokens = [new_lease_token() for _ in rows]
-    conn.execute(_LEASE, [{"job_id": row.id, "owner": worker_id, "token_sha256": digest,
-                           "expires": first.lease_expires_at, "now": t} for row, (_, digest) in zip(rows, tokens, strict=True)])
+    conn.execute(
+        _LEASE,
+        [
+            {"job_id": row.id, "owner": worker_id, "token_sha256": digest, "expires": first.lease_expires_at, "now": t}
+            for row, (_, digest) in zip(rows, tokens, strict=True)
+        ],
+    )
     return [first, *(Claimed(job_id=row.id, run_id=row.run_id, attempt=row.attempts + 1,
                              lease_expires_at=first.lease_expires_at, lease_token=token, group_key=first.group_key)
                      for row, (token, _) in zip(rows, tokens, strict=True))]

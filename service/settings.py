@@ -106,7 +106,9 @@ class Settings(BaseSettings):
     @field_validator("tokens", mode="after")
     @classmethod
     def _digests_only(cls, tokens: dict[str, frozenset[Scope]]) -> dict[str, frozenset[Scope]]:
-        return {key if DIGEST.fullmatch(key) else "sha256:" + token_digest(key): scopes for key, scopes in tokens.items()}
+        return {
+            key if DIGEST.fullmatch(key) else "sha256:" + token_digest(key): scopes for key, scopes in tokens.items()
+        }
 
     def token_hashes(self) -> dict[str, frozenset[Scope]]:
         """Token digest (hex) -> scopes."""

@@ -100,7 +100,8 @@ def pytest_collection_modifyitems(config, items):
     pg_fixtures = {"pg_url", "pg_template", "pg_migrated_url"}
     for item in items:
         params = getattr(getattr(item, "callspec", None), "params", {})
-        if any(isinstance(v, str) and v == "postgres" for v in params.values()) or pg_fixtures & set(getattr(item, "fixturenames", ())):
+        on_postgres = any(isinstance(v, str) and v == "postgres" for v in params.values())
+        if on_postgres or pg_fixtures & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.postgres)
     _long_modules_first(items)
 

@@ -13,7 +13,10 @@ statement, at any depth, read with ``ast``; ``if TYPE_CHECKING:`` blocks excepte
   below everything that serves a request: it imports no router, page, action or submission,
   and nothing but ``service.queries`` builds a SELECT on a table of runs, jobs, maps,
   experiments or artifacts in the routers and pages;
-- no import inside a function, except the few listed with their reason.
+- no import inside a function, except the few listed with their reason;
+- every service module with logic has its test module, where the tests mirror it
+  (``service/queries/maps.py`` -> ``tests/service/queries/test_maps.py``) or where
+  ``TESTED_ELSEWHERE`` says (a suite that tests one concern across modules).
 """
 
 from __future__ import annotations
@@ -49,7 +52,10 @@ LOCAL_IMPORTS = {
     # first DXF drawing read, rerun-sdk with the first experiment recording rendered
     ("beaconlib.sim.drawings", "ezdxf"): "loaded with the first DXF drawing",
     ("beaconlib.sim.drawings", "ezdxf.filemanagement"): "loaded with the first DXF drawing",
-    ("service.pages.experiments", "service.pages"): "service.pages.recording (rerun-sdk) loads with the first recording",
+    (
+        "service.pages.experiments",
+        "service.pages",
+    ): "service.pages.recording (rerun-sdk) loads with the first recording",
 }
 SCIENCE_LIBRARIES = {
     "numpy", "torch", "scipy", "sklearn", "pydantic", "pydantic_core", "beaconlib",
@@ -232,6 +238,40 @@ def test_the_routers_and_pages_read_through_the_queries():
             if target == "service.models":
                 extra = set(names) & tables - allowed.get(name, set())
                 assert not extra, f"{name} imports {sorted(extra)} from service.models: read through service.queries"
+
+
+# service modules whose tests are a suite of their own: module -> (test module, why there)
+TESTED_ELSEWHERE = {
+    "service.__main__": ("tests/service/test_cli.py", "python -m service is the CLI"),
+    "service.models": ("tests/service/test_migrations.py", "the tables, checked against the migrations"),
+    "service.schemas": ("tests/service/test_schemathesis.py", "the request and response models, fuzzed"),
+    "service.migrate": ("tests/service/test_migrations.py", "migrations, on both databases"),
+    "service.clock": ("tests/service/test_queue.py", "lease expiry in the clock's time"),
+    "service.artifacts": ("tests/security/test_artifact_store.py", "the store under attack"),
+    "service.leaderboard": ("tests/security/test_leaderboard.py", "its grouping and cache, adversarially"),
+    "service.serving": ("tests/security/test_serving.py", "slow headers against a real server"),
+    "service.text": ("tests/security/test_control_characters.py", "control characters in every output"),
+    "service.map_files": ("tests/security/test_upload_costs.py", "each reader's limits and refusals"),
+    "service.api.deps": ("tests/service/api/test_misc.py", "the routes' dependencies, on every route"),
+    "service.pages.session": ("tests/service/pages/test_security.py", "sessions, cookies and CSRF"),
+    "service.pages.sign_in": ("tests/service/pages/test_security.py", "sign-in, its CSRF and its redirects"),
+    "service.pages.assets": ("tests/service/pages/test_browser.py", "the Rerun viewer's files, in Chromium"),
+}
+
+
+def test_every_service_module_with_logic_has_its_tests():
+    missing = []
+    for name, path in modules("service").items():
+        if path.name == "__init__.py":
+            continue
+        mirror = ROOT / "tests" / path.relative_to(ROOT).parent / f"test_{path.stem}.py"
+        elsewhere = TESTED_ELSEWHERE.get(name)
+        if elsewhere is not None:
+            assert (ROOT / elsewhere[0]).is_file(), f"{name}: {elsewhere[0]} is gone"
+            assert not mirror.is_file(), f"{name} has {mirror.relative_to(ROOT)}: drop it from TESTED_ELSEWHERE"
+        elif not mirror.is_file():
+            missing.append(f"{name} -> {mirror.relative_to(ROOT)}")
+    assert not missing, "service modules without their test module: " + ", ".join(missing)
 
 
 @pytest.mark.slow  # starts a process (docs/testing.md)

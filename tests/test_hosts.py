@@ -60,9 +60,16 @@ class Deployment:
 
     def start_service(self) -> None:
         self.services += 1
-        env = dict(os.environ, BEACON_DATABASE_URL=self.database_url, BEACON_ARTIFACT_DIR=str(self.folder / "art"),
-                   BEACON_TOKENS=json.dumps(TOKENS), BEACON_HOST=self.machines["service"].address,
-                   BEACON_PORT=str(PORT), BEACON_LEASE_SECONDS=str(self.lease_seconds), BEACON_EXPIRY_CHECK_SECONDS="0.5")
+        env = dict(
+            os.environ,
+            BEACON_DATABASE_URL=self.database_url,
+            BEACON_ARTIFACT_DIR=str(self.folder / "art"),
+            BEACON_TOKENS=json.dumps(TOKENS),
+            BEACON_HOST=self.machines["service"].address,
+            BEACON_PORT=str(PORT),
+            BEACON_LEASE_SECONDS=str(self.lease_seconds),
+            BEACON_EXPIRY_CHECK_SECONDS="0.5",
+        )
         with open(self.folder / f"service-{self.services}.log", "ab") as log:
             self.service = subprocess.Popen(self.machines["service"].command(
                 [sys.executable, "-m", "service", "serve", "--json"]), env=env, stdout=log, stderr=log, cwd=ROOT)

@@ -14,7 +14,7 @@ from pathlib import Path
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from beaconlib import BeaconLabError, Cancelled, protocol
+from beaconlib import BeaconLabError, Cancelled, Outcome, protocol
 from worker import jobs, logs, remote
 from worker.client import AuthRefused, ServiceClient
 from worker.console import (
@@ -64,15 +64,25 @@ def run(
     spec: Path = typer.Argument(..., help="spec file (JSON or YAML)"),
     preset: str = typer.Option(None, help="smoke, quick or paper: the spec's top-level preset"),
     set_: list[str] = typer.Option(None, "--set", help="PATH=VALUE, e.g. training.iterations=2000 (repeatable)"),
-    out_dir: Path = typer.Option(Path("runs/latest"), "--out", help=f"where {protocol.RESULT_FILE}, {protocol.RECORDING_FILE} go"),
+    out_dir: Path = typer.Option(
+        Path("runs/latest"), "--out", help=f"where {protocol.RESULT_FILE}, {protocol.RECORDING_FILE} go"
+    ),
     device: str = typer.Option(None, help="cpu or cuda (default: the spec's training.device)"),
     resume: Path = typer.Option(None, help=f"{protocol.CHECKPOINT_FILE} to resume from"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar or table"),
     threads: int = typer.Option(None, min=1, envvar=THREADS_ENV, help=THREADS_HELP),
-    sweep: list[str] = typer.Option(None, help="PATH=V1,V2 (JSON values), repeatable: one run per combination, "
-                                    "in <out>/point-NNN (a 'sweep' section in the file works too)"),
-    group: int = typer.Option(None, min=1, max=64, help="a sweep's points that can train as one model run in "
-                              "groups of up to this many (default: 4 on a CPU, 32 on a GPU; 1: one at a time)"),
+    sweep: list[str] = typer.Option(
+        None,
+        help="PATH=V1,V2 (JSON values), repeatable: one run per combination, "
+        "in <out>/point-NNN (a 'sweep' section in the file works too)",
+    ),
+    group: int = typer.Option(
+        None,
+        min=1,
+        max=64,
+        help="a sweep's points that can train as one model run in "
+        "groups of up to this many (default: 4 on a CPU, 32 on a GPU; 1: one at a time)",
+    ),
 ):
     """Run a spec (or a sweep of it) locally, no service needed."""
     if device not in (None, "cpu", "cuda", "auto"):
@@ -103,9 +113,17 @@ def run(
         fail(f"--resume: no checkpoint at {resume}")
     total = parsed.progress_total
     live = sys.stderr.isatty() and not quiet
-    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                        TextColumn("loss {task.fields[loss]}"), TextColumn("beacons {task.fields[beacons]}"),
-                        TimeElapsedColumn(), TimeRemainingColumn(), console=err, disable=not live or total == 0)
+    progress = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TextColumn("loss {task.fields[loss]}"),
+        TextColumn("beacons {task.fields[beacons]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=err,
+        disable=not live or total == 0,
+    )
     task = progress.add_task(parsed.name, total=total or 1, loss="-", beacons="-")
     ticker = Ticker(5.0)
 
@@ -148,13 +166,15 @@ def run_points(points: list, out_dir: Path, group: int, device: str | None, quie
         fail(str(exc))
     except Cancelled:
         fail("sweep cancelled", 1)
-    labels = [f"point-{i:03d} " + ", ".join(f"{k}={v}" for k, v in point.items()) for i, (point, _) in enumerate(points)]
-    failed = [(label, o) for label, o in zip(labels, outcomes, strict=True) if isinstance(o, Exception)]
+    labels = [
+        f"point-{i:03d} " + ", ".join(f"{k}={v}" for k, v in point.items()) for i, (point, _) in enumerate(points)
+    ]
+    failed = [(label, o.error) for label, o in zip(labels, outcomes, strict=True) if o.outcome is Outcome.FAILED]
     for label, exc in failed:
         err.print(f"[bold red]failed:[/] {label}: {failure_line(exc)}", highlight=False, markup=True, soft_wrap=True)
     if not quiet:
-        rows = [{"run": label, **o.result["metrics"]} for label, o in zip(labels, outcomes, strict=True)
-                if not isinstance(o, Exception)]
+        rows = [{"run": label, **o.finished.result["metrics"]} for label, o in zip(labels, outcomes, strict=True)
+                if o.finished is not None]
         if rows:
             show_table(metrics_table(f"sweep of {len(points)} points" + (f", {len(failed)} failed" if failed else ""),
                                     rows))

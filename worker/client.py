@@ -223,7 +223,9 @@ class ServiceClient:
             self._maps[key] = answer.map
         return self._maps[key]
 
-    def heartbeat(self, lease: Lease, progress: float | None, metrics: list[dict | protocol.MetricPoint]) -> protocol.HeartbeatReply:
+    def heartbeat(
+        self, lease: Lease, progress: float | None, metrics: list[dict | protocol.MetricPoint]
+    ) -> protocol.HeartbeatReply:
         """Renew the lease and send metric points; a point the service would refuse (NaN, a
         coerced number) is a ``pydantic.ValidationError`` here, before anything is sent."""
         body = protocol.Heartbeat(worker_id=lease.worker_id, progress=progress, metrics=metrics)
@@ -251,7 +253,9 @@ class ServiceClient:
         dest_dir.mkdir(parents=True, exist_ok=True)
         paths = []
         for name in ("points", "transmitters"):
-            res = self.request("GET", lease.path(protocol.DATASET_FILE_ROUTE, dataset_id=dataset_id, name=name), headers=lease.headers)
+            res = self.request(
+                "GET", lease.path(protocol.DATASET_FILE_ROUTE, dataset_id=dataset_id, name=name), headers=lease.headers
+            )
             expected = res.headers.get(protocol.CHECKSUM_HEADER)
             if expected != hashlib.sha256(res.content).hexdigest():
                 raise ClientError(f"dataset {dataset_id}'s {name} file does not match its checksum ({expected})")
@@ -269,9 +273,15 @@ class ServiceClient:
     def fail(self, lease: Lease, error: str, retryable: bool, traceback: str | None = None) -> None:
         """``error`` goes as one line of at most 1000 characters; ``traceback`` (at most
         100,000 characters) is kept by the service for administrators."""
-        body = protocol.Failure(worker_id=lease.worker_id, error=one_line(error), retryable=retryable,
-                       traceback=bounded(traceback) if traceback else None)
-        self.request("POST", lease.path(protocol.FAIL_ROUTE), headers=lease.headers, json=body.model_dump(exclude_none=True))
+        body = protocol.Failure(
+            worker_id=lease.worker_id,
+            error=one_line(error),
+            retryable=retryable,
+            traceback=bounded(traceback) if traceback else None,
+        )
+        self.request(
+            "POST", lease.path(protocol.FAIL_ROUTE), headers=lease.headers, json=body.model_dump(exclude_none=True)
+        )
 
     def release(self, lease: Lease) -> None:
         body = protocol.WorkerBody(worker_id=lease.worker_id)

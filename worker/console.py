@@ -83,7 +83,9 @@ def result_table(title: str, result: dict, method: str | None = None) -> Table:
     if not methods:
         return metrics_table(title, [{"run": title, **({"method": method} if method else {}), **result["metrics"]}])
     table = Table(title=f"{title}: error on the test points")
-    stats = [k for k in ("mean", "median", "rmse", "p75", "p95", "floor_hit_rate") if any(k in m for m in methods.values())]
+    stats = [
+        k for k in ("mean", "median", "rmse", "p75", "p95", "floor_hit_rate") if any(k in m for m in methods.values())
+    ]
     for k in ("method", *stats):
         table.add_column(k, justify="left" if k == "method" else "right")
     for name, m in methods.items():

@@ -126,10 +126,15 @@ def placement_lines(run_id: int, metrics: dict) -> None:
                   highlight=False, soft_wrap=True)
 
 
-def download(run_id: int = typer.Argument(...),
-             names: list[str] = typer.Argument(None, help=f"files (default: {protocol.RESULT_FILE} and {protocol.RECORDING_FILE})"),
-             out_dir: Path = typer.Option(Path("."), "--out", "-o", help="the folder to write them to"),
-             api: str = API, token: str = TOKEN):
+def download(
+    run_id: int = typer.Argument(...),
+    names: list[str] = typer.Argument(
+        None, help=f"files (default: {protocol.RESULT_FILE} and {protocol.RECORDING_FILE})"
+    ),
+    out_dir: Path = typer.Option(Path("."), "--out", "-o", help="the folder to write them to"),
+    api: str = API,
+    token: str = TOKEN,
+):
     """Save a run's files (its result, recording, error map...) as run-<id>-<name>."""
     wanted = names or [protocol.RESULT_FILE, protocol.RECORDING_FILE]
     if not out_dir.is_dir():

@@ -266,8 +266,16 @@ class RunRecording:
         if symmetric:
             top = max(float(np.abs(finite).max()), 1e-9) if finite.size else 1.0
             rng = [-top, top]
-        self.rec.log(entity, rr.DepthImage(np.nan_to_num(image, nan=rng[1] if not symmetric else 0.0), colormap=colormap, depth_range=rng,
-                                           draw_order=-10.0), static=True)
+        self.rec.log(
+            entity,
+            rr.DepthImage(
+                np.nan_to_num(image, nan=rng[1] if not symmetric else 0.0),
+                colormap=colormap,
+                depth_range=rng,
+                draw_order=-10.0,
+            ),
+            static=True,
+        )
         label = METRIC_LABELS.get(grid.get("metric"), grid.get("metric") or "value")
         self._colour_bar(entity, rng, colormap, f"{label} ({unit})", width, height)
         self.contents.images.append((f"/{entity}", name or f"{label} map ({unit})"))
@@ -306,9 +314,17 @@ class RunRecording:
         if len(errors) == len(points["xy"]) and len(errors):
             share = (errors - errors.min()) / max(float(errors.max() - errors.min()), 1e-12)
             colours = np.stack([255 * share, 64 + 0 * share, 255 * (1 - share)], 1).astype(np.uint8)
-            self.rec.log("map/test_points", rr.Points2D(_flip(height, points["xy"]), radii=0.006 * width, colors=colours,
-                                                        labels=[f"{best}: {e:.2f}" for e in errors], show_labels=False),
-                         static=True)
+            self.rec.log(
+                "map/test_points",
+                rr.Points2D(
+                    _flip(height, points["xy"]),
+                    radii=0.006 * width,
+                    colors=colours,
+                    labels=[f"{best}: {e:.2f}" for e in errors],
+                    show_labels=False,
+                ),
+                static=True,
+            )
         self.contents.survey = True
         residual = (survey.get("fit") or {}).get("residual_map")
         if residual:

@@ -308,7 +308,11 @@ def submit_spec(client: ServiceClient, spec_path: Path, data: dict, sweeps: dict
                 poll: float) -> None:
     survey = data.get("survey") if isinstance(data.get("survey"), dict) else {}
     folder = survey.get("dataset")
-    if isinstance(folder, str) and (Path(folder) / "points.csv").is_file() and (Path(folder) / "transmitters.csv").is_file():
+    if (
+        isinstance(folder, str)
+        and (Path(folder) / "points.csv").is_file()
+        and (Path(folder) / "transmitters.csv").is_file()
+    ):
         stored = upload_dataset(client, Path(folder))
         err.print(f"uploaded survey {shown(folder)} as {stored['name']!r} (dataset {stored['id']})", highlight=False)
         data = {**data, "survey": {**survey, "dataset": stored["name"]}}

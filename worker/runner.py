@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from beaconlib import (
+    BeaconLabError,
     Cancelled,
     ExperimentSpec,
     FloorPlan,
@@ -58,13 +59,48 @@ class RunHooks:
 
 
 @dataclass
-class RunOutcome:
+class Finished:
+    """A finished run's files: its result (as written), where it and the recording are."""
+
     result: dict
     result_path: Path
     recording_path: Path
     logging_seconds: float
     snapshots: list = field(default_factory=list)
     placements_path: Path | None = None  # the snapshots as JSON, for the service's run page
+
+
+@dataclass(frozen=True)
+class Ended:
+    """How one run ended, as one value built where it ends (``run_alone``,
+    ``run_group_specs``) and read by all that comes after (a sweep's table, the serving loop's
+    report to the service): its ``outcome``; when it finished, its files (``finished``); when
+    it stopped, the ``Cancelled`` that stopped it in ``error`` and the checkpoint written
+    first (``checkpoint``, when it had training state: what a resumed attempt starts from);
+    when it failed, the exception in ``error`` and whether another attempt may do better
+    (``retryable``)."""
+
+    outcome: Outcome
+    finished: Finished | None = None
+    error: BaseException | None = None
+    checkpoint: Path | None = None
+
+    @classmethod
+    def of(cls, raw: object) -> Ended:
+        """What a group member's raw end (``beaconlib.run_group``: a result, a stop or an
+        exception) is, without its files (the one place that sorts raw ends)."""
+        outcome = Outcome.of(raw)
+        return cls(outcome, error=raw if isinstance(raw, BaseException) else None)
+
+    @classmethod
+    def failed(cls, error: BaseException) -> Ended:
+        return cls(Outcome.FAILED, error=error)
+
+    @property
+    def retryable(self) -> bool:
+        """A failure another attempt may not repeat: the spec's or its data's own error
+        (``BeaconLabError``, ``ValueError``) would fail again; anything else may be transient."""
+        return self.outcome is Outcome.FAILED and not isinstance(self.error, BeaconLabError | ValueError)
 
 
 
@@ -182,18 +218,18 @@ class _RunFiles:
     def should_stop(self) -> bool:
         return bool(self.hooks.should_stop and self.hooks.should_stop())
 
-    def checkpoint(self, state: dict) -> None:
+    def checkpoint(self, state: dict) -> Path:
         path = save_checkpoint(self.out_dir / protocol.CHECKPOINT_FILE, state, self.snapshots)
         if self.hooks.checkpoint:
             self.hooks.checkpoint(path)
+        return path
 
-    def cancelled(self, stop: Cancelled) -> Cancelled:
-        """Write the checkpoint a stop carries (when it has training state); the stop back."""
-        if stop.state is not None:
-            self.checkpoint(stop.state)
-        return stop
+    def cancelled(self, stop: Cancelled) -> Ended:
+        """Write the checkpoint a stop carries (when it has training state); the stop, ended."""
+        path = self.checkpoint(stop.state) if stop.state is not None else None
+        return Ended(Outcome.STOPPED, error=stop, checkpoint=path)
 
-    def finish(self, result: dict, plan: FloorPlan | None, provenance: dict | None) -> RunOutcome:
+    def finish(self, result: dict, plan: FloorPlan | None, provenance: dict | None) -> Finished:
         result["environment"] = {**result.get("environment", {}), **threading_environment(), **(provenance or {})}
         started = time.perf_counter()
         recording = RunRecording(self.out_dir / protocol.RECORDING_FILE, name=self.spec.name, plan=plan,
@@ -203,36 +239,60 @@ class _RunFiles:
         result["timing"]["logging_seconds"] = recording.seconds
         result["timing"]["recording_write_seconds"] = time.perf_counter() - started
         doc = write_result(self.out_dir / protocol.RESULT_FILE, result)
-        placements = write_placements(self.out_dir / protocol.PLACEMENTS_FILE, self.snapshots) if self.snapshots else None
+        placements = (
+            write_placements(self.out_dir / protocol.PLACEMENTS_FILE, self.snapshots) if self.snapshots else None
+        )
         if doc.get("placement"):  # the list to mount, beside the result (served runs: GET .../install-sheet)
             (self.out_dir / protocol.INSTALL_SHEET_FILE).write_text(sheet_csv(doc["placement"], doc.get("design")))
-        return RunOutcome(doc, self.out_dir / protocol.RESULT_FILE, self.out_dir / protocol.RECORDING_FILE, recording.seconds,
-                          self.snapshots, placements)
+        return Finished(doc, self.out_dir / protocol.RESULT_FILE, self.out_dir / protocol.RECORDING_FILE,
+                        recording.seconds, self.snapshots, placements)
 
 
 def run_spec(
     spec: ExperimentSpec, out_dir: Path, *, plan: FloorPlan | None = None, device: str | None = None,
     resume: Path | dict | None = None, hooks: RunHooks | None = None, provenance: dict | None = None,
     survey: Survey | None = None,
-) -> RunOutcome:
+) -> Finished:
     """Run ``spec``; raises ``Cancelled`` when ``hooks.should_stop`` says so, at the next
     callback or ``beaconlib.interrupt.check()``, after writing a checkpoint when there is
     training state. ``resume``: a checkpoint file, or one ``load_checkpoint``
     already read. ``provenance``: short scalars added to the result's ``environment`` (e.g.
     the digest of the checkpoint a served run resumed from). ``survey``: a survey spec's
     dataset, already loaded (the worker's download of a stored one)."""
-    files = _RunFiles(spec, out_dir, hooks or RunHooks(), resume)
-    if plan is None and spec.needs_map:
-        plan = load_map(spec.map)
-    # the predicate also reaches long builds (geometry, kNN databases) that have no callback
-    stopping = stop_when(files.should_stop) if files.hooks.should_stop else nullcontext()
+    ended = run_alone(spec, out_dir, propagate=(Exception,), plan=plan, device=device, resume=resume, hooks=hooks,
+                      provenance=provenance, survey=survey)
+    if ended.outcome is Outcome.STOPPED:
+        raise ended.error
+    return ended.finished
+
+
+def run_alone(
+    spec: ExperimentSpec, out_dir: Path, *, propagate: tuple[type[BaseException], ...] = (),
+    plan: FloorPlan | None = None, device: str | None = None, resume: Path | dict | None = None,
+    hooks: RunHooks | None = None, provenance: dict | None = None, survey: Survey | None = None,
+) -> Ended:
+    """``run_spec`` to how it ended: finished with its files, stopped with its checkpoint
+    written, or failed with its exception (its build, training, evaluation or files).
+    ``propagate``: exceptions that are not the run's to absorb (a refused token), raised on."""
     try:
-        with stopping:
-            result = run_experiment(spec, plan=plan, callback=files.callback, resume=files.state, device=device,
-                                    survey=survey)
-    except Cancelled as stop:
-        raise files.cancelled(stop) from None
-    return files.finish(result, plan, provenance)
+        files = _RunFiles(spec, out_dir, hooks or RunHooks(), resume)
+        if plan is None and spec.needs_map:
+            plan = load_map(spec.map)
+        # the predicate also reaches long builds (geometry, kNN databases) that have no callback
+        stopping = stop_when(files.should_stop) if files.hooks.should_stop else nullcontext()
+        try:
+            with stopping:
+                result = run_experiment(spec, plan=plan, callback=files.callback, resume=files.state, device=device,
+                                        survey=survey)
+        except Cancelled as stop:
+            return files.cancelled(stop)
+        return Ended(Outcome.FINISHED, finished=files.finish(result, plan, provenance))
+    except propagate:
+        raise
+    except Cancelled as stop:  # a stop outside the training (its files): nothing to checkpoint
+        return Ended(Outcome.STOPPED, error=stop)
+    except Exception as exc:
+        return Ended.failed(exc)
 
 
 @dataclass
@@ -249,33 +309,32 @@ class GroupRun:
 
 
 def run_group_specs(runs: list[GroupRun], *, plan: FloorPlan | None = None,
-                    device: str | None = None) -> list[RunOutcome | Exception]:
+                    device: str | None = None) -> list[Ended]:
     """``run_spec`` for specs of one group key (``beaconlib.group_key``), trained as one
-    (``beaconlib.run_group``): per run its outcome, the ``Cancelled`` that stopped it (its
-    checkpoint written first) or the exception that ended it. A run's hooks stop only that
-    run (its build, training and evaluation); ``hooks.left`` hears at once of one that
-    leaves the group early. Resumed runs start at one iteration."""
+    (``beaconlib.run_group``): per run how it ended (``Ended``: finished, stopped with its
+    checkpoint written first, or failed). A run's hooks stop only that run (its build,
+    training and evaluation); ``hooks.left`` hears at once (an ``Ended`` without files) of
+    one that leaves the group early. Resumed runs start at one iteration."""
     files = [_RunFiles(r.spec, r.out_dir, r.hooks, r.resume) for r in runs]
     if plan is None:
         plan = load_map(runs[0].spec.map)
 
     def on_leave(i: int, outcome: object) -> None:
         if files[i].hooks.left:
-            files[i].hooks.left(outcome)
+            files[i].hooks.left(Ended.of(outcome))
 
     members = [Member(f.spec, callback=f.callback, resume=f.state, stop=f.should_stop if f.hooks.should_stop else None)
                for f in files]
     parts = run_group(members, plan=plan, on_leave=on_leave, device=device)
-    out: list[RunOutcome | Exception] = []
+    out: list[Ended] = []
     for f, part, run in zip(files, parts, runs, strict=True):
         try:
-            ended = Outcome.of(part)
-            if ended is Outcome.STOPPED:
-                out.append(f.cancelled(part))
-            elif ended is Outcome.FAILED:
-                out.append(part)
-            else:
-                out.append(f.finish(part, plan, run.provenance))
+            ended = Ended.of(part)
+            if ended.outcome is Outcome.STOPPED:
+                ended = f.cancelled(part)
+            elif ended.outcome is Outcome.FINISHED:
+                ended = Ended(Outcome.FINISHED, finished=f.finish(part, plan, run.provenance))
         except Exception as exc:  # writing this member's files: its failure alone
-            out.append(exc)
+            ended = Ended.failed(exc)
+        out.append(ended)
     return out

@@ -45,14 +45,15 @@ from beaconlib import (
 )
 from worker.client import AuthRefused, ClientError, Lease, LeaseGone, ServiceClient, Unreachable
 from worker.datasets import load_job_survey
+from worker.leases import JobControl, heartbeats, renew
 from worker.runner import (
     CheckpointError,
+    Ended,
     GroupRun,
     RunHooks,
-    RunOutcome,
     load_checkpoint,
+    run_alone,
     run_group_specs,
-    run_spec,
 )
 
 log = logging.getLogger("beacon.worker")
@@ -71,44 +72,6 @@ class Handed(StrEnum):
     ABANDONED = "abandoned"  # the service could not be told; the lease expires and requeues it
 
 
-class JobControl:
-    """State shared by the training thread and the heartbeat thread of one job."""
-
-    def __init__(self):
-        self.lock = threading.Lock()
-        self.pending: list[dict] = []
-        self.progress: float | None = None  # a fraction in [0, 1]; None while unknown
-        self.cancel_requested = False
-        self.lease_lost = False
-        self.started = time.monotonic()
-        self.done = threading.Event()
-
-    def add_metrics(self, iteration: int, metrics: dict) -> None:
-        with self.lock:
-            # plain dicts: a point the service would refuse (NaN) is the heartbeat's problem,
-            # refused there and logged, never the training callback's
-            self.pending.extend({"name": k, "iteration": iteration, "value": float(v)} for k, v in metrics.items())
-
-    def set_progress(self, iteration: int, total: int) -> None:
-        """``iteration`` of ``total``, clamped to [0, 1]; an unknown total (0) reports nothing."""
-        if total > 0:
-            self.progress = min(max(iteration / total, 0.0), 1.0)
-
-    def take(self, limit: int = 5000) -> list[dict]:
-        """The oldest ``limit`` pending points (the service caps one heartbeat's batch)."""
-        with self.lock:
-            batch, self.pending = self.pending[:limit], self.pending[limit:]
-            return batch
-
-    def drop_pending(self) -> None:
-        with self.lock:
-            self.pending = []
-
-    def give_back(self, batch: list[dict]) -> None:
-        with self.lock:
-            self.pending = batch + self.pending
-
-
 @dataclass
 class _Member:
     """A claimed job ready to run: its lease and controls, spec, map, dataset and checkpoint."""
@@ -122,7 +85,7 @@ class _Member:
     survey: Survey | None
     resume: dict | None
     hooks: RunHooks | None = None
-    settled: str | None = None  # the outcome, once told to the service
+    settled: Handed | None = None  # how it left, once told to the service
 
 
 def _provenance(member: _Member) -> dict | None:
@@ -155,7 +118,9 @@ class QueueWorker:
         self.group = group or default_group_size()  # jobs of one sweep claimed (and trained) together
         self.progress_seconds = progress_seconds  # a log line of a running job's progress this often
         self.worker_id = worker_id or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
-        self.capabilities = capabilities if capabilities is not None else (["cuda"] if torch.cuda.is_available() else [])
+        self.capabilities = (
+            capabilities if capabilities is not None else (["cuda"] if torch.cuda.is_available() else [])
+        )
         self.device = device
         self.work_dir = Path(work_dir or tempfile.mkdtemp(prefix="beacon-worker-"))
         self.poll_seconds = poll_seconds
@@ -212,7 +177,9 @@ class QueueWorker:
         log.info("job %s claimed: run %s, %s, attempt %s", claim.job_id, claim.run_id, claim.spec.get("name", "?"),
                  claim.attempt)
         control = JobControl()
-        beat = threading.Thread(target=self._heartbeats, args=(lease, control, claim.lease_seconds), daemon=True)
+        interval = max(0.2, min(self.heartbeat_seconds, claim.lease_seconds / 3))
+        beat = threading.Thread(target=heartbeats, args=(self.client, lease, control), daemon=True,
+                                kwargs={"interval": interval, "progress_seconds": self.progress_seconds})
         beat.start()
         return lease, control, beat
 
@@ -255,7 +222,7 @@ class QueueWorker:
         heartbeats, checkpoints and outcome: a member that is cancelled, loses its lease or
         fails is settled as it leaves, and the others go on."""
         started = [self._start(job) for job in jobs]
-        outcomes: dict[int, str] = {}
+        outcomes: dict[int, Handed] = {}
         members: list[_Member] = []
         try:
             for job, (lease, control, _beat) in zip(jobs, started, strict=True):
@@ -269,13 +236,13 @@ class QueueWorker:
                     outcomes[part[0].lease.job_id] = self._guarded(part[0].lease, partial(self._run_member, part[0]))
                     continue
                 log.info("jobs %s: training as one group", ",".join(str(m.lease.job_id) for m in part))
-                for m, result in zip(part, self._execute_group(part), strict=True):
+                for m, ended in zip(part, self._execute_group(part), strict=True):
                     if m.settled is not None:
                         outcomes[m.lease.job_id] = m.settled
                         continue
-                    if Outcome.of(result) is Outcome.FAILED and m.resume is not None:
-                        result = self._execute(m)  # alone, where a checkpoint that does not resume is dropped
-                    outcomes[m.lease.job_id] = self._guarded(m.lease, partial(self._settle, m, result))
+                    if ended.outcome is Outcome.FAILED and m.resume is not None:
+                        ended = self._execute(m)  # alone, where a checkpoint that does not resume is dropped
+                    outcomes[m.lease.job_id] = self._guarded(m.lease, partial(self._settle, m, ended))
         finally:
             for _lease, control, beat in started:
                 control.done.set()
@@ -285,8 +252,8 @@ class QueueWorker:
                      time.monotonic() - control.started)
         return [outcomes.get(job.job_id, Handed.ABANDONED) for job in jobs]
 
-    def _execute_group(self, members: list[_Member]) -> list[RunOutcome | BaseException]:
-        """Train ``members`` as one; per member its outcome or what stopped it. A member that
+    def _execute_group(self, members: list[_Member]) -> list[Ended]:
+        """Train ``members`` as one; per member how it ended. A member that
         leaves early because of a cancel, a lost lease or its own failure is settled at once.
         If the group as a whole fails (its shared arithmetic), each member runs alone."""
         for m in members:
@@ -301,14 +268,14 @@ class QueueWorker:
                         ",".join(str(m.lease.job_id) for m in members), type(exc).__name__, exc)
             return [self._execute(m) for m in members]
 
-    def _left(self, member: _Member, outcome: object) -> None:
+    def _left(self, member: _Member, ended: Ended) -> None:
         """A member left its group early: settle it now when nothing more can come of it (a
         cancel, a lost lease, its own failure); a drain's stop waits for its checkpoint."""
         control = member.control
-        failed = Outcome.of(outcome) is Outcome.FAILED
+        failed = ended.outcome is Outcome.FAILED
         if failed or control.cancel_requested or control.lease_lost:
-            stopped = outcome if failed else Cancelled()
-            member.settled = self._guarded(member.lease, partial(self._settle, member, stopped))
+            settled = ended if failed else Ended(Outcome.STOPPED, error=Cancelled())
+            member.settled = self._guarded(member.lease, partial(self._settle, member, settled))
 
     def _fail(self, lease: Lease, exc: BaseException, *, retryable: bool, prefix: str = "") -> Handed:
         """Report ``exc`` (one line, the traceback aside); "abandoned" when that fails too."""
@@ -341,7 +308,7 @@ class QueueWorker:
             log.warning("job %s: %s; starting from scratch", lease.job_id, exc)
             return None
 
-    def _prepare(self, job: protocol.Claim, lease: Lease, control: JobControl, out_dir: Path) -> _Member | str:
+    def _prepare(self, job: protocol.Claim, lease: Lease, control: JobControl, out_dir: Path) -> _Member | Handed:
         """The job's spec, map, dataset and checkpoint, or the outcome when they cannot be had."""
         try:
             spec = parse_spec(job.spec)
@@ -397,44 +364,33 @@ class QueueWorker:
 
     def _run(self, job: protocol.Claim, lease: Lease, control: JobControl, out_dir: Path) -> Handed:
         member = self._prepare(job, lease, control, out_dir)
-        return member if isinstance(member, str) else self._run_member(member)
+        return member if isinstance(member, Handed) else self._run_member(member)
 
     def _run_member(self, member: _Member) -> Handed:
         return self._settle(member, self._execute(member))
 
-    def _execute(self, m: _Member) -> RunOutcome | BaseException:
-        """Run one member alone: its outcome, or what stopped it (``Cancelled`` or an error)."""
-        provenance = _provenance(m)
-        try:
-            try:
-                return run_spec(m.spec, m.out_dir, plan=m.plan, device=self.device, resume=m.resume, hooks=m.hooks,
-                                provenance=provenance, survey=m.survey)
-            except (Cancelled, AuthRefused):
-                raise
-            except Exception as exc:
-                if m.resume is None:
-                    raise
-                # a checkpoint that loads but cannot be resumed (it does not fit the spec, or
-                # an earlier holder left nonsense) is discarded like one that fails to load
-                log.warning("job %s: the checkpoint could not be resumed (%s: %s); starting from scratch",
-                            m.lease.job_id, type(exc).__name__, exc)
-                m.resume = None
-                return run_spec(m.spec, m.out_dir, plan=m.plan, device=self.device, resume=None, hooks=m.hooks,
-                                survey=m.survey)
-        except AuthRefused:
-            raise
-        except Exception as exc:  # Cancelled included: _settle says what it means
-            return exc
+    def _execute(self, m: _Member) -> Ended:
+        """Run one member alone, to how it ended (a refused token raised on)."""
+        ended = run_alone(m.spec, m.out_dir, propagate=(AuthRefused,), plan=m.plan, device=self.device,
+                          resume=m.resume, hooks=m.hooks, provenance=_provenance(m), survey=m.survey)
+        if ended.outcome is Outcome.FAILED and m.resume is not None:
+            # a checkpoint that loads but cannot be resumed (it does not fit the spec, or an
+            # earlier holder left nonsense) is discarded like one that fails to load
+            log.warning("job %s: the checkpoint could not be resumed (%s: %s); starting from scratch",
+                        m.lease.job_id, type(ended.error).__name__, ended.error)
+            m.resume = None
+            ended = run_alone(m.spec, m.out_dir, propagate=(AuthRefused,), plan=m.plan, device=self.device,
+                              hooks=m.hooks, survey=m.survey)
+        return ended
 
-    def _settle(self, m: _Member, outcome: RunOutcome | BaseException) -> Handed:
+    def _settle(self, m: _Member, ended: Ended) -> Handed:
         """Tell the service how the member's run ended: hand in its result, or fail, cancel,
         release or drop its job."""
         job_id, lease, control = m.lease.job_id, m.lease, m.control
-        ended = Outcome.of(outcome)
-        if ended is Outcome.STOPPED and control.lease_lost:
+        if ended.outcome is Outcome.STOPPED and control.lease_lost:
             log.warning("job %s: lease lost; dropping it", job_id)
             return Handed.LOST
-        state = ended.state(cancel_requested=control.cancel_requested)
+        state = ended.outcome.state(cancel_requested=control.cancel_requested)
         if state is JobState.CANCELLED:
             self.client.fail(lease, "cancelled on request", retryable=False)
             return Handed.CANCELLED
@@ -442,17 +398,17 @@ class QueueWorker:
             self.client.release(lease)
             log.warning("job %s: checkpointed and handed back to the queue", job_id)
             return Handed.RELEASED
-        if isinstance(outcome, BeaconLabError | ValueError):
-            return self._fail(lease, outcome, retryable=False)
-        if state is JobState.FAILED:  # anything else may be transient: let another attempt try
-            log.error("job %s failed", job_id, exc_info=outcome)
-            return self._fail(lease, outcome, retryable=True)
+        if state is JobState.FAILED:  # another attempt tries, unless the failure is the spec's own
+            if ended.retryable:
+                log.error("job %s failed", job_id, exc_info=ended.error)
+            return self._fail(lease, ended.error, retryable=ended.retryable)
+        finished = ended.finished
         try:
-            self._renew(lease, control)
-            self.client.upload(lease, protocol.RECORDING_FILE, outcome.recording_path)
-            if outcome.placements_path is not None:
-                self.client.upload(lease, protocol.PLACEMENTS_FILE, outcome.placements_path)
-            self.client.complete(lease, outcome.result)  # the service keeps it as the run's result.json
+            renew(self.client, lease, control)
+            self.client.upload(lease, protocol.RECORDING_FILE, finished.recording_path)
+            if finished.placements_path is not None:
+                self.client.upload(lease, protocol.PLACEMENTS_FILE, finished.placements_path)
+            self.client.complete(lease, finished.result)  # the service keeps it as the run's result.json
         except (LeaseGone, AuthRefused):
             raise
         except ClientError as exc:
@@ -462,30 +418,3 @@ class QueueWorker:
             return self._fail(lease, exc, retryable=isinstance(exc, Unreachable),
                               prefix="could not hand in the result: ")
         return Handed.SUCCEEDED
-
-    def _renew(self, lease: Lease, control: JobControl) -> None:
-        """One heartbeat: the lease is renewed before the uploads however short the run was.
-        Points not sent yet are dropped: the result's history, which the completion hands in,
-        is the run's record of them (the service replaces the live points with it)."""
-        control.drop_pending()
-        self.client.heartbeat(lease, control.progress, [])
-
-    def _heartbeats(self, lease: Lease, control: JobControl, lease_seconds: float) -> None:
-        interval = max(0.2, min(self.heartbeat_seconds, lease_seconds / 3))
-        logged = time.monotonic()
-        while not control.done.wait(interval):
-            if control.progress is not None and time.monotonic() - logged >= self.progress_seconds:
-                logged = time.monotonic()
-                log.info("job %s: %.0f%% after %.0f s", lease.job_id, 100 * control.progress, logged - control.started)
-            batch = control.take()
-            try:
-                answer = self.client.heartbeat(lease, control.progress, batch)
-                control.cancel_requested = answer.cancel_requested
-            except LeaseGone:
-                control.lease_lost = True
-                return
-            except Unreachable as exc:  # service away: keep the batch, try again next beat
-                control.give_back(batch)
-                log.warning("heartbeat for job %s failed: %s", lease.job_id, exc)
-            except Exception as exc:  # refused (4xx): renewing the lease matters more than this batch
-                log.error("heartbeat for job %s refused, %d metric points dropped: %s", lease.job_id, len(batch), exc)

@@ -48,7 +48,9 @@ def read_spec_data(path: str | Path) -> dict:
         text = path.read_text()
         data = yaml.safe_load(text) if yaml_file else json.loads(text)
     except (json.JSONDecodeError, yaml.YAMLError, UnicodeDecodeError, OSError) as exc:
-        raise SpecFileError(f"{path}: not valid {'YAML' if yaml_file else 'JSON'}: {' '.join(str(exc).split())}") from None
+        raise SpecFileError(
+            f"{path}: not valid {'YAML' if yaml_file else 'JSON'}: {' '.join(str(exc).split())}"
+        ) from None
     if not isinstance(data, dict):
         raise SpecFileError(f"{path}: a spec must be a mapping of fields")
     return data

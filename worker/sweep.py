@@ -17,7 +17,6 @@ from pydantic import ValidationError
 
 from beaconlib import (
     BeaconLabError,
-    Cancelled,
     ExperimentSpec,
     Outcome,
     expand_sweep,
@@ -28,7 +27,7 @@ from beaconlib import (
 from worker.specfile import SpecFileError
 
 if TYPE_CHECKING:
-    from worker.runner import RunOutcome
+    from worker.runner import Ended
 
 Progress = Callable[[int, int, int, dict], None]  # (point, iteration, total, metrics)
 
@@ -51,34 +50,28 @@ def sweep_specs(data: dict, sweep: dict, path: str | Path) -> list[tuple[dict, E
 
 
 def run_sweep(specs: list[ExperimentSpec], out_dir: Path, *, group: int, device: str | None = None,
-              progress: Progress | None = None) -> list[RunOutcome | Exception]:
-    """Run every point (grouped where they can be); per point in point order its outcome,
-    or the exception that ended it (its build, training, evaluation or files) while the
-    other points run on. A stop (``Cancelled``) ends the sweep."""
+              progress: Progress | None = None) -> list[Ended]:
+    """Run every point (grouped where they can be); per point in point order how it ended
+    (finished, or failed with the exception of its build, training, evaluation or files)
+    while the other points run on. A stop (``Cancelled``) ends the sweep."""
     from worker.runner import (  # torch: only when a sweep runs
         GroupRun,
         RunHooks,
+        run_alone,
         run_group_specs,
-        run_spec,
     )
 
     out_dir = Path(out_dir)
-    outcomes: dict[int, RunOutcome | Exception] = {}
+    outcomes: dict[int, Ended] = {}
     for members in group_specs(specs, group):
         runs = [GroupRun(specs[i], out_dir / f"point-{i:03d}", RunHooks(progress=_point_progress(progress, i)))
                 for i in members]
-        if len(runs) == 1:
-            try:
-                outcomes[members[0]] = run_spec(runs[0].spec, runs[0].out_dir, device=device, hooks=runs[0].hooks)
-            except Cancelled:
-                raise
-            except Exception as exc:  # this point's failure alone, as in a group
-                outcomes[members[0]] = exc
-            continue
-        for i, result in zip(members, run_group_specs(runs, device=device), strict=True):
-            if Outcome.of(result) is Outcome.STOPPED:
-                raise result
-            outcomes[i] = result
+        ends = ([run_alone(runs[0].spec, runs[0].out_dir, device=device, hooks=runs[0].hooks)] if len(runs) == 1
+                else run_group_specs(runs, device=device))
+        for i, ended in zip(members, ends, strict=True):
+            if ended.outcome is Outcome.STOPPED:
+                raise ended.error
+            outcomes[i] = ended
     return [outcomes[i] for i in range(len(specs))]
 
 

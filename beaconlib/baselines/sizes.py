@@ -14,8 +14,10 @@ VALIDATION_STEP_FACTOR = 1.37
 
 def check_database_sizes(plan: FloorPlan, knn) -> None:
     """The kNN training and validation grids, before either is simulated."""
-    for step, draws, name in ((knn.fingerprint_step, knn.fingerprint_draws, "fingerprint_draws"),
-                              (knn.fingerprint_step * VALIDATION_STEP_FACTOR, knn.validation_draws, "validation_draws")):
+    for step, draws, name in (
+        (knn.fingerprint_step, knn.fingerprint_draws, "fingerprint_draws"),
+        (knn.fingerprint_step * VALIDATION_STEP_FACTOR, knn.validation_draws, "validation_draws"),
+    ):
         count = plan.width * plan.height / step**2 * draws
         if count > MAX_FINGERPRINTS:
             raise BeaconLabError("inference.knn", f"fingerprint_step {knn.fingerprint_step} x {name} {draws} gives "

@@ -2,15 +2,15 @@
 
 Each member is an ordinary :class:`~beaconlib.nbp.training.Trainer` (its own seed,
 generator, placement layer and optimisers, schedule, history, checkpoints) and keeps its
-numbers: the group only changes where the localizer's arithmetic happens. Between a
-member's ``prepare_step`` (its schedule, its placement, its own simulated batch from its own
+numbers: the group only changes where the localizer's arithmetic happens. Between a member's
+``prepare_step`` (its schedule, its placement, its own simulated batch from its own
 generator) and ``finish_step``, the K localizers run as one: their parameters and batch-norm
 statistics are stacked along a leading group dimension and the localizer's layers run on
 them in batched form (``torch.baddbmm`` for the matmuls, one native batch norm over the
-members' features side by side, so every
-elementwise op runs once for the group), and the SGD update runs on the stacked tensors. The members' parameters, BN buffers and momentum buffers are views into that
-stacked storage, so checkpoints, snapshots, the BN recalibration and the evaluation use each
-member's own module unchanged.
+members' features side by side, so every elementwise op runs once for the group), and the
+SGD update runs on the stacked tensors. The members' parameters, BN buffers and momentum
+buffers are views into that stacked storage, so checkpoints, snapshots, the BN recalibration
+and the evaluation use each member's own module unchanged.
 
 The invariant the tests check: a member's history, metrics, placement and error map are
 those of the same spec trained alone, to float round-off (on the CPU builds tested, bit for

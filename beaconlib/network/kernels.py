@@ -128,7 +128,9 @@ class KernelBlocks:
     gamma: float | None = None  # the third tier's width
 
 
-def kernel_blocks(signals, n: int, kind: str, *, delta: float | None = None, gamma: float | None = None) -> KernelBlocks:
+def kernel_blocks(
+    signals, n: int, kind: str, *, delta: float | None = None, gamma: float | None = None
+) -> KernelBlocks:
     """The training block and the test rows of the chosen tier's kernel, from an N x N
     signal matrix or a ``SimulatedSignals`` (one pass over its rows). The first ``n``
     sensors are the base sensors. ``delta`` None: the smallest PSD shift of the first

@@ -341,9 +341,18 @@ def optimize(plan: FloorPlan, rf: RFModel, channels: int, points: np.ndarray, si
     positions = np.concatenate([engine.locked_pos, plan.sites[sites].reshape(-1, 2)])
     channel = np.concatenate([engine.locked_ch, np.array([p[1] for p in engine.placed], dtype=np.int64)])
     return Design(
-        positions=positions, channel=channel, channels=channels, locked=len(engine.locked_ch), objective=objective,
-        value=final, bound=bound, robust_value=engine.robust_value() if robust else None, trace=trace,
+        positions=positions,
+        channel=channel,
+        channels=channels,
+        locked=len(engine.locked_ch),
+        objective=objective,
+        value=final,
+        bound=bound,
+        robust_value=engine.robust_value() if robust else None,
+        trace=trace,
         front=front,
-        gains=gains, target_met=None if target is None else bool(bound <= target), seconds=time.perf_counter() - started,
+        gains=gains,
+        target_met=None if target is None else bool(bound <= target),
+        seconds=time.perf_counter() - started,
         evaluations=engine.evaluations,
     )

@@ -109,8 +109,11 @@ def svg_cost(text: str, limits: ReadLimits = LOCAL_LIMITS) -> tuple[int, int, in
             continue
         open_.discard(key)
         counts = [done[id(dep)] for dep in deps]
-        done[key] = (min(cap, 1 + sum(c[0] for c in counts)), min(cap, _own_points(element) + sum(c[1] for c in counts)),
-                     min(cap, 1 + max((c[2] for c in counts), default=0)))
+        done[key] = (
+            min(cap, 1 + sum(c[0] for c in counts)),
+            min(cap, _own_points(element) + sum(c[1] for c in counts)),
+            min(cap, 1 + max((c[2] for c in counts), default=0)),
+        )
     elements, points, depth = done[id(root)]
     for count, limit, what in ((elements, "svg_elements", "elements"), (points, "svg_vertices", "path points"),
                                (depth, "svg_depth", "levels of nesting")):
@@ -210,7 +213,9 @@ def _svg_plan(svg, name: str, scale: float, site_grid: tuple[int, int], curve_se
                 if len(walls) > limits.walls:
                     raise LimitExceeded("walls", "walls", f"the drawing has more than {limits.walls} walls")
     if not walls:
-        raise BeaconLabError("svg", "the drawing has no walls: no path, line, polyline, polygon or rect of non-zero length")
+        raise BeaconLabError(
+            "svg", "the drawing has no walls: no path, line, polyline, polygon or rect of non-zero length"
+        )
     drawing = f"({float(svg.width):g} x {float(svg.height):g})"
     return _plan(name, (width, height), np.array(walls, dtype=np.float64) * scale, site_grid,
                  lambda bad: (f"svg {owners[bad]}", walls[bad], f"lies outside the drawing {drawing}"))
@@ -228,7 +233,9 @@ def _plan(name: str, size: tuple[float, float], walls: np.ndarray, site_grid: tu
             raise
         field, wall, where = blame(int(exc.field.split(".")[1]))
         ends = ", ".join(f"{v:g}" for v in wall)
-        raise BeaconLabError(field, f"wall ({ends}) {'has zero length' if 'zero length' in exc.message else where}") from None
+        raise BeaconLabError(
+            field, f"wall ({ends}) {'has zero length' if 'zero length' in exc.message else where}"
+        ) from None
 
 
 def _dxf_bytes(source: str | Path | bytes) -> tuple[bytes, str | None]:
@@ -253,7 +260,9 @@ def dxf_cost(text: str, limits: ReadLimits = LOCAL_LIMITS) -> tuple[int, int]:
         if code == "0":
             entities += 1
             if entities > limits.dxf_entities:
-                raise LimitExceeded("dxf", "dxf_entities", f"the drawing has more than {limits.dxf_entities:,} entities")
+                raise LimitExceeded(
+                    "dxf", "dxf_entities", f"the drawing has more than {limits.dxf_entities:,} entities"
+                )
         elif code == "10":
             points += 1
             if points > limits.dxf_vertices:
@@ -314,7 +323,9 @@ def _check_bounds(bounds) -> tuple[float, float, float, float]:
         raise BeaconLabError("bounds", "must be four finite numbers (xmin, ymin, xmax, ymax)")
     xmin, ymin, xmax, ymax = (float(v) for v in bounds)
     if not (xmax > xmin and ymax > ymin):
-        raise BeaconLabError("bounds", f"xmax > xmin and ymax > ymin are needed, got {xmin:g}, {ymin:g}, {xmax:g}, {ymax:g}")
+        raise BeaconLabError(
+            "bounds", f"xmax > xmin and ymax > ymin are needed, got {xmin:g}, {ymin:g}, {xmax:g}, {ymax:g}"
+        )
     return xmin, ymin, xmax, ymax
 
 
@@ -353,7 +364,9 @@ def from_dxf(
     chosen = None if layers is None else {layer.lower() for layer in layers}
     unknown = sorted(set() if chosen is None else chosen - set(known))
     if unknown:
-        raise BeaconLabError("layers", f"no layer {unknown[0]!r} in the drawing (its layers: {', '.join(sorted(known.values()))[:300]})")
+        raise BeaconLabError(
+            "layers", f"no layer {unknown[0]!r} in the drawing (its layers: {', '.join(sorted(known.values()))[:300]})"
+        )
 
     walls: list[Wall] = []
     owners: list[str] = []
@@ -388,8 +401,20 @@ def from_dxf(
     keep = length > 1e-9 * max(xmax - xmin, ymax - ymin)  # as from_svg: zero-length pieces dropped
     if not keep.any():
         raise BeaconLabError("dxf", "every wall has zero length at the drawing's extent")
-    walls, owners = [w for w, k in zip(walls, keep, strict=True) if k], [o for o, k in zip(owners, keep, strict=True) if k]
+    walls, owners = (
+        [w for w, k in zip(walls, keep, strict=True) if k],
+        [o for o, k in zip(owners, keep, strict=True) if k],
+    )
     size = ((xmax - xmin) * scale, (ymax - ymin) * scale)
     shifted = (raw[keep] - np.array([xmin, ymin, xmin, ymin])) * scale
-    return _plan(name, size, shifted, site_grid,
-                 lambda bad: (f"dxf {owners[bad]}", walls[bad], f"lies outside the bounds ({xmin:g}, {ymin:g}, {xmax:g}, {ymax:g})"))
+    return _plan(
+        name,
+        size,
+        shifted,
+        site_grid,
+        lambda bad: (
+            f"dxf {owners[bad]}",
+            walls[bad],
+            f"lies outside the bounds ({xmin:g}, {ymin:g}, {xmax:g}, {ymax:g})",
+        ),
+    )

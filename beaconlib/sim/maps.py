@@ -287,7 +287,9 @@ def load_map(name_or_path: str | Path) -> FloorPlan:
     except (OSError, UnicodeDecodeError) as exc:
         raise BeaconLabError("map", f"{path}: cannot be read ({type(exc).__name__})") from None
     except BeaconLabError as exc:  # the file's own line or field, after the file's name
-        raise BeaconLabError("map", f"{path} {exc.field}: {exc.message}" if exc.field else f"{path}: {exc.message}") from None
+        raise BeaconLabError(
+            "map", f"{path} {exc.field}: {exc.message}" if exc.field else f"{path}: {exc.message}"
+        ) from None
 
 
 _BUILTIN_CACHE: dict[str, FloorPlan] = {}

@@ -177,7 +177,9 @@ def read_occ(source: str | Path, blocked_value: int = 1, limits: ReadLimits = LO
     nx = math.ceil(spans[0] - _ON_POINT) + 1
     ny = math.ceil(spans[1] - _ON_POINT) + 1
     if len(lines) - 1 != nx * ny:
-        raise BeaconLabError("occ", f"the limits and cell size give {nx} x {ny} = {nx * ny} cells, the file has {len(lines) - 1}")
+        raise BeaconLabError(
+            "occ", f"the limits and cell size give {nx} x {ny} = {nx * ny} cells, the file has {len(lines) - 1}"
+        )
     values = np.full((ny, nx), -1, dtype=np.int8)
     for number, line in lines[1:]:
         point, sep, value = line.rpartition("::")
@@ -186,10 +188,14 @@ def read_occ(source: str | Path, blocked_value: int = 1, limits: ReadLimits = LO
         x, y = _pair(point, f"line {number}")
         fx, fy = (x - xmin) / cell, (y - ymin) / cell
         if not (-1 < fx < nx and -1 < fy < ny):  # (an inf would not round)
-            raise BeaconLabError(f"line {number}", f"[{x:g}, {y:g}] is not a grid point of the header's limits and cell")
+            raise BeaconLabError(
+                f"line {number}", f"[{x:g}, {y:g}] is not a grid point of the header's limits and cell"
+            )
         ix, iy = round(fx), round(fy)
         if abs(fx - ix) > _ON_POINT or abs(fy - iy) > _ON_POINT or not (0 <= ix < nx and 0 <= iy < ny):
-            raise BeaconLabError(f"line {number}", f"[{x:g}, {y:g}] is not a grid point of the header's limits and cell")
+            raise BeaconLabError(
+                f"line {number}", f"[{x:g}, {y:g}] is not a grid point of the header's limits and cell"
+            )
         if values[iy, ix] >= 0:
             raise BeaconLabError(f"line {number}", f"[{x:g}, {y:g}] is listed twice")
         values[iy, ix] = int(value)

@@ -32,8 +32,11 @@ def check_coordinates(survey: Survey) -> Survey:
         bad = ~(np.isfinite(values) & (np.abs(values) <= MAX_COORDINATE))
         if bad.any():
             at = int(np.argwhere(bad)[0][0])
-            raise BeaconLabError(f"{name}.{at}", f"coordinates must be finite numbers of magnitude at most "
-                                                 f"{MAX_COORDINATE:g}, got {values.reshape(len(values), -1)[at].tolist()}")
+            raise BeaconLabError(
+                f"{name}.{at}",
+                f"coordinates must be finite numbers of magnitude at most "
+                f"{MAX_COORDINATE:g}, got {values.reshape(len(values), -1)[at].tolist()}",
+            )
     return survey
 
 

@@ -237,8 +237,16 @@ def _per_floor(survey: Survey, r: Readings, residuals: np.ndarray) -> dict | Non
     return out
 
 
-def fit_path_loss(survey: Survey, plan: FloorPlan | None = None, *, shared: bool = True, loss: str = "huber",
-                  f_scale: float | None = None, d0: float = 1.0, residual_cells: int = RESIDUAL_MAP_CELLS) -> PathLossFit:
+def fit_path_loss(
+    survey: Survey,
+    plan: FloorPlan | None = None,
+    *,
+    shared: bool = True,
+    loss: str = "huber",
+    f_scale: float | None = None,
+    d0: float = 1.0,
+    residual_cells: int = RESIDUAL_MAP_CELLS,
+) -> PathLossFit:
     """Fit the model to every heard reading of ``survey`` (see the module)."""
     if loss not in LOSSES:
         raise BeaconLabError("fit.loss", f"must be one of {LOSSES}, got {loss!r}")

@@ -62,9 +62,18 @@ def restrict(survey: Survey, columns) -> Survey:
     """The survey with only the transmitters at ``columns`` (indices, in that order)."""
     c = np.asarray(columns, dtype=np.int64)
     z, floor = survey.transmitter_z, survey.transmitter_floor
-    return Survey([survey.transmitters[i] for i in c], survey.transmitter_xy[c], None if z is None else z[c],
-                  None if floor is None else floor[c], survey.xy, survey.z, survey.floor, survey.group, survey.rssi[:, c],
-                  survey.dropped)
+    return Survey(
+        [survey.transmitters[i] for i in c],
+        survey.transmitter_xy[c],
+        None if z is None else z[c],
+        None if floor is None else floor[c],
+        survey.xy,
+        survey.z,
+        survey.floor,
+        survey.group,
+        survey.rssi[:, c],
+        survey.dropped,
+    )
 
 
 def restrict_fit(fit: PathLossFit, columns) -> PathLossFit:
@@ -75,8 +84,19 @@ def restrict_fit(fit: PathLossFit, columns) -> PathLossFit:
 
 
 # -- scoring -------------------------------------------------------------------------------
-def score(columns, train: Survey, test: Survey, fit: PathLossFit, *, method: str = "weighted-knn", seed: int = 0,
-          missing_dbm: float = -110.0, plan: FloorPlan | None = None, bounds=None, options: dict | None = None) -> np.ndarray:
+def score(
+    columns,
+    train: Survey,
+    test: Survey,
+    fit: PathLossFit,
+    *,
+    method: str = "weighted-knn",
+    seed: int = 0,
+    missing_dbm: float = -110.0,
+    plan: FloorPlan | None = None,
+    bounds=None,
+    options: dict | None = None,
+) -> np.ndarray:
     """(N,) errors in metres on ``test`` of ``method`` trained on ``train``, both restricted
     to ``columns``; the method sees ``test``'s readings only (``Survey.unplaced``)."""
     options = options or {}
@@ -220,10 +240,19 @@ def keep_study(spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Surv
     k_min, k_max = keep_range(keep.k_min, keep.k_max, count)
     ks = list(range(k_min, k_max + 1))
     seed = spec.seed if keep.seed is None else keep.seed
-    options = {"ks": s.knn.ks, "validation": s.validation.model_dump(), "svm": {"discs_per_side": s.svm.discs_per_side, "radius": s.svm.radius, "C": s.svm.C,
-                                       "gamma": s.svm.gamma, "samples": s.svm.samples},
-               "mlp": {"hidden": tuple(s.mlp.hidden), "iterations": s.mlp.iterations},
-               "height": float(np.median(train.z)) if train.z is not None else None}
+    options = {
+        "ks": s.knn.ks,
+        "validation": s.validation.model_dump(),
+        "svm": {
+            "discs_per_side": s.svm.discs_per_side,
+            "radius": s.svm.radius,
+            "C": s.svm.C,
+            "gamma": s.svm.gamma,
+            "samples": s.svm.samples,
+        },
+        "mlp": {"hidden": tuple(s.mlp.hidden), "iterations": s.mlp.iterations},
+        "height": float(np.median(train.z)) if train.z is not None else None,
+    }
 
     def scored(columns) -> np.ndarray:
         interrupt.check()

@@ -112,7 +112,9 @@ def knn(train: Survey, test: Survey, *, weighted: bool = False, ks=DEFAULT_KS, s
         distance, index = search.kneighbors(X[held])
         neighbours = y[~held][index]
         for k in usable:
-            total[k] += float(np.linalg.norm(neighbour_means(distance, neighbours, k, weighted) - y[held], axis=1).sum())
+            total[k] += float(
+                np.linalg.norm(neighbour_means(distance, neighbours, k, weighted) - y[held], axis=1).sum()
+            )
     table = {k: v / len(y) for k, v in total.items()}
     best = min(table, key=table.get)
     model = KNeighborsRegressor(n_neighbors=min(best, len(X)), weights="distance" if weighted else "uniform").fit(X, y)

@@ -109,8 +109,11 @@ def check_on_plan(survey: Survey, plan: FloorPlan | None) -> None:
     outside = (txy < 0).any(1) | (txy[:, 0] > plan.width) | (txy[:, 1] > plan.height)
     if outside.any():
         bad = int(np.argmax(outside))
-        raise BeaconLabError("map", f"transmitter {survey.transmitters[bad]!r} at {txy[bad].tolist()} lies outside "
-                             f"the floor plan ({plan.width:g} x {plan.height:g}): the survey and the map need one frame")
+        raise BeaconLabError(
+            "map",
+            f"transmitter {survey.transmitters[bad]!r} at {txy[bad].tolist()} lies outside "
+            f"the floor plan ({plan.width:g} x {plan.height:g}): the survey and the map need one frame",
+        )
 
 
 def _fit_metrics(fit: PathLossFit) -> dict:

@@ -42,7 +42,9 @@ def fitted_spec(spec: ExperimentSpec, plan: FloorPlan | None,
     if f.groups is not None:
         unknown = sorted(set(f.groups) - set(survey.groups))
         if unknown:
-            raise BeaconLabError("propagation.fit.groups", f"unknown group(s) {unknown}; the survey has {survey.groups}")
+            raise BeaconLabError(
+                "propagation.fit.groups", f"unknown group(s) {unknown}; the survey has {survey.groups}"
+            )
         survey = survey.subset(np.isin(survey.group, f.groups))
     check_on_plan(survey, plan)
     fit = fit_path_loss(survey, plan, shared=True, loss=f.loss, d0=f.d0)

@@ -61,7 +61,9 @@ def read_receivers(path: str | Path, limits: ReadLimits = LOCAL_LIMITS
                 raise BeaconLabError("survey", f"{path} line {number}: malformed Dongles entry "
                                                f"({str(exc)[:200] or type(exc).__name__})") from None
             if len(macs) != len(xyz) or not np.isfinite(xyz).all():
-                raise BeaconLabError("survey", f"{path} line {number}: a receiver's position is not three finite numbers")
+                raise BeaconLabError(
+                    "survey", f"{path} line {number}: a receiver's position is not three finite numbers"
+                )
             return macs, aliases, xyz[:, :2], xyz[:, 2]
     raise BeaconLabError("survey", f"{path}: no 'Dongles:' line")
 

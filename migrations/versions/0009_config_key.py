@@ -22,7 +22,8 @@ depends_on = None
 
 GROUP = ["map_id", "propagation", "channels", "training_preset", "protocol", "method"]
 BEFORE = (["kind", *GROUP, "seed", "rmse", "num_beacons", "id"], ["kind", *GROUP, "rmse", "id"])
-AFTER = (["kind", *GROUP, "config_key", "seed", "rmse", "num_beacons", "id"], ["kind", *GROUP, "config_key", "rmse", "id"])
+AFTER = (["kind", *GROUP, "config_key", "seed", "rmse", "num_beacons", "id"],
+         ["kind", *GROUP, "config_key", "rmse", "id"])
 BATCH = 1000
 
 

@@ -52,22 +52,48 @@ def create_map(body: MapIn, session: SessionDep, settings: SettingsDep, _: Submi
                                                        422, (503, "BEACON_MAX_CONCURRENT_UPLOADS uploads are "
                                                                   "being read: retry after Retry-After seconds"))})
 def upload_map(
-    db: DatabaseDep, settings: SettingsDep, _: SubmitAccess, file: Annotated[UploadFile, File()],
+    db: DatabaseDep,
+    settings: SettingsDep,
+    _: SubmitAccess,
+    file: Annotated[UploadFile, File()],
     name: Annotated[str, Query(min_length=1, max_length=200, pattern=MAP_NAME_PATTERN)],
     format: Annotated[Format, Query(description="the file's format")] = "nbp",
-    scale: Annotated[float | None, Query(gt=0, allow_inf_nan=False, description=(
-        "map units per drawing unit (svg: default 1/1000, dxf: 1), per grid unit (occ: 1) or per pixel "
-        "(png: required)"))] = None,
+    scale: Annotated[
+        float | None,
+        Query(
+            gt=0,
+            allow_inf_nan=False,
+            description=(
+                "map units per drawing unit (svg: default 1/1000, dxf: 1), per grid unit (occ: 1) or per pixel "
+                "(png: required)"
+            ),
+        ),
+    ] = None,
     nx: Annotated[int | None, Query(ge=1, le=10_000, description="candidate-site grid columns (default 25)")] = None,
     ny: Annotated[int | None, Query(ge=1, le=10_000, description="candidate-site grid rows (default 25)")] = None,
     curve_segments: Annotated[int | None, Query(ge=1, le=64, description="chords per curve (svg, dxf)")] = None,
-    layers: Annotated[list[str] | None, Query(max_length=100, description=(
-        "dxf: the layers whose entities are walls, repeated (default: all)"))] = None,
-    bounds: Annotated[str | None, Query(max_length=200, description=(
-        "dxf: the map's rectangle 'xmin,ymin,xmax,ymax' in drawing units (default: the walls' bounding box)"))] = None,
-    blocked_value: Annotated[int | None, Query(ge=0, le=1, description="occ: the value of blocked cells, 0 or 1 (default 1)")] = None,
-    blocked: Annotated[Literal["dark", "light"] | None, Query(description="png: which pixels are walls (default dark)")] = None,
-    threshold: Annotated[int | None, Query(ge=1, le=255, description="png: grey level between dark and light (default 128)")] = None,
+    layers: Annotated[
+        list[str] | None,
+        Query(max_length=100, description=("dxf: the layers whose entities are walls, repeated (default: all)")),
+    ] = None,
+    bounds: Annotated[
+        str | None,
+        Query(
+            max_length=200,
+            description=(
+                "dxf: the map's rectangle 'xmin,ymin,xmax,ymax' in drawing units (default: the walls' bounding box)"
+            ),
+        ),
+    ] = None,
+    blocked_value: Annotated[
+        int | None, Query(ge=0, le=1, description="occ: the value of blocked cells, 0 or 1 (default 1)")
+    ] = None,
+    blocked: Annotated[
+        Literal["dark", "light"] | None, Query(description="png: which pixels are walls (default dark)")
+    ] = None,
+    threshold: Annotated[
+        int | None, Query(ge=1, le=255, description="png: grey level between dark and light (default 128)")
+    ] = None,
     y_up: Annotated[bool | None, Query(description="png: the bottom row is y = 0 (default: the top row)")] = None,
 ):
     """A map from a file (multipart ``file``) stored under ``name``, read as ``format``: ``nbp``

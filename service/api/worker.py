@@ -42,8 +42,12 @@ def _claim_details_statement():
 _CLAIM_DETAILS = _claim_details_statement()
 
 
-@router.post(protocol.CLAIM_ROUTE, response_model=protocol.GroupClaim, summary="Claim the next job (or a group of them)",
-             responses={**links.CLAIM, 204: {"description": "no job available"}, **links.WORKER, **links.BODY})
+@router.post(
+    protocol.CLAIM_ROUTE,
+    response_model=protocol.GroupClaim,
+    summary="Claim the next job (or a group of them)",
+    responses={**links.CLAIM, 204: {"description": "no job available"}, **links.WORKER, **links.BODY},
+)
 def claim(body: protocol.ClaimRequest, request: Request, _: WorkerAccess):
     """Take the best queued job this worker can run; with ``max_jobs`` > 1, also up to
     ``max_jobs - 1`` queued jobs of the same sweep that can train with it as one model (its
@@ -89,7 +93,9 @@ def worker_map(map_id: DbId, session: SessionDep, _: WorkerAccess):
     record = session.get(MapRecord, map_id)
     if record is None:
         raise NotFound("no such map")
-    return protocol.WorkerMap(map_id=record.id, map_version=map_version(record.created_at), map=queries.maps.map_payload(record))
+    return protocol.WorkerMap(
+        map_id=record.id, map_version=map_version(record.created_at), map=queries.maps.map_payload(record)
+    )
 
 
 def map_version(created_at) -> str:
@@ -132,7 +138,9 @@ async def upload_artifact(
     app = request.app
     validate_name(name)
     if name == protocol.TRACEBACK_FILE:
-        raise ArtifactError(NAME_LOC, f"{protocol.TRACEBACK_FILE} is written by the service from a fail call's traceback")
+        raise ArtifactError(
+            NAME_LOC, f"{protocol.TRACEBACK_FILE} is written by the service from a fail call's traceback"
+        )
     checksum = validate_checksum(checksum)
     # database work runs in the thread pool: a blocked event loop would stall every request
     run_id = await run_in_threadpool(_held_run_id, app.state.db, job_id, lease_token)

@@ -57,9 +57,12 @@ def install(app: FastAPI) -> None:
     def rerun_viewer(name: str):
         path = rerun_viewer_file(name)
         if path is None:
-            return Response(f"{name}: not served (is {RERUN_PACKAGE} installed?)", status_code=404,
-                            media_type="text/plain")
-        return FileResponse(path, media_type=RERUN_VIEWER_FILES[name], headers={"Cache-Control": "public, max-age=86400"})
+            return Response(
+                f"{name}: not served (is {RERUN_PACKAGE} installed?)", status_code=404, media_type="text/plain"
+            )
+        return FileResponse(
+            path, media_type=RERUN_VIEWER_FILES[name], headers={"Cache-Control": "public, max-age=86400"}
+        )
 
     @app.get("/", include_in_schema=False)
     def root():
@@ -125,7 +128,9 @@ class SecurityHeaders:
         async def send_with_headers(message):
             if message["type"] == "http.response.start":
                 present = {k.lower() for k, _ in message.get("headers", [])}
-                extra = [(k.lower().encode(), v.encode()) for k, v in headers.items() if k.lower().encode() not in present]
+                extra = [
+                    (k.lower().encode(), v.encode()) for k, v in headers.items() if k.lower().encode() not in present
+                ]
                 message = {**message, "headers": [*message.get("headers", []), *extra]}
             await send(message)
 

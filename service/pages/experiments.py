@@ -69,7 +69,7 @@ def experiments_page(request: Request, state: Annotated[str | None, Query(max_le
 
     return render(request, viewer, "experiments.html", rows=rows, total=total, page=page, pages=pages,
                   filters=filters, map_names=map_names, notice=notice, link=link,
-                  live=any(r.counts.get("running") or r.counts.get("queued") for r in rows))
+                  live=any(r.counts.get(JobState.RUNNING) or r.counts.get(JobState.QUEUED) for r in rows))
 
 
 def _state_filter(given: str | None) -> tuple[JobState | None, str | None]:
@@ -142,8 +142,10 @@ def parallel_coordinates(rows: list[dict], keys: list[str]) -> dict | None:
     lo, hi = min(r["rmse"] for r in scored), max(r["rmse"] for r in scored)
     lines = []
     for r in sorted(scored, key=lambda r: -r["rmse"]):  # the best drawn last, on top
-        points = " ".join(f"{axes[a]['x']:.1f},{position[name](r['rmse'] if name == 'RMSE' else r['point'].get(name)):.1f}"
-                          for a, name in enumerate(names))
+        points = " ".join(
+            f"{axes[a]['x']:.1f},{position[name](r['rmse'] if name == 'RMSE' else r['point'].get(name)):.1f}"
+            for a, name in enumerate(names)
+        )
         lines.append({"points": points, "colour": _ramp((r["rmse"] - lo) / ((hi - lo) or 1.0)),
                       "title": f"run {r['id']}: " + ", ".join(f"{k}={cell(r['point'].get(k))}" for k in keys)
                       + f", RMSE {r['rmse']:.4g}"})
@@ -176,7 +178,7 @@ def experiment_page(request: Request, experiment_id: DbId,
     if field in SORTS or field.removeprefix("sweep:") in keys:
         rows.sort(key=_sort_key(field), reverse=descending)
     counts = {s: sum(r["state"] == s for r in rows) for s in STATES}
-    started = [r for r in sorted(rows, key=lambda r: r["id"]) if r["state"] != "queued"][:MAX_CURVE_RUNS]
+    started = [r for r in sorted(rows, key=lambda r: r["id"]) if r["state"] != JobState.QUEUED][:MAX_CURVE_RUNS]
     curve_groups = {str(r["id"]): ", ".join(f"{k}={cell(v)}" for k, v in sorted(r["point"].items()) if k != "seed")
                     or "every run" for r in started}
     return render(request, viewer, "experiment.html", experiment_id=experiment_id, name=name, spec=spec,
@@ -184,7 +186,7 @@ def experiment_page(request: Request, experiment_id: DbId,
                   curve_runs=[r["id"] for r in started], curve_groups=curve_groups, curve_limit=MAX_CURVE_RUNS,
                   parallel=parallel_coordinates(rows, keys),
                   spec_json=json.dumps(spec, indent=2, sort_keys=True),
-                  live=bool(counts["running"] or counts["queued"]))
+                  live=bool(counts[JobState.RUNNING] or counts[JobState.QUEUED]))
 
 
 @router.post("/experiments/{experiment_id}/cancel")
@@ -240,10 +242,16 @@ def experiment_rerun_page(request: Request, experiment_id: DbId):
     viewer = reader(request)
     with _db(request) as session:
         name = queries.experiments.get(session, experiment_id=experiment_id).name
-    return render(request, viewer, "rerun.html", title=f"Experiment {experiment_id}", name=name,
-                  back=f"{ROOT}/experiments/{experiment_id}",
-                  recording=f"{ROOT}/experiments/{experiment_id}/{protocol.RECORDING_FILE}", viewer_version=rerun_viewer_version())
-
+    return render(
+        request,
+        viewer,
+        "rerun.html",
+        title=f"Experiment {experiment_id}",
+        name=name,
+        back=f"{ROOT}/experiments/{experiment_id}",
+        recording=f"{ROOT}/experiments/{experiment_id}/{protocol.RECORDING_FILE}",
+        viewer_version=rerun_viewer_version(),
+    )
 
 
 # -- new experiments ----------------------------------------------------------------------------

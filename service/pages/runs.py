@@ -54,15 +54,26 @@ def run_page(request: Request, run_id: DbId):
         record = queries.maps.get(session, map_id=run.map_id)
         experiment_name = queries.experiments.get(session, experiment_id=run.experiment_id).name
         context = dict(
-            run=run, job=job, state=str(job.state), map_name=map_name, experiment_name=experiment_name,
-            spec_json=json.dumps(run.spec, indent=2, sort_keys=True), metrics=run.metrics or {},
-            environment=(doc or {}).get("environment") or {}, artifacts=artifacts, error=first_line(job.error),
-            has_error_map=run.error_map is not None, has_recording=any(a.name == protocol.RECORDING_FILE for a in artifacts),
-            placements=f"{ROOT}/runs/{run_id}/files/{protocol.PLACEMENTS_FILE}" if any(a.name == protocol.PLACEMENTS_FILE for a in artifacts)
-            else None, channel_colours=json.dumps({c: _hex(c) for c in range(max(run.channels, 1))}),
+            run=run,
+            job=job,
+            state=str(job.state),
+            map_name=map_name,
+            experiment_name=experiment_name,
+            spec_json=json.dumps(run.spec, indent=2, sort_keys=True),
+            metrics=run.metrics or {},
+            environment=(doc or {}).get("environment") or {},
+            artifacts=artifacts,
+            error=first_line(job.error),
+            has_error_map=run.error_map is not None,
+            has_recording=any(a.name == protocol.RECORDING_FILE for a in artifacts),
+            placements=f"{ROOT}/runs/{run_id}/files/{protocol.PLACEMENTS_FILE}"
+            if any(a.name == protocol.PLACEMENTS_FILE for a in artifacts)
+            else None,
+            channel_colours=json.dumps({c: _hex(c) for c in range(max(run.channels, 1))}),
             plan=_plan_svg(record, (run.placement or {}).get("beacons", [])) if record else None,
             worker=job.lease_owner if trusted(viewer.scopes) else None,
-            live=not JobState(job.state).final, curves=CURVES,
+            live=not JobState(job.state).final,
+            curves=CURVES,
             can_cancel=viewer.can_submit and not JobState(job.state).final,
             can_retry=viewer.can_submit and JobState(job.state).retryable,
             report=placement_view(doc, run.metrics or {}),
@@ -229,9 +240,16 @@ def rerun_page(request: Request, run_id: DbId):
         run, _job, _ = queries.runs.get(session, run_id=run_id)
         if queries.artifacts.named(session, run_id=run_id, name=protocol.RECORDING_FILE) is None:
             raise NotFound(f"run {run_id} has no recording (yet)")
-    return render(request, viewer, "rerun.html", title=f"Run {run_id}", name=run.spec.get("name") if run.spec else "",
-                  back=f"{ROOT}/runs/{run_id}",
-                  recording=f"{ROOT}/runs/{run_id}/files/{protocol.RECORDING_FILE}", viewer_version=rerun_viewer_version())
+    return render(
+        request,
+        viewer,
+        "rerun.html",
+        title=f"Run {run_id}",
+        name=run.spec.get("name") if run.spec else "",
+        back=f"{ROOT}/runs/{run_id}",
+        recording=f"{ROOT}/runs/{run_id}/files/{protocol.RECORDING_FILE}",
+        viewer_version=rerun_viewer_version(),
+    )
 
 
 # -- compare ------------------------------------------------------------------------------------

@@ -47,7 +47,10 @@ def test_a_group_claim_is_each_of_its_claims_with_its_own_lease():
     group = GroupClaim.model_validate({**CLAIM, "group": [second]})
     claims = group.claims()
     assert [type(c) for c in claims] == [Claim, Claim]
-    assert [(c.job_id, c.lease_token, c.checkpoint) for c in claims] == [(3, "tok", None), (4, "tok-2", "checkpoint.pt")]
+    assert [(c.job_id, c.lease_token, c.checkpoint) for c in claims] == [
+        (3, "tok", None),
+        (4, "tok-2", "checkpoint.pt"),
+    ]
     assert claims[0] == Claim.model_validate(CLAIM)
     # one job alone (and an older service's answer, which has no group)
     assert [c.job_id for c in GroupClaim.model_validate(CLAIM).claims()] == [3]

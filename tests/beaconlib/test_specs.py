@@ -79,18 +79,37 @@ def test_a_section_preset_fills_what_the_user_left_out():
     assert spec.training.batch_size == 128 and spec.evaluation.preset == "smoke"
 
 
-@pytest.mark.parametrize("data, needs_map, total, label", [
-    ({"preset": "smoke"}, True, 300, "learned/learned"),
-    ({"placement": {"relaxation": "gumbel-softmax", "budget": 25}}, True, 40_000,
-     "learned[gumbel-softmax](k=25)/learned"),
-    ({"placement": {"kind": "fixed", "layout": "nbp:beacon9"}, "inference": {"kind": "knn"}}, True, 0, "nbp:beacon9/knn"),
-    ({"placement": {"kind": "fixed", "layout": "grid", "count": 16}}, True, 40_000, "grid(16)/learned"),
-    ({"placement": {"kind": "fixed", "beacons": [{"x": 0.1, "y": 0.1, "channel": 0}]}, "inference": {"kind": "ranging"}},
-     True, 0, "explicit/ranging"),
-    ({"kind": "beacon-selection", "selection": {"trials": 50}}, False, 50, "selection:fig3"),
-    ({"kind": "beacon-selection", "selection": {"study": "floorplan"}}, True, 0, "selection:floorplan"),
-    ({"kind": "network-localization", "network": {"kernel": "first-tier"}}, False, 0, "network:first-tier"),
-])
+@pytest.mark.parametrize(
+    "data, needs_map, total, label",
+    [
+        ({"preset": "smoke"}, True, 300, "learned/learned"),
+        (
+            {"placement": {"relaxation": "gumbel-softmax", "budget": 25}},
+            True,
+            40_000,
+            "learned[gumbel-softmax](k=25)/learned",
+        ),
+        (
+            {"placement": {"kind": "fixed", "layout": "nbp:beacon9"}, "inference": {"kind": "knn"}},
+            True,
+            0,
+            "nbp:beacon9/knn",
+        ),
+        ({"placement": {"kind": "fixed", "layout": "grid", "count": 16}}, True, 40_000, "grid(16)/learned"),
+        (
+            {
+                "placement": {"kind": "fixed", "beacons": [{"x": 0.1, "y": 0.1, "channel": 0}]},
+                "inference": {"kind": "ranging"},
+            },
+            True,
+            0,
+            "explicit/ranging",
+        ),
+        ({"kind": "beacon-selection", "selection": {"trials": 50}}, False, 50, "selection:fig3"),
+        ({"kind": "beacon-selection", "selection": {"study": "floorplan"}}, True, 0, "selection:floorplan"),
+        ({"kind": "network-localization", "network": {"kernel": "first-tier"}}, False, 0, "network:first-tier"),
+    ],
+)
 def test_what_a_spec_means_is_read_off_the_spec(data, needs_map, total, label):
     spec = parse_spec(data)
     assert (spec.needs_map, spec.progress_total, spec.method_label) == (needs_map, total, label)

@@ -29,7 +29,9 @@ def test_overwritten_checkpoints_leave_only_referenced_blobs(database_url, tmp_p
         while blobs(root) != listed and time.monotonic() < deadline:
             time.sleep(0.05)  # the service's maintenance task collects on its own schedule
         assert blobs(root) == listed
-        assert client.get(f"/api/v1/runs/{job['run_id']}/artifacts/checkpoint.pt", headers=ADMIN).content == b"weights 5"
+        assert (
+            client.get(f"/api/v1/runs/{job['run_id']}/artifacts/checkpoint.pt", headers=ADMIN).content == b"weights 5"
+        )
 
 
 def test_a_young_unreferenced_blob_survives_the_grace_period(tmp_path):

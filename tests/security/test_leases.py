@@ -76,7 +76,9 @@ def test_idempotency_keys_belong_to_their_token(database_url, tmp_path):
         b = client.post("/api/v1/experiments", json={"spec": SMOKE}, headers={"Authorization": "Bearer bob", **key})
         assert a.status_code == 201 and b.status_code == 201
         assert a.json()["id"] != b.json()["id"]  # bob does not get alice's experiment
-        again = client.post("/api/v1/experiments", json={"spec": SMOKE}, headers={"Authorization": "Bearer alice", **key})
+        again = client.post(
+            "/api/v1/experiments", json={"spec": SMOKE}, headers={"Authorization": "Bearer alice", **key}
+        )
         assert again.status_code == 200 and again.json()["id"] == a.json()["id"]
 
 

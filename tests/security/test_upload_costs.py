@@ -163,7 +163,9 @@ def test_a_drawing_past_a_bound_is_a_413_naming_it(client, fmt, data, limit):
 
 # -- finding 3: the nine 500s -----------------------------------------------------------------
 
-SVG = '<svg xmlns="http://www.w3.org/2000/svg" xmlns:xlink="http://www.w3.org/1999/xlink" width="10" height="10">{}</svg>'
+SVG = (
+    '<svg xmlns="http://www.w3.org/2000/svg" xmlns:xlink="http://www.w3.org/1999/xlink" width="10" height="10">{}</svg>'
+)
 
 
 @pytest.mark.parametrize("fmt, data, status", [

@@ -23,8 +23,12 @@ def db(migrated_url):
 
 def _experiment(db: Database, seeds=(0, 1)) -> list[int]:
     with db.session() as session:
-        experiment, _ = submission.submit_experiment(session, body={"spec": {"preset": "smoke"}, "sweep": {"seed": list(seeds)}},
-                                               idempotency_key=None, max_attempts=3)
+        experiment, _ = submission.submit_experiment(
+            session,
+            body={"spec": {"preset": "smoke"}, "sweep": {"seed": list(seeds)}},
+            idempotency_key=None,
+            max_attempts=3,
+        )
         return [run.id for run in experiment.runs]
 
 

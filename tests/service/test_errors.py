@@ -182,7 +182,9 @@ def _insert_job(conn, state: str) -> None:
 
 
 def test_errors_do_not_leak_tracebacks(client):
-    res = client.post("/api/v1/experiments", content=b"{not json", headers={**SUBMIT, "Content-Type": "application/json"})
+    res = client.post(
+        "/api/v1/experiments", content=b"{not json", headers={**SUBMIT, "Content-Type": "application/json"}
+    )
     assert res.status_code == 422 and "Traceback" not in res.text
     huge = client.post("/api/v1/experiments", content=b"x" * 100, headers={**SUBMIT, "Content-Length": str(10**9)})
     assert huge.status_code == 413

@@ -149,11 +149,19 @@ def test_the_leaderboard_groups_off_its_index(populated):
         assert "ix_runs_leaderboard" in plans[0] and not any(reads_run_rows(p) for p in plans), plans
 
 
-@pytest.mark.parametrize(("filters", "matches"), [
-    ({"map_id": 2}, 1), ({"kind": "localization"}, 1), ({"state": "succeeded"}, 1), ({"state": "queued", "map_id": 1}, 1),
-    # fewer matching runs than experiments: those runs are listed instead
-    ({"kind": "survey"}, 1), ({"state": "running"}, 0), ({"kind": "survey", "map_id": 4}, 0),
-])
+@pytest.mark.parametrize(
+    ("filters", "matches"),
+    [
+        ({"map_id": 2}, 1),
+        ({"kind": "localization"}, 1),
+        ({"state": "succeeded"}, 1),
+        ({"state": "queued", "map_id": 1}, 1),
+        # fewer matching runs than experiments: those runs are listed instead
+        ({"kind": "survey"}, 1),
+        ({"state": "running"}, 0),
+        ({"kind": "survey", "map_id": 4}, 0),
+    ],
+)
 def test_the_experiments_filters_read_indexes(populated, filters, matches):
     with populated.session() as s:
         s.execute(update(Run).where(Run.id == 7).values(kind="survey"))

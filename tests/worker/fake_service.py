@@ -127,7 +127,9 @@ class FakeService:
         body = await request.json()
         progress = body.get("progress")
         ok = progress is None or 0.0 <= progress <= 1.0
-        job.heartbeats.append({"progress": progress, "points": len(body.get("metrics", [])), "status": 200 if ok else 422})
+        job.heartbeats.append(
+            {"progress": progress, "points": len(body.get("metrics", [])), "status": 200 if ok else 422}
+        )
         job.beating.set()
         if not ok:
             return self._answer("heartbeat", job.job_id, self._invalid(f"progress {progress} is not in [0, 1]"))

@@ -59,8 +59,16 @@ def test_client_commands_load_no_torch_rerun_or_scikit_learn(tmp_path):
 def test_the_probe_sees_torch_where_a_command_loads_it(tmp_path):
     """The check can fail: ``run`` of a good spec loads torch, and the probe reports it."""
     spec = tmp_path / "ok.json"
-    spec.write_text(json.dumps({"preset": "smoke", "channels": 4, "placement": {"kind": "fixed", "layout": "perimeter", "count": 4},
-                                "inference": {"kind": "ranging"}}))
+    spec.write_text(
+        json.dumps(
+            {
+                "preset": "smoke",
+                "channels": 4,
+                "placement": {"kind": "fixed", "layout": "perimeter", "count": 4},
+                "inference": {"kind": "ranging"},
+            }
+        )
+    )
     res, heavy = loaded("run", str(spec), "--out", str(tmp_path / "out"), "--quiet", api="http://127.0.0.1:9",
                         tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr

@@ -28,7 +28,9 @@ def flaky_upload_app(failures: int):
         return JSONResponse({"name": request.path_params["name"], "size": len(body),
                              "sha256": hashlib.sha256(body).hexdigest()}, 201)
 
-    return Starlette(routes=[Route("/api/v1/worker/jobs/{job_id:int}/artifacts/{name}", put, methods=["PUT"])]), attempts
+    return Starlette(
+        routes=[Route("/api/v1/worker/jobs/{job_id:int}/artifacts/{name}", put, methods=["PUT"])]
+    ), attempts
 
 
 @pytest.fixture

@@ -267,8 +267,11 @@ def test_show_says_how_far_from_chance_and_the_install_sheet_is_saved(service, t
                      headers=WORKER).json()
     assert job["spec"]["name"] == "placed"
     result = clean(run_experiment(parse_spec(job["spec"])))
-    done = httpx.post(f"{service}/api/v1/worker/jobs/{job['job_id']}/complete", json={"worker_id": "w1", "result": result},
-                      headers={**WORKER, "X-Lease-Token": job["lease_token"]})
+    done = httpx.post(
+        f"{service}/api/v1/worker/jobs/{job['job_id']}/complete",
+        json={"worker_id": "w1", "result": result},
+        headers={**WORKER, "X-Lease-Token": job["lease_token"]},
+    )
     assert done.status_code == 204, done.text
     shown = cli(service, "show", str(rid))
     assert shown.returncode == 0, shown.stderr

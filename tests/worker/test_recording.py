@@ -245,9 +245,11 @@ def test_a_study_without_a_map_shows_only_its_curves(runs):
     assert all(v["class"] == "TimeSeries" for v in found)
     plots = {v["name"]: sorted(v["contents"]) for v in found}
     algorithms = ("global-crlb", "global-nearest", "local-nearest", "local-crlb")
-    assert plots == {"CRLB / optimum vs c": sorted(f"/curves/{a}{s}" for a in algorithms for s in ("", "_ci_low", "_ci_high")),
-                     "median CRLB / optimum vs c": sorted(f"/curves/{a}_median" for a in algorithms),
-                     "trials per c": ["/curves/trials_per_c"]}
+    assert plots == {
+        "CRLB / optimum vs c": sorted(f"/curves/{a}{s}" for a in algorithms for s in ("", "_ci_low", "_ci_high")),
+        "median CRLB / optimum vs c": sorted(f"/curves/{a}_median" for a in algorithms),
+        "trials per c": ["/curves/trials_per_c"],
+    }
     rows = chunks(path)
     colours = [column(rows[p], "SeriesLines:colors")[0][0] for p in plots["CRLB / optimum vs c"]]
     assert len(set(colours)) == 4

@@ -228,7 +228,9 @@ def test_submit_cli_waits_and_explains_errors(sqlite_url, tmp_path):
         assert "bad.json: channels: Input should be greater than or equal to 1" in invalid.stderr
         worker = start_worker(url, tmp_path, "w-cli")
         try:
-            done = cli(str(spec), "--api", url, "--token", "sub-token", "--sweep", "seed=1,2", "--wait", "--poll", "0.5")
+            done = cli(
+                str(spec), "--api", url, "--token", "sub-token", "--sweep", "seed=1,2", "--wait", "--poll", "0.5"
+            )
         finally:
             worker.terminate()
             worker.wait(30)
@@ -283,8 +285,25 @@ def test_the_survey_example_runs_through_the_queue_as_it_runs_locally(sqlite_url
     unplanned = [] if planned else ["--set", "map=none"]
     with running_service(sqlite_url, tmp_path / "art") as (url, _):
         env = dict(os.environ, BEACON_TOKEN=SUBMIT["Authorization"].split()[1])
-        sent = subprocess.run([sys.executable, "-m", "worker", "submit", "examples/survey_tetam.json", "--api", url,
-                               "--set", methods, *unplanned], cwd=root, env=env, capture_output=True, text=True, timeout=180)
+        sent = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "worker",
+                "submit",
+                "examples/survey_tetam.json",
+                "--api",
+                url,
+                "--set",
+                methods,
+                *unplanned,
+            ],
+            cwd=root,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
         assert sent.returncode == 0, sent.stderr
         assert "uploaded survey examples/data/tetam" in sent.stderr
         worker = start_worker(url, tmp_path, "w-survey", "--once")

@@ -26,14 +26,20 @@ def test_preset_and_sets_apply_in_order_and_win_over_the_file(spec_file):
     assert json.loads(spec_file.read_text())["training"]["iterations"] == 500  # the file is left alone
 
 
-@pytest.mark.parametrize("sets, needle", [
-    (["training.iteratons=5"], "training.iteratons: Extra inputs are not permitted (did you mean 'training.iterations'?)"),
-    (["training.lr=-1"], "training.lr: Input should be greater than 0"),
-    (["channels"], "--set: 'channels': expected PATH=VALUE"),
-    (["name.first=x"], "--set name.first: 'name' is not a section of the spec"),
-    (["placment.kind=fixed"], "(did you mean 'placement'?)"),
-    (["iterations=200"], "iterations: Extra inputs are not permitted (did you mean 'training.iterations'?)"),
-])
+@pytest.mark.parametrize(
+    "sets, needle",
+    [
+        (
+            ["training.iteratons=5"],
+            "training.iteratons: Extra inputs are not permitted (did you mean 'training.iterations'?)",
+        ),
+        (["training.lr=-1"], "training.lr: Input should be greater than 0"),
+        (["channels"], "--set: 'channels': expected PATH=VALUE"),
+        (["name.first=x"], "--set name.first: 'name' is not a section of the spec"),
+        (["placment.kind=fixed"], "(did you mean 'placement'?)"),
+        (["iterations=200"], "iterations: Extra inputs are not permitted (did you mean 'training.iterations'?)"),
+    ],
+)
 def test_bad_overrides_are_one_line_naming_the_file_and_field(spec_file, sets, needle):
     with pytest.raises(SpecFileError) as info:
         load_spec(spec_file, sets=sets)

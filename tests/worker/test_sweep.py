@@ -8,7 +8,7 @@ import json
 import pytest
 import torch
 
-from beaconlib import BeaconLabError, parse_spec, run_experiment
+from beaconlib import BeaconLabError, Outcome, parse_spec, run_experiment
 from tests.grouping import require_exact_batching
 from tests.worker.helpers import run_cli
 from worker.specfile import SpecFileError
@@ -42,12 +42,13 @@ def test_a_sweep_runs_grouped_with_each_point_as_alone(tmp_path, one_thread):
     points = sweep_specs(FIXED, {"seed": [0, 1, 2], "training.iterations": [60, 70]}, "s.json")
     specs = [s for _, s in points]
     outcomes = run_sweep(specs, tmp_path, group=2)
-    sizes = [o.result["environment"].get("group_size") for o in outcomes]
+    sizes = [o.finished.result["environment"].get("group_size") for o in outcomes]
     # six points, two iteration counts: the three of each count in a group of two and one alone
     assert sorted(sizes, key=str) == sorted([2, 2, 2, 2, None, None], key=str)
     for spec, outcome in zip(specs, outcomes, strict=True):
         alone = run_experiment(spec)
-        assert outcome.result["metrics"] == alone["metrics"] and outcome.result["history"] == alone["history"]
+        result = outcome.finished.result
+        assert result["metrics"] == alone["metrics"] and result["history"] == alone["history"]
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"point-{i:03d}" for i in range(6)]
 
 
@@ -82,8 +83,10 @@ def test_a_failed_point_is_its_own_and_the_others_results_are_kept(tmp_path, one
     exception in its place, and the other point's result is the one it gets alone."""
     points = sweep_specs(FIXED, {"placement.layout": ["grid", "nbp:nosuch"]}, "s.json")
     outcomes = run_sweep([s for _, s in points], tmp_path, group=group)
-    assert outcomes[0].result["metrics"] == run_experiment(points[0][1])["metrics"]
-    assert isinstance(outcomes[1], BeaconLabError) and "nosuch" in str(outcomes[1])
+    assert outcomes[0].finished.result["metrics"] == run_experiment(points[0][1])["metrics"]
+    assert outcomes[1].outcome is Outcome.FAILED and outcomes[1].finished is None
+    assert isinstance(outcomes[1].error, BeaconLabError) and "nosuch" in str(outcomes[1].error)
+    assert not outcomes[1].retryable  # the spec's own error: another attempt would fail the same way
 
 
 @pytest.mark.slow  # a real process

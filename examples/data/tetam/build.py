@@ -39,8 +39,13 @@ def main() -> None:
     plan.save_json(args.out / "map.json")
     origin = np.array(grid.origin)
     survey = thin(read_tetam(args.root), args.per_point)
-    survey = replace(survey, xy=np.round(survey.xy - origin, 3), transmitter_xy=np.round(survey.transmitter_xy - origin, 3),
-                     rssi=np.round(survey.rssi, 1), z=np.round(survey.z, 3))
+    survey = replace(
+        survey,
+        xy=np.round(survey.xy - origin, 3),
+        transmitter_xy=np.round(survey.transmitter_xy - origin, 3),
+        rssi=np.round(survey.rssi, 1),
+        z=np.round(survey.z, 3),
+    )
     write_survey(survey, args.out / "points.csv", args.out / "transmitters.csv")
     counts = {g: int((survey.group == g).sum()) for g in survey.groups}
     print(f"{len(survey)} samples {counts}; {len(plan.walls)} walls; {survey.dropped} readings dropped")

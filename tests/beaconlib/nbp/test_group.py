@@ -123,7 +123,9 @@ def test_incompatible_members_are_refused(plan):
     with pytest.raises(ValueError, match="group key"):
         run_group([spec(0), spec(1, training={"iterations": 90})], plan=plan)
     with pytest.raises(ValueError, match="group key"):
-        run_group([spec(0, placement={"kind": "fixed", "layout": "grid", "count": 9}, inference={"kind": "knn"})], plan=plan)
+        run_group(
+            [spec(0, placement={"kind": "fixed", "layout": "grid", "count": 9}, inference={"kind": "knn"})], plan=plan
+        )
 
 
 def test_group_key_is_shared_by_exactly_what_can_train_together():
@@ -135,7 +137,9 @@ def test_group_key_is_shared_by_exactly_what_can_train_together():
                   spec(0, inference={"width": 128}), spec(0, channels=4), spec(0, map="map2"),
                   spec(0, placement={"kind": "fixed", "layout": "grid", "count": 9})):
         assert group_key(other) not in (None, base)
-    assert group_key(spec(0, placement={"kind": "fixed", "layout": "grid", "count": 9}, inference={"kind": "knn"})) is None
+    assert (
+        group_key(spec(0, placement={"kind": "fixed", "layout": "grid", "count": 9}, inference={"kind": "knn"})) is None
+    )
 
 
 def test_shapes_the_batch_cannot_reproduce_train_alone(plan):

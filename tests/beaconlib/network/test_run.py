@@ -34,7 +34,9 @@ def test_base_grid_is_exact_in_the_coarse_study_and_perturbed_in_the_fine():
     fine = base_positions("fine", 25, 10.0, rng)
     assert np.array_equal(fine, exact + np.random.default_rng(0).normal(0.0, 10.0 / (2 * 5), size=(25, 2)))
     assert base_noise(64, 10.0) == pytest.approx(10.0 / 16)
-    run = run_experiment(parse_spec({"kind": "network-localization", "network": {"base_sensors": 25, "unknown_per_side": 5}}))
+    run = run_experiment(
+        parse_spec({"kind": "network-localization", "network": {"base_sensors": 25, "unknown_per_side": 5}})
+    )
     assert np.array_equal(np.array(run["estimates"]["base"]), fine)
     # an explicit perturbation overrides the paper's, in either study
     assert np.array_equal(base_positions("fine", 25, 10.0, rng, std=0.0), exact)
@@ -76,7 +78,10 @@ def test_simulated_studies_default_to_an_intercept_and_the_fine_one_to_the_secon
     The third tier leaves sensors unclaimed at n = 25: the second is the fine default."""
     fine = parse_spec({"kind": "network-localization", "network": {}}).network
     coarse = parse_spec({"kind": "network-localization", "network": {"study": "coarse"}}).network
-    assert (fine.intercept, fine.kernel) == (True, "second-tier") and (coarse.intercept, coarse.kernel) == (True, "third-tier")
+    assert (fine.intercept, fine.kernel) == (True, "second-tier") and (coarse.intercept, coarse.kernel) == (
+        True,
+        "third-tier",
+    )
     stored = parse_spec({"kind": "network-localization", "network": {}}).model_dump(mode="json")["network"]
     assert stored["intercept"] is True and stored["kernel"] == "second-tier"  # a stored spec says what ran
     for name in ("s.csv", "b.csv"):

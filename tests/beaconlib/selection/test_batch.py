@@ -106,7 +106,9 @@ def test_batched_slot_model_equals_the_slot_by_slot_loop(alg):
     tile = (np.repeat(unknown, reps, 0), np.repeat(beacons, reps, 0), np.repeat(v, reps, 0), np.repeat(w, reps, 0))
     expected = position_frequencies(serial, 7)
     tolerance = 4 * np.sqrt(expected * (1 - expected) / runs) + 0.01
-    fast = position_frequencies(batch_orders(*tile, 100.0, A, np.random.default_rng(14), [alg], limit)[alg][:, :limit], 7)
+    fast = position_frequencies(
+        batch_orders(*tile, 100.0, A, np.random.default_rng(14), [alg], limit)[alg][:, :limit], 7
+    )
     assert (np.abs(fast - expected) <= tolerance).all(), np.abs(fast - expected).max()
     if alg == "local-crlb":
         cycle = batch_orders(*tile, 100.0, A, np.random.default_rng(14), [alg], limit, tdma="cycle")[alg]

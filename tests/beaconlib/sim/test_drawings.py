@@ -66,13 +66,22 @@ def test_transforms_are_applied():
     rotated = '<rect x="1" y="1" width="3" height="2" transform="translate(10,5) rotate(90)"/>'
     walls = from_svg(svg(rotated), scale=1.0).walls
     assert np.allclose(walls[0], [9, 6, 9, 9])  # (x, y) -> (10 - y, 5 + x)
-    viewbox = from_svg(svg('<line x1="0" y1="0" x2="10" y2="5"/>', 'width="100" height="50" viewBox="0 0 10 5"'), scale=1.0)
+    viewbox = from_svg(
+        svg('<line x1="0" y1="0" x2="10" y2="5"/>', 'width="100" height="50" viewBox="0 0 10 5"'), scale=1.0
+    )
     assert np.allclose(viewbox.walls, [[0, 0, 100, 50]])
 
 
 def test_relative_and_absolute_path_commands():
     walls = from_svg(svg('<path d="m 10,10 20,0 0,10 M 50,40 L 60,40 l 0,-5 h -5 z"/>'), scale=1.0).walls
-    expected = [[10, 10, 30, 10], [30, 10, 30, 20], [50, 40, 60, 40], [60, 40, 60, 35], [60, 35, 55, 35], [55, 35, 50, 40]]
+    expected = [
+        [10, 10, 30, 10],
+        [30, 10, 30, 20],
+        [50, 40, 60, 40],
+        [60, 40, 60, 35],
+        [60, 35, 55, 35],
+        [55, 35, 50, 40],
+    ]
     assert np.allclose(walls, expected)
 
 

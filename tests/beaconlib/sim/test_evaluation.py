@@ -24,5 +24,7 @@ def test_evaluation_of_a_constant_predictor_is_the_rms_distance():
     assert result.metrics["rmse"] == pytest.approx(math.sqrt(d2.mean()), rel=1e-6)
     assert result.metrics["max_error"] == pytest.approx(math.sqrt(d2.mean()), rel=1e-6)
     assert np.allclose(result.error_map, np.sqrt(d2))
-    assert result.metrics["median_error"] == pytest.approx(np.quantile(np.sqrt(d2), 0.5, method="inverted_cdf"), abs=2e-4)
+    assert result.metrics["median_error"] == pytest.approx(
+        np.quantile(np.sqrt(d2), 0.5, method="inverted_cdf"), abs=2e-4
+    )
     assert result.metrics["p90_error"] == pytest.approx(np.quantile(np.sqrt(d2), 0.9, method="inverted_cdf"), abs=2e-4)

@@ -117,8 +117,15 @@ def test_crossings_follow_the_reference_convention_on_the_built_in_maps(name):
 def test_the_tolerance_scales_with_the_map():
     """A map drawn in metres (50 wide) counts the same walls as the same map in map units."""
     plan = load_map("map1")
-    scaled = from_dict({"name": "m", "width": plan.width * 50, "height": plan.height * 50,
-                        "walls": (np.asarray(plan.walls) * 50).tolist(), "sites": (np.asarray(plan.sites) * 50).tolist()})
+    scaled = from_dict(
+        {
+            "name": "m",
+            "width": plan.width * 50,
+            "height": plan.height * 50,
+            "walls": (np.asarray(plan.walls) * 50).tolist(),
+            "sites": (np.asarray(plan.sites) * 50).tolist(),
+        }
+    )
     points = np.random.default_rng(3).uniform([0, 0], [plan.width, plan.height], (40, 2))
     assert crossing_eps(scaled) == pytest.approx(50 * crossing_eps(plan))
     small = count_crossings(torch.tensor(points), plan.sites, plan.walls, crossing_eps(plan))
@@ -150,9 +157,14 @@ def test_lattice_for_arbitrary_beacons_and_is_cached():
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
-@given(walls=st.lists(st.tuples(coord, coord, coord, coord).filter(lambda w: abs(w[0] - w[2]) + abs(w[1] - w[3]) > 0.01),
-                      min_size=1, max_size=8),
-       sites=st.lists(st.tuples(coord, coord), min_size=1, max_size=5))
+@given(
+    walls=st.lists(
+        st.tuples(coord, coord, coord, coord).filter(lambda w: abs(w[0] - w[2]) + abs(w[1] - w[3]) > 0.01),
+        min_size=1,
+        max_size=8,
+    ),
+    sites=st.lists(st.tuples(coord, coord), min_size=1, max_size=5),
+)
 def test_lattice_agrees_with_the_direct_test_on_random_plans(walls, sites):
     plan = from_dict({"name": "h", "width": 1, "height": 1, "walls": [list(w) for w in walls],
                       "sites": [list(s) for s in sites]})

@@ -119,7 +119,9 @@ def test_a_transmitter_never_heard_is_left_out_of_a_per_transmitter_fit_with_a_w
     rssi[:, 2] = np.nan  # tx2 is dead
     rssi[:-2, 4] = np.nan  # tx4 heard twice: too few for its own P0 and n
     fit = fit_path_loss(replace(survey, rssi=rssi), synthetic_plan(), shared=False)
-    assert fit.dropped == ("tx2", "tx4") and np.isnan(fit.p0_dbm[[2, 4]]).all() and np.isfinite(fit.n[[0, 1, 3, 5]]).all()
+    assert (
+        fit.dropped == ("tx2", "tx4") and np.isnan(fit.p0_dbm[[2, 4]]).all() and np.isfinite(fit.n[[0, 1, 3, 5]]).all()
+    )
     assert _value(fit, "p0_dbm", "tx2")[2:] == (None, None, None) and _value(fit, "n", "tx0")[2] is not None
     assert any("'tx2'" in w and "never heard" in w for w in fit.warnings)
     assert any("'tx4'" in w and "2 reading(s)" in w for w in fit.warnings)

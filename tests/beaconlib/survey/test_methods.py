@@ -154,7 +154,11 @@ def test_k_is_chosen_with_whole_blocks_out_not_on_near_duplicates(seed):
 def test_the_floor_classifier_finds_the_floor_and_ranging_takes_the_floors_off():
     train, test = multi_floor_survey(10, points=200), multi_floor_survey(11, points=60)
     floor, curve = floor_classifier(train, test.unplaced())
-    assert (floor == test.floor).mean() > 0.9 and curve["score"] == "floor_miss_rate" and curve["chosen"] in curve["values"]
+    assert (
+        (floor == test.floor).mean() > 0.9
+        and curve["score"] == "floor_miss_rate"
+        and curve["chosen"] in curve["values"]
+    )
     fit = fit_path_loss(train)
     bounds = (np.zeros(2), np.array([WIDTH, HEIGHT]))
     height = receiver_height(train, floor)

@@ -234,4 +234,6 @@ def test_a_random_split_always_holds_one_position_out_and_keeps_one():
 def test_a_spec_without_a_floor_plan_runs_without_one_whatever_plan_it_is_given(survey_plan):
     survey = synthetic_survey(2, points=80, plan=survey_plan)
     spec = parse_spec(survey_spec(methods=["knn", "ranging"]))
-    assert run_experiment(spec, plan=survey_plan, survey=survey)["survey"] == run_experiment(spec, survey=survey)["survey"]
+    assert (
+        run_experiment(spec, plan=survey_plan, survey=survey)["survey"] == run_experiment(spec, survey=survey)["survey"]
+    )

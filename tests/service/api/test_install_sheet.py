@@ -14,10 +14,20 @@ from tests.service.helpers import SUBMIT, claim, hand_in, submit
 
 pytestmark = pytest.mark.slow  # real runs: scikit-learn's kNN asks the CPU count of a process (docs/testing.md)
 
-ROOMS = {"name": "rooms", "width": 1.0, "height": 0.7,
-         "walls": [[0.5, 0.0, 0.5, 0.3], [0.5, 0.4, 0.5, 0.7], [0.0, 0.35, 0.3, 0.35]], "sites": {"nx": 10, "ny": 7}}
-FAST = {"preset": "smoke", "map": "rooms", "channels": 3, "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.02}},
-        "evaluation": {"failure_draws": 1}}
+ROOMS = {
+    "name": "rooms",
+    "width": 1.0,
+    "height": 0.7,
+    "walls": [[0.5, 0.0, 0.5, 0.3], [0.5, 0.4, 0.5, 0.7], [0.0, 0.35, 0.3, 0.35]],
+    "sites": {"nx": 10, "ny": 7},
+}
+FAST = {
+    "preset": "smoke",
+    "map": "rooms",
+    "channels": 3,
+    "inference": {"kind": "knn", "knn": {"fingerprint_step": 0.02}},
+    "evaluation": {"failure_draws": 1},
+}
 
 
 def _run_claimed(client, plan) -> dict:

@@ -64,7 +64,10 @@ def test_worker_protocol_lifecycle(client):
     assert kept.content == protocol.result_file_bytes(result) and kept.headers["content-type"] == "application/json"
     dl = client.get(f"/api/v1/runs/{run_id}/artifacts/recording.rrd", headers=SUBMIT)
     assert dl.content == payload
-    assert client.get(f"/api/v1/runs/{run_id}/artifacts/..%2F..%2Fetc%2Fpasswd", headers=SUBMIT).status_code in (404, 422)
+    assert client.get(f"/api/v1/runs/{run_id}/artifacts/..%2F..%2Fetc%2Fpasswd", headers=SUBMIT).status_code in (
+        404,
+        422,
+    )
 
 
 def test_fail_retryable_until_max_attempts(database_url, tmp_path):

@@ -97,8 +97,10 @@ def test_a_reader_sees_no_cancel_and_a_forged_cancel_is_refused(lab, page):
     page.wait_for_selector(f'tr[data-run="{run_id}"][data-state="queued"]')
     assert page.locator("#cancel-experiment").count() == 0 and page.locator(".danger").count() == 0
     # the form a submitter would send, posted from the reader's page
-    status = page.evaluate("""async (url) => (await fetch(url, {method: "POST", body: new URLSearchParams({csrf: "x"})})).status""",
-                           f"{lab.url}/ui/runs/{run_id}/cancel")
+    status = page.evaluate(
+        """async (url) => (await fetch(url, {method: "POST", body: new URLSearchParams({csrf: "x"})})).status""",
+        f"{lab.url}/ui/runs/{run_id}/cancel",
+    )
     assert status == 401
     assert lab.api(f"/runs/{run_id}")["state"] == "queued"
     # signed in, the button is there and works
@@ -257,9 +259,14 @@ def test_the_experiment_recording_holds_every_run_under_its_own_path(lab, sweep,
 
 # every form of the pages, as a user would first submit it: untouched (its defaults), the
 # browser's own checks bypassed (``form.submit()``, as a script or an old browser would)
-FORMS = [("/ui/experiments", "#filters", 200), ("/ui/leaderboard", "form.filters", 200),
-         ("/ui/compare", "form.filters", 422), ("/ui/maps", "#upload-map", 422), ("/ui/experiments/{id}", "#compare-form", 200),
-         ("/ui/sign-in", "form.card", 401)]
+FORMS = [
+    ("/ui/experiments", "#filters", 200),
+    ("/ui/leaderboard", "form.filters", 200),
+    ("/ui/compare", "form.filters", 422),
+    ("/ui/maps", "#upload-map", 422),
+    ("/ui/experiments/{id}", "#compare-form", 200),
+    ("/ui/sign-in", "form.card", 401),
+]
 
 
 def test_every_pages_form_submitted_with_its_defaults_answers_a_page(lab, sweep, page):

@@ -120,7 +120,11 @@ def test_a_reader_without_a_session_cannot_change_anything(service):
         if anonymous:
             page = c.get(f"/ui/experiments/{experiment_id}").text
             assert "cancel-experiment" not in page and 'name="csrf"' not in page
-        for path in (f"/ui/runs/{run_id}/cancel", f"/ui/experiments/{experiment_id}/cancel", f"/ui/runs/{run_id}/retry"):
+        for path in (
+            f"/ui/runs/{run_id}/cancel",
+            f"/ui/experiments/{experiment_id}/cancel",
+            f"/ui/runs/{run_id}/retry",
+        ):
             assert c.post(path, data={"csrf": ""}).status_code == 401
     assert httpx.get(f"{base}/api/v1/runs/{run_id}", headers=SUBMIT).json()["state"] == "queued"
 
@@ -247,7 +251,8 @@ def test_map_upload_refusals_are_shown_at_their_fields(service):
         bad = c.post("/ui/maps", data={"csrf": token, "name": "1234", "format": "nbp"},
                      files={"file": ("plan.txt", b"x", "text/plain")})
         assert bad.status_code == 422 and 'id="error-name"' in bad.text
-        svg = b'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 1000 500"><rect x="0" y="0" width="1000" height="500"/></svg>'
+        svg = (b'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 1000 500">'
+               b'<rect x="0" y="0" width="1000" height="500"/></svg>')
         ok = c.post("/ui/maps", data={"csrf": token, "name": "office", "format": "svg"},
                     files={"file": ("office.svg", svg, "image/svg+xml")})
         assert ok.status_code == 201 and 'id="map-created"' in ok.text, ok.text[-2000:]
@@ -255,7 +260,9 @@ def test_map_upload_refusals_are_shown_at_their_fields(service):
         again = c.post("/ui/maps", data={"csrf": token, "name": "office", "format": "svg"},
                        files={"file": ("office.svg", svg, "image/svg+xml")})
         assert again.status_code == 422 and 'id="error-name"' in again.text
-        no_csrf = c.post("/ui/maps", data={"name": "x", "format": "svg"}, files={"file": ("a.svg", svg, "image/svg+xml")})
+        no_csrf = c.post(
+            "/ui/maps", data={"name": "x", "format": "svg"}, files={"file": ("a.svg", svg, "image/svg+xml")}
+        )
         assert no_csrf.status_code == 403
 
 

@@ -57,7 +57,9 @@ def test_compare_shows_what_differs_between_the_specs_first(migrated_url, tmp_pa
 
 def test_a_sweep_is_drawn_as_parallel_coordinates_of_its_settings_and_rmse(migrated_url, tmp_path):
     with make_client(migrated_url, tmp_path) as client:
-        experiment = submit(client, {"spec": SMOKE, "sweep": {"channels": [2, 4], "placement.kind": ["learned", "fixed"]}})
+        experiment = submit(
+            client, {"spec": SMOKE, "sweep": {"channels": [2, 4], "placement.kind": ["learned", "fixed"]}}
+        )
         assert experiment.status_code in (201, 422)
         if experiment.status_code == 422:  # a fixed layout needs its layout: sweep what stands alone
             experiment = submit(client, {"spec": SMOKE, "sweep": {"channels": [2, 4], "training.lr": [0.01, 0.02]}})
@@ -66,7 +68,9 @@ def test_a_sweep_is_drawn_as_parallel_coordinates_of_its_settings_and_rmse(migra
             _complete(client, claim(client).json(), rmse)
         assert sign_in_form(client, follow_redirects=False).status_code == 303
         html = client.get(f"/ui/experiments/{experiment['id']}").text
-        figure = html[html.index('<figure id="parallel">'):html.index("</figure>", html.index('<figure id="parallel">'))]
+        figure = html[
+            html.index('<figure id="parallel">') : html.index("</figure>", html.index('<figure id="parallel">'))
+        ]
         assert figure.count("<polyline") == 4 and figure.count('class="axis"') == 3
         assert ">RMSE</text>" in figure and ">channels</text>" in figure
         assert "#440154" in figure and "#fde725" in figure  # the best run dark, the worst yellow
