@@ -271,7 +271,7 @@ class ValidationCurveOut(_Strict):
     score: Literal["mean_error_m", "floor_miss_rate"]
     scores: Annotated[list[NonNegFinite], Field(min_length=1, max_length=1000)]
     chosen: StrictInt
-    by: Literal["block", "point"]
+    by: Literal["block", "point", "group"]
     folds: Annotated[StrictInt, Field(ge=2)]
     block_m: NonNegFinite | None = None
     groups: Annotated[StrictInt, Field(ge=2)]
@@ -282,6 +282,32 @@ class ValidationCurveOut(_Strict):
             raise ValueError(f"scores has {len(self.scores)} entries for {len(self.values)} values")
         if self.chosen not in self.values:
             raise ValueError(f"chosen {self.chosen} is not among the values tried")
+        return self
+
+
+class MethodPickOut(_Strict):
+    """The method chosen on validation (``beaconlib.survey.run.validated_pick``): each method
+    trained on the training part less one validation fold and scored on that fold (``score``:
+    its P75 in metres); how the fold was made; each method's validation summary. Test
+    errors are in ``SurveyOut.methods``, never used for the pick."""
+
+    parameter: Literal["method"]
+    values: Annotated[list[Name], Field(min_length=2, max_length=16)]
+    score: Literal["p75_m"]
+    scores: Annotated[list[NonNegFinite], Field(min_length=2, max_length=16)]
+    chosen: Name
+    held_out_samples: Annotated[StrictInt, Field(ge=1)]
+    trained_samples: Annotated[StrictInt, Field(ge=1)]
+    summaries: Annotated[dict[Name, dict[Name, NonNegFinite | None]], Field(max_length=16)]
+    by: Literal["block", "point", "group"]
+    folds: Annotated[StrictInt, Field(ge=2)]
+    block_m: NonNegFinite | None = None
+    groups: Annotated[StrictInt, Field(ge=2)]
+
+    @model_validator(mode="after")
+    def _chosen(self):
+        if len(self.values) != len(self.scores) or self.chosen not in self.values:
+            raise ValueError("the pick's scores must match its methods and the chosen one be among them")
         return self
 
 
@@ -297,6 +323,7 @@ class SurveyOut(_Strict):
     keep: SurveyKeepOut | None = None
     warnings: Annotated[list[Message], Field(max_length=MAX_BEACONS + 100)] = []
     validation: Annotated[dict[Name, ValidationCurveOut], Field(max_length=16)] = {}
+    pick: MethodPickOut | None = None  # the best method, chosen on validation
 
     @model_validator(mode="after")
     def _keep_ids(self):

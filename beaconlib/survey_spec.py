@@ -13,8 +13,9 @@ pydantic only.
   seed}`` (seed null: the spec's seed);
 - ``methods``: any of ``knn``, ``weighted-knn``, ``kernel-svm``, ``ranging``, ``mlp``,
   ``sim-to-real`` (the last trains with the spec's ``training`` and ``inference``);
-- ``validation``: how k is chosen (``beaconlib.survey.methods.validation_folds``):
-  ``{by: block|point, folds, block}``, whole spatial blocks (default) or positions out;
+- ``validation``: how k and the method are chosen (``beaconlib.survey.methods.validation_folds``):
+  ``{by: auto|block|point|group, folds, block}``: the scheme the split asks (``auto``, the
+  default), whole spatial blocks, positions or recordings out;
 - ``fit``: ``shared`` (one P0, n, W) or per transmitter (P0_t, n_t, one W), the loss, its
   scale and d0 (``beaconlib.survey.fit``); ``missing_dbm``: "not heard" in a fingerprint;
 - ``keep``: which k of the installed transmitters to keep (``beaconlib.survey.keep``): for
@@ -77,10 +78,14 @@ class SurveyKnnSpec(_Strict):
 
 
 class SurveyValidationSpec(_Strict):
-    """How the hyper-parameters (kNN's k) are chosen: grouped cross-validation over the
-    training part, whole spatial blocks (or surveyed positions) held out together."""
+    """How the hyper-parameters (kNN's k) and the method are chosen: grouped cross-validation
+    over the training part, whole spatial blocks, surveyed positions or recordings (groups)
+    held out together. ``auto`` matches what the split asks (``resolve_validation``): positions
+    out for a random split (its test points interleave with the training points), a group out
+    for a split by group when the training part has two or more (the test is another
+    recording), else positions out (the same building at another time)."""
 
-    by: Literal["block", "point"] = "block"
+    by: Literal["auto", "block", "point", "group"] = "auto"
     folds: Annotated[int, Field(ge=2, le=50)] = 5
     block: PositiveFloat | None = Field(None, description="metres; null: a quarter of the training extent's "
                                         "longer side")

@@ -49,7 +49,7 @@ from beaconlib.sim.maps import FloorPlan
 from beaconlib.specs import ExperimentSpec
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.fit import PathLossFit, fit_path_loss, rf_model
-from beaconlib.survey.methods import kernel_svm, knn, mlp, ranging
+from beaconlib.survey.methods import kernel_svm, knn, mlp, ranging, resolve_validation
 from beaconlib.survey.metrics import point_errors, summary
 from beaconlib.survey.sim_to_real import frame, scaled_model
 from beaconlib.survey_spec import keep_range
@@ -220,7 +220,8 @@ def keep_study(spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Surv
     k_min, k_max = keep_range(keep.k_min, keep.k_max, count)
     ks = list(range(k_min, k_max + 1))
     seed = spec.seed if keep.seed is None else keep.seed
-    options = {"ks": s.knn.ks, "validation": s.validation.model_dump(), "svm": {"discs_per_side": s.svm.discs_per_side, "radius": s.svm.radius, "C": s.svm.C,
+    validation = resolve_validation(s.validation.model_dump(), s.split.by, train)
+    options = {"ks": s.knn.ks, "validation": validation, "svm": {"discs_per_side": s.svm.discs_per_side, "radius": s.svm.radius, "C": s.svm.C,
                                        "gamma": s.svm.gamma, "samples": s.svm.samples},
                "mlp": {"hidden": tuple(s.mlp.hidden), "iterations": s.mlp.iterations},
                "height": float(np.median(train.z)) if train.z is not None else None}

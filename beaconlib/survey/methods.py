@@ -50,10 +50,15 @@ def fingerprints(survey: Survey, missing_dbm: float = MISSING_DBM) -> np.ndarray
     return np.where(np.isfinite(survey.rssi), survey.rssi, missing_dbm)
 
 
-def validation_groups(xy: np.ndarray, by: str = "block", block: float | None = None) -> tuple[np.ndarray, float | None]:
+def validation_groups(xy: np.ndarray, by: str = "block", block: float | None = None,
+                      labels: np.ndarray | None = None) -> tuple[np.ndarray, float | None]:
     """(a group id per sample, the block side in metres or None): its spatial block (squares
-    of ``block`` metres from the extent's corner; None: the longer side / ``BLOCKS_PER_SIDE``)
-    or its distinct position (``by: point``)."""
+    of ``block`` metres from the extent's corner; None: the longer side / ``BLOCKS_PER_SIDE``),
+    its distinct position (``by: point``) or its recording (``by: group``: ``labels``)."""
+    if by == "group":
+        if labels is None:
+            raise BeaconLabError("survey.validation.by", "by: group needs the samples' groups")
+        return np.unique(np.asarray(labels).astype(str), return_inverse=True)[1].reshape(-1), None
     if by == "point":
         return np.unique(np.round(xy, 6), axis=0, return_inverse=True)[1].reshape(-1), None
     lo = xy.min(0)
@@ -62,11 +67,27 @@ def validation_groups(xy: np.ndarray, by: str = "block", block: float | None = N
     return np.unique(cells, axis=0, return_inverse=True)[1].reshape(-1), side
 
 
+def resolve_validation(validation: dict, split_by: str, train: Survey) -> dict:
+    """The validation scheme ``validation`` names, with ``by: auto`` resolved against the
+    split (``SurveyValidationSpec``): ``point`` for a random split (its test positions
+    interleave with the training ones, so a block scheme would measure extrapolation to an
+    unseen part of the building instead), ``group`` for a split by group when the training
+    part holds two or more groups (the test is another recording: one is held out as the
+    test will be), else ``point``."""
+    validation = dict(validation)
+    if validation.get("by", "auto") == "auto":
+        groups = len(set(np.asarray(train.group).astype(str)))
+        validation["by"] = "group" if split_by == "group" and groups >= 2 else "point"
+    return validation
+
+
 def validation_folds(xy: np.ndarray, seed: int, *, by: str = "block", folds: int = VALIDATION_FOLDS,
-                     block: float | None = None) -> tuple[np.ndarray, dict]:
+                     block: float | None = None, labels: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """(the fold of each sample, {"by", "folds", "block_m", "groups"}): ``validation_groups``
     dealt to ``folds`` folds in a random order (at most one fold per group)."""
-    groups, side = validation_groups(xy, by, block)
+    if by == "auto":
+        raise BeaconLabError("survey.validation.by", "auto is resolved against the split first (resolve_validation)")
+    groups, side = validation_groups(xy, by, block, labels)
     count = int(groups.max()) + 1 if len(groups) else 0
     if count < 2:
         raise BeaconLabError("survey.validation", f"the training part has {count} {by}(s): cross-validation needs "
@@ -99,7 +120,7 @@ def knn(train: Survey, test: Survey, *, weighted: bool = False, ks=DEFAULT_KS, s
     k by grouped cross-validation (``validation_folds``; ``validation``: its ``by``,
     ``folds``, ``block``), one neighbour query per fold for the largest k."""
     X, y = fingerprints(train, missing_dbm), train.xy
-    fold, how = validation_folds(y, seed, **(validation or {}))
+    fold, how = validation_folds(y, seed, labels=train.group, **(validation or {}))
     smallest = min(int((fold != f).sum()) for f in range(how["folds"]))
     usable = sorted(k for k in set(ks) if k <= smallest)
     if not usable:
@@ -129,7 +150,7 @@ def floor_classifier(train: Survey, test: Survey, *, ks=DEFAULT_KS, seed: int = 
     ``KNeighborsClassifier``), k by the same grouped cross-validation as kNN's, scored by
     the share of held-out samples put on another floor (``floor_miss_rate``)."""
     X, floor = fingerprints(train, missing_dbm), np.asarray(train.floor, dtype=np.float64)
-    fold, how = validation_folds(train.xy, seed, **(validation or {}))
+    fold, how = validation_folds(train.xy, seed, labels=train.group, **(validation or {}))
     smallest = min(int((fold != f).sum()) for f in range(how["folds"]))
     usable = sorted(k for k in set(ks) if k <= smallest)
     if not usable:

@@ -11,7 +11,13 @@ points with every method's error at each, with ``survey.keep`` the keep-k curves
 ``beaconlib.survey.keep``) and, with sim-to-real, the training history.
 
 A dataset given as a path is read here (``load_dataset``); a stored dataset's id needs the
-survey passed in (the worker downloads it from the service)."""
+survey passed in (the worker downloads it from the service).
+
+The best method is chosen on validation, never on the test points (``validated_pick``): each
+method is trained on the training part less one validation fold (the folds of
+``survey.validation``, matched to the split) and scored on that fold by its P75; the pick's
+test errors are the headline (``best_method_*``), and every method's test errors stay in
+``survey.methods``, labelled as test errors."""
 
 from __future__ import annotations
 
@@ -28,7 +34,15 @@ from beaconlib.survey.csv_format import read_survey
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.fit import PathLossFit, fit_path_loss, map_extent, residual_map, survey_box
 from beaconlib.survey.keep import keep_study
-from beaconlib.survey.methods import floor_classifier, kernel_svm, knn, mlp, ranging
+from beaconlib.survey.methods import (
+    floor_classifier,
+    kernel_svm,
+    knn,
+    mlp,
+    ranging,
+    resolve_validation,
+    validation_folds,
+)
 from beaconlib.survey.metrics import point_errors, summary
 from beaconlib.survey.sim_to_real import sim_to_real
 from beaconlib.survey.tetam import read_tetam
@@ -122,14 +136,15 @@ def _fit_metrics(fit: PathLossFit) -> dict:
 
 
 def _method(name: str, spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Survey, plan: FloorPlan | None,
-            floor: np.ndarray | None = None, **training) -> tuple[np.ndarray, dict, dict]:
+            floor: np.ndarray | None = None, validation: dict | None = None, **training) -> tuple[np.ndarray, dict, dict]:
     """(estimates, extra metrics, history) of one method on ``test``'s readings: it is given
     them without their positions (``Survey.unplaced``), so no method can read them;
-    ``floor``: each test point's estimated floor (``estimate_floors``)."""
+    ``floor``: each test point's estimated floor (``estimate_floors``); ``validation``: the
+    resolved scheme its hyper-parameters are chosen by (``resolve_validation``)."""
     s, seed, test = spec.survey, spec.seed, test.unplaced()
     if name in ("knn", "weighted-knn"):
         return (*knn(train, test, weighted=name == "weighted-knn", ks=s.knn.ks, seed=seed,
-                     missing_dbm=s.missing_dbm, validation=s.validation.model_dump()), {})
+                     missing_dbm=s.missing_dbm, validation=validation), {})
     if name == "kernel-svm":
         return (*kernel_svm(train, test, discs_per_side=s.svm.discs_per_side, radius=s.svm.radius, C=s.svm.C,
                             gamma=s.svm.gamma, samples=s.svm.samples, seed=seed, missing_dbm=s.missing_dbm), {})
@@ -156,14 +171,53 @@ def receiver_height(train: Survey, floor: np.ndarray | None):
     return np.array([by_floor.get(f, float(np.median(train.z))) for f in floor])
 
 
-def estimate_floors(spec: ExperimentSpec, train: Survey, test: Survey) -> tuple[np.ndarray | None, dict | None]:
+def estimate_floors(spec: ExperimentSpec, train: Survey, test: Survey,
+                    validation: dict) -> tuple[np.ndarray | None, dict | None]:
     """(each test point's floor by the fingerprint floor classifier, its validation curve);
     (None, None) when the training points have no floors."""
     if train.floor is None:
         return None, None
     s = spec.survey
     return floor_classifier(train, test.unplaced(), ks=s.knn.ks, seed=spec.seed, missing_dbm=s.missing_dbm,
-                            validation=s.validation.model_dump())
+                            validation=validation)
+
+
+PICK_BY = "p75"  # the validated pick's score: the third quartile (EvAAL's), in metres
+
+
+def _validation_of(spec: ExperimentSpec, train: Survey) -> dict:
+    """The resolved validation scheme for ``train``; a scheme by group on a part with one
+    group left holds positions out instead."""
+    validation = resolve_validation(spec.survey.validation.model_dump(), spec.survey.split.by, train)
+    if validation["by"] == "group" and len(set(np.asarray(train.group).astype(str))) < 2:
+        validation["by"] = "point"
+    return validation
+
+
+def validated_pick(spec: ExperimentSpec, train: Survey, plan: FloorPlan | None, validation: dict, *,
+                   device: str | None = None) -> tuple[str, dict | None]:
+    """(the method chosen, its validation record): each of the spec's methods fitted to the
+    training part less its first validation fold (the folds of ``validation``, as k is
+    chosen) and scored there by ``PICK_BY``; ties go to the method listed first. Only the
+    training part is read: the test points cannot move the pick. One method: it, unscored."""
+    s = spec.survey
+    if len(s.methods) == 1:
+        return s.methods[0], None
+    fold, how = validation_folds(train.xy, spec.seed, labels=train.group, **validation)
+    held = fold == 0
+    inner, outer = train.subset(~held), train.subset(held)
+    fit = fit_path_loss(inner, plan, shared=s.fit.shared, loss=s.fit.loss, f_scale=s.fit.f_scale, d0=s.fit.d0)
+    inner_validation = _validation_of(spec, inner)
+    floor, _ = estimate_floors(spec, inner, outer, inner_validation)
+    scores = {}
+    for name in s.methods:
+        estimates, _, _ = _method(name, spec, fit, inner, outer, plan, floor, inner_validation, device=device)
+        scores[name] = summary(point_errors(estimates, outer.xy), floor, outer.floor)
+    pick = min(s.methods, key=lambda m: scores[m][PICK_BY])
+    record = {"parameter": "method", "values": list(s.methods), "score": f"{PICK_BY}_m",
+              "scores": [scores[m][PICK_BY] for m in s.methods], "chosen": pick, "held_out_samples": int(held.sum()),
+              "trained_samples": int((~held).sum()), "summaries": scores, **how}
+    return pick, record
 
 
 def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey | None = None, callback=None,
@@ -185,14 +239,15 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
     timing = {"fit_seconds": time.perf_counter() - started}
     metrics: dict = {"train_points": len(train), "test_points": len(test), **_fit_metrics(fit)}
     methods, errors, history, environment, warnings, validation = {}, {}, {}, {}, [], {}
-    floor, curve = estimate_floors(spec, train, test)
+    scheme = _validation_of(spec, train)
+    floor, curve = estimate_floors(spec, train, test, scheme)
     if curve is not None:
         validation["floor"] = curve
         if test.floor is not None:
             metrics["floor_hit_rate"] = float((floor == test.floor).mean())
     for name in s.methods:
         started = time.perf_counter()
-        estimates, extras, trained = _method(name, spec, fit, train, test, plan, floor, callback=callback,
+        estimates, extras, trained = _method(name, spec, fit, train, test, plan, floor, scheme, callback=callback,
                                              resume=resume, device=device)
         prefix = name.replace("-", "_")
         if "validation" in extras:
@@ -211,8 +266,14 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
         started = time.perf_counter()
         keep = keep_study(spec, fit, train, test, plan, bounds=survey_box(train, plan), device=device)
         timing["keep_seconds"] = time.perf_counter() - started
-    best = min(methods, key=lambda m: methods[m]["mean"])
-    metrics["best_method_mean_error"] = methods[best]["mean"]
+    started = time.perf_counter()
+    best, picked = validated_pick(spec, train, plan, scheme, device=device)
+    if picked is not None:
+        timing["pick_seconds"] = time.perf_counter() - started
+    for stat in ("mean", "p75", "p95"):  # the pick's test errors: the headline
+        metrics[f"best_method_{stat}_error"] = methods[best][stat]
+    if "penalised_p75" in methods[best]:
+        metrics["best_method_penalised_p75_error"] = methods[best]["penalised_p75"]
     fit_doc = fit.to_dict()
     result = {
         "metrics": metrics,
@@ -222,7 +283,8 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
             "dataset": {"source": str(s.dataset)[:100], "transmitters": len(survey.transmitters), "points": len(survey),
                         "train_points": len(train), "test_points": len(test), "groups": len(survey.groups),
                         "heard_fraction": survey.summary()["heard_fraction"], "dropped_readings": survey.dropped,
-                        "best_method": best},
+                        "best_method": best, "best_method_chosen_on": "validation",
+                        "validation_by": scheme["by"]},
             "transmitters": [{"id": t, "x": float(x), "y": float(y)}
                              for t, (x, y) in zip(survey.transmitters, survey.transmitter_xy, strict=True)],
             "fit": fit_doc,
@@ -237,6 +299,8 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
         result["survey"]["keep"] = keep
     result["survey"]["warnings"] = [*fit.warnings, *warnings]
     result["survey"]["validation"] = validation
+    if picked is not None:
+        result["survey"]["pick"] = picked
     if environment:
         result["environment"] = environment
     return result

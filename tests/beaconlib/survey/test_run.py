@@ -21,7 +21,16 @@ from beaconlib.sim.maps import from_dict
 from beaconlib.specs import format_validation_error, parse_spec
 from beaconlib.survey.csv_format import write_survey
 from beaconlib.survey.fit import fit_path_loss
-from beaconlib.survey.run import _method, estimate_floors, split_survey, thin
+from beaconlib.survey.metrics import FLOOR_PENALTY_M
+from beaconlib.survey.metrics import summary as summarise
+from beaconlib.survey.run import (
+    _method,
+    _validation_of,
+    estimate_floors,
+    split_survey,
+    thin,
+    validated_pick,
+)
 from beaconlib.survey_spec import METHODS
 from tests.beaconlib.survey.conftest import TRUE, multi_floor_survey, synthetic_survey
 
@@ -210,7 +219,8 @@ def test_a_run_on_several_floors_estimates_the_floor_and_splits_the_error_by_it(
 def test_moving_the_test_positions_and_floors_changes_no_floor_estimate():
     spec = parse_spec(survey_spec(methods=["ranging"]))
     train, test = split_survey(spec, multi_floor_survey(6, points=80))
-    first, second = estimate_floors(spec, train, test)[0], estimate_floors(spec, train, moved(test))[0]
+    scheme = _validation_of(spec, train)
+    first, second = estimate_floors(spec, train, test, scheme)[0], estimate_floors(spec, train, moved(test), scheme)[0]
     assert np.array_equal(first, second) and len(np.unique(first)) == 3
     fit = fit_path_loss(train)
     estimates = [_method("ranging", spec, fit, train, t, None, first)[0] for t in (test, moved(test))]
@@ -235,3 +245,49 @@ def test_a_spec_without_a_floor_plan_runs_without_one_whatever_plan_it_is_given(
     survey = synthetic_survey(2, points=80, plan=survey_plan)
     spec = parse_spec(survey_spec(methods=["knn", "ranging"]))
     assert run_experiment(spec, plan=survey_plan, survey=survey)["survey"] == run_experiment(spec, survey=survey)["survey"]
+
+
+# -- the best method is chosen on validation, never on the test points (#36) -----------------
+def test_the_pick_is_made_on_validation_and_moving_the_test_points_keeps_it():
+    survey = synthetic_survey(3, points=240)
+    spec = parse_spec(survey_spec(methods=["knn", "weighted-knn", "ranging"]))
+    result = run_experiment(spec, survey=survey)
+    doc = validate_result(json.loads(json.dumps(result)))
+    pick = doc.survey.pick
+    scores = dict(zip(pick.values, pick.scores, strict=True))
+    assert pick.chosen == doc.survey.dataset["best_method"] == min(pick.values, key=scores.get)
+    assert doc.survey.dataset["best_method_chosen_on"] == "validation"
+    # the headline is the pick's test error, whatever the test says of the others
+    assert result["metrics"]["best_method_mean_error"] == doc.survey.methods[pick.chosen]["mean"]
+    assert result["metrics"]["best_method_p75_error"] == doc.survey.methods[pick.chosen]["p75"]
+    train, test = split_survey(spec, survey)
+    scheme = _validation_of(spec, train)
+    assert validated_pick(spec, train, None, scheme)[0] == pick.chosen
+    # the same training part with the test points moved (readings unchanged): the same pick
+    worse_test = replace(survey, xy=np.where((survey.group == "day2")[:, None], survey.xy[::-1], survey.xy))
+    again = run_experiment(spec, survey=worse_test)
+    assert again["survey"]["pick"] == result["survey"]["pick"]
+
+
+def test_the_validation_matches_what_the_split_asks():
+    survey = synthetic_survey(0, points=120, groups=("day1", "day2", "day3"))
+    by_group = parse_spec(survey_spec(split={"by": "group", "train": ["day1", "day2"], "test": ["day3"]}))
+    train, _ = split_survey(by_group, survey)
+    assert _validation_of(by_group, train)["by"] == "group"  # another recording: one held out
+    one_group = parse_spec(survey_spec())
+    assert _validation_of(one_group, split_survey(one_group, survey)[0])["by"] == "point"
+    random = parse_spec(survey_spec(split={"by": "random", "test_fraction": 0.3}))
+    assert _validation_of(random, split_survey(random, survey)[0])["by"] == "point"  # test points interleave
+    explicit = parse_spec(survey_spec(split={"by": "random", "test_fraction": 0.3}, validation={"by": "block"}))
+    assert _validation_of(explicit, split_survey(explicit, survey)[0])["by"] == "block"
+
+
+def test_a_floor_missed_costs_the_ipin_penalty():
+    survey = multi_floor_survey(4, points=160)
+    spec = parse_spec(survey_spec(methods=["knn"]))
+    summary = run_experiment(spec, survey=survey)["survey"]["methods"]["knn"]
+    assert summary["penalised_p75"] >= summary["p75"]
+    errors = np.array([1.0, 1.0, 1.0, 1.0])
+    scored = summarise(errors, np.array([0, 0, 1, 2]), np.array([0, 0, 0, 0]))
+    # penalised: 1, 1, 1 + 15, 1 + 30 m; the P75 lies a quarter of the way from the third to the fourth
+    assert scored["p75"] == 1.0 and scored["penalised_p75"] == 1.0 + FLOOR_PENALTY_M * 1.25
