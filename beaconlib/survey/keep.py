@@ -49,7 +49,7 @@ from beaconlib.sim.maps import FloorPlan
 from beaconlib.specs import ExperimentSpec
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.fit import PathLossFit, fit_path_loss, rf_model
-from beaconlib.survey.methods import kernel_svm, knn, mlp, ranging
+from beaconlib.survey.methods import kernel_svm, knn, mlp, ranging, resolve_validation
 from beaconlib.survey.metrics import point_errors, summary
 from beaconlib.survey.sim_to_real import frame, scaled_model
 from beaconlib.survey_spec import keep_range
@@ -240,9 +240,10 @@ def keep_study(spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Surv
     k_min, k_max = keep_range(keep.k_min, keep.k_max, count)
     ks = list(range(k_min, k_max + 1))
     seed = spec.seed if keep.seed is None else keep.seed
+    validation = resolve_validation(s.validation.model_dump(), s.split.by, train)
     options = {
         "ks": s.knn.ks,
-        "validation": s.validation.model_dump(),
+        "validation": validation,
         "svm": {
             "discs_per_side": s.svm.discs_per_side,
             "radius": s.svm.radius,
