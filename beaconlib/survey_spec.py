@@ -12,7 +12,9 @@ pydantic only.
 - ``split``: ``{by: group, train: [...], test: [...]}`` or ``{by: random, test_fraction,
   seed}`` (seed null: the spec's seed);
 - ``methods``: any of ``knn``, ``weighted-knn``, ``kernel-svm``, ``ranging``, ``mlp``,
-  ``sim-to-real`` (the last trains with the spec's ``training`` and ``inference``);
+  ``sim-to-real`` (trains with the spec's ``training`` and ``inference``), ``gp-fingerprint``
+  (Gaussian-process signal maps and a likelihood over position, ``beaconlib.survey.gp``) and
+  ``ensemble`` (the mean of the other listed methods' estimates: two or more);
 - ``validation``: how k and the method are chosen (``beaconlib.survey.methods.validation_folds``):
   ``{by: auto|block|point|group, folds, block}``: the scheme the split asks (``auto``, the
   default), whole spatial blocks, positions or recordings out;
@@ -30,7 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
 
 from beaconlib.errors import BeaconLabError
 
-Method = Literal["knn", "weighted-knn", "kernel-svm", "ranging", "mlp", "sim-to-real"]
+Method = Literal["knn", "weighted-knn", "kernel-svm", "ranging", "mlp", "sim-to-real", "gp-fingerprint", "ensemble"]
 METHODS = get_args(Method)
 DEFAULT_METHODS = ["knn", "weighted-knn", "kernel-svm", "ranging", "mlp"]
 NO_MAP = "none"  # a survey spec's map when it has no floor plan (no walls in the fit)
@@ -143,6 +145,14 @@ class SurveySpec(_Strict):
     svm: SurveySvmSpec = SurveySvmSpec()
     mlp: SurveyMlpSpec = SurveyMlpSpec()
     keep: SurveyKeepSpec | None = None
+
+    @model_validator(mode="after")
+    def _methods(self):
+        if len(set(self.methods)) != len(self.methods):
+            raise ValueError("methods are listed once each")
+        if "ensemble" in self.methods and len(self.methods) < 3:
+            raise ValueError("ensemble averages the other methods' estimates: list two or more beside it")
+        return self
 
     @model_validator(mode="after")
     def _checks(self):

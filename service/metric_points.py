@@ -23,7 +23,9 @@ def add(session: Session, *, run_id: int, points: list[dict]) -> None:
     through ``unnest``; SQLite: one JSON array through ``json_each``), leaving out points
     without a finite value; a point already stored (a retried heartbeat, a resumed run) is
     kept as it was."""
-    rows = [(p["name"], p["iteration"], p["value"]) for p in points if finite(p["value"]) is not None]
+    # bound as floats: a history of whole numbers (a result keeps them as ints) beside fractions
+    # is one double-precision array on PostgreSQL, which refuses a list of mixed types
+    rows = [(p["name"], int(p["iteration"]), float(p["value"])) for p in points if finite(p["value"]) is not None]
     if not rows:
         return
     if session.get_bind().dialect.name == "postgresql":

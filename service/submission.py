@@ -26,15 +26,29 @@ from beaconlib import (
 )
 from service import sweeps
 from service.clock import now
-from service.errors import Conflict, NotFound, SpecInvalid
+from service.errors import Conflict, NotFound, SpecInvalid, entry
 from service.models import Experiment, Job, MapRecord, Run
 from service.queries import datasets, maps
 
 
-def _validate(spec_dict: dict, prefix: tuple) -> ExperimentSpec:
+def sweep_loc(point: dict, loc) -> list:
+    """Where a sweep point's refusal is reported: at the swept key whose path the refused
+    field lies under (``["body", "sweep", "training", "lr"]``), else at its first swept key
+    (the refusal comes of the combination)."""
+    loc = tuple(str(part) for part in loc)
+    for key in point:
+        path = tuple(key.split("."))
+        if loc[:len(path)] == path:
+            return ["body", "sweep", *path]
+    return ["body", "sweep", *next(iter(point)).split(".")]
+
+
+def _validate(spec_dict: dict, prefix: tuple, point: dict | None = None) -> ExperimentSpec:
     try:
         return parse_spec(spec_dict)
     except ValidationError as exc:
+        if point:  # each refusal at the swept key it comes of
+            raise SpecInvalid([entry(sweep_loc(point, e["loc"]), e["msg"], e["type"]) for e in exc.errors()]) from None
         raise SpecInvalid.of(exc.errors(), prefix) from None
 
 
@@ -110,16 +124,18 @@ def resolve_points(session: Session, points: list[tuple[dict, dict]]) -> list[Qu
     queued, plans, stored = [], {}, 0
     for point, spec_dict in points:
         prefix = ("body", "sweep", *next(iter(point), "spec").split(".")) if point else ("body", "spec")
-        spec = _validate(spec_dict, prefix)
+        spec = _validate(spec_dict, prefix, point)
         normalised = spec.model_dump(mode="json")  # what the run stores
         if spec.kind == "survey":  # a stored dataset's id or name, kept as its id
-            normalised["survey"]["dataset"] = datasets.spec_dataset(session, survey=spec.survey, prefix=prefix,
-                                                                   swept=bool(point))
+            normalised["survey"]["dataset"] = datasets.spec_dataset(
+                session, survey=spec.survey, prefix=sweep_loc(point, ("survey",)) if point else prefix,
+                swept=bool(point))
         elif spec.kind == "localization" and spec.propagation.fit is not None:  # the same for a fitted model
             normalised["propagation"]["fit"]["dataset"] = datasets.fit_dataset(
-                session, fit=spec.propagation.fit, prefix=prefix, swept=bool(point))
+                session, fit=spec.propagation.fit, prefix=sweep_loc(point, ("propagation", "fit")) if point else prefix,
+                swept=bool(point))
         if spec.kind == "localization" and spec.placement.locked_run is not None and spec.placement.locked is None:
-            spec, normalised = _lock_run(session, spec, normalised, prefix)
+            spec, normalised = _lock_run(session, spec, normalised, prefix, point)
         stored += len(json.dumps(normalised))
         _check_stored_size(stored, len(points))
         if spec.network.signal_csv is not None or spec.network.base_positions_csv is not None:
@@ -131,7 +147,7 @@ def resolve_points(session: Session, points: list[tuple[dict, dict]]) -> list[Qu
             else:
                 record = maps.resolve(session, ref=spec.map)
         except NotFound:
-            raise SpecInvalid.at([*prefix[:2], "map"] if not point else list(prefix),
+            raise SpecInvalid.at([*prefix[:2], "map"] if not point else sweep_loc(point, ("map",)),
                                  f"unknown map {spec.map!r}: use a built-in ({', '.join(BUILTIN_MAPS)}) "
                                  "or a stored map's name or id") from None
         try:
@@ -139,13 +155,14 @@ def resolve_points(session: Session, points: list[tuple[dict, dict]]) -> list[Qu
                 plans[record.id] = maps.plan_of(record)
             check_runnable(spec, plans[record.id])
         except BeaconLabError as exc:
-            loc = [*prefix[:2], *exc.loc] if not point else list(prefix)
+            loc = [*prefix[:2], *exc.loc] if not point else sweep_loc(point, exc.loc)
             raise SpecInvalid.at(loc, exc.message) from None
         queued.append(QueuedPoint(point, spec, normalised, record))
     return queued
 
 
-def _lock_run(session: Session, spec: ExperimentSpec, normalised: dict, prefix: tuple) -> tuple[ExperimentSpec, dict]:
+def _lock_run(session: Session, spec: ExperimentSpec, normalised: dict, prefix: tuple,
+              point: dict | None = None) -> tuple[ExperimentSpec, dict]:
     """``placement.locked_run``: that run's beacons written into ``placement.locked`` (the
     stored spec then says what was locked, whatever happens to the run later)."""
     loc = [*prefix[:2], "placement", "locked_run"]
@@ -157,7 +174,7 @@ def _lock_run(session: Session, spec: ExperimentSpec, normalised: dict, prefix: 
                              f"this spec has {spec.channels}")
     normalised = {**normalised, "placement": {**normalised["placement"], "locked": [
         {"x": b["x"], "y": b["y"], "channel": b["channel"]} for b in run.placement["beacons"]]}}
-    return _validate(normalised, prefix), normalised
+    return _validate(normalised, prefix, point), normalised
 
 
 def insert_experiment(session: Session, *, body: dict, base: ExperimentSpec, points: list[QueuedPoint],

@@ -33,6 +33,7 @@ from beaconlib.specs import ExperimentSpec
 from beaconlib.survey.csv_format import read_survey
 from beaconlib.survey.dataset import Survey
 from beaconlib.survey.fit import PathLossFit, fit_path_loss, map_extent, residual_map, survey_box
+from beaconlib.survey.gp import gp_fingerprint
 from beaconlib.survey.keep import keep_study
 from beaconlib.survey.methods import (
     floor_classifier,
@@ -165,11 +166,30 @@ def _method(
                      missing_dbm=s.missing_dbm), {})
     if name == "ranging":
         return (*ranging(fit, test, plan, survey_box(train, plan), receiver_height(train, floor), floor), {})
+    if name == "gp-fingerprint":
+        return (*gp_fingerprint(train, test, seed=seed, missing_dbm=s.missing_dbm, floor=floor), {})
     if name == "sim-to-real":  # one RF model: a per-transmitter fit is refitted shared for the simulator
         shared = fit if fit.shared else fit_path_loss(train, plan, shared=True, loss=s.fit.loss,
                                                       f_scale=s.fit.f_scale, d0=s.fit.d0)
         return sim_to_real(spec, shared, train, test, plan, floor=floor, **training)
     raise ValueError(name)  # pragma: no cover (the spec's Literal)
+
+
+def estimate_all(spec: ExperimentSpec, fit: PathLossFit, train: Survey, test: Survey, plan: FloorPlan | None,
+                 floor: np.ndarray | None, validation: dict, timing: dict | None = None,
+                 **training) -> dict[str, tuple[np.ndarray, dict, dict]]:
+    """``_method`` for each of the spec's methods, in its order (each one's seconds into
+    ``timing``); ``ensemble`` the mean of the other methods' estimates (nothing of its own)."""
+    out = {}
+    for name in spec.survey.methods:
+        if name != "ensemble":
+            started = time.perf_counter()
+            out[name] = _method(name, spec, fit, train, test, plan, floor, validation, **training)
+            if timing is not None:
+                timing[f"{name.replace('-', '_')}_seconds"] = time.perf_counter() - started
+    if "ensemble" in spec.survey.methods:
+        out["ensemble"] = (np.mean([est for est, _, _ in out.values()], axis=0), {"ensemble_of": len(out)}, {})
+    return {name: out[name] for name in spec.survey.methods}
 
 
 def receiver_height(train: Survey, floor: np.ndarray | None):
@@ -221,10 +241,9 @@ def validated_pick(spec: ExperimentSpec, train: Survey, plan: FloorPlan | None, 
     fit = fit_path_loss(inner, plan, shared=s.fit.shared, loss=s.fit.loss, f_scale=s.fit.f_scale, d0=s.fit.d0)
     inner_validation = _validation_of(spec, inner)
     floor, _ = estimate_floors(spec, inner, outer, inner_validation)
-    scores = {}
-    for name in s.methods:
-        estimates, _, _ = _method(name, spec, fit, inner, outer, plan, floor, inner_validation, device=device)
-        scores[name] = summary(point_errors(estimates, outer.xy), floor, outer.floor)
+    scores = {name: summary(point_errors(estimates, outer.xy), floor, outer.floor)
+              for name, (estimates, _, _) in estimate_all(spec, fit, inner, outer, plan, floor, inner_validation,
+                                                          device=device).items()}
     pick = min(s.methods, key=lambda m: scores[m][PICK_BY])
     record = {"parameter": "method", "values": list(s.methods), "score": f"{PICK_BY}_m",
               "scores": [scores[m][PICK_BY] for m in s.methods], "chosen": pick, "held_out_samples": int(held.sum()),
@@ -257,10 +276,9 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
         validation["floor"] = curve
         if test.floor is not None:
             metrics["floor_hit_rate"] = float((floor == test.floor).mean())
-    for name in s.methods:
-        started = time.perf_counter()
-        estimates, extras, trained = _method(name, spec, fit, train, test, plan, floor, scheme, callback=callback,
-                                             resume=resume, device=device)
+    estimated = estimate_all(spec, fit, train, test, plan, floor, scheme, timing, callback=callback, resume=resume,
+                             device=device)
+    for name, (estimates, extras, trained) in estimated.items():
         prefix = name.replace("-", "_")
         if "validation" in extras:
             validation[name] = extras.pop("validation")
@@ -270,7 +288,6 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
             if stat != "floor_hit_rate":  # the floor classifier's, one for every method
                 metrics[f"{prefix}_rmse" if stat == "rmse" else f"{prefix}_{stat}_error"] = value
         metrics.update({k if k.startswith(prefix) else f"{prefix}_{k}": v for k, v in extras.items()})
-        timing[f"{prefix}_seconds"] = time.perf_counter() - started
         if trained:
             history, environment = trained, {"device": str(resolve_device(device or spec.training.device))}
     keep = None

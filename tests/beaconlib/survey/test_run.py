@@ -293,3 +293,20 @@ def test_a_floor_missed_costs_the_ipin_penalty():
     scored = summarise(errors, np.array([0, 0, 1, 2]), np.array([0, 0, 0, 0]))
     # penalised: 1, 1, 1 + 15, 1 + 30 m; the P75 lies a quarter of the way from the third to the fourth
     assert scored["p75"] == 1.0 and scored["penalised_p75"] == 1.0 + FLOOR_PENALTY_M * 1.25
+
+
+def test_the_gp_fingerprint_and_the_ensemble_localize_and_validate():
+    survey = synthetic_survey(5, points=240)
+    spec = parse_spec(survey_spec(methods=["weighted-knn", "gp-fingerprint", "ranging", "ensemble"]))
+    result = run_experiment(spec, survey=survey)
+    doc = validate_result(json.loads(json.dumps(result)))
+    methods = doc.survey.methods
+    guess = float(np.linalg.norm(survey.xy - survey.xy.mean(0), axis=1).mean())
+    assert methods["gp-fingerprint"]["mean"] < 0.6 * guess  # far better than answering the centre
+    errors = doc.survey.test_points.errors
+    # the ensemble is the mean of the other three's estimates: never worse than their worst on the mean
+    assert methods["ensemble"]["mean"] <= max(methods[m]["mean"] for m in ("weighted-knn", "gp-fingerprint", "ranging"))
+    assert len(errors["ensemble"]) == len(errors["ranging"]) and result["metrics"]["ensemble_of"] == 3
+    assert set(doc.survey.pick.values) == {"weighted-knn", "gp-fingerprint", "ranging", "ensemble"}
+    with pytest.raises(ValidationError, match="ensemble averages"):
+        parse_spec(survey_spec(methods=["knn", "ensemble"]))
