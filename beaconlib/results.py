@@ -324,6 +324,8 @@ class SurveyOut(_Strict):
     warnings: Annotated[list[Message], Field(max_length=MAX_BEACONS + 100)] = []
     validation: Annotated[dict[Name, ValidationCurveOut], Field(max_length=16)] = {}
     pick: MethodPickOut | None = None  # the best method, chosen on validation
+    # chance (the training part's centre) and the ten-line reference kNN on the same test points
+    baselines: Annotated[dict[Name, dict[Name, NonNegFinite | None]], Field(max_length=4)] = {}
 
     @model_validator(mode="after")
     def _keep_ids(self):

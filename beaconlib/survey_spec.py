@@ -34,7 +34,7 @@ from beaconlib.errors import BeaconLabError
 
 Method = Literal["knn", "weighted-knn", "kernel-svm", "ranging", "mlp", "sim-to-real", "gp-fingerprint", "ensemble"]
 METHODS = get_args(Method)
-DEFAULT_METHODS = ["knn", "weighted-knn", "kernel-svm", "ranging", "mlp"]
+DEFAULT_METHODS = ["knn", "weighted-knn", "kernel-svm", "ranging", "mlp", "gp-fingerprint", "ensemble"]
 NO_MAP = "none"  # a survey spec's map when it has no floor plan (no walls in the fit)
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]

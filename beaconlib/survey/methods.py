@@ -187,6 +187,19 @@ def subsample(count: int, limit: int, seed: int) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(count, limit, replace=False))
 
 
+REFERENCE_K, REFERENCE_MISSING_DBM = 10, -105.0
+
+
+def reference_knn(train: Survey, test: Survey) -> np.ndarray:
+    """The ten-line reference every survey run is measured against (issue 36): scikit-learn's
+    distance-weighted ``KNeighborsRegressor`` with k = 10 on the fingerprints, "not heard" as
+    -105 dBm; nothing chosen, nothing tuned."""
+    k = min(REFERENCE_K, len(train))
+    model = KNeighborsRegressor(n_neighbors=k, weights="distance").fit(fingerprints(train, REFERENCE_MISSING_DBM),
+                                                                      train.xy)
+    return model.predict(fingerprints(test, REFERENCE_MISSING_DBM))
+
+
 def kernel_svm(train: Survey, test: Survey, *, discs_per_side: int = 10, radius: float | None = None, C: float = 10.0,
                gamma: float | str = "scale", samples: int = 4000, seed: int = 0,
                missing_dbm: float = MISSING_DBM) -> tuple[np.ndarray, dict]:

@@ -17,7 +17,9 @@ The best method is chosen on validation, never on the test points (``validated_p
 method is trained on the training part less one validation fold (the folds of
 ``survey.validation``, matched to the split) and scored on that fold by its P75; the pick's
 test errors are the headline (``best_method_*``), and every method's test errors stay in
-``survey.methods``, labelled as test errors."""
+``survey.methods``, labelled as test errors. ``survey.baselines`` scores chance (answering
+the training part's centre) and the ten-line reference kNN (``reference_knn``) on the same
+test points; ``best_method_p75_vs_reference`` is the pick's P75 over the reference's."""
 
 from __future__ import annotations
 
@@ -41,6 +43,7 @@ from beaconlib.survey.methods import (
     knn,
     mlp,
     ranging,
+    reference_knn,
     resolve_validation,
     validation_folds,
 )
@@ -301,6 +304,15 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
         timing["pick_seconds"] = time.perf_counter() - started
     for stat in ("mean", "p75", "p95"):  # the pick's test errors: the headline
         metrics[f"best_method_{stat}_error"] = methods[best][stat]
+    # what every figure stands beside: chance (always answering the training part's centre)
+    # and the ten-line reference kNN
+    baselines = {"chance": summary(point_errors(np.repeat(train.xy.mean(0)[None], len(test), 0), test.xy)),
+                 "reference-knn": summary(point_errors(reference_knn(train, test.unplaced()), test.xy))}
+    for name, stats in baselines.items():
+        for stat in ("mean", "p75"):
+            metrics[f"{name.replace('-', '_')}_{stat}_error"] = stats[stat]
+    if baselines["reference-knn"]["p75"] > 0:
+        metrics["best_method_p75_vs_reference"] = methods[best]["p75"] / baselines["reference-knn"]["p75"]
     if "penalised_p75" in methods[best]:
         metrics["best_method_penalised_p75_error"] = methods[best]["penalised_p75"]
     fit_doc = fit.to_dict()
@@ -318,6 +330,7 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
                              for t, (x, y) in zip(survey.transmitters, survey.transmitter_xy, strict=True)],
             "fit": fit_doc,
             "methods": methods,
+            "baselines": baselines,
             # to 0.1 mm: a test set of tens of thousands of windows stays a few MB
             "test_points": {"xy": np.round(test.xy, 4).tolist(), "group": [str(g)[:100] for g in test.group],
                             "errors": {m: np.round(e, 4).tolist() for m, e in errors.items()}},

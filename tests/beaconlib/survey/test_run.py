@@ -26,12 +26,13 @@ from beaconlib.survey.metrics import summary as summarise
 from beaconlib.survey.run import (
     _method,
     _validation_of,
+    estimate_all,
     estimate_floors,
     split_survey,
     thin,
     validated_pick,
 )
-from beaconlib.survey_spec import METHODS
+from beaconlib.survey_spec import DEFAULT_METHODS, METHODS
 from tests.beaconlib.survey.conftest import TRUE, multi_floor_survey, synthetic_survey
 
 FAST = {"svm": {"discs_per_side": 5, "samples": 300}, "mlp": {"hidden": [16], "iterations": 200}}
@@ -49,7 +50,7 @@ def test_a_survey_run_gives_a_valid_result(survey_plan):
     result = run_experiment(spec, plan=survey_plan, survey=survey)
     doc = validate_result(result)
     assert doc.kind == "survey" and doc.survey is not None
-    assert set(doc.survey.methods) == {"knn", "weighted-knn", "kernel-svm", "ranging", "mlp"}
+    assert set(doc.survey.methods) == set(DEFAULT_METHODS) and "gp-fingerprint" in DEFAULT_METHODS
     assert len(doc.survey.test_points.xy) == 150 and len(doc.survey.test_points.errors["ranging"]) == 150
     m = result["metrics"]
     for method in ("knn", "weighted_knn", "kernel_svm", "ranging", "mlp"):
@@ -181,8 +182,14 @@ def test_moving_the_test_positions_changes_no_estimate(name, planned, survey_pla
     train, test = split_survey(spec, survey)
     fit = fit_path_loss(train, plan)
     torch.set_num_threads(1)
-    first = _method(name, spec, fit, train, test, plan)[0]
-    second = _method(name, spec, fit, train, moved(test), plan)[0]
+    scheme = _validation_of(spec, train)
+
+    def estimate(part):
+        if name == "ensemble":  # the mean of every other method's: all of them run
+            return estimate_all(spec, fit, train, part, plan, None, scheme)["ensemble"][0]
+        return _method(name, spec, fit, train, part, plan, None, scheme)[0]
+
+    first, second = estimate(test), estimate(moved(test))
     assert np.isfinite(first).all() and np.array_equal(first, second)
 
 
@@ -310,3 +317,23 @@ def test_the_gp_fingerprint_and_the_ensemble_localize_and_validate():
     assert set(doc.survey.pick.values) == {"weighted-knn", "gp-fingerprint", "ranging", "ensemble"}
     with pytest.raises(ValidationError, match="ensemble averages"):
         parse_spec(survey_spec(methods=["knn", "ensemble"]))
+
+
+def test_every_survey_run_stands_beside_chance_and_the_ten_line_reference():
+    from sklearn.neighbors import KNeighborsRegressor
+
+    survey = synthetic_survey(6, points=200)
+    spec = parse_spec(survey_spec(methods=["knn", "ranging"]))
+    result = run_experiment(spec, survey=survey)
+    baselines = validate_result(json.loads(json.dumps(result))).survey.baselines
+    train, test = split_survey(spec, survey)
+    # the reference is these lines, nothing chosen: distance-weighted k = 10, not heard as -105 dBm
+    x_train = np.where(np.isfinite(train.rssi), train.rssi, -105.0)
+    x_test = np.where(np.isfinite(test.rssi), test.rssi, -105.0)
+    ten_lines = KNeighborsRegressor(n_neighbors=10, weights="distance").fit(x_train, train.xy).predict(x_test)
+    assert baselines["reference-knn"]["mean"] == pytest.approx(np.linalg.norm(ten_lines - test.xy, axis=1).mean())
+    centre = np.linalg.norm(train.xy.mean(0) - test.xy, axis=1)
+    assert baselines["chance"]["p75"] == pytest.approx(np.percentile(centre, 75))
+    m = result["metrics"]
+    assert m["best_method_p75_vs_reference"] == pytest.approx(m["best_method_p75_error"] / m["reference_knn_p75_error"])
+    assert m["best_method_mean_error"] < m["chance_mean_error"]
