@@ -27,11 +27,11 @@ TEST_WORKERS ?= 4
 # cores thrash (a 2 s training test took minutes at load 30); the worker processes tests start
 # run one thread too (BEACON_THREADS, set in tests/conftest.py)
 test: $(STAMP)
-	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal
+	PYTHONDONTWRITEBYTECODE= OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 # the fast loop: unit tests only (no real processes, no built-in maps, no PostgreSQL)
 check: $(STAMP)
-	$(PY) -m pytest -q -n 2 -m "not slow and not postgres"
+	PYTHONDONTWRITEBYTECODE= OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -n 2 --dist worksteal -m "not slow and not postgres"
 
 demo: $(STAMP)
 	$(PY) examples/demo.py

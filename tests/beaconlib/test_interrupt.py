@@ -173,6 +173,7 @@ def test_every_kind_of_run_honours_a_stop(name):
         run_experiment(parse_spec(SMOKE[name]))
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_training_stopped_by_a_predicate_hands_back_a_resumable_state():
     spec = parse_spec({"preset": "smoke", "training": {"iterations": 60, "log_every": 10}})
     seen = {"iteration": 0}

@@ -50,6 +50,7 @@ def documents(tmp_path_factory):
     return docs
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_every_kind_of_real_result_validates(documents):
     assert len(documents) == len(SPECS) + 2
     for name, doc in documents.items():

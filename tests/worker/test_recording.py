@@ -147,6 +147,7 @@ def test_recordings_verify(runs, name):
     assert res.returncode == 0, res.stderr
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_a_knn_recording_shows_its_beacons_on_every_timeline(runs):
     outcome, path = runs["knn"]
     beacons = outcome.result["placement"]["beacons"]

@@ -12,7 +12,7 @@ import torch
 
 from beaconlib import BeaconLabError, Cancelled, JobState, Outcome
 from beaconlib.nbp.run import build_trainer
-from beaconlib.sim.maps import load_map
+from beaconlib.sim.maps import from_dict, load_map
 from beaconlib.specs import parse_spec
 from tests.worker.helpers import Exploit, run_cli
 from worker.runner import (
@@ -141,8 +141,13 @@ def test_resume_from_checkpoint_matches_uninterrupted(tmp_path):
 
 
 # -- a run's end as one value (runner.Ended) ------------------------------------------------------
+# a small open plan: the ends are the point, not map 1's geometry
+PLAN = from_dict({"name": "open", "width": 1.0, "height": 1.0, "walls": [[0.5, 0.0, 0.5, 0.4]],
+                  "sites": {"nx": 6, "ny": 6}})
+
+@pytest.mark.slow  # writes the run's recording: over 1.5 s alone (docs/testing.md)
 def test_a_finished_run_ends_with_its_files(tmp_path):
-    ended = run_alone(parse_spec({**TINY, "training": {**TINY["training"], "iterations": 20}}), tmp_path)
+    ended = run_alone(parse_spec({**TINY, "training": {**TINY["training"], "iterations": 20}}), tmp_path, plan=PLAN)
     assert ended.outcome is Outcome.FINISHED and ended.error is None and not ended.retryable
     assert ended.finished.result_path.is_file() and ended.finished.result["metrics"]["rmse"] > 0
 
@@ -154,24 +159,25 @@ def test_a_stopped_run_ends_with_the_checkpoint_it_wrote(tmp_path):
         calls.append(1)
         return len(calls) > 3
 
-    ended = run_alone(parse_spec(TINY), tmp_path, hooks=RunHooks(should_stop=stop_after_a_few))
+    ended = run_alone(parse_spec(TINY), tmp_path, plan=PLAN, hooks=RunHooks(should_stop=stop_after_a_few))
     assert ended.outcome is Outcome.STOPPED and isinstance(ended.error, Cancelled) and ended.finished is None
     assert ended.checkpoint == tmp_path / "checkpoint.pt" and load_checkpoint(ended.checkpoint)["trainer"]
     assert ended.outcome.state(cancel_requested=True) is JobState.CANCELLED
     assert ended.outcome.state() is JobState.QUEUED  # a drain: back to the queue, to resume
     with pytest.raises(Cancelled):  # run_spec raises the same stop
-        run_spec(parse_spec(TINY), tmp_path / "again", hooks=RunHooks(should_stop=lambda: True))
+        run_spec(parse_spec(TINY), tmp_path / "again", plan=PLAN, hooks=RunHooks(should_stop=lambda: True))
 
 
 def test_a_failure_says_whether_another_attempt_may_do_better(tmp_path):
-    spec_error = run_alone(parse_spec({**TINY, "placement": {"kind": "fixed", "layout": "nbp:nosuch"}}), tmp_path)
+    spec_error = run_alone(parse_spec({**TINY, "placement": {"kind": "fixed", "layout": "nbp:nosuch"}}), tmp_path,
+                           plan=PLAN)
     assert spec_error.outcome is Outcome.FAILED and isinstance(spec_error.error, BeaconLabError)
     assert not spec_error.retryable  # the spec's own: it would fail the same way again
 
     def flaky():
         raise OSError("disk full")
 
-    transient = run_alone(parse_spec(TINY), tmp_path / "b", hooks=RunHooks(should_stop=flaky))
+    transient = run_alone(parse_spec(TINY), tmp_path / "b", plan=PLAN, hooks=RunHooks(should_stop=flaky))
     assert transient.outcome is Outcome.FAILED and isinstance(transient.error, OSError) and transient.retryable
     assert transient.outcome.state() is JobState.FAILED
 
@@ -184,7 +190,7 @@ def test_an_exception_to_propagate_is_not_absorbed(tmp_path):
         raise Refused
 
     with pytest.raises(Refused):
-        run_alone(parse_spec(TINY), tmp_path, propagate=(Refused,), hooks=RunHooks(should_stop=refuse))
+        run_alone(parse_spec(TINY), tmp_path, plan=PLAN, propagate=(Refused,), hooks=RunHooks(should_stop=refuse))
 
 
 def test_a_groups_raw_ends_are_sorted_in_one_place():

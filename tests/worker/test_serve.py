@@ -123,6 +123,7 @@ def test_a_checkpoint_that_cannot_be_trusted_is_not_loaded_and_the_job_runs_from
     {"complete": 422},
     {"complete": 500, "fail": 500},  # not even the failure can be reported: left to its lease
 ])
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_a_failed_hand_in_fails_that_job_and_serving_goes_on(tmp_path, faults):
     with fake_service() as (service, client):
         broken = service.add_job(SELECTION, faults=faults)

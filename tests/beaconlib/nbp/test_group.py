@@ -54,6 +54,7 @@ def same_numbers(alone: dict, grouped: dict) -> None:
     pytest.param([spec(0, inference={"layers": "reference"}), spec(1, inference={"layers": "reference"})],
                  id="reference layers (shift after BN)"),
 ])
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_each_member_gets_the_numbers_of_its_run_alone(plan, members):
     alone = [run_experiment(s, plan=plan) for s in members]
     grouped = run_group(members, plan=plan)
@@ -63,6 +64,7 @@ def test_each_member_gets_the_numbers_of_its_run_alone(plan, members):
     assert [g["environment"]["group_size"] for g in grouped] == [len(members)] * len(members)
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_a_member_that_stops_leaves_and_the_others_go_on(plan):
     members = [spec(0), spec(1), spec(2)]
 
@@ -100,6 +102,7 @@ def test_checkpoints_hold_only_their_own_member(plan):
     assert not torch.equal(states[0]["localizer"]["head.weight"], states[1]["localizer"]["head.weight"])
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_members_resumed_together_match_their_runs_alone(plan):
     members = [spec(0), spec(1)]
     halfway = run_group([Member(s, callback=lambda kind, it, payload: kind == "metrics" and it >= 40)
@@ -152,6 +155,7 @@ def test_shapes_the_batch_cannot_reproduce_train_alone(plan):
         assert g["environment"]["group_size"] == 1  # trained alone, one after the other
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_one_members_failure_is_its_own(plan):
     members = [spec(0), spec(1, placement={"kind": "learned", "regularizer": {"lambda0": 1000.0}}), spec(2)]
 

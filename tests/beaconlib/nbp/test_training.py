@@ -19,6 +19,7 @@ from tests.beaconlib.conftest import small_plan
 TINY = {"preset": "smoke", "training": {"iterations": 120, "log_every": 10, "checkpoint_every": 60}}
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_tiny_learned_run_lowers_the_loss():
     spec = parse_spec(TINY)
     result = run_experiment(spec, plan=small_plan())  # map1's size (1 wide), a tenth of its walls

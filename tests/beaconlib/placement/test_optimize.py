@@ -31,6 +31,7 @@ def _bound(lattice, positions, channel, objective="a-optimal"):
     return placement_bound(PLAN, RF, positions, channel, 3, lattice[0], objective)
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_the_same_seed_gives_the_same_layout(lattice):
     a, b = _run(lattice, seed=3), _run(lattice, seed=3)
     np.testing.assert_array_equal(a.positions, b.positions)

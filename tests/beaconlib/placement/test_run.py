@@ -84,6 +84,7 @@ def test_every_placement_reports_its_bound_and_chance_and_a_removed_beacon_raise
     assert bound_report(s, PLAN, fewer)[0]["crlb_bound"] > metrics["crlb_bound"]
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_a_warm_start_puts_the_layer_on_the_optimized_layout():
     s = parse_spec({"preset": "smoke", "channels": 3, "placement": {"kind": "learned", "init": "optimized",
                                                                     "count": 5}})
@@ -101,6 +102,7 @@ def test_generated_office_plans_are_seeded_and_differ():
     assert 0.8 <= a.width <= 1.0 and 0.5 <= a.height <= 0.7 and len(a.walls) > 8 and a.num_sites == 625
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_two_beacons_failed_at_once_cost_more_than_one_and_bound_and_localizer_share_the_sets():
     """``evaluation.failure_k = 2``: every pair of a 5-beacon layout (10 sets) is failed, the
     bound and the localizer on the same pairs; the worst pair is worse than the worst single."""

@@ -164,6 +164,7 @@ def test_a_range_beyond_the_installed_transmitters_is_refused(k_min, k_max, fiel
         run_experiment(parse_spec(keep_spec(k_min=9)), survey=planted(1, positions=20, windows=2))
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_the_keep_example_runs_on_the_example_data():
     """examples/survey_tetam_keep.json, cut to k = 3..4 and 3 draws (the full study is the
     README's figure, benchmarks/survey_keep.py)."""
