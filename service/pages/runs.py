@@ -77,6 +77,7 @@ def run_page(request: Request, run_id: DbId):
             can_cancel=viewer.can_submit and not JobState(job.state).final,
             can_retry=viewer.can_submit and JobState(job.state).retryable,
             report=placement_view(doc, run.metrics or {}),
+            survey=survey_view(doc),
             # the temperature and lambda are a learned placement's: a fixed layout has neither
             learned_placement=((run.spec or {}).get("placement") or {}).get("kind") == "learned",
         )
@@ -141,6 +142,33 @@ def run_install_sheet(request: Request, run_id: DbId, ext: str):
         sheet = sheets.install_sheet(session, request.app.state.store, request.app.state.pictures, run_id, ext)
     disposition = {"Content-Disposition": f'attachment; filename="{sheet.filename}"'} if ext == "csv" else {}
     return Response(sheet.body, media_type=sheet.media_type, headers=disposition)
+
+
+SURVEY_COLUMNS = (("mean", "mean"), ("median", "median"), ("p75", "P75 (EvAAL)"), ("p95", "CE95 (ISO/IEC 18305)"),
+                  ("penalised_p75", "P75, 15 m a floor missed"), ("floor_hit_rate", "floor hit rate"))
+
+
+def survey_view(doc: dict | None) -> dict | None:
+    """What the run page shows of a survey run: every method's test errors in metres (the
+    pick marked, with each method's validation P75, the only figure the pick read), then the
+    ten-line reference kNN and chance on the same test points."""
+    survey = (doc or {}).get("survey")
+    if not isinstance(survey, dict) or not isinstance(survey.get("methods"), dict):
+        return None
+    methods, baselines = survey["methods"], survey.get("baselines") or {}
+    pick = survey.get("pick") or {}
+    validation = dict(zip(pick.get("values") or [], pick.get("scores") or [], strict=False))
+    columns = [(key, label) for key, label in SURVEY_COLUMNS
+               if any(key in row for row in [*methods.values(), *baselines.values()])]
+    best = (survey.get("dataset") or {}).get("best_method")
+    rows = [{"name": name, "stats": stats, "validation": validation.get(name), "best": name == best, "baseline": False}
+            for name, stats in methods.items()]
+    rows += [{"name": name, "stats": stats, "validation": None, "best": False, "baseline": True}
+             for name, stats in baselines.items()]
+    reference = (baselines.get("reference-knn") or {}).get("p75")
+    ratio = methods[best]["p75"] / reference if best in methods and reference else None
+    return {"columns": columns, "rows": rows, "best": best, "ratio": ratio, "picked_by": pick.get("by"),
+            "held_out": pick.get("held_out_samples")}
 
 
 def placement_view(doc: dict | None, metrics: dict) -> dict | None:

@@ -76,11 +76,12 @@ def test_an_unscored_dataset_shows_its_transmitters_and_points_in_grey(client):
     assert client.get("/ui/datasets/999/picture.png").status_code == 404
 
 
-def finish_survey_run(client, dataset: dict, tmp_path) -> tuple[int, dict]:
+def finish_survey_run(client, dataset: dict, tmp_path, methods=("knn",)) -> tuple[int, dict]:
     """Submit a survey of the dataset (no floor plan: its map is the survey's frame), run it
     with beaconlib as a worker would, and complete the job with its result."""
     spec = {"kind": "survey", "name": "s", "survey": {
-        "dataset": dataset["id"], "split": {"by": "group", "train": ["day1"], "test": ["day2"]}, "methods": ["knn"]}}
+        "dataset": dataset["id"], "split": {"by": "group", "train": ["day1"], "test": ["day2"]},
+        "methods": list(methods)}}
     assert submit(client, {"spec": spec}).status_code == 201
     job = claim(client).json()
     points, transmitters = csv_pair()

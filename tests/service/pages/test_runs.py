@@ -60,3 +60,21 @@ def test_private_files_follow_one_rule_on_the_pages_and_in_the_api(migrated_url,
         assert client.get(f"/ui/runs/{run_id}/files/checkpoint.pt").status_code == 403
         admin = {"Authorization": "Bearer adm-token"}
         assert client.get(f"/api/v1/runs/{run_id}/artifacts/checkpoint.pt", headers=admin).content == data
+
+
+def test_a_survey_runs_page_tables_every_method_beside_the_reference_and_chance(client, tmp_path):
+    from tests.service.pages.test_datasets import finish_survey_run, signed_in, upload
+
+    run_id, survey = finish_survey_run(client, upload(client), tmp_path, methods=("knn", "ranging"))
+    page = signed_in(client).get(f"/ui/runs/{run_id}")
+    assert page.status_code == 200 and 'id="survey-table"' in page.text
+    table = page.text.split('id="survey-table"', 1)[1].split("</table>", 1)[0]
+    best = survey["dataset"]["best_method"]
+    assert f"<td>{best} <strong>(the pick)</strong>" in table  # chosen on validation, said so
+    for name in ("knn", "ranging", "reference-knn", "chance"):
+        assert f"<td>{name}" in table
+    assert "P75 (EvAAL)" in table and "CE95 (ISO/IEC 18305)" in table
+    # each cell is the result's own figure
+    p75 = survey["methods"][best]["p75"]
+    assert f"<td>{p75:.3g}</td>" in table
+    assert "never on the test points" in page.text
