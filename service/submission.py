@@ -31,24 +31,13 @@ from service.models import Experiment, Job, MapRecord, Run
 from service.queries import datasets, maps
 
 
-def sweep_loc(point: dict, loc) -> list:
-    """Where a sweep point's refusal is reported: at the swept key whose path the refused
-    field lies under (``["body", "sweep", "training", "lr"]``), else at its first swept key
-    (the refusal comes of the combination)."""
-    loc = tuple(str(part) for part in loc)
-    for key in point:
-        path = tuple(key.split("."))
-        if loc[:len(path)] == path:
-            return ["body", "sweep", *path]
-    return ["body", "sweep", *next(iter(point)).split(".")]
-
-
 def _validate(spec_dict: dict, prefix: tuple, point: dict | None = None) -> ExperimentSpec:
     try:
         return parse_spec(spec_dict)
     except ValidationError as exc:
         if point:  # each refusal at the swept key it comes of
-            raise SpecInvalid([entry(sweep_loc(point, e["loc"]), e["msg"], e["type"]) for e in exc.errors()]) from None
+            raise SpecInvalid([entry(sweeps.sweep_loc(point, e["loc"]), e["msg"], e["type"])
+                               for e in exc.errors()]) from None
         raise SpecInvalid.of(exc.errors(), prefix) from None
 
 
@@ -127,13 +116,11 @@ def resolve_points(session: Session, points: list[tuple[dict, dict]]) -> list[Qu
         spec = _validate(spec_dict, prefix, point)
         normalised = spec.model_dump(mode="json")  # what the run stores
         if spec.kind == "survey":  # a stored dataset's id or name, kept as its id
-            normalised["survey"]["dataset"] = datasets.spec_dataset(
-                session, survey=spec.survey, prefix=sweep_loc(point, ("survey",)) if point else prefix,
-                swept=bool(point))
+            normalised["survey"]["dataset"] = datasets.spec_dataset(session, survey=spec.survey, prefix=prefix,
+                                                                   point=point)
         elif spec.kind == "localization" and spec.propagation.fit is not None:  # the same for a fitted model
             normalised["propagation"]["fit"]["dataset"] = datasets.fit_dataset(
-                session, fit=spec.propagation.fit, prefix=sweep_loc(point, ("propagation", "fit")) if point else prefix,
-                swept=bool(point))
+                session, fit=spec.propagation.fit, prefix=prefix, point=point)
         if spec.kind == "localization" and spec.placement.locked_run is not None and spec.placement.locked is None:
             spec, normalised = _lock_run(session, spec, normalised, prefix, point)
         stored += len(json.dumps(normalised))
@@ -147,7 +134,7 @@ def resolve_points(session: Session, points: list[tuple[dict, dict]]) -> list[Qu
             else:
                 record = maps.resolve(session, ref=spec.map)
         except NotFound:
-            raise SpecInvalid.at([*prefix[:2], "map"] if not point else sweep_loc(point, ("map",)),
+            raise SpecInvalid.at([*prefix[:2], "map"] if not point else sweeps.sweep_loc(point, ("map",)),
                                  f"unknown map {spec.map!r}: use a built-in ({', '.join(BUILTIN_MAPS)}) "
                                  "or a stored map's name or id") from None
         try:
@@ -155,7 +142,7 @@ def resolve_points(session: Session, points: list[tuple[dict, dict]]) -> list[Qu
                 plans[record.id] = maps.plan_of(record)
             check_runnable(spec, plans[record.id])
         except BeaconLabError as exc:
-            loc = [*prefix[:2], *exc.loc] if not point else sweep_loc(point, exc.loc)
+            loc = [*prefix[:2], *exc.loc] if not point else sweeps.sweep_loc(point, exc.loc)
             raise SpecInvalid.at(loc, exc.message) from None
         queued.append(QueuedPoint(point, spec, normalised, record))
     return queued

@@ -8,8 +8,21 @@ from typing import Any
 from beaconlib import MAX_SWEEP_POINTS, BeaconLabError, expand_sweep, sweep_points
 from beaconlib import set_path as set_field
 
-__all__ = ["MAX_SWEEP_POINTS", "SweepError", "count", "expand", "set_path"]
+__all__ = ["MAX_SWEEP_POINTS", "SweepError", "count", "expand", "set_path", "sweep_loc"]
 count = sweep_points
+
+
+def sweep_loc(point: dict, loc) -> list:
+    """Where a sweep point's refusal is reported: at the swept key the refused field lies
+    under, or that lies under the refused section (``loc`` ``("survey",)`` for a swept
+    ``survey.dataset``), as ``["body", "sweep", "training", "lr"]``; else at its first swept
+    key (the refusal comes of the combination)."""
+    loc = tuple(str(part) for part in loc)
+    for key in point:
+        path = tuple(key.split("."))
+        if loc[:len(path)] == path or path[:len(loc)] == loc:
+            return ["body", "sweep", *path]
+    return ["body", "sweep", *next(iter(point)).split(".")]
 
 
 class SweepError(ValueError):

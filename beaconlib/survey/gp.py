@@ -29,6 +29,8 @@ from beaconlib.survey.dataset import Survey
 from beaconlib.survey.methods import MISSING_DBM
 
 MAX_POSITIONS = 1500  # surveyed positions the GP is fitted to at most (O(n^3)); more: drawn at random
+MAX_CELLS = 20_000  # lattice cells at most (all floors together): a larger area takes coarser cells
+CELL_CHUNK = 4096  # lattice cells predicted at once (the GP's cross-kernel is cells x positions)
 FLOOR_SCALE_M = 10.0  # a floor counts as this many metres in the kernel's distance
 CHUNK = 256  # test fingerprints scored at once
 
@@ -36,12 +38,14 @@ CHUNK = 256  # test fingerprints scored at once
 IMPUTE_NEIGHBOURS = 3  # positions whose heard mean fills one where a transmitter was never heard
 
 
-def _positions(train: Survey, missing_dbm: float) -> tuple[np.ndarray, np.ndarray, float]:
+def _positions(train: Survey, missing_dbm: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, float]:
     """(inputs (P, 3): x, y, floor x FLOOR_SCALE_M; the mean heard strength of each
     transmitter at each position (P, T); the mean within-position variance of single heard
     windows, dB^2). A transmitter never heard at a position takes the mean of its heard
     means at the ``IMPUTE_NEIGHBOURS`` nearest positions that heard it (``missing_dbm`` where
-    none did): a map fitted to -110 dBm holes would predict holes everywhere around them."""
+    none did): a map fitted to -110 dBm holes would predict holes everywhere around them.
+    At most ``MAX_POSITIONS`` positions, drawn at random past it, before anything is
+    compared pairwise."""
     floor = np.zeros(len(train)) if train.floor is None else np.asarray(train.floor, dtype=np.float64)
     keys = np.column_stack([np.round(train.xy, 3), floor])
     unique, inverse = np.unique(keys, axis=0, return_inverse=True)
@@ -57,26 +61,31 @@ def _positions(train: Survey, missing_dbm: float) -> tuple[np.ndarray, np.ndarra
     deviations = np.where(heard, train.rssi - means[inverse], np.nan)
     spread = float(np.nanmean(deviations**2)) if np.isfinite(deviations).any() else 0.0
     inputs = np.column_stack([unique[:, :2], unique[:, 2] * FLOOR_SCALE_M])
-    distance = np.linalg.norm(inputs[:, None] - inputs[None], axis=-1)
+    if len(inputs) > MAX_POSITIONS:
+        keep = np.sort(np.random.default_rng(seed).choice(len(inputs), MAX_POSITIONS, replace=False))
+        inputs, means = inputs[keep], means[keep]
     for t in range(means.shape[1]):
-        known = np.isfinite(means[:, t])
-        holes = np.flatnonzero(~known)
-        if not known.any():
+        known = np.flatnonzero(np.isfinite(means[:, t]))
+        holes = np.flatnonzero(~np.isfinite(means[:, t]))
+        if not len(known):
             means[:, t] = missing_dbm
         elif len(holes):
-            near = np.argsort(np.where(known[None], distance[holes], np.inf), axis=1)[:, :IMPUTE_NEIGHBOURS]
-            means[holes, t] = np.nanmean(np.where(known[near], means[near, t], np.nan), axis=1)
+            distance = np.linalg.norm(inputs[holes][:, None] - inputs[known][None], axis=-1)  # holes x known
+            near = np.argsort(distance, axis=1)[:, :IMPUTE_NEIGHBOURS]
+            means[holes, t] = means[known[near], t].mean(1)
     return inputs, means, spread
 
 
 def lattice(train: Survey, cell: float) -> tuple[np.ndarray, np.ndarray]:
     """(cells (G, 2), their floor (G,)): the training positions' box, 1 m wider, at ``cell``
-    metres, on each floor the training part has (one floor 0 without floors)."""
+    metres (coarser where that would pass ``MAX_CELLS``), on each floor the training part has
+    (one floor 0 without floors)."""
     lo, hi = train.xy.min(0) - 1.0, train.xy.max(0) + 1.0
+    floors = [0.0] if train.floor is None else sorted(set(np.asarray(train.floor, dtype=np.float64).tolist()))
+    cell = max(cell, float(np.sqrt(np.prod(hi - lo) * len(floors) / MAX_CELLS)))
     xs = np.arange(lo[0] + cell / 2, hi[0], cell)
     ys = np.arange(lo[1] + cell / 2, hi[1], cell)
     grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
-    floors = [0.0] if train.floor is None else sorted(set(np.asarray(train.floor, dtype=np.float64).tolist()))
     cells = np.concatenate([grid] * len(floors))
     return cells, np.repeat(np.asarray(floors, dtype=np.float64), len(grid))
 
@@ -85,10 +94,7 @@ def gp_fingerprint(train: Survey, test: Survey, *, seed: int = 0, missing_dbm: f
                    cell: float = 0.5, floor: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """(estimates (N, 2), extras): see the module. ``floor``: each test point's estimated
     floor (None: no floors, or all floors are searched)."""
-    inputs, means, spread = _positions(train, missing_dbm)
-    if len(inputs) > MAX_POSITIONS:
-        keep = np.sort(np.random.default_rng(seed).choice(len(inputs), MAX_POSITIONS, replace=False))
-        inputs, means = inputs[keep], means[keep]
+    inputs, means, spread = _positions(train, missing_dbm, seed)
     kernel = (ConstantKernel(1.0, (1e-2, 1e2)) * RBF([3.0, 3.0, FLOOR_SCALE_M], (0.3, 100.0))
               + WhiteKernel(0.1, (1e-4, 10.0)))
     model = GaussianProcessRegressor(kernel, normalize_y=True, random_state=seed)
@@ -98,11 +104,18 @@ def gp_fingerprint(train: Survey, test: Survey, *, seed: int = 0, missing_dbm: f
     interrupt.check()
     cells, cell_floor = lattice(train, cell)
     grid_inputs = np.column_stack([cells, cell_floor * FLOOR_SCALE_M])
-    mu, sd = model.predict(grid_inputs, return_std=True)  # (G, T), (G, T) or (G,)
-    sd = sd if sd.ndim == 2 else np.repeat(sd[:, None], mu.shape[1], 1)
+    mu, sd = [], []
+    for start in range(0, len(grid_inputs), CELL_CHUNK):  # (cells, T) each: the cross-kernel stays small
+        interrupt.check()
+        m, d = model.predict(grid_inputs[start:start + CELL_CHUNK], return_std=True)
+        mu.append(m.reshape(len(m), -1))
+        sd.append(d.reshape(len(d), -1) if d.ndim == 2 else np.repeat(d[:, None], means.shape[1], 1))
+    mu, sd = np.concatenate(mu), np.concatenate(sd)
     variance = sd**2 + spread  # a window about its position's mean, on top of the map's own uncertainty
     inv = 1.0 / variance  # (G, T)
-    heard = np.isfinite(test.rssi)  # a reading not heard says little about where one is: left out
+    # a reading not heard says little about where one is, and a transmitter the training part
+    # never heard has no map (a flat missing_dbm): both are left out of the likelihood
+    heard = np.isfinite(test.rssi) & np.isfinite(train.rssi).any(0)[None]
     r = np.where(heard, test.rssi, 0.0)  # (N, T)
     h = heard.astype(np.float64)
     log_var = np.log(2 * np.pi * variance)  # (G, T)

@@ -73,11 +73,14 @@ def resolve_validation(validation: dict, split_by: str, train: Survey) -> dict:
     interleave with the training ones, so a block scheme would measure extrapolation to an
     unseen part of the building instead), ``group`` for a split by group when the training
     part holds two or more groups (the test is another recording: one is held out as the
-    test will be), else ``point``."""
+    test will be), else ``point``; an explicit ``group`` on a part with one group holds
+    positions out instead."""
     validation = dict(validation)
+    groups = len(set(np.asarray(train.group).astype(str)))
     if validation.get("by", "auto") == "auto":
-        groups = len(set(np.asarray(train.group).astype(str)))
         validation["by"] = "group" if split_by == "group" and groups >= 2 else "point"
+    elif validation["by"] == "group" and groups < 2:  # one group left: hold positions out instead
+        validation["by"] = "point"
     return validation
 
 

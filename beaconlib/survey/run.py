@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from beaconlib.errors import BeaconLabError
+from beaconlib.errors import BeaconLabError, Cancelled
 from beaconlib.nbp.training import resolve_device
 from beaconlib.sim.maps import FloorPlan
 from beaconlib.specs import ExperimentSpec
@@ -221,37 +221,43 @@ PICK_BY = "p75"  # the validated pick's score: the third quartile (EvAAL's), in 
 
 
 def _validation_of(spec: ExperimentSpec, train: Survey) -> dict:
-    """The resolved validation scheme for ``train``; a scheme by group on a part with one
-    group left holds positions out instead."""
-    validation = resolve_validation(spec.survey.validation.model_dump(), spec.survey.split.by, train)
-    if validation["by"] == "group" and len(set(np.asarray(train.group).astype(str))) < 2:
-        validation["by"] = "point"
-    return validation
+    """The resolved validation scheme for ``train`` (``resolve_validation``)."""
+    return resolve_validation(spec.survey.validation.model_dump(), spec.survey.split.by, train)
 
 
 def validated_pick(spec: ExperimentSpec, train: Survey, plan: FloorPlan | None, validation: dict, *,
-                   device: str | None = None) -> tuple[str, dict | None]:
-    """(the method chosen, its validation record): each of the spec's methods fitted to the
-    training part less its first validation fold (the folds of ``validation``, as k is
-    chosen) and scored there by ``PICK_BY``; ties go to the method listed first. Only the
-    training part is read: the test points cannot move the pick. One method: it, unscored."""
+                   device: str | None = None) -> tuple[str, dict | None, str | None]:
+    """(the method chosen, its validation record, why it was not validated): each of the
+    spec's methods fitted to the training part less its first validation fold (the folds of
+    ``validation``, as k is chosen) and scored there by ``PICK_BY``; ties go to the method
+    listed first. Only the training part is read: the test points cannot move the pick. One
+    method: it, unscored. A training part too small to validate on (a fold that leaves too
+    few samples for a method's own checks) gives the first listed method, unscored, and says
+    why: never a figure chosen on the test. A stop during the pick carries no training state
+    (the run's checkpoint stays the run's own model's, not the pick's)."""
     s = spec.survey
     if len(s.methods) == 1:
-        return s.methods[0], None
-    fold, how = validation_folds(train.xy, spec.seed, labels=train.group, **validation)
-    held = fold == 0
-    inner, outer = train.subset(~held), train.subset(held)
-    fit = fit_path_loss(inner, plan, shared=s.fit.shared, loss=s.fit.loss, f_scale=s.fit.f_scale, d0=s.fit.d0)
-    inner_validation = _validation_of(spec, inner)
-    floor, _ = estimate_floors(spec, inner, outer, inner_validation)
-    scores = {name: summary(point_errors(estimates, outer.xy), floor, outer.floor)
-              for name, (estimates, _, _) in estimate_all(spec, fit, inner, outer, plan, floor, inner_validation,
-                                                          device=device).items()}
+        return s.methods[0], None, None
+    try:
+        fold, how = validation_folds(train.xy, spec.seed, labels=train.group, **validation)
+        held = fold == 0
+        inner, outer = train.subset(~held), train.subset(held)
+        fit = fit_path_loss(inner, plan, shared=s.fit.shared, loss=s.fit.loss, f_scale=s.fit.f_scale, d0=s.fit.d0)
+        inner_validation = _validation_of(spec, inner)
+        floor, _ = estimate_floors(spec, inner, outer, inner_validation)
+        scores = {name: summary(point_errors(estimates, outer.xy), floor, outer.floor)
+                  for name, (estimates, _, _) in estimate_all(spec, fit, inner, outer, plan, floor, inner_validation,
+                                                              device=device).items()}
+    except Cancelled:
+        raise Cancelled() from None
+    except BeaconLabError as exc:
+        return s.methods[0], None, (f"the best method is the first listed, {s.methods[0]}, not validated: "
+                                    f"the training part is too small to hold a fold out ({exc})")
     pick = min(s.methods, key=lambda m: scores[m][PICK_BY])
     record = {"parameter": "method", "values": list(s.methods), "score": f"{PICK_BY}_m",
               "scores": [scores[m][PICK_BY] for m in s.methods], "chosen": pick, "held_out_samples": int(held.sum()),
               "trained_samples": int((~held).sum()), "summaries": scores, **how}
-    return pick, record
+    return pick, record, None
 
 
 def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey | None = None, callback=None,
@@ -299,9 +305,11 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
         keep = keep_study(spec, fit, train, test, plan, bounds=survey_box(train, plan), device=device)
         timing["keep_seconds"] = time.perf_counter() - started
     started = time.perf_counter()
-    best, picked = validated_pick(spec, train, plan, scheme, device=device)
+    best, picked, unvalidated = validated_pick(spec, train, plan, scheme, device=device)
     if picked is not None:
         timing["pick_seconds"] = time.perf_counter() - started
+    if unvalidated is not None:
+        warnings.append(unvalidated)
     for stat in ("mean", "p75", "p95"):  # the pick's test errors: the headline
         metrics[f"best_method_{stat}_error"] = methods[best][stat]
     # what every figure stands beside: chance (always answering the training part's centre)
@@ -324,7 +332,8 @@ def run_survey(spec: ExperimentSpec, plan: FloorPlan | None, *, survey: Survey |
             "dataset": {"source": str(s.dataset)[:100], "transmitters": len(survey.transmitters), "points": len(survey),
                         "train_points": len(train), "test_points": len(test), "groups": len(survey.groups),
                         "heard_fraction": survey.summary()["heard_fraction"], "dropped_readings": survey.dropped,
-                        "best_method": best, "best_method_chosen_on": "validation",
+                        "best_method": best,
+                        "best_method_chosen_on": "validation" if picked is not None else "first listed",
                         "validation_by": scheme["by"]},
             "transmitters": [{"id": t, "x": float(x), "y": float(y)}
                              for t, (x, y) in zip(survey.transmitters, survey.transmitter_xy, strict=True)],

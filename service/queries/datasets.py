@@ -17,6 +17,7 @@ from service.clock import now
 from service.errors import Conflict, NotFound, SpecInvalid
 from service.models import MAX_ID, DatasetRecord, Job, MapRecord, Run
 from service.survey_files import StoredSurvey
+from service.sweeps import sweep_loc
 
 
 def create_dataset(session: Session, *, name: str, format: str, stored: StoredSurvey) -> DatasetRecord:
@@ -106,17 +107,17 @@ def delete_dataset(session: Session, *, ref: str) -> None:
     session.flush()
 
 
-def spec_dataset(session: Session, *, survey, prefix: tuple, swept: bool) -> int:
+def spec_dataset(session: Session, *, survey, prefix: tuple, point: dict | None = None) -> int:
     """The id of the stored dataset a submitted ``survey`` section names (``dataset``: an id,
     or a dataset's name), locked against a concurrent delete until the submit commits. A 422
-    (at ``prefix`` + ``survey.<field>``, or at the sweep value when ``swept``) for a dataset
+    (at ``prefix`` + ``survey.<field>``, or at the swept key when ``point`` is a sweep point's) for a dataset
     that is not stored (a path is for local runs: the service reads no files of the
     submitter's), a ``window`` (a stored dataset is used as it was stored), split groups the
     dataset does not have, or a ``keep`` range beyond its transmitters (which a local run
     finds only when it has read the files)."""
 
     def refuse(field: tuple, msg: str):
-        loc = list(prefix) if swept else [*prefix[:2], "survey", *field]
+        loc = sweep_loc(point, ("survey", *field)) if point else [*prefix[:2], "survey", *field]
         return SpecInvalid.at(loc, msg)
 
     ref = survey.dataset
@@ -171,13 +172,13 @@ def frame_map(session: Session, *, dataset_id: int) -> MapRecord:
     return record
 
 
-def fit_dataset(session: Session, *, fit, prefix: tuple, swept: bool) -> int:
+def fit_dataset(session: Session, *, fit, prefix: tuple, point: dict | None = None) -> int:
     """The id of the stored dataset a localization spec's ``propagation.fit`` names, locked
     as ``spec_dataset`` locks it; a 422 at ``propagation.fit.<field>`` (or the sweep value)
     for one not stored, a ``window``, or fitted groups the dataset does not have."""
 
     def refuse(field: str, msg: str):
-        loc = list(prefix) if swept else [*prefix[:2], "propagation", "fit", field]
+        loc = sweep_loc(point, ("propagation", "fit", field)) if point else [*prefix[:2], "propagation", "fit", field]
         return SpecInvalid.at(loc, msg)
 
     try:

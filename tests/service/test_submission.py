@@ -96,6 +96,9 @@ def test_a_sweep_points_error_is_at_the_swept_key_that_is_refused_when_several_a
         "body", "sweep", "map"]
     lr = refused(db, {"spec": SMOKE, "sweep": {"seed": [0, 1], "training.lr": [0.1, -1]}})
     assert lr == ["body", "sweep", "training", "lr"]  # once: the key, not the key and the field again
+    survey = {"kind": "survey", "survey": {"dataset": "nope", "split": {"by": "group", "train": ["a"], "test": ["b"]}}}
+    unknown = refused(db, {"spec": survey, "sweep": {"seed": [0, 1], "survey.dataset": ["nope", "other"]}})
+    assert unknown == ["body", "sweep", "survey", "dataset"]  # a section's refusal at the swept key under it
 
 
 def test_a_bad_base_spec_is_refused_at_its_field(db):

@@ -43,3 +43,12 @@ def test_too_many_points_are_refused_before_any_is_made():
     with pytest.raises(SweepError) as info:
         expand({}, {"seed": list(range(side)), "channels": list(range(side))})
     assert info.value.path == "sweep" and str(side * side) in str(info.value)
+
+
+def test_a_refusal_is_located_at_the_swept_key_it_comes_of():
+    from service.sweeps import sweep_loc
+
+    point = {"seed": 1, "training.lr": -1, "survey.dataset": "nope"}
+    assert sweep_loc(point, ("training", "lr", 0)) == ["body", "sweep", "training", "lr"]  # the field under the key
+    assert sweep_loc(point, ("survey",)) == ["body", "sweep", "survey", "dataset"]  # the key under the section
+    assert sweep_loc(point, ("map",)) == ["body", "sweep", "seed"]  # the combination's: the first key

@@ -14,14 +14,14 @@ import pytest
 import torch
 from pydantic import ValidationError
 
-from beaconlib.errors import BeaconLabError
+from beaconlib.errors import BeaconLabError, Cancelled
 from beaconlib.experiments import run_experiment
 from beaconlib.results import validate_result
 from beaconlib.sim.maps import from_dict
 from beaconlib.specs import format_validation_error, parse_spec
 from beaconlib.survey.csv_format import write_survey
 from beaconlib.survey.fit import fit_path_loss
-from beaconlib.survey.metrics import FLOOR_PENALTY_M
+from beaconlib.survey.metrics import FLOOR_PENALTY_M, point_errors
 from beaconlib.survey.metrics import summary as summarise
 from beaconlib.survey.run import (
     _method,
@@ -337,3 +337,53 @@ def test_every_survey_run_stands_beside_chance_and_the_ten_line_reference():
     m = result["metrics"]
     assert m["best_method_p75_vs_reference"] == pytest.approx(m["best_method_p75_error"] / m["reference_knn_p75_error"])
     assert m["best_method_mean_error"] < m["chance_mean_error"]
+
+
+# -- review findings (the validated pick, the GP) ---------------------------------------------------
+def test_a_stop_during_the_pick_carries_no_state_of_the_picks_training(monkeypatch):
+    import beaconlib.survey.run as run_module
+
+    def stopped(*args, **kwargs):
+        raise Cancelled(state={"iteration": 7, "localizer": "the pick's own"})
+
+    survey = synthetic_survey(1, points=120)
+    spec = parse_spec(survey_spec(methods=["knn", "ranging"]))
+    train, _ = split_survey(spec, survey)
+    monkeypatch.setattr(run_module, "estimate_all", stopped)
+    with pytest.raises(Cancelled) as caught:
+        validated_pick(spec, train, None, _validation_of(spec, train))
+    assert caught.value.state is None  # the run's checkpoint stays its own model's
+
+
+def test_a_training_part_too_small_to_validate_on_takes_the_first_method_and_says_so():
+    survey = synthetic_survey(2, points=4)
+    spec = parse_spec(survey_spec(methods=["knn", "ranging"]))
+    result = run_experiment(spec, survey=survey)
+    dataset = result["survey"]["dataset"]
+    assert dataset["best_method"] == "knn" and dataset["best_method_chosen_on"] == "first listed"
+    assert "pick" not in result["survey"] and any("not validated" in w for w in result["survey"]["warnings"])
+    validate_result(json.loads(json.dumps(result)))
+
+
+def test_an_explicit_group_scheme_on_one_training_group_holds_positions_out_in_the_keep_study_too():
+    survey = synthetic_survey(0, points=120)
+    spec = parse_spec(survey_spec(methods=["knn"], validation={"by": "group"},
+                                  keep={"k_min": 4, "k_max": 5, "selectors": ["random"], "draws": 2}))
+    result = run_experiment(spec, survey=survey)
+    assert result["survey"]["dataset"]["validation_by"] == "point" and result["survey"]["keep"]["curves"]["random"]
+
+
+def test_the_gp_leaves_out_a_transmitter_the_training_part_never_heard():
+    from beaconlib.survey.gp import MAX_CELLS, MAX_POSITIONS, _positions, gp_fingerprint, lattice
+
+    survey = synthetic_survey(5, points=240)
+    train, test = survey.split(["day1"], ["day2"])
+    base = point_errors(gp_fingerprint(train, test.unplaced())[0], test.xy).mean()
+    deaf = train.rssi.copy()
+    deaf[:, 2] = np.nan  # heard in the test, never in training: no map to compare it with
+    without = point_errors(gp_fingerprint(replace(train, rssi=deaf), test.unplaced())[0], test.xy).mean()
+    assert without < 1.5 * base
+    huge = replace(train, xy=train.xy * 200)  # a 4 km site: coarser cells, never more than the bound
+    assert len(lattice(huge, 0.5)[0]) <= MAX_CELLS * 1.05
+    many = synthetic_survey(1, points=MAX_POSITIONS + 300)
+    assert len(_positions(many, -110.0)[0]) == MAX_POSITIONS  # capped before any pairwise distance

@@ -53,7 +53,7 @@ def test_a_dataset_being_deleted_cannot_be_named_by_a_submit(db):
             queries.datasets.resolve_dataset(submitting, ref="1", lock="share")
     with db.session() as submitting, pytest.raises(SpecInvalid):  # and once deleted it is gone
         section = SimpleNamespace(dataset=1, window=None, split=None)  # a spec's survey section, as far as read
-        queries.datasets.spec_dataset(submitting, survey=section, prefix=("body", "spec"), swept=False)
+        queries.datasets.spec_dataset(submitting, survey=section, prefix=("body", "spec"))
 
 
 def test_the_summary_row_is_the_surveys(db):
