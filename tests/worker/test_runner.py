@@ -87,6 +87,7 @@ def test_unsupported_state_fails_at_save_not_at_load(tmp_path):
         save_checkpoint(tmp_path / "c.pt", {"extra": object()}, [])
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 @pytest.mark.parametrize("placement", [{"kind": "learned"}, {"kind": "fixed", "layout": "grid", "count": 12}])
 def test_resume_through_a_checkpoint_file_is_exact(tmp_path, placement):
     spec = parse_spec({**TINY, "placement": placement})

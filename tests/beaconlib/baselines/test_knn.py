@@ -1,11 +1,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from beaconlib.baselines import knn
 from beaconlib.baselines.knn import KnnLocalizer, select_k
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_knn_queries_in_chunks(monkeypatch):
     rng = np.random.default_rng(0)
     features, positions = rng.random((30_000, 8)), rng.random((30_000, 2))

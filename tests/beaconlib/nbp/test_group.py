@@ -83,6 +83,7 @@ def test_a_member_that_stops_leaves_and_the_others_go_on(plan):
         assert resumed[part] == run_experiment(members[1], plan=plan)[part]
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_checkpoints_hold_only_their_own_member(plan):
     require_exact_batching()
     states = {}
@@ -145,6 +146,7 @@ def test_group_key_is_shared_by_exactly_what_can_train_together():
     )
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_shapes_the_batch_cannot_reproduce_train_alone(plan):
     # one input channel: the batched matmul takes another path than the single one
     members = [spec(0, channels=1), spec(1, channels=1)]

@@ -12,6 +12,7 @@ def _data(seed=4, n=600):
     return pos, np.hstack([pos, np.sin(3 * pos)])
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 @pytest.mark.parametrize("intercept", [True, False])
 def test_disc_localizer_claims_points_near_their_disc_centres(intercept):
     pos, feats = _data(n=600 if intercept else 300)

@@ -39,6 +39,7 @@ def test_the_same_seed_gives_the_same_layout(lattice):
     assert a.value == b.value
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_the_reported_value_is_the_layouts_bound_and_beats_the_fixed_patterns(lattice):
     design = _run(lattice, count=8)
     assert len(design.positions) == 8 and design.locked == 0
@@ -113,6 +114,7 @@ def test_locked_beacons_never_move_and_the_engine_adds_around_them(lattice):
     assert all(((PLAN.sites - p) ** 2).sum(1).min() < 1e-18 for p in added)
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_robust_swaps_lower_the_worst_single_failure(lattice):
     plain = _run(lattice, count=5, seed=1)
     robust = _run(lattice, count=5, seed=1, robust=True)

@@ -98,6 +98,7 @@ def test_the_study_finds_the_planted_subset_and_random_is_worse(parts):
     assert greedy["mean_error"][-1] == pytest.approx(random["mean_error"][-1])  # k = K: all of them
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_moving_the_test_positions_changes_no_chosen_subset(parts):
     """The selectors choose from the training part: the test positions score them only."""
     spec, train, test, fit = parts

@@ -224,6 +224,7 @@ def test_equal_rmses_have_a_std_of_zero_on_postgresql(client):
         assert row["rmse_std"] == pytest.approx(0.0, abs=1e-7)
 
 
+@pytest.mark.slow  # trains or runs for over 1.5 s alone: out of make check (docs/testing.md)
 def test_a_survey_runs_png_has_its_test_points_coloured_by_error_and_its_transmitters(client, tmp_path):
     plan = synthetic_plan()
     body = {"name": "floor", "width": WIDTH, "height": HEIGHT, "walls": plan.walls.tolist(),
