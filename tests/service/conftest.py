@@ -4,6 +4,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.app import create_app
+from service.db import Database
 from service.migrate import upgrade
 from service.settings import Settings
 from tests.conftest import reset_postgres
@@ -44,6 +45,14 @@ def make_client(database_url, tmp_path, **overrides):
     settings = Settings(**{"database_url": database_url, "artifact_dir": tmp_path / "artifacts", "tokens": TOKENS,
                            **overrides})
     return TestClient(create_app(settings), raise_server_exceptions=False)
+
+
+@pytest.fixture
+def db(migrated_url):
+    """The migrated database of the test, as the service reaches it (``service.db.Database``)."""
+    database = Database(migrated_url)
+    yield database
+    database.dispose()
 
 
 @pytest.fixture

@@ -14,13 +14,6 @@ from service.errors import Conflict, NotFound
 from service.models import Job, Run
 
 
-@pytest.fixture
-def db(migrated_url):
-    database = Database(migrated_url)
-    yield database
-    database.dispose()
-
-
 def _experiment(db: Database, seeds=(0, 1)) -> list[int]:
     with db.session() as session:
         experiment, _ = submission.submit_experiment(

@@ -11,13 +11,6 @@ from service.db import Database
 from service.models import Counter
 
 
-@pytest.fixture
-def db(migrated_url):
-    database = Database(migrated_url)
-    yield database
-    database.dispose()
-
-
 def value(db: Database, name: str = counters.RESULTS) -> int:
     with db.session() as session:
         return counters.value(session, name)

@@ -12,7 +12,6 @@ import pytest
 from beaconlib import protocol
 from service import queries, submission
 from service.artifacts import ArtifactStore
-from service.db import Database
 from service.render import RenderError
 from service.sheets import MAX_RESULT_BYTES, picture_options, result_document, result_section
 
@@ -45,13 +44,6 @@ def test_options_drawing_the_same_picture_are_equal():
 ])
 def test_the_titles_white_space_is_collapsed_and_a_blank_one_is_none(title, expected):
     assert picture_options(1.0, title) == (1.0, expected)
-
-
-@pytest.fixture
-def db(migrated_url):
-    database = Database(migrated_url)
-    yield database
-    database.dispose()
 
 
 @pytest.fixture

@@ -17,13 +17,6 @@ from service.models import Experiment, Job, Run
 SMOKE = {"preset": "smoke", "name": "t"}
 
 
-@pytest.fixture
-def db(migrated_url):
-    database = Database(migrated_url)
-    yield database
-    database.dispose()
-
-
 def submit(db: Database, body: dict, key: str | None = None):
     with db.session() as session:
         experiment, created = submission.submit_experiment(session, body=body, idempotency_key=key, max_attempts=3)

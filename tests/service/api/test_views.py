@@ -7,22 +7,12 @@ from __future__ import annotations
 
 from datetime import timedelta
 
-import pytest
-
 from beaconlib import JobState, from_dict
 from service import queries, queue, submission
 from service.api.views import map_out, map_summary, run_summary
 from service.clock import aware, now
-from service.db import Database
 from service.models import MapRecord, Run
 from service.queries.maps import MapRow
-
-
-@pytest.fixture
-def db(migrated_url):
-    database = Database(migrated_url)
-    yield database
-    database.dispose()
 
 
 def test_a_maps_summary_is_the_same_read_whole_or_counted_in_the_database(db):

@@ -18,13 +18,6 @@ A, B = "a" * 64, "b" * 64  # two leases' token digests
 
 
 @pytest.fixture
-def db(migrated_url):
-    database = Database(migrated_url)
-    yield database
-    database.dispose()
-
-
-@pytest.fixture
 def runs(db) -> list[int]:
     body = {"spec": {"preset": "smoke"}, "sweep": {"seed": [0, 1]}}
     with db.session() as session:

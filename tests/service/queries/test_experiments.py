@@ -20,13 +20,6 @@ from service.queries.experiments import ExperimentRow
 UNFILTERED = {"state": None, "map_id": None, "kind": None, "text": None}
 
 
-@pytest.fixture
-def db(migrated_url):
-    database = Database(migrated_url)
-    yield database
-    database.dispose()
-
-
 def experiment(db: Database, name: str = "e", seeds=(0,), **spec) -> tuple[int, list[int]]:
     body = {"spec": {"preset": "smoke", "name": name, **spec}, "sweep": {"seed": list(seeds)}}
     with db.session() as session:

@@ -6,18 +6,9 @@ from __future__ import annotations
 
 from datetime import timedelta
 
-import pytest
-
 from service import actions, queries, queue, submission
 from service.db import Database
 from service.models import Job
-
-
-@pytest.fixture
-def db(migrated_url):
-    database = Database(migrated_url)
-    yield database
-    database.dispose()
 
 
 def experiment(db: Database, name: str = "e", seeds=(0,), priority: int = 0) -> tuple[int, list[int]]:

@@ -15,13 +15,6 @@ from service.models import MAX_ID, MapRecord, Run
 from service.queries.maps import MapRow
 
 
-@pytest.fixture
-def db(migrated_url):
-    database = Database(migrated_url)
-    yield database
-    database.dispose()
-
-
 def plan(name: str = "lab", walls=((0, 0.5, 1.5, 0.5),), nx: int = 4, ny: int = 2):
     return from_dict({"name": name, "width": 2.0, "height": 1.0, "walls": [list(w) for w in walls],
                       "sites": {"nx": nx, "ny": ny}})

@@ -14,13 +14,6 @@ from service.errors import NotFound
 from service.models import Experiment, Job, MetricPoint, Run
 
 
-@pytest.fixture
-def db(migrated_url):
-    database = Database(migrated_url)
-    yield database
-    database.dispose()
-
-
 def experiment(db: Database, seeds=(0,)) -> tuple[int, list[int]]:
     body = {"spec": {"preset": "smoke"}, "sweep": {"seed": list(seeds)}}
     with db.session() as session:
