@@ -260,7 +260,17 @@ class SurveyKeepOut(_Strict):
     curves: Annotated[dict[Name, KeepCurveOut], Field(min_length=1, max_length=3)]
 
 
-class ValidationCurveOut(_Strict):
+class FoldsOut(_Strict):
+    """How a training part was dealt into validation folds (``beaconlib.survey.methods``):
+    whole blocks of ``block_m`` metres, positions or groups, ``groups`` of them in ``folds``."""
+
+    by: Literal["block", "point", "group"]
+    folds: Annotated[StrictInt, Field(ge=2)]
+    block_m: NonNegFinite | None = None
+    groups: Annotated[StrictInt, Field(ge=2)]
+
+
+class ValidationCurveOut(FoldsOut):
     """A hyper-parameter chosen by grouped cross-validation (``beaconlib.survey.methods``):
     the values tried, the held-out score of each (``mean_error_m``: metres; kNN's
     ``floor_miss_rate``: the share put on another floor), the chosen one, and how the
@@ -271,10 +281,6 @@ class ValidationCurveOut(_Strict):
     score: Literal["mean_error_m", "floor_miss_rate"]
     scores: Annotated[list[NonNegFinite], Field(min_length=1, max_length=1000)]
     chosen: StrictInt
-    by: Literal["block", "point", "group"]
-    folds: Annotated[StrictInt, Field(ge=2)]
-    block_m: NonNegFinite | None = None
-    groups: Annotated[StrictInt, Field(ge=2)]
 
     @model_validator(mode="after")
     def _chosen(self):
@@ -285,7 +291,7 @@ class ValidationCurveOut(_Strict):
         return self
 
 
-class MethodPickOut(_Strict):
+class MethodPickOut(FoldsOut):
     """The method chosen on validation (``beaconlib.survey.run.validated_pick``): each method
     trained on the training part less one validation fold and scored on that fold (``score``:
     its P75 in metres); how the fold was made; each method's validation summary. Test
@@ -299,10 +305,6 @@ class MethodPickOut(_Strict):
     held_out_samples: Annotated[StrictInt, Field(ge=1)]
     trained_samples: Annotated[StrictInt, Field(ge=1)]
     summaries: Annotated[dict[Name, dict[Name, NonNegFinite | None]], Field(max_length=16)]
-    by: Literal["block", "point", "group"]
-    folds: Annotated[StrictInt, Field(ge=2)]
-    block_m: NonNegFinite | None = None
-    groups: Annotated[StrictInt, Field(ge=2)]
 
     @model_validator(mode="after")
     def _chosen(self):
