@@ -72,9 +72,7 @@ def delete_run(session: Session, run_id: int) -> None:
 def cancel_experiment(session: Session, experiment_id: int) -> Experiment:
     """Cancel every run of the experiment: queued runs at once, running ones once their
     worker sees the request; finished runs stay."""
-    experiment = session.get(Experiment, experiment_id)
-    if experiment is None:
-        raise NotFound(f"experiment {experiment_id} not found")
+    experiment = queries.experiments.get(session, experiment_id=experiment_id)
     jobs = session.scalars(select(Job).join(Run, Run.id == Job.run_id).where(Run.experiment_id == experiment.id)
                            .with_for_update()).all()
     before = {job.id: (job.state, job.cancel_requested) for job in jobs}

@@ -26,7 +26,7 @@ The worker's client raises its own, named apart (``worker.client.ClientError``,
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import ClassVar
+from typing import ClassVar, TypeVar
 
 
 class ServiceError(Exception):
@@ -51,8 +51,18 @@ class Forbidden(ServiceError):
     status = 403
 
 
+T = TypeVar("T")
+
+
 class NotFound(ServiceError):
     status = 404
+
+    @classmethod
+    def unless(cls, found: T | None, what: str) -> T:
+        """``found``, or a 404 saying ``what`` was not found (a lookup's one shape)."""
+        if found is None:
+            raise cls(f"{what} not found")
+        return found
 
 
 class Conflict(ServiceError):

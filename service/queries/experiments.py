@@ -20,10 +20,7 @@ FINAL = [s.value for s in JobState if s.final]  # succeeded, failed, cancelled: 
 
 
 def get(session: Session, *, experiment_id: int) -> Experiment:
-    experiment = session.get(Experiment, experiment_id)
-    if experiment is None:
-        raise NotFound(f"experiment {experiment_id} not found")
-    return experiment
+    return NotFound.unless(session.get(Experiment, experiment_id), f"experiment {experiment_id}")
 
 
 def newest(session: Session, *, limit: int, offset: int) -> tuple[list[tuple[Experiment, int]], int]:

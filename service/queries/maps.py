@@ -52,10 +52,7 @@ def resolve(session: Session, *, ref: str) -> MapRecord:
 
 
 def get(session: Session, *, map_id: int) -> MapRecord:
-    record = session.get(MapRecord, map_id)
-    if record is None:
-        raise NotFound(f"map {map_id} not found")
-    return record
+    return NotFound.unless(session.get(MapRecord, map_id), f"map {map_id}")
 
 
 def exists(session: Session, *, map_id: int) -> bool:

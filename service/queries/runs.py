@@ -66,17 +66,12 @@ def get(session: Session, *, run_id: int) -> tuple[Run, Job, str]:
         select(Run, Job, MapRecord.name).join(Job, Job.run_id == Run.id)
         .join(MapRecord, MapRecord.id == Run.map_id).where(Run.id == run_id)
     ).first()
-    if row is None:
-        raise NotFound(f"run {run_id} not found")
-    return row
+    return NotFound.unless(row, f"run {run_id}")
 
 
 def record(session: Session, *, run_id: int) -> Run:
     """The run alone (its job and map unread)."""
-    run = session.get(Run, run_id)
-    if run is None:
-        raise NotFound(f"run {run_id} not found")
-    return run
+    return NotFound.unless(session.get(Run, run_id), f"run {run_id}")
 
 
 def finish_of(session: Session, *, run_id: int):
@@ -114,9 +109,7 @@ def delete(session: Session, *, run_id: int) -> Run:
     """Delete a run with its job, metric points and artifact rows (the database cascades;
     the files' bytes go with the next collection). A worker holding its job loses the lease
     (its next call is a 409). Its experiment stays, with the runs it has left."""
-    run = session.get(Run, run_id)
-    if run is None:
-        raise NotFound(f"run {run_id} not found")
+    run = record(session, run_id=run_id)
     session.execute(delete_rows(Run).where(Run.id == run_id))
     session.expunge(run)
     counters.bump(session)  # gone from every cached result at once

@@ -272,3 +272,12 @@ def test_a_route_requiring_an_undeclared_scope_stops_create_app(monkeypatch, tmp
         create_app(settings)
     monkeypatch.setattr(app_module, "AREAS", app_module.AREAS[:-1])
     create_app(settings)  # the real routes pass
+
+
+def test_a_lookup_that_finds_nothing_is_a_404_naming_what():
+    from service.errors import NotFound
+
+    assert NotFound.unless(0, "zero") == 0  # found, even when falsy
+    with pytest.raises(NotFound) as caught:
+        NotFound.unless(None, "run 7")
+    assert caught.value.status == 404 and caught.value.detail == "run 7 not found"
