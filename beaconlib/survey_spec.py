@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
 
 from beaconlib.errors import BeaconLabError
 
@@ -146,13 +146,15 @@ class SurveySpec(_Strict):
     mlp: SurveyMlpSpec = SurveyMlpSpec()
     keep: SurveyKeepSpec | None = None
 
-    @model_validator(mode="after")
-    def _methods(self):
-        if len(set(self.methods)) != len(self.methods):
+    @field_validator("methods")
+    @classmethod
+    def _methods(cls, methods):
+        """Refused at ``survey.methods``: a method listed twice, or an ensemble of fewer than two."""
+        if len(set(methods)) != len(methods):
             raise ValueError("methods are listed once each")
-        if "ensemble" in self.methods and len(self.methods) < 3:
+        if "ensemble" in methods and len(methods) < 3:
             raise ValueError("ensemble averages the other methods' estimates: list two or more beside it")
-        return self
+        return methods
 
     @model_validator(mode="after")
     def _checks(self):

@@ -315,8 +315,9 @@ def test_the_gp_fingerprint_and_the_ensemble_localize_and_validate():
     assert methods["ensemble"]["mean"] <= max(methods[m]["mean"] for m in ("weighted-knn", "gp-fingerprint", "ranging"))
     assert len(errors["ensemble"]) == len(errors["ranging"]) and result["metrics"]["ensemble_of"] == 3
     assert set(doc.survey.pick.values) == {"weighted-knn", "gp-fingerprint", "ranging", "ensemble"}
-    with pytest.raises(ValidationError, match="ensemble averages"):
+    with pytest.raises(ValidationError, match="ensemble averages") as caught:
         parse_spec(survey_spec(methods=["knn", "ensemble"]))
+    assert caught.value.errors()[0]["loc"] == ("survey", "methods")  # the field named
 
 
 def test_every_survey_run_stands_beside_chance_and_the_ten_line_reference():
